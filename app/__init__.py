@@ -1,0 +1,1 @@
+"""flowsim's command line (`flowsim`) and browser viewer (`flowsim-viewer`)."""

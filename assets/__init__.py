@@ -1,0 +1,1 @@
+"""flowsim's data files, installed as the package `flowsim_assets`: scenes (TOML) and meshes."""

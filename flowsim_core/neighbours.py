@@ -1,0 +1,204 @@
+"""Uniform cell grid for fixed-radius neighbour search, shared by water, smoke and fire.
+
+Particles are binned into cubic (square in 2D) cells whose side is at least the perception radius
+R, then counting-sorted by cell: after `CellGrid.build`, particle `order[k]` is the k-th in cell
+order, and the particles of cell c are `order[cell_start[c]:cell_start[c + 1]]`. Callers reorder
+their own arrays by `order`, so that the 3^D cells a particle reads hold contiguous, nearby
+memory.
+
+The grid spans the particles' own bounding box, so any position (outside the domain, exactly on a
+cell face) is binned correctly. When the box would need more than `max_cells` cells, the cell side
+grows instead: the search stays exact (cells are never smaller than R) and only gets slower —
+no particle is ever dropped (STYLE: no silent truncation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+JIT = dict(cache=True, nogil=True)
+
+
+@dataclass
+class CellGrid:
+    """A binned, sorted particle set.
+
+    order:      (N,) int64, particle index of the k-th particle in cell order
+    cell_start: (C + 1,) int64, prefix sums of the per-cell counts
+    origin:     (3,) float64, lower corner of the grid (z = 0 in 2D)
+    dims:       (3,) int64, cells per axis (dims[2] = 1 in 2D)
+    cell_size:  side of a cell, >= the radius it was built for
+    """
+
+    order: np.ndarray
+    cell_start: np.ndarray
+    origin: np.ndarray
+    dims: np.ndarray
+    cell_size: float
+
+    @staticmethod
+    def build(positions: np.ndarray, radius: float, max_cells: int | None = None) -> "CellGrid":
+        n, dim = positions.shape
+        if radius <= 0 or not np.isfinite(radius):
+            raise ValueError(f"neighbour radius must be positive and finite, got {radius}")
+        if max_cells is None:
+            max_cells = max(8 * n, 4096)
+        lo = np.zeros(3)
+        hi = np.zeros(3)
+        if n:
+            lo[:dim] = positions.min(axis=0)
+            hi[:dim] = positions.max(axis=0)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ValueError("particle positions are not finite")
+        extent = hi - lo
+        cell = float(radius)
+        while True:
+            dims = np.ones(3, dtype=np.int64)
+            dims[:dim] = np.floor(extent[:dim] / cell).astype(np.int64) + 1
+            if int(np.prod(dims)) <= max_cells:
+                break
+            cell *= 1.25
+        order = np.empty(n, dtype=np.int64)
+        cell_start = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
+        cell_of = np.empty(n, dtype=np.int64)
+        _counting_sort(positions, lo, 1.0 / cell, dims, cell_of, cell_start, order)
+        return CellGrid(order, cell_start, lo, dims, cell)
+
+
+@numba.njit(inline="always", **JIT)
+def cell_coord(x: float, origin: float, inv_cell: float, n: int) -> int:
+    c = int(np.floor((x - origin) * inv_cell))
+    # Positions come from the same array the box was taken from, so c is in range; the clamp only
+    # guards the last cell against round-off in (x - origin) * inv_cell.
+    if c < 0:
+        return 0
+    if c >= n:
+        return n - 1
+    return c
+
+
+@numba.njit(parallel=True, **JIT)
+def _counting_sort(positions, origin, inv_cell, dims, cell_of, cell_start, order):
+    n, dim = positions.shape
+    for i in numba.prange(n):
+        cx = cell_coord(positions[i, 0], origin[0], inv_cell, dims[0])
+        cy = cell_coord(positions[i, 1], origin[1], inv_cell, dims[1])
+        cz = 0
+        if dim == 3:
+            cz = cell_coord(positions[i, 2], origin[2], inv_cell, dims[2])
+        cell_of[i] = (cz * dims[1] + cy) * dims[0] + cx
+    counts = cell_start[1:]
+    for i in range(n):
+        counts[cell_of[i]] += 1
+    for c in range(1, cell_start.shape[0]):
+        cell_start[c] += cell_start[c - 1]
+    fill = cell_start[:-1].copy()
+    for i in range(n):  # serial and in index order: a stable sort, so the result is deterministic
+        c = cell_of[i]
+        order[fill[c]] = i
+        fill[c] += 1
+
+
+@numba.njit(parallel=True, **JIT)
+def inverse_square_sums(positions, ids, cell_start, origin, dims, inv_cell, radius, r_min, vec_out, mag_out):
+    """Rule (a)'s sums for particles already in cell order.
+
+    vec_out[i] = sum_j n_j / r_eff^2 (n_j the unit vector from j to i), mag_out[i] = sum_j 1 / r_eff^2,
+    over the j within `radius`, with r_eff = max(r, r_min) (the softened 1/r^2). Coincident pairs push
+    apart along x, the sign set by their ids, so the sum stays antisymmetric and order independent.
+    """
+    n, dim = positions.shape
+    r2max = radius * radius
+    for i in numba.prange(n):
+        acc = np.zeros(3)
+        mag = 0.0
+        cx = cell_coord(positions[i, 0], origin[0], inv_cell, dims[0])
+        cy = cell_coord(positions[i, 1], origin[1], inv_cell, dims[1])
+        cz = 0
+        if dim == 3:
+            cz = cell_coord(positions[i, 2], origin[2], inv_cell, dims[2])
+        for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+            for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                row = (zz * dims[1] + yy) * dims[0]
+                c0 = row + max(cx - 1, 0)
+                c1 = row + min(cx + 1, dims[0] - 1)
+                for j in range(cell_start[c0], cell_start[c1 + 1]):
+                    if j == i:
+                        continue
+                    r2 = 0.0
+                    for d in range(dim):
+                        dx = positions[i, d] - positions[j, d]
+                        r2 += dx * dx
+                    if r2 >= r2max:
+                        continue
+                    r = np.sqrt(r2)
+                    reff = max(r, r_min)
+                    inv = 1.0 / (reff * reff)
+                    mag += inv
+                    if r > 0.0:
+                        for d in range(dim):
+                            acc[d] += (positions[i, d] - positions[j, d]) / r * inv
+                    else:
+                        acc[0] += inv if ids[i] > ids[j] else -inv
+        for d in range(dim):
+            vec_out[i, d] = acc[d]
+        mag_out[i] = mag
+
+
+@numba.njit(parallel=True, **JIT)
+def count_neighbours(positions, cell_start, origin, dims, inv_cell, radius, out):
+    """out[i] = number of j != i with |x_i - x_j| < radius, for particles in cell order."""
+    n, dim = positions.shape
+    r2max = radius * radius
+    for i in numba.prange(n):
+        count = 0
+        cx = cell_coord(positions[i, 0], origin[0], inv_cell, dims[0])
+        cy = cell_coord(positions[i, 1], origin[1], inv_cell, dims[1])
+        cz = 0
+        if dim == 3:
+            cz = cell_coord(positions[i, 2], origin[2], inv_cell, dims[2])
+        for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+            for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                row = (zz * dims[1] + yy) * dims[0]
+                for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
+                    if j == i:
+                        continue
+                    r2 = 0.0
+                    for d in range(dim):
+                        dx = positions[i, d] - positions[j, d]
+                        r2 += dx * dx
+                    if r2 < r2max:
+                        count += 1
+        out[i] = count
+
+
+def neighbour_sets(positions: np.ndarray, radius: float) -> list[set[int]]:
+    """Neighbour sets through the grid, in the caller's particle indices (for tests and tools)."""
+    grid = CellGrid.build(positions, radius)
+    sorted_pos = np.ascontiguousarray(positions[grid.order])
+    _, dim = positions.shape
+    inv = 1.0 / grid.cell_size
+    out: list[set[int]] = [set() for _ in range(len(positions))]
+    r2max = radius * radius
+    for k in range(len(positions)):
+        c = [int(np.clip(np.floor((sorted_pos[k, d] - grid.origin[d]) * inv), 0, grid.dims[d] - 1)) for d in range(dim)]
+        if dim == 2:
+            c.append(0)
+        for zz in range(max(c[2] - 1, 0), min(c[2] + 2, grid.dims[2])):
+            for yy in range(max(c[1] - 1, 0), min(c[1] + 2, grid.dims[1])):
+                for xx in range(max(c[0] - 1, 0), min(c[0] + 2, grid.dims[0])):
+                    cell = (zz * grid.dims[1] + yy) * grid.dims[0] + xx
+                    for j in range(grid.cell_start[cell], grid.cell_start[cell + 1]):
+                        if j != k and np.sum((sorted_pos[k] - sorted_pos[j]) ** 2) < r2max:
+                            out[grid.order[k]].add(int(grid.order[j]))
+    return out
+
+
+def brute_force_neighbour_sets(positions: np.ndarray, radius: float) -> list[set[int]]:
+    """All pairs within `radius`, by the dense O(N^2) distance matrix (a reference for small N)."""
+    d2 = np.sum((positions[:, None, :] - positions[None, :, :]) ** 2, axis=-1)
+    np.fill_diagonal(d2, np.inf)
+    return [set(np.nonzero(row < radius * radius)[0].tolist()) for row in d2]

@@ -1,0 +1,78 @@
+"""The simulation box: walls reflect (rule (d)), open faces let particles leave (a sink).
+
+Faces are named "x-", "x+", "y-", "y+", "z-", "z+". A wall face reflects a particle that crosses it
+(the normal velocity component flips, scaled by the restitution e); a particle that crosses an open
+face has left the domain and is removed by the caller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .params import ParamError, Spec, check_section
+
+FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
+
+DOMAIN_SPECS = {
+    "lower": Spec("vector", "m", "lower corner of the simulation box", required=True),
+    "upper": Spec("vector", "m", "upper corner of the simulation box", required=True),
+    "open": Spec("list", "", "faces particles may leave through (the others are walls)", default=(), choices=FACES),
+}
+
+
+@dataclass(frozen=True)
+class Domain:
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    open: tuple[str, ...] = ()
+
+    @staticmethod
+    def from_table(raw: dict, dimension: int) -> "Domain":
+        v = check_section("domain", raw, DOMAIN_SPECS, dimension)
+        lo, hi = np.array(v["lower"]), np.array(v["upper"])
+        if np.any(hi <= lo):
+            raise ParamError(f"domain: upper {v['upper']} must exceed lower {v['lower']} on every axis")
+        for face in v["open"]:
+            if "xyz".index(face[0]) >= dimension:
+                raise ParamError(f"domain.open: face {face!r} does not exist in a {dimension}D scene")
+        return Domain(v["lower"], v["upper"], v["open"])
+
+    @property
+    def dimension(self) -> int:
+        return len(self.lower)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lower (D,), upper (D,), open_mask (D, 2) bool: [axis, 0] lower face, [axis, 1] upper)."""
+        mask = np.zeros((self.dimension, 2), dtype=np.bool_)
+        for face in self.open:
+            mask["xyz".index(face[0]), 0 if face[1] == "-" else 1] = True
+        return np.array(self.lower, dtype=np.float64), np.array(self.upper, dtype=np.float64), mask
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def collide_walls(x, v, lower, upper, open_mask, restitution, skin, left):
+    """Reflect particles off the wall faces; flag in `left` those beyond an open face.
+
+    A particle is kept at least `skin` inside each wall. The mirror image of the overshoot is exact
+    reflection for a plane; a step long enough to cross the box twice is clamped to the skin.
+    """
+    n, dim = x.shape
+    for i in numba.prange(n):
+        for d in range(dim):
+            lo = lower[d] + skin
+            hi = upper[d] - skin
+            if x[i, d] < lower[d] and open_mask[d, 0]:
+                left[i] = True
+            elif x[i, d] > upper[d] and open_mask[d, 1]:
+                left[i] = True
+            elif x[i, d] < lo and not open_mask[d, 0]:
+                x[i, d] = min(lo + restitution * (lo - x[i, d]), hi)
+                if v[i, d] < 0.0:
+                    v[i, d] = -restitution * v[i, d]
+            elif x[i, d] > hi and not open_mask[d, 1]:
+                x[i, d] = max(hi - restitution * (x[i, d] - hi), lo)
+                if v[i, d] > 0.0:
+                    v[i, d] = -restitution * v[i, d]

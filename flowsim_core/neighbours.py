@@ -49,8 +49,7 @@ class CellGrid:
         lo = np.zeros(3)
         hi = np.zeros(3)
         if n:
-            lo[:dim] = positions.min(axis=0)
-            hi[:dim] = positions.max(axis=0)
+            _bounding_box(positions, lo, hi)
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
             raise ValueError("particle positions are not finite")
         extent = hi - lo
@@ -66,6 +65,62 @@ class CellGrid:
         cell_of = np.empty(n, dtype=np.int64)
         _counting_sort(positions, lo, 1.0 / cell, dims, cell_of, cell_start, order)
         return CellGrid(order, cell_start, lo, dims, cell)
+
+
+    def chunks(self, n_chunks: int) -> np.ndarray:
+        """Cell boundaries of `n_chunks` runs of whole cells holding about equal particle counts,
+        so that threads working chunk by chunk share the work evenly wherever the particles are."""
+        n = self.cell_start[-1]
+        targets = (np.arange(n_chunks + 1) * n) // n_chunks
+        bounds = np.searchsorted(self.cell_start, targets, side="left").astype(np.int64)
+        bounds[0], bounds[-1] = 0, len(self.cell_start) - 1
+        return bounds
+
+    def max_block_count(self) -> int:
+        """The most particles in any 3^D block of cells: the capacity a per-cell gather needs."""
+        counts = np.diff(self.cell_start).reshape(self.dims[::-1])  # (z, y, x)
+        padded = np.pad(counts, 1)
+        total = np.zeros_like(counts)
+        dim_z = 3 if self.dims[2] > 1 else 1
+        for dz in range(dim_z):
+            for dy in range(3):
+                for dx in range(3):
+                    z0 = dz if dim_z == 3 else 1
+                    total += padded[z0:z0 + counts.shape[0], dy:dy + counts.shape[1], dx:dx + counts.shape[2]]
+        return int(total.max()) if total.size else 0
+
+
+@numba.njit(**JIT)
+def _bounding_box(positions, lo, hi):
+    n, dim = positions.shape
+    for d in range(dim):
+        lo[d] = positions[0, d]
+        hi[d] = positions[0, d]
+    for i in range(n):
+        for d in range(dim):
+            x = positions[i, d]
+            if x < lo[d]:
+                lo[d] = x
+            if x > hi[d]:
+                hi[d] = x
+            if not np.isfinite(x):  # NaN passes both comparisons: record it so build() can refuse
+                lo[d] = x
+
+
+@numba.njit(parallel=True, **JIT)
+def gather_rows(src, order, out):
+    """out[k] = src[order[k]] for 1D or 2D arrays: the reordering by cell, in parallel."""
+    for k in numba.prange(order.shape[0]):
+        out[k] = src[order[k]]
+
+
+def reorder(arrays: list[np.ndarray], order: np.ndarray) -> list[np.ndarray]:
+    out = []
+    for a in arrays:
+        b = np.empty_like(a)
+        gather_rows(a, order, b)
+        out.append(b)
+    return out
 
 
 @numba.njit(inline="always", **JIT)
@@ -113,7 +168,9 @@ def inverse_square_sums(positions, ids, cell_start, origin, dims, inv_cell, radi
     n, dim = positions.shape
     r2max = radius * radius
     for i in numba.prange(n):
-        acc = np.zeros(3)
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
         mag = 0.0
         cx = cell_coord(positions[i, 0], origin[0], inv_cell, dims[0])
         cy = cell_coord(positions[i, 1], origin[1], inv_cell, dims[1])
@@ -139,12 +196,17 @@ def inverse_square_sums(positions, ids, cell_start, origin, dims, inv_cell, radi
                     inv = 1.0 / (reff * reff)
                     mag += inv
                     if r > 0.0:
-                        for d in range(dim):
-                            acc[d] += (positions[i, d] - positions[j, d]) / r * inv
+                        s = inv / r
+                        ax += (positions[i, 0] - positions[j, 0]) * s
+                        ay += (positions[i, 1] - positions[j, 1]) * s
+                        if dim == 3:
+                            az += (positions[i, 2] - positions[j, 2]) * s
                     else:
-                        acc[0] += inv if ids[i] > ids[j] else -inv
-        for d in range(dim):
-            vec_out[i, d] = acc[d]
+                        ax += inv if ids[i] > ids[j] else -inv
+        vec_out[i, 0] = ax
+        vec_out[i, 1] = ay
+        if dim == 3:
+            vec_out[i, 2] = az
         mag_out[i] = mag
 
 

@@ -18,7 +18,8 @@ class ParamError(ValueError):
 
 @dataclass(frozen=True)
 class Spec:
-    """One parameter: `kind` is "float", "int", "bool", "str", "vector" or "list"."""
+    """One parameter: `kind` is "float", "int", "bool", "str", "vector", "list" (of strings) or
+    "tables" (a TOML array of tables, each checked by its owner)."""
 
     kind: str
     unit: str
@@ -60,6 +61,10 @@ class Spec:
                 for v in value:
                     if v not in self.choices:
                         raise ParamError(f"{key}: {v!r} is not one of {', '.join(self.choices)}")
+            return tuple(value)
+        if self.kind == "tables":
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, dict) for v in value):
+                raise ParamError(f"{key}: expected an array of tables ([[{key}]]), got {value!r}")
             return tuple(value)
         raise AssertionError(self.kind)
 

@@ -1,0 +1,475 @@
+"""Water as "fluid particles" (MODEL.md §1; the paper's §2), in 2D and 3D from one code path.
+
+Each particle o perceives the ball C of radius R around it and follows four rules, all read from
+the same snapshot of positions and velocities (Jacobi style: deterministic, parallel, independent
+of particle order):
+
+  (a) pressure   v += dt * alpha * sum_j n_j / r_eff^2       n_j: unit vector from j to o
+  (b) gravity    v += dt * g
+  (c) viscosity  v += (1 - (1 - beta*S)^(dt/dt0)) * (vbar - v)
+                 vbar = sum_j w_j v_j / sum_j w_j,  S = sum_j w_j / W_C,  w(r) = exp(-gamma r / R)
+  (d) collision  elastic reflection off obstacles and walls (restitution e)
+
+then symplectic Euler: velocity first, then position, then collisions. At the scene's reference
+clock dt0 this is the paper's per-clock update exactly (its per-clock alpha is alpha*dt0, its beta
+is beta); as dt -> 0 it converges. W_C is the paper's lattice normaliser: the weights of the points
+of a lattice of spacing h inside C, so a particle with few neighbours (spray, a free surface) feels
+proportionally less viscosity. r_eff = max(r, softening*h) is the named softening of rule (a)'s
+1/r^2: without it two particles that meet get an unbounded push (tests show that failure).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field, replace
+
+import numba
+import numpy as np
+
+from .domain import Domain, collide_walls
+from .neighbours import JIT, CellGrid, reorder
+from .params import ParamError, Spec, check_section
+
+WATER_SPECS = {
+    "spacing": Spec("float", "m", "rest spacing h of the particles (the lattice of W_C and of initial blocks)", required=True, lo=0.0, lo_open=True),
+    "radius": Spec("float", "m", "perception radius R (rule (a) and (c) neighbourhood)", required=True, lo=0.0, lo_open=True),
+    "alpha": Spec("float", "m^3/s^2", "rule (a) pressure coefficient", required=True, lo=0.0, hi=1e6),
+    "beta": Spec("float", "1", "rule (c) viscosity per reference clock", default=0.1, lo=0.0, hi=1.0),
+    "gamma": Spec("float", "1", "viscosity weight decay w(r) = exp(-gamma r / R)", default=4.6, lo=0.0, hi=50.0),
+    "softening": Spec("float", "1", "r_eff = max(r, softening*h) in rule (a)", default=0.3, lo=0.0, lo_open=True, hi=1.0),
+    "restitution": Spec("float", "1", "rule (d): normal speed kept in a collision (1 = elastic)", default=1.0, lo=0.0, hi=1.0),
+    "skin": Spec("float", "1", "collision radius, as a fraction of h, kept between particles and surfaces", default=0.5, lo=0.05, hi=1.0),
+    "gravity": Spec("vector", "m/s^2", "rule (b) gravity", default=None),
+    "dt": Spec("float", "s", "time step", required=True, lo=0.0, lo_open=True, hi=1.0),
+    "reference_dt": Spec("float", "s", "the paper's clock dt0, at which beta is per clock", default=None, lo=0.0, lo_open=True, hi=1.0),
+    "budget": Spec("int", "particles", "most particles alive at once; emitters pause at it", default=100_000, lo=1, hi=5_000_000),
+    "block": Spec("tables", "", "initial blocks of water on the lattice", default=()),
+    "emitter": Spec("tables", "", "inflow boxes", default=()),
+    "sink": Spec("tables", "", "boxes that remove particles", default=()),
+}
+
+BOX_SPECS = {
+    "lower": Spec("vector", "m", "lower corner", required=True),
+    "upper": Spec("vector", "m", "upper corner", required=True),
+    "velocity": Spec("vector", "m/s", "velocity of the water", default=None),
+}
+
+
+@dataclass(frozen=True)
+class Box:
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    velocity: tuple[float, ...]
+
+    @staticmethod
+    def from_table(section: str, raw: dict, dimension: int) -> "Box":
+        v = check_section(section, raw, BOX_SPECS, dimension)
+        if any(hi <= lo for lo, hi in zip(v["lower"], v["upper"])):
+            raise ParamError(f"{section}: upper {v['upper']} must exceed lower {v['lower']} on every axis")
+        return Box(v["lower"], v["upper"], v["velocity"] or (0.0,) * dimension)
+
+
+@dataclass(frozen=True)
+class WaterParams:
+    """Checked water parameters (units in WATER_SPECS)."""
+
+    dimension: int
+    spacing: float
+    radius: float
+    alpha: float
+    beta: float = 0.1
+    gamma: float = 4.6
+    softening: float = 0.3
+    restitution: float = 1.0
+    skin: float = 0.5
+    gravity: tuple[float, ...] = (0.0, 0.0)
+    dt: float = 1e-3
+    reference_dt: float = 1e-3
+    budget: int = 100_000
+    blocks: tuple[Box, ...] = ()
+    emitters: tuple[Box, ...] = ()
+    sinks: tuple[Box, ...] = ()
+
+    @staticmethod
+    def from_table(raw: dict, dimension: int) -> "WaterParams":
+        v = check_section("water", raw, WATER_SPECS, dimension)
+        boxes = {
+            name: tuple(Box.from_table(f"water.{name}[{k}]", t, dimension) for k, t in enumerate(v.pop(name)))
+            for name in ("block", "emitter", "sink")
+        }
+        for k, em in enumerate(boxes["emitter"]):
+            if not any(em.velocity):
+                raise ParamError(f"water.emitter[{k}].velocity: an emitter needs a non-zero velocity")
+        params = WaterParams(
+            dimension=dimension,
+            blocks=boxes["block"],
+            emitters=boxes["emitter"],
+            sinks=boxes["sink"],
+            **{k: val for k, val in v.items() if val is not None},
+        )
+        if "gravity" not in raw:
+            params = replace(params, gravity=(0.0,) * dimension)
+        if "reference_dt" not in raw:
+            params = replace(params, reference_dt=params.dt)
+        return params.checked()
+
+    def checked(self) -> "WaterParams":
+        """Cross-parameter checks (each parameter alone is checked by its Spec)."""
+        if self.radius <= self.spacing:
+            raise ParamError(
+                f"water.radius: R = {self.radius} m must exceed the spacing h = {self.spacing} m, "
+                "or a particle perceives none of its lattice neighbours"
+            )
+        if self.radius > 20 * self.spacing:
+            raise ParamError(f"water.radius: R = {self.radius} m is over 20 spacings; neighbour sums would be huge")
+        if len(self.gravity) != self.dimension:
+            raise ParamError(f"water.gravity: expected {self.dimension} components")
+        return self
+
+    @property
+    def lattice_weight(self) -> float:
+        return lattice_weight(self.radius, self.spacing, self.gamma, self.dimension)
+
+
+@dataclass
+class WaterState:
+    """Particles of one water body.
+
+    positions:  (N, D) float64, m
+    velocities: (N, D) float64, m/s
+    ids:        (N,) int64, unique, in order of birth (particles are reordered by cell every step)
+    fill:       (N,) float64, S = sum_j w_j / W_C from the last step (1 inside a rest lattice)
+    emit_phase: (E,) float64, m travelled by each emitter's inflow since its last layer
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    ids: np.ndarray
+    fill: np.ndarray
+    emit_phase: np.ndarray
+    next_id: int = 0
+    time: float = 0.0
+    emitted: int = 0
+    removed: int = 0
+    collisions: int = 0
+    budget_hits: int = 0
+
+    @property
+    def count(self) -> int:
+        return int(self.positions.shape[0])
+
+    def copy(self) -> "WaterState":
+        return replace(
+            self,
+            positions=self.positions.copy(),
+            velocities=self.velocities.copy(),
+            ids=self.ids.copy(),
+            fill=self.fill.copy(),
+            emit_phase=self.emit_phase.copy(),
+        )
+
+
+def lattice_weight(radius: float, spacing: float, gamma: float, dimension: int) -> float:
+    """W_C: sum of w(|k| h) over the lattice points k != 0 with |k| h < R (MODEL.md rule (c))."""
+    m = int(math.ceil(radius / spacing))
+    axis = np.arange(-m, m + 1) * spacing
+    grids = np.meshgrid(*([axis] * dimension), indexing="ij")
+    r = np.sqrt(sum(g * g for g in grids)).ravel()
+    inside = (r > 0) & (r < radius)
+    return float(np.sum(np.exp(-gamma * r[inside] / radius)))
+
+
+def lattice_points(box: Box, spacing: float, keep_out: float = 0.0) -> np.ndarray:
+    """Points of the lattice of spacing h that fill `box`, half a spacing in from each face."""
+    axes = []
+    for lo, hi in zip(box.lower, box.upper):
+        n = int(math.floor((hi - lo) / spacing + 1e-9))
+        axes.append(lo + (np.arange(n) + 0.5) * spacing + 0.5 * ((hi - lo) - n * spacing))
+    if any(len(a) == 0 for a in axes):
+        return np.zeros((0, len(box.lower)))
+    return np.array(list(itertools.product(*axes)), dtype=np.float64).reshape(-1, len(box.lower))
+
+
+def init_water(params: WaterParams, obstacles=None) -> WaterState:
+    """Fill the scene's blocks with particles on the rest lattice, outside every obstacle."""
+    chunks, vels = [], []
+    for block in params.blocks:
+        pts = lattice_points(block, params.spacing)
+        pts = _outside(pts, obstacles, params.skin * params.spacing)
+        chunks.append(pts)
+        vels.append(np.broadcast_to(np.array(block.velocity, dtype=np.float64), pts.shape))
+    d = params.dimension
+    x = np.concatenate(chunks) if chunks else np.zeros((0, d))
+    v = np.concatenate(vels) if vels else np.zeros((0, d))
+    if len(x) > params.budget:
+        raise ParamError(f"water.budget: the initial blocks hold {len(x)} particles, over the budget of {params.budget}")
+    n = len(x)
+    return WaterState(
+        positions=np.ascontiguousarray(x),
+        velocities=np.ascontiguousarray(v),
+        ids=np.arange(n, dtype=np.int64),
+        fill=np.ones(n),
+        emit_phase=np.zeros(len(params.emitters)),
+        next_id=n,
+        emitted=n,
+    )
+
+
+def _outside(points: np.ndarray, obstacles, skin: float) -> np.ndarray:
+    if obstacles is None or len(points) == 0 or not len(obstacles):
+        return points
+    return points[obstacles.signed_distance(points) >= skin]
+
+
+# --------------------------------------------------------------------------------------------------
+# The step: bin -> forces -> integrate -> collide -> sinks -> emit
+
+
+def step_water(state: WaterState, params: WaterParams, domain: Domain, obstacles=None, dt: float | None = None) -> WaterState:
+    """Advance the water by one step of `dt` seconds (the scene's dt by default), in place."""
+    dt = params.dt if dt is None else dt
+    if state.count:
+        grid = _bin(state, params)
+        v_new, fill = compute_velocities(state, params, grid, dt)
+        x_new = state.positions + dt * v_new  # symplectic Euler: the new velocity moves the particle
+        _collide(state, params, domain, obstacles, x_new, v_new)
+        state.fill = fill
+    _apply_sinks(state, params)
+    _emit(state, params, obstacles, dt)
+    state.time += dt
+    return state
+
+
+def _bin(state: WaterState, params: WaterParams) -> CellGrid:
+    """Counting-sort the particles by cell so that each particle's neighbours lie close in memory."""
+    grid = CellGrid.build(state.positions, params.radius)
+    state.positions, state.velocities, state.ids, state.fill = reorder(
+        [state.positions, state.velocities, state.ids, state.fill], grid.order
+    )
+    return grid
+
+
+def compute_velocities(state: WaterState, params: WaterParams, grid: CellGrid, dt: float):
+    """Rules (a), (b), (c) from one snapshot; returns the new velocities and the fill fractions S."""
+    n, dim = state.positions.shape
+    v_new = np.empty_like(state.velocities)
+    fill = np.empty(n)
+    g = np.zeros(3)
+    g[:dim] = params.gravity
+    water_velocity_kernel(
+        state.positions, state.velocities, state.ids,
+        grid.cell_start, grid.dims, grid.chunks(N_CHUNKS), grid.max_block_count(),
+        params.radius, params.softening * params.spacing, params.alpha,
+        params.gamma, params.lattice_weight, params.beta,
+        dt / params.reference_dt, g, dt, v_new, fill,
+    )
+    return v_new, fill
+
+
+def _collide(state: WaterState, params: WaterParams, domain: Domain, obstacles, x_new, v_new) -> None:
+    """Rule (d): the box walls, then the obstacles, traced along each particle's whole path so that
+    none is tunnelled and none ends inside (the obstacles' guarantee, which is why they go last)."""
+    skin = params.skin * params.spacing
+    lower, upper, open_mask = domain.arrays()
+    left = np.zeros(len(x_new), dtype=np.bool_)
+    collide_walls(x_new, v_new, lower, upper, open_mask, params.restitution, skin, left)
+    if obstacles is not None and len(obstacles):
+        state.collisions += obstacles.collide(state.positions, x_new, v_new, skin, params.restitution)
+    state.positions, state.velocities = x_new, v_new
+    if left.any():
+        _remove(state, left)
+
+
+def _apply_sinks(state: WaterState, params: WaterParams) -> None:
+    if not params.sinks or not state.count:
+        return
+    gone = np.zeros(state.count, dtype=bool)
+    for sink in params.sinks:
+        gone |= np.all((state.positions >= sink.lower) & (state.positions <= sink.upper), axis=1)
+    if gone.any():
+        _remove(state, gone)
+
+
+def _remove(state: WaterState, gone: np.ndarray) -> None:
+    keep = ~gone
+    state.removed += int(gone.sum())
+    state.positions = state.positions[keep]
+    state.velocities = state.velocities[keep]
+    state.ids = state.ids[keep]
+    state.fill = state.fill[keep]
+
+
+def _emit(state: WaterState, params: WaterParams, obstacles, dt: float) -> None:
+    """Emitters release a lattice layer each time their inflow has moved one spacing h.
+
+    The layer lies on the emitter box's upstream face (across the velocity's main axis), moved
+    downstream by the distance the inflow has travelled since that layer was due, so the inflow
+    arrives at the rest spacing whatever dt is. At the budget the emitter waits (its phase is kept
+    below one layer, so it does not burst when room frees up).
+    """
+    h = params.spacing
+    for k, em in enumerate(params.emitters):
+        u = np.array(em.velocity)
+        speed = float(np.linalg.norm(u))
+        axis = int(np.argmax(np.abs(u)))
+        state.emit_phase[k] += speed * dt
+        while state.emit_phase[k] >= h:
+            state.emit_phase[k] -= h
+            layer_box = list(zip(em.lower, em.upper))
+            face = em.lower[axis] if u[axis] > 0 else em.upper[axis]
+            layer_box[axis] = (face, face + 1.0)
+            pts = lattice_points(Box(tuple(b[0] for b in layer_box), tuple(b[1] for b in layer_box), em.velocity), h)
+            pts[:, axis] = face
+            pts += (u / speed) * state.emit_phase[k]
+            pts = _outside(pts, obstacles, params.skin * h)
+            if state.count + len(pts) > params.budget:
+                state.budget_hits += 1
+                state.emit_phase[k] = min(state.emit_phase[k], 0.0)
+                break
+            _append(state, pts, np.broadcast_to(u, pts.shape))
+
+
+def _append(state: WaterState, x: np.ndarray, v: np.ndarray) -> None:
+    n = len(x)
+    if n == 0:
+        return
+    state.positions = np.ascontiguousarray(np.concatenate([state.positions, x]))
+    state.velocities = np.ascontiguousarray(np.concatenate([state.velocities, v]))
+    state.ids = np.concatenate([state.ids, np.arange(state.next_id, state.next_id + n, dtype=np.int64)])
+    state.fill = np.concatenate([state.fill, np.ones(n)])
+    state.next_id += n
+    state.emitted += n
+
+
+# --------------------------------------------------------------------------------------------------
+# Kernels
+
+
+N_CHUNKS = 64  # work units for the threads: runs of whole cells with equal particle counts
+
+
+@numba.njit(inline="always", fastmath=True, **JIT)
+def exp_nonpositive(t):
+    """exp(t) for -64 <= t <= 0 (gamma <= 50 keeps rule (c)'s weights there), in plain arithmetic
+    so that the pair loop vectorises: Taylor series to degree 9 on u = t / 128 (|u| <= 1/2, relative
+    error < 3e-10), then squared 7 times (the error doubles each time: < 4e-8 in all)."""
+    u = t * (1.0 / 128.0)
+    e = 1.0 + u * (1.0 + u * (0.5 + u * (1.0 / 6 + u * (1.0 / 24 + u * (1.0 / 120 + u * (
+        1.0 / 720 + u * (1.0 / 5040 + u * (1.0 / 40320 + u * (1.0 / 362880)))))))))
+    e = e * e
+    e = e * e
+    e = e * e
+    e = e * e
+    e = e * e
+    e = e * e
+    return e * e
+
+
+@numba.njit(parallel=True, fastmath=True, **JIT)
+def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius, r_min, alpha,
+                          gamma, lattice_w, beta, relax_exponent, g, dt, v_out, fill_out):
+    """Rules (a)-(c) for particles in cell order; writes v_out (N, D) and fill_out (N,).
+
+    Cell by cell: the particles of the 3^D block around a cell are gathered once into contiguous
+    buffers (`capacity` = the largest block), then each particle of the cell runs over them with no
+    data-dependent branch, so the compiler vectorises the pair loop.
+    """
+    n, dim = x.shape
+    r2max = radius * radius
+    inv_soft2 = 1.0 / (r_min * r_min)
+    for chunk in numba.prange(chunks.shape[0] - 1):
+        bx = np.zeros(capacity)
+        by = np.zeros(capacity)
+        bz = np.zeros(capacity)
+        bvx = np.zeros(capacity)
+        bvy = np.zeros(capacity)
+        bvz = np.zeros(capacity)
+        bj = np.zeros(capacity, dtype=np.int64)
+        bid = np.zeros(capacity, dtype=np.int64)
+        for c in range(chunks[chunk], chunks[chunk + 1]):
+            if cell_start[c] == cell_start[c + 1]:
+                continue
+            cx = c % dims[0]
+            cy = (c // dims[0]) % dims[1]
+            cz = c // (dims[0] * dims[1])
+            m = 0
+            for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                    row = (zz * dims[1] + yy) * dims[0]
+                    # the cells of a row are consecutive, so their particles are one run of indices
+                    for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
+                        bx[m] = x[j, 0]
+                        by[m] = x[j, 1]
+                        bvx[m] = v[j, 0]
+                        bvy[m] = v[j, 1]
+                        if dim == 3:
+                            bz[m] = x[j, 2]
+                            bvz[m] = v[j, 2]
+                        bj[m] = j
+                        bid[m] = ids[j]
+                        m += 1
+            for i in range(cell_start[c], cell_start[c + 1]):
+                px = x[i, 0]
+                py = x[i, 1]
+                pz = x[i, 2] if dim == 3 else 0.0
+                idi = ids[i]
+                ax = 0.0  # rule (a): sum of n_j / r_eff^2
+                ay = 0.0
+                az = 0.0
+                wsum = 0.0  # rule (c): sum of w_j, and of w_j v_j
+                wx = 0.0
+                wy = 0.0
+                wz = 0.0
+                for k in range(m):
+                    dx = px - bx[k]
+                    dy = py - by[k]
+                    dz = pz - bz[k]
+                    r2 = dx * dx + dy * dy + dz * dz
+                    near = r2 < r2max and bj[k] != i
+                    r = math.sqrt(r2)
+                    reff = max(r, r_min)
+                    s = 1.0 / (reff * reff * max(r, 1e-300)) if near else 0.0
+                    ax += dx * s
+                    ay += dy * s
+                    az += dz * s
+                    # coincident particles: push apart along x, the sign set by the ids
+                    ax += (inv_soft2 if idi > bid[k] else -inv_soft2) if (near and r2 == 0.0) else 0.0
+                    w = exp_nonpositive(-gamma * r / radius) if near else 0.0
+                    wsum += w
+                    wx += w * bvx[k]
+                    wy += w * bvy[k]
+                    wz += w * bvz[k]
+                fill = wsum / lattice_w
+                fill_out[i] = fill
+                k_relax = 0.0
+                if wsum > 0.0:
+                    k_relax = 1.0 - (1.0 - min(beta * fill, 1.0)) ** relax_exponent
+                    wx /= wsum
+                    wy /= wsum
+                    wz /= wsum
+                v_out[i, 0] = v[i, 0] + dt * (alpha * ax + g[0]) + k_relax * (wx - v[i, 0])
+                v_out[i, 1] = v[i, 1] + dt * (alpha * ay + g[1]) + k_relax * (wy - v[i, 1])
+                if dim == 3:
+                    v_out[i, 2] = v[i, 2] + dt * (alpha * az + g[2]) + k_relax * (wz - v[i, 2])
+
+
+def water_velocity_reference(x, v, ids, params: WaterParams, dt: float):
+    """Rules (a)-(c) by dense numpy over all pairs: the kernel's reference for small N."""
+    diff = x[:, None, :] - x[None, :, :]  # x_o - x_j: along n_j
+    r = np.sqrt(np.sum(diff**2, axis=-1))
+    near = (r < params.radius) & ~np.eye(len(x), dtype=bool)
+    reff = np.maximum(r, params.softening * params.spacing)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        unit = np.where(r[..., None] > 0, diff / r[..., None], 0.0)
+    coincident = near & (r == 0)
+    unit[..., 0] += np.where(coincident, np.sign(ids[:, None] - ids[None, :]), 0.0)
+    a = np.sum(np.where(near[..., None], unit / reff[..., None] ** 2, 0.0), axis=1)
+    w = np.where(near, np.exp(-params.gamma * r / params.radius), 0.0)
+    wsum = w.sum(axis=1)
+    fill = wsum / params.lattice_weight
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vbar = np.where(wsum[:, None] > 0, (w @ v) / wsum[:, None], v)
+    k = np.where(wsum > 0, 1.0 - (1.0 - np.minimum(params.beta * fill, 1.0)) ** (dt / params.reference_dt), 0.0)
+    v_new = v + dt * (params.alpha * a + np.array(params.gravity)) + k[:, None] * (vbar - v)
+    return v_new, fill

@@ -1,0 +1,333 @@
+"""Obstacles: distance grids, rigid motion, 2D sections, mesh checks and collisions (rule (d))."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from flowsim_core import obstacles as ob
+
+MESHES = Path(__file__).resolve().parents[1] / "assets" / "meshes"
+
+
+def sphere_mesh(radius=0.5, subdivisions=3):
+    return trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
+
+
+def box_sdf(p, half):
+    q = np.abs(p) - half
+    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+
+
+# ------------------------------------------------------------------------------------------------
+# grids
+
+
+def test_sphere_grid_matches_exact_distance():
+    h = 0.12  # particle spacing; cell = h / 3
+    mesh = sphere_mesh(0.5, 3)
+    o = ob.Obstacle.from_mesh(mesh, 3, h, name="sphere")
+    c = o.cell
+    # the icosphere lies between the sphere and its faces' planes
+    chord = 0.5 - np.abs(np.einsum("ij,ij->i", mesh.face_normals, mesh.triangles[:, 0])).min()
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(3000, 3))
+    r = rng.uniform(0.2, 0.75, len(u))  # the grid reaches 0.5 + 2h + 2c = 0.82
+    p = u / np.linalg.norm(u, axis=1, keepdims=True) * r[:, None]
+    err = np.abs(o.signed_distance(p) - (r - 0.5))
+    # trilinear error of |p| - R: D c^2 / 8 x curvature (1/|p| <= 1/0.2), plus the chord error
+    assert err.max() <= 3 * c**2 / (8 * 0.2) + chord
+
+
+def test_box_grid_matches_exact_distance():
+    half = np.array([0.5, 0.3, 0.4])
+    o = ob.Obstacle.from_mesh(trimesh.creation.box(extents=2 * half), 3, 0.1, name="box")
+    c = o.cell
+    rng = np.random.default_rng(2)
+    p = rng.uniform(-half - 0.25, half + 0.25, size=(4000, 3))  # inside the grid (margin 0.27)
+    err = np.abs(o.signed_distance(p) - box_sdf(p, half))
+    # the box's SDF is linear away from its medial ridges and edges (interpolation exact there);
+    # across a ridge (a kink of slopes +-1) linear interpolation is off by at most c / 2
+    assert err.max() <= 0.5 * c
+    assert np.median(err) <= 1e-9
+
+
+def test_build_rejects_huge_grid(monkeypatch):
+    monkeypatch.setattr(ob, "MAX_GRID_NODES", 1000)
+    with pytest.raises(ob.MeshError, match="box.stl"):
+        ob.Obstacle.from_mesh(trimesh.creation.box(), 3, 0.1, name="box.stl")
+
+
+# ------------------------------------------------------------------------------------------------
+# numba kernels against their numpy references
+
+
+def test_winding_kernel_equals_reference():
+    mesh = trimesh.creation.box(extents=[1.0, 0.7, 0.5])
+    tri = np.ascontiguousarray(mesh.triangles.reshape(-1, 9))
+    p = np.random.default_rng(3).uniform(-1, 1, size=(200, 3))
+    out = np.empty(len(p))
+    ob.winding_exact(tri, p, out)
+    ref = ob.winding_reference(tri, p)
+    np.testing.assert_allclose(out, ref, atol=1e-12)
+    inside = np.all(np.abs(p) < [0.5, 0.35, 0.25], axis=1)
+    np.testing.assert_allclose(ref, inside.astype(float), atol=1e-9)  # closed mesh: w is 0 or 1
+
+
+def test_fast_winding_close_to_exact():
+    mesh = ob.load_mesh(MESHES / "rock.obj")
+    bvh = ob._BVH(mesh)
+    p = np.random.default_rng(4).uniform(-0.7, 0.9, size=(2000, 3))
+    exact = np.empty(len(p))
+    ob.winding_exact(bvh.tri, p, exact)
+    # first-order dipoles beyond 3 cluster radii: relative error ~ (1/3)^2 of a far cluster's share
+    assert np.abs(bvh.winding(p) - exact).max() < 0.02
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_interpolation_kernel_equals_reference(dimension):
+    o = ob.Obstacle.from_mesh(trimesh.creation.box(extents=[0.6, 0.4, 0.5]), dimension, 0.15, name="box")
+    lo = o.grid.origin - 0.3  # includes points outside the grid box (the continuation)
+    hi = o.grid.origin + np.array(o.grid.values.shape) * o.grid.spacing + 0.3
+    p = np.random.default_rng(5).uniform(lo, hi, size=(500, dimension))
+    np.testing.assert_allclose(o.signed_distance(p), ob.interpolate_reference(o.grid, p), atol=1e-12)
+
+
+# ------------------------------------------------------------------------------------------------
+# rigid motion
+
+
+def test_pose_is_exact_on_the_same_grid():
+    o = ob.Obstacle.from_file(MESHES / "rock.obj", 3, 0.1)
+    grid = o.grid
+    p = np.random.default_rng(6).uniform(-0.8, 1.0, size=(500, 3))
+    d0 = o.signed_distance(p)
+    o.set_pose(translate=(1.0, -2.0, 0.5), rotate_deg=(0, 0, 90), scale=2.0)
+    rz = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])
+    world = 2.0 * p @ rz.T + [1.0, -2.0, 0.5]
+    # same grid, so only round-off: d_world(R s p + t) = s d_local(p)
+    np.testing.assert_allclose(o.signed_distance(world), 2.0 * d0, atol=1e-12)
+    assert o.grid is grid
+    np.testing.assert_allclose(o.matrix[:3, :3], 2.0 * rz, atol=1e-15)
+    np.testing.assert_allclose(o.matrix[:3, 3], [1.0, -2.0, 0.5])
+
+
+def test_moved_obstacle_matches_fresh_build():
+    h = 0.15
+    mesh = ob.load_mesh(MESHES / "rock.obj")
+    pose = dict(translate=(0.3, 0.2, -0.4), rotate_deg=(20.0, -35.0, 50.0), scale=1.5)
+    moved = ob.Obstacle.from_mesh(mesh, 3, h, name="rock")
+    grid, values = moved.grid, moved.grid.values.copy()
+    moved.set_pose(**pose)
+    fresh = ob.Obstacle.from_mesh(mesh, 3, h, name="rock", **pose)
+    assert moved.grid is grid and np.array_equal(moved.grid.values, values)  # no rebuild
+    np.testing.assert_allclose(moved.matrix, fresh.matrix, atol=1e-15)
+    rng = np.random.default_rng(7)
+    local = rng.uniform(mesh.bounds[0] - 0.2, mesh.bounds[1] + 0.2, size=(3000, 3))  # in both grids
+    p = local @ fresh.matrix[:3, :3].T + fresh.matrix[:3, 3]
+    diff = np.abs(moved.signed_distance(p) - fresh.signed_distance(p))
+    # both interpolate the same exact SDF on cells c1 = 1.5 h/3 and c2 = h/3: each is within
+    # half a cell of it across a kink, and far closer where the field is smooth
+    assert diff.max() <= 0.5 * (moved.cell + fresh.cell)
+    assert np.median(diff) <= 0.05 * moved.cell
+
+
+# ------------------------------------------------------------------------------------------------
+# 2D sections
+
+
+def test_cylinder_section_is_a_circle():
+    o = ob.Obstacle.from_file(MESHES / "cylinder.stl", 2, 0.03, translate=(2.0, 1.0), rotate_deg=30.0)
+    rng = np.random.default_rng(8)
+    ang = rng.uniform(0, 2 * np.pi, 2000)
+    r = rng.uniform(0.1, 0.55, 2000)  # the grid reaches 0.5 + 2h + 2 cells = 0.58
+    p = np.c_[2.0 + r * np.cos(ang), 1.0 + r * np.sin(ang)]
+    err = np.abs(o.signed_distance(p) - (r - 0.5))
+    # 64-gon chord error R (1 - cos(pi / 64)) = 6e-4; bilinear error 2 c^2 / (8 |p|) = 1e-4
+    assert err.max() <= 6e-4 + 2 * o.cell**2 / (8 * 0.1) + 1e-6
+    np.testing.assert_allclose(o.matrix[2], [0, 0, 1, 0])
+    segs = o.world_segments()
+    # the cut crosses each side quad's diagonal mid-chord: within the 64-gon chord error
+    np.testing.assert_allclose(np.linalg.norm(segs - [2.0, 1.0], axis=-1), 0.5, atol=6.1e-4)
+
+
+def test_2d_pose_rules():
+    o = ob.Obstacle.from_file(MESHES / "cylinder.stl", 2, 0.1)
+    o.set_pose(rotate_deg=(0, 0, 45))
+    with pytest.raises(ValueError):
+        o.set_pose(rotate_deg=(10, 0, 0))
+    with pytest.raises(ValueError):
+        o.set_pose(translate=(0, 0, 1))
+
+
+def test_mesh_off_the_plane_has_no_section():
+    box = trimesh.creation.box(bounds=[[0, 0, 1], [1, 1, 2]])
+    with pytest.raises(ob.MeshError, match="high.stl.*z = 0"):
+        ob.Obstacle.from_mesh(box, 2, 0.1, name="high.stl")
+
+
+# ------------------------------------------------------------------------------------------------
+# broken meshes
+
+
+@pytest.mark.parametrize("maker", [lambda: sphere_mesh(0.5, 2), lambda: trimesh.creation.box()])
+def test_missing_face_still_has_inside(maker):
+    m = maker()
+    holed = trimesh.Trimesh(m.vertices, m.faces[1:], process=False)
+    assert not holed.is_watertight
+    o = ob.Obstacle.from_mesh(holed, 3, 0.1, name="holed.stl")
+    d = o.signed_distance(np.array([[0.0, 0, 0], [3.0, 0, 0], [0, -0.9, 0.2]]))
+    assert d[0] < -0.4 and d[1] > 2.0 and d[2] > 0.3
+    np.testing.assert_array_equal(o.exact_inside(np.array([[0.0, 0, 0], [3.0, 0, 0]])), [True, False])
+
+
+def test_inside_out_mesh_is_flipped():
+    m = sphere_mesh(0.5, 2)
+    m.invert()
+    o = ob.Obstacle.from_mesh(m, 3, 0.1, name="inverted.stl")
+    assert o.signed_distance(np.zeros((1, 3)))[0] < -0.4
+    assert o.exact_inside(np.zeros((1, 3)))[0]
+
+
+def test_open_sheet_is_rejected():
+    sheet = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]], [[0, 1, 2]], process=False)
+    with pytest.raises(ob.MeshError, match="sheet.stl: winding number is ambiguous"):
+        ob.DistanceGrid.from_mesh(sheet, 3, 0.05, 0.1, name="sheet.stl")
+
+
+def test_file_errors_name_the_file(tmp_path, monkeypatch):
+    empty = tmp_path / "empty.stl"
+    empty.write_bytes(b"")
+    garbage = tmp_path / "garbage.stl"
+    garbage.write_bytes(bytes(np.random.default_rng(9).integers(0, 256, 500, dtype=np.uint8)))
+    nan = tmp_path / "nan.obj"
+    nan.write_text("v 0 0 0\nv 1 0 0\nv 0 nan 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    for path in (empty, garbage, nan, tmp_path / "missing.stl", tmp_path):
+        with pytest.raises(ob.MeshError) as exc:
+            ob.load_mesh(path)
+        assert str(exc.value).startswith(f"{path}: ") and "\n" not in str(exc.value)
+    with pytest.raises(ob.MeshError, match="garbage.stl: "):
+        ob.Obstacle.from_file(garbage, 3, 0.1)
+    with pytest.raises(ob.MeshError, match="up.bin: "):
+        ob.load_mesh_bytes(b"\x00\x01 not a mesh", "stl", "up.bin")
+    with pytest.raises(ob.MeshError, match="up.xyz: not a mesh"):
+        ob.load_mesh_bytes(b"hello", "xyz", "up.xyz")
+    data = (MESHES / "plate.stl").read_bytes()
+    assert len(ob.load_mesh_bytes(data, ".STL", "plate.stl").faces) == 12
+    monkeypatch.setattr(ob, "MAX_BYTES", 100)
+    with pytest.raises(ob.MeshError, match="plate.stl: .*MAX_BYTES"):
+        ob.load_mesh_bytes(data, "stl", "plate.stl")
+    monkeypatch.setattr(ob, "MAX_FACES", 10)
+    with pytest.raises(ob.MeshError, match="plate.stl: 12 faces"):
+        ob.load_mesh(MESHES / "plate.stl")
+
+
+@pytest.mark.parametrize("name", ["cylinder.stl", "u_block.obj", "narrows.stl", "rock.obj",
+                                  "rock2.ply", "boulder.glb", "plate.stl"])
+def test_assets_load_watertight(name):
+    m = ob.load_mesh(MESHES / name)
+    assert m.is_watertight and m.volume > 0
+
+
+# ------------------------------------------------------------------------------------------------
+# collisions, rule (d)
+
+
+def box_set(restitution_box_extent=1.0, h=0.1):
+    return ob.ObstacleSet([ob.Obstacle.from_mesh(trimesh.creation.box(extents=[1.0, 1.0, 1.0]), 3, h, name="box")])
+
+
+@pytest.mark.parametrize("e", [1.0, 0.5])
+def test_reflection_at_a_face(e):
+    s = box_set()
+    skin = 0.05
+    x_old = np.array([[-0.5 - skin - 0.1, 0.1, -0.05]])
+    v = np.array([[0.3, 0.2, 0.1]])  # one step of dt = 1 s
+    x_new = x_old + v
+    assert s.collide(x_old, x_new, v, skin, restitution=e) == 1
+    # the face is a plane, where the grid's field is linear: the normal is exact to round-off and
+    # the bisected hit point to 1e-9 of a step
+    np.testing.assert_allclose(v, [[-e * 0.3, 0.2, 0.1]], atol=1e-9)
+    # hit at x = -0.5 - skin after 0.1 of the 0.3 normal travel; the other 0.2 comes back x e
+    np.testing.assert_allclose(x_new, [[-0.5 - skin - e * 0.2, 0.3, 0.05]], atol=1e-8)
+    if e == 1.0:
+        np.testing.assert_allclose(np.linalg.norm(v), np.linalg.norm([0.3, 0.2, 0.1]), rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "dimension, h, pose",
+    [
+        (3, 0.04, {}),
+        (3, 0.08, dict(translate=(0.2, 0.1, -0.3), rotate_deg=(30.0, 40.0, 10.0))),  # cell > plate
+        (2, 0.04, dict(translate=(0.2, 0.1), rotate_deg=25.0)),
+    ],
+)
+def test_thin_plate_is_never_crossed(dimension, h, pose):
+    skin = h / 2
+    plate = ob.Obstacle.from_file(MESHES / "plate.stl", dimension, h, **pose)
+    s = ob.ObstacleSet([plate])
+    assert skin >= s.min_skin
+    rng = np.random.default_rng(10)
+    n = 4000
+    m = plate.matrix[:dimension, :dimension]
+    t = plate.matrix[:dimension, 3]
+    # in the plate's frame, starts and aim points inside its y (, z) extent: every straight path
+    # crosses the 0.02 thick plate
+    x0 = np.c_[rng.uniform(-1.0, -0.01 - skin, n), rng.uniform(-0.45, 0.45, (n, dimension - 1))]
+    aim = np.c_[np.zeros(n), rng.uniform(-0.45, 0.45, (n, dimension - 1))]
+    reach = np.linalg.norm(aim - x0, axis=1)  # path length to the plate's mid-plane
+    speed = np.maximum(rng.uniform(0.0, 100 * 0.02, n), 1.01 * reach)  # up to 100 thicknesses
+    x0w = x0 @ m.T + t
+    vw = (aim - x0) / reach[:, None] * speed[:, None] @ m.T
+    ok = s.signed_distance(x0w) >= skin
+    x0w, vw, speed = x0w[ok], vw[ok], speed[ok]
+    x1w = x0w + vw
+    assert s.collide(x0w, x1w, vw, skin) == len(x0w)
+    assert np.all(plate.to_local(x1w)[:, 0] < -0.01)  # all on the near side
+    assert not s.exact_inside(x1w).any()
+    assert s.signed_distance(x1w).min() >= skin - 1e-12
+    np.testing.assert_allclose(np.linalg.norm(vw, axis=1), speed, rtol=1e-12)  # e = 1 keeps speed
+
+
+def test_2d_u_block_random_particles_end_outside():
+    h = 0.05
+    skin = h / 2
+    s = ob.ObstacleSet([ob.Obstacle.from_file(MESHES / "u_block.obj", 2, h, rotate_deg=15.0)])
+    rng = np.random.default_rng(11)
+    x0 = rng.uniform(-1.0, 1.0, size=(6000, 2))
+    x0 = x0[s.signed_distance(x0) >= skin]
+    v = rng.normal(size=x0.shape) * rng.uniform(0.0, 1.0, (len(x0), 1))
+    x1 = x0 + v
+    hits = s.collide(x0, x1, v, skin, restitution=0.8)
+    assert hits > 100
+    assert s.signed_distance(x1).min() >= skin - 1e-12
+    assert not s.exact_inside(x1).any()
+
+
+def test_invalid_start_is_pushed_out():
+    s = box_set()
+    skin = 0.05
+    x_old = np.array([[-0.45, 0.0, 0.0], [-0.52, 0.0, 0.0]])  # inside, and inside the skin
+    v = np.array([[0.1, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    x_new = x_old + v
+    assert s.collide(x_old, x_new, v, skin) == 2
+    assert s.signed_distance(x_new).min() >= skin - 1e-12
+    assert np.all(v[:, 0] < 0)
+
+
+def test_set_queries_and_guards():
+    empty = ob.ObstacleSet()
+    assert np.isinf(empty.signed_distance(np.zeros((3, 3)))).all()
+    assert empty.deepest_penetration(np.zeros((3, 3))) == 0.0
+    s = box_set()
+    p = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    assert s.deepest_penetration(p) == pytest.approx(0.5, abs=1e-9)
+    assert s.deepest_penetration(p[2:]) == 0.0
+    np.testing.assert_array_equal(s.exact_inside(p), [True, True, False])
+    v0 = s.version
+    s[0].set_pose(translate=(5.0, 0.0, 0.0))
+    assert s.signed_distance(p[:1])[0] == pytest.approx(4.5, abs=1e-9) and s.version > v0
+    with pytest.raises(ValueError, match="skin"):
+        x = np.zeros((1, 3))
+        s.collide(x, x.copy(), x.copy(), skin=0.001)

@@ -22,13 +22,14 @@ for a skin (collision radius) of h/2:
   * A plate thinner than one cell may have no grid node inside it, but the nodes next to it hold
     small unsigned distances (at most one cell away from it), so the interpolated field across
     the plate is at most cell/2: the iso-surface d = skin exists around the plate whenever
-    skin > cell/2 (`collide` refuses a smaller skin). Particles are stopped at d = skin, never at
-    d = 0, so a sheet is as solid as a block.
+    skin > cell/2. Particles are stopped at d = skin, never at d = 0, so a sheet is as solid as a
+    block.
   * The interpolant is a weighted mean of exact node values of a 1-Lipschitz function, so where it
     reads >= skin the true distance is >= skin - (sqrt(D)/2)·cell (the mean distance to the cell
     corners, largest at the cell centre). skin >= (sqrt(D)/2)·cell (`min_skin`) therefore proves
     that a particle outside the field is outside the mesh: with cell = h/3 and skin = h/2 the
     true distance is >= 0.21 h, and the obstacle can still be scaled up 1.7x after the build.
+    `collide` raises a smaller skin to min_skin (both bounds then hold), rather than failing.
 A cell of h/2 would need 3.4x fewer nodes in 3D but leaves only 15% slack in the second bound.
 
 Collision (`ObstacleSet.collide`), after x_new = x_old + v dt: each particle's segment is
@@ -37,12 +38,14 @@ Lipschitz bound, inside and outside the grid, never below skin/8), so no thin fe
 at any speed; the first crossing of d = skin is bisected, the normal is the normalised gradient of
 the interpolant, the normal parts of v and of the remaining path are flipped and scaled by the
 restitution e, and the reflected remainder is traced again (MAX_BOUNCES). A particle still
-colliding after that stays at its last hit point (which is outside by construction); one that
-somehow ends inside falls back to x_old.
+colliding after that (a corner) stays at its last hit point, which is outside by construction
+and nearer the true path than x_old; a final check falls back to x_old should it still read
+d < skin.
 
 Outside the grid box the field is continued as (distance to the box) + (the interpolated value at
-the nearest box point): positive, continuous, and never below the true distance's lower bound of
-the box margin.
+the nearest box point): continuous, positive (the box lies a margin of 2 h + 2 cells beyond the
+mesh, more than any skin), and by the triangle inequality an upper bound of the true distance up
+to interpolation error, so nothing collides out there and sphere tracing crosses it in long steps.
 """
 
 from __future__ import annotations
@@ -1203,8 +1206,9 @@ class ObstacleSet:
 
     def collide(self, x_old, x_new, v, skin: float, restitution: float = 1.0) -> int:
         """Rule (d): after x_new = x_old + v dt, reflect particles at obstacles, IN PLACE on x_new
-        and v (float64 (N, D)). On return every particle has interpolated d >= skin and none has
-        crossed an obstacle. Returns the number of particles that hit."""
+        and v (float64 (N, D)). On return every particle has interpolated d >= max(skin, min_skin)
+        and none has crossed an obstacle. A particle whose x_old is closer than that is first
+        pushed out along the gradient. Returns the number of particles that hit."""
         if not self._obstacles or len(x_new) == 0:
             return 0
         for name, a in (("x_old", x_old), ("x_new", x_new), ("v", v)):
@@ -1213,13 +1217,13 @@ class ObstacleSet:
                 raise ValueError(f"{name} must be a float64 array of shape (N, {self.dimension})")
         if not (0.0 <= restitution <= 1.0):
             raise ValueError(f"restitution must be in [0, 1], got {restitution}")
-        cell = max(o.cell for o in self._obstacles)
-        if not (skin > 0.5 * cell and math.isfinite(skin)):
-            raise ValueError(
-                f"skin {skin:g} must exceed half the SDF cell ({0.5 * cell:g}) or thin obstacles "
-                "leak; build the obstacles with a finer spacing"
-            )
+        if not (skin >= 0.0 and math.isfinite(skin)):
+            raise ValueError(f"skin must be >= 0 and finite, got {skin}")
+        # Below min_skin a plate thinner than a cell may leak and "outside the field" stops
+        # proving "outside the mesh" (module docstring), so the skin is raised to it: the contract
+        # d >= skin still holds, particles just keep a little farther off than asked.
+        skin = max(float(skin), self.min_skin)
         hit = np.zeros(len(x_new), np.int8)
-        collide_kernel(*self._packed(), x_old, x_new, v, float(skin), float(restitution),
-                       0.125 * skin, MAX_BOUNCES, hit)
+        collide_kernel(*self._packed(), x_old, x_new, v, skin, float(restitution), 0.125 * skin,
+                       MAX_BOUNCES, hit)
         return int(hit.sum())

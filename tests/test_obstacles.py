@@ -328,6 +328,11 @@ def test_set_queries_and_guards():
     v0 = s.version
     s[0].set_pose(translate=(5.0, 0.0, 0.0))
     assert s.signed_distance(p[:1])[0] == pytest.approx(4.5, abs=1e-9) and s.version > v0
+    s[0].set_pose(translate=(0.0, 0.0, 0.0))
+    x_old = np.array([[-0.5 - 0.002, 0.0, 0.0]])  # valid for the asked skin, inside min_skin
+    v = np.array([[0.1, 0.0, 0.0]])
+    x_new = x_old + v
+    assert s.collide(x_old, x_new, v, skin=0.001) == 1
+    assert s.signed_distance(x_new)[0] >= s.min_skin - 1e-12 and v[0, 0] < 0
     with pytest.raises(ValueError, match="skin"):
-        x = np.zeros((1, 3))
-        s.collide(x, x.copy(), x.copy(), skin=0.001)
+        s.collide(x_old, x_new, v, skin=-1.0)

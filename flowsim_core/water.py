@@ -35,6 +35,7 @@ WATER_SPECS = {
     "spacing": Spec("float", "m", "rest spacing h of the particles (the lattice of W_C and of initial blocks)", required=True, lo=0.0, lo_open=True),
     "radius": Spec("float", "m", "perception radius R (rule (a) and (c) neighbourhood)", required=True, lo=0.0, lo_open=True),
     "alpha": Spec("float", "m^3/s^2", "rule (a) pressure coefficient", required=True, lo=0.0, hi=1e6),
+    "pressure_radius": Spec("float", "m", "reach rho of rule (a), <= R; unset: the paper's form over all of C (see module docstring)", default=None, lo=0.0, lo_open=True),
     "beta": Spec("float", "1", "rule (c) viscosity per reference clock", default=0.1, lo=0.0, hi=1.0),
     "gamma": Spec("float", "1", "viscosity weight decay w(r) = exp(-gamma r / R)", default=4.6, lo=0.0, hi=50.0),
     "softening": Spec("float", "1", "r_eff = max(r, softening*h) in rule (a)", default=0.3, lo=0.0, lo_open=True, hi=1.0),
@@ -45,8 +46,8 @@ WATER_SPECS = {
     "reference_dt": Spec("float", "s", "the paper's clock dt0, at which beta is per clock", default=None, lo=0.0, lo_open=True, hi=1.0),
     "budget": Spec("int", "particles", "most particles alive at once; emitters pause at it", default=100_000, lo=1, hi=5_000_000),
     "block": Spec("tables", "", "initial blocks of water on the lattice", default=()),
-    "emitter": Spec("tables", "", "inflow boxes", default=()),
-    "sink": Spec("tables", "", "boxes that remove particles", default=()),
+    "emitter": Spec("tables", "", "inflow zones: new layers enter at the upstream face, all inside move at the velocity", default=()),
+    "sink": Spec("tables", "", "outflow zones: particles coast through them and leave by an open face", default=()),
 }
 
 BOX_SPECS = {
@@ -78,6 +79,7 @@ class WaterParams:
     spacing: float
     radius: float
     alpha: float
+    pressure_radius: float | None = None
     beta: float = 0.1
     gamma: float = 4.6
     softening: float = 0.3
@@ -123,9 +125,23 @@ class WaterParams:
             )
         if self.radius > 20 * self.spacing:
             raise ParamError(f"water.radius: R = {self.radius} m is over 20 spacings; neighbour sums would be huge")
+        if self.pressure_radius is not None and not (self.spacing * self.softening < self.pressure_radius <= self.radius):
+            raise ParamError(
+                f"water.pressure_radius: {self.pressure_radius} m must lie between the softening length "
+                f"{self.spacing * self.softening} m and R = {self.radius} m"
+            )
         if len(self.gravity) != self.dimension:
             raise ParamError(f"water.gravity: expected {self.dimension} components")
         return self
+
+    @property
+    def pressure_reach(self) -> float:
+        return self.radius if self.pressure_radius is None else self.pressure_radius
+
+    @property
+    def pressure_shift(self) -> float:
+        """1/rho^2 for the contact form of rule (a), 0 for the paper's form."""
+        return 0.0 if self.pressure_radius is None else 1.0 / self.pressure_radius**2
 
     @property
     def lattice_weight(self) -> float:
@@ -223,7 +239,7 @@ def _outside(points: np.ndarray, obstacles, skin: float) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------------
-# The step: bin -> forces -> integrate -> collide -> sinks -> emit
+# The step: bin -> forces -> boundary zones -> integrate -> collide -> emit
 
 
 def step_water(state: WaterState, params: WaterParams, domain: Domain, obstacles=None, dt: float | None = None) -> WaterState:
@@ -232,10 +248,10 @@ def step_water(state: WaterState, params: WaterParams, domain: Domain, obstacles
     if state.count:
         grid = _bin(state, params)
         v_new, fill = compute_velocities(state, params, grid, dt)
+        state.fill = fill
+        _hold_boundary_zones(state, params, v_new)
         x_new = state.positions + dt * v_new  # symplectic Euler: the new velocity moves the particle
         _collide(state, params, domain, obstacles, x_new, v_new)
-        state.fill = fill
-    _apply_sinks(state, params)
     _emit(state, params, obstacles, dt)
     state.time += dt
     return state
@@ -261,10 +277,32 @@ def compute_velocities(state: WaterState, params: WaterParams, grid: CellGrid, d
         state.positions, state.velocities, state.ids,
         grid.cell_start, grid.dims, grid.chunks(N_CHUNKS), grid.max_block_count(),
         params.radius, params.softening * params.spacing, params.alpha,
-        params.gamma, params.lattice_weight, params.beta,
+        params.pressure_reach**2, params.pressure_shift, params.gamma, params.lattice_weight, params.beta,
         dt / params.reference_dt, g, dt, v_new, fill,
     )
     return v_new, fill
+
+
+def _hold_boundary_zones(state: WaterState, params: WaterParams, v_new: np.ndarray) -> None:
+    """Inflow and outflow zones, so that a channel's open ends do not act as a vacuum.
+
+    Rule (a) is a repulsion with no rest density: at an open end with nothing beyond it, water
+    would expand into the void like a gas and drain the channel far faster than it is fed.
+    Particles inside an emitter box are driven at the emitter's velocity, and particles inside a
+    sink box coast with the velocity they arrived with (rules (a)-(c) skip them), until they leave
+    through an open face. Both still act on their neighbours, so the water near either end sees
+    water beyond it, as in a longer channel.
+    """
+    for em in params.emitters:
+        inside = _in_box(state.positions, em)
+        v_new[inside] = em.velocity
+    for sink in params.sinks:
+        inside = _in_box(state.positions, sink)
+        v_new[inside] = state.velocities[inside]
+
+
+def _in_box(x: np.ndarray, box: Box) -> np.ndarray:
+    return np.all((x >= box.lower) & (x <= box.upper), axis=1)
 
 
 def _collide(state: WaterState, params: WaterParams, domain: Domain, obstacles, x_new, v_new) -> None:
@@ -279,16 +317,6 @@ def _collide(state: WaterState, params: WaterParams, domain: Domain, obstacles, 
     state.positions, state.velocities = x_new, v_new
     if left.any():
         _remove(state, left)
-
-
-def _apply_sinks(state: WaterState, params: WaterParams) -> None:
-    if not params.sinks or not state.count:
-        return
-    gone = np.zeros(state.count, dtype=bool)
-    for sink in params.sinks:
-        gone |= np.all((state.positions >= sink.lower) & (state.positions <= sink.upper), axis=1)
-    if gone.any():
-        _remove(state, gone)
 
 
 def _remove(state: WaterState, gone: np.ndarray) -> None:
@@ -318,7 +346,7 @@ def _emit(state: WaterState, params: WaterParams, obstacles, dt: float) -> None:
             state.emit_phase[k] -= h
             layer_box = list(zip(em.lower, em.upper))
             face = em.lower[axis] if u[axis] > 0 else em.upper[axis]
-            layer_box[axis] = (face, face + 1.0)
+            layer_box[axis] = (face, face + h)  # one lattice layer across the flow
             pts = lattice_points(Box(tuple(b[0] for b in layer_box), tuple(b[1] for b in layer_box), em.velocity), h)
             pts[:, axis] = face
             pts += (u / speed) * state.emit_phase[k]
@@ -368,7 +396,7 @@ def exp_nonpositive(t):
 
 @numba.njit(parallel=True, fastmath=True, **JIT)
 def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius, r_min, alpha,
-                          gamma, lattice_w, beta, relax_exponent, g, dt, v_out, fill_out):
+                          pressure_r2, pressure_shift, gamma, lattice_w, beta, relax_exponent, g, dt, v_out, fill_out):
     """Rules (a)-(c) for particles in cell order; writes v_out (N, D) and fill_out (N,).
 
     Cell by cell: the particles of the 3^D block around a cell are gathered once into contiguous
@@ -427,14 +455,15 @@ def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius,
                     dz = pz - bz[k]
                     r2 = dx * dx + dy * dy + dz * dz
                     near = r2 < r2max and bj[k] != i
+                    pushes = near and r2 < pressure_r2
                     r = math.sqrt(r2)
                     reff = max(r, r_min)
-                    s = 1.0 / (reff * reff * max(r, 1e-300)) if near else 0.0
+                    s = (1.0 / (reff * reff) - pressure_shift) / max(r, 1e-300) if pushes else 0.0
                     ax += dx * s
                     ay += dy * s
                     az += dz * s
                     # coincident particles: push apart along x, the sign set by the ids
-                    ax += (inv_soft2 if idi > bid[k] else -inv_soft2) if (near and r2 == 0.0) else 0.0
+                    ax += (inv_soft2 - pressure_shift if idi > bid[k] else pressure_shift - inv_soft2) if (pushes and r2 == 0.0) else 0.0
                     w = exp_nonpositive(-gamma * r / radius) if near else 0.0
                     wsum += w
                     wx += w * bvx[k]
@@ -462,9 +491,10 @@ def water_velocity_reference(x, v, ids, params: WaterParams, dt: float):
     reff = np.maximum(r, params.softening * params.spacing)
     with np.errstate(divide="ignore", invalid="ignore"):
         unit = np.where(r[..., None] > 0, diff / r[..., None], 0.0)
-    coincident = near & (r == 0)
+    coincident = near & (r == 0) & (r < params.pressure_reach)
     unit[..., 0] += np.where(coincident, np.sign(ids[:, None] - ids[None, :]), 0.0)
-    a = np.sum(np.where(near[..., None], unit / reff[..., None] ** 2, 0.0), axis=1)
+    pushes = near & (r < params.pressure_reach)
+    a = np.sum(np.where(pushes[..., None], unit * (1.0 / reff[..., None] ** 2 - params.pressure_shift), 0.0), axis=1)
     w = np.where(near, np.exp(-params.gamma * r / params.radius), 0.0)
     wsum = w.sum(axis=1)
     fill = wsum / params.lattice_weight

@@ -1,0 +1,129 @@
+"""`flowsim`: the headless command line (scenes, run, bench).
+
+Bad input (an unknown scene, an unknown or ill-typed `--set`, a value out of range, a missing or
+broken mesh) exits with code 2 and one line on stderr naming the problem, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from flowsim_core.obstacles import MeshError
+from flowsim_core.params import ParamError
+
+EXIT_BAD_INPUT = 2
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own errors: one line and exit 2, like ours
+        self.exit(EXIT_BAD_INPUT, f"flowsim: error: {message}\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = ArgumentParser(prog="flowsim", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    sub.add_parser("scenes", help="list the scenes, one line each")
+
+    run = sub.add_parser("run", help="run a scene headless and write an .npz")
+    run.add_argument("scene", help="a scene name (see `flowsim scenes`) or a path to a .toml")
+    run.add_argument("--steps", type=int, default=None, help="steps to run (default: the scene's)")
+    run.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
+    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scene parameter, e.g. water.alpha=0.05 (repeatable)")
+    run.add_argument("--every", type=int, default=None, help="save a frame every K steps")
+    run.add_argument("--out", required=True, help="output .npz path")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    bench = sub.add_parser("bench", help="benchmarks: ms per step and particle-steps per second")
+    bench.add_argument("model", choices=["water"])
+    bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    bench.add_argument("--dimension", type=int, choices=[2, 3], default=3)
+    bench.add_argument("--sizes", default="10000,50000,100000,400000", help="particle counts")
+    bench.add_argument("--repeats", type=int, default=5, help="timed runs per size (median reported)")
+    bench.add_argument("--steps", type=int, default=10, help="steps per timed run")
+
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "scenes":
+            return cmd_scenes()
+        if args.command == "run":
+            return cmd_run(args)
+        if args.command == "bench":
+            from .bench import cmd_bench
+
+            return cmd_bench(args)
+    except (ParamError, MeshError) as exc:
+        print(f"flowsim: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("flowsim: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def cmd_scenes() -> int:
+    from flowsim_core.scenes import list_scenes
+
+    for scene in list_scenes():
+        print(f"{scene.name:20s} {scene.dimension}D  {'+'.join(scene.models):12s} {scene.title}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from flowsim_core.scenes import load_scene
+    from flowsim_core.simulation import Simulation
+
+    from .runfile import FrameRecorder, write_npz
+
+    for flag, value in (("--steps", args.steps), ("--every", args.every)):
+        if value is not None and value < 1:
+            raise ParamError(f"{flag}: must be at least 1, got {value}")
+    if args.seed is not None and args.seed < 0:
+        raise ParamError(f"--seed: must be >= 0, got {args.seed}")
+    scene = load_scene(args.scene, args.overrides)
+    steps = args.steps or scene.steps
+    every = args.every or scene.save_every
+    sim = Simulation(scene, seed=args.seed)
+    recorder = FrameRecorder()
+    recorder.add(sim)
+    progress = Progress(steps, enabled=not args.quiet)
+    for k in range(1, steps + 1):
+        sim.step()
+        if k % every == 0 or k == steps:
+            recorder.add(sim)
+        progress.update(k, sim)
+    progress.close()
+    write_npz(args.out, recorder.arrays(sim))
+    print(f"wrote {args.out}: {len(recorder.t)} frames, {steps} steps, t = {sim.time:.4g} s", file=sys.stderr)
+    return 0
+
+
+class Progress:
+    """A one-line progress bar on stderr (no dependency for it)."""
+
+    def __init__(self, total: int, enabled: bool = True, width: int = 30):
+        self.total, self.enabled, self.width = total, enabled, width
+        self.start = self.last = time.perf_counter()
+
+    def update(self, k: int, sim) -> None:
+        now = time.perf_counter()
+        if not self.enabled or (now - self.last < 0.2 and k != self.total):
+            return
+        self.last = now
+        done = int(self.width * k / self.total)
+        rate = k / max(now - self.start, 1e-9)
+        count = sim.water.count if sim.water is not None else 0
+        sys.stderr.write(f"\r[{'#' * done}{'.' * (self.width - done)}] {k}/{self.total} steps  "
+                         f"{rate:6.1f} steps/s  {count} particles")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -41,8 +41,9 @@ never move, grow, decay nor die.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -83,7 +84,23 @@ FIXED_EDDY_SPECS = {
     "omega": Spec("float", "rad/s", "signed angular speed of the core (> 0 anticlockwise)", required=True),
 }
 
-_STRUCTURED = ("spawn", "fixed")
+# Below this many items a parallel kernel costs more in waking threads than it saves (and, with
+# the cores busy, a wake-up can wait a whole time slice): such calls run on the calling thread.
+SERIAL_BELOW = 4096
+
+
+@contextlib.contextmanager
+def serial_if_small(n: int):
+    """Run the numba kernels called inside on one thread when n < SERIAL_BELOW."""
+    if n >= SERIAL_BELOW:
+        yield
+        return
+    old = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
 
 
 def split_structured(section: str, raw: dict, specs: dict[str, Spec]) -> tuple[dict, dict]:
@@ -265,12 +282,13 @@ def _move(state: EddyState, params: EddyParams, dt: float, domain: Domain, obsta
     x_old = np.ascontiguousarray(state.centres[free])
     x_new = np.empty_like(x_old)
     v = np.empty_like(x_old)
-    advect_midpoint(x_old, _NO_EXTRA, dt, free.astype(np.int64), *fld.kernel_args(), x_new, v)
     lower, upper, open_mask = domain.arrays()
     left = np.zeros(len(free), dtype=np.bool_)
-    collide_walls(x_new, v, lower, upper, open_mask, 1.0, params.skin, left)
-    if obstacles is not None and len(obstacles):
-        obstacles.collide(x_old, x_new, v, params.skin, 1.0)
+    with serial_if_small(len(free)):
+        advect_midpoint(x_old, _NO_EXTRA, dt, free.astype(np.int64), *fld.kernel_args(), x_new, v)
+        collide_walls(x_new, v, lower, upper, open_mask, 1.0, params.skin, left)
+        if obstacles is not None and len(obstacles):
+            obstacles.collide(x_old, x_new, v, params.skin, 1.0)
     state.centres[free] = x_new
     if left.any():
         gone = np.zeros(state.count, dtype=np.bool_)
@@ -363,7 +381,7 @@ def _birth(state: EddyState, params: EddyParams, domain: Domain, rng: np.random.
 _NO_EXTRA = np.zeros((0, 2))
 # Reassociation lets LLVM run the sum over a cell's eddies in SIMD lanes (a fixed order per build,
 # so still deterministic); no flag that assumes away NaN or infinity.
-_FAST = {"reassoc", "contract"}
+_FAST = True
 _NO_SKIP = np.zeros(0, dtype=np.int64)
 
 # Rows of EddyField.items: one column per (cell, eddy) registration, the eddy's data copied so that a

@@ -1,0 +1,572 @@
+"""Smoke: particles carrying density, moved by the eddy field (MODEL.md §2; the paper's §3.1-3.2).
+
+A smoke particle is a point of the plane carrying an amount of smoke ("its density"; unit: smoke,
+arbitrary). Each clock (`step_smoke`, phases in this order):
+
+  field     a snapshot of the eddy field (eddies.build_field): every particle reads the same one
+  held      which particles lie inside a source box: the source holds them (see below)
+  bin       counting-sort the particles by cell (neighbours.CellGrid, cell >= repulsion_radius)
+  move      one fused kernel: rule (a)'s repulsion as a drift velocity
+                e = kappa * sum_j n_j / r_eff^2,   r_eff = max(r, softening * R)
+            (the paper: smoke particles repel one another as fluid particles do, which gives
+            diffusion), then a midpoint (RK2) step through the field plus that drift; midpoint keeps
+            particles on an eddy core's circular streamlines (radius drift (omega dt)^4 / 8 a step)
+  collide   elastic reflection off the domain walls, then off the obstacles (they go last: no
+            particle ends inside one); a particle beyond an open face has left the domain
+  dissipate each particle keeps (1 - lambda)^(dt/dt0) of its density (MODEL.md's first reading of
+            "moves a certain fraction of its density": it moves with the field and fades)
+  remove    particles below `remove_below`, and those that left the domain
+  refill    each passive source tops its box back up to its target amount (see below)
+  eddies    the eddy field's own clock (eddies.step_eddies); one-way coupling: smoke never changes it
+
+Why the repulsion is a velocity, not an acceleration as for water: smoke particles are massless
+tracers of the field; an acceleration with no drag would let the push build up forever, while a
+drift proportional to the push is what spreads a cloud like diffusion (kappa in m^3/s: the paper's
+per-clock displacement is kappa * dt0 * sum).
+
+Passive sources. A source box holds a target amount of smoke; smoke inside a source box is held by
+it: it does not diffuse and does not fade, it moves only with the field (wind and eddies). After the
+move, the source makes up its deficit (target minus the smoke now inside its box) with new
+particles of `particle_density` each, ceil(deficit / particle_density - 1/2) of them, uniformly in
+the box and outside obstacles; so a source keeps its box within half a particle of the target, and
+with no wind and no eddies nothing leaves it and it emits nothing after its initial fill (done by
+`init_smoke`, which counts it as emitted).
+
+Ledger: emitted = present + dissipated + removed + left_domain, to round-off, at every clock.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field, replace
+
+import numba
+import numpy as np
+
+from .domain import Domain, collide_walls
+from .eddies import (
+    EDDY_SPECS,
+    EddyParams,
+    EddyState,
+    _field_at,
+    advect_midpoint_reference,
+    build_field,
+    check_box,
+    init_eddies,
+    serial_if_small,
+    split_structured,
+    step_eddies,
+)
+from .neighbours import JIT, CellGrid, gather_rows, reorder
+from .params import ParamError, Spec, check_section
+
+SMOKE_SPECS = {
+    "reference_dt": Spec("float", "s", "the paper's clock dt0: dissipation is per this clock", default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
+    "max_particles": Spec("int", "particles", "particle budget: sources pause at it", default=200_000, lo=1, hi=10_000_000),
+    "particle_density": Spec("float", "smoke", "amount of smoke a new particle carries", default=1.0, lo=0.0, lo_open=True),
+    "dissipation": Spec("float", "1/clock", "lambda: fraction of its density a particle loses per reference clock", default=0.01, lo=0.0, hi=0.999),
+    "remove_below": Spec("float", "smoke", "a particle thinner than this is removed", default=0.05, lo=0.0),
+    "repulsion": Spec("float", "m^3/s", "kappa: rule (a) drift coefficient (diffusion)", default=2e-6, lo=0.0, hi=1.0),
+    "repulsion_radius": Spec("float", "m", "R: perception radius of the repulsion", default=0.03, lo=0.0, lo_open=True, hi=10.0),
+    "softening": Spec("float", "1", "r_eff = max(r, softening * R) in rule (a)", default=0.2, lo=0.0, lo_open=True, hi=1.0),
+    "restitution": Spec("float", "1", "normal speed kept at a wall or obstacle (1 = elastic)", default=1.0, lo=0.0, hi=1.0),
+    "skin": Spec("float", "m", "distance particles keep from walls and obstacles", default=1e-4, lo=0.0, hi=1.0),
+    "source": Spec("tables", "", "[[smoke.source]] passive sources: lower, upper (m), amount (smoke)", default=()),
+    "eddies": Spec("table", "", "[smoke.eddies] the eddy field that moves the smoke (eddies.EDDY_SPECS)", default=None),
+}
+
+SOURCE_SPECS = {
+    "lower": Spec("vector", "m", "lower corner of the source box", required=True),
+    "upper": Spec("vector", "m", "upper corner of the source box", required=True),
+    "amount": Spec("float", "smoke", "target amount of smoke the source holds", required=True, lo=0.0, lo_open=True),
+}
+
+
+@dataclass(frozen=True)
+class Source:
+    lower: tuple[float, float]
+    upper: tuple[float, float]
+    amount: float
+
+
+@dataclass(frozen=True)
+class SmokeParams:
+    """Checked smoke parameters (units in SMOKE_SPECS); `eddies` is the [smoke.eddies] table."""
+
+    reference_dt: float = 1.0 / 30.0
+    max_particles: int = 200_000
+    particle_density: float = 1.0
+    dissipation: float = 0.01
+    remove_below: float = 0.05
+    repulsion: float = 2e-6
+    repulsion_radius: float = 0.03
+    softening: float = 0.2
+    restitution: float = 1.0
+    skin: float = 1e-4
+    sources: tuple[Source, ...] = ()
+    eddies: EddyParams = field(default_factory=EddyParams)
+
+    @staticmethod
+    def from_table(raw: dict, section: str = "smoke") -> "SmokeParams":
+        v, nested = split_structured(section, raw, SMOKE_SPECS)
+        sources = tuple(
+            Source(**check_box(f"{section}.source[{k}]", t, SOURCE_SPECS)) for k, t in enumerate(nested.get("source", ()))
+        )
+        eddies = EddyParams.from_table(nested.get("eddies", {}), f"{section}.eddies", reference_dt=v["reference_dt"])
+        return SmokeParams(sources=sources, eddies=eddies, **v).checked(section)
+
+    def checked(self, section: str = "smoke") -> "SmokeParams":
+        if self.particle_density <= self.remove_below:
+            raise ParamError(
+                f"{section}.particle_density: {self.particle_density} must exceed remove_below = {self.remove_below}, "
+                "or new particles are removed at once"
+            )
+        return self
+
+    @property
+    def r_min(self) -> float:
+        return self.softening * self.repulsion_radius
+
+
+@dataclass
+class SmokeLedger:
+    """Amounts of smoke (unit: smoke) since the start; emitted = present + dissipated + removed + left_domain."""
+
+    emitted: float = 0.0
+    present: float = 0.0
+    dissipated: float = 0.0
+    removed: float = 0.0
+    left_domain: float = 0.0
+
+    @property
+    def imbalance(self) -> float:
+        return self.emitted - (self.present + self.dissipated + self.removed + self.left_domain)
+
+
+@dataclass
+class SmokeState:
+    """Smoke particles (N of them, in cell order after each step) and the eddy field moving them.
+
+    positions: (N, 2) float64, m
+    density:   (N,) float64, smoke carried by each particle
+    ids:       (N,) int64, unique, in order of birth
+    eddies:    EddyState of the [smoke.eddies] field
+    ledger:    SmokeLedger
+    refused:   smoke the sources could not emit because of the budget (not in the ledger)
+    """
+
+    positions: np.ndarray
+    density: np.ndarray
+    ids: np.ndarray
+    eddies: EddyState
+    ledger: SmokeLedger = field(default_factory=SmokeLedger)
+    next_id: int = 0
+    time: float = 0.0
+    clock: int = 0
+    refused: float = 0.0
+    collisions: int = 0
+
+    @property
+    def count(self) -> int:
+        return int(self.positions.shape[0])
+
+    def copy(self) -> "SmokeState":
+        return replace(
+            self,
+            positions=self.positions.copy(),
+            density=self.density.copy(),
+            ids=self.ids.copy(),
+            eddies=self.eddies.copy(),
+            ledger=replace(self.ledger),
+        )
+
+
+def init_smoke(params: SmokeParams, domain: Domain, rng: np.random.Generator, obstacles=None) -> SmokeState:
+    """The eddy field, then every source filled to its target (counted as emitted)."""
+    state = SmokeState(
+        positions=np.zeros((0, 2)),
+        density=np.zeros(0),
+        ids=np.zeros(0, dtype=np.int64),
+        eddies=init_eddies(params.eddies, domain, rng, obstacles),
+    )
+    _refill(state, params, domain, rng, obstacles)
+    return state
+
+
+def step_smoke(state: SmokeState, params: SmokeParams, dt: float, rng: np.random.Generator, domain: Domain,
+               obstacles=None, timings: dict | None = None) -> None:
+    """Advance the smoke and its eddy field by dt seconds, in place.
+
+    `timings`, when given, accumulates the seconds spent in each phase (for benchmarks).
+    """
+    clock = _PhaseClock(timings)
+    fld = build_field(state.eddies, params.eddies)  # field: one snapshot for every particle
+    clock.lap("field")
+    if state.count:
+        with serial_if_small(state.count):
+            held = _held(state, params)
+            grid, held = _bin(state, params, held)
+            clock.lap("bin")
+            x_new, v = _move(state, params, grid, held, fld, dt)
+            clock.lap("move")
+            left = _collide(state, params, domain, obstacles, x_new, v)
+            clock.lap("collide")
+            _dissipate(state, params, held, dt)
+            _remove(state, params, left)
+            clock.lap("dissipate+remove")
+    with serial_if_small(state.count):
+        _refill(state, params, domain, rng, obstacles)
+    clock.lap("refill")
+    step_eddies(state.eddies, params.eddies, dt, rng, domain, obstacles)
+    clock.lap("eddies")
+    state.ledger.present = float(np.sum(state.density))
+    state.time += dt
+    state.clock += 1
+
+
+class _PhaseClock:
+    """Adds the time since the last lap to timings[name]; does nothing without a dict."""
+
+    def __init__(self, timings: dict | None):
+        self.timings = timings
+        self.t = _time.perf_counter() if timings is not None else 0.0
+
+    def lap(self, name: str) -> None:
+        if self.timings is not None:
+            t = _time.perf_counter()
+            self.timings[name] = self.timings.get(name, 0.0) + t - self.t
+            self.t = t
+
+
+def add_smoke(state: SmokeState, params: SmokeParams, positions: np.ndarray, densities: np.ndarray) -> int:
+    """Add particles made elsewhere (e.g. by extinguished fire), within the budget; returns how many.
+
+    The added smoke counts as emitted; what the budget refuses counts in `refused`.
+    """
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    densities = np.asarray(densities, dtype=np.float64).reshape(-1)
+    room = max(params.max_particles - state.count, 0)
+    if len(densities) > room:
+        state.refused += float(np.sum(densities[room:]))
+        positions, densities = positions[:room], densities[:room]
+    _append(state, positions, densities)
+    state.ledger.present = float(np.sum(state.density))
+    return len(densities)
+
+
+# --------------------------------------------------------------------------------------------------
+# Phases
+
+
+def _held(state: SmokeState, params: SmokeParams) -> np.ndarray:
+    """(N,) bool: inside a source box (held by the source: no repulsion, no dissipation)."""
+    held = np.zeros(state.count, dtype=np.bool_)
+    if params.sources:
+        lo = np.array([s.lower for s in params.sources], dtype=np.float64)
+        hi = np.array([s.upper for s in params.sources], dtype=np.float64)
+        in_boxes(state.positions, lo, hi, held)
+    return held
+
+
+def _bin(state: SmokeState, params: SmokeParams, held: np.ndarray) -> tuple[CellGrid, np.ndarray]:
+    """Counting-sort the particles by cell so that each one's neighbours lie close in memory."""
+    grid = CellGrid.build(state.positions, params.repulsion_radius)
+    state.positions, state.density, state.ids, held = reorder([state.positions, state.density, state.ids, held], grid.order)
+    return grid, held
+
+
+N_CHUNKS = 64  # work units for the threads: runs of whole cells with about equal particle counts
+
+
+def _move(state: SmokeState, params: SmokeParams, grid: CellGrid, held: np.ndarray, fld, dt: float):
+    x_new = np.empty_like(state.positions)
+    v = np.empty_like(state.positions)
+    kappa = params.repulsion
+    smoke_move_kernel(
+        state.positions, state.ids, held,
+        grid.cell_start, grid.dims, grid.chunks(N_CHUNKS), grid.max_block_count() if kappa > 0 else 0,
+        params.repulsion_radius, params.r_min, kappa, dt,
+        *fld.kernel_args(), x_new, v,
+    )
+    return x_new, v
+
+
+def _collide(state: SmokeState, params: SmokeParams, domain: Domain, obstacles, x_new, v) -> np.ndarray:
+    """Walls, then obstacles (traced along the whole path: no particle ends inside); -> left (N,) bool."""
+    lower, upper, open_mask = domain.arrays()
+    left = np.zeros(len(x_new), dtype=np.bool_)
+    collide_walls(x_new, v, lower, upper, open_mask, params.restitution, params.skin, left)
+    if obstacles is not None and len(obstacles):
+        state.collisions += int(obstacles.collide(state.positions, x_new, v, params.skin, params.restitution))
+    state.positions = x_new
+    return left
+
+
+def _dissipate(state: SmokeState, params: SmokeParams, held: np.ndarray, dt: float) -> None:
+    """Each particle not held by a source keeps (1 - lambda)^(dt/dt0) of its density."""
+    if params.dissipation == 0.0:
+        return
+    keep = (1.0 - params.dissipation) ** (dt / params.reference_dt)
+    new = np.where(held, state.density, state.density * keep)
+    state.ledger.dissipated += float(np.sum(state.density - new))
+    state.density = new
+
+
+def _remove(state: SmokeState, params: SmokeParams, left: np.ndarray) -> None:
+    thin = state.density < params.remove_below
+    gone = thin | left
+    if not gone.any():
+        return
+    state.ledger.left_domain += float(np.sum(state.density[left]))
+    state.ledger.removed += float(np.sum(state.density[thin & ~left]))
+    keep = np.flatnonzero(~gone)
+    state.positions, state.density, state.ids = take_rows([state.positions, state.density, state.ids], keep)
+
+
+def take_rows(arrays: list[np.ndarray], index: np.ndarray) -> list[np.ndarray]:
+    """[a[index] for a in arrays], gathered in parallel (index need not be a permutation)."""
+    out = []
+    for a in arrays:
+        b = np.empty((len(index),) + a.shape[1:], dtype=a.dtype)
+        gather_rows(a, index, b)
+        out.append(b)
+    return out
+
+
+def _refill(state: SmokeState, params: SmokeParams, domain: Domain, rng: np.random.Generator, obstacles) -> None:
+    """Each passive source makes up what has left its box (to within half a particle)."""
+    if not params.sources:
+        return
+    pd = params.particle_density
+    dlo, dhi = np.array(domain.lower, dtype=np.float64), np.array(domain.upper, dtype=np.float64)
+    for src in params.sources:
+        lo = np.maximum(np.array(src.lower, dtype=np.float64), dlo)
+        hi = np.minimum(np.array(src.upper, dtype=np.float64), dhi)
+        if np.any(hi <= lo):
+            continue
+        inside = np.zeros(state.count, dtype=np.bool_)
+        in_boxes(state.positions, lo[None, :], hi[None, :], inside)
+        deficit = src.amount - float(np.sum(state.density[inside]))
+        n = int(math.ceil(deficit / pd - 0.5 - 1e-9))
+        if n <= 0:
+            continue
+        room = max(params.max_particles - state.count, 0)
+        if n > room:
+            state.refused += (n - room) * pd
+            n = room
+        pts = _sample_box(lo, hi, n, rng, obstacles, params.skin)
+        state.refused += (n - len(pts)) * pd
+        _append(state, pts, np.full(len(pts), pd))
+
+
+def _sample_box(lo, hi, n: int, rng: np.random.Generator, obstacles, skin: float) -> np.ndarray:
+    """n points uniform in the box and outside the obstacles (fewer if the box is nearly all obstacle)."""
+    pts = np.zeros((0, 2))
+    for _ in range(32):
+        if len(pts) >= n:
+            break
+        cand = lo + rng.random((n - len(pts), 2)) * (hi - lo)
+        if obstacles is not None and len(obstacles):
+            cand = cand[obstacles.signed_distance(cand) > skin]
+        pts = np.concatenate([pts, cand])
+    return pts[:n]
+
+
+def _append(state: SmokeState, x: np.ndarray, d: np.ndarray) -> None:
+    n = len(d)
+    if n == 0:
+        return
+    state.positions = np.ascontiguousarray(np.concatenate([state.positions, x]))
+    state.density = np.concatenate([state.density, d])
+    state.ids = np.concatenate([state.ids, np.arange(state.next_id, state.next_id + n, dtype=np.int64)])
+    state.next_id += n
+    state.ledger.emitted += float(np.sum(d))
+
+
+# --------------------------------------------------------------------------------------------------
+# Kernels
+
+
+@numba.njit(parallel=True, **JIT)
+def in_boxes(x, lower, upper, out):
+    """out[i] |= x[i] lies in one of the boxes (lower (B, 2), upper (B, 2))."""
+    for i in numba.prange(x.shape[0]):
+        for b in range(lower.shape[0]):
+            if lower[b, 0] <= x[i, 0] <= upper[b, 0] and lower[b, 1] <= x[i, 1] <= upper[b, 1]:
+                out[i] = True
+
+
+@numba.njit(inline="always", fastmath=True, **JIT)
+def _repulsion_sum(px, py, i, idi, bx, by, bj, bid, m, r2max, r_min, inv_soft2):
+    """Rule (a) over a gathered block, branch-free so the compiler vectorises it.
+
+    Returns (sum_j n_j / r_eff^2 (x, y), sum_j 1 / r_eff^2) over the j != i within R; coincident
+    pairs push apart along x, the sign set by the ids (antisymmetric, order independent).
+    """
+    ax = 0.0
+    ay = 0.0
+    mag = 0.0
+    for k in range(m):
+        dx = px - bx[k]
+        dy = py - by[k]
+        r2 = dx * dx + dy * dy
+        near = r2 < r2max and bj[k] != i
+        r = math.sqrt(r2)
+        reff = max(r, r_min)
+        inv = 1.0 / (reff * reff) if near else 0.0
+        s = inv / max(r, 1e-150)  # r = 0 gives dx = dy = 0: no term, the line below pushes instead
+        ax += dx * s
+        ay += dy * s
+        mag += inv
+        ax += (inv_soft2 if idi > bid[k] else -inv_soft2) if (near and r2 == 0.0) else 0.0
+    return ax, ay, mag
+
+
+@numba.njit(inline="always", **JIT)
+def _gather_block(x, ids, cell_start, dims, c, bx, by, bj, bid):
+    """Copy the particles of the 3x3 cells around cell c into the buffers; returns how many."""
+    cx = c % dims[0]
+    cy = c // dims[0]
+    m = 0
+    for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+        row = yy * dims[0]
+        # the cells of a row are consecutive, so their particles are one run of indices
+        for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
+            bx[m] = x[j, 0]
+            by[m] = x[j, 1]
+            bj[m] = j
+            bid[m] = ids[j]
+            m += 1
+    return m
+
+
+@numba.njit(parallel=True, fastmath=True, **JIT)
+def smoke_move_kernel(x, ids, held, cell_start, dims, chunks, capacity, radius, r_min, kappa, dt,
+                      wind, origin, inv_cell, fdims, fcell_start, items, item_eddy, x_out, v_out):
+    """Fused repulsion drift + midpoint step through the field, for particles in cell order.
+
+    e_i = kappa * sum_j n_j / r_eff^2 (0 for held particles), then
+    x_mid = x + dt/2 (u(x) + e), x_out = x + dt (u(x_mid) + e), v_out = u(x_mid) + e.
+    Reads one snapshot of x (Jacobi): the result does not depend on the particle order.
+    """
+    r2max = radius * radius
+    inv_soft2 = 1.0 / (r_min * r_min)
+    half = 0.5 * dt
+    repel = kappa > 0.0
+    for chunk in numba.prange(chunks.shape[0] - 1):
+        bx = np.empty(capacity)
+        by = np.empty(capacity)
+        bj = np.empty(capacity, dtype=np.int64)
+        bid = np.empty(capacity, dtype=np.int64)
+        for c in range(chunks[chunk], chunks[chunk + 1]):
+            if cell_start[c] == cell_start[c + 1]:
+                continue
+            m = 0
+            if repel:
+                m = _gather_block(x, ids, cell_start, dims, c, bx, by, bj, bid)
+            for i in range(cell_start[c], cell_start[c + 1]):
+                px = x[i, 0]
+                py = x[i, 1]
+                ex = 0.0
+                ey = 0.0
+                if repel and not held[i]:
+                    ax, ay, _ = _repulsion_sum(px, py, i, ids[i], bx, by, bj, bid, m, r2max, r_min, inv_soft2)
+                    ex = kappa * ax
+                    ey = kappa * ay
+                ux, uy = _field_at(px, py, -1, wind, origin, inv_cell, fdims, fcell_start, items, item_eddy)
+                ux, uy = _field_at(px + half * (ux + ex), py + half * (uy + ey), -1, wind, origin, inv_cell, fdims, fcell_start, items, item_eddy)
+                vx = ux + ex
+                vy = uy + ey
+                x_out[i, 0] = px + dt * vx
+                x_out[i, 1] = py + dt * vy
+                v_out[i, 0] = vx
+                v_out[i, 1] = vy
+
+
+def repulsion_reference(x, ids, radius, r_min):
+    """Rule (a)'s sums by dense numpy over all pairs -> (vec (N, 2), mag (N,)): reference for small N."""
+    diff = x[:, None, :] - x[None, :, :]  # x_i - x_j: along n_j
+    r = np.sqrt(np.sum(diff**2, axis=-1))
+    near = (r < radius) & ~np.eye(len(x), dtype=bool)
+    reff = np.maximum(r, r_min)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        unit = np.where(r[..., None] > 0, diff / np.where(r > 0, r, 1.0)[..., None], 0.0)
+    unit[..., 0] += np.where(near & (r == 0), np.sign(ids[:, None] - ids[None, :]), 0.0)
+    inv = np.where(near, 1.0 / reff**2, 0.0)
+    return np.sum(unit * inv[..., None], axis=1), inv.sum(axis=1)
+
+
+def smoke_move_reference(x, ids, held, params: SmokeParams, eddies: EddyState, dt: float):
+    """Numpy reference of smoke_move_kernel (dense pairs, dense eddies) -> (x_out, v_out)."""
+    vec, _ = repulsion_reference(x, ids, params.repulsion_radius, params.r_min)
+    e = np.where(held[:, None], 0.0, params.repulsion * vec)
+    w = eddies.omega * eddies.strength
+    return advect_midpoint_reference(x, e, dt, eddies.centres, eddies.radius, w, params.eddies.cutoff, params.eddies.wind)
+
+
+# --------------------------------------------------------------------------------------------------
+# Benchmark (not a test: the CLI prints it)
+
+
+def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int = 512, clocks: int = 60,
+                seed: int = 0, repeats: int = 3) -> dict:
+    """Time full smoke clocks on a chimney-like scene; returns ms per clock (median of `repeats` runs).
+
+    Scene: a 3 m x 3 m box, open on the right and at the top, wind 0.3 m/s to the right, `n_eddies`
+    free eddies (core radii 5-25 cm, cutoff 4 core radii, |omega| 1-3 rad/s, sustained by births),
+    `n_particles` smoke particles spread over it (repulsion radius 1.5 mean spacings), one source;
+    each clock also splats an image_px x image_px density image and colours it.
+    """
+    from .density import colormap, splat
+
+    domain = Domain((0.0, 0.0), (3.0, 3.0), ("x+", "y+"))
+    spacing = math.sqrt(9.0 / max(n_particles, 1))
+    life = math.log(0.05) / math.log(0.99)  # clocks from full strength to removal
+    eddy = EddyParams(
+        wind=(0.3, 0.0), spawn_rate=n_eddies / life, initial=n_eddies, radius_min=0.05, radius_max=0.25,
+        omega_min=1.0, omega_max=3.0, growth_time=0.3, decay=0.99, remove_below=0.05, cutoff=4.0,
+        max_eddies=2 * n_eddies + 1,
+    )
+    params = SmokeParams(
+        max_particles=2 * n_particles, dissipation=0.002, remove_below=0.05, repulsion=1e-7,
+        repulsion_radius=1.5 * spacing, sources=(Source((0.2, 0.2), (0.4, 0.4), 50.0),), eddies=eddy,
+    )
+    dt = 1.0 / 60.0
+    timings = {"total": [], "splat": [], "colormap": []}
+    phases: dict = {}
+    for rep in range(repeats + 1):  # the first run compiles and warms up
+        rng = np.random.default_rng(seed)
+        state = init_smoke(params, domain, rng)
+        extra = rng.random((n_particles, 2)) * 3.0
+        add_smoke(state, params, extra, np.ones(n_particles))
+        image = np.zeros((image_px, image_px))
+        t_total = t_splat = t_cmap = 0.0
+        for _ in range(clocks):
+            t0 = _time.perf_counter()
+            step_smoke(state, params, dt, rng, domain, timings=phases if rep else None)
+            t1 = _time.perf_counter()
+            splat(state.positions, state.density, domain.lower, domain.upper, image.shape, out=image)
+            t2 = _time.perf_counter()
+            colormap(image, 50.0 / (spacing * spacing) / 100.0)
+            t3 = _time.perf_counter()
+            t_total += t3 - t0
+            t_splat += t2 - t1
+            t_cmap += t3 - t2
+        if rep:
+            timings["total"].append(1e3 * t_total / clocks)
+            timings["splat"].append(1e3 * t_splat / clocks)
+            timings["colormap"].append(1e3 * t_cmap / clocks)
+    med = {k: float(np.median(v)) for k, v in timings.items() if v}
+    per_phase = {f"ms_{k}": 1e3 * t / (clocks * repeats) for k, t in phases.items()}
+    return per_phase | {
+        "ms_per_clock": med["total"],
+        "clocks_per_s": 1e3 / med["total"],
+        "ms_splat": med["splat"],
+        "ms_colormap": med["colormap"],
+        "ms_step": med["total"] - med["splat"] - med["colormap"],
+        "particles": state.count,
+        "eddies": state.eddies.count,
+        "image_px": image_px,
+        "threads": numba.get_num_threads(),
+    }

@@ -1,0 +1,249 @@
+"""The step guard: a step that goes wrong is rolled back, and the setting that caused it is named.
+
+A step has gone wrong when it leaves a non-finite value (nan, inf) in any model's state, raises,
+or runs away: some speed exceeds RUNAWAY_FACTOR times the scene's characteristic speed U. U is
+the largest of the speeds the scene itself sets (emitter and block velocities, wind, fire
+particles' emit velocity, eddies' rim speed omega_max * radius_max) and the free-fall speed
+sqrt(|g| H) over the domain's height H along gravity (likewise sqrt(b H) for a buoyancy b); a scene
+with none of them falls back to its smallest extent per second. Behavioural models have no CFL
+condition to check beforehand, so the guard checks the outcome instead.
+
+On a bad step the simulation is restored to the last good snapshot (`Simulation.snapshot`), and
+the last parameter changed through `Guard.set_param` is put back to its previous value: that
+change is the likeliest cause, and keeping it would only fail again. If nothing was changed the
+event says so and `GuardEvent.reverted` is False; a caller that keeps stepping would then repeat
+the same failure (the restored state and random stream are identical), so it should pause.
+
+No viser and no threads here: the viewer drives a Guard from its simulation thread, the tests drive
+one directly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import ParamError
+
+RUNAWAY_FACTOR = 50.0  # speeds above this many times the scene's characteristic speed run away
+
+# Per model: the state arrays that must stay finite. `velocities`, where present, is also checked
+# for runaway speeds.
+STATE_ARRAYS = {
+    "water": ("positions", "velocities"),
+    "eddies": ("centres", "radius", "omega", "strength"),
+    "smoke": ("positions", "density", "velocities"),
+    "fire": ("positions", "velocities", "pressure"),
+}
+
+
+@dataclass(frozen=True)
+class Change:
+    """One parameter change made through the guard: `key` went from `previous` to `value`."""
+
+    key: str
+    value: object
+    previous: object
+    step: int
+
+
+@dataclass(frozen=True)
+class GuardEvent:
+    """A rolled-back step. `reason` is "non-finite", "runaway" or "error"; `detail` says where;
+    `cause` is the change blamed (None: nothing had changed); `reverted` says whether that change
+    was undone; `message` is one line for people."""
+
+    step: int
+    time: float
+    reason: str
+    detail: str
+    cause: Change | None
+    reverted: bool
+    message: str
+
+
+def lookup_param(scene, key: str):
+    """The checked value of a dotted scene parameter (`water.alpha`, `smoke.eddies.decay`), or
+    None where the scene has no such parameter. Defaults count: they are what the models use."""
+    parts = key.split(".")
+    node = scene.water if parts[0] == "water" else scene.models_params.get(parts[0])
+    for part in parts[1:]:
+        if node is None:
+            return None
+        node = node.get(part) if isinstance(node, dict) else getattr(node, part, None)
+    return node
+
+
+def characteristic_speed(scene) -> float:
+    """U, m/s: the scale speeds are judged against (module docstring)."""
+    lower = np.asarray(scene.domain.lower, dtype=float)
+    upper = np.asarray(scene.domain.upper, dtype=float)
+    extent = upper - lower
+    speeds = [0.0]
+
+    def height_along(direction) -> float:
+        d = np.zeros(len(extent))
+        v = np.asarray(direction, dtype=float)[: len(extent)]
+        d[: len(v)] = v
+        n = float(np.linalg.norm(d))
+        return float(np.abs(extent @ d) / n) if n > 0 else float(extent.max())
+
+    water = scene.water
+    if water is not None:
+        for box in (*water.blocks, *water.emitters):
+            speeds.append(float(np.linalg.norm(box.velocity)))
+        g = float(np.linalg.norm(water.gravity))
+        if g > 0:
+            speeds.append(math.sqrt(g * height_along(water.gravity)))
+    up = np.zeros(len(extent))
+    up[1] = 1.0  # buoyancy pushes up +y in the 2D plane
+    for params in scene.models_params.values():
+        for obj in _dataclasses_in(params):
+            for name in ("wind", "velocity", "emit_velocity"):
+                value = getattr(obj, name, None)
+                if isinstance(value, (tuple, list, np.ndarray)) and len(value):
+                    speeds.append(float(np.linalg.norm(np.asarray(value, dtype=float))))
+            omega, radius = getattr(obj, "omega_max", None), getattr(obj, "radius_max", None)
+            if isinstance(omega, (int, float)) and isinstance(radius, (int, float)):
+                speeds.append(abs(float(omega)) * float(radius))
+            buoyancy = getattr(obj, "buoyancy", None)
+            if isinstance(buoyancy, (int, float)) and buoyancy > 0:
+                speeds.append(math.sqrt(float(buoyancy) * height_along(up)))
+    u = max(s for s in speeds if math.isfinite(s))
+    return u if u > 0 else float(extent.min())  # nothing sets a speed: an extent per second
+
+
+def _dataclasses_in(obj, depth: int = 0):
+    """obj and the dataclass instances nested in its fields (tuples of them too)."""
+    if depth > 4 or not dataclasses.is_dataclass(obj) or isinstance(obj, type):
+        return
+    yield obj
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name, None)
+        items = value if isinstance(value, (tuple, list)) else (value,)
+        for item in items:
+            yield from _dataclasses_in(item, depth + 1)
+
+
+def model_states(sim):
+    """(name, state) for each model state the simulation holds (None ones left out)."""
+    for name in STATE_ARRAYS:
+        state = getattr(sim, name, None)
+        if state is not None:
+            yield name, state
+
+
+def check_state(sim, speed_limit: float) -> tuple[str, str] | None:
+    """(reason, detail) for the first problem in the simulation's state, or None if it is sound."""
+    for name, state in model_states(sim):
+        for field in STATE_ARRAYS[name]:
+            arr = getattr(state, field, None)
+            if not isinstance(arr, np.ndarray) or arr.size == 0 or arr.dtype.kind not in "fc":
+                continue
+            finite = np.isfinite(arr)
+            if not finite.all():
+                bad = int(arr.size - np.count_nonzero(finite))
+                return "non-finite", f"{name}.{field} has {bad} non-finite values"
+        v = getattr(state, "velocities", None)
+        if isinstance(v, np.ndarray) and v.ndim == 2 and len(v):
+            with np.errstate(over="ignore"):  # a speed too big to square is a runaway too
+                top = float(np.sqrt(np.max(np.einsum("ij,ij->i", v, v))))
+            if top > speed_limit:
+                return "runaway", f"{name} speed {top:.3g} m/s is over the limit {speed_limit:.3g} m/s"
+    return None
+
+
+class Guard:
+    """Steps a Simulation, rolling back any step that goes wrong (module docstring).
+
+    `every`: steps between snapshots of the last good state (1: every step; a larger value costs
+    less copying and rolls back further). Parameter changes should go through `set_param` so that
+    the guard knows what to blame.
+    """
+
+    def __init__(self, sim, factor: float = RUNAWAY_FACTOR, every: int = 1):
+        if not factor > 0:
+            raise ValueError(f"factor must be positive, got {factor}")
+        if every < 1:
+            raise ValueError(f"every must be >= 1, got {every}")
+        self.sim = sim
+        self.factor = float(factor)
+        self.every = int(every)
+        self.last_change: Change | None = None
+        self.events: list[GuardEvent] = []
+        self._good = sim.snapshot()
+
+    @property
+    def speed_limit(self) -> float:
+        """m/s, from the scene's current parameters."""
+        return self.factor * characteristic_speed(self.sim.scene)
+
+    def reset(self) -> None:
+        """Reset the simulation; the fresh state is the new last good one."""
+        self.sim.reset()
+        self.mark_good()
+        self.last_change = None
+
+    def mark_good(self) -> None:
+        """Take the current state as the last good one (after a reset or a restore by the caller)."""
+        self._good = self.sim.snapshot()
+
+    def set_param(self, key: str, value) -> Change:
+        """`sim.set_param`, remembered as the latest change. Raises ParamError (and changes
+        nothing) on a bad value."""
+        previous = lookup_param(self.sim.scene, key)
+        self.sim.set_param(key, value)
+        self.last_change = Change(key, value, previous, self.sim.step_count)
+        return self.last_change
+
+    def step(self) -> GuardEvent | None:
+        """One step; None if it went well, else the event (the state is then rolled back)."""
+        sim = self.sim
+        try:
+            sim.step()
+            problem = check_state(sim, self.speed_limit)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except Exception as exc:  # a model that raises mid-step leaves its state half-done
+            problem = ("error", f"the step raised {type(exc).__name__}: {' '.join(str(exc).split())}"[:300])
+        if problem is None:
+            if sim.step_count % self.every == 0:
+                self._good = sim.snapshot()
+            return None
+        return self._roll_back(*problem)
+
+    def _roll_back(self, reason: str, detail: str) -> GuardEvent:
+        sim = self.sim
+        failed_at = sim.step_count
+        sim.restore(self._good)
+        cause, reverted = self.last_change, False
+        if cause is not None and cause.previous is not None:
+            try:
+                sim.set_param(cause.key, cause.previous)
+                reverted = True
+            except ParamError:
+                reverted = False
+        self.last_change = None
+        what = {"non-finite": "produced non-finite values", "runaway": "ran away",
+                "error": "failed"}[reason]
+        if cause is None:
+            blame = "no setting had been changed, so the scene itself is unstable"
+        elif reverted:
+            blame = f"caused by {cause.key} = {_show(cause.value)}; put back to {_show(cause.previous)}"
+        else:
+            blame = f"after {cause.key} = {_show(cause.value)}, which could not be put back"
+        message = f"step {failed_at} {what} ({detail}); rolled back to step {sim.step_count}: {blame}"
+        event = GuardEvent(failed_at, sim.time, reason, detail, cause, reverted, message)
+        self.events.append(event)
+        return event
+
+
+def _show(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, (tuple, list, np.ndarray)):
+        return "[" + ", ".join(_show(float(v)) for v in value) + "]"
+    return str(value)

@@ -1,0 +1,164 @@
+"""The step guard: non-finite and runaway steps are rolled back and their cause is named and undone."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flowsim_core import guard as gd
+from flowsim_core.params import ParamError
+from flowsim_core.scenes import load_scene
+from flowsim_core.simulation import Simulation
+
+TINY = """
+[scene]
+name = "tiny"
+dimension = 2
+models = ["water"]
+
+[domain]
+lower = [0.0, -0.1]
+upper = [0.4, 0.1]
+open = ["x+"]
+
+[water]
+spacing = 0.02
+radius = 0.05
+alpha = 0.02
+beta = 0.3
+dt = 0.002
+budget = 2000
+
+[[water.block]]
+lower = [0.0, -0.1]
+upper = [0.2, 0.1]
+velocity = [1.0, 0.0]
+
+[[water.emitter]]
+lower = [0.0, -0.1]
+upper = [0.04, 0.1]
+velocity = [1.0, 0.0]
+"""
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    return load_scene(str(path))
+
+
+def test_characteristic_speed_from_emitters_and_gravity(tiny):
+    assert gd.characteristic_speed(tiny) == pytest.approx(1.0)
+    falling = tiny.with_overrides(["water.gravity=[0.0, -10.0]"])
+    # free fall over the 0.2 m height beats the 1 m/s inflow: sqrt(10 * 0.2)
+    assert gd.characteristic_speed(falling) == pytest.approx(math.sqrt(2.0))
+    still = tiny.with_overrides(["water.emitter=[]", "water.block.0.velocity=[0.0, 0.0]"])
+    assert gd.characteristic_speed(still) == pytest.approx(0.2)  # the smallest extent, per second
+
+
+def test_characteristic_speed_of_stream_3d_uses_tilted_gravity():
+    scene = load_scene("stream-3d")
+    g = np.asarray(scene.water.gravity)
+    extent = np.subtract(scene.domain.upper, scene.domain.lower)
+    height = abs(extent @ g) / np.linalg.norm(g)
+    assert gd.characteristic_speed(scene) == pytest.approx(max(1.0, math.sqrt(np.linalg.norm(g) * height)))
+
+
+def test_lookup_param_reads_checked_values_and_defaults(tiny):
+    assert gd.lookup_param(tiny, "water.alpha") == 0.02
+    assert gd.lookup_param(tiny, "water.gamma") == 4.6  # a default
+    assert gd.lookup_param(tiny, "water.gravity") == (0.0, 0.0)
+    assert gd.lookup_param(tiny, "water.nonsense") is None
+    assert gd.lookup_param(tiny, "smoke.dissipation") is None
+
+
+def test_good_steps_pass_through(tiny):
+    sim = Simulation(tiny, seed=1)
+    guard = gd.Guard(sim)
+    for _ in range(5):
+        assert guard.step() is None
+    assert sim.step_count == 5 and not guard.events
+
+
+def test_runaway_after_a_change_is_rolled_back_and_the_change_undone(tiny):
+    sim = Simulation(tiny, seed=1)
+    guard = gd.Guard(sim)
+    for _ in range(3):
+        assert guard.step() is None
+    before = sim.water.positions.copy(), sim.water.ids.copy()
+    guard.set_param("water.alpha", 50.0)  # 2500x: the first step throws particles at ~100 m/s
+    event = guard.step()
+    assert event is not None
+    assert event.reason in ("runaway", "non-finite")
+    assert event.cause.key == "water.alpha" and event.cause.previous == 0.02 and event.reverted
+    assert "water.alpha" in event.message and "rolled back to step 3" in event.message
+    assert sim.step_count == 3 and sim.scene.water.alpha == 0.02
+    np.testing.assert_array_equal(sim.water.ids, before[1])
+    np.testing.assert_array_equal(sim.water.positions, before[0])
+    assert guard.step() is None  # the flow goes on with the setting put back
+
+
+def test_non_finite_state_without_a_change_blames_the_scene(tiny, monkeypatch):
+    sim = Simulation(tiny, seed=1)
+    guard = gd.Guard(sim)
+    guard.step()
+    real_step = sim.step
+
+    def poisoned():
+        real_step()
+        sim.water.velocities[0, 0] = np.nan
+
+    monkeypatch.setattr(sim, "step", poisoned)
+    event = guard.step()
+    assert event.reason == "non-finite" and "water.velocities" in event.detail
+    assert event.cause is None and not event.reverted
+    assert "no setting had been changed" in event.message
+    assert sim.step_count == 1 and np.isfinite(sim.water.velocities).all()
+
+
+def test_a_step_that_raises_is_rolled_back(tiny, monkeypatch):
+    sim = Simulation(tiny, seed=1)
+    guard = gd.Guard(sim)
+
+    def broken():
+        sim.step_count += 1
+        raise RuntimeError("neighbour grid\noverflow")
+
+    monkeypatch.setattr(sim, "step", broken)
+    event = guard.step()
+    assert event.reason == "error" and "RuntimeError: neighbour grid overflow" in event.detail
+    assert sim.step_count == 0
+
+
+def test_bad_value_changes_nothing(tiny):
+    sim = Simulation(tiny, seed=1)
+    guard = gd.Guard(sim)
+    with pytest.raises(ParamError):
+        guard.set_param("water.beta", 7.0)
+    assert guard.last_change is None and sim.scene.water.beta == 0.3
+
+
+def test_snapshots_every_k_steps_roll_back_further(tiny, monkeypatch):
+    sim = Simulation(tiny, seed=1)
+    guard = gd.Guard(sim, every=4)
+    for _ in range(6):
+        guard.step()
+    real_step = sim.step
+
+    def poisoned():
+        real_step()
+        sim.water.positions[0, 1] = np.inf
+
+    monkeypatch.setattr(sim, "step", poisoned)
+    guard.step()
+    assert sim.step_count == 4
+
+
+def test_reset_clears_the_blame(tiny):
+    sim = Simulation(tiny, seed=1)
+    guard = gd.Guard(sim)
+    guard.set_param("water.alpha", 0.03)
+    guard.step()
+    guard.reset()
+    assert sim.step_count == 0 and guard.last_change is None

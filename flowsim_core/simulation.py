@@ -15,7 +15,7 @@ import numpy as np
 from .obstacles import Obstacle, ObstacleSet
 from .params import ParamError
 from .scenes import Scene
-from .water import WaterState, init_water, step_water
+from .water import WaterState, init_water, settle_water, step_water
 
 
 class Simulation:
@@ -32,6 +32,7 @@ class Simulation:
         self.water: WaterState | None = None
         if self.scene.water is not None:
             self.water = init_water(self.scene.water, self.obstacles)
+            settle_water(self.water, self.scene.water, self.scene.domain, self.obstacles)
 
     @property
     def dt(self) -> float:
@@ -44,6 +45,30 @@ class Simulation:
             step_water(self.water, self.scene.water, self.scene.domain, self.obstacles)
         self.step_count += 1
         self.time += self.dt
+
+    def set_param(self, key: str, value) -> None:
+        """Change one scene parameter live (`water.alpha`, `water.gravity`, ...), keeping the state.
+
+        The value is checked by the same rules as the scene file; on a ParamError nothing changes.
+        Parameters that shape the initial state (blocks) take effect at the next reset.
+        """
+        text = value if isinstance(value, str) else _toml_literal(value)
+        self.scene = self.scene.with_overrides([f"{key}={text}"])
+
+    def snapshot(self) -> dict:
+        """Everything `restore` needs to go back to this moment (the guard's last good state)."""
+        return {
+            "water": None if self.water is None else self.water.copy(),
+            "rng": self.rng.bit_generator.state,
+            "step_count": self.step_count,
+            "time": self.time,
+        }
+
+    def restore(self, snap: dict) -> None:
+        self.water = None if snap["water"] is None else snap["water"].copy()
+        self.rng.bit_generator.state = snap["rng"]
+        self.step_count = snap["step_count"]
+        self.time = snap["time"]
 
     def resolved_params(self) -> dict:
         """The scene's checked parameters, as plain JSON-able data (written into output files)."""
@@ -65,6 +90,16 @@ class Simulation:
     def obstacle_records(self) -> list[dict]:
         """Each obstacle's mesh (relative to assets/) and its 4x4 world transform."""
         return [{"mesh": ob.mesh_path, "matrix": np.asarray(ob.matrix).tolist()} for ob in self.obstacles]
+
+
+def _toml_literal(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_literal(v) for v in value) + "]"
+    if isinstance(value, (int, float, np.floating, np.integer)):
+        return repr(float(value)) if isinstance(value, (float, np.floating)) else str(int(value))
+    return json.dumps(str(value))
 
 
 def build_obstacles(scene: Scene) -> ObstacleSet:

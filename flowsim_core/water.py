@@ -45,6 +45,9 @@ WATER_SPECS = {
     "dt": Spec("float", "s", "time step", required=True, lo=0.0, lo_open=True, hi=1.0),
     "reference_dt": Spec("float", "s", "the paper's clock dt0, at which beta is per clock", default=None, lo=0.0, lo_open=True, hi=1.0),
     "budget": Spec("int", "particles", "most particles alive at once; emitters pause at it", default=100_000, lo=1, hi=5_000_000),
+    "settle_time": Spec("float", "s", "let the blocks come to rest for this long before t = 0 (0: start as placed)", default=0.0, lo=0.0, hi=60.0),
+    "settle_upper": Spec("vector", "m", "upper corner of the box the water settles in (a gate, removed at t = 0); default: the domain", default=None),
+    "settle_damping": Spec("float", "1", "fraction of the velocity removed per step while settling", default=0.01, lo=0.0, hi=1.0),
     "block": Spec("tables", "", "initial blocks of water on the lattice", default=()),
     "emitter": Spec("tables", "", "inflow zones: new layers enter at the upstream face, all inside move at the velocity", default=()),
     "sink": Spec("tables", "", "outflow zones: particles coast through them and leave by an open face", default=()),
@@ -89,6 +92,9 @@ class WaterParams:
     dt: float = 1e-3
     reference_dt: float = 1e-3
     budget: int = 100_000
+    settle_time: float = 0.0
+    settle_upper: tuple[float, ...] | None = None
+    settle_damping: float = 0.01
     blocks: tuple[Box, ...] = ()
     emitters: tuple[Box, ...] = ()
     sinks: tuple[Box, ...] = ()
@@ -230,6 +236,27 @@ def init_water(params: WaterParams, obstacles=None) -> WaterState:
         next_id=n,
         emitted=n,
     )
+
+
+def settle_water(state: WaterState, params: WaterParams, domain: Domain, obstacles=None) -> WaterState:
+    """Let the initial water come to rest before t = 0, as in an experiment's tank behind a gate.
+
+    A lattice block is not at rest under rule (a) and gravity: released at once, its free surface
+    would spring up. Settling runs the same steps inside the gate's box (`settle_upper`) with a
+    little damping, then stops every particle; the clock stays at 0.
+    """
+    if params.settle_time <= 0 or not state.count:
+        return state
+    gate = domain
+    if params.settle_upper is not None:
+        gate = replace(domain, upper=params.settle_upper, open=())
+    keep = 1.0 - params.settle_damping
+    for _ in range(int(math.ceil(params.settle_time / params.dt))):
+        step_water(state, params, gate, obstacles)
+        state.velocities *= keep
+    state.velocities[:] = 0.0
+    state.time = 0.0
+    return state
 
 
 def _outside(points: np.ndarray, obstacles, skin: float) -> np.ndarray:

@@ -1,0 +1,103 @@
+"""Dam-break validation: run dam-break-2d / -3d, compare the surge front with Martin & Moyce (1952).
+
+    python tools/dam_break.py                      # both scenes, table + docs/dam_break.png
+    python tools/dam_break.py --scene dam-break-2d --set water.beta=0.1 --no-plot
+    python tools/dam_break.py --sweep water.beta=0.1,0.2,0.3 --scene dam-break-2d
+
+The front is `flowsim_core.metrics.surge_front` (the 99.5 % quantile of the distance from the
+wall). Errors are (model - experiment) / experiment at each measured T <= 3, the model's front
+interpolated linearly in T between saved frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from flowsim_core.metrics import martin_moyce, surge_front
+from flowsim_core.scenes import load_scene
+from flowsim_core.simulation import Simulation
+
+T_MAX = 3.0
+
+
+def run_front(scene_name: str, overrides: list[str]) -> tuple[np.ndarray, np.ndarray, float]:
+    scene = load_scene(scene_name, overrides)
+    L = scene.water.settle_upper[0]  # the gate's position is the column's width
+    g = float(np.linalg.norm(scene.water.gravity))
+    sim = Simulation(scene)
+    scale = math.sqrt(2 * g / L)
+    Ts, Zs = [0.0], [surge_front(sim.water.positions) / L]
+    while sim.time * scale < T_MAX + 0.2:
+        sim.step()
+        Ts.append(sim.time * scale)
+        Zs.append(surge_front(sim.water.positions) / L)
+    return np.array(Ts), np.array(Zs), L
+
+
+def errors(T: np.ndarray, Z: np.ndarray) -> list[tuple[str, float, float, float]]:
+    out = []
+    for series in martin_moyce():
+        for t, z in zip(series.T, series.Z):
+            if t <= T_MAX:
+                zm = float(np.interp(t, T, Z))
+                out.append((series.name, float(t), float(z), zm))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scene", action="append", default=None)
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--sweep", action="append", default=[], help="key=v1,v2,... (grid over all)")
+    ap.add_argument("--no-plot", action="store_true")
+    ap.add_argument("--json", default=None, help="write the curves and errors here")
+    args = ap.parse_args()
+    scenes = args.scene or ["dam-break-2d", "dam-break-3d"]
+    grid = [[f"{k}={v}" for v in vals.split(",")] for k, vals in (s.split("=", 1) for s in args.sweep)]
+    results = {}
+    for name in scenes:
+        for combo in itertools.product(*grid) if grid else [()]:
+            overrides = args.overrides + list(combo)
+            T, Z, _ = run_front(name, overrides)
+            errs = errors(T, Z)
+            rel = [(zm - z) / z for _, _, z, zm in errs]
+            label = f"{name} {' '.join(overrides)}".strip()
+            print(f"{label}: max |error| {max(map(abs, rel)):.1%}, mean error {np.mean(rel):+.1%}")
+            for (series, t, z, zm), r in zip(errs, rel):
+                print(f"   {series:10s} T={t:5.2f}  experiment Z={z:5.2f}  model Z={zm:5.2f}  error {r:+6.1%}")
+            results[label] = {"T": T.tolist(), "Z": Z.tolist(), "errors": errs}
+    if args.json:
+        Path(args.json).write_text(json.dumps(results))
+    if not args.no_plot:
+        plot(results, Path("docs/dam_break.png"))
+
+
+def plot(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for series, marker in zip(martin_moyce(), "os"):
+        ax.plot(series.T, series.Z, marker, mfc="none", color="k", label=f"Martin & Moyce 1952, {series.name}")
+    for label, r in results.items():
+        ax.plot(r["T"], r["Z"], "-", label=f"flowsim {label}")
+    ax.axvline(T_MAX, color="0.7", lw=0.8, ls="--")
+    ax.set(xlabel="T = t sqrt(2g/L)", ylabel="Z = front / L", xlim=(0, 4), ylim=(1, 6))
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    path.parent.mkdir(exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

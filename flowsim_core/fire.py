@@ -1,0 +1,368 @@
+"""Fire: particles from a fuel source, coloured and lifted by their "pressure" (MODEL.md §3; §3.3).
+
+Each clock (`step_fire`, phases in this order):
+
+  emit        the fuel box at the base releases `rate` particles per second (a deterministic
+              running count: floor of the accumulated rate * dt), uniformly in the box, outside
+              obstacles, with `emit_velocity`
+  bin         counting-sort by cell (neighbours.CellGrid, cell >= R)
+  pressure    rule (a)'s sums over the neighbours within R (neighbours.inverse_square_sums):
+                  P = pressure_coefficient * sum_j 1 / r_eff^2,   r_eff = max(r, softening * R)
+              (P is dimensionless; with the defaults, R = 3 cm and 1e-4 m^2, a neighbour at
+              distance R adds 0.11, one at 1 cm adds 1)
+  extinguish  a particle with P < extinguish_below (well apart from the others: the paper's "the
+              fire goes out") and at least grace_time old is removed; with `leaves_smoke` it leaves
+              a smoke particle of `smoke_density` where it was, which `take_extinguished` hands over
+  forces      v += dt (alpha sum_j n_j / r_eff^2 + buoyancy * P * y_hat)   (rule (a) repulsion and
+              the paper's upward push growing with the pressure, both accelerations as for water),
+              then v *= damping^(dt/dt0) (the fraction of its own velocity a particle keeps per
+              reference clock: without it buoyancy would accelerate a dense flame forever)
+  move        x += dt (v + u_flame(x)) through the flame's own eddy field ([fire.eddies], the
+              paper's Fig. 3.9), by the midpoint rule for the field part
+  collide     walls, then obstacles (elastic by default); beyond an open face: left the domain
+  eddies      the flame eddies' own clock
+
+Colour (`fire_colours`): white for P >= white_above (the densest, taken to be the hottest), yellow
+for yellow_above <= P < white_above, red below; the pressure shown is the one computed this clock
+(from the positions before the move).
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field, replace
+
+import numba
+import numpy as np
+
+from .domain import Domain, collide_walls
+from .eddies import (
+    EddyParams,
+    EddyState,
+    FixedEddy,
+    SpawnBox,
+    advect_midpoint,
+    build_field,
+    init_eddies,
+    serial_if_small,
+    split_structured,
+    step_eddies,
+)
+from .neighbours import CellGrid, inverse_square_sums, reorder
+from .params import ParamError, Spec
+
+FIRE_SPECS = {
+    "reference_dt": Spec("float", "s", "the paper's clock dt0: damping is per this clock", default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
+    "max_particles": Spec("int", "particles", "particle budget: the fuel pauses at it", default=20_000, lo=1, hi=10_000_000),
+    "fuel_lower": Spec("vector", "m", "lower corner of the fuel box at the flame's base", required=True),
+    "fuel_upper": Spec("vector", "m", "upper corner of the fuel box", required=True),
+    "rate": Spec("float", "particles/s", "fire particles the fuel releases per second", default=600.0, lo=0.0, hi=1e7),
+    "emit_velocity": Spec("vector", "m/s", "velocity of a new fire particle", default=(0.0, 0.0)),
+    "radius": Spec("float", "m", "R: perception radius of the pressure and repulsion", default=0.03, lo=0.0, lo_open=True, hi=10.0),
+    "softening": Spec("float", "1", "r_eff = max(r, softening * R) in rule (a)", default=0.2, lo=0.0, lo_open=True, hi=1.0),
+    "repulsion": Spec("float", "m^3/s^2", "alpha: rule (a) repulsion coefficient", default=3e-5, lo=0.0, hi=1e3),
+    "pressure_coefficient": Spec("float", "m^2", "P = coefficient * sum 1/r_eff^2 (dimensionless P)", default=1e-4, lo=0.0, lo_open=True),
+    "buoyancy": Spec("float", "m/s^2", "upward acceleration per unit of pressure", default=0.1, lo=0.0, hi=1e4),
+    "damping": Spec("float", "1/clock", "fraction of its own velocity a particle keeps per reference clock", default=0.9, lo=0.0, hi=1.0),
+    "extinguish_below": Spec("float", "1", "a particle whose pressure falls below this goes out", default=2.0, lo=0.0),
+    "yellow_above": Spec("float", "1", "pressure from which a particle is yellow (red below)", default=6.0, lo=0.0),
+    "white_above": Spec("float", "1", "pressure from which a particle is white", default=12.0, lo=0.0),
+    "grace_time": Spec("float", "s", "a particle younger than this does not go out", default=0.0, lo=0.0, hi=100.0),
+    "leaves_smoke": Spec("bool", "", "an extinguished particle leaves a smoke particle", default=False),
+    "smoke_density": Spec("float", "smoke", "smoke left by an extinguished particle", default=1.0, lo=0.0, lo_open=True),
+    "restitution": Spec("float", "1", "normal speed kept at a wall or obstacle (1 = elastic)", default=1.0, lo=0.0, hi=1.0),
+    "skin": Spec("float", "m", "distance particles keep from walls and obstacles", default=1e-4, lo=0.0, hi=1.0),
+    "eddies": Spec("table", "", "[fire.eddies] the flame's eddy arrangement (eddies.EDDY_SPECS)", default=None),
+}
+
+RED = (220, 40, 0)
+YELLOW = (255, 200, 30)
+WHITE = (255, 255, 255)
+
+
+@dataclass(frozen=True)
+class FireParams:
+    """Checked fire parameters (units in FIRE_SPECS); `eddies` is the [fire.eddies] table."""
+
+    fuel_lower: tuple[float, float]
+    fuel_upper: tuple[float, float]
+    reference_dt: float = 1.0 / 30.0
+    max_particles: int = 20_000
+    rate: float = 600.0
+    emit_velocity: tuple[float, float] = (0.0, 0.0)
+    radius: float = 0.03
+    softening: float = 0.2
+    repulsion: float = 3e-5
+    pressure_coefficient: float = 1e-4
+    buoyancy: float = 0.1
+    damping: float = 0.9
+    extinguish_below: float = 2.0
+    yellow_above: float = 6.0
+    white_above: float = 12.0
+    grace_time: float = 0.0
+    leaves_smoke: bool = False
+    smoke_density: float = 1.0
+    restitution: float = 1.0
+    skin: float = 1e-4
+    eddies: EddyParams = field(default_factory=EddyParams)
+
+    @staticmethod
+    def from_table(raw: dict, section: str = "fire") -> "FireParams":
+        v, nested = split_structured(section, raw, FIRE_SPECS)
+        if any(hi <= lo for lo, hi in zip(v["fuel_lower"], v["fuel_upper"])):
+            raise ParamError(f"{section}.fuel_upper: {v['fuel_upper']} must exceed fuel_lower {v['fuel_lower']} on every axis")
+        eddies = EddyParams.from_table(nested.get("eddies", {}), f"{section}.eddies", reference_dt=v["reference_dt"])
+        return FireParams(eddies=eddies, **v).checked(section)
+
+    def checked(self, section: str = "fire") -> "FireParams":
+        if not self.extinguish_below <= self.yellow_above <= self.white_above:
+            raise ParamError(
+                f"{section}: thresholds must rise: extinguish_below {self.extinguish_below} <= "
+                f"yellow_above {self.yellow_above} <= white_above {self.white_above}"
+            )
+        return self
+
+    @property
+    def r_min(self) -> float:
+        return self.softening * self.radius
+
+
+@dataclass
+class FireState:
+    """Fire particles (N, in cell order after a step) and the flame's eddies.
+
+    positions:  (N, 2) float64, m
+    velocities: (N, 2) float64, m/s, the particle's own velocity (buoyancy, repulsion), the flame
+                eddies' field coming on top of it
+    pressure:   (N,) float64, P from this clock's neighbours (dimensionless)
+    age:        (N,) float64, s
+    ids:        (N,) int64, unique, in order of birth
+    extinguished_positions: (M,) 2 float64 and extinguished_density (M,) float64: the smoke left by
+                the particles that went out since the last `take_extinguished` (empty unless
+                leaves_smoke)
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    pressure: np.ndarray
+    age: np.ndarray
+    ids: np.ndarray
+    eddies: EddyState
+    extinguished_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    extinguished_density: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    emit_carry: float = 0.0
+    next_id: int = 0
+    emitted: int = 0
+    extinguished: int = 0
+    left_domain: int = 0
+    refused: int = 0
+    collisions: int = 0
+    time: float = 0.0
+    clock: int = 0
+
+    @property
+    def count(self) -> int:
+        return int(self.positions.shape[0])
+
+    def copy(self) -> "FireState":
+        arrays = ("positions", "velocities", "pressure", "age", "ids", "extinguished_positions", "extinguished_density")
+        return replace(self, eddies=self.eddies.copy(), **{k: getattr(self, k).copy() for k in arrays})
+
+
+_ARRAYS = ("positions", "velocities", "pressure", "age", "ids")
+_NO_SKIP = np.zeros(0, dtype=np.int64)
+
+
+def init_fire(params: FireParams, domain: Domain, rng: np.random.Generator, obstacles=None) -> FireState:
+    """No fire yet (the fuel starts emitting on the first clock) and the flame's eddies."""
+    return FireState(
+        positions=np.zeros((0, 2)),
+        velocities=np.zeros((0, 2)),
+        pressure=np.zeros(0),
+        age=np.zeros(0),
+        ids=np.zeros(0, dtype=np.int64),
+        eddies=init_eddies(params.eddies, domain, rng, obstacles),
+    )
+
+
+def step_fire(state: FireState, params: FireParams, dt: float, rng: np.random.Generator, domain: Domain,
+              obstacles=None, timings: dict | None = None) -> None:
+    """Advance the fire and its eddies by dt seconds, in place."""
+    t0 = _time.perf_counter()
+    fld = build_field(state.eddies, params.eddies)
+    _emit(state, params, dt, rng, obstacles)
+    if state.count:
+        with serial_if_small(state.count):
+            grid = _bin(state, params)
+            vec = _pressure(state, params, grid)
+            vec = _extinguish(state, params, vec)
+            _forces(state, params, vec, dt)
+            x_new = _move(state, fld, dt)
+            _collide(state, params, domain, obstacles, x_new)
+        state.age += dt
+    step_eddies(state.eddies, params.eddies, dt, rng, domain, obstacles)
+    state.time += dt
+    state.clock += 1
+    if timings is not None:
+        timings["step"] = timings.get("step", 0.0) + _time.perf_counter() - t0
+
+
+def take_extinguished(state: FireState) -> tuple[np.ndarray, np.ndarray]:
+    """The hook for smoke: (positions (M, 2), densities (M,)) left by extinguished particles since
+    the last call, then forgotten. Feed them to smoke.add_smoke."""
+    out = (state.extinguished_positions, state.extinguished_density)
+    state.extinguished_positions = np.zeros((0, 2))
+    state.extinguished_density = np.zeros(0)
+    return out
+
+
+def fire_colours(pressure: np.ndarray, params: FireParams) -> np.ndarray:
+    """(N,) pressure -> (N, 3) uint8: white >= white_above > yellow >= yellow_above > red."""
+    p = np.asarray(pressure, dtype=np.float64)
+    out = np.empty(p.shape + (3,), dtype=np.uint8)
+    out[:] = RED
+    out[p >= params.yellow_above] = YELLOW
+    out[p >= params.white_above] = WHITE
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Phases
+
+
+def _emit(state: FireState, params: FireParams, dt: float, rng: np.random.Generator, obstacles) -> None:
+    state.emit_carry += params.rate * dt
+    n = int(math.floor(state.emit_carry + 1e-9))  # the tolerance absorbs the sum's round-off
+    if n <= 0:
+        return
+    state.emit_carry -= n
+    room = max(params.max_particles - state.count, 0)
+    if n > room:
+        state.refused += n - room
+        n = room
+    lo = np.array(params.fuel_lower, dtype=np.float64)
+    hi = np.array(params.fuel_upper, dtype=np.float64)
+    x = lo + rng.random((n, 2)) * (hi - lo)
+    if obstacles is not None and len(obstacles):
+        ok = obstacles.signed_distance(x) > params.skin
+        state.refused += int((~ok).sum())
+        x = x[ok]
+        n = len(x)
+    if n == 0:
+        return
+    new = dict(
+        positions=x,
+        velocities=np.tile(np.array(params.emit_velocity, dtype=np.float64), (n, 1)),
+        pressure=np.zeros(n),
+        age=np.zeros(n),
+        ids=np.arange(state.next_id, state.next_id + n, dtype=np.int64),
+    )
+    for name in _ARRAYS:
+        setattr(state, name, np.ascontiguousarray(np.concatenate([getattr(state, name), new[name]])))
+    state.next_id += n
+    state.emitted += n
+
+
+def _bin(state: FireState, params: FireParams) -> CellGrid:
+    grid = CellGrid.build(state.positions, params.radius)
+    for name, arr in zip(_ARRAYS, reorder([getattr(state, k) for k in _ARRAYS], grid.order)):
+        setattr(state, name, arr)
+    return grid
+
+
+def _pressure(state: FireState, params: FireParams, grid: CellGrid) -> np.ndarray:
+    """Rule (a)'s sums: sets state.pressure, returns sum_j n_j / r_eff^2 (N, 2)."""
+    vec = np.empty_like(state.positions)
+    mag = np.empty(state.count)
+    inverse_square_sums(state.positions, state.ids, grid.cell_start, grid.origin, grid.dims,
+                        1.0 / grid.cell_size, params.radius, params.r_min, vec, mag)
+    state.pressure = params.pressure_coefficient * mag
+    return vec
+
+
+def _extinguish(state: FireState, params: FireParams, vec: np.ndarray) -> np.ndarray:
+    out = (state.pressure < params.extinguish_below) & (state.age >= params.grace_time)
+    if not out.any():
+        return vec
+    if params.leaves_smoke:
+        state.extinguished_positions = np.concatenate([state.extinguished_positions, state.positions[out]])
+        state.extinguished_density = np.concatenate(
+            [state.extinguished_density, np.full(int(out.sum()), params.smoke_density)])
+    state.extinguished += int(out.sum())
+    _keep(state, ~out)
+    return np.ascontiguousarray(vec[~out])
+
+
+def _forces(state: FireState, params: FireParams, vec: np.ndarray, dt: float) -> None:
+    """Rule (a) repulsion and buoyancy (accelerations), then the per-clock damping."""
+    acc = params.repulsion * vec
+    acc[:, 1] += params.buoyancy * state.pressure
+    keep = params.damping ** (dt / params.reference_dt)
+    state.velocities = (state.velocities + dt * acc) * keep
+
+
+def _move(state: FireState, fld, dt: float) -> np.ndarray:
+    """x += dt (v + u(x_mid)): the particle's own velocity plus the flame eddies, midpoint rule."""
+    x_new = np.empty_like(state.positions)
+    v_total = np.empty_like(state.positions)
+    advect_midpoint(state.positions, state.velocities, dt, _NO_SKIP, *fld.kernel_args(), x_new, v_total)
+    return x_new
+
+
+def _collide(state: FireState, params: FireParams, domain: Domain, obstacles, x_new) -> None:
+    """Walls, then obstacles: positions reflected along the whole path, the particle's own velocity
+    turned around where it heads into the surface (the field's part is recomputed every clock)."""
+    v = state.velocities
+    lower, upper, open_mask = domain.arrays()
+    left = np.zeros(state.count, dtype=np.bool_)
+    collide_walls(x_new, v, lower, upper, open_mask, params.restitution, params.skin, left)
+    if obstacles is not None and len(obstacles):
+        state.collisions += int(obstacles.collide(state.positions, x_new, v, params.skin, params.restitution))
+    state.positions = x_new
+    if left.any():
+        state.left_domain += int(left.sum())
+        _keep(state, ~left)
+
+
+def _keep(state: FireState, keep: np.ndarray) -> None:
+    for name in _ARRAYS:
+        setattr(state, name, np.ascontiguousarray(getattr(state, name)[keep]))
+
+
+# --------------------------------------------------------------------------------------------------
+# Benchmark (not a test: the CLI prints it)
+
+
+def bench_fire(rate: float = 600.0, clocks: int = 120, warmup: int = 300, seed: int = 0, repeats: int = 3) -> dict:
+    """Time fire clocks on a candle-like flame (the default parameters, a 10 cm fuel box, six fixed
+    flame eddies and a few free ones): ms per clock (median of `repeats` runs) after `warmup`
+    clocks that let the flame reach its steady size; also the particle count and colour shares."""
+    domain = Domain((0.0, 0.0), (1.0, 1.5), ("y+",))
+    fixed = tuple(FixedEddy((0.5 + 0.08 * s, 0.25 + 0.15 * k), 0.05, 2.0 * s) for k in range(3) for s in (-1.0, 1.0))
+    eddy = EddyParams(
+        spawn_rate=0.2, initial=6, radius_min=0.02, radius_max=0.06, omega_min=2.0, omega_max=6.0,
+        growth_time=0.2, decay=0.97, max_eddies=40, spawn=(SpawnBox((0.35, 0.1), (0.65, 0.8)),), fixed=fixed,
+    )
+    params = FireParams(fuel_lower=(0.45, 0.02), fuel_upper=(0.55, 0.05), rate=rate, max_particles=200_000, eddies=eddy)
+    dt = 1.0 / 60.0
+    runs, counts = [], []
+    for rep in range(repeats + 1):  # the first run compiles and warms up
+        rng = np.random.default_rng(seed)
+        state = init_fire(params, domain, rng)
+        for _ in range(warmup):
+            step_fire(state, params, dt, rng, domain)
+        t0 = _time.perf_counter()
+        for _ in range(clocks):
+            step_fire(state, params, dt, rng, domain)
+            colours = fire_colours(state.pressure, params)
+        if rep:
+            runs.append(1e3 * (_time.perf_counter() - t0) / clocks)
+            counts.append(state.count)
+    ms = float(np.median(runs))
+    white = int(np.sum(colours[:, 2] == WHITE[2]))
+    red = int(np.sum(colours[:, 1] == RED[1]))
+    return {"ms_per_clock": ms, "clocks_per_s": 1e3 / ms, "particles": int(np.median(counts)),
+            "white": white, "yellow": state.count - white - red, "red": red,
+            "extinguished_per_clock": state.extinguished / (warmup + clocks), "rate": rate,
+            "threads": numba.get_num_threads()}

@@ -45,7 +45,10 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--repeats", type=int, default=5, help="timed runs per size (median reported)")
     bench.add_argument("--steps", type=int, default=10, help="steps per timed run")
 
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, or argparse's own one-line error (exit 2)
+        return int(exc.code or 0)
     try:
         if args.command == "scenes":
             return cmd_scenes()

@@ -433,6 +433,7 @@ def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius,
     n, dim = x.shape
     r2max = radius * radius
     inv_soft2 = 1.0 / (r_min * r_min)
+    decay = -gamma / radius
     for chunk in numba.prange(chunks.shape[0] - 1):
         bx = np.zeros(capacity)
         by = np.zeros(capacity)
@@ -440,7 +441,6 @@ def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius,
         bvx = np.zeros(capacity)
         bvy = np.zeros(capacity)
         bvz = np.zeros(capacity)
-        bj = np.zeros(capacity, dtype=np.int64)
         bid = np.zeros(capacity, dtype=np.int64)
         for c in range(chunks[chunk], chunks[chunk + 1]):
             if cell_start[c] == cell_start[c + 1]:
@@ -449,6 +449,7 @@ def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius,
             cy = (c // dims[0]) % dims[1]
             cz = c // (dims[0] * dims[1])
             m = 0
+            base = 0  # where the cell's own particles start in the buffers
             for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
                 for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
                     row = (zz * dims[1] + yy) * dims[0]
@@ -461,10 +462,12 @@ def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius,
                         if dim == 3:
                             bz[m] = x[j, 2]
                             bvz[m] = v[j, 2]
-                        bj[m] = j
+                        if j == cell_start[c]:
+                            base = m
                         bid[m] = ids[j]
                         m += 1
             for i in range(cell_start[c], cell_start[c + 1]):
+                k_self = base + i - cell_start[c]
                 px = x[i, 0]
                 py = x[i, 1]
                 pz = x[i, 2] if dim == 3 else 0.0
@@ -481,7 +484,7 @@ def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius,
                     dy = py - by[k]
                     dz = pz - bz[k]
                     r2 = dx * dx + dy * dy + dz * dz
-                    near = r2 < r2max and bj[k] != i
+                    near = r2 < r2max and k != k_self
                     pushes = near and r2 < pressure_r2
                     r = math.sqrt(r2)
                     reff = max(r, r_min)
@@ -491,7 +494,7 @@ def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius,
                     az += dz * s
                     # coincident particles: push apart along x, the sign set by the ids
                     ax += (inv_soft2 - pressure_shift if idi > bid[k] else pressure_shift - inv_soft2) if (pushes and r2 == 0.0) else 0.0
-                    w = exp_nonpositive(-gamma * r / radius) if near else 0.0
+                    w = exp_nonpositive(r * decay) if near else 0.0
                     wsum += w
                     wx += w * bvx[k]
                     wy += w * bvy[k]

@@ -1,0 +1,102 @@
+"""The headless command line: listing, runs, the npz format, determinism and every bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from app.cli import main
+from flowsim_core.scenes import assets_root, scene_names
+
+TINY = ["--set", "water.budget=3000"]
+
+
+def flowsim(*args):
+    """Run the real console entry point in a subprocess, as a user would."""
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, timeout=600)
+
+
+def test_scenes_lists_every_scene_one_line_each(capsys):
+    assert main(["scenes"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert [line.split()[0] for line in lines] == scene_names()
+    for required in ["channel-circle", "channel-u", "narrows", "inflow-both-sides", "stream-3d", "dam-break-2d", "dam-break-3d"]:
+        assert required in scene_names()
+
+
+def test_run_writes_the_documented_npz(tmp_path):
+    out = tmp_path / "run.npz"
+    assert main(["run", "channel-circle", "--steps", "20", "--every", "5", "--out", str(out), "--quiet"]) == 0
+    d = np.load(out)
+    assert d["t"].shape == (5,) and d["counts"].shape == (5,)
+    np.testing.assert_allclose(d["t"], np.arange(5) * 5 * 0.002, rtol=1e-12)
+    assert d["positions"].shape == (d["counts"].sum(), 2) == d["velocities"].shape
+    params = json.loads(str(d["params"]))
+    assert params["gravity"] == [0.0, 0.0] and params["spacing"] == 0.02
+    obstacles = json.loads(str(d["obstacles"]))
+    assert obstacles[0]["mesh"] == "meshes/cylinder.stl"
+    m = np.array(obstacles[0]["matrix"])
+    assert m.shape == (4, 4) and m[0, 3] == 1.0 and m[0, 0] == pytest.approx(0.3)
+    # an outside tool can rebuild the obstacle from the record alone
+    mesh = trimesh.load(assets_root() / obstacles[0]["mesh"], force="mesh").apply_transform(m)
+    assert mesh.bounds[0, 0] == pytest.approx(0.85, abs=1e-6)
+
+
+def test_same_seed_and_settings_give_identical_files(tmp_path):
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    args = ["run", "narrows", "--steps", "30", "--seed", "3", "--set", "water.beta=0.2", "--quiet"]
+    assert main([*args, "--out", str(a)]) == 0
+    assert main([*args, "--out", str(b)]) == 0
+    assert a.read_bytes() == b.read_bytes()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["run", "no-such-scene"], "unknown scene 'no-such-scene'"),
+        (["run", "narrows", "--set", "water.alfa=1"], "water.alfa: unknown parameter"),
+        (["run", "narrows", "--set", "nosuch.alpha=1"], "unknown parameter 'nosuch'"),
+        (["run", "narrows", "--set", "water.alpha=fast"], "water.alpha: expected a number"),
+        (["run", "narrows", "--set", "water.alpha=nan"], "water.alpha: must be finite"),
+        (["run", "narrows", "--set", "water.alpha=inf"], "water.alpha: must be finite"),
+        (["run", "narrows", "--set", "water.beta=1.5"], "water.beta: 1.5 is out of range"),
+        (["run", "narrows", "--set", "water.dt=-0.1"], "water.dt: -0.1 is out of range"),
+        (["run", "narrows", "--set", "water.budget=2.5"], "water.budget: expected a whole number"),
+        (["run", "narrows", "--set", "water.gravity=[0, 1, 2]"], "expected 2 components"),
+        (["run", "narrows", "--set", "water.alpha"], "expected key=value"),
+        (["run", "narrows", "--set", "obstacle.0.mesh=meshes/missing.stl"], "missing.stl"),
+        (["run", "narrows", "--steps", "0"], "--steps: must be at least 1"),
+        (["run", "narrows", "--steps", "many"], "invalid int value"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, message):
+    out = tmp_path / "x.npz"
+    code = main([*args, "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and message in err and "Traceback" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("content", [b"", b"solid garbage\nthis is not an stl\n", bytes(range(256)) * 10])
+def test_unreadable_mesh_exits_2_naming_the_file(tmp_path, content):
+    bad = tmp_path / "broken.stl"
+    bad.write_bytes(content)
+    result = flowsim("run", "narrows", "--set", f"obstacle.0.mesh={json.dumps(str(bad))}", "--out", str(tmp_path / "x.npz"))
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and "broken.stl" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("name", scene_names())
+def test_every_scene_runs_headless_for_a_few_steps(tmp_path, name):
+    out = tmp_path / f"{name}.npz"
+    # tiny: a shortened settle, and the scene's own default size otherwise
+    assert main(["run", name, "--steps", "3", "--every", "1", "--out", str(out), "--quiet",
+                 "--set", "water.settle_time=0.002"]) == 0
+    d = np.load(out)
+    assert len(d["t"]) == 4 and np.all(np.isfinite(d["positions"]))

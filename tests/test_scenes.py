@@ -1,0 +1,47 @@
+"""Scenes as data: every file loads and checks; obstacles hold in the 3D stream."""
+
+import numpy as np
+import pytest
+
+from flowsim_core.params import ParamError
+from flowsim_core.scenes import load_scene, parse_value, scene_dir, scene_names
+from flowsim_core.simulation import Simulation
+
+
+@pytest.mark.parametrize("name", scene_names())
+def test_every_scene_file_names_its_units(name):
+    # every numeric parameter line of a scene carries its unit (or "1" / a ratio) in a comment
+    text = (scene_dir() / f"{name}.toml").read_text()
+    scene = load_scene(name)
+    assert scene.name == name
+    for line in text.splitlines():
+        key = line.split("=")[0].strip()
+        if key in {"spacing", "radius", "alpha", "dt", "lower", "upper", "velocity", "gravity"}:
+            assert "#" in line, f"{name}: {line!r} has no unit comment"
+
+
+def test_parse_value_reads_toml_literals():
+    assert parse_value("1.5") == 1.5
+    assert parse_value("[0, -9.81]") == [0, -9.81]
+    assert parse_value("true") is True
+    assert parse_value("meshes/rock.obj") == "meshes/rock.obj"
+
+
+def test_override_of_array_item_and_bad_index():
+    scene = load_scene("stream-3d", ["obstacle.1.scale=0.1"])
+    assert scene.obstacles[1].scale == 0.1
+    with pytest.raises(ParamError, match="has no item 7"):
+        load_scene("stream-3d", ["obstacle.7.scale=0.1"])
+
+
+def test_stream_3d_never_leaves_a_particle_inside_a_rock():
+    sim = Simulation(load_scene("stream-3d", ["water.block.0.upper=[0.9, 0.12, 0.3]"]))
+    assert len(sim.obstacles) == 3
+    hits_before = sim.water.collisions
+    for step in range(120):
+        sim.step()
+        if step % 10 == 9:
+            # the exact winding-number test against the rocks' triangles, not the distance grid
+            assert not sim.obstacles.exact_inside(sim.water.positions).any()
+    assert sim.water.collisions > hits_before  # the water did meet the rocks
+    assert np.all(np.isfinite(sim.water.velocities))

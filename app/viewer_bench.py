@@ -1,0 +1,234 @@
+"""Viewer benchmark at the protocol level: websocket clients speaking viser's protocol count the
+frames they receive, against a viewer running in its own process (as `flowsim-viewer` does).
+
+viser's wire format (viser/infra/_infra.py, `_message_producer`): each websocket message is a
+window of messages: [8 bytes: msgpack length][8 bytes: zstd length][zstd(msgpack)][binary
+buffers]. The msgpack holds {"messages": [...]} with each message's "type" and fields; arrays are
+placeholders pointing into the binary buffers, which we do not need to read. A frame is a window
+that updates a node under /flow/ (the particles, trails, smoke, eddies, fire). The viewer's live
+panel (a markdown GUI element) gives the step count and the particle count.
+
+`bench_stream(scene, seconds, clients)` is the function for `flowsim bench viewer`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import msgspec
+import viser
+import websockets
+import zstandard
+
+FLOW_PREFIX = "/flow/"
+_STEP = re.compile(r"· step (\d+) · t =")
+_WATER = re.compile(r"water ([\d,]+) particles")
+_URL = re.compile(r"at (http://\S+)")
+
+
+def decode_window(payload: bytes, dctx: zstandard.ZstdDecompressor | None = None) -> list[dict]:
+    """The messages of one websocket message from a viser server."""
+    inner_len = int.from_bytes(payload[0:8], "little")
+    comp_len = int.from_bytes(payload[8:16], "little")
+    dctx = dctx or zstandard.ZstdDecompressor()
+    inner = dctx.decompress(payload[16:16 + comp_len], max_output_size=inner_len)
+    return msgspec.msgpack.decode(inner)["messages"]
+
+
+def is_frame(messages: list[dict]) -> bool:
+    for m in messages:
+        name = m.get("name")
+        if isinstance(name, str) and name.startswith(FLOW_PREFIX):
+            return True
+    return False
+
+
+@dataclass
+class ClientCount:
+    frames: list[float] = field(default_factory=list)  # arrival times of frames
+    bytes: int = 0
+    steps: list[tuple[float, int]] = field(default_factory=list)  # (time, step) from the panel
+    particles: int = 0
+    error: str | None = None
+
+
+async def _client(url: str, until: float, count: ClientCount, started: asyncio.Event | None = None) -> None:
+    ws_url = url.replace("http://", "ws://").rstrip("/")
+    protocol = f"viser-v{viser.__version__}"
+    dctx = zstandard.ZstdDecompressor()
+    try:
+        async with websockets.connect(ws_url, subprotocols=[protocol], max_size=None,
+                                      open_timeout=30, ping_interval=None) as ws:
+            while True:
+                timeout = until - time.perf_counter()
+                if timeout <= 0:
+                    return
+                try:
+                    payload = await asyncio.wait_for(ws.recv(), timeout)
+                except asyncio.TimeoutError:
+                    return
+                now = time.perf_counter()
+                count.bytes += len(payload)
+                messages = decode_window(payload, dctx)
+                if is_frame(messages):
+                    count.frames.append(now)
+                    if started is not None:
+                        started.set()
+                for m in messages:
+                    if m.get("type") == "GuiUpdateMessage":
+                        updates = m.get("updates") or {}
+                        content = updates.get("_markdown", updates.get("content"))
+                        if isinstance(content, str):
+                            s = _STEP.search(content)
+                            if s:
+                                count.steps.append((now, int(s.group(1))))
+                            w = _WATER.search(content)
+                            if w:
+                                count.particles = int(w.group(1).replace(",", ""))
+    except Exception as exc:  # a refused or dropped connection is a result, not a crash
+        count.error = f"{type(exc).__name__}: {exc}"
+
+
+def count_frames(url: str, seconds: float, clients: int = 1, warmup: float = 1.0) -> list[ClientCount]:
+    """Connect `clients` websocket clients to a running viewer for `seconds` (after `warmup`)."""
+    counts = [ClientCount() for _ in range(clients)]
+
+    async def run():
+        until = time.perf_counter() + warmup + seconds
+        await asyncio.gather(*(_client(url, until, c) for c in counts))
+
+    asyncio.run(run())
+    return counts
+
+
+def _rate(times: list[float], start: float, end: float) -> float:
+    n = sum(1 for t in times if start <= t <= end)
+    return n / (end - start) if end > start else 0.0
+
+
+def _steps_rate(steps: list[tuple[float, int]], start: float, end: float) -> float:
+    inside = [(t, s) for t, s in steps if start <= t <= end]
+    if len(inside) < 2 or inside[-1][0] <= inside[0][0]:
+        return 0.0
+    return (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0])
+
+
+class ViewerProcess:
+    """`flowsim-viewer` in a subprocess on a free port; `url`, `launch_s` (to the first frame)."""
+
+    def __init__(self, scene: str, extra: tuple[str, ...] = ()):
+        self.scene = scene
+        self.extra = extra
+        self.proc: subprocess.Popen | None = None
+        self.url: str | None = None
+        self.launch_s: float | None = None
+        self.output: list[str] = []
+
+    def __enter__(self) -> "ViewerProcess":
+        t0 = time.perf_counter()
+        cmd = [sys.executable, "-m", "app.viewer_cli", "--scene", self.scene, "--port", "0", *self.extra]
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+        found = threading.Event()
+
+        def read():
+            for line in self.proc.stdout:
+                self.output.append(line.rstrip())
+                m = _URL.search(line)
+                if m and self.url is None:
+                    self.url = m.group(1)
+                    found.set()
+
+        threading.Thread(target=read, daemon=True).start()
+        if not found.wait(120):
+            self.__exit__(None, None, None)
+            raise RuntimeError("the viewer did not start:\n" + "\n".join(self.output[-20:]))
+        # time to the first frame, as a browser opening the URL at once would see it
+        count = ClientCount()
+
+        async def first():
+            started = asyncio.Event()
+            task = asyncio.create_task(_client(self.url, time.perf_counter() + 120, count, started))
+            waiter = asyncio.create_task(started.wait())
+            await asyncio.wait({task, waiter}, return_when=asyncio.FIRST_COMPLETED)
+            task.cancel()
+            waiter.cancel()
+
+        asyncio.run(first())
+        if not count.frames:
+            self.__exit__(None, None, None)
+            raise RuntimeError(f"no frame from the viewer ({count.error}):\n" + "\n".join(self.output[-20:]))
+        self.launch_s = count.frames[0] - t0
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)  # Ctrl-C: the viewer stops cleanly
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int = 1, warmup: float = 2.0) -> dict:
+    """Frames per second received by each of `clients` websocket clients over `seconds`, with
+    the simulation's steps per second and the time from launch to the first frame."""
+    with ViewerProcess(scene) as viewer:
+        counts = count_frames(viewer.url, seconds, clients, warmup)
+        end = max((c.frames[-1] for c in counts if c.frames), default=time.perf_counter())
+        start = end - seconds
+        rates = [_rate(c.frames, start, end) for c in counts]
+        steps = _steps_rate(counts[0].steps, start, end)
+        errors = [c.error for c in counts if c.error]
+        return {
+            "scene": scene,
+            "clients": clients,
+            "seconds": seconds,
+            "frames_per_s_median": statistics.median(rates) if rates else 0.0,
+            "frames_per_s_min": min(rates) if rates else 0.0,
+            "frames_per_s": rates,
+            "steps_per_s": steps,
+            "megabytes_per_s": sum(c.bytes for c in counts) / (seconds + warmup) / 1e6,
+            "particles": counts[0].particles,
+            "launch_to_first_frame_s": viewer.launch_s,
+            "errors": errors,
+        }
+
+
+def bench_launch(scene: str = "stream-3d", repeats: int = 3) -> dict:
+    """Launch to first frame, s: the first launch warms numba's cache; the median of the others."""
+    times = []
+    for _ in range(repeats + 1):
+        with ViewerProcess(scene) as viewer:
+            times.append(viewer.launch_s)
+    warm = times[1:] or times
+    return {"scene": scene, "cold_s": times[0], "warm_s": warm, "warm_median_s": statistics.median(warm)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import json
+
+    p = argparse.ArgumentParser(prog="python -m app.viewer_bench", description=__doc__.splitlines()[0])
+    p.add_argument("--scene", default="stream-3d")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--clients", type=int, default=1)
+    p.add_argument("--launch", action="store_true", help="measure launch to first frame instead")
+    args = p.parse_args(argv)
+    result = bench_launch(args.scene) if args.launch else bench_stream(args.scene, args.seconds, args.clients)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,66 @@
+"""`flowsim-viewer`: serve a scene to browsers (see app/viewer.py).
+
+Bad arguments (an unknown scene, a broken scene file) exit with code 2 and one line on stderr.
+Ctrl-C stops the server cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from flowsim_core.obstacles import MeshError
+from flowsim_core.params import ParamError
+
+EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"flowsim-viewer: error: {message}\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _Parser(prog="flowsim-viewer", description=__doc__.splitlines()[0])
+    parser.add_argument("--scene", default=None, help="scene name (see `flowsim scenes`); default stream-3d")
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    parser.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
+    parser.add_argument("--presenter-token", default=None, metavar="T",
+                        help="only a browser that enters T under 'Presenter token' gets the controls")
+    parser.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
+    parser.add_argument("--out", default=".", help="folder for recordings (.viser) and snapshots (.png)")
+    parser.add_argument("--fps", type=float, default=30.0, help="most frames streamed per second")
+    args = parser.parse_args(argv)
+    if not 0 <= args.port <= 65535:
+        parser.error(f"--port {args.port}: not a port number")
+    if not args.fps > 0:
+        parser.error("--fps must be positive")
+
+    from .viewer import Viewer  # viser is imported only once the arguments are good
+
+    try:
+        viewer = Viewer(args.scene, host=args.host, port=args.port, presenter_token=args.presenter_token,
+                        seed=args.seed, fps=args.fps, out_dir=args.out)
+    except (ParamError, MeshError) as exc:
+        print(f"flowsim-viewer: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        viewer.start()
+        print(f"flowsim-viewer: serving {viewer._initial} at {viewer.url}", flush=True)
+        if args.presenter_token:
+            print("flowsim-viewer: presenters unlock the controls with the token; everyone else watches", flush=True)
+        while True:
+            time.sleep(0.5)
+            if viewer._fatal is not None:
+                print(f"flowsim-viewer: error: {viewer._fatal}", file=sys.stderr)
+                viewer.stop()
+                return 1
+    except KeyboardInterrupt:
+        print("flowsim-viewer: stopping", file=sys.stderr, flush=True)
+        viewer.stop()
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

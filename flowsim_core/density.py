@@ -18,6 +18,7 @@ row in chunk order.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numba
@@ -96,14 +97,11 @@ def splat(positions, amounts, lower, upper, shape, kernel_px: float = 2.0, out: 
 
 @numba.njit(inline="always", **JIT)
 def _b3(q):
-    """Cubic B-spline on |q| < 2 (integral 1, C^2)."""
+    """Cubic B-spline, support |q| < 2, integral 1, C^2: ((2-|q|)_+^3 - 4 (1-|q|)_+^3) / 6, branch-free."""
     q = abs(q)
-    if q < 1.0:
-        return 2.0 / 3.0 - q * q + 0.5 * q * q * q
-    if q < 2.0:
-        t = 2.0 - q
-        return t * t * t / 6.0
-    return 0.0
+    s = max(2.0 - q, 0.0)
+    t = max(1.0 - q, 0.0)
+    return (s * s * s - 4.0 * t * t * t) * (1.0 / 6.0)
 
 
 @numba.njit(parallel=True, **JIT)
@@ -126,7 +124,10 @@ def _chunk_rows(x, bounds, geom, ny, h, rows):
 @numba.njit(parallel=True, **JIT)
 def _splat_chunks(x, a, bounds, geom, ny, nx, h, rows, offsets, buf):
     inv_h2 = 2.0 / h
+    width = 2 * int(np.ceil(h)) + 2  # the most pixels a footprint spans along an axis
     for c in numba.prange(bounds.shape[0] - 1):
+        wx = np.empty(width)
+        wy = np.empty(width)
         base = offsets[c]
         r0 = rows[c, 0]
         for k in range(offsets[c], offsets[c + 1]):
@@ -140,18 +141,24 @@ def _splat_chunks(x, a, bounds, geom, ny, nx, h, rows, offsets, buf):
             j1 = int(np.floor(fy + h))
             if i1 < 0 or j1 < 0 or i0 >= nx or j0 >= ny:
                 continue
-            sx = 0.0
-            for i in range(i0, i1 + 1):  # normalise over the whole footprint, on the image or not
-                sx += _b3((i - fx) * inv_h2)
+            sx = 0.0  # normalise over the whole footprint, on the image or not
+            for i in range(i0, i1 + 1):
+                w = _b3((i - fx) * inv_h2)
+                wx[i - i0] = w
+                sx += w
             sy = 0.0
             for j in range(j0, j1 + 1):
-                sy += _b3((j - fy) * inv_h2)
+                w = _b3((j - fy) * inv_h2)
+                wy[j - j0] = w
+                sy += w
             scale = a[p] * geom[2] * geom[3] / (sx * sy)  # amount / (pixel area * weight sums)
+            ia = max(i0, 0)
+            ib = min(i1, nx - 1)
             for j in range(max(j0, 0), min(j1, ny - 1) + 1):
-                wy = _b3((j - fy) * inv_h2) * scale
+                s = wy[j - j0] * scale
                 row = base + (j - r0) * nx
-                for i in range(max(i0, 0), min(i1, nx - 1) + 1):
-                    buf[row + i] += wy * _b3((i - fx) * inv_h2)
+                for i in range(ia, ib + 1):
+                    buf[row + i] += s * wx[i - i0]
 
 
 @numba.njit(parallel=True, **JIT)
@@ -208,6 +215,11 @@ def _to_srgb8(lin):
     return np.round(255.0 * c).astype(np.uint8)
 
 
+@functools.lru_cache(maxsize=8)
+def _ramp_table_cached(ramp: str, size: int) -> np.ndarray:
+    return ramp_table(ramp, size)
+
+
 def ramp_table(ramp: str = "sky", size: int = LUT_SIZE) -> np.ndarray:
     """(size, 3) uint8 colours for t = density / vmax in [0, 1].
 
@@ -233,7 +245,7 @@ def colormap(image: np.ndarray, vmax: float, ramp: str = "sky") -> np.ndarray:
     """(ny, nx) density -> (ny, nx, 3) uint8: t = clip(image / vmax, 0, 1) through `ramp_table`."""
     if not vmax > 0 or not np.isfinite(vmax):
         raise ParamError(f"vmax: must be positive and finite, got {vmax!r}")
-    lut = ramp_table(ramp)
+    lut = _ramp_table_cached(ramp, LUT_SIZE)  # a pure function of its arguments, so memoised
     out = np.empty(image.shape + (3,), dtype=np.uint8)
     _apply_lut(np.ascontiguousarray(image, dtype=np.float64), (len(lut) - 1) / vmax, lut, out)
     return out

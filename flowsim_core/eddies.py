@@ -263,9 +263,13 @@ def init_eddies(params: EddyParams, domain: Domain, rng: np.random.Generator, ob
     return state
 
 
-def step_eddies(state: EddyState, params: EddyParams, dt: float, rng: np.random.Generator, domain: Domain, obstacles=None) -> None:
-    """One clock of the eddy field, in place: move -> age -> remove -> birth."""
-    _move(state, params, dt, domain, obstacles)
+def step_eddies(state: EddyState, params: EddyParams, dt: float, rng: np.random.Generator, domain: Domain,
+                obstacles=None, field: "EddyField | None" = None) -> None:
+    """One clock of the eddy field, in place: move -> age -> remove -> birth.
+
+    `field`: the snapshot `build_field(state, params)` if the caller already made it this clock.
+    """
+    _move(state, params, dt, domain, obstacles, field)
     _age(state, params, dt)
     _remove_weak(state, params)
     births = int(rng.poisson(params.spawn_rate * dt / params.reference_dt)) if params.spawn_rate > 0 else 0
@@ -273,12 +277,13 @@ def step_eddies(state: EddyState, params: EddyParams, dt: float, rng: np.random.
     state.time += dt
 
 
-def _move(state: EddyState, params: EddyParams, dt: float, domain: Domain, obstacles) -> None:
+def _move(state: EddyState, params: EddyParams, dt: float, domain: Domain, obstacles, fld) -> None:
     """Free eddies move with the wind and the other eddies (midpoint rule), then collide."""
     free = np.nonzero(~state.fixed)[0]
     if len(free) == 0:
         return
-    fld = build_field(state, params)
+    if fld is None:
+        fld = build_field(state, params)
     x_old = np.ascontiguousarray(state.centres[free])
     x_new = np.empty_like(x_old)
     v = np.empty_like(x_old)
@@ -456,61 +461,68 @@ def build_field(state: EddyState, params: EddyParams, max_cells_per_axis: int = 
     data[_RT2] = rt * rt
     data[_INVSPAN] = 1.0 / (rc * rc - rt * rt)
     counts = np.zeros(int(dims[0] * dims[1]) + 1, dtype=np.int64)
-    _register(data, rc, lo, 1.0 / cell, cell, dims, counts, counts, np.zeros((_NROW, 0)), live, _NO_SKIP, True)
+    _register(data[_CX], data[_CY], rc, lo, 1.0 / cell, cell, dims, counts, counts, _NO_SKIP, True)
     cell_start = np.zeros_like(counts)
     np.cumsum(counts[:-1], out=cell_start[1:])
-    m = int(cell_start[-1])
-    items = np.empty((_NROW, m))
-    item_eddy = np.empty(m, dtype=np.int64)
-    _register(data, rc, lo, 1.0 / cell, cell, dims, counts, cell_start, items, live, item_eddy, False)
-    return EddyField(wind, lo, 1.0 / cell, dims, cell_start, items, item_eddy)
+    local = np.empty(int(cell_start[-1]), dtype=np.int64)
+    _register(data[_CX], data[_CY], rc, lo, 1.0 / cell, cell, dims, counts, cell_start, local, False)
+    items = np.empty((_NROW, len(local)))
+    _gather_columns(data, local, items)
+    return EddyField(wind, lo, 1.0 / cell, dims, cell_start, items, live[local])
 
 
 @numba.njit(**JIT)
-def _register(data, reach, origin, inv_cell, cell, dims, counts, cell_start, items, live, item_eddy, count_only):
-    """Count (count_only) or write the registrations of each eddy in the cells its disc overlaps."""
+def _gather_columns(data, local, out):
+    """out[:, m] = data[:, local[m]], row by row (sequential writes)."""
+    for q in range(data.shape[0]):
+        for m in range(local.shape[0]):
+            out[q, m] = data[q, local[m]]
+
+
+@numba.njit(**JIT)
+def _register(cx, cy, reach, origin, inv_cell, cell, dims, counts, cell_start, local, count_only):
+    """Count (count_only) or list the eddies of each cell its disc overlaps, row span by row span.
+
+    Cell (i, j) meets the disc iff dx^2 + dy^2 < rc^2 (dx, dy the cell's nearest offsets from the
+    centre): in row j that is the cells within the half-width sqrt(rc^2 - dy^2) of the centre.
+    """
     fill = cell_start[:-1].copy()
-    for e in range(data.shape[1]):  # serial: eddies are few, and the order must be deterministic
-        cx = data[0, e]
-        cy = data[1, e]
+    for e in range(cx.shape[0]):  # serial: eddies are few, and the order must be deterministic
         rc = reach[e]
-        i0 = max(int(np.floor((cx - rc - origin[0]) * inv_cell)), 0)
-        i1 = min(int(np.floor((cx + rc - origin[0]) * inv_cell)), dims[0] - 1)
-        j0 = max(int(np.floor((cy - rc - origin[1]) * inv_cell)), 0)
-        j1 = min(int(np.floor((cy + rc - origin[1]) * inv_cell)), dims[1] - 1)
+        j0 = max(int(np.floor((cy[e] - rc - origin[1]) * inv_cell)), 0)
+        j1 = min(int(np.floor((cy[e] + rc - origin[1]) * inv_cell)), dims[1] - 1)
         for j in range(j0, j1 + 1):
             ylo = origin[1] + j * cell
-            dy = max(ylo - cy, 0.0, cy - (ylo + cell))
+            dy = max(ylo - cy[e], 0.0, cy[e] - (ylo + cell))
+            if dy >= rc:
+                continue
+            hw = np.sqrt(rc * rc - dy * dy)
+            i0 = max(int(np.floor((cx[e] - hw - origin[0]) * inv_cell)), 0)
+            i1 = min(int(np.ceil((cx[e] + hw - origin[0]) * inv_cell)) - 1, dims[0] - 1)
+            row = j * dims[0]
             for i in range(i0, i1 + 1):
-                xlo = origin[0] + i * cell
-                dx = max(xlo - cx, 0.0, cx - (xlo + cell))
-                if dx * dx + dy * dy >= rc * rc:  # the disc misses this cell
-                    continue
-                c = j * dims[0] + i
+                c = row + i
                 if count_only:
                     counts[c] += 1
                 else:
-                    m = fill[c]
-                    for q in range(data.shape[0]):
-                        items[q, m] = data[q, e]
-                    item_eddy[m] = live[e]
-                    fill[c] = m + 1
+                    local[fill[c]] = e
+                    fill[c] += 1
 
 
 @numba.njit(inline="always", **JIT)
-def _eddy_term(x, y, items, m):
+def _eddy_term(x, y, cx, cy, a2s, ws, rt2s, invs, m):
     """One eddy's (v_theta / r, dx, dy) at (x, y), branch-free so the loop over a cell vectorises.
 
     v_theta / r = omega a^2 / max(r^2, a^2) is omega in the core and omega a^2 / r^2 outside;
     the cut-off T = 1 - smootherstep(q), q = (r^2 - r_t^2) / (r_c^2 - r_t^2) clamped to [0, 1], is a
     smooth function of r^2 (so of r), 1 up to r_t = c a / 2 and 0 from r_c = c a on.
     """
-    dx = x - items[0, m]
-    dy = y - items[1, m]
+    dx = x - cx[m]
+    dy = y - cy[m]
     r2 = dx * dx + dy * dy
-    a2 = items[2, m]
-    f = items[3, m] * a2 / max(r2, a2)
-    q = min(max((r2 - items[4, m]) * items[5, m], 0.0), 1.0)
+    a2 = a2s[m]
+    f = ws[m] * a2 / max(r2, a2)
+    q = min(max((r2 - rt2s[m]) * invs[m], 0.0), 1.0)
     f *= 1.0 - q * q * q * (10.0 - q * (15.0 - 6.0 * q))
     return f, dx, dy
 
@@ -525,16 +537,25 @@ def _field_at(x, y, skip, wind, origin, inv_cell, dims, cell_start, items, item_
     if ci < 0 or cj < 0 or ci >= dims[0] or cj >= dims[1]:
         return ux, uy  # outside every eddy's disc
     c = cj * dims[0] + ci
+    # unsigned indices and one row per quantity: no negative-index wraparound, so the loop vectorises
+    m0 = np.uint64(cell_start[c])
+    m1 = np.uint64(cell_start[c + 1])
+    cx = items[0]
+    cy = items[1]
+    a2s = items[2]
+    ws = items[3]
+    rt2s = items[4]
+    invs = items[5]
     sx = 0.0
     sy = 0.0
     if skip < 0:
-        for m in range(cell_start[c], cell_start[c + 1]):
-            f, dx, dy = _eddy_term(x, y, items, m)
+        for m in range(m0, m1):
+            f, dx, dy = _eddy_term(x, y, cx, cy, a2s, ws, rt2s, invs, m)
             sx -= f * dy
             sy += f * dx
     else:
-        for m in range(cell_start[c], cell_start[c + 1]):
-            f, dx, dy = _eddy_term(x, y, items, m)
+        for m in range(m0, m1):
+            f, dx, dy = _eddy_term(x, y, cx, cy, a2s, ws, rt2s, invs, m)
             if item_eddy[m] != skip:
                 sx -= f * dy
                 sy += f * dx

@@ -201,7 +201,7 @@ def step_fire(state: FireState, params: FireParams, dt: float, rng: np.random.Ge
             x_new = _move(state, fld, dt)
             _collide(state, params, domain, obstacles, x_new)
         state.age += dt
-    step_eddies(state.eddies, params.eddies, dt, rng, domain, obstacles)
+    step_eddies(state.eddies, params.eddies, dt, rng, domain, obstacles, field=fld)  # the same snapshot
     state.time += dt
     state.clock += 1
     if timings is not None:

@@ -9,8 +9,15 @@ arbitrary). Each clock (`step_smoke`, phases in this order):
   move      one fused kernel: rule (a)'s repulsion as a drift velocity
                 e = kappa * sum_j n_j / r_eff^2,   r_eff = max(r, softening * R)
             (the paper: smoke particles repel one another as fluid particles do, which gives
-            diffusion), then a midpoint (RK2) step through the field plus that drift; midpoint keeps
-            particles on an eddy core's circular streamlines (radius drift (omega dt)^4 / 8 a step)
+            diffusion), then a second-order step through the field plus that drift, by the
+            `integrator`:
+              midpoint      x_mid = x + dt/2 (u(x) + e), v = u(x_mid) + e, x += dt v (RK2; two field
+                            evaluations; on an eddy core's circular streamlines the radius grows by
+                            (omega dt)^4 / 8 a step, the phase lags (omega dt)^3 / 6)
+              extrapolated  the same, with the midpoint predicted from the particle's last velocity,
+                            x_mid = x + dt/2 v_prev: one field evaluation a step, still second order
+                            (on a core: radius (omega dt)^4 / 4 a step, phase (omega dt)^3 / 2.4; the
+                            second root of the two-step recursion is damped by omega dt / 2 a step)
   collide   elastic reflection off the domain walls, then off the obstacles (they go last: no
             particle ends inside one); a particle beyond an open face has left the domain
   dissipate each particle keeps (1 - lambda)^(dt/dt0) of its density (MODEL.md's first reading of
@@ -52,6 +59,7 @@ from .eddies import (
     _field_at,
     advect_midpoint_reference,
     build_field,
+    field_velocity_reference,
     check_box,
     init_eddies,
     serial_if_small,
@@ -60,6 +68,8 @@ from .eddies import (
 )
 from .neighbours import JIT, CellGrid, gather_rows, reorder
 from .params import ParamError, Spec, check_section
+
+INTEGRATORS = ("midpoint", "extrapolated")
 
 SMOKE_SPECS = {
     "reference_dt": Spec("float", "s", "the paper's clock dt0: dissipation is per this clock", default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
@@ -70,6 +80,7 @@ SMOKE_SPECS = {
     "repulsion": Spec("float", "m^3/s", "kappa: rule (a) drift coefficient (diffusion)", default=2e-6, lo=0.0, hi=1.0),
     "repulsion_radius": Spec("float", "m", "R: perception radius of the repulsion", default=0.03, lo=0.0, lo_open=True, hi=10.0),
     "softening": Spec("float", "1", "r_eff = max(r, softening * R) in rule (a)", default=0.2, lo=0.0, lo_open=True, hi=1.0),
+    "integrator": Spec("str", "", "field step: midpoint (RK2) or extrapolated (one field evaluation)", default="midpoint", choices=INTEGRATORS),
     "restitution": Spec("float", "1", "normal speed kept at a wall or obstacle (1 = elastic)", default=1.0, lo=0.0, hi=1.0),
     "skin": Spec("float", "m", "distance particles keep from walls and obstacles", default=1e-4, lo=0.0, hi=1.0),
     "source": Spec("tables", "", "[[smoke.source]] passive sources: lower, upper (m), amount (smoke)", default=()),
@@ -102,6 +113,7 @@ class SmokeParams:
     repulsion: float = 2e-6
     repulsion_radius: float = 0.03
     softening: float = 0.2
+    integrator: str = "midpoint"
     restitution: float = 1.0
     skin: float = 1e-4
     sources: tuple[Source, ...] = ()
@@ -149,6 +161,8 @@ class SmokeState:
     """Smoke particles (N of them, in cell order after each step) and the eddy field moving them.
 
     positions: (N, 2) float64, m
+    velocity:  (N, 2) float64, m/s, the velocity of the last step (field + drift, after bounces);
+               NaN for a particle that has not moved yet
     density:   (N,) float64, smoke carried by each particle
     ids:       (N,) int64, unique, in order of birth
     eddies:    EddyState of the [smoke.eddies] field
@@ -157,6 +171,7 @@ class SmokeState:
     """
 
     positions: np.ndarray
+    velocity: np.ndarray
     density: np.ndarray
     ids: np.ndarray
     eddies: EddyState
@@ -175,6 +190,7 @@ class SmokeState:
         return replace(
             self,
             positions=self.positions.copy(),
+            velocity=self.velocity.copy(),
             density=self.density.copy(),
             ids=self.ids.copy(),
             eddies=self.eddies.copy(),
@@ -186,6 +202,7 @@ def init_smoke(params: SmokeParams, domain: Domain, rng: np.random.Generator, ob
     """The eddy field, then every source filled to its target (counted as emitted)."""
     state = SmokeState(
         positions=np.zeros((0, 2)),
+        velocity=np.zeros((0, 2)),
         density=np.zeros(0),
         ids=np.zeros(0, dtype=np.int64),
         eddies=init_eddies(params.eddies, domain, rng, obstacles),
@@ -212,13 +229,12 @@ def step_smoke(state: SmokeState, params: SmokeParams, dt: float, rng: np.random
             clock.lap("move")
             left = _collide(state, params, domain, obstacles, x_new, v)
             clock.lap("collide")
-            _dissipate(state, params, held, dt)
-            _remove(state, params, left)
+            _fade_and_remove(state, params, held, left, dt)
             clock.lap("dissipate+remove")
     with serial_if_small(state.count):
         _refill(state, params, domain, rng, obstacles)
     clock.lap("refill")
-    step_eddies(state.eddies, params.eddies, dt, rng, domain, obstacles)
+    step_eddies(state.eddies, params.eddies, dt, rng, domain, obstacles, field=fld)  # the same snapshot
     clock.lap("eddies")
     state.ledger.present = float(np.sum(state.density))
     state.time += dt
@@ -272,7 +288,9 @@ def _held(state: SmokeState, params: SmokeParams) -> np.ndarray:
 def _bin(state: SmokeState, params: SmokeParams, held: np.ndarray) -> tuple[CellGrid, np.ndarray]:
     """Counting-sort the particles by cell so that each one's neighbours lie close in memory."""
     grid = CellGrid.build(state.positions, params.repulsion_radius)
-    state.positions, state.density, state.ids, held = reorder([state.positions, state.density, state.ids, held], grid.order)
+    state.positions, state.velocity, state.density, state.ids, held = reorder(
+        [state.positions, state.velocity, state.density, state.ids, held], grid.order
+    )
     return grid, held
 
 
@@ -280,13 +298,18 @@ N_CHUNKS = 64  # work units for the threads: runs of whole cells with about equa
 
 
 def _move(state: SmokeState, params: SmokeParams, grid: CellGrid, held: np.ndarray, fld, dt: float):
+    extrapolate = params.integrator == "extrapolated"
+    if extrapolate:
+        fresh = np.isnan(state.velocity[:, 0])
+        if fresh.any():  # no last velocity yet: predict the midpoint from the field alone
+            state.velocity[fresh] = fld.velocity(state.positions[fresh])
     x_new = np.empty_like(state.positions)
     v = np.empty_like(state.positions)
     kappa = params.repulsion
     smoke_move_kernel(
-        state.positions, state.ids, held,
+        state.positions, state.velocity, state.ids, held,
         grid.cell_start, grid.dims, grid.chunks(N_CHUNKS), grid.max_block_count() if kappa > 0 else 0,
-        params.repulsion_radius, params.r_min, kappa, dt,
+        params.repulsion_radius, params.r_min, kappa, dt, extrapolate,
         *fld.kernel_args(), x_new, v,
     )
     return x_new, v
@@ -300,28 +323,25 @@ def _collide(state: SmokeState, params: SmokeParams, domain: Domain, obstacles, 
     if obstacles is not None and len(obstacles):
         state.collisions += int(obstacles.collide(state.positions, x_new, v, params.skin, params.restitution))
     state.positions = x_new
+    state.velocity = v
     return left
 
 
-def _dissipate(state: SmokeState, params: SmokeParams, held: np.ndarray, dt: float) -> None:
-    """Each particle not held by a source keeps (1 - lambda)^(dt/dt0) of its density."""
-    if params.dissipation == 0.0:
-        return
+def _fade_and_remove(state: SmokeState, params: SmokeParams, held: np.ndarray, left: np.ndarray, dt: float) -> None:
+    """Dissipation (each particle not held by a source keeps (1 - lambda)^(dt/dt0) of its density),
+    then removal of the thin ones and of those that left the domain, in one pass (in place)."""
     keep = (1.0 - params.dissipation) ** (dt / params.reference_dt)
-    new = np.where(held, state.density, state.density * keep)
-    state.ledger.dissipated += float(np.sum(state.density - new))
-    state.density = new
-
-
-def _remove(state: SmokeState, params: SmokeParams, left: np.ndarray) -> None:
-    thin = state.density < params.remove_below
-    gone = thin | left
-    if not gone.any():
-        return
-    state.ledger.left_domain += float(np.sum(state.density[left]))
-    state.ledger.removed += float(np.sum(state.density[thin & ~left]))
-    keep = np.flatnonzero(~gone)
-    state.positions, state.density, state.ids = take_rows([state.positions, state.density, state.ids], keep)
+    sums = np.zeros(3)
+    n = fade_and_compact(state.positions, state.velocity, state.density, state.ids, held, left, keep,
+                         params.remove_below, sums)
+    state.ledger.dissipated += float(sums[0])
+    state.ledger.removed += float(sums[1])
+    state.ledger.left_domain += float(sums[2])
+    if n < state.count:
+        state.positions = state.positions[:n]
+        state.velocity = state.velocity[:n]
+        state.density = state.density[:n]
+        state.ids = state.ids[:n]
 
 
 def take_rows(arrays: list[np.ndarray], index: np.ndarray) -> list[np.ndarray]:
@@ -378,6 +398,7 @@ def _append(state: SmokeState, x: np.ndarray, d: np.ndarray) -> None:
     if n == 0:
         return
     state.positions = np.ascontiguousarray(np.concatenate([state.positions, x]))
+    state.velocity = np.ascontiguousarray(np.concatenate([state.velocity, np.full((n, 2), np.nan)]))
     state.density = np.concatenate([state.density, d])
     state.ids = np.concatenate([state.ids, np.arange(state.next_id, state.next_id + n, dtype=np.int64)])
     state.next_id += n
@@ -386,6 +407,51 @@ def _append(state: SmokeState, x: np.ndarray, d: np.ndarray) -> None:
 
 # --------------------------------------------------------------------------------------------------
 # Kernels
+
+
+@numba.njit(**JIT)
+def fade_and_compact(x, v, d, ids, held, left, keep, remove_below, sums):
+    """In place: d *= keep where not held; then drop (left or d < remove_below), keeping the order.
+
+    Returns the count kept; sums += (faded, removed thin, left the domain), added with Neumaier's
+    compensated summation so the ledger stays balanced to round-off at any N. Serial: one pass over
+    memory, and the order of the sums is fixed.
+    """
+    totals = np.zeros(3)
+    comp = np.zeros(3)
+    k = 0
+    for i in range(d.shape[0]):
+        di = d[i]
+        if not held[i] and keep != 1.0:
+            new = di * keep
+            _neumaier(totals, comp, 0, di - new)
+            di = new
+        if left[i]:
+            _neumaier(totals, comp, 2, di)
+            continue
+        if di < remove_below:
+            _neumaier(totals, comp, 1, di)
+            continue
+        x[k, 0] = x[i, 0]
+        x[k, 1] = x[i, 1]
+        v[k, 0] = v[i, 0]
+        v[k, 1] = v[i, 1]
+        d[k] = di
+        ids[k] = ids[i]
+        k += 1
+    for q in range(3):
+        sums[q] += totals[q] + comp[q]
+    return k
+
+
+@numba.njit(inline="always", **JIT)
+def _neumaier(total, comp, q, value):
+    t = total[q] + value
+    if abs(total[q]) >= abs(value):
+        comp[q] += (total[q] - t) + value
+    else:
+        comp[q] += (value - t) + total[q]
+    total[q] = t
 
 
 @numba.njit(parallel=True, **JIT)
@@ -398,11 +464,12 @@ def in_boxes(x, lower, upper, out):
 
 
 @numba.njit(inline="always", fastmath=True, **JIT)
-def _repulsion_sum(px, py, i, idi, bx, by, bj, bid, m, r2max, r_min, inv_soft2):
+def _repulsion_sum(px, py, idi, bx, by, bid, m, r2max, r_min2, inv_soft2):
     """Rule (a) over a gathered block, branch-free so the compiler vectorises it.
 
-    Returns (sum_j n_j / r_eff^2 (x, y), sum_j 1 / r_eff^2) over the j != i within R; coincident
-    pairs push apart along x, the sign set by the ids (antisymmetric, order independent).
+    Returns (sum_j n_j / r_eff^2 (x, y), sum_j 1 / r_eff^2) over the j within R other than the
+    particle itself (the one with its id); coincident pairs push apart along x, the sign set by the
+    ids (antisymmetric, order independent).
     """
     ax = 0.0
     ay = 0.0
@@ -411,20 +478,20 @@ def _repulsion_sum(px, py, i, idi, bx, by, bj, bid, m, r2max, r_min, inv_soft2):
         dx = px - bx[k]
         dy = py - by[k]
         r2 = dx * dx + dy * dy
-        near = r2 < r2max and bj[k] != i
+        near = r2 < r2max and bid[k] != idi
         r = math.sqrt(r2)
-        reff = max(r, r_min)
-        inv = 1.0 / (reff * reff) if near else 0.0
-        s = inv / max(r, 1e-150)  # r = 0 gives dx = dy = 0: no term, the line below pushes instead
-        ax += dx * s
-        ay += dy * s
-        mag += inv
+        # 1 / (r_eff^2 r) in one division; r = 0 gives dx = dy = 0, no term: the push is below
+        q = 1.0 / (max(r2, r_min2) * max(r, 1e-150))
+        q = q if near else 0.0
+        ax += dx * q
+        ay += dy * q
+        mag += q * r
         ax += (inv_soft2 if idi > bid[k] else -inv_soft2) if (near and r2 == 0.0) else 0.0
     return ax, ay, mag
 
 
 @numba.njit(inline="always", **JIT)
-def _gather_block(x, ids, cell_start, dims, c, bx, by, bj, bid):
+def _gather_block(x, ids, cell_start, dims, c, bx, by, bid):
     """Copy the particles of the 3x3 cells around cell c into the buffers; returns how many."""
     cx = c % dims[0]
     cy = c // dims[0]
@@ -435,47 +502,52 @@ def _gather_block(x, ids, cell_start, dims, c, bx, by, bj, bid):
         for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
             bx[m] = x[j, 0]
             by[m] = x[j, 1]
-            bj[m] = j
             bid[m] = ids[j]
             m += 1
     return m
 
 
 @numba.njit(parallel=True, fastmath=True, **JIT)
-def smoke_move_kernel(x, ids, held, cell_start, dims, chunks, capacity, radius, r_min, kappa, dt,
+def smoke_move_kernel(x, v_prev, ids, held, cell_start, dims, chunks, capacity, radius, r_min, kappa, dt, extrapolate,
                       wind, origin, inv_cell, fdims, fcell_start, items, item_eddy, x_out, v_out):
-    """Fused repulsion drift + midpoint step through the field, for particles in cell order.
+    """Fused repulsion drift + a second-order step through the field, for particles in cell order.
 
-    e_i = kappa * sum_j n_j / r_eff^2 (0 for held particles), then
-    x_mid = x + dt/2 (u(x) + e), x_out = x + dt (u(x_mid) + e), v_out = u(x_mid) + e.
+    e_i = kappa * sum_j n_j / r_eff^2 (0 for held particles); x_mid = x + dt/2 (u(x) + e), or
+    x + dt/2 v_prev with `extrapolate`; v_out = u(x_mid) + e; x_out = x + dt v_out.
     Reads one snapshot of x (Jacobi): the result does not depend on the particle order.
     """
     r2max = radius * radius
-    inv_soft2 = 1.0 / (r_min * r_min)
+    r_min2 = r_min * r_min
+    inv_soft2 = 1.0 / r_min2
     half = 0.5 * dt
     repel = kappa > 0.0
     for chunk in numba.prange(chunks.shape[0] - 1):
         bx = np.empty(capacity)
         by = np.empty(capacity)
-        bj = np.empty(capacity, dtype=np.int64)
         bid = np.empty(capacity, dtype=np.int64)
         for c in range(chunks[chunk], chunks[chunk + 1]):
             if cell_start[c] == cell_start[c + 1]:
                 continue
             m = 0
             if repel:
-                m = _gather_block(x, ids, cell_start, dims, c, bx, by, bj, bid)
+                m = _gather_block(x, ids, cell_start, dims, c, bx, by, bid)
             for i in range(cell_start[c], cell_start[c + 1]):
                 px = x[i, 0]
                 py = x[i, 1]
                 ex = 0.0
                 ey = 0.0
                 if repel and not held[i]:
-                    ax, ay, _ = _repulsion_sum(px, py, i, ids[i], bx, by, bj, bid, m, r2max, r_min, inv_soft2)
+                    ax, ay, _ = _repulsion_sum(px, py, ids[i], bx, by, bid, m, r2max, r_min2, inv_soft2)
                     ex = kappa * ax
                     ey = kappa * ay
-                ux, uy = _field_at(px, py, -1, wind, origin, inv_cell, fdims, fcell_start, items, item_eddy)
-                ux, uy = _field_at(px + half * (ux + ex), py + half * (uy + ey), -1, wind, origin, inv_cell, fdims, fcell_start, items, item_eddy)
+                if extrapolate:
+                    mx = px + half * v_prev[i, 0]
+                    my = py + half * v_prev[i, 1]
+                else:
+                    ux, uy = _field_at(px, py, -1, wind, origin, inv_cell, fdims, fcell_start, items, item_eddy)
+                    mx = px + half * (ux + ex)
+                    my = py + half * (uy + ey)
+                ux, uy = _field_at(mx, my, -1, wind, origin, inv_cell, fdims, fcell_start, items, item_eddy)
                 vx = ux + ex
                 vy = uy + ey
                 x_out[i, 0] = px + dt * vx
@@ -497,12 +569,17 @@ def repulsion_reference(x, ids, radius, r_min):
     return np.sum(unit * inv[..., None], axis=1), inv.sum(axis=1)
 
 
-def smoke_move_reference(x, ids, held, params: SmokeParams, eddies: EddyState, dt: float):
-    """Numpy reference of smoke_move_kernel (dense pairs, dense eddies) -> (x_out, v_out)."""
+def smoke_move_reference(x, ids, held, params: SmokeParams, eddies: EddyState, dt: float, v_prev=None):
+    """Numpy reference of smoke_move_kernel (dense pairs, dense eddies) -> (x_out, v_out);
+    v_prev given: the extrapolated integrator."""
     vec, _ = repulsion_reference(x, ids, params.repulsion_radius, params.r_min)
     e = np.where(held[:, None], 0.0, params.repulsion * vec)
     w = eddies.omega * eddies.strength
-    return advect_midpoint_reference(x, e, dt, eddies.centres, eddies.radius, w, params.eddies.cutoff, params.eddies.wind)
+    args = (eddies.centres, eddies.radius, w, params.eddies.cutoff, params.eddies.wind)
+    if v_prev is None:
+        return advect_midpoint_reference(x, e, dt, *args)
+    v = field_velocity_reference(x + 0.5 * dt * v_prev, *args) + e
+    return x + dt * v, v
 
 
 # --------------------------------------------------------------------------------------------------
@@ -510,7 +587,7 @@ def smoke_move_reference(x, ids, held, params: SmokeParams, eddies: EddyState, d
 
 
 def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int = 512, clocks: int = 60,
-                seed: int = 0, repeats: int = 3) -> dict:
+                seed: int = 0, repeats: int = 3, integrator: str = "midpoint") -> dict:
     """Time full smoke clocks on a chimney-like scene; returns ms per clock (median of `repeats` runs).
 
     Scene: a 3 m x 3 m box, open on the right and at the top, wind 0.3 m/s to the right, `n_eddies`
@@ -531,6 +608,7 @@ def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int =
     params = SmokeParams(
         max_particles=2 * n_particles, dissipation=0.002, remove_below=0.05, repulsion=1e-7,
         repulsion_radius=1.5 * spacing, sources=(Source((0.2, 0.2), (0.4, 0.4), 50.0),), eddies=eddy,
+        integrator=integrator,
     )
     dt = 1.0 / 60.0
     timings = {"total": [], "splat": [], "colormap": []}
@@ -548,7 +626,7 @@ def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int =
             t1 = _time.perf_counter()
             splat(state.positions, state.density, domain.lower, domain.upper, image.shape, out=image)
             t2 = _time.perf_counter()
-            colormap(image, 50.0 / (spacing * spacing) / 100.0)
+            colormap(image, 2.0 / (spacing * spacing))  # twice the mean density: opaque
             t3 = _time.perf_counter()
             t_total += t3 - t0
             t_splat += t2 - t1
@@ -568,5 +646,6 @@ def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int =
         "particles": state.count,
         "eddies": state.eddies.count,
         "image_px": image_px,
+        "integrator": integrator,
         "threads": numba.get_num_threads(),
     }

@@ -135,11 +135,24 @@ def test_dissipation_is_dt_consistent():
 # Advection and collisions
 
 
+def core_recursion(th, steps, extrapolate):
+    """The exact linear map of one step on a rigid rotation by th = omega dt (complex x, last v)."""
+    x, v = 1.0 + 0j, None
+    for _ in range(steps):
+        if extrapolate:
+            v = 1j * th * (x + 0.5 * (v if v is not None else 1j * th * x))  # first step: v from the field
+        else:
+            v = 1j * th * (x + 0.5j * th * x)
+        x = x + v
+    return x
+
+
+@pytest.mark.parametrize("integrator", ["midpoint", "extrapolated"])
 @pytest.mark.parametrize("r_over_a", [0.5, 1.5])
-def test_particles_follow_an_eddys_circular_streamlines(r_over_a):
+def test_particles_follow_an_eddys_circular_streamlines(r_over_a, integrator):
     a, w, c = 0.2, 2.0, np.array([1.0, 0.5])
     eddies = EddyParams(fixed=(FixedEddy(tuple(c), a, w),))
-    params = SmokeParams(dissipation=0.0, repulsion=0.0, eddies=eddies)
+    params = SmokeParams(dissipation=0.0, repulsion=0.0, eddies=eddies, integrator=integrator)
     r0 = r_over_a * a
     state = lone_particles(params, Domain((0.0, 0.0), (2.0, 1.0)), [c + [r0, 0.0]])
     omega_r = w if r0 <= a else w * a * a / r0**2  # angular speed of the streamline
@@ -151,16 +164,17 @@ def test_particles_follow_an_eddys_circular_streamlines(r_over_a):
     r, phase = np.hypot(*d), math.atan2(d[1], d[0])
     th = omega_r * dt
     if r0 <= a:
-        # Inside the core the field is a rigid rotation, linear in x, and one midpoint step is the
-        # exact linear map (1 - th^2/2) + i th: radius x (1 + th^4/4)^(1/2), angle atan2(th, 1 - th^2/2)
-        # per step. The kernel must reproduce it to round-off.
-        assert r == pytest.approx(r0 * (1 + th**4 / 4) ** (steps / 2), rel=1e-12)
-        assert phase == pytest.approx(steps * math.atan2(th, 1 - th**2 / 2) - 2 * np.pi, abs=1e-11)
-    # Either way: the streamline is kept to (th^4 / 8) x 200 steps = 1.2e-5 relative in radius (1e-4
-    # leaves room; Euler's (1 + th^2)^(1/2) per step, 10% over a turn, fails it), and the phase
-    # error is 2 pi th^2 / 6 = 1.0e-3 rad over the turn (1.5e-3 leaves room).
+        # Inside the core the field is a rigid rotation, linear in x, and each step is an exact linear
+        # map (midpoint: x (1 + i th - th^2/2)); the kernel must reproduce it to round-off.
+        z = r0 * core_recursion(th, steps, integrator == "extrapolated")
+        assert r == pytest.approx(abs(z), rel=1e-12)
+        assert phase == pytest.approx(np.angle(z), abs=1e-11)
+    # Either way the streamline is kept: per step the radius grows by k th^4 (k = 1/8 midpoint, 1/4
+    # extrapolated), 200 steps of th = 0.031: <= 5e-5 relative (1e-4 leaves room; Euler's
+    # (1 + th^2)^(1/2) per step, 10% over a turn, fails it); the phase lags th^3 / 6 (midpoint) or
+    # th^3 / 2.4 (extrapolated) per step: 1.0e-3 or 2.6e-3 rad over the turn.
     assert r == pytest.approx(r0, rel=1e-4)
-    assert abs(phase) < 1.5e-3
+    assert abs(phase) < (1.5e-3 if integrator == "midpoint" else 3.5e-3)
 
 
 def test_wind_carries_smoke_and_walls_reflect_it():
@@ -227,14 +241,17 @@ def test_move_kernel_equals_dense_reference_and_the_shared_repulsion_sums():
     grid = CellGrid.build(x, params.repulsion_radius)
     xs, ids_s, held_s = x[grid.order], ids[grid.order], held[grid.order]
     fld = build_field(state.eddies, params.eddies)
-    x_out, v_out = np.empty_like(xs), np.empty_like(xs)
-    smoke_move_kernel(xs, ids_s, held_s, grid.cell_start, grid.dims, grid.chunks(8), grid.max_block_count(),
-                      params.repulsion_radius, params.r_min, params.repulsion, 0.02, *fld.kernel_args(), x_out, v_out)
-    xr, vr = smoke_move_reference(xs, ids_s, held_s, params, state.eddies, 0.02)
-    # tolerance: the kernels reassociate the sums (SIMD); terms are at most 1/r_min^2, so 1e-12 of
-    # the largest velocity is far above round-off and far below any real difference
-    assert np.allclose(v_out, vr, rtol=0, atol=1e-12 * np.abs(vr).max())
-    assert np.allclose(x_out, xr, rtol=0, atol=1e-12)
+    v_prev = rng.normal(size=xs.shape) * 0.3
+    for extrapolate in (False, True):
+        x_out, v_out = np.empty_like(xs), np.empty_like(xs)
+        smoke_move_kernel(xs, v_prev, ids_s, held_s, grid.cell_start, grid.dims, grid.chunks(8),
+                          grid.max_block_count(), params.repulsion_radius, params.r_min, params.repulsion, 0.02,
+                          extrapolate, *fld.kernel_args(), x_out, v_out)
+        xr, vr = smoke_move_reference(xs, ids_s, held_s, params, state.eddies, 0.02, v_prev if extrapolate else None)
+        # tolerance: the kernels reassociate the sums (SIMD); terms are at most 1/r_min^2, so 1e-12 of
+        # the largest velocity is far above round-off and far below any real difference
+        assert np.allclose(v_out, vr, rtol=0, atol=1e-12 * np.abs(vr).max())
+        assert np.allclose(x_out, xr, rtol=0, atol=1e-12)
     # the dense reference agrees with the shared rule (a) kernel in neighbours.py
     vec, mag = np.empty_like(xs), np.empty(len(xs))
     inverse_square_sums(xs, ids_s, grid.cell_start, grid.origin, grid.dims, 1.0 / grid.cell_size,

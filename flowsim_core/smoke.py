@@ -444,6 +444,14 @@ def fade_and_compact(x, v, d, ids, held, left, keep, remove_below, sums):
     return k
 
 
+def fade_and_compact_reference(d, held, left, keep, remove_below):
+    """Numpy reference of fade_and_compact -> (kept index (K,), new densities (K,), sums (3,))."""
+    new = np.where(held, d, d * keep)
+    thin = ~left & (new < remove_below)
+    kept = np.flatnonzero(~left & ~thin)
+    return kept, new[kept], np.array([np.sum(d - new), np.sum(new[thin]), np.sum(new[left])])
+
+
 @numba.njit(inline="always", **JIT)
 def _neumaier(total, comp, q, value):
     t = total[q] + value

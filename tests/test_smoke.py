@@ -11,6 +11,9 @@ from flowsim_core.neighbours import CellGrid, inverse_square_sums
 from flowsim_core.params import ParamError
 from flowsim_core.smoke import (
     SMOKE_SPECS,
+    fade_and_compact,
+    fade_and_compact_reference,
+    in_boxes,
     SmokeParams,
     Source,
     add_smoke,
@@ -259,6 +262,36 @@ def test_move_kernel_equals_dense_reference_and_the_shared_repulsion_sums():
     vec_r, mag_r = repulsion_reference(xs, ids_s, params.repulsion_radius, params.r_min)
     assert np.allclose(vec, vec_r, rtol=0, atol=1e-12 * np.abs(vec_r).max())
     assert np.allclose(mag, mag_r, rtol=1e-12)
+
+
+def test_fade_and_compact_kernel_equals_reference():
+    rng = np.random.default_rng(6)
+    n = 5000
+    x, v = rng.random((n, 2)), rng.random((n, 2))
+    d = rng.uniform(0.0, 1.0, n) * rng.choice([1e-3, 1.0, 1e3], n)  # amounts of very different sizes
+    ids = rng.permutation(n).astype(np.int64)
+    held, left = rng.random(n) < 0.3, rng.random(n) < 0.1
+    kept, d_ref, sums_ref = fade_and_compact_reference(d, held, left, 0.9, 0.05)
+    xk, vk, ik = x[kept], v[kept], ids[kept]
+    sums = np.zeros(3)
+    k = fade_and_compact(x, v, d, ids, held, left, 0.9, 0.05, sums)
+    assert k == len(kept)
+    assert np.array_equal(x[:k], xk) and np.array_equal(v[:k], vk) and np.array_equal(ids[:k], ik)
+    assert np.array_equal(d[:k], d_ref)  # the same multiplication, element by element
+    # tolerance: the kernel's compensated serial sums against numpy's pairwise sums: round-off
+    assert np.allclose(sums, sums_ref, rtol=1e-13)
+
+
+def test_in_boxes_kernel_equals_numpy():
+    rng = np.random.default_rng(7)
+    x = rng.random((3000, 2)) * 2
+    lo, hi = np.array([[0.1, 0.2], [1.0, 1.0]]), np.array([[0.5, 0.9], [1.8, 1.2]])
+    out = np.zeros(len(x), dtype=bool)
+    in_boxes(x, lo, hi, out)
+    ref = np.zeros(len(x), dtype=bool)
+    for b in range(2):
+        ref |= np.all((x >= lo[b]) & (x <= hi[b]), axis=1)
+    assert np.array_equal(out, ref)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -21,8 +21,9 @@ arbitrary). Each clock (`step_smoke`, phases in this order):
   collide   elastic reflection off the domain walls, then off the obstacles (they go last: no
             particle ends inside one); a particle beyond an open face has left the domain
   dissipate each particle keeps (1 - lambda)^(dt/dt0) of its density (MODEL.md's first reading of
-            "moves a certain fraction of its density": it moves with the field and fades)
-  remove    particles below `remove_below`, and those that left the domain
+  + remove  "moves a certain fraction of its density": it moves with the field and fades), then
+            particles below `remove_below` and those that left the domain are dropped; one serial
+            pass (fade_and_compact) with compensated sums for the ledger
   refill    each passive source tops its box back up to its target amount (see below)
   eddies    the eddy field's own clock (eddies.step_eddies); one-way coupling: smoke never changes it
 
@@ -40,6 +41,11 @@ with no wind and no eddies nothing leaves it and it emits nothing after its init
 `init_smoke`, which counts it as emitted).
 
 Ledger: emitted = present + dissipated + removed + left_domain, to round-off, at every clock.
+
+Speed (bench_smoke): the repulsion is a fused 2D kernel here rather than neighbours'
+inverse_square_sums (generic 2D/3D, a branch per pair), which it equals to round-off (tested); it
+gathers each cell's 3x3 block into contiguous buffers, as water does. The particles stay in cell
+order, which also keeps the field lookups (eddies' binned registrations) in cache.
 """
 
 from __future__ import annotations
@@ -258,6 +264,7 @@ class _PhaseClock:
 def add_smoke(state: SmokeState, params: SmokeParams, positions: np.ndarray, densities: np.ndarray) -> int:
     """Add particles made elsewhere (e.g. by extinguished fire), within the budget; returns how many.
 
+    Positions are taken as given (fire particles are already outside obstacles and in the domain).
     The added smoke counts as emitted; what the budget refuses counts in `refused`.
     """
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)

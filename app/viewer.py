@@ -151,7 +151,7 @@ class Viewer:
 
     def __init__(self, scene: str | None = None, *, host: str = "127.0.0.1", port: int = 8080,
                  presenter_token: str | None = None, seed: int | None = None, fps: float = FPS,
-                 out_dir: str | Path = ".", log=None):
+                 out_dir: str | Path = ".", log=None, sim_threads: int | None = None, playing: bool = True):
         self.scene_names = scene_names()
         self._initial = scene or default_scene()
         load_scene(self._initial)  # an unknown or broken scene fails here, before anything starts
@@ -162,7 +162,8 @@ class Viewer:
         self.out_dir = Path(out_dir)
         self.log = log or (lambda msg: print(f"flowsim-viewer: {msg}", file=sys.stderr, flush=True))
         self.display = DisplaySettings()
-        self.playing = True
+        self.playing = bool(playing)
+        self.sim_threads = sim_threads  # numba threads for the steps (None: all cores)
         self.server: viser.ViserServer | None = None
         self.info: SceneInfo | None = None
         self.controls: list[Controls] = []
@@ -492,6 +493,11 @@ class Viewer:
         return session
 
     def _sim_main(self) -> None:
+        if self.sim_threads:
+            import numba
+
+            # numba's thread count is per calling thread: this limits only the simulation's kernels
+            numba.set_num_threads(max(1, min(int(self.sim_threads), numba.config.NUMBA_NUM_THREADS)))
         try:
             self._do_swap(self._make_session(self._initial, self._initial_seed))
         except BaseException as exc:  # noqa: BLE001 - reported by wait_ready
@@ -929,7 +935,7 @@ class _Display:
         colours = vd.speed_colours(frame.water_speed, info.speed_scale)
         pts = np.zeros((n, 3), np.float32)
         pts[:, :dim] = frame.water_pos
-        size = d.point_scale * info.spacing * (0.6 if dim == 2 else 0.9)
+        size = d.point_scale * info.spacing * (0.35 if dim == 2 else 0.9)
         if dim == 2:
             pts[:, 2] = 0.002 * info.min_extent  # above the trails
         node = self.nodes.get("water")
@@ -1029,17 +1035,27 @@ class _Display:
                 mesh = o.mesh.copy()
                 colour = vd.OBSTACLE_2D if info.dimension == 2 else vd.OBSTACLE_3D
                 mesh.visual = trimesh.visual.ColorVisuals(mesh, face_colors=np.array([*colour, 255], np.uint8))
-                handle = scene.add_mesh_trimesh(f"/obstacles/{uid}", mesh, scale=o.scale, position=o.position,
-                                                wxyz=o.wxyz)
+                handle = scene.add_mesh_trimesh(f"/obstacles/{uid}", mesh, scale=self._mesh_scale(o, info),
+                                                position=o.position, wxyz=o.wxyz)
                 self.meshes[uid] = (handle, pose)
             else:
                 handle, old = self.meshes[uid]
                 if old != pose:
                     handle.position = o.position
                     handle.wxyz = o.wxyz
-                    handle.scale = o.scale
+                    handle.scale = self._mesh_scale(o, info)
                     self.meshes[uid] = (handle, pose)
             handle.visible = d.obstacles
+
+    @staticmethod
+    def _mesh_scale(o: ObstacleView, info: SceneInfo):
+        """3D: the obstacle's scale. 2D: flattened to a thin slab around z = 0, so that it shows its
+        z = 0 section (what the water meets) from above, just over the particles."""
+        if info.dimension == 3:
+            return o.scale
+        lo, hi = o.mesh.bounds
+        depth = max(float(hi[2] - lo[2]), 1e-12)
+        return (o.scale, o.scale, 0.008 * info.min_extent / depth)
 
     # live panel
 

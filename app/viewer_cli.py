@@ -31,6 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
     parser.add_argument("--out", default=".", help="folder for recordings (.viser) and snapshots (.png)")
     parser.add_argument("--fps", type=float, default=30.0, help="most frames streamed per second")
+    parser.add_argument("--threads", type=int, default=None, help="threads for the simulation's kernels (default: all cores)")
+    parser.add_argument("--paused", action="store_true", help="start paused")
     args = parser.parse_args(argv)
     if not 0 <= args.port <= 65535:
         parser.error(f"--port {args.port}: not a port number")
@@ -41,7 +43,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         viewer = Viewer(args.scene, host=args.host, port=args.port, presenter_token=args.presenter_token,
-                        seed=args.seed, fps=args.fps, out_dir=args.out)
+                        seed=args.seed, fps=args.fps, out_dir=args.out,
+                        sim_threads=args.threads, playing=not args.paused)
     except (ParamError, MeshError) as exc:
         print(f"flowsim-viewer: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

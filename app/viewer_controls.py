@@ -390,7 +390,7 @@ class Controls:
     def _make_gizmo(self, o, info: "SceneInfo"):
         v = self.viewer
         two_d = info.dimension == 2
-        size = 0.3 * info.min_extent
+        size = 0.2 * info.min_extent
         gizmo = self.scene_api.add_transform_controls(
             f"/gizmos/{o.uid}", scale=size, depth_test=False, opacity=0.9,
             active_axes=(True, True, not two_d), disable_sliders=two_d,

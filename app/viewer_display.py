@@ -247,7 +247,7 @@ def scene_view(dimension: int, lower, upper, gravity=None, fov_deg: float = 50.0
         return View("+y", (centre[0], centre[1], dist), (centre[0], centre[1], 0.0), (0.0, 1.0, 0.0), fov)
     g = np.zeros(3) if gravity is None else np.asarray(gravity, dtype=np.float64)
     axis = int(np.argmax(np.abs(g))) if np.any(g) else 2
-    sign = -1.0 if g[axis] <= 0 else 1.0  # up is against gravity
+    sign = 1.0 if g[axis] <= 0 else -1.0  # up is against gravity
     up = np.zeros(3)
     up[axis] = sign
     # look from the side across the longest horizontal axis, a little from above

@@ -81,11 +81,21 @@ def machine() -> str:
 
 
 def cmd_bench(args) -> int:
-    sizes = [int(s) for s in args.sizes.split(",")]
     if args.model == "water":
+        sizes = [int(s) for s in args.sizes.split(",")]
         rows = bench_water(sizes, args.dimension, args.repeats, args.steps)
+    elif args.model == "smoke":
+        from flowsim_core.smoke import bench_smoke
+
+        rows = [{"model": "smoke", **bench_smoke(repeats=args.repeats)}]
+    elif args.model == "fire":
+        from flowsim_core.fire import bench_fire
+
+        rows = [{"model": "fire", **bench_fire(repeats=args.repeats)}]
     else:
-        rows = _bench_other(args)
+        from .viewer_bench import bench_stream
+
+        rows = [{"model": "viewer", **bench_stream(clients=c)} for c in (1, 30)]
     if args.json:
         print(json.dumps({"machine": machine(), "rows": rows}, indent=1))
         return 0
@@ -96,6 +106,3 @@ def cmd_bench(args) -> int:
         print(" | ".join(str(row[k]) for k in keys))
     return 0
 
-
-def _bench_other(args) -> list[dict]:
-    raise NotImplementedError(args.model)

@@ -38,10 +38,10 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--quiet", action="store_true", help="no progress bar")
 
     bench = sub.add_parser("bench", help="benchmarks: ms per step and particle-steps per second")
-    bench.add_argument("model", choices=["water"])
+    bench.add_argument("model", choices=["water", "smoke", "fire", "viewer"])
     bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    bench.add_argument("--dimension", type=int, choices=[2, 3], default=3)
-    bench.add_argument("--sizes", default="10000,50000,100000,400000", help="particle counts")
+    bench.add_argument("--dimension", type=int, choices=[2, 3], default=3, help="water: 2 or 3")
+    bench.add_argument("--sizes", default="10000,50000,100000,400000", help="water: particle counts")
     bench.add_argument("--repeats", type=int, default=5, help="timed runs per size (median reported)")
     bench.add_argument("--steps", type=int, default=10, help="steps per timed run")
 
@@ -118,7 +118,7 @@ class Progress:
         self.last = now
         done = int(self.width * k / self.total)
         rate = k / max(now - self.start, 1e-9)
-        count = sim.water.count if sim.water is not None else 0
+        count = sum(len(m.positions) for m in (sim.water, sim.smoke, sim.fire) if m is not None)
         sys.stderr.write(f"\r[{'#' * done}{'.' * (self.width - done)}] {k}/{self.total} steps  "
                          f"{rate:6.1f} steps/s  {count} particles")
         sys.stderr.flush()

@@ -17,41 +17,53 @@ FIXED_TIME = (1980, 1, 1, 0, 0, 0)
 
 
 class FrameRecorder:
-    """Collects saved frames; `arrays()` concatenates them (per-frame `counts` split them)."""
+    """Collects saved frames; `arrays()` concatenates them (per-frame `*counts` split them)."""
 
     def __init__(self):
         self.t: list[float] = []
-        self.counts: list[int] = []
-        self.positions: list[np.ndarray] = []
-        self.velocities: list[np.ndarray] = []
-        self.ids: list[np.ndarray] = []
+        self.frames: dict[str, list[np.ndarray]] = {}
+
+    def _put(self, key: str, value: np.ndarray) -> None:
+        self.frames.setdefault(key, []).append(value)
 
     def add(self, sim) -> None:
         self.t.append(sim.time)
+        dim = sim.scene.dimension
         water = sim.water
-        if water is None:
-            dim = sim.scene.dimension
-            self.counts.append(0)
-            self.positions.append(np.zeros((0, dim), np.float32))
-            self.velocities.append(np.zeros((0, dim), np.float32))
-            self.ids.append(np.zeros(0, np.int64))
-            return
-        order = np.argsort(water.ids, kind="stable")  # saved in order of birth, not of cell
-        self.counts.append(water.count)
-        self.positions.append(water.positions[order].astype(np.float32))
-        self.velocities.append(water.velocities[order].astype(np.float32))
-        self.ids.append(water.ids[order])
+        if water is not None:
+            order = np.argsort(water.ids, kind="stable")  # saved in order of birth, not of cell
+            x, v, ids = water.positions[order], water.velocities[order], water.ids[order]
+        else:
+            x, v, ids = np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0, np.int64)
+        self._put("counts", np.array([len(x)]))
+        self._put("positions", x.astype(np.float32))
+        self._put("velocities", v.astype(np.float32))
+        self._put("ids", ids)
+        if sim.smoke is not None:
+            smoke = sim.smoke
+            self._put("density", sim.density_image()[0].astype(np.float32)[None])
+            self._put("smoke_counts", np.array([len(smoke.positions)]))
+            self._put("smoke_positions", smoke.positions.astype(np.float32))
+            self._put("smoke_density", smoke.density.astype(np.float32))
+            lg = smoke.ledger
+            self._put("ledger", np.array([[lg.emitted, lg.present, lg.dissipated, lg.removed, lg.left_domain]]))
+        if sim.fire is not None:
+            self._put("fire_counts", np.array([len(sim.fire.positions)]))
+            self._put("fire_positions", sim.fire.positions.astype(np.float32))
+            self._put("fire_pressure", sim.fire.pressure.astype(np.float32))
+        eddies = sim.eddies
+        if eddies is not None:
+            self._put("eddy_counts", np.array([len(eddies.radius)]))
+            self._put("eddies", np.column_stack([
+                eddies.centres, eddies.radius, eddies.omega * eddies.strength, eddies.fixed.astype(np.float64),
+            ]).reshape(-1, 5))
 
     def arrays(self, sim) -> dict[str, np.ndarray]:
-        return {
-            "t": np.array(self.t, dtype=np.float64),
-            "counts": np.array(self.counts, dtype=np.int64),
-            "positions": np.concatenate(self.positions),
-            "velocities": np.concatenate(self.velocities),
-            "ids": np.concatenate(self.ids),
-            "params": np.array(json.dumps(sim.resolved_params(), sort_keys=True)),
-            "obstacles": np.array(json.dumps(sim.obstacle_records(), sort_keys=True)),
-        }
+        out = {"t": np.array(self.t, dtype=np.float64)}
+        out.update({k: np.concatenate(v) for k, v in self.frames.items()})
+        out["params"] = np.array(json.dumps(sim.resolved_params(), sort_keys=True))
+        out["obstacles"] = np.array(json.dumps(sim.obstacle_records(), sort_keys=True))
+        return out
 
 
 def write_npz(path: str | Path, arrays: dict[str, np.ndarray]) -> None:

@@ -18,8 +18,8 @@ class ParamError(ValueError):
 
 @dataclass(frozen=True)
 class Spec:
-    """One parameter: `kind` is "float", "int", "bool", "str", "vector", "list" (of strings) or
-    "tables" (a TOML array of tables, each checked by its owner)."""
+    """One parameter: `kind` is "float", "int", "bool", "str", "vector", "list" (of strings),
+    "table" (a sub-table) or "tables" (a TOML array of tables); tables are checked by their owner."""
 
     kind: str
     unit: str
@@ -62,6 +62,10 @@ class Spec:
                     if v not in self.choices:
                         raise ParamError(f"{key}: {v!r} is not one of {', '.join(self.choices)}")
             return tuple(value)
+        if self.kind == "table":
+            if not isinstance(value, dict):
+                raise ParamError(f"{key}: expected a table ([{key}]), got {value!r}")
+            return value
         if self.kind == "tables":
             if not isinstance(value, (list, tuple)) or not all(isinstance(v, dict) for v in value):
                 raise ParamError(f"{key}: expected an array of tables ([[{key}]]), got {value!r}")

@@ -6,7 +6,8 @@ A scene file has the tables
   [water]      the fluid particles (flowsim_core.water), with [[water.block]], [[water.emitter]],
                [[water.sink]]
   [[obstacle]] mesh (path relative to assets/), translate (m), rotate (degrees), scale (1)
-and, for smoke and fire scenes, the tables of those models. Every parameter is checked against its
+and, for smoke and fire scenes, [smoke] and [fire] (flowsim_core.smoke, .fire), each with its
+[<table>.eddies] field (flowsim_core.eddies), and [image] (flowsim_core.density). Every parameter is checked against its
 `Spec` (unit, type, range) when the scene loads; `--set key=value` overrides are applied to the raw
 tables first, so they are checked by exactly the same rules.
 """
@@ -33,6 +34,7 @@ SCENE_SPECS = {
     "steps": Spec("int", "steps", "default length of `flowsim run`", default=500, lo=1, hi=10_000_000),
     "save_every": Spec("int", "steps", "default frame interval of `flowsim run`", default=10, lo=1, hi=1_000_000),
     "seed": Spec("int", "", "default random seed", default=0, lo=0, hi=2**63 - 1),
+    "dt": Spec("float", "s", "time step of a scene without water (water has its own, water.dt)", default=None, lo=0.0, lo_open=True, hi=1.0),
 }
 
 OBSTACLE_SPECS = {
@@ -74,6 +76,7 @@ class Scene:
     steps: int
     save_every: int
     seed: int
+    dt: float | None
     domain: Domain
     water: WaterParams | None
     obstacles: tuple[ObstacleSpec, ...]
@@ -169,20 +172,31 @@ def scene_from_tables(raw: dict) -> Scene:
         obstacles.append(ObstacleSpec(v["mesh"], translate, rotate, v["scale"]))
     models_params = {}
     for table, parse in _model_tables().items():
-        if table in raw or _needed(table, meta["models"]):
-            models_params[table] = parse(raw.get(table, {}), meta)
+        if table in raw and not _needed(table, meta["models"]):
+            raise ParamError(f"{table}: the scene has a [{table}] table but does not run the model (scene.models)")
+        if _needed(table, meta["models"]):
+            models_params[table] = parse(raw.get(table, {}))
+    if water is None and meta["dt"] is None:
+        raise ParamError("scene.dt: missing (a scene without water sets its time step here, in s)")
     return Scene(
         name=meta["name"], title=meta["title"], description=meta["description"], dimension=dim,
-        models=meta["models"], steps=meta["steps"], save_every=meta["save_every"], seed=meta["seed"],
+        models=meta["models"], steps=meta["steps"], save_every=meta["save_every"], seed=meta["seed"], dt=meta["dt"],
         domain=domain, water=water, obstacles=tuple(obstacles), models_params=models_params,
         raw=copy.deepcopy(raw),
     )
 
 
 def _model_tables() -> dict:
-    """Tables of the smoke and fire models: name -> parser(raw_table, scene_meta)."""
-    return {}
+    """Tables of the smoke and fire models: name -> parser(raw_table). Each nests its own
+    [<table>.eddies] table (the flame has its own eddy arrangement, MODEL.md §3)."""
+    from .density import DensityParams
+    from .fire import FireParams
+    from .smoke import SmokeParams
+
+    return {"smoke": SmokeParams.from_table, "fire": FireParams.from_table, "image": DensityParams.from_table}
 
 
 def _needed(table: str, models: tuple[str, ...]) -> bool:
-    return False
+    if table == "image":
+        return "smoke" in models or "fire" in models
+    return table in models

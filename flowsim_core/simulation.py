@@ -7,6 +7,7 @@ the scene's meshes.
 
 from __future__ import annotations
 
+import copy
 import json
 from dataclasses import asdict
 
@@ -15,6 +16,9 @@ import numpy as np
 from .obstacles import Obstacle, ObstacleSet
 from .params import ParamError
 from .scenes import Scene
+from .density import render
+from .fire import fire_colours, init_fire, step_fire, take_extinguished
+from .smoke import add_smoke, init_smoke, step_smoke
 from .water import WaterState, init_water, settle_water, step_water
 
 
@@ -30,21 +34,56 @@ class Simulation:
         self.step_count = 0
         self.time = 0.0
         self.water: WaterState | None = None
-        if self.scene.water is not None:
-            self.water = init_water(self.scene.water, self.obstacles)
-            settle_water(self.water, self.scene.water, self.scene.domain, self.obstacles)
+        self.smoke = None
+        self.fire = None
+        scene, domain = self.scene, self.scene.domain
+        if scene.water is not None:
+            self.water = init_water(scene.water, self.obstacles)
+            settle_water(self.water, scene.water, domain, self.obstacles)
+        if "smoke" in scene.models_params:
+            self.smoke = init_smoke(scene.models_params["smoke"], domain, self.rng, self.obstacles)
+        if "fire" in scene.models_params:
+            self.fire = init_fire(scene.models_params["fire"], domain, self.rng, self.obstacles)
 
     @property
     def dt(self) -> float:
-        if self.scene.water is not None:
-            return self.scene.water.dt
-        raise ParamError("the scene has no model with a time step")
+        return self.scene.water.dt if self.scene.water is not None else self.scene.dt
+
+    @property
+    def eddies(self):
+        """The eddy field on show: the flame's (Fig. 3.9), else the smoke's (None in a water scene)."""
+        for model in (self.fire, self.smoke):
+            if model is not None:
+                return model.eddies
+        return None
 
     def step(self) -> None:
+        scene, domain, dt = self.scene, self.scene.domain, self.dt
         if self.water is not None:
-            step_water(self.water, self.scene.water, self.scene.domain, self.obstacles)
+            step_water(self.water, scene.water, domain, self.obstacles)
+        if self.fire is not None:
+            step_fire(self.fire, scene.models_params["fire"], dt, self.rng, domain, self.obstacles)
+            positions, densities = take_extinguished(self.fire)
+            if self.smoke is not None and len(positions):  # a flame that goes out leaves smoke
+                add_smoke(self.smoke, scene.models_params["smoke"], positions, densities)
+        if self.smoke is not None:
+            step_smoke(self.smoke, scene.models_params["smoke"], dt, self.rng, domain, self.obstacles)
         self.step_count += 1
-        self.time += self.dt
+        self.time += dt
+
+    def density_image(self) -> tuple[np.ndarray, np.ndarray]:
+        """The smoke's density splatted over the domain: (image (ny, nx) smoke/m^2, top row first;
+        rgb (ny, nx, 3) uint8). Zeros in a scene without smoke."""
+        params = self.scene.models_params.get("image")
+        if self.smoke is None or params is None:
+            return np.zeros((1, 1)), np.zeros((1, 1, 3), np.uint8)
+        d = self.scene.domain
+        return render(self.smoke.positions, self.smoke.density, d.lower, d.upper, params)
+
+    def fire_colours(self) -> np.ndarray:
+        if self.fire is None:
+            return np.zeros((0, 3), np.uint8)
+        return fire_colours(self.fire.pressure, self.scene.models_params["fire"])
 
     def set_param(self, key: str, value) -> None:
         """Change one scene parameter live (`water.alpha`, `water.gravity`, ...), keeping the state.
@@ -59,6 +98,8 @@ class Simulation:
         """Everything `restore` needs to go back to this moment (the guard's last good state)."""
         return {
             "water": None if self.water is None else self.water.copy(),
+            "smoke": copy.deepcopy(self.smoke),
+            "fire": copy.deepcopy(self.fire),
             "rng": self.rng.bit_generator.state,
             "step_count": self.step_count,
             "time": self.time,
@@ -66,6 +107,8 @@ class Simulation:
 
     def restore(self, snap: dict) -> None:
         self.water = None if snap["water"] is None else snap["water"].copy()
+        self.smoke = copy.deepcopy(snap["smoke"])
+        self.fire = copy.deepcopy(snap["fire"])
         self.rng.bit_generator.state = snap["rng"]
         self.step_count = snap["step_count"]
         self.time = snap["time"]
@@ -85,6 +128,9 @@ class Simulation:
             out["water"] = water
             out["gravity"] = list(self.scene.water.gravity)
             out["spacing"] = self.scene.water.spacing
+        for name, params in self.scene.models_params.items():
+            out[name] = asdict(params)
+        out["dt"] = self.dt
         return json.loads(json.dumps(out))
 
     def obstacle_records(self) -> list[dict]:
@@ -116,10 +162,13 @@ def build_obstacles(scene: Scene) -> ObstacleSet:
 
 
 def _smallest_length(scene: Scene) -> float:
-    """The length that sets an obstacle grid's resolution in a scene without water."""
-    for params in scene.models_params.values():
-        length = getattr(params, "resolution_length", None)
-        if length:
-            return float(length)
-    extent = min(hi - lo for lo, hi in zip(scene.domain.lower, scene.domain.upper))
-    return extent / 200.0
+    """The length that sets an obstacle grid's resolution in a scene without water: the smoke's
+    repulsion radius or the fire's perception radius (the scale on which particles meet a wall)."""
+    lengths = []
+    if "smoke" in scene.models_params:
+        lengths.append(scene.models_params["smoke"].repulsion_radius)
+    if "fire" in scene.models_params:
+        lengths.append(scene.models_params["fire"].radius)
+    if lengths:
+        return float(min(lengths))
+    return min(hi - lo for lo, hi in zip(scene.domain.lower, scene.domain.upper)) / 200.0

@@ -214,6 +214,7 @@ def init_smoke(params: SmokeParams, domain: Domain, rng: np.random.Generator, ob
         eddies=init_eddies(params.eddies, domain, rng, obstacles),
     )
     _refill(state, params, domain, rng, obstacles)
+    state.ledger.present = float(np.sum(state.density))  # the ledger balances from clock 0
     return state
 
 

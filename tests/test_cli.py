@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from app.cli import main
-from flowsim_core.scenes import assets_root, scene_names
+from flowsim_core.scenes import assets_root, load_scene, scene_names
 
 TINY = ["--set", "water.budget=3000"]
 
@@ -24,7 +24,8 @@ def test_scenes_lists_every_scene_one_line_each(capsys):
     assert main(["scenes"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert [line.split()[0] for line in lines] == scene_names()
-    for required in ["channel-circle", "channel-u", "narrows", "inflow-both-sides", "stream-3d", "dam-break-2d", "dam-break-3d"]:
+    for required in ["channel-circle", "channel-u", "narrows", "inflow-both-sides", "stream-3d", "dam-break-2d",
+                     "dam-break-3d", "chimney", "cigarette", "smoke-obstacle", "flame"]:
         assert required in scene_names()
 
 
@@ -95,8 +96,30 @@ def test_unreadable_mesh_exits_2_naming_the_file(tmp_path, content):
 @pytest.mark.parametrize("name", scene_names())
 def test_every_scene_runs_headless_for_a_few_steps(tmp_path, name):
     out = tmp_path / f"{name}.npz"
-    # tiny: a shortened settle, and the scene's own default size otherwise
-    assert main(["run", name, "--steps", "3", "--every", "1", "--out", str(out), "--quiet",
-                 "--set", "water.settle_time=0.002"]) == 0
+    shorten = ["--set", "water.settle_time=0.002"] if "water" in load_scene(name).models else []
+    assert main(["run", name, "--steps", "3", "--every", "1", "--out", str(out), "--quiet", *shorten]) == 0
     d = np.load(out)
-    assert len(d["t"]) == 4 and np.all(np.isfinite(d["positions"]))
+    assert len(d["t"]) == 4
+    for key in d.files:
+        if d[key].dtype.kind == "f":
+            assert np.all(np.isfinite(d[key])), key
+
+
+def test_smoke_run_file_holds_images_eddies_particles_and_a_balanced_ledger(tmp_path):
+    out = tmp_path / "chimney.npz"
+    assert main(["run", "chimney", "--steps", "40", "--every", "10", "--out", str(out), "--quiet"]) == 0
+    d = np.load(out)
+    frames = len(d["t"])
+    assert d["density"].shape[0] == frames and d["density"].ndim == 3
+    assert d["eddies"].shape == (d["eddy_counts"].sum(), 5)
+    fixed = d["eddies"][:, 4] == 1
+    assert fixed.sum() == 2 * frames  # the scene's two fixed eddies, in every frame
+    assert d["smoke_positions"].shape == (d["smoke_counts"].sum(), 2)
+    assert d["smoke_density"].shape == (d["smoke_counts"].sum(),)
+    ledger = d["ledger"]  # emitted, present, dissipated, removed, left_domain
+    assert ledger.shape == (frames, 5)
+    # the ledger balances to round-off in every saved frame (sums of a few thousand densities)
+    np.testing.assert_allclose(ledger[:, 0], ledger[:, 1:].sum(axis=1), rtol=1e-12)
+    # and "present" is what the file's particles carry
+    per_frame = np.split(d["smoke_density"].astype(np.float64), np.cumsum(d["smoke_counts"])[:-1])
+    np.testing.assert_allclose([f.sum() for f in per_frame], ledger[:, 1], rtol=1e-6)  # float32 storage

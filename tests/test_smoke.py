@@ -54,6 +54,7 @@ def test_ledger_balances_every_clock_over_a_long_run():
     params = windy_params()
     rng = np.random.default_rng(7)
     state = init_smoke(params, CHIMNEY, rng)
+    assert state.ledger.emitted > 0 and state.ledger.imbalance == 0  # clock 0: the initial fill is present
     for _ in range(400):
         step_smoke(state, params, DT0, rng, CHIMNEY)
         led = state.ledger

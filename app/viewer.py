@@ -71,6 +71,7 @@ class SceneInfo:
 
     gen: int  # counts sessions: a frame of an older session is not shown
     name: str
+    source: str  # what load_scene was given: a scene name or a path to a .toml
     scene: object  # the Scene as loaded (slider ranges come from it)
     seed: int
     dimension: int
@@ -478,7 +479,7 @@ class Viewer:
                            None if scene.water is None else scene.water.gravity)
         fire = scene.models_params.get("fire")
         info = SceneInfo(
-            gen=gen, name=scene.name, scene=scene, seed=sim.seed, dimension=scene.dimension,
+            gen=gen, name=scene.name, source=str(name), scene=scene, seed=sim.seed, dimension=scene.dimension,
             models=tuple(scene.models), lower=tuple(scene.domain.lower), upper=tuple(scene.domain.upper),
             open_faces=tuple(scene.domain.open), spacing=_spacing(scene),
             speed_scale=vd.SPEED_SCALE * characteristic_speed(scene), view=up,

@@ -206,7 +206,8 @@ class Controls:
             sim_folder = gui.add_folder("Simulation", order=1)
             self._folders.append(sim_folder)
             with sim_folder:
-                scene = gui.add_dropdown("Scene", v.scene_names, initial_value=info.name)
+                names = list(v.scene_names) + ([] if info.name in v.scene_names else [info.source])
+                scene = gui.add_dropdown("Scene", names, initial_value=info.name if info.name in v.scene_names else info.source)
                 scene.on_update(lambda e: e.client is not None and v.request_switch(e.target.value, self))
                 self.play_button = gui.add_button("Pause" if v.playing else "Play", icon=None)
                 self.play_button.on_click(lambda e: v.request_play(not v.playing))

@@ -155,7 +155,7 @@ class TrailCanvas:
             seen = self._ids[k] == ids_s
             a, b, c = self._pos[k[seen]], pos_s[seen], col_s[seen]
             # a particle that jumped (a reset, a rollback) starts a new trail
-            keep = np.linalg.norm(b - a, axis=1) < 0.1 * float((self.upper - self.lower).max())
+            keep = np.linalg.norm(b - a, axis=1) < 0.2 * float((self.upper - self.lower).max())
             a, b, c = a[keep], b[keep], c[keep]
         else:
             a, b, c = pos_s, pos_s, col_s  # the first frame: every particle marks where it is

@@ -20,6 +20,7 @@ proportionally less viscosity. r_eff = max(r, softening*h) is the named softenin
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass, field, replace
@@ -149,7 +150,7 @@ class WaterParams:
         """1/rho^2 for the contact form of rule (a), 0 for the paper's form."""
         return 0.0 if self.pressure_radius is None else 1.0 / self.pressure_radius**2
 
-    @property
+    @functools.cached_property
     def lattice_weight(self) -> float:
         return lattice_weight(self.radius, self.spacing, self.gamma, self.dimension)
 
@@ -302,7 +303,7 @@ def compute_velocities(state: WaterState, params: WaterParams, grid: CellGrid, d
     g[:dim] = params.gravity
     water_velocity_kernel(
         state.positions, state.velocities, state.ids,
-        grid.cell_start, grid.dims, grid.chunks(N_CHUNKS), grid.max_block_count(),
+        grid.cell_start, grid.origin, grid.cell_size, grid.dims, grid.chunks(N_CHUNKS), grid.max_block_count(),
         params.radius, params.softening * params.spacing, params.alpha,
         params.pressure_reach**2, params.pressure_shift, params.gamma, params.lattice_weight, params.beta,
         dt / params.reference_dt, g, dt, v_new, fill,
@@ -422,7 +423,7 @@ def exp_nonpositive(t):
 
 
 @numba.njit(parallel=True, fastmath=True, **JIT)
-def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius, r_min, alpha,
+def water_velocity_kernel(x, v, ids, cell_start, origin, cell_size, dims, chunks, capacity, radius, r_min, alpha,
                           pressure_r2, pressure_shift, gamma, lattice_w, beta, relax_exponent, g, dt, v_out, fill_out):
     """Rules (a)-(c) for particles in cell order; writes v_out (N, D) and fill_out (N,).
 
@@ -448,6 +449,10 @@ def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius,
             cx = c % dims[0]
             cy = (c // dims[0]) % dims[1]
             cz = c // (dims[0] * dims[1])
+            # the cell's box: a candidate farther than R from all of it cannot be anyone's neighbour
+            lox = origin[0] + cx * cell_size
+            loy = origin[1] + cy * cell_size
+            loz = origin[2] + cz * cell_size
             m = 0
             base = 0  # where the cell's own particles start in the buffers
             for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
@@ -455,6 +460,13 @@ def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius,
                     row = (zz * dims[1] + yy) * dims[0]
                     # the cells of a row are consecutive, so their particles are one run of indices
                     for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
+                        ex = max(lox - x[j, 0], 0.0, x[j, 0] - lox - cell_size)
+                        ey = max(loy - x[j, 1], 0.0, x[j, 1] - loy - cell_size)
+                        ez = max(loz - x[j, 2], 0.0, x[j, 2] - loz - cell_size) if dim == 3 else 0.0
+                        if j == cell_start[c]:
+                            base = m
+                        elif ex * ex + ey * ey + ez * ez >= r2max:
+                            continue
                         bx[m] = x[j, 0]
                         by[m] = x[j, 1]
                         bvx[m] = v[j, 0]
@@ -462,8 +474,6 @@ def water_velocity_kernel(x, v, ids, cell_start, dims, chunks, capacity, radius,
                         if dim == 3:
                             bz[m] = x[j, 2]
                             bvz[m] = v[j, 2]
-                        if j == cell_start[c]:
-                            base = m
                         bid[m] = ids[j]
                         m += 1
             for i in range(cell_start[c], cell_start[c + 1]):

@@ -49,6 +49,7 @@ FPS = 30.0  # frames streamed per second, at most
 PANEL_EVERY = 0.25  # s between refreshes of the live panel
 MEASURE_EVERY = 0.5  # s between samples of the charts' measures
 HISTORY = 600  # chart samples kept (5 minutes at MEASURE_EVERY)
+TRAIL_EVERY = 3  # 2D: one particle in this many (by id) draws its trajectory
 OBSTACLE_FIT = 0.25  # an added mesh is scaled to this fraction of the domain's smallest extent
 PREFERRED_DEFAULT = ("stream-3d", "channel-circle")
 
@@ -698,12 +699,15 @@ class Viewer:
             f.eddies = (np.array(eddies.centres), np.array(eddies.radius), np.array(eddies.omega),
                         np.array(eddies.fixed, dtype=bool))
         if getattr(sim, "smoke", None) is not None and hasattr(sim, "density_image"):
-            f.smoke_image = np.ascontiguousarray(sim.density_image())
+            image = sim.density_image()
+            rgb = image[1] if isinstance(image, tuple) else image  # (density, rgb)
+            f.smoke_image = np.ascontiguousarray(rgb, dtype=np.uint8)
         fire = getattr(sim, "fire", None)
         if fire is not None and len(fire.positions):
             f.fire_pos = np.asarray(fire.positions, dtype=np.float32)
-            colours = getattr(fire, "colours", None)
-            if colours is None:
+            if hasattr(sim, "fire_colours"):
+                colours = sim.fire_colours()
+            else:
                 colours = vd.fire_colours(fire.pressure, *s.info.fire_bands)
             f.fire_colours = np.asarray(colours, dtype=np.uint8).copy()
         # statistics
@@ -740,7 +744,7 @@ class Viewer:
         if smoke is not None:
             ledger = getattr(smoke, "ledger", None)
             if ledger is not None:
-                for name in ("emitted", "present", "dissipated", "removed", "left"):
+                for name in ("emitted", "present", "dissipated", "removed", "left_domain"):
                     value = getattr(ledger, name, None)
                     if isinstance(value, (int, float)):
                         m[f"ledger_{name}"] = float(value)
@@ -889,7 +893,7 @@ class _Display:
             specs.append(("Deepest penetration (mm)", [("penetration_mm", "depth", "#d62728")]))
         if "smoke" in info.models:
             colours = ("#333333", "#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd")
-            names = ("emitted", "present", "dissipated", "removed", "left")
+            names = ("emitted", "present", "dissipated", "removed", "left_domain")
             specs.append(("Smoke ledger (smoke)", [(f"ledger_{n}", n, c) for n, c in zip(names, colours)]))
             specs.append(("Density spread (m)", [("spread", "RMS radius", "#8c564b")]))
         if info.has_eddies:
@@ -964,9 +968,13 @@ class _Display:
         if self.trail_state is not None and state[0] != self.trail_state[0]:
             self.canvas.clear()  # a reset or a rollback: start over
         if state != self.trail_state:
-            self.canvas.draw(frame.water_ids, frame.water_pos, colours, d.trail_length)
+            # every TRAIL_EVERY-th particle (by id) draws its trajectory: all of them would fill
+            # the channel solid, as the particles do
+            some = frame.water_ids % TRAIL_EVERY == 0
+            trail_colours = (colours[some].astype(np.float32) * 0.75).astype(np.uint8)  # darker than the points
+            self.canvas.draw(frame.water_ids[some], frame.water_pos[some], trail_colours, d.trail_length)
             self.trail_state = state
-            image = self.canvas.image()
+            image = np.ascontiguousarray(self.canvas.image()[::-1])  # viser draws row 0 at -y
             if node is None:
                 centre, w, h = vd.plane_pose(info.lower, info.upper, -0.002 * info.min_extent)
                 self.nodes["trails"] = scene.add_image("/flow/trails", image, w, h, position=centre,
@@ -997,13 +1005,14 @@ class _Display:
         if frame.smoke_image is None:
             return
         node = self.nodes.get("smoke")
+        image = np.ascontiguousarray(frame.smoke_image[::-1])  # row 0 is the top; viser draws it at -y
         if node is None:
             centre, w, h = vd.plane_pose(info.lower, info.upper, -0.001 * info.min_extent)
-            self.nodes["smoke"] = scene.add_image("/flow/smoke", frame.smoke_image, w, h, position=centre,
+            self.nodes["smoke"] = scene.add_image("/flow/smoke", image, w, h, position=centre,
                                                   format="jpeg", jpeg_quality=85, cast_shadow=False,
                                                   receive_shadow=False)
         else:
-            node.image = frame.smoke_image
+            node.image = image
             node.visible = d.smoke
 
     def _fire(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
@@ -1016,7 +1025,8 @@ class _Display:
         pts = np.zeros((n, 3), np.float32)
         pts[:, :dim] = frame.fire_pos
         pts[:, 2] = 0.003 * info.min_extent if dim == 2 else pts[:, 2]
-        size = 0.02 * info.min_extent * d.point_scale
+        fire = info.scene.models_params.get("fire")
+        size = (0.5 * fire.radius if fire is not None else 0.01 * info.min_extent) * d.point_scale
         if node is None:
             self.nodes["fire"] = scene.add_point_cloud("/flow/fire", pts, frame.fire_colours, point_size=size,
                                                        point_shape="circle", point_shading="flat", precision="float32")

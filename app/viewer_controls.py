@@ -6,6 +6,7 @@ syncing one panel from another cannot loop.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 from dataclasses import dataclass
@@ -103,6 +104,10 @@ SMOKE_SLIDERS = (
     SliderSpec("smoke.max_particles", "smoke budget (particles)", _budget_bounds, part="int"),
 )
 
+STEP_SLIDERS = (  # the time step of a scene without water
+    SliderSpec("scene.dt", "dt time step (s)", lambda v0, s: (v0 / 4, 2 * v0, _nice_step(2 * v0))),
+)
+
 FIRE_SLIDERS = (
     SliderSpec("fire.buoyancy", "fire buoyancy (m/s² per pressure)", _scaled(0.0, 4.0, 1.0)),
     SliderSpec("fire.max_particles", "fire budget (particles)", _budget_bounds, part="int"),
@@ -125,6 +130,8 @@ def sliders_for(scene) -> list[SliderSpec]:
     for prefix in ("smoke.eddies", "fire.eddies", "eddies"):
         specs += eddy_sliders(prefix)
     specs += SMOKE_SLIDERS + FIRE_SLIDERS
+    if scene.water is None:
+        specs += STEP_SLIDERS
     out = []
     for spec in specs:
         v = lookup_param(scene, spec.key)
@@ -133,6 +140,10 @@ def sliders_for(scene) -> list[SliderSpec]:
         if spec.part == "direction" and isinstance(v, tuple) and len(v) == 3 and v[2] != 0.0:
             continue  # a direction in the x-y plane only
         out.append(spec)
+    owners = {s.key.split(".")[0] for s in out if ".eddies." in s.key}
+    if len(owners) > 1:  # a flame's eddies and its smoke's: say whose
+        out = [dataclasses.replace(s, label=f"{s.key.split('.')[0]} {s.label}") if ".eddies." in s.key else s
+               for s in out]
     return out
 
 

@@ -121,7 +121,7 @@ class TrailCanvas:
     Particles are matched between frames by id (the simulation reorders them every step).
     """
 
-    def __init__(self, lower, upper, max_pixels: int = 800, background=(255, 255, 255)):
+    def __init__(self, lower, upper, max_pixels: int = 800, background=(255, 255, 255), line_px: int = 2):
         self.lower = np.asarray(lower, dtype=np.float64)[:2]
         self.upper = np.asarray(upper, dtype=np.float64)[:2]
         extent = self.upper - self.lower
@@ -129,6 +129,7 @@ class TrailCanvas:
         self.width = max(1, int(round(extent[0] / self.pixel)))
         self.height = max(1, int(round(extent[1] / self.pixel)))
         self.background = np.asarray(background, dtype=np.float32)
+        self.line_px = int(line_px)  # lines are this many pixels wide (a texture shown smaller loses 1 px lines)
         self.clear()
 
     def clear(self) -> None:
@@ -161,7 +162,7 @@ class TrailCanvas:
             a, b, c = pos_s, pos_s, col_s  # the first frame: every particle marks where it is
         self._ids, self._pos = ids_s, pos_s
         trail_kernel(self._rgb, self.background, fade, self._pixels(a), self._pixels(b),
-                     np.ascontiguousarray(c), self._out)
+                     np.ascontiguousarray(c), self.line_px, self._out)
 
     def _pixels(self, p: np.ndarray) -> np.ndarray:
         """World (M, 2) -> image (column, row) as floats; row 0 is the top."""
@@ -176,10 +177,11 @@ class TrailCanvas:
 
 
 @numba.njit(cache=True, nogil=True)
-def trail_kernel(rgb, background, fade, a, b, colours, out):
+def trail_kernel(rgb, background, fade, a, b, colours, line_px, out):
     """Fade rgb (H, W, 3) float32 toward background by `fade`, draw the segments a -> b ((M, 2)
     pixel coordinates, column then row) in colours (M, 3) uint8, and write out (H, W, 3) uint8.
-    A segment is sampled every pixel along its longer axis, ends included."""
+    A segment is sampled every pixel along its longer axis, ends included; each sample stamps a
+    line_px x line_px square (its top-left pixel the sample's)."""
     h, w, _ = rgb.shape
     for i in range(h):
         for j in range(w):
@@ -191,18 +193,19 @@ def trail_kernel(rgb, background, fade, a, b, colours, out):
         n = int(math.ceil(max(abs(dx), abs(dy)))) + 1
         for s in range(n):
             t = s / (n - 1) if n > 1 else 0.0
-            j = int(math.floor(a[m, 0] + dx * t))
-            i = int(math.floor(a[m, 1] + dy * t))
-            if 0 <= i < h and 0 <= j < w:
-                for c in range(3):
-                    rgb[i, j, c] = colours[m, c]
+            j0 = int(math.floor(a[m, 0] + dx * t))
+            i0 = int(math.floor(a[m, 1] + dy * t))
+            for i in range(max(i0, 0), min(i0 + line_px, h)):
+                for j in range(max(j0, 0), min(j0 + line_px, w)):
+                    for c in range(3):
+                        rgb[i, j, c] = colours[m, c]
     for i in range(h):
         for j in range(w):
             for c in range(3):
                 out[i, j, c] = np.uint8(min(max(rgb[i, j, c], 0.0), 255.0))
 
 
-def trail_reference(rgb, background, fade, a, b, colours):
+def trail_reference(rgb, background, fade, a, b, colours, line_px=1):
     """trail_kernel in numpy (the test's reference): returns (rgb, out) without touching inputs."""
     rgb = background + (rgb - background) * np.float32(fade)
     n = np.ceil(np.max(np.abs(b - a), axis=1)).astype(np.int64) + 1
@@ -210,12 +213,11 @@ def trail_reference(rgb, background, fade, a, b, colours):
     start = np.cumsum(n) - n
     t = (np.arange(len(seg)) - start[seg]) / np.maximum(n[seg] - 1, 1)
     p = a[seg] + (b[seg] - a[seg]) * t[:, None]
-    j = np.floor(p[:, 0]).astype(np.int64)
-    i = np.floor(p[:, 1]).astype(np.int64)
+    j0 = np.floor(p[:, 0]).astype(np.int64)
+    i0 = np.floor(p[:, 1]).astype(np.int64)
     h, w, _ = rgb.shape
-    ok = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-    for k in np.flatnonzero(ok):  # in order, so a later segment overwrites an earlier one
-        rgb[i[k], j[k]] = colours[seg[k]]
+    for k in range(len(seg)):  # in order, so a later segment overwrites an earlier one
+        rgb[max(i0[k], 0):max(min(i0[k] + line_px, h), 0), max(j0[k], 0):max(min(j0[k] + line_px, w), 0)] = colours[seg[k]]
     return rgb, np.clip(rgb, 0, 255).astype(np.uint8)
 
 

@@ -30,14 +30,16 @@ from .params import ParamError
 
 RUNAWAY_FACTOR = 50.0  # speeds above this many times the scene's characteristic speed run away
 
-# Per model: the state arrays that must stay finite. `velocities`, where present, is also checked
-# for runaway speeds.
+# Per model: the state arrays that must stay finite. The velocity arrays (`velocities`, smoke's
+# `velocity`) are also checked for runaway speeds. Smoke's velocity is not in the list: it is NaN
+# by design for a particle that has not moved yet (its positions still catch a blow-up).
 STATE_ARRAYS = {
     "water": ("positions", "velocities"),
     "eddies": ("centres", "radius", "omega", "strength"),
-    "smoke": ("positions", "density", "velocities"),
+    "smoke": ("positions", "density"),
     "fire": ("positions", "velocities", "pressure"),
 }
+VELOCITY_ARRAYS = ("velocities", "velocity")
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,8 @@ def lookup_param(scene, key: str):
     """The checked value of a dotted scene parameter (`water.alpha`, `smoke.eddies.decay`), or
     None where the scene has no such parameter. Defaults count: they are what the models use."""
     parts = key.split(".")
+    if parts[0] == "scene":  # the [scene] table: scene.dt of a scene without water
+        return getattr(scene, parts[1], None) if len(parts) == 2 else None
     node = scene.water if parts[0] == "water" else scene.models_params.get(parts[0])
     for part in parts[1:]:
         if node is None:
@@ -147,12 +151,15 @@ def check_state(sim, speed_limit: float) -> tuple[str, str] | None:
             if not finite.all():
                 bad = int(arr.size - np.count_nonzero(finite))
                 return "non-finite", f"{name}.{field} has {bad} non-finite values"
-        v = getattr(state, "velocities", None)
-        if isinstance(v, np.ndarray) and v.ndim == 2 and len(v):
-            with np.errstate(over="ignore"):  # a speed too big to square is a runaway too
-                top = float(np.sqrt(np.max(np.einsum("ij,ij->i", v, v))))
-            if top > speed_limit:
-                return "runaway", f"{name} speed {top:.3g} m/s is over the limit {speed_limit:.3g} m/s"
+        for field in VELOCITY_ARRAYS:
+            v = getattr(state, field, None)
+            if isinstance(v, np.ndarray) and v.ndim == 2 and len(v):
+                with np.errstate(over="ignore", invalid="ignore"):  # too big to square: a runaway too
+                    sq = np.einsum("ij,ij->i", v, v)
+                sq = sq[~np.isnan(sq)]  # NaN: not moved yet (smoke)
+                top = float(np.sqrt(sq.max())) if len(sq) else 0.0
+                if top > speed_limit:
+                    return "runaway", f"{name} speed {top:.3g} m/s is over the limit {speed_limit:.3g} m/s"
     return None
 
 

@@ -162,3 +162,13 @@ def test_reset_clears_the_blame(tiny):
     guard.step()
     guard.reset()
     assert sim.step_count == 0 and guard.last_change is None
+
+
+def test_smoke_scenes_pass_the_guard_with_their_unmoved_particles():
+    # smoke's velocity is NaN by design until a particle has moved: not a blow-up
+    sim = Simulation(load_scene("cigarette"), seed=2)
+    guard = gd.Guard(sim)
+    for _ in range(30):
+        assert guard.step() is None
+    assert np.isnan(sim.smoke.velocity).any() or len(sim.smoke.positions) > 0
+    assert gd.lookup_param(sim.scene, "scene.dt") == sim.scene.dt

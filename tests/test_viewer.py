@@ -96,15 +96,17 @@ def test_trail_kernel_matches_its_numpy_reference():
     a = rng.uniform(-3, 33, (40, 2))
     b = a + rng.uniform(-6, 6, (40, 2))
     colours = rng.integers(0, 255, (40, 3)).astype(np.uint8)
-    ref_rgb, ref_out = vd.trail_reference(rgb.copy(), bg, 0.8, a, b, colours)
-    out = np.empty((20, 30, 3), np.uint8)
-    vd.trail_kernel(rgb, bg, 0.8, a, b, colours, out)
-    np.testing.assert_allclose(rgb, ref_rgb, atol=1e-3)
-    np.testing.assert_array_equal(out, ref_out)
+    for line_px in (1, 2):
+        ref_rgb, ref_out = vd.trail_reference(rgb.copy(), bg, 0.8, a, b, colours, line_px)
+        out = np.empty((20, 30, 3), np.uint8)
+        got = rgb.copy()
+        vd.trail_kernel(got, bg, 0.8, a, b, colours, line_px, out)
+        np.testing.assert_allclose(got, ref_rgb, atol=1e-3)
+        np.testing.assert_array_equal(out, ref_out)
 
 
 def test_trails_follow_particles_by_id_and_fade():
-    canvas = vd.TrailCanvas((0.0, 0.0), (1.0, 0.5), max_pixels=100)
+    canvas = vd.TrailCanvas((0.0, 0.0), (1.0, 0.5), max_pixels=100, line_px=1)
     assert (canvas.width, canvas.height) == (100, 50)
     red = np.array([[200, 0, 0], [0, 0, 200]], np.uint8)
     canvas.draw([7, 3], [[0.105, 0.255], [0.505, 0.105]], red, length=10)

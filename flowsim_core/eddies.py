@@ -41,7 +41,6 @@ never move, grow, decay nor die.
 
 from __future__ import annotations
 
-import contextlib
 import math
 from dataclasses import dataclass, replace
 
@@ -49,6 +48,7 @@ import numba
 import numpy as np
 
 from .domain import Domain, collide_walls
+from .neighbours import serial_if_small
 from .params import ParamError, Spec, check_section
 
 JIT = dict(cache=True, nogil=True)
@@ -83,25 +83,6 @@ FIXED_EDDY_SPECS = {
     "radius": Spec("float", "m", "core radius a", required=True, lo=0.0, lo_open=True),
     "omega": Spec("float", "rad/s", "signed angular speed of the core (> 0 anticlockwise)", required=True),
 }
-
-# Below this many items a parallel kernel costs more in waking threads than it saves (and, with
-# the cores busy, a wake-up can wait a whole time slice): such calls run on the calling thread.
-SERIAL_BELOW = 4096
-
-
-@contextlib.contextmanager
-def serial_if_small(n: int):
-    """Run the numba kernels called inside on one thread when n < SERIAL_BELOW."""
-    if n >= SERIAL_BELOW:
-        yield
-        return
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(old)
-
 
 def split_structured(section: str, raw: dict, specs: dict[str, Spec]) -> tuple[dict, dict]:
     """Split a table into its scalar keys (for check_section) and its table/tables keys (checked here).

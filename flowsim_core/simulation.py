@@ -13,6 +13,7 @@ from dataclasses import asdict
 
 import numpy as np
 
+from .neighbours import serial_if_small
 from .obstacles import Obstacle, ObstacleSet
 from .params import ParamError
 from .scenes import Scene
@@ -62,7 +63,8 @@ class Simulation:
         if self.water is not None:
             step_water(self.water, scene.water, domain, self.obstacles)
         if self.fire is not None:
-            step_fire(self.fire, scene.models_params["fire"], dt, self.rng, domain, self.obstacles)
+            with serial_if_small(len(self.fire.positions)):
+                step_fire(self.fire, scene.models_params["fire"], dt, self.rng, domain, self.obstacles)
             positions, densities = take_extinguished(self.fire)
             if self.smoke is not None and len(positions):  # a flame that goes out leaves smoke
                 add_smoke(self.smoke, scene.models_params["smoke"], positions, densities)

@@ -68,11 +68,10 @@ from .eddies import (
     field_velocity_reference,
     check_box,
     init_eddies,
-    serial_if_small,
     split_structured,
     step_eddies,
 )
-from .neighbours import JIT, CellGrid, gather_rows, reorder
+from .neighbours import JIT, CellGrid, gather_rows, reorder, serial_if_small
 from .params import ParamError, Spec, check_section
 
 INTEGRATORS = ("midpoint", "extrapolated")

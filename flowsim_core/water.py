@@ -29,7 +29,7 @@ import numba
 import numpy as np
 
 from .domain import Domain, collide_walls
-from .neighbours import JIT, CellGrid, reorder
+from .neighbours import JIT, CellGrid, reorder, serial_if_small
 from .params import ParamError, Spec, check_section
 
 WATER_SPECS = {
@@ -273,6 +273,12 @@ def _outside(points: np.ndarray, obstacles, skin: float) -> np.ndarray:
 def step_water(state: WaterState, params: WaterParams, domain: Domain, obstacles=None, dt: float | None = None) -> WaterState:
     """Advance the water by one step of `dt` seconds (the scene's dt by default), in place."""
     dt = params.dt if dt is None else dt
+    with serial_if_small(state.count):
+        _step(state, params, domain, obstacles, dt)
+    return state
+
+
+def _step(state: WaterState, params: WaterParams, domain: Domain, obstacles, dt: float) -> None:
     if state.count:
         grid = _bin(state, params)
         v_new, fill = compute_velocities(state, params, grid, dt)
@@ -282,7 +288,6 @@ def step_water(state: WaterState, params: WaterParams, domain: Domain, obstacles
         _collide(state, params, domain, obstacles, x_new, v_new)
     _emit(state, params, obstacles, dt)
     state.time += dt
-    return state
 
 
 def _bin(state: WaterState, params: WaterParams) -> CellGrid:

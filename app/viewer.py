@@ -131,6 +131,7 @@ class DisplaySettings:
     smoke: bool = True
     fire: bool = True
     obstacles: bool = True
+    gizmos: bool = True  # the obstacles' transform controls
     walls: bool = True
 
 
@@ -153,10 +154,12 @@ class Viewer:
 
     def __init__(self, scene: str | None = None, *, host: str = "127.0.0.1", port: int = 8080,
                  presenter_token: str | None = None, seed: int | None = None, fps: float = FPS,
-                 out_dir: str | Path = ".", log=None, sim_threads: int | None = None, playing: bool = True):
+                 out_dir: str | Path = ".", log=None, sim_threads: int | None = None, playing: bool = True,
+                 overrides: tuple[str, ...] = ()):
         self.scene_names = scene_names()
         self._initial = scene or default_scene()
-        load_scene(self._initial)  # an unknown or broken scene fails here, before anything starts
+        self._overrides = tuple(overrides)  # `key=value` for the first scene only
+        load_scene(self._initial, self._overrides)  # an unknown or broken scene fails here, before anything starts
         self._initial_seed = seed
         self.host, self.port = host, port
         self.presenter_token = presenter_token or None
@@ -299,6 +302,10 @@ class Viewer:
 
     def set_display(self, attr: str, value) -> None:
         setattr(self.display, attr, value)
+        if attr == "gizmos":
+            with self._gui_lock:
+                for c in self.controls:
+                    c.show_gizmos(bool(value))
         self.request_frame()
 
     def request_switch(self, name: str, origin: Controls | None = None, wait: bool = False) -> None:
@@ -464,14 +471,14 @@ class Viewer:
             return None
         self.out_dir.mkdir(parents=True, exist_ok=True)
         path = self.out_dir / f"{self.info.name}-{time.strftime('%Y%m%d-%H%M%S')}.png"
-        iio.imwrite(path, image)
+        iio.imwrite(path, on_white(image))
         self._notify(client, "Snapshot saved", str(path), "green", auto_close=8)
         return path
 
     # -- the simulation thread ------------------------------------------------------------------------
 
-    def _make_session(self, name: str, seed: int | None) -> _Session:
-        scene = load_scene(name)
+    def _make_session(self, name: str, seed: int | None, overrides: tuple[str, ...] = ()) -> _Session:
+        scene = load_scene(name, overrides)
         sim = Simulation(scene, seed=seed)
         with self._input_lock:
             self._gen += 1
@@ -501,7 +508,7 @@ class Viewer:
             # numba's thread count is per calling thread: this limits only the simulation's kernels
             numba.set_num_threads(max(1, min(int(self.sim_threads), numba.config.NUMBA_NUM_THREADS)))
         try:
-            self._do_swap(self._make_session(self._initial, self._initial_seed))
+            self._do_swap(self._make_session(self._initial, self._initial_seed, self._overrides))
         except BaseException as exc:  # noqa: BLE001 - reported by wait_ready
             self._fatal = exc
             self._ready.set()
@@ -802,6 +809,14 @@ class Viewer:
         now = time.perf_counter()
         recent = [t for t in self._stream_times if now - t <= 1.0]
         return float(len(recent))
+
+
+def on_white(image: np.ndarray) -> np.ndarray:
+    """A render (H, W, 4) with a transparent background, over white as the browser shows it."""
+    if image.ndim != 3 or image.shape[2] != 4:
+        return image
+    alpha = image[..., 3:4].astype(np.float32) / 255.0
+    return (image[..., :3] * alpha + 255.0 * (1.0 - alpha)).astype(np.uint8)
 
 
 def _spacing(scene) -> float:

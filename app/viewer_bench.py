@@ -30,6 +30,9 @@ import websockets
 import zstandard
 
 FLOW_PREFIX = "/flow/"
+# stream-3d started full: the initial block spans the whole channel (2.0 x 0.15 x 0.6 m at h =
+# 1.5 cm: 133 x 10 x 40 = 53,200 lattice points, about 50k outside the rocks)
+FULL_STREAM = ("water.block.0.upper=[2.0, 0.15, 0.3]", "water.budget=60000")
 _STEP = re.compile(r"· step (\d+) · t =")
 _WATER = re.compile(r"water ([\d,]+) particles")
 _URL = re.compile(r"at (http://\S+)")
@@ -180,10 +183,13 @@ class ViewerProcess:
                 self.proc.wait()
 
 
-def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int = 1, warmup: float = 2.0) -> dict:
+def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int = 1, warmup: float = 2.0,
+                 overrides: tuple[str, ...] = ()) -> dict:
     """Frames per second received by each of `clients` websocket clients over `seconds`, with
-    the simulation's steps per second and the time from launch to the first frame."""
-    with ViewerProcess(scene) as viewer:
+    the simulation's steps per second and the time from launch to the first frame. `overrides`
+    (`key=value`) change the scene, e.g. to start stream-3d with 50k particles (FULL_STREAM)."""
+    extra = tuple(a for o in overrides for a in ("--set", o))
+    with ViewerProcess(scene, extra) as viewer:
         counts = count_frames(viewer.url, seconds, clients, warmup)
         end = max((c.frames[-1] for c in counts if c.frames), default=time.perf_counter())
         start = end - seconds
@@ -205,11 +211,12 @@ def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int =
         }
 
 
-def bench_launch(scene: str = "stream-3d", repeats: int = 3) -> dict:
+def bench_launch(scene: str = "stream-3d", repeats: int = 3, overrides: tuple[str, ...] = ()) -> dict:
     """Launch to first frame, s: the first launch warms numba's cache; the median of the others."""
     times = []
+    extra = tuple(a for o in overrides for a in ("--set", o))
     for _ in range(repeats + 1):
-        with ViewerProcess(scene) as viewer:
+        with ViewerProcess(scene, extra) as viewer:
             times.append(viewer.launch_s)
     warm = times[1:] or times
     return {"scene": scene, "cold_s": times[0], "warm_s": warm, "warm_median_s": statistics.median(warm)}
@@ -224,8 +231,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--clients", type=int, default=1)
     p.add_argument("--launch", action="store_true", help="measure launch to first frame instead")
+    p.add_argument("--full", action="store_true", help="stream-3d started with ~50k particles (FULL_STREAM)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
-    result = bench_launch(args.scene) if args.launch else bench_stream(args.scene, args.seconds, args.clients)
+    overrides = tuple(args.overrides) + (FULL_STREAM if args.full else ())
+    if args.launch:
+        result = bench_launch(args.scene, overrides=overrides)
+    else:
+        result = bench_stream(args.scene, args.seconds, args.clients, overrides=overrides)
     print(json.dumps(result, indent=2))
     return 0
 

@@ -33,6 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps", type=float, default=30.0, help="most frames streamed per second")
     parser.add_argument("--threads", type=int, default=None, help="threads for the simulation's kernels (default: all cores)")
     parser.add_argument("--paused", action="store_true", help="start paused")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a parameter of the first scene, e.g. water.budget=80000 (repeatable)")
     args = parser.parse_args(argv)
     if not 0 <= args.port <= 65535:
         parser.error(f"--port {args.port}: not a port number")
@@ -44,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         viewer = Viewer(args.scene, host=args.host, port=args.port, presenter_token=args.presenter_token,
                         seed=args.seed, fps=args.fps, out_dir=args.out,
-                        sim_threads=args.threads, playing=not args.paused)
+                        sim_threads=args.threads, playing=not args.paused, overrides=args.overrides)
     except (ParamError, MeshError) as exc:
         print(f"flowsim-viewer: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

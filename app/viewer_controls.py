@@ -317,6 +317,7 @@ class Controls:
         if "fire" in models:
             toggle("Fire", "fire")
         toggle("Obstacles", "obstacles")
+        toggle("Gizmos", "gizmos")
         toggle("Walls", "walls")
 
     def _obstacle_controls(self, info: "SceneInfo") -> None:
@@ -406,7 +407,7 @@ class Controls:
         gizmo = self.scene_api.add_transform_controls(
             f"/gizmos/{o.uid}", scale=size, depth_test=False, opacity=0.9,
             active_axes=(True, True, not two_d), disable_sliders=two_d,
-            position=tuple(o.position), wxyz=tuple(o.wxyz),
+            position=tuple(o.position), wxyz=tuple(o.wxyz), visible=v.display.gizmos,
         )
 
         def moved(event, uid=o.uid):
@@ -417,6 +418,14 @@ class Controls:
 
         gizmo.on_update(moved)
         return gizmo
+
+    def show_gizmos(self, visible: bool) -> None:
+        with self.lock:
+            for gizmo in self._gizmos.values():
+                try:
+                    gizmo.visible = visible
+                except RuntimeError:
+                    pass
 
     def move_gizmo(self, uid: int, position, wxyz) -> None:
         with self.lock:

@@ -298,3 +298,30 @@ def test_a_scene_switch_swaps_everything_at_once(viewer, tiny_path, tmp_path):
     viewer.request_switch("no-such-scene", wait=True)  # refused: the running scene stays
     time.sleep(0.2)
     assert viewer.scene.name == "tiny-slow"
+
+
+def test_a_smoke_scene_shows_density_and_eddies_and_its_sliders_act_live():
+    from app.viewer import Viewer
+
+    v = Viewer("cigarette", port=0, log=lambda m: None).start()
+    try:
+        v.wait_ready(60)
+        wait_until(lambda: {"smoke", "eddies"} <= set(v._display.nodes), what="the smoke and eddy nodes")
+        keys = {s.key for s in vc.sliders_for(v.scene)}
+        assert {"smoke.eddies.wind", "smoke.eddies.spawn_rate", "smoke.eddies.radius_min", "smoke.eddies.decay",
+                "smoke.dissipation", "smoke.max_particles", "scene.dt"} <= keys
+        assert not any(k.startswith("water.") for k in keys)
+        eddies = v.scene.models_params["smoke"].eddies
+        # a range above the current maximum: the maximum is raised first, so both are accepted
+        lo, hi = eddies.radius_max + 0.01, eddies.radius_max + 0.05
+        v.request_param("smoke.eddies.radius_range", (lo, hi))
+        v.request_param("smoke.eddies.wind", vc.compose_vector("smoke.eddies.wind", 0.3, 0.0, 2, (0.0, 0.0)))
+        v.request_param("smoke.dissipation", 0.02)
+        wait_until(lambda: v.scene.models_params["smoke"].dissipation == 0.02, what="dissipation")
+        e = v.scene.models_params["smoke"].eddies
+        assert (e.radius_min, e.radius_max) == pytest.approx((lo, hi)) and e.wind == pytest.approx((0.3, 0.0))
+        wait_until(lambda: "spread" in v._display.history and len(v._display.history["spread"]) >= 2,
+                   what="chart samples")
+        assert {"ledger_emitted", "ledger_present", "eddies"} <= set(v._display.history)
+    finally:
+        v.stop()

@@ -1,0 +1,86 @@
+"""Screenshots of every scene for the README: docs/screenshots/<scene>.png.
+
+One viewer, one headless Chromium (the browser tests' own, app/viewer_browser.py); each scene is
+switched to, run for a while, and rendered by the browser (the viewer's Snapshot: the 3D canvas
+without the control panel).
+
+    python tools/screenshots.py [SCENE ...] [--out docs/screenshots] [--steps N] [--seconds S]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import imageio.v3 as iio
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.viewer import Viewer, on_white  # noqa: E402
+from app.viewer_browser import chromium, missing_browser, wait_for_clients  # noqa: E402
+from flowsim_core.scenes import load_scene, scene_names  # noqa: E402
+
+
+def shoot(scenes: list[str], out: Path, steps: int | None, seconds: float, size=(1200, 720)) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    viewer = Viewer(scenes[0], port=0, log=lambda m: print(f"  viewer: {m}", file=sys.stderr))
+    viewer.start()
+    viewer.set_display("gizmos", False)
+    try:
+        viewer.wait_ready(300)
+        with chromium(viewport=size) as (_, new_page):
+            page = new_page(viewer.url)
+            wait_for_clients(viewer.server, 1, timeout=120)
+            client = next(iter(viewer.server.get_clients().values()))
+            for name in scenes:
+                if viewer.info.source != name:
+                    gen = viewer.info.gen
+                    viewer.request_switch(name, wait=True)
+                    deadline = time.time() + 120
+                    while viewer.info.gen == gen and time.time() < deadline:
+                        time.sleep(0.1)
+                viewer.request_play(True)
+                scene = load_scene(name)
+                target = steps if steps is not None else max(1, min(scene.steps // 3, 600))
+                t0 = time.time()
+                while viewer.sim.step_count < target and time.time() - t0 < seconds:
+                    time.sleep(0.2)
+                viewer.request_play(False)
+                time.sleep(1.0)  # the last frame reaches the browser
+                image = client.get_render(height=size[1], width=size[0], transport_format="png", timeout=60)
+                path = out / f"{name}.png"
+                iio.imwrite(path, on_white(image))
+                written.append(path)
+                print(f"{path}  ({viewer.sim.step_count} steps, t = {viewer.sim.time:.2f} s)")
+            page.close()
+    finally:
+        viewer.stop()
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("scenes", nargs="*", help="default: every scene")
+    p.add_argument("--out", default=str(ROOT / "docs" / "screenshots"))
+    p.add_argument("--steps", type=int, default=None, help="steps before the shot (default: a third of the scene's)")
+    p.add_argument("--seconds", type=float, default=45.0, help="most wall-clock seconds per scene")
+    args = p.parse_args(argv)
+    missing = missing_browser()
+    if missing:
+        print(f"screenshots: {missing}", file=sys.stderr)
+        return 2
+    names = args.scenes or scene_names()
+    unknown = [n for n in names if n not in scene_names()]
+    if unknown:
+        print(f"screenshots: unknown scene(s) {', '.join(unknown)}", file=sys.stderr)
+        return 2
+    shoot(names, Path(args.out), args.steps, args.seconds)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -154,15 +154,22 @@ def cell_coord(x: float, origin: float, inv_cell: float, n: int) -> int:
     return c
 
 
+@numba.njit(inline="always", **JIT)
+def particle_cell(positions, i, origin, inv_cell, dims):
+    """The (x, y, z) cell of particle i (z = 0 in 2D)."""
+    cx = cell_coord(positions[i, 0], origin[0], inv_cell, dims[0])
+    cy = cell_coord(positions[i, 1], origin[1], inv_cell, dims[1])
+    cz = 0
+    if positions.shape[1] == 3:
+        cz = cell_coord(positions[i, 2], origin[2], inv_cell, dims[2])
+    return cx, cy, cz
+
+
 @numba.njit(parallel=True, **JIT)
 def _counting_sort(positions, origin, inv_cell, dims, cell_of, cell_start, order):
     n, dim = positions.shape
     for i in numba.prange(n):
-        cx = cell_coord(positions[i, 0], origin[0], inv_cell, dims[0])
-        cy = cell_coord(positions[i, 1], origin[1], inv_cell, dims[1])
-        cz = 0
-        if dim == 3:
-            cz = cell_coord(positions[i, 2], origin[2], inv_cell, dims[2])
+        cx, cy, cz = particle_cell(positions, i, origin, inv_cell, dims)
         cell_of[i] = (cz * dims[1] + cy) * dims[0] + cx
     counts = cell_start[1:]
     for i in range(n):
@@ -191,11 +198,7 @@ def inverse_square_sums(positions, ids, cell_start, origin, dims, inv_cell, radi
         ay = 0.0
         az = 0.0
         mag = 0.0
-        cx = cell_coord(positions[i, 0], origin[0], inv_cell, dims[0])
-        cy = cell_coord(positions[i, 1], origin[1], inv_cell, dims[1])
-        cz = 0
-        if dim == 3:
-            cz = cell_coord(positions[i, 2], origin[2], inv_cell, dims[2])
+        cx, cy, cz = particle_cell(positions, i, origin, inv_cell, dims)
         for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
             for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
                 row = (zz * dims[1] + yy) * dims[0]
@@ -236,11 +239,7 @@ def count_neighbours(positions, cell_start, origin, dims, inv_cell, radius, out)
     r2max = radius * radius
     for i in numba.prange(n):
         count = 0
-        cx = cell_coord(positions[i, 0], origin[0], inv_cell, dims[0])
-        cy = cell_coord(positions[i, 1], origin[1], inv_cell, dims[1])
-        cz = 0
-        if dim == 3:
-            cz = cell_coord(positions[i, 2], origin[2], inv_cell, dims[2])
+        cx, cy, cz = particle_cell(positions, i, origin, inv_cell, dims)
         for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
             for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
                 row = (zz * dims[1] + yy) * dims[0]

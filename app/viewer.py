@@ -446,6 +446,9 @@ class Viewer:
                 self.out_dir.mkdir(parents=True, exist_ok=True)
                 path = self.out_dir / f"{self.info.name}-{time.strftime('%Y%m%d-%H%M%S')}.viser"
                 path.write_bytes(data)
+                page = recording_html(data)
+                if page is not None:  # the same recording in one file that any browser replays offline
+                    path.with_suffix(".html").write_text(page)
                 self._notify(client, "Recording saved", f"{path} ({len(data) / 1e6:.1f} MB)", "green", auto_close=15)
                 self.log(f"recording saved: {path}")
         with self._gui_lock:
@@ -704,7 +707,7 @@ class Viewer:
         eddies = getattr(sim, "eddies", None)
         if eddies is not None:
             f.eddies = (np.array(eddies.centres), np.array(eddies.radius), np.array(eddies.omega),
-                        np.array(eddies.fixed, dtype=bool))
+                        np.array(eddies.fixed, dtype=bool), np.array(getattr(eddies, "strength", np.ones(len(eddies.radius)))))
         if getattr(sim, "smoke", None) is not None and hasattr(sim, "density_image"):
             image = sim.density_image()
             rgb = image[1] if isinstance(image, tuple) else image  # (density, rgb)
@@ -809,6 +812,22 @@ class Viewer:
         now = time.perf_counter()
         recent = [t for t in self._stream_times if now - t <= 1.0]
         return float(len(recent))
+
+
+def recording_html(data: bytes) -> str | None:
+    """A standalone page replaying a .viser recording: viser's client with the recording embedded,
+    as viser's own `StateSerializer.as_html` builds it (which cannot follow a `serialize()`)."""
+    import base64
+
+    client = Path(viser.__file__).parent / "client" / "build" / "index.html"
+    try:
+        html = client.read_text()
+        head = html.index("</head>")
+    except (OSError, ValueError):
+        return None
+    inject = (f'<script>window.__VISER_EMBED_DATA__="{base64.b64encode(data).decode("ascii")}";'
+              "window.__VISER_EMBED_CONFIG__={darkMode:false};</script>")
+    return html[:head] + inject + html[head:]
 
 
 def on_white(image: np.ndarray) -> np.ndarray:
@@ -1003,7 +1022,8 @@ class _Display:
         node = self.nodes.get("eddies")
         if frame.eddies is None:
             return
-        segs, cols = vd.eddy_segments(*frame.eddies, z=0.001)
+        centres, radius, omega, fixed, strength = frame.eddies
+        segs, cols = vd.eddy_segments(centres, radius, omega, fixed, z=0.001, strength=strength)
         if len(segs) == 0:
             if node is not None:
                 node.visible = False

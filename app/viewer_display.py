@@ -54,13 +54,15 @@ def fire_colours(pressure: np.ndarray, yellow_above: float, white_above: float) 
     return out
 
 
-def eddy_segments(centres, radius, omega, fixed, z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def eddy_segments(centres, radius, omega, fixed, z: float = 0.0, strength=None) -> tuple[np.ndarray, np.ndarray]:
     """Every eddy as a circle of its core radius, all in one (S, 2, 3) float32 array of segments with
-    (S, 2, 3) uint8 colours: red anticlockwise, blue clockwise; fixed eddies black and hatched."""
+    (S, 2, 3) uint8 colours: red anticlockwise, blue clockwise, paler as its strength (0..1) is
+    lower (growing or dying); fixed eddies black and hatched."""
     c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     r = np.asarray(radius, dtype=np.float64).reshape(-1)
     w = np.asarray(omega, dtype=np.float64).reshape(-1)
     f = np.asarray(fixed, dtype=bool).reshape(-1)
+    s = np.ones(len(c)) if strength is None else np.clip(np.asarray(strength, dtype=np.float64).reshape(-1), 0, 1)
     k = len(c)
     if k == 0:
         return np.zeros((0, 2, 3), np.float32), np.zeros((0, 2, 3), np.uint8)
@@ -68,7 +70,8 @@ def eddy_segments(centres, radius, omega, fixed, z: float = 0.0) -> tuple[np.nda
     ring = np.stack([np.cos(theta), np.sin(theta)], axis=1)  # (M+1, 2)
     pts = c[:, None, :] + r[:, None, None] * ring[None]  # (K, M+1, 2)
     segs = np.stack([pts[:, :-1], pts[:, 1:]], axis=2).reshape(-1, 2, 2)  # (K*M, 2, 2)
-    colour = np.where(w[:, None] >= 0, EDDY_CCW, EDDY_CW).astype(np.uint8)
+    colour = np.where(w[:, None] >= 0, EDDY_CCW, EDDY_CW).astype(np.float64)
+    colour = (255.0 - (255.0 - colour) * (0.3 + 0.7 * s[:, None])).astype(np.uint8)  # toward white
     colour[f] = EDDY_FIXED
     cols = np.repeat(colour, EDDY_SEGMENTS, axis=0)
     nf = int(f.sum())

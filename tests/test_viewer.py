@@ -85,6 +85,8 @@ def test_eddies_are_one_segment_array_with_sense_by_colour_and_fixed_hatched():
     assert np.all(cols[2 * m:] == vd.EDDY_FIXED)
     hatch = segs[3 * m:, :, :2] - (2.0, 0.0)
     assert np.all(np.linalg.norm(hatch, axis=-1) <= 0.3 + 1e-6)  # chords inside the fixed eddy
+    _, faint = vd.eddy_segments(centres, [0.1, 0.2, 0.3], [2.0, -1.0, 3.0], [False, False, True], strength=[0.0, 1.0, 0.0])
+    assert np.all(faint[:m] > vd.EDDY_CCW) and np.all(faint[2 * m:] == vd.EDDY_FIXED)  # weak: paler; fixed: as is
     empty, _ = vd.eddy_segments(np.zeros((0, 2)), [], [], [])
     assert empty.shape == (0, 2, 3)
 
@@ -284,6 +286,8 @@ def test_recording_writes_a_viser_file(viewer):
     wait_until(lambda: viewer.frames_shown > shown + 3, what="frames")
     path = viewer.toggle_record()
     assert path.suffix == ".viser" and path.stat().st_size > 1000
+    page = path.with_suffix(".html").read_text()
+    assert "__VISER_EMBED_DATA__" in page
 
 
 def test_a_scene_switch_swaps_everything_at_once(viewer, tiny_path, tmp_path):

@@ -32,6 +32,12 @@ def wait_until(predicate, timeout=30.0, what="condition"):
         time.sleep(0.05)
 
 
+def type_into(page, field, text):
+    """Type without Playwright's wait for a still page (a software-rendered 3D view rarely is)."""
+    field.focus()
+    page.keyboard.insert_text(text)
+
+
 @pytest.fixture(scope="module")
 def viewer(tmp_path_factory):
     _require_browser()
@@ -60,14 +66,12 @@ def page(viewer, browser):
     return p
 
 
-def test_scene_nodes_exist_and_the_page_is_not_blank(viewer, page):
+def test_the_scene_nodes_exist(viewer, page):
     nodes = viewer._display.nodes
     assert {"water", "trails", "walls"} <= set(nodes)
     assert len(viewer._display.meshes) == 1  # the circular obstacle
-    shown = viewer.frames_shown
-    wait_until(lambda: viewer.frames_shown > shown + 3, what="frames")
-    canvas = page.locator("canvas").first.screenshot()
-    assert canvas_variance(canvas) > 100.0
+    assert len(viewer.controls) == 1 and viewer.controls[0].client is None  # one panel, shared
+    assert page.get_by_text("Live").count() >= 1
 
 
 def test_moving_a_slider_changes_the_parameter_live(viewer, page):
@@ -75,24 +79,23 @@ def test_moving_a_slider_changes_the_parameter_live(viewer, page):
     steps = viewer.sim.step_count
     thumb = slider(page, "β viscosity (per clock)")
     thumb.focus()
-    for _ in range(5):
-        thumb.press("ArrowRight")
-    wait_until(lambda: viewer.scene.water.beta > beta, what="beta to change")
-    assert viewer.scene.water.beta == pytest.approx(beta + 0.05, abs=0.011)
+    for _ in range(5):  # the keyboard, not thumb.press: that waits for the page to be still
+        page.keyboard.press("ArrowRight")
+    wait_until(lambda: abs(viewer.scene.water.beta - (beta + 0.05)) < 1e-9, what="beta to change by 5 steps")
     assert viewer.sim.step_count >= steps  # live: no reset
 
 
 def test_pause_stops_the_stream_and_play_resumes_it(viewer, page):
-    page.get_by_role("button", name="Pause").click()
+    page.get_by_role("button", name="Pause").dispatch_event("click")
     wait_until(lambda: not viewer.playing, what="pause")
     time.sleep(0.3)
     steps, frames = viewer.sim.step_count, viewer.frames_shown
     time.sleep(1.0)
     assert viewer.sim.step_count == steps
     assert viewer.frames_shown <= frames + 1
-    page.get_by_role("button", name="Step").click()
+    page.get_by_role("button", name="Step").dispatch_event("click")
     wait_until(lambda: viewer.sim.step_count == steps + 1, what="a single step")
-    page.get_by_role("button", name="Play").click()
+    page.get_by_role("button", name="Play").dispatch_event("click")
     wait_until(lambda: viewer.sim.step_count > steps + 3, what="steps after play")
     page.get_by_role("button", name="Pause").wait_for(timeout=10_000)
 
@@ -148,6 +151,17 @@ def test_snapshot_and_recording_write_files(viewer, page):
     assert out.suffix == ".viser" and out.stat().st_size > 10_000
 
 
+def test_a_screenshot_is_not_blank(viewer, page):
+    # late in the module: after a screenshot the software-rendered page answers slowly for a while
+    shown = viewer.frames_shown
+    wait_until(lambda: viewer.frames_shown > shown + 3, what="frames")
+    # the 3D view left of the control panel (a page screenshot: an element screenshot waits long
+    # for the ever-changing canvas to be "stable")
+    size = page.viewport_size
+    shot = page.screenshot(clip={"x": 0, "y": 0, "width": size["width"] * 0.6, "height": size["height"]})
+    assert canvas_variance(shot) > 100.0
+
+
 def test_presenter_token_unlocks_the_controls_for_that_browser_only(viewer, browser, page):
     from app.viewer import Viewer
 
@@ -161,15 +175,15 @@ def test_presenter_token_unlocks_the_controls_for_that_browser_only(viewer, brow
         presenter, watcher = browser(v.url), browser(v.url)
         for p in (presenter, watcher):
             text_field(p, "Presenter token").wait_for(timeout=60_000)
-        text_field(presenter, "Presenter token").fill("s3cret")
+        type_into(presenter, text_field(presenter, "Presenter token"), "s3cret")
         presenter.get_by_role("button", name="Play").wait_for(timeout=30_000)
         assert watcher.get_by_role("button", name="Play").count() == 0
         assert watcher.get_by_text("Live").count() >= 1  # watchers still see the live panel
-        text_field(watcher, "Presenter token").fill("wrong")
-        watcher.get_by_role("button", name="Unlock controls").click()
+        type_into(watcher, text_field(watcher, "Presenter token"), "wrong")
+        watcher.get_by_role("button", name="Unlock controls").dispatch_event("click")
         watcher.get_by_text("Wrong token").first.wait_for(timeout=30_000)
         assert watcher.get_by_role("button", name="Play").count() == 0
-        presenter.get_by_role("button", name="Play").click()
+        presenter.get_by_role("button", name="Play").dispatch_event("click")
         wait_until(lambda: v.playing, what="the presenter's play")
         presenter.close()
         watcher.close()

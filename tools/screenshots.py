@@ -45,7 +45,7 @@ def shoot(scenes: list[str], out: Path, steps: int | None, seconds: float, size=
                         time.sleep(0.1)
                 viewer.request_play(True)
                 scene = load_scene(name)
-                target = steps if steps is not None else max(1, min(scene.steps // 3, 600))
+                target = steps if steps is not None else max(1, scene.steps // 3)
                 t0 = time.time()
                 while viewer.sim.step_count < target and time.time() - t0 < seconds:
                     time.sleep(0.2)
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenes", nargs="*", help="default: every scene")
     p.add_argument("--out", default=str(ROOT / "docs" / "screenshots"))
     p.add_argument("--steps", type=int, default=None, help="steps before the shot (default: a third of the scene's)")
-    p.add_argument("--seconds", type=float, default=45.0, help="most wall-clock seconds per scene")
+    p.add_argument("--seconds", type=float, default=60.0, help="most wall-clock seconds per scene")
     args = p.parse_args(argv)
     missing = missing_browser()
     if missing:

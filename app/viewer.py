@@ -522,11 +522,13 @@ class Viewer:
                 self._run_commands()
                 s = self._session
                 if self.playing or s.step_requests:
-                    self._run_steps(s, max(next_frame, time.perf_counter()))
+                    self._run_steps(s, next_frame)
                 now = time.perf_counter()
-                if self._dirty and now >= next_frame:
+                # a frame is due when the next step would end nearer the frame's time than this one:
+                # with steps of 30 ms and frames every 33 ms, every step is shown, not every other
+                if self._dirty and now + 0.5e-3 * self._step_ms >= next_frame:
                     self._publish(s, now)
-                    next_frame = now + self.frame_interval
+                    next_frame = max(next_frame + self.frame_interval, now)
                 elif not (self.playing or s.step_requests):
                     self._wake.wait(max(0.0, next_frame - now) if self._dirty else 0.2)
                     self._wake.clear()
@@ -536,7 +538,8 @@ class Viewer:
                 time.sleep(0.2)
 
     def _run_steps(self, s: _Session, deadline: float) -> None:
-        """Step until the next frame is due (at least once), or until something needs doing."""
+        """Step (at least once) until the next step would end past the next frame's time
+        `deadline`, or until something needs doing."""
         while True:
             t0 = time.perf_counter()
             event = s.guard.step()
@@ -556,7 +559,7 @@ class Viewer:
                 s.step_requests -= 1
                 if not self.playing:
                     return
-            if t1 >= deadline or self._wake.is_set() or self._stop.is_set():
+            if t1 + 1e-3 * self._step_ms > deadline or self._wake.is_set() or self._stop.is_set():
                 return
 
     def _run_commands(self) -> None:

@@ -14,6 +14,7 @@ from flowsim_core.obstacles import MeshError
 from flowsim_core.params import ParamError
 
 EXIT_BAD_INPUT = 2
+SWITCH_INTERVAL = 1e-3  # s, see main()
 
 
 class _Parser(argparse.ArgumentParser):
@@ -42,6 +43,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--fps must be positive")
 
     from .viewer import Viewer  # viser is imported only once the arguments are good
+
+    # The simulation thread takes the GIL back after each numba kernel (they release it); with the
+    # stream and server threads busy it waits up to the switch interval each time. 1 ms instead of
+    # 5 ms gave about 9 % more steps per second streaming stream-3d (50k particles) to a browser.
+    sys.setswitchinterval(SWITCH_INTERVAL)
 
     try:
         viewer = Viewer(args.scene, host=args.host, port=args.port, presenter_token=args.presenter_token,

@@ -93,9 +93,12 @@ def cmd_bench(args) -> int:
 
         rows = [{"model": "fire", **bench_fire(repeats=args.repeats)}]
     else:
-        from .viewer_bench import bench_stream
+        from .viewer_bench import FULL_STREAM, bench_launch, bench_stream
 
-        rows = [{"model": "viewer", **bench_stream(clients=c)} for c in (1, 30)]
+        rows = [{"model": "viewer", **bench_stream(clients=c, overrides=FULL_STREAM)} for c in (1, 30)]
+        for row in rows:
+            row["frames_per_s"] = f"{len(row['frames_per_s'])} clients"
+        rows.append({"model": "viewer", **bench_launch(overrides=FULL_STREAM)})
     if args.json:
         print(json.dumps({"machine": machine(), "rows": rows}, indent=1))
         return 0

@@ -8,7 +8,6 @@ same run (the linearity the water issue asks for: within 1.5x from 10k to 400k).
 from __future__ import annotations
 
 import json
-import math
 import platform
 import statistics
 import time

@@ -41,7 +41,6 @@ never move, grow, decay nor die.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import numba

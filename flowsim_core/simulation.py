@@ -7,7 +7,6 @@ the scene's meshes.
 
 from __future__ import annotations
 
-import copy
 import json
 from dataclasses import asdict
 
@@ -15,7 +14,6 @@ import numpy as np
 
 from .neighbours import serial_if_small
 from .obstacles import Obstacle, ObstacleSet
-from .params import ParamError
 from .scenes import Scene
 from .density import render
 from .fire import fire_colours, init_fire, step_fire, take_extinguished
@@ -99,18 +97,18 @@ class Simulation:
     def snapshot(self) -> dict:
         """Everything `restore` needs to go back to this moment (the guard's last good state)."""
         return {
-            "water": None if self.water is None else self.water.copy(),
-            "smoke": copy.deepcopy(self.smoke),
-            "fire": copy.deepcopy(self.fire),
+            "water": _copy(self.water),
+            "smoke": _copy(self.smoke),
+            "fire": _copy(self.fire),
             "rng": self.rng.bit_generator.state,
             "step_count": self.step_count,
             "time": self.time,
         }
 
     def restore(self, snap: dict) -> None:
-        self.water = None if snap["water"] is None else snap["water"].copy()
-        self.smoke = copy.deepcopy(snap["smoke"])
-        self.fire = copy.deepcopy(snap["fire"])
+        self.water = _copy(snap["water"])
+        self.smoke = _copy(snap["smoke"])
+        self.fire = _copy(snap["fire"])
         self.rng.bit_generator.state = snap["rng"]
         self.step_count = snap["step_count"]
         self.time = snap["time"]
@@ -138,6 +136,10 @@ class Simulation:
     def obstacle_records(self) -> list[dict]:
         """Each obstacle's mesh (relative to assets/) and its 4x4 world transform."""
         return [{"mesh": ob.mesh_path, "matrix": np.asarray(ob.matrix).tolist()} for ob in self.obstacles]
+
+
+def _copy(state):
+    return None if state is None else state.copy()
 
 
 def _toml_literal(value) -> str:

@@ -59,7 +59,6 @@ import numpy as np
 
 from .domain import Domain, collide_walls
 from .eddies import (
-    EDDY_SPECS,
     EddyParams,
     EddyState,
     _field_at,
@@ -72,7 +71,7 @@ from .eddies import (
     step_eddies,
 )
 from .neighbours import JIT, CellGrid, gather_rows, reorder, serial_if_small
-from .params import ParamError, Spec, check_section
+from .params import ParamError, Spec
 
 INTEGRATORS = ("midpoint", "extrapolated")
 

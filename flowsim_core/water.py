@@ -23,7 +23,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -203,7 +203,7 @@ def lattice_weight(radius: float, spacing: float, gamma: float, dimension: int) 
     return float(np.sum(np.exp(-gamma * r[inside] / radius)))
 
 
-def lattice_points(box: Box, spacing: float, keep_out: float = 0.0) -> np.ndarray:
+def lattice_points(box: Box, spacing: float) -> np.ndarray:
     """Points of the lattice of spacing h that fill `box`, half a spacing in from each face."""
     axes = []
     for lo, hi in zip(box.lower, box.upper):

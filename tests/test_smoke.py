@@ -221,7 +221,6 @@ def test_no_smoke_particle_ends_inside_an_obstacle():
     params = windy_params()
     rng = np.random.default_rng(4)
     state = init_smoke(params, CHIMNEY, rng, obstacles)
-    collided = 0
     for _ in range(200):
         step_smoke(state, params, DT0, rng, CHIMNEY, obstacles)
         assert not obstacles.exact_inside(state.positions).any()

@@ -15,7 +15,6 @@ from flowsim_core.water import (
     step_water,
     water_velocity_reference,
 )
-from flowsim_core.neighbours import CellGrid
 from flowsim_core.water import _bin
 
 

@@ -503,7 +503,8 @@ def water_velocity_kernel(x, v, ids, cell_start, origin, cell_size, dims, chunks
                     pushes = near and r2 < pressure_r2
                     r = math.sqrt(r2)
                     reff = max(r, r_min)
-                    s = (1.0 / (reff * reff) - pressure_shift) / max(r, 1e-300) if pushes else 0.0
+                    reff2 = reff * reff  # one division: (1/reff^2 - shift) / r
+                    s = (1.0 - pressure_shift * reff2) / (reff2 * max(r, 1e-300)) if pushes else 0.0
                     ax += dx * s
                     ay += dy * s
                     az += dz * s

@@ -1011,15 +1011,7 @@ class _Display:
             trail_colours = (colours[some].astype(np.float32) * 0.75).astype(np.uint8)  # darker than the points
             self.canvas.draw(frame.water_ids[some], frame.water_pos[some], trail_colours, d.trail_length)
             self.trail_state = state
-            image = np.ascontiguousarray(self.canvas.image()[::-1])  # viser draws row 0 at -y
-            if node is None:
-                centre, w, h = vd.plane_pose(info.lower, info.upper, -0.002 * info.min_extent)
-                self.nodes["trails"] = scene.add_image("/flow/trails", image, w, h, position=centre,
-                                                       format="jpeg", jpeg_quality=80, cast_shadow=False,
-                                                       receive_shadow=False)
-            else:
-                node.image = image
-                node.visible = True
+            self._plane_image("trails", self.canvas.image(), info, scene, depth=0.002, quality=80, visible=True)
 
     def _eddies(self, frame: Frame, d: DisplaySettings, scene) -> None:
         node = self.nodes.get("eddies")
@@ -1042,16 +1034,20 @@ class _Display:
     def _smoke(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
         if frame.smoke_image is None:
             return
-        node = self.nodes.get("smoke")
-        image = np.ascontiguousarray(frame.smoke_image[::-1])  # row 0 is the top; viser draws it at -y
+        self._plane_image("smoke", frame.smoke_image, info, scene, depth=0.001, quality=85, visible=d.smoke)
+
+    def _plane_image(self, name: str, image, info: SceneInfo, scene, depth: float, quality: int, visible: bool) -> None:
+        """Show an image (row 0 at the top of the domain) in the plane, just below z = 0 by `depth`
+        times the domain's smallest extent; made once, then only its pixels change."""
+        image = np.ascontiguousarray(image[::-1])  # viser draws an image's row 0 at -y
+        node = self.nodes.get(name)
         if node is None:
-            centre, w, h = vd.plane_pose(info.lower, info.upper, -0.001 * info.min_extent)
-            self.nodes["smoke"] = scene.add_image("/flow/smoke", image, w, h, position=centre,
-                                                  format="jpeg", jpeg_quality=85, cast_shadow=False,
-                                                  receive_shadow=False)
+            centre, w, h = vd.plane_pose(info.lower, info.upper, -depth * info.min_extent)
+            self.nodes[name] = scene.add_image(f"/flow/{name}", image, w, h, position=centre, format="jpeg",
+                                               jpeg_quality=quality, cast_shadow=False, receive_shadow=False)
         else:
             node.image = image
-            node.visible = d.smoke
+            node.visible = visible
 
     def _fire(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
         node = self.nodes.get("fire")

@@ -84,9 +84,12 @@ def cmd_bench(args) -> int:
         sizes = [int(s) for s in args.sizes.split(",")]
         rows = bench_water(sizes, args.dimension, args.repeats, args.steps)
     elif args.model == "smoke":
-        from flowsim_core.smoke import bench_smoke
+        from flowsim_core.smoke import INTEGRATORS, bench_smoke
 
-        rows = [{"model": "smoke", **bench_smoke(repeats=args.repeats)}]
+        # speed beside accuracy: each integrator's ms per clock and its drift on an eddy's core
+        rows = [{"model": "smoke", **bench_smoke(repeats=args.repeats, integrator=i)} for i in INTEGRATORS]
+        for row in rows:
+            row["ms_vs_first"] = round(row["ms_per_clock"] / rows[0]["ms_per_clock"], 2)
     elif args.model == "fire":
         from flowsim_core.fire import bench_fire
 

@@ -104,6 +104,19 @@ def _b3(q):
     return (s * s * s - 4.0 * t * t * t) * (1.0 / 6.0)
 
 
+@numba.njit(inline="always", **JIT)
+def _footprint_weights(d0, count, inv_h2, w):
+    """w[k] = B3((d0 + k) * 2 / h) for the k < count pixels of a footprint along one axis (d0: the
+    first pixel's offset from the particle, in pixels); returns their sum, to normalise by over the
+    whole footprint, on the image or not."""
+    total = 0.0
+    for k in range(count):
+        wk = _b3((d0 + k) * inv_h2)
+        w[k] = wk
+        total += wk
+    return total
+
+
 @numba.njit(parallel=True, **JIT)
 def _chunk_rows(x, bounds, geom, ny, h, rows):
     """rows[c] = [first, last + 1) image rows the footprints of chunk c touch (clipped to the image)."""
@@ -125,6 +138,7 @@ def _chunk_rows(x, bounds, geom, ny, h, rows):
 def _splat_chunks(x, a, bounds, geom, ny, nx, h, rows, offsets, buf):
     inv_h2 = 2.0 / h
     width = 2 * int(np.ceil(h)) + 2  # the most pixels a footprint spans along an axis
+    two_px = h == 2.0  # the default kernel: a fixed 4 x 4 footprint, weights in closed form
     for c in numba.prange(bounds.shape[0] - 1):
         wx = np.empty(width)
         wy = np.empty(width)
@@ -141,24 +155,50 @@ def _splat_chunks(x, a, bounds, geom, ny, nx, h, rows, offsets, buf):
             j1 = int(np.floor(fy + h))
             if i1 < 0 or j1 < 0 or i0 >= nx or j0 >= ny:
                 continue
-            sx = 0.0  # normalise over the whole footprint, on the image or not
-            for i in range(i0, i1 + 1):
-                w = _b3((i - fx) * inv_h2)
-                wx[i - i0] = w
-                sx += w
-            sy = 0.0
-            for j in range(j0, j1 + 1):
-                w = _b3((j - fy) * inv_h2)
-                wy[j - j0] = w
-                sy += w
+            if two_px and i0 >= 0 and j0 >= 0 and i1 < nx and j1 < ny:
+                _splat_4x4(fx, fy, a[p] * geom[2] * geom[3], buf, base + (int(np.floor(fy)) - 1 - r0) * nx,
+                           int(np.floor(fx)) - 1, nx, wx, wy)
+                continue
+            sx = _footprint_weights(i0 - fx, np.uint64(i1 - i0 + 1), inv_h2, wx)
+            sy = _footprint_weights(j0 - fy, np.uint64(j1 - j0 + 1), inv_h2, wy)
             scale = a[p] * geom[2] * geom[3] / (sx * sy)  # amount / (pixel area * weight sums)
             ia = max(i0, 0)
-            ib = min(i1, nx - 1)
+            # unsigned offsets spare numba's negative-index wraparound in the innermost loop
+            width_on = np.uint64(min(i1, nx - 1) - ia + 1)
+            w0 = np.uint64(ia - i0)
             for j in range(max(j0, 0), min(j1, ny - 1) + 1):
                 s = wy[j - j0] * scale
-                row = base + (j - r0) * nx
-                for i in range(ia, ib + 1):
-                    buf[row + i] += s * wx[i - i0]
+                row = np.uint64(base + (j - r0) * nx + ia)
+                for k in range(width_on):
+                    buf[row + k] += s * wx[w0 + k]
+
+
+@numba.njit(inline="always", **JIT)
+def _cubic_weights(t, w):
+    """The 4 weights B3(1 + t), B3(t), B3(1 - t), B3(2 - t) of the pixels at -1 - t, -t, 1 - t, 2 - t
+    from a particle (t in [0, 1) its offset past a pixel centre; h = 2 px): the uniform cubic
+    B-spline basis, which sums to 1."""
+    t2 = t * t
+    t3 = t2 * t
+    w[0] = (1.0 - t) ** 3 * (1.0 / 6.0)
+    w[1] = (3.0 * t3 - 6.0 * t2 + 4.0) * (1.0 / 6.0)
+    w[2] = (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) * (1.0 / 6.0)
+    w[3] = t3 * (1.0 / 6.0)
+    return w[0] + w[1] + w[2] + w[3]
+
+
+@numba.njit(inline="always", **JIT)
+def _splat_4x4(fx, fy, amount_per_area, buf, row0, col0, nx, wx, wy):
+    """A footprint of h = 2 px wholly on the image: 4 x 4 pixels from (row0, col0), with the same
+    weights as the general path (B3(d) at h = 2; its fifth pixel, at exactly 2 px, weighs 0)."""
+    sx = _cubic_weights(fx - np.floor(fx), wx)
+    sy = _cubic_weights(fy - np.floor(fy), wy)
+    scale = amount_per_area / (sx * sy)
+    for r in range(4):
+        s = wy[r] * scale
+        row = np.uint64(row0 + r * nx + col0)
+        for k in range(4):
+            buf[row + np.uint64(k)] += s * wx[k]
 
 
 @numba.njit(parallel=True, **JIT)

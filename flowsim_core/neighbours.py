@@ -97,16 +97,28 @@ class CellGrid:
 
     def max_block_count(self) -> int:
         """The most particles in any 3^D block of cells: the capacity a per-cell gather needs."""
-        counts = np.diff(self.cell_start).reshape(self.dims[::-1])  # (z, y, x)
-        padded = np.pad(counts, 1)
-        total = np.zeros_like(counts)
-        dim_z = 3 if self.dims[2] > 1 else 1
-        for dz in range(dim_z):
-            for dy in range(3):
-                for dx in range(3):
-                    z0 = dz if dim_z == 3 else 1
-                    total += padded[z0:z0 + counts.shape[0], dy:dy + counts.shape[1], dx:dx + counts.shape[2]]
-        return int(total.max()) if total.size else 0
+        return int(_max_block_count(self.cell_start, self.dims))
+
+
+@numba.njit(**JIT)
+def _max_block_count(cell_start, dims):
+    """max over cells of the particles in the 3^D block around it, by separable window sums."""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    counts = (cell_start[1:] - cell_start[:-1]).reshape((nz, ny, nx))
+    window = np.zeros_like(counts)
+    for axis in range(3):
+        if dims[axis] == 1:
+            continue  # a flat axis (z in 2D): the block has one layer there
+        window[:] = 0
+        for z in range(nz):
+            for y in range(ny):
+                for x in range(nx):
+                    for d in range(-1, 2):
+                        xx, yy, zz = x + (d if axis == 0 else 0), y + (d if axis == 1 else 0), z + (d if axis == 2 else 0)
+                        if 0 <= xx < nx and 0 <= yy < ny and 0 <= zz < nz:
+                            window[z, y, x] += counts[zz, yy, xx]
+        counts = window.copy()
+    return counts.max() if counts.size else 0
 
 
 @numba.njit(**JIT)
@@ -126,11 +138,30 @@ def _bounding_box(positions, lo, hi):
                 lo[d] = x
 
 
-@numba.njit(parallel=True, **JIT)
-def gather_rows(src, order, out):
+def gather_rows(src: np.ndarray, order: np.ndarray, out: np.ndarray) -> None:
     """out[k] = src[order[k]] for 1D or 2D arrays: the reordering by cell, in parallel."""
+    (_gather_1d if src.ndim == 1 else _gather_2d)(src, order, out)
+
+
+@numba.njit(parallel=True, **JIT)
+def _gather_1d(src, order, out):
     for k in numba.prange(order.shape[0]):
         out[k] = src[order[k]]
+
+
+@numba.njit(parallel=True, **JIT)
+def _gather_2d(src, order, out):
+    # element by element: `out[k] = src[j]` would make a row view per particle (measured: 4x slower)
+    dim = src.shape[1]
+    for k in numba.prange(order.shape[0]):
+        j = order[k]
+        out[k, 0] = src[j, 0]
+        if dim > 1:
+            out[k, 1] = src[j, 1]
+        if dim > 2:
+            out[k, 2] = src[j, 2]
+        for d in range(3, dim):
+            out[k, d] = src[j, d]
 
 
 def reorder(arrays: list[np.ndarray], order: np.ndarray) -> list[np.ndarray]:

@@ -14,10 +14,15 @@ arbitrary). Each clock (`step_smoke`, phases in this order):
               midpoint      x_mid = x + dt/2 (u(x) + e), v = u(x_mid) + e, x += dt v (RK2; two field
                             evaluations; on an eddy core's circular streamlines the radius grows by
                             (omega dt)^4 / 8 a step, the phase lags (omega dt)^3 / 6)
-              extrapolated  the same, with the midpoint predicted from the particle's last velocity,
-                            x_mid = x + dt/2 v_prev: one field evaluation a step, still second order
-                            (on a core: radius (omega dt)^4 / 4 a step, phase (omega dt)^3 / 2.4; the
-                            second root of the two-step recursion is damped by omega dt / 2 a step)
+              extrapolated  (the default) the same, with the midpoint predicted from the particle's
+                            last velocity, x_mid = x + dt/2 v_prev: one field evaluation a step, still
+                            second order (on a core: radius (omega dt)^4 / 4 a step, phase
+                            (omega dt)^3 / 2.4; the second root of the two-step recursion is damped by
+                            omega dt / 2 a step). At the scenes' clock, 1/30 s, and omega = 4 rad/s a
+                            core's streamline grows 0.4% a turn (midpoint 0.2%, forward Euler 50%),
+                            and the field evaluation is half the cost of a step, so the default
+                            evaluates it once (`flowsim bench smoke` times both integrators and
+                            measures their drift on a core)
   collide   elastic reflection off the domain walls, then off the obstacles (they go last: no
             particle ends inside one); a particle beyond an open face has left the domain
   dissipate each particle keeps (1 - lambda)^(dt/dt0) of its density (MODEL.md's first reading of
@@ -61,6 +66,7 @@ from .domain import Domain, collide_walls
 from .eddies import (
     EddyParams,
     EddyState,
+    FixedEddy,
     _field_at,
     advect_midpoint_reference,
     build_field,
@@ -73,7 +79,7 @@ from .eddies import (
 from .neighbours import JIT, CellGrid, gather_rows, reorder, serial_if_small
 from .params import ParamError, Spec
 
-INTEGRATORS = ("midpoint", "extrapolated")
+INTEGRATORS = ("extrapolated", "midpoint")
 
 SMOKE_SPECS = {
     "reference_dt": Spec("float", "s", "the paper's clock dt0: dissipation is per this clock", default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
@@ -84,7 +90,7 @@ SMOKE_SPECS = {
     "repulsion": Spec("float", "m^3/s", "kappa: rule (a) drift coefficient (diffusion)", default=2e-6, lo=0.0, hi=1.0),
     "repulsion_radius": Spec("float", "m", "R: perception radius of the repulsion", default=0.03, lo=0.0, lo_open=True, hi=10.0),
     "softening": Spec("float", "1", "r_eff = max(r, softening * R) in rule (a)", default=0.2, lo=0.0, lo_open=True, hi=1.0),
-    "integrator": Spec("str", "", "field step: midpoint (RK2) or extrapolated (one field evaluation)", default="midpoint", choices=INTEGRATORS),
+    "integrator": Spec("str", "", "field step: extrapolated (one field evaluation) or midpoint (RK2, two)", default="extrapolated", choices=INTEGRATORS),
     "restitution": Spec("float", "1", "normal speed kept at a wall or obstacle (1 = elastic)", default=1.0, lo=0.0, hi=1.0),
     "skin": Spec("float", "m", "distance particles keep from walls and obstacles", default=1e-4, lo=0.0, hi=1.0),
     "source": Spec("tables", "", "[[smoke.source]] passive sources: lower, upper (m), amount (smoke)", default=()),
@@ -117,7 +123,7 @@ class SmokeParams:
     repulsion: float = 2e-6
     repulsion_radius: float = 0.03
     softening: float = 0.2
-    integrator: str = "midpoint"
+    integrator: str = "extrapolated"
     restitution: float = 1.0
     skin: float = 1e-4
     sources: tuple[Source, ...] = ()
@@ -478,30 +484,39 @@ def in_boxes(x, lower, upper, out):
 
 
 @numba.njit(inline="always", fastmath=True, **JIT)
-def _repulsion_sum(px, py, idi, bx, by, bid, m, r2max, r_min2, inv_soft2):
+def _repulsion_sum(px, py, bx, by, m, r2max, r_min2):
     """Rule (a) over a gathered block, branch-free so the compiler vectorises it.
 
-    Returns (sum_j n_j / r_eff^2 (x, y), sum_j 1 / r_eff^2) over the j within R other than the
-    particle itself (the one with its id); coincident pairs push apart along x, the sign set by the
-    ids (antisymmetric, order independent).
+    Returns (sum_j n_j / r_eff^2 (x, y), how many j lie exactly on the particle) over the j within
+    R. The particle itself needs no test: it lies at r = 0, where d = 0 and so is its term (q stays
+    finite), and it counts once among those exactly on it.
     """
     ax = 0.0
     ay = 0.0
-    mag = 0.0
+    on_top = 0.0
     for k in range(m):
         dx = px - bx[k]
         dy = py - by[k]
         r2 = dx * dx + dy * dy
-        near = r2 < r2max and bid[k] != idi
-        r = math.sqrt(r2)
-        # 1 / (r_eff^2 r) in one division; r = 0 gives dx = dy = 0, no term: the push is below
-        q = 1.0 / (max(r2, r_min2) * max(r, 1e-150))
-        q = q if near else 0.0
+        # 1 / (r_eff^2 r) in one division
+        q = 1.0 / (max(r2, r_min2) * math.sqrt(max(r2, 1e-300)))
+        q = q if r2 < r2max else 0.0
         ax += dx * q
         ay += dy * q
-        mag += q * r
-        ax += (inv_soft2 if idi > bid[k] else -inv_soft2) if (near and r2 == 0.0) else 0.0
-    return ax, ay, mag
+        on_top += 1.0 if r2 == 0.0 else 0.0
+    return ax, ay, on_top
+
+
+@numba.njit(**JIT)
+def _coincident_push(px, py, idi, bx, by, bid, m):
+    """The x-push (in units of 1 / r_min^2) of the particles exactly on this one, called only when
+    there are some: +1 for each with a smaller id, -1 for each with a larger (antisymmetric and
+    independent of the particles' order)."""
+    push = 0.0
+    for k in range(m):
+        if bx[k] == px and by[k] == py and bid[k] != idi:
+            push += 1.0 if idi > bid[k] else -1.0
+    return push
 
 
 @numba.njit(inline="always", **JIT)
@@ -509,15 +524,19 @@ def _gather_block(x, ids, cell_start, dims, c, bx, by, bid):
     """Copy the particles of the 3x3 cells around cell c into the buffers; returns how many."""
     cx = c % dims[0]
     cy = c // dims[0]
-    m = 0
+    m = np.uint64(0)
     for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
         row = yy * dims[0]
-        # the cells of a row are consecutive, so their particles are one run of indices
-        for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
-            bx[m] = x[j, 0]
-            by[m] = x[j, 1]
-            bid[m] = ids[j]
-            m += 1
+        # the cells of a row are consecutive, so their particles are one run of indices; unsigned
+        # indices spare numba's negative-index wraparound (measured: the gather takes 40% less time)
+        j0 = np.uint64(cell_start[row + max(cx - 1, 0)])
+        j1 = np.uint64(cell_start[row + min(cx + 1, dims[0] - 1) + 1])
+        for j in range(j0, j1):
+            k = m + (j - j0)
+            bx[k] = x[j, 0]
+            by[k] = x[j, 1]
+            bid[k] = ids[j]
+        m += j1 - j0
     return m
 
 
@@ -551,7 +570,9 @@ def smoke_move_kernel(x, v_prev, ids, held, cell_start, dims, chunks, capacity, 
                 ex = 0.0
                 ey = 0.0
                 if repel and not held[i]:
-                    ax, ay, _ = _repulsion_sum(px, py, ids[i], bx, by, bid, m, r2max, r_min2, inv_soft2)
+                    ax, ay, on_top = _repulsion_sum(px, py, bx, by, m, r2max, r_min2)
+                    if on_top > 1.0:  # others exactly here (rare): pushed apart along x, by id
+                        ax += inv_soft2 * _coincident_push(px, py, ids[i], bx, by, bid, m)
                     ex = kappa * ax
                     ey = kappa * ay
                 if extrapolate:
@@ -600,9 +621,26 @@ def smoke_move_reference(x, ids, held, params: SmokeParams, eddies: EddyState, d
 # Benchmark (not a test: the CLI prints it)
 
 
+def core_orbit_drift(integrator: str, omega: float = 3.0, dt: float = 1.0 / 60.0, r_over_a: float = 0.5) -> float:
+    """Accuracy beside speed: |r - r0| / r0 after one turn of a particle round a Rankine eddy's core
+    (a circular streamline), stepped by `integrator` at clock dt (no repulsion, no dissipation)."""
+    a, centre = 0.2, np.array([1.0, 1.0])
+    params = SmokeParams(dissipation=0.0, repulsion=0.0, integrator=integrator,
+                         eddies=EddyParams(fixed=(FixedEddy(tuple(centre), a, omega),)))
+    domain = Domain((0.0, 0.0), (2.0, 2.0))
+    rng = np.random.default_rng(0)
+    state = init_smoke(params, domain, rng)
+    r0 = r_over_a * a
+    add_smoke(state, params, centre[None, :] + [r0, 0.0], np.ones(1))
+    for _ in range(int(round(2 * math.pi / abs(omega) / dt))):
+        step_smoke(state, params, dt, rng, domain)
+    return abs(float(np.hypot(*(state.positions[0] - centre))) - r0) / r0
+
+
 def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int = 512, clocks: int = 60,
-                seed: int = 0, repeats: int = 3, integrator: str = "midpoint") -> dict:
-    """Time full smoke clocks on a chimney-like scene; returns ms per clock (median of `repeats` runs).
+                seed: int = 0, repeats: int = 3, integrator: str = SMOKE_SPECS["integrator"].default) -> dict:
+    """Time full smoke clocks on a chimney-like scene; returns ms per clock (median of `repeats` runs)
+    and, for the integrator's accuracy at the same clock, `core_orbit_drift` at the largest |omega|.
 
     Scene: a 3 m x 3 m box, open on the right and at the top, wind 0.3 m/s to the right, `n_eddies`
     free eddies (core radii 5-25 cm, cutoff 4 core radii, |omega| 1-3 rad/s, sustained by births),
@@ -661,5 +699,6 @@ def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int =
         "eddies": state.eddies.count,
         "image_px": image_px,
         "integrator": integrator,
+        "core_orbit_drift": core_orbit_drift(integrator, omega=eddy.omega_max, dt=dt),
         "threads": numba.get_num_threads(),
     }

@@ -28,10 +28,13 @@ def test_splat_conserves_mass_for_particles_away_from_the_edges(h):
     assert img.min() >= 0.0
 
 
-def test_splat_equals_its_numpy_reference_even_at_the_edges():
+@pytest.mark.parametrize("h", [1.5, 2.0])  # 2.0 has its own 4 x 4 path inside the image
+def test_splat_equals_its_numpy_reference_even_at_the_edges(h):
     x, a = particles(300, seed=1, margin=-0.02)  # some footprints, and some particles, off the image
-    got = splat(x, a, LO, HI, SHAPE, 2.0)
-    ref = splat_reference(x, a, LO, HI, SHAPE, 2.0)
+    px_per_m = SHAPE[1] / (HI[0] - LO[0])
+    x[:20] = (np.round(x[:20] * px_per_m - 0.5) + 0.5) / px_per_m  # exactly on pixel centres
+    got = splat(x, a, LO, HI, SHAPE, h)
+    ref = splat_reference(x, a, LO, HI, SHAPE, h)
     # tolerance: the kernel adds chunk buffers in another order than the reference: round-off only
     assert np.allclose(got, ref, rtol=0, atol=1e-12 * ref.max())
     assert got.sum() * PIXEL_AREA < a.sum()  # what falls off the image is lost, not folded back

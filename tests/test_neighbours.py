@@ -68,3 +68,16 @@ def test_inverse_square_sums_match_formula():
     back[grid.order] = vec
     np.testing.assert_allclose(back[:, 0], [-(1 / 0.1**2 + 1 / 0.3**2), 1 / 0.1**2 - 1 / 0.2**2, 1 / 0.2**2 + 1 / 0.3**2], rtol=1e-12)
     np.testing.assert_allclose(back[:, 1], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_max_block_count_is_the_fullest_block(dim):
+    """The gather buffers' capacity, against summing the 3^D shifted copies of the count array."""
+    radius = 0.15
+    x = _cloud(dim, 600, seed=10 + dim, radius=radius) ** 2  # squared: crowded near the origin
+    grid = CellGrid.build(x, radius)
+    counts = np.diff(grid.cell_start).reshape(grid.dims[::-1])[0 if dim == 2 else slice(None)]
+    padded = np.pad(counts, 1)
+    blocks = sum(padded[tuple(slice(o, o + n) for o, n in zip(offset, counts.shape))]
+                 for offset in np.ndindex(*(3,) * dim))
+    assert grid.max_block_count() == blocks.max() > 10

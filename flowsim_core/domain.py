@@ -76,3 +76,16 @@ def collide_walls(x, v, lower, upper, open_mask, restitution, skin, left):
                 x[i, d] = max(hi - restitution * (x[i, d] - hi), lo)
                 if v[i, d] > 0.0:
                     v[i, d] = -restitution * v[i, d]
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def in_boxes(x, lower, upper, out):
+    """out[i] |= x[i] lies in one of the boxes (lower (B, D), upper (B, D), faces included)."""
+    n, dim = x.shape
+    for i in numba.prange(n):
+        for b in range(lower.shape[0]):
+            inside = True
+            for d in range(dim):
+                inside = inside and lower[b, d] <= x[i, d] <= upper[b, d]
+            if inside:
+                out[i] = True

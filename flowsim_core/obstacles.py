@@ -772,6 +772,28 @@ def _sdf_one(values, ip, fp, k, x, y, z):
 
 
 @numba.njit(inline="always", **JIT)
+def _box_distance_min(ip, fp, x, y, z):
+    """Min over obstacles of the world distance from (x, y, z) to the obstacle's grid box: a lower
+    bound of the field (which out there is that distance plus a positive boundary value), read
+    from the pose alone, without touching the grid."""
+    best = np.inf
+    for k in range(ip.shape[0]):
+        s = fp[k, 16]
+        h = fp[k, 3]
+        dx = x - fp[k, 13]
+        dy = y - fp[k, 14]
+        dz = z - fp[k, 15]
+        ux = ((fp[k, 4] * dx + fp[k, 7] * dy + fp[k, 10] * dz) / s - fp[k, 0]) / h
+        uy = ((fp[k, 5] * dx + fp[k, 8] * dy + fp[k, 11] * dz) / s - fp[k, 1]) / h
+        uz = ((fp[k, 6] * dx + fp[k, 9] * dy + fp[k, 12] * dz) / s - fp[k, 2]) / h
+        ox = ux - min(max(ux, 0.0), ip[k, 1] - 1.0)
+        oy = uy - min(max(uy, 0.0), ip[k, 2] - 1.0)
+        oz = uz - min(max(uz, 0.0), ip[k, 3] - 1.0)
+        best = min(best, s * h * math.sqrt(ox * ox + oy * oy + oz * oz))
+    return best
+
+
+@numba.njit(inline="always", **JIT)
 def _sdf_min(values, ip, fp, x, y, z):
     """Min over obstacles of the signed distance, with the gradient of the nearest one."""
     best = np.inf
@@ -811,8 +833,12 @@ def _trace(values, ip, fp, p0x, p0y, p0z, p1x, p1y, p1z, d0, skin, min_step, lip
     t = 0.0
     d = d0
     while True:
-        # the field is lip-Lipschitz, so no point within (d - skin)/lip of here has d < skin
-        step = max((d - skin) / lip, min_step)
+        # the field is lip-Lipschitz, so no point within (d - skin)/lip of here has d < skin: when
+        # that reaches the path's end, the rest is clear (most paths, far from any obstacle, end here)
+        clear = (d - skin) / lip
+        if t + clear >= length:
+            return False, 1.0
+        step = max(clear, min_step)
         tn = min(t + step, length)
         f = tn / length
         dn, gx, gy, gz = _sdf_min(values, ip, fp, p0x + f * ex, p0y + f * ey, p0z + f * ez)
@@ -849,6 +875,11 @@ def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step,
         vx = v[i, 0]
         vy = v[i, 1]
         vz = v[i, 2] if dim == 3 else 0.0
+        ex = bx - ax
+        ey = by - ay
+        ez = bz - az
+        if _box_distance_min(ip, fp, ax, ay, az) - skin >= lip * math.sqrt(ex * ex + ey * ey + ez * ez):
+            continue  # far from every grid box: by the Lipschitz bound the whole path stays clear
         oldx, oldy, oldz = ax, ay, az
         h = 0
         d, gx, gy, gz = _sdf_min(values, ip, fp, ax, ay, az)

@@ -62,7 +62,7 @@ from dataclasses import dataclass, field, replace
 import numba
 import numpy as np
 
-from .domain import Domain, collide_walls
+from .domain import Domain, collide_walls, in_boxes
 from .eddies import (
     EddyParams,
     EddyState,
@@ -472,15 +472,6 @@ def _neumaier(total, comp, q, value):
     else:
         comp[q] += (value - t) + total[q]
     total[q] = t
-
-
-@numba.njit(parallel=True, **JIT)
-def in_boxes(x, lower, upper, out):
-    """out[i] |= x[i] lies in one of the boxes (lower (B, 2), upper (B, 2))."""
-    for i in numba.prange(x.shape[0]):
-        for b in range(lower.shape[0]):
-            if lower[b, 0] <= x[i, 0] <= upper[b, 0] and lower[b, 1] <= x[i, 1] <= upper[b, 1]:
-                out[i] = True
 
 
 @numba.njit(inline="always", fastmath=True, **JIT)

@@ -326,16 +326,18 @@ def _hold_boundary_zones(state: WaterState, params: WaterParams, v_new: np.ndarr
     through an open face. Both still act on their neighbours, so the water near either end sees
     water beyond it, as in a longer channel.
     """
-    for em in params.emitters:
-        inside = _in_box(state.positions, em)
-        v_new[inside] = em.velocity
-    for sink in params.sinks:
-        inside = _in_box(state.positions, sink)
-        v_new[inside] = state.velocities[inside]
+    if not (params.emitters or params.sinks):
+        return
+    dim = state.positions.shape[1]
 
+    def boxes(zones):
+        lo = np.array([z.lower for z in zones], dtype=np.float64).reshape(-1, dim)
+        hi = np.array([z.upper for z in zones], dtype=np.float64).reshape(-1, dim)
+        return lo, hi
 
-def _in_box(x: np.ndarray, box: Box) -> np.ndarray:
-    return np.all((x >= box.lower) & (x <= box.upper), axis=1)
+    em_velocity = np.array([em.velocity for em in params.emitters], dtype=np.float64).reshape(-1, dim)
+    hold_zones_kernel(state.positions, state.velocities, v_new, *boxes(params.emitters), em_velocity,
+                      *boxes(params.sinks))
 
 
 def _collide(state: WaterState, params: WaterParams, domain: Domain, obstacles, x_new, v_new) -> None:
@@ -405,6 +407,30 @@ def _append(state: WaterState, x: np.ndarray, v: np.ndarray) -> None:
 
 # --------------------------------------------------------------------------------------------------
 # Kernels
+
+
+@numba.njit(parallel=True, **JIT)
+def hold_zones_kernel(x, v_old, v_new, em_lo, em_hi, em_velocity, sink_lo, sink_hi):
+    """In place on v_new: a particle in an emitter box takes its velocity, then one in a sink box
+    keeps its old velocity (a sink wins where boxes overlap); faces count as inside."""
+    n, dim = x.shape
+    for i in numba.prange(n):
+        for e in range(em_lo.shape[0]):
+            if _inside(x, i, em_lo[e], em_hi[e]):
+                for d in range(dim):
+                    v_new[i, d] = em_velocity[e, d]
+        for e in range(sink_lo.shape[0]):
+            if _inside(x, i, sink_lo[e], sink_hi[e]):
+                for d in range(dim):
+                    v_new[i, d] = v_old[i, d]
+
+
+@numba.njit(inline="always", **JIT)
+def _inside(x, i, lo, hi):
+    for d in range(x.shape[1]):
+        if not (lo[d] <= x[i, d] <= hi[d]):
+            return False
+    return True
 
 
 N_CHUNKS = 64  # work units for the threads: runs of whole cells with equal particle counts

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from flowsim_core.domain import Domain
+from flowsim_core.domain import Domain, in_boxes
 from flowsim_core.eddies import EddyParams, FixedEddy, build_field
 from flowsim_core.neighbours import CellGrid, inverse_square_sums
 from flowsim_core.params import ParamError
@@ -13,7 +13,6 @@ from flowsim_core.smoke import (
     SMOKE_SPECS,
     fade_and_compact,
     fade_and_compact_reference,
-    in_boxes,
     SmokeParams,
     Source,
     add_smoke,
@@ -282,16 +281,19 @@ def test_fade_and_compact_kernel_equals_reference():
     assert np.allclose(sums, sums_ref, rtol=1e-13)
 
 
-def test_in_boxes_kernel_equals_numpy():
+@pytest.mark.parametrize("dim", [2, 3])
+def test_in_boxes_kernel_equals_numpy(dim):
     rng = np.random.default_rng(7)
-    x = rng.random((3000, 2)) * 2
-    lo, hi = np.array([[0.1, 0.2], [1.0, 1.0]]), np.array([[0.5, 0.9], [1.8, 1.2]])
+    x = rng.random((3000, dim)) * 2
+    x[:10, 0] = 0.1  # on a face: inside
+    lo, hi = rng.random((2, dim)) * 0.5, 1.0 + rng.random((2, dim))
+    lo[0, 0] = 0.1
     out = np.zeros(len(x), dtype=bool)
     in_boxes(x, lo, hi, out)
     ref = np.zeros(len(x), dtype=bool)
     for b in range(2):
         ref |= np.all((x >= lo[b]) & (x <= hi[b]), axis=1)
-    assert np.array_equal(out, ref)
+    assert np.array_equal(out, ref) and 0 < out.sum() < len(x)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ from flowsim_core.water import (
     WaterParams,
     WaterState,
     compute_velocities,
+    hold_zones_kernel,
     init_water,
     lattice_weight,
     step_water,
@@ -267,3 +268,21 @@ def test_budget_pauses_emitters():
     for _ in range(800):
         step_water(st, p, dom)
     assert st.count <= 300 and st.budget_hits > 0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_zones_drive_emitter_water_and_let_sink_water_coast(dim):
+    """Inside an emitter box v = the emitter's velocity; inside a sink box v = the old velocity
+    (rules (a)-(c) skipped), a sink winning where the two overlap; elsewhere v_new is untouched."""
+    rng = np.random.default_rng(3)
+    x = rng.random((4000, dim))
+    v_old, v_new = rng.normal(size=(2, 4000, dim))
+    em_lo, em_hi = np.zeros((1, dim)), np.full((1, dim), 0.3)
+    em_v = np.full((1, dim), 2.0)
+    sink_lo, sink_hi = np.full((1, dim), 0.25), np.full((1, dim), 0.6)
+    in_em = np.all((x >= em_lo[0]) & (x <= em_hi[0]), axis=1)
+    in_sink = np.all((x >= sink_lo[0]) & (x <= sink_hi[0]), axis=1)
+    expected = np.where(in_sink[:, None], v_old, np.where(in_em[:, None], em_v[0], v_new))
+    hold_zones_kernel(x, v_old, v_new, em_lo, em_hi, em_v, sink_lo, sink_hi)
+    assert np.array_equal(v_new, expected)
+    assert (in_em & in_sink).any() and (in_em & ~in_sink).any()  # every case was exercised

@@ -528,7 +528,9 @@ class Viewer:
                 # with steps of 30 ms and frames every 33 ms, every step is shown, not every other
                 if self._dirty and now + 0.5e-3 * self._step_ms >= next_frame:
                     self._publish(s, now)
-                    next_frame = max(next_frame + self.frame_interval, now)
+                    # a frame late by a slow step is made up at the next step; more than one
+                    # frame's worth of lateness is let go
+                    next_frame = max(next_frame + self.frame_interval, now - self.frame_interval)
                 elif not (self.playing or s.step_requests):
                     self._wake.wait(max(0.0, next_frame - now) if self._dirty else 0.2)
                     self._wake.clear()
@@ -704,7 +706,7 @@ class Viewer:
         water = sim.water
         if water is not None and water.count:
             f.water_pos = water.positions.astype(np.float32)
-            f.water_speed = np.sqrt(np.einsum("ij,ij->i", water.velocities, water.velocities)).astype(np.float32)
+            f.water_speed = vd.speeds(water.velocities)
             if s.info.dimension == 2:
                 f.water_ids = water.ids.copy()
         eddies = getattr(sim, "eddies", None)
@@ -964,6 +966,9 @@ class _Display:
             self._obstacles(frame, info, d, scene)
             if "walls" in self.nodes:
                 self.nodes["walls"].visible = d.walls
+        # send the frame now rather than at viser's next 1/60 s window, where a late frame and the
+        # next one would share a window and the older be superseded, unseen
+        self.server.flush()
         if frame.measures is not None:
             self._record_measures(frame.measures)
 
@@ -980,6 +985,8 @@ class _Display:
         size = d.point_scale * info.spacing * (0.35 if dim == 2 else 0.9)
         if dim == 2:
             pts[:, 2] = 0.002 * info.min_extent  # above the trails
+        else:
+            pts = vd.to_float16(pts)  # the cloud's precision, converted here without the GIL
         node = self.nodes.get("water")
         if node is None:
             self.nodes["water"] = scene.add_point_cloud(

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from flowsim_core.neighbours import JIT
+
 # Speed colour map, slow to fast: the ends of matplotlib's "turbo" without its darkest blue, so slow
 # particles still show on a white background.
 SPEED_STOPS = np.array([0.0, 0.2, 0.45, 0.65, 0.85, 1.0])
@@ -35,13 +37,83 @@ OBSTACLE_3D = (150, 140, 125)
 WALL_COLOUR = (30, 30, 30)
 
 
+SPEED_LUT = np.stack([np.interp(np.linspace(0.0, 1.0, 1024), SPEED_STOPS, SPEED_COLOURS[:, c]) for c in range(3)],
+                     axis=1).round().astype(np.uint8)  # the map at 1024 speeds, ends included
+
+
+def speeds(velocities: np.ndarray) -> np.ndarray:
+    """(N, D) m/s -> (N,) float32 |v|, without holding the GIL (the simulation thread needs it)."""
+    out = np.empty(len(velocities), np.float32)
+    _speeds(np.ascontiguousarray(velocities), out)
+    return out
+
+
 def speed_colours(speeds: np.ndarray, vmax: float) -> np.ndarray:
     """(N,) m/s -> (N, 3) uint8 along SPEED_COLOURS, saturating at vmax."""
-    t = np.clip(np.asarray(speeds, dtype=np.float64) / max(float(vmax), 1e-12), 0.0, 1.0)
-    out = np.empty((len(t), 3), np.uint8)
-    for c in range(3):
-        out[:, c] = np.interp(t, SPEED_STOPS, SPEED_COLOURS[:, c])
+    out = np.empty((len(speeds), 3), np.uint8)
+    _lut_colours(np.ascontiguousarray(speeds), (len(SPEED_LUT) - 1) / max(float(vmax), 1e-12), SPEED_LUT, out)
     return out
+
+
+def to_float16(x: np.ndarray) -> np.ndarray:
+    """float32 -> float16, bit for bit as numpy's astype (round to nearest even, overflow to inf),
+    in a kernel that releases the GIL (astype holds it, and the simulation thread waits): the
+    stream thread converts 50k points a frame for viser's float16 point clouds."""
+    x = np.ascontiguousarray(x, dtype=np.float32)
+    out = np.empty(x.shape, np.uint16)
+    _float16_bits(x.reshape(-1).view(np.uint32), out.reshape(-1))
+    return out.view(np.float16)
+
+
+@numba.njit(**JIT)
+def _speeds(v, out):
+    for i in range(v.shape[0]):
+        s = 0.0
+        for d in range(v.shape[1]):
+            s += v[i, d] * v[i, d]
+        out[i] = math.sqrt(s)
+
+
+@numba.njit(**JIT)
+def _lut_colours(values, scale, lut, out):
+    top = lut.shape[0] - 1
+    for i in range(values.shape[0]):
+        t = values[i] * scale + 0.5
+        k = top if t >= top else (int(t) if t > 0.0 else 0)  # NaN reads as 0
+        for c in range(3):
+            out[i, c] = lut[k, c]
+
+
+@numba.njit(**JIT)
+def _float16_bits(bits, out):
+    for i in range(bits.shape[0]):
+        b = bits[i]
+        sign = (b >> 16) & 0x8000
+        e = np.int64((b >> 23) & 0xFF)
+        mant = b & 0x7FFFFF
+        if e == 0xFF:  # inf or NaN
+            h = sign | 0x7C00 | (0x200 if mant else 0)
+        elif e - 112 >= 31:  # beyond float16's range
+            h = sign | 0x7C00
+        elif e - 112 <= 0:  # float16 subnormal or zero
+            if e < 102:
+                h = sign
+            else:
+                m = mant | 0x800000
+                shift = 126 - e  # the value m 2^(e - 150) is h 2^-24
+                h = m >> shift
+                rem = m & ((1 << shift) - 1)
+                half = 1 << (shift - 1)
+                if rem > half or (rem == half and (h & 1)):
+                    h += 1
+                h |= sign
+        else:
+            h = ((e - 112) << 10) | (mant >> 13)
+            rem = mant & 0x1FFF
+            if rem > 0x1000 or (rem == 0x1000 and (h & 1)):
+                h += 1  # a carry into the exponent is still the right rounding (up to inf)
+            h |= sign
+        out[i] = h
 
 
 def fire_colours(pressure: np.ndarray, yellow_above: float, white_above: float) -> np.ndarray:
@@ -179,7 +251,7 @@ class TrailCanvas:
         return self._out
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(**JIT)
 def trail_kernel(rgb, background, fade, a, b, colours, line_px, out):
     """Fade rgb (H, W, 3) float32 toward background by `fade`, draw the segments a -> b ((M, 2)
     pixel coordinates, column then row) in colours (M, 3) uint8, and write out (H, W, 3) uint8.

@@ -329,3 +329,18 @@ def test_a_smoke_scene_shows_density_and_eddies_and_its_sliders_act_live():
         assert {"ledger_emitted", "ledger_present", "eddies"} <= set(v._display.history)
     finally:
         v.stop()
+
+
+def test_float16_conversion_is_numpys_bit_for_bit():
+    rng = np.random.default_rng(4)
+    x = (rng.normal(size=20000) * 10.0 ** rng.uniform(-9, 6, 20000)).astype(np.float32)
+    # the edges: signed zeros, inf, NaN, the largest half, halfway cases, subnormals and underflow
+    edges = [0.0, -0.0, np.inf, -np.inf, np.nan, 65504, 65519.99, 65520, 1.0009766, 1.00048828125,
+             6.1e-5, 5.96e-8, 2.98e-8, 2.99e-8, 1e-8]
+    x = np.concatenate([x, np.array(edges, np.float32)])
+    with np.errstate(over="ignore"):
+        ref = x.astype(np.float16)
+    got = vd.to_float16(x)
+    same = (got.view(np.uint16) == ref.view(np.uint16)) | (np.isnan(got) & np.isnan(ref))
+    assert same.all()
+    assert vd.to_float16(np.ones((5, 3), np.float32)).shape == (5, 3)

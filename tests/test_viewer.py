@@ -338,7 +338,7 @@ def test_float16_conversion_is_numpys_bit_for_bit():
     edges = [0.0, -0.0, np.inf, -np.inf, np.nan, 65504, 65519.99, 65520, 1.0009766, 1.00048828125,
              6.1e-5, 5.96e-8, 2.98e-8, 2.99e-8, 1e-8]
     x = np.concatenate([x, np.array(edges, np.float32)])
-    with np.errstate(over="ignore"):
+    with np.errstate(over="ignore", under="ignore"):
         ref = x.astype(np.float16)
     got = vd.to_float16(x)
     same = (got.view(np.uint16) == ref.view(np.uint16)) | (np.isnan(got) & np.isnan(ref))

@@ -16,7 +16,8 @@ loop steps, then pushes every changed handle inside `server.atomic()`):
     gets only the latest state of each node (viser drops superseded updates).
 
 Classroom: with a presenter token, the control panel is built per client, only for a client that
-entered the token; every other browser watches (live panel, charts, its own camera).
+opened the presenter's link (`presenter_url`, which carries the token) or entered the token; every
+other browser watches (live panel, charts, its own camera).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import quote, unquote
 
 import numpy as np
 import trimesh
@@ -46,6 +48,7 @@ from . import viewer_display as vd
 from .viewer_controls import MESH_SUFFIXES, Controls
 
 FPS = 30.0  # frames streamed per second, at most
+PRESENTER_PATH = "/presenter/"  # a websocket asking for this path + the token gets the controls
 PANEL_EVERY = 0.25  # s between refreshes of the live panel
 MEASURE_EVERY = 0.5  # s between samples of the charts' measures
 HISTORY = 600  # chart samples kept (5 minutes at MEASURE_EVERY)
@@ -227,8 +230,20 @@ class Viewer:
 
     @property
     def url(self) -> str:
-        host = "localhost" if self.host in ("0.0.0.0", "::") else self.host
-        return f"http://{host}:{self.port}/"
+        return f"http://{self._url_host}:{self.port}/"
+
+    @property
+    def presenter_url(self) -> str | None:
+        """The page with the token in it: viser's client drops a page's own query, but follows
+        `?websocket=` to the server it names, and the server sees that websocket's path."""
+        if self.presenter_token is None:
+            return None
+        ws = f"ws://{self._url_host}:{self.port}{PRESENTER_PATH}{quote(self.presenter_token, safe='')}"
+        return f"{self.url}?websocket={quote(ws, safe=':/')}"
+
+    @property
+    def _url_host(self) -> str:
+        return "localhost" if self.host in ("0.0.0.0", "::") else self.host
 
     def wait_ready(self, timeout: float = 60.0) -> None:
         """Block until the first frame was shown (or raise what stopped the simulation)."""
@@ -389,12 +404,13 @@ class Viewer:
         gui = client.gui
         folder = gui.add_folder("Presenter", order=0)
         with folder:
-            gui.add_markdown("Watching. The presenter unlocks the controls with the token.")
+            gui.add_markdown("Watching. The presenter's link carries the token, or enter it here.")
             text = gui.add_text("Presenter token", "")
             button = gui.add_button("Unlock controls")
 
-        def unlock(_event=None, quiet=False):
-            if not hmac.compare_digest(str(text.value).encode(), self.presenter_token.encode()):
+        def unlock(_event=None, quiet=False, token=None):
+            given = str(text.value) if token is None else token
+            if not hmac.compare_digest(given.encode(), self.presenter_token.encode()):
                 if not quiet:
                     self._notify(client, "Wrong token", "the controls stay locked", "red")
                 return
@@ -411,6 +427,9 @@ class Viewer:
 
         text.on_update(lambda e: e.client is not None and unlock(quiet=True))
         button.on_click(unlock)
+        path = _websocket_path(self.server, client)
+        if path is not None and path.startswith(PRESENTER_PATH):
+            unlock(token=unquote(path[len(PRESENTER_PATH):]))  # opened the presenter's link
 
     def _on_disconnect(self, client) -> None:
         with self._gui_lock:
@@ -817,6 +836,16 @@ class Viewer:
         now = time.perf_counter()
         recent = [t for t in self._stream_times if now - t <= 1.0]
         return float(len(recent))
+
+
+def _websocket_path(server, client) -> str | None:
+    """The path the client's websocket asked for (None if unknown). Viser has no public handle on
+    a connection's request, so this reads its server's live connections; should that change, the
+    token field still unlocks the controls (and the browser test of the link fails)."""
+    try:
+        return str(server._websock_server._live_connections[client.client_id].request.path)
+    except (AttributeError, KeyError, TypeError):
+        return None
 
 
 def recording_html(data: bytes) -> str | None:

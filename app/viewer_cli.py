@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     parser.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
     parser.add_argument("--presenter-token", default=None, metavar="T",
-                        help="only a browser that enters T under 'Presenter token' gets the controls")
+                        help="only a browser that opens the presenter's link (printed, it carries T) or enters T gets the controls")
     parser.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
     parser.add_argument("--out", default=".", help="folder for recordings (.viser) and snapshots (.png)")
     parser.add_argument("--fps", type=float, default=30.0, help="most frames streamed per second")
@@ -60,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
         viewer.start()
         print(f"flowsim-viewer: serving {viewer._initial} at {viewer.url}", flush=True)
         if args.presenter_token:
-            print("flowsim-viewer: presenters unlock the controls with the token; everyone else watches", flush=True)
+            print(f"flowsim-viewer: presenter's link (the controls): {viewer.presenter_url}", flush=True)
+            print("flowsim-viewer: every other browser watches", flush=True)
         while True:
             time.sleep(0.5)
             if viewer._fatal is not None:

@@ -344,3 +344,18 @@ def test_float16_conversion_is_numpys_bit_for_bit():
     same = (got.view(np.uint16) == ref.view(np.uint16)) | (np.isnan(got) & np.isnan(ref))
     assert same.all()
     assert vd.to_float16(np.ones((5, 3), np.float32)).shape == (5, 3)
+
+
+def test_the_presenter_link_names_a_websocket_path_that_carries_the_token():
+    from urllib.parse import parse_qs, unquote, urlsplit
+
+    from app.viewer import PRESENTER_PATH, Viewer
+
+    token = "a b/c?&"  # any text: quoted in the path, then the path in the query
+    v = Viewer("channel-circle", host="0.0.0.0", port=8123, presenter_token=token)
+    page = urlsplit(v.presenter_url)
+    assert (page.scheme, page.netloc, page.path) == ("http", "localhost:8123", "/")
+    ws = urlsplit(parse_qs(page.query)["websocket"][0])  # what viser's client connects to
+    assert (ws.scheme, ws.netloc) == ("ws", "localhost:8123")
+    assert ws.path.startswith(PRESENTER_PATH) and unquote(ws.path[len(PRESENTER_PATH):]) == token
+    assert Viewer("channel-circle", port=8123).presenter_url is None

@@ -33,8 +33,10 @@ def wait_until(predicate, timeout=30.0, what="condition"):
 
 
 def type_into(page, field, text):
-    """Type without Playwright's wait for a still page (a software-rendered 3D view rarely is)."""
+    """Replace the field's text, without Playwright's wait for a still page (a software-rendered
+    3D view rarely is)."""
     field.focus()
+    page.keyboard.press("Control+A")
     page.keyboard.insert_text(text)
 
 
@@ -162,7 +164,7 @@ def test_a_screenshot_is_not_blank(viewer, page):
     assert canvas_variance(shot) > 100.0
 
 
-def test_presenter_token_unlocks_the_controls_for_that_browser_only(viewer, browser, page):
+def test_presenter_link_gives_that_browser_the_controls_and_the_others_watch(viewer, browser, page):
     from app.viewer import Viewer
 
     # the last test: the module's page and viewer rest, leaving the CPU to these two browsers
@@ -172,17 +174,18 @@ def test_presenter_token_unlocks_the_controls_for_that_browser_only(viewer, brow
     v.start()
     try:
         v.wait_ready(120)
-        presenter, watcher = browser(v.url), browser(v.url)
-        for p in (presenter, watcher):
-            text_field(p, "Presenter token").wait_for(timeout=60_000)
-        type_into(presenter, text_field(presenter, "Presenter token"), "s3cret")
-        presenter.get_by_role("button", name="Play").wait_for(timeout=30_000)
-        assert watcher.get_by_role("button", name="Play").count() == 0
+        assert "s3cret" in v.presenter_url
+        presenter, watcher = browser(v.presenter_url), browser(v.presenter_url.replace("s3cret", "guess"))
+        presenter.get_by_role("button", name="Play").wait_for(timeout=60_000)
+        text_field(watcher, "Presenter token").wait_for(timeout=60_000)
+        assert watcher.get_by_role("button", name="Play").count() == 0  # a guessed link only watches
         assert watcher.get_by_text("Live").count() >= 1  # watchers still see the live panel
         type_into(watcher, text_field(watcher, "Presenter token"), "wrong")
         watcher.get_by_role("button", name="Unlock controls").dispatch_event("click")
         watcher.get_by_text("Wrong token").first.wait_for(timeout=30_000)
         assert watcher.get_by_role("button", name="Play").count() == 0
+        type_into(watcher, text_field(watcher, "Presenter token"), "s3cret")  # the token by hand
+        watcher.get_by_role("button", name="Play").wait_for(timeout=30_000)
         presenter.get_by_role("button", name="Play").dispatch_event("click")
         wait_until(lambda: v.playing, what="the presenter's play")
         presenter.close()

@@ -955,9 +955,12 @@ def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step,
                 bz = qz + rz
                 if b == max_bounces:  # still colliding (a corner): stay at the hit point
                     bx, by, bz = qx, qy, qz
-            dfin, gx, gy, gz = _sdf_min(values, ip, fp, bx, by, bz)
-            if dfin < skin:  # cannot happen by construction; x_old (pushed out) is the safe place
-                bx, by, bz = oldx, oldy, oldz
+            # a path traced clear to its end needs no check; after a bounce or a push-out, d < skin
+            # cannot happen by construction either, but there x_old (pushed out) is the safe place
+            if h:
+                dfin, gx, gy, gz = _sdf_min(values, ip, fp, bx, by, bz)
+                if dfin < skin:
+                    bx, by, bz = oldx, oldy, oldz
         x_new[i, 0] = bx
         x_new[i, 1] = by
         v[i, 0] = vx

@@ -4,7 +4,7 @@
 
 Frames are coloured by flowsim_core.density.colormap with one vmax for the whole strip (the 99.5 %
 quantile of all frames' densities), and the eddies of each frame drawn as circles: anticlockwise
-blue, clockwise red, fixed ones hatched as in the paper's figures.
+red, clockwise blue (as in the viewer), fixed ones hatched as in the paper's figures.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def main(path: str, out: str, n: int = 5) -> None:
         ax.imshow(colormap(d["density"][k], vmax), extent=(lo[0], hi[0], lo[1], hi[1]))
         if eddies is not None:
             for cx, cy, a, omega, fixed in eddies[k]:
-                ax.add_patch(Circle((cx, cy), a, fill=False, lw=0.6, color="tab:blue" if omega > 0 else "tab:red",
+                ax.add_patch(Circle((cx, cy), a, fill=False, lw=0.6, color="tab:red" if omega > 0 else "tab:blue",
                                     hatch="////" if fixed else None))
         ax.set_title(f"t = {d['t'][k]:.1f} s", fontsize=9)
         ax.set_xticks([])

@@ -499,34 +499,42 @@ def _repulsion_sum(px, py, bx, by, m, r2max, r_min2):
 
 
 @numba.njit(**JIT)
-def _coincident_push(px, py, idi, bx, by, bid, m):
-    """The x-push (in units of 1 / r_min^2) of the particles exactly on this one, called only when
-    there are some: +1 for each with a smaller id, -1 for each with a larger (antisymmetric and
-    independent of the particles' order)."""
+def _coincident_push(px, py, i, x, ids, cell_start, dims, c):
+    """The x-push (in units of 1 / r_min^2) on particle i of cell c from the particles exactly on
+    it, read from the block's runs (called only when there are some): +1 for each with a smaller
+    id, -1 for each with a larger (antisymmetric and independent of the particles' order)."""
+    cx = c % dims[0]
+    cy = c // dims[0]
     push = 0.0
-    for k in range(m):
-        if bx[k] == px and by[k] == py and bid[k] != idi:
-            push += 1.0 if idi > bid[k] else -1.0
+    for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+        j0, j1 = _row_run(cell_start, dims, cx, yy)
+        for j in range(j0, j1):
+            if x[j, 0] == px and x[j, 1] == py and j != np.uint64(i):
+                push += 1.0 if ids[i] > ids[j] else -1.0
     return push
 
 
 @numba.njit(inline="always", **JIT)
-def _gather_block(x, ids, cell_start, dims, c, bx, by, bid):
-    """Copy the particles of the 3x3 cells around cell c into the buffers; returns how many."""
+def _row_run(cell_start, dims, cx, yy):
+    """The particles of cells cx - 1 .. cx + 1 of row yy: consecutive cells, so one run of indices,
+    [j0, j1), unsigned (which spares numba's negative-index wraparound: the gather takes 40% less
+    time)."""
+    row = yy * dims[0]
+    return np.uint64(cell_start[row + max(cx - 1, 0)]), np.uint64(cell_start[row + min(cx + 1, dims[0] - 1) + 1])
+
+
+@numba.njit(inline="always", **JIT)
+def _gather_block(x, cell_start, dims, c, bx, by):
+    """Copy the positions of the 3x3 cells around cell c into the buffers; returns how many."""
     cx = c % dims[0]
     cy = c // dims[0]
     m = np.uint64(0)
     for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-        row = yy * dims[0]
-        # the cells of a row are consecutive, so their particles are one run of indices; unsigned
-        # indices spare numba's negative-index wraparound (measured: the gather takes 40% less time)
-        j0 = np.uint64(cell_start[row + max(cx - 1, 0)])
-        j1 = np.uint64(cell_start[row + min(cx + 1, dims[0] - 1) + 1])
+        j0, j1 = _row_run(cell_start, dims, cx, yy)
         for j in range(j0, j1):
             k = m + (j - j0)
             bx[k] = x[j, 0]
             by[k] = x[j, 1]
-            bid[k] = ids[j]
         m += j1 - j0
     return m
 
@@ -548,13 +556,12 @@ def smoke_move_kernel(x, v_prev, ids, held, cell_start, dims, chunks, capacity, 
     for chunk in numba.prange(chunks.shape[0] - 1):
         bx = np.empty(capacity)
         by = np.empty(capacity)
-        bid = np.empty(capacity, dtype=np.int64)
         for c in range(chunks[chunk], chunks[chunk + 1]):
             if cell_start[c] == cell_start[c + 1]:
                 continue
-            m = 0
+            m = np.uint64(0)
             if repel:
-                m = _gather_block(x, ids, cell_start, dims, c, bx, by, bid)
+                m = _gather_block(x, cell_start, dims, c, bx, by)
             for i in range(cell_start[c], cell_start[c + 1]):
                 px = x[i, 0]
                 py = x[i, 1]
@@ -563,7 +570,7 @@ def smoke_move_kernel(x, v_prev, ids, held, cell_start, dims, chunks, capacity, 
                 if repel and not held[i]:
                     ax, ay, on_top = _repulsion_sum(px, py, bx, by, m, r2max, r_min2)
                     if on_top > 1.0:  # others exactly here (rare): pushed apart along x, by id
-                        ax += inv_soft2 * _coincident_push(px, py, ids[i], bx, by, bid, m)
+                        ax += inv_soft2 * _coincident_push(px, py, i, x, ids, cell_start, dims, c)
                     ex = kappa * ax
                     ey = kappa * ay
                 if extrapolate:

@@ -57,13 +57,18 @@ def chromium(viewport=(960, 600)):
             browser.close()
 
 
+def wait_until(predicate, timeout: float = 30.0, what: str = "condition") -> None:
+    """Poll `predicate` until it holds; AssertionError naming `what` after `timeout` seconds."""
+    deadline = time.time() + timeout
+    while not predicate():
+        if time.time() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.02)
+
+
 def wait_for_clients(server, n: int, timeout: float = 30.0) -> None:
     """Until `n` browsers are connected to the viser server."""
-    deadline = time.time() + timeout
-    while len(server.get_clients()) < n:
-        if time.time() > deadline:
-            raise TimeoutError(f"{len(server.get_clients())} of {n} browsers connected after {timeout} s")
-        time.sleep(0.05)
+    wait_until(lambda: len(server.get_clients()) >= n, timeout, f"{n} browsers to connect")
 
 
 def slider(page, label: str):

@@ -10,6 +10,7 @@ import trimesh
 
 from app import viewer_controls as vc
 from app import viewer_display as vd
+from app.viewer_browser import wait_until
 from app.viewer_cli import main as viewer_main
 from flowsim_core.obstacles import _rotation
 from flowsim_core.scenes import load_scene
@@ -48,13 +49,6 @@ lower = [0.36, -0.1]
 upper = [0.4, 0.1]
 """
 
-
-def wait_until(predicate, timeout=30.0, what="condition"):
-    deadline = time.time() + timeout
-    while not predicate():
-        if time.time() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.02)
 
 
 # ------------------------------------------------------------------------------------------------

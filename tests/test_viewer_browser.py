@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from app.viewer_browser import canvas_variance, chromium, missing_browser, slider, text_field, wait_for_clients
+from app.viewer_browser import canvas_variance, chromium, missing_browser, slider, text_field, wait_for_clients, wait_until
 
 MISSING = missing_browser()
 
@@ -23,13 +23,6 @@ def _require_browser():
         pytest.fail(f"CI must run the browser tests, but {MISSING}")
     pytest.skip(MISSING)
 
-
-def wait_until(predicate, timeout=30.0, what="condition"):
-    deadline = time.time() + timeout
-    while not predicate():
-        if time.time() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.05)
 
 
 def type_into(page, field, text):

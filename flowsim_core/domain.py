@@ -78,14 +78,19 @@ def collide_walls(x, v, lower, upper, open_mask, restitution, skin, left):
                     v[i, d] = -restitution * v[i, d]
 
 
+@numba.njit(inline="always", cache=True, nogil=True)
+def in_box(x, i, lo, hi):
+    """x[i] lies in the box lo..hi (faces included)."""
+    for d in range(x.shape[1]):
+        if not (lo[d] <= x[i, d] <= hi[d]):
+            return False
+    return True
+
+
 @numba.njit(parallel=True, cache=True, nogil=True)
 def in_boxes(x, lower, upper, out):
     """out[i] |= x[i] lies in one of the boxes (lower (B, D), upper (B, D), faces included)."""
-    n, dim = x.shape
-    for i in numba.prange(n):
+    for i in numba.prange(x.shape[0]):
         for b in range(lower.shape[0]):
-            inside = True
-            for d in range(dim):
-                inside = inside and lower[b, d] <= x[i, d] <= upper[b, d]
-            if inside:
+            if in_box(x, i, lower[b], upper[b]):
                 out[i] = True

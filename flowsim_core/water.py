@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 import numba
 import numpy as np
 
-from .domain import Domain, collide_walls
+from .domain import Domain, collide_walls, in_box
 from .neighbours import JIT, CellGrid, reorder, serial_if_small
 from .params import ParamError, Spec, check_section
 
@@ -416,21 +416,13 @@ def hold_zones_kernel(x, v_old, v_new, em_lo, em_hi, em_velocity, sink_lo, sink_
     n, dim = x.shape
     for i in numba.prange(n):
         for e in range(em_lo.shape[0]):
-            if _inside(x, i, em_lo[e], em_hi[e]):
+            if in_box(x, i, em_lo[e], em_hi[e]):
                 for d in range(dim):
                     v_new[i, d] = em_velocity[e, d]
         for e in range(sink_lo.shape[0]):
-            if _inside(x, i, sink_lo[e], sink_hi[e]):
+            if in_box(x, i, sink_lo[e], sink_hi[e]):
                 for d in range(dim):
                     v_new[i, d] = v_old[i, d]
-
-
-@numba.njit(inline="always", **JIT)
-def _inside(x, i, lo, hi):
-    for d in range(x.shape[1]):
-        if not (lo[d] <= x[i, d] <= hi[d]):
-            return False
-    return True
 
 
 N_CHUNKS = 64  # work units for the threads: runs of whole cells with equal particle counts

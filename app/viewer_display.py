@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from flowsim_core.neighbours import JIT
+from flowsim_core.jit import JIT
 
 # Speed colour map, slow to fast: the ends of matplotlib's "turbo" without its darkest blue, so slow
 # particles still show on a white background.

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .jit import JIT
 from .params import ParamError, Spec, check_section
 
-JIT = dict(cache=True, nogil=True)
 
 RAMPS = ("sky", "grey")
 
@@ -67,7 +67,7 @@ def render(positions, amounts, lower, upper, params: DensityParams) -> tuple[np.
 # --------------------------------------------------------------------------------------------------
 # Splat
 
-N_CHUNKS = 16
+SPLAT_BANDS = 16  # bands of image rows, one work unit each for the threads
 
 
 def splat(positions, amounts, lower, upper, shape, kernel_px: float = 2.0, out: np.ndarray | None = None) -> np.ndarray:
@@ -83,11 +83,11 @@ def splat(positions, amounts, lower, upper, shape, kernel_px: float = 2.0, out: 
     if out is None:
         out = np.empty((ny, nx))
     n = len(a)
-    bounds = (np.arange(N_CHUNKS + 1) * n) // N_CHUNKS
-    rows = np.empty((N_CHUNKS, 2), dtype=np.int64)
+    bounds = (np.arange(SPLAT_BANDS + 1) * n) // SPLAT_BANDS
+    rows = np.empty((SPLAT_BANDS, 2), dtype=np.int64)
     _chunk_rows(x, bounds, geom, ny, kernel_px, rows)
     heights = np.maximum(rows[:, 1] - rows[:, 0], 0)
-    offsets = np.zeros(N_CHUNKS + 1, dtype=np.int64)
+    offsets = np.zeros(SPLAT_BANDS + 1, dtype=np.int64)
     np.cumsum(heights * nx, out=offsets[1:])
     buf = np.empty(int(offsets[-1]))
     _splat_chunks(x, a, bounds, geom, ny, nx, kernel_px, rows, offsets, buf)

@@ -47,10 +47,9 @@ import numba
 import numpy as np
 
 from .domain import Domain, collide_walls
-from .neighbours import serial_if_small
+from .jit import JIT, serial_if_small
 from .params import ParamError, Spec, check_section
 
-JIT = dict(cache=True, nogil=True)
 
 # Kinds "table"/"tables" are structured keys checked by the owner's from_table, not by check_section.
 EDDY_SPECS = {

@@ -45,10 +45,10 @@ from .eddies import (
     advect_midpoint,
     build_field,
     init_eddies,
-    serial_if_small,
     split_structured,
     step_eddies,
 )
+from .jit import serial_if_small
 from .neighbours import CellGrid, inverse_square_sums, reorder
 from .params import ParamError, Spec
 

@@ -14,32 +14,12 @@ no particle is ever dropped (STYLE: no silent truncation).
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-JIT = dict(cache=True, nogil=True)
-
-# Below this many items a parallel kernel costs more in waking threads than it saves (and, with
-# the cores busy, a wake-up can wait a whole time slice): such calls run on the calling thread.
-SERIAL_BELOW = 4096
-
-
-@contextlib.contextmanager
-def serial_if_small(n: int):
-    """Run the numba kernels called inside on one thread when n < SERIAL_BELOW."""
-    if n >= SERIAL_BELOW:
-        yield
-        return
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(old)
-
+from .jit import JIT
 
 @dataclass
 class CellGrid:

@@ -59,7 +59,8 @@ import numba
 import numpy as np
 import trimesh
 
-JIT = dict(cache=True, nogil=True)
+from .jit import JIT
+
 
 MAX_FACES = 200_000  # a bigger mesh makes the grid build and exact_inside slow; decimate it first
 MAX_BYTES = 64 * 2**20  # uploads through the viewer

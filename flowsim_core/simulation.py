@@ -12,7 +12,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-from .neighbours import serial_if_small
+from .jit import serial_if_small
 from .obstacles import Obstacle, ObstacleSet
 from .scenes import Scene
 from .density import render

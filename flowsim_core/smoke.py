@@ -76,7 +76,8 @@ from .eddies import (
     split_structured,
     step_eddies,
 )
-from .neighbours import JIT, CellGrid, gather_rows, reorder, serial_if_small
+from .jit import JIT, N_CHUNKS, serial_if_small
+from .neighbours import CellGrid, gather_rows, reorder
 from .params import ParamError, Spec
 
 INTEGRATORS = ("extrapolated", "midpoint")
@@ -306,7 +307,6 @@ def _bin(state: SmokeState, params: SmokeParams, held: np.ndarray) -> tuple[Cell
     return grid, held
 
 
-N_CHUNKS = 64  # work units for the threads: runs of whole cells with about equal particle counts
 
 
 def _move(state: SmokeState, params: SmokeParams, grid: CellGrid, held: np.ndarray, fld, dt: float):

@@ -29,7 +29,8 @@ import numba
 import numpy as np
 
 from .domain import Domain, collide_walls, in_box
-from .neighbours import JIT, CellGrid, reorder, serial_if_small
+from .jit import JIT, N_CHUNKS, serial_if_small
+from .neighbours import CellGrid, reorder
 from .params import ParamError, Spec, check_section
 
 WATER_SPECS = {
@@ -425,7 +426,6 @@ def hold_zones_kernel(x, v_old, v_new, em_lo, em_hi, em_velocity, sink_lo, sink_
                     v_new[i, d] = v_old[i, d]
 
 
-N_CHUNKS = 64  # work units for the threads: runs of whole cells with equal particle counts
 
 
 @numba.njit(inline="always", fastmath=True, **JIT)

@@ -138,7 +138,7 @@ class ViewerProcess:
 
     def __enter__(self) -> "ViewerProcess":
         t0 = time.perf_counter()
-        cmd = [sys.executable, "-m", "app.viewer_cli", "--scene", self.scene, "--port", "0", *self.extra]
+        cmd = [sys.executable, "-m", "flowsim_app.viewer_cli", "--scene", self.scene, "--port", "0", *self.extra]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         found = threading.Event()
@@ -226,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import json
 
-    p = argparse.ArgumentParser(prog="python -m app.viewer_bench", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m flowsim_app.viewer_bench", description=__doc__.splitlines()[0])
     p.add_argument("--scene", default="stream-3d")
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--clients", type=int, default=1)

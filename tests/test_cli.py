@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from app.cli import main
+from flowsim_app.cli import main
 from flowsim_core.scenes import assets_root, load_scene, scene_names
 
 TINY = ["--set", "water.budget=3000"]
@@ -16,7 +16,7 @@ TINY = ["--set", "water.budget=3000"]
 
 def flowsim(*args):
     """Run the real console entry point in a subprocess, as a user would."""
-    return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, timeout=600)
+    return subprocess.run([sys.executable, "-m", "flowsim_app.cli", *args], capture_output=True, text=True, timeout=600)
 
 
 def test_scenes_lists_every_scene_one_line_each(capsys):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from app import viewer_controls as vc
-from app import viewer_display as vd
-from app.viewer_browser import wait_until
-from app.viewer_cli import main as viewer_main
+from flowsim_app import viewer_controls as vc
+from flowsim_app import viewer_display as vd
+from flowsim_app.viewer_browser import wait_until
+from flowsim_app.viewer_cli import main as viewer_main
 from flowsim_core.obstacles import _rotation
 from flowsim_core.scenes import load_scene
 
@@ -195,7 +195,7 @@ def tiny_path(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def viewer(tiny_path, tmp_path_factory):
-    from app.viewer import Viewer
+    from flowsim_app.viewer import Viewer
 
     messages = []
     v = Viewer(str(tiny_path), port=0, log=messages.append, out_dir=tmp_path_factory.mktemp("out"))
@@ -207,7 +207,7 @@ def viewer(tiny_path, tmp_path_factory):
 
 
 def test_the_stream_reaches_a_protocol_client(viewer):
-    from app.viewer_bench import count_frames
+    from flowsim_app.viewer_bench import count_frames
 
     counts = count_frames(viewer.url, seconds=1.0, clients=2, warmup=0.5)
     assert all(len(c.frames) > 0 and c.error is None for c in counts)
@@ -299,7 +299,7 @@ def test_a_scene_switch_swaps_everything_at_once(viewer, tiny_path, tmp_path):
 
 
 def test_a_smoke_scene_shows_density_and_eddies_and_its_sliders_act_live():
-    from app.viewer import Viewer
+    from flowsim_app.viewer import Viewer
 
     v = Viewer("cigarette", port=0, log=lambda m: None).start()
     try:
@@ -343,7 +343,7 @@ def test_float16_conversion_is_numpys_bit_for_bit():
 def test_the_presenter_link_names_a_websocket_path_that_carries_the_token():
     from urllib.parse import parse_qs, unquote, urlsplit
 
-    from app.viewer import PRESENTER_PATH, Viewer
+    from flowsim_app.viewer import PRESENTER_PATH, Viewer
 
     token = "a b/c?&"  # any text: quoted in the path, then the path in the query
     v = Viewer("channel-circle", host="0.0.0.0", port=8123, presenter_token=token)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from app.viewer_browser import canvas_variance, chromium, missing_browser, slider, text_field, wait_for_clients, wait_until
+from flowsim_app.viewer_browser import canvas_variance, chromium, missing_browser, slider, text_field, wait_for_clients, wait_until
 
 MISSING = missing_browser()
 
@@ -36,7 +36,7 @@ def type_into(page, field, text):
 @pytest.fixture(scope="module")
 def viewer(tmp_path_factory):
     _require_browser()
-    from app.viewer import Viewer
+    from flowsim_app.viewer import Viewer
 
     # one core for the steps, the other for the browser's software rendering
     v = Viewer("channel-circle", port=0, out_dir=tmp_path_factory.mktemp("captures"), log=lambda m: None,
@@ -158,7 +158,7 @@ def test_a_screenshot_is_not_blank(viewer, page):
 
 
 def test_presenter_link_gives_that_browser_the_controls_and_the_others_watch(viewer, browser, page):
-    from app.viewer import Viewer
+    from flowsim_app.viewer import Viewer
 
     # the last test: the module's page and viewer rest, leaving the CPU to these two browsers
     page.close()

@@ -19,8 +19,8 @@ import imageio.v3 as iio
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.viewer import Viewer, on_white  # noqa: E402
-from app.viewer_browser import chromium, missing_browser, wait_for_clients  # noqa: E402
+from flowsim_app.viewer import Viewer, on_white  # noqa: E402
+from flowsim_app.viewer_browser import chromium, missing_browser, wait_for_clients  # noqa: E402
 from flowsim_core.scenes import load_scene, scene_names  # noqa: E402
 
 

@@ -1,4 +1,4 @@
-"""`flowsim bench`: how fast the models step, as medians of repeated timed runs.
+"""`flowsim bench water`: how fast the water kernel steps, as medians of repeated timed runs.
 
 The machines this runs on are shared and noisy, so each size is timed `--repeats` times and the
 median reported, with its ratio of time per particle-step to the smallest size's, measured in the
@@ -7,12 +7,9 @@ same run (the linearity the water issue asks for: within 1.5x from 10k to 400k).
 
 from __future__ import annotations
 
-import json
-import platform
 import statistics
 import time
 
-import numba
 import numpy as np
 
 from flowsim_core.domain import Domain
@@ -73,41 +70,3 @@ def bench_water(sizes, dimension=3, repeats=5, steps=10) -> list[dict]:
     for row in rows:
         row["cost_per_particle_vs_first"] = round(row["ms_per_step"] / row["particles"] / base, 2)
     return rows
-
-
-def machine() -> str:
-    return f"{platform.processor() or platform.machine()}, {numba.config.NUMBA_NUM_THREADS} threads, numba {numba.__version__}"
-
-
-def cmd_bench(args) -> int:
-    if args.model == "water":
-        sizes = [int(s) for s in args.sizes.split(",")]
-        rows = bench_water(sizes, args.dimension, args.repeats, args.steps)
-    elif args.model == "smoke":
-        from flowsim_core.smoke import INTEGRATORS, bench_smoke
-
-        # speed beside accuracy: each integrator's ms per clock and its drift on an eddy's core
-        rows = [{"model": "smoke", **bench_smoke(repeats=args.repeats, integrator=i)} for i in INTEGRATORS]
-        for row in rows:
-            row["ms_vs_first"] = round(row["ms_per_clock"] / rows[0]["ms_per_clock"], 2)
-    elif args.model == "fire":
-        from flowsim_core.fire import bench_fire
-
-        rows = [{"model": "fire", **bench_fire(repeats=args.repeats)}]
-    else:
-        from .viewer_bench import FULL_STREAM, bench_launch, bench_stream
-
-        rows = [{"model": "viewer", **bench_stream(clients=c, overrides=FULL_STREAM)} for c in (1, 30)]
-        for row in rows:
-            row["frames_per_s"] = f"{len(row['frames_per_s'])} clients"
-        rows.append({"model": "viewer", **bench_launch(overrides=FULL_STREAM)})
-    if args.json:
-        print(json.dumps({"machine": machine(), "rows": rows}, indent=1))
-        return 0
-    print(f"# {machine()}; median of {args.repeats} runs")
-    keys = list(rows[0])
-    print(" | ".join(keys))
-    for row in rows:
-        print(" | ".join(str(row[k]) for k in keys))
-    return 0
-

@@ -1,0 +1,54 @@
+"""`flowsim bench`: how fast the models step, as medians of repeated timed runs.
+
+The machines this runs on are shared and noisy, so every figure is a median of `--repeats` timed
+runs, with ratios against a baseline measured in the same run. One module per workload.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+
+import numba
+
+
+def machine() -> str:
+    return f"{platform.processor() or platform.machine()}, {numba.config.NUMBA_NUM_THREADS} threads, numba {numba.__version__}"
+
+
+def cmd_bench(args) -> int:
+    if args.model == "water":
+        from .water import bench_water
+
+        sizes = [int(s) for s in args.sizes.split(",")]
+        rows = bench_water(sizes, args.dimension, args.repeats, args.steps)
+    elif args.model == "smoke":
+        from flowsim_core.smoke import INTEGRATORS
+
+        from .smoke import bench_smoke
+
+        # speed beside accuracy: each integrator's ms per clock and its drift on an eddy's core
+        rows = [{"model": "smoke", **bench_smoke(repeats=args.repeats, integrator=i)} for i in INTEGRATORS]
+        for row in rows:
+            row["ms_vs_first"] = round(row["ms_per_clock"] / rows[0]["ms_per_clock"], 2)
+    elif args.model == "fire":
+        from .fire import bench_fire
+
+        rows = [{"model": "fire", **bench_fire(repeats=args.repeats)}]
+    else:
+        from ..viewer_bench import FULL_STREAM, bench_launch, bench_stream
+
+        rows = [{"model": "viewer", **bench_stream(clients=c, overrides=FULL_STREAM)} for c in (1, 30)]
+        for row in rows:
+            row["frames_per_s"] = f"{len(row['frames_per_s'])} clients"
+        rows.append({"model": "viewer", **bench_launch(overrides=FULL_STREAM)})
+    if args.json:
+        print(json.dumps({"machine": machine(), "rows": rows}, indent=1))
+        return 0
+    print(f"# {machine()}; median of {args.repeats} runs")
+    keys = list(rows[0])
+    print(" | ".join(keys))
+    for row in rows:
+        print(" | ".join(str(row[k]) for k in keys))
+    return 0
+

@@ -92,40 +92,47 @@ def cmd_run(args) -> int:
     sim = Simulation(scene, seed=args.seed)
     recorder = FrameRecorder()
     recorder.add(sim)
-    progress = Progress(steps, enabled=not args.quiet)
+    progress = RunProgress(steps, enabled=not args.quiet)
     for k in range(1, steps + 1):
         sim.step()
         if k % every == 0 or k == steps:
             recorder.add(sim)
         progress.update(k, sim)
     progress.close()
+    wall = time.perf_counter() - progress.start
     write_npz(args.out, recorder.arrays(sim))
-    print(f"wrote {args.out}: {len(recorder.t)} frames, {steps} steps, t = {sim.time:.4g} s", file=sys.stderr)
+    print(f"wrote {args.out}: {len(recorder.t)} frames, {steps} steps, t = {sim.time:.4g} s "
+          f"in {wall:.3g} s wall ({sim.time / max(wall, 1e-9):.3g}x real time)", file=sys.stderr)
     return 0
 
 
-class Progress:
-    """A one-line progress bar on stderr (no dependency for it)."""
+class RunProgress:
+    """rich's progress bar on stderr, with steps/s, the particle count and the real-time factor
+    (simulated seconds per wall second: the speed a user feels)."""
 
-    def __init__(self, total: int, enabled: bool = True, width: int = 30):
-        self.total, self.enabled, self.width = total, enabled, width
-        self.start = self.last = time.perf_counter()
+    def __init__(self, total: int, enabled: bool = True):
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.enabled = enabled
+        self.start = time.perf_counter()
+        self.bar = Progress(
+            BarColumn(), MofNCompleteColumn(), TextColumn("steps"), TimeRemainingColumn(),
+            TextColumn("{task.fields[rate]:7.1f} steps/s  {task.fields[realtime]}  {task.fields[count]} particles"),
+            console=Console(stderr=True), disable=not enabled,
+        )
+        self.task = self.bar.add_task("run", total=total, rate=0.0, realtime="", count=0)
+        self.bar.start()
 
     def update(self, k: int, sim) -> None:
-        now = time.perf_counter()
-        if not self.enabled or (now - self.last < 0.2 and k != self.total):
+        if not self.enabled:
             return
-        self.last = now
-        done = int(self.width * k / self.total)
-        rate = k / max(now - self.start, 1e-9)
+        wall = max(time.perf_counter() - self.start, 1e-9)
         count = sum(len(m.positions) for m in (sim.water, sim.smoke, sim.fire) if m is not None)
-        sys.stderr.write(f"\r[{'#' * done}{'.' * (self.width - done)}] {k}/{self.total} steps  "
-                         f"{rate:6.1f} steps/s  {count} particles")
-        sys.stderr.flush()
+        self.bar.update(self.task, completed=k, rate=k / wall, realtime=f"{sim.time / wall:.3g}x real time", count=count)
 
     def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
+        self.bar.stop()
 
 
 if __name__ == "__main__":

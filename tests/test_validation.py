@@ -1,17 +1,13 @@
 """The dam break against Martin & Moyce's (1952) measured surge fronts (assets/reference)."""
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-from dam_break import errors, run_front  # noqa: E402
+from flowsim_core.validation import dam_break_errors, dam_break_front
 
 
 def test_dam_break_2d_front_tracks_the_experiment():
-    T, Z, _ = run_front("dam-break-2d", [])
-    rel = np.array([(zm - z) / z for _, _, z, zm in errors(T, Z)])
+    T, Z, _ = dam_break_front("dam-break-2d", [])
+    rel = np.array([(zm - z) / z for _, _, z, zm in dam_break_errors(T, Z)])
     # The goal is 10 % at every measured T <= 3; the calibrated scene reaches 14.2 % at worst (the
     # front leaves early and then runs a little slow: README, Validation). This bound guards that
     # figure against regressions with 2 points of slack for platform round-off in a chaotic flow;

@@ -4,9 +4,8 @@
     python tools/dam_break.py --scene dam-break-2d --set water.beta=0.1 --no-plot
     python tools/dam_break.py --sweep water.beta=0.1,0.2,0.3 --scene dam-break-2d
 
-The front is `flowsim_core.metrics.surge_front` (the 99.5 % quantile of the distance from the
-wall). Errors are (model - experiment) / experiment at each measured T <= 3, the model's front
-interpolated linearly in T between saved frames.
+The measure itself is `flowsim_core.validation` (the front, the errors); this script runs it over
+scenes and settings, prints the table and draws the figure.
 """
 
 from __future__ import annotations
@@ -14,40 +13,12 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
-from flowsim_core.metrics import martin_moyce, surge_front
-from flowsim_core.scenes import load_scene
-from flowsim_core.simulation import Simulation
-
-T_MAX = 3.0
-
-
-def run_front(scene_name: str, overrides: list[str]) -> tuple[np.ndarray, np.ndarray, float]:
-    scene = load_scene(scene_name, overrides)
-    L = scene.water.settle_upper[0]  # the gate's position is the column's width
-    g = float(np.linalg.norm(scene.water.gravity))
-    sim = Simulation(scene)
-    scale = math.sqrt(2 * g / L)
-    Ts, Zs = [0.0], [surge_front(sim.water.positions) / L]
-    while sim.time * scale < T_MAX + 0.2:
-        sim.step()
-        Ts.append(sim.time * scale)
-        Zs.append(surge_front(sim.water.positions) / L)
-    return np.array(Ts), np.array(Zs), L
-
-
-def errors(T: np.ndarray, Z: np.ndarray) -> list[tuple[str, float, float, float]]:
-    out = []
-    for series in martin_moyce():
-        for t, z in zip(series.T, series.Z):
-            if t <= T_MAX:
-                zm = float(np.interp(t, T, Z))
-                out.append((series.name, float(t), float(z), zm))
-    return out
+from flowsim_core.metrics import martin_moyce
+from flowsim_core.validation import T_MAX, dam_break_errors, dam_break_front
 
 
 def main() -> None:
@@ -64,8 +35,8 @@ def main() -> None:
     for name in scenes:
         for combo in itertools.product(*grid) if grid else [()]:
             overrides = args.overrides + list(combo)
-            T, Z, _ = run_front(name, overrides)
-            errs = errors(T, Z)
+            T, Z, _ = dam_break_front(name, overrides)
+            errs = dam_break_errors(T, Z)
             rel = [(zm - z) / z for _, _, z, zm in errs]
             label = f"{name} {' '.join(overrides)}".strip()
             print(f"{label}: max |error| {max(map(abs, rel)):.1%}, mean error {np.mean(rel):+.1%}")

@@ -8,11 +8,12 @@ Every mesh is checked to load through `flowsim_core.obstacles.load_mesh` and to 
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from flowsim_core.obstacles import load_mesh
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "assets" / "meshes"
@@ -85,9 +86,6 @@ def build() -> dict[str, trimesh.Trimesh]:
 
 
 def main() -> int:
-    sys.path.insert(0, str(ROOT))
-    from flowsim_core.obstacles import load_mesh
-
     OUT.mkdir(parents=True, exist_ok=True)
     for name, mesh in build().items():
         path = OUT / name

@@ -20,25 +20,32 @@ def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int =
     and, for the integrator's accuracy at the same clock, `core_orbit_drift` at the largest |omega|.
 
     Scene: a 3 m x 3 m box, open on the right and at the top, wind 0.3 m/s to the right, `n_eddies`
-    free eddies (core radii 5-25 cm, cutoff 4 core radii, |omega| 1-3 rad/s, sustained by births),
-    `n_particles` smoke particles spread over it (repulsion radius 1.5 mean spacings), one source;
-    each clock also splats an image_px x image_px density image and colours it.
+    free eddies (core radii 5-25 cm, cutoff 4 core radii, |omega| 1-3 rad/s), `n_particles` smoke
+    particles spread over it (repulsion radius 1.5 mean spacings), one source; each clock also splats
+    an image_px x image_px density image and colours it.
+
+    The bench runs the workload it names at every timed clock: the eddies do not decay, and births
+    (capped at `n_eddies`) replace those the wind carries out; before each clock, untimed, the
+    particles that left by the open faces are replaced at random places. The mean counts over the
+    timed clocks are reported.
     """
     domain = Domain((0.0, 0.0), (3.0, 3.0), ("x+", "y+"))
     spacing = math.sqrt(9.0 / max(n_particles, 1))
-    life = math.log(0.05) / math.log(0.99)  # clocks from full strength to removal
+    dt = 1.0 / 60.0
+    # births (about n/5 a clock, capped at n) replace the eddies the wind carries out
+    births = 0.2 * n_eddies * EddyParams().reference_dt / dt
     eddy = EddyParams(
-        wind=(0.3, 0.0), spawn_rate=n_eddies / life, initial=n_eddies, radius_min=0.05, radius_max=0.25,
-        omega_min=1.0, omega_max=3.0, growth_time=0.3, decay=0.99, remove_below=0.05, cutoff=4.0,
-        max_eddies=2 * n_eddies + 1,
+        wind=(0.3, 0.0), spawn_rate=births, initial=n_eddies, radius_min=0.05, radius_max=0.25,
+        omega_min=1.0, omega_max=3.0, growth_time=0.0, decay=1.0, remove_below=0.0, cutoff=4.0,
+        max_eddies=n_eddies,
     )
     params = SmokeParams(
         max_particles=2 * n_particles, dissipation=0.002, remove_below=0.05, repulsion=1e-7,
         repulsion_radius=1.5 * spacing, sources=(Source((0.2, 0.2), (0.4, 0.4), 50.0),), eddies=eddy,
         integrator=integrator,
     )
-    dt = 1.0 / 60.0
     timings = {"total": [], "splat": [], "colormap": []}
+    counts, eddy_counts = [], []
     phases: dict = {}
     for rep in range(repeats + 1):  # the first run compiles and warms up
         rng = np.random.default_rng(seed)
@@ -48,6 +55,12 @@ def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int =
         image = np.zeros((image_px, image_px))
         t_total = t_splat = t_cmap = 0.0
         for _ in range(clocks):
+            deficit = n_particles - state.count
+            if deficit > 0:
+                add_smoke(state, params, rng.random((deficit, 2)) * 3.0, np.ones(deficit))
+            if rep:
+                counts.append(state.count)
+                eddy_counts.append(state.eddies.count)
             t0 = time.perf_counter()
             step_smoke(state, params, dt, rng, domain, timings=phases if rep else None)
             t1 = time.perf_counter()
@@ -70,8 +83,8 @@ def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int =
         "ms_splat": med["splat"],
         "ms_colormap": med["colormap"],
         "ms_step": med["total"] - med["splat"] - med["colormap"],
-        "particles": state.count,
-        "eddies": state.eddies.count,
+        "particles": round(float(np.mean(counts))),
+        "eddies": round(float(np.mean(eddy_counts)), 1),
         "image_px": image_px,
         "integrator": integrator,
         "core_orbit_drift": core_orbit_drift(integrator, omega=eddy.omega_max, dt=dt),

@@ -1,4 +1,9 @@
-"""Obstacles: distance grids, rigid motion, 2D sections, mesh checks and collisions (rule (d))."""
+"""Obstacles: distance grids, rigid motion, 2D sections, mesh checks and collisions (rule (d)).
+
+One file for the package flowsim_core.obstacles: most tests cross its modules (a grid is built
+through the mesh checks and the BVH, a collision through a posed obstacle), so the sections name
+the modules they hold to, rather than one test file per module.
+"""
 
 from pathlib import Path
 
@@ -7,6 +12,9 @@ import pytest
 import trimesh
 
 from flowsim_core import obstacles as ob
+
+# internal on purpose: the fast winding number is checked on the hierarchy itself, before any grid
+from flowsim_core.obstacles.bvh import _BVH
 
 MESHES = Path(__file__).resolve().parents[1] / "assets" / "meshes"
 
@@ -21,7 +29,7 @@ def box_sdf(p, half):
 
 
 # ------------------------------------------------------------------------------------------------
-# grids
+# grids (grid.py)
 
 
 def test_sphere_grid_matches_exact_distance():
@@ -54,13 +62,14 @@ def test_box_grid_matches_exact_distance():
 
 
 def test_build_rejects_huge_grid(monkeypatch):
-    monkeypatch.setattr(ob, "MAX_GRID_NODES", 1000)
+    # the limit is read from its own module (the package only re-exports it)
+    monkeypatch.setattr("flowsim_core.obstacles.grid.MAX_GRID_NODES", 1000)
     with pytest.raises(ob.MeshError, match="box.stl"):
         ob.Obstacle.from_mesh(trimesh.creation.box(), 3, 0.1, name="box.stl")
 
 
 # ------------------------------------------------------------------------------------------------
-# numba kernels against their numpy references
+# numba kernels against their numpy references (geometry.py, bvh.py, field.py)
 
 
 def test_winding_kernel_equals_reference():
@@ -77,7 +86,7 @@ def test_winding_kernel_equals_reference():
 
 def test_fast_winding_close_to_exact():
     mesh = ob.load_mesh(MESHES / "rock.obj")
-    bvh = ob._BVH(mesh)
+    bvh = _BVH(mesh)
     p = np.random.default_rng(4).uniform(-0.7, 0.9, size=(2000, 3))
     exact = np.empty(len(p))
     ob.winding_exact(bvh.tri, p, exact)
@@ -95,7 +104,7 @@ def test_interpolation_kernel_equals_reference(dimension):
 
 
 # ------------------------------------------------------------------------------------------------
-# rigid motion
+# rigid motion (obstacle.py)
 
 
 def test_pose_is_exact_on_the_same_grid():
@@ -134,7 +143,7 @@ def test_moved_obstacle_matches_fresh_build():
 
 
 # ------------------------------------------------------------------------------------------------
-# 2D sections
+# 2D sections (grid.py, obstacle.py)
 
 
 def test_cylinder_section_is_a_circle():
@@ -168,7 +177,7 @@ def test_mesh_off_the_plane_has_no_section():
 
 
 # ------------------------------------------------------------------------------------------------
-# broken meshes
+# broken meshes (mesh.py, bvh.py's winding check)
 
 
 @pytest.mark.parametrize("maker", [lambda: sphere_mesh(0.5, 2), lambda: trimesh.creation.box()])
@@ -215,10 +224,11 @@ def test_file_errors_name_the_file(tmp_path, monkeypatch):
         ob.load_mesh_bytes(b"hello", "xyz", "up.xyz")
     data = (MESHES / "plate.stl").read_bytes()
     assert len(ob.load_mesh_bytes(data, ".STL", "plate.stl").faces) == 12
-    monkeypatch.setattr(ob, "MAX_BYTES", 100)
+    # the limits are read from their own module (the package only re-exports them)
+    monkeypatch.setattr("flowsim_core.obstacles.mesh.MAX_BYTES", 100)
     with pytest.raises(ob.MeshError, match="plate.stl: .*MAX_BYTES"):
         ob.load_mesh_bytes(data, "stl", "plate.stl")
-    monkeypatch.setattr(ob, "MAX_FACES", 10)
+    monkeypatch.setattr("flowsim_core.obstacles.mesh.MAX_FACES", 10)
     with pytest.raises(ob.MeshError, match="plate.stl: 12 faces"):
         ob.load_mesh(MESHES / "plate.stl")
 
@@ -231,7 +241,7 @@ def test_assets_load_watertight(name):
 
 
 # ------------------------------------------------------------------------------------------------
-# collisions, rule (d)
+# collisions, rule (d) (field.py, obstacle.py)
 
 
 def box_set(restitution_box_extent=1.0, h=0.1):

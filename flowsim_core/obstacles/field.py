@@ -1,0 +1,343 @@
+"""The packed distance field of an obstacle set, and the collision kernels on it (rule (d)).
+
+MODEL.md §1 rule (d), "Collisions". The kernels read every obstacle of a set from three flat
+arrays (the layout below), packed by `ObstacleSet`: the grids' values, each grid's place and
+shape, and each obstacle's grid geometry and world pose. A pose change rebuilds the small pose
+table only, never a grid.
+
+Collision (`ObstacleSet.collide`), after x_new = x_old + v dt: each particle's segment is
+sphere-traced against the interpolated field (step (d - skin)/L with L = sqrt(D) + 1, the field's
+Lipschitz bound, inside and outside the grid, never below skin/8), so no thin feature is skipped
+at any speed; the first crossing of d = skin is bisected, the normal is the normalised gradient of
+the interpolant, the normal parts of v and of the remaining path are flipped and scaled by the
+restitution e, and the reflected remainder is traced again (MAX_BOUNCES). A particle still
+colliding after that (a corner) stays at its last hit point, which is outside by construction
+and nearer the true path than x_old; a final check falls back to x_old should it still read
+d < skin.
+
+Outside the grid box the field is continued as (distance to the box) + (the interpolated value at
+the nearest box point): continuous, positive (the box lies a margin of 2 h + 2 cells beyond the
+mesh, `obstacle.MARGIN_SPACINGS`, more than any skin), and by the triangle inequality an upper
+bound of the true distance up to interpolation error, so nothing collides out there and sphere
+tracing crosses it in long steps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from ..jit import JIT
+
+MAX_BOUNCES = 3
+
+# The packed layout, K obstacles (named columns; numba compiles them as constants).
+#
+# values (sum of the grids' sizes,) float64: every grid's values, flattened (C order), one after
+# the other.
+#
+# ip (K, GRID_COLUMNS) int64: where obstacle k's grid lies in `values`, and its shape.
+GRID_OFFSET = 0  # index of its node (0, 0, 0) in `values`
+GRID_NX, GRID_NY, GRID_NZ = 1, 2, 3  # nodes along x, y, z (nz = 1 in 2D)
+GRID_COLUMNS = 4
+#
+# fp (K, POSE_COLUMNS) float64, the pose table: obstacle k's grid in its local frame, and its pose
+# x_world = R (s x_local) + t.
+POSE_ORIGIN_X, POSE_ORIGIN_Y, POSE_ORIGIN_Z = 0, 1, 2  # grid node 0 (local; z = 0 in 2D)
+POSE_SPACING = 3  # grid spacing (local)
+POSE_R00, POSE_R01, POSE_R02 = 4, 5, 6  # R (local -> world), row-major: R_ij is 4 + 3 i + j
+POSE_R10, POSE_R11, POSE_R12 = 7, 8, 9
+POSE_R20, POSE_R21, POSE_R22 = 10, 11, 12
+POSE_TX, POSE_TY, POSE_TZ = 13, 14, 15  # translation t (world)
+POSE_SCALE = 16  # uniform scale s
+POSE_COLUMNS = 17
+# the same columns as slices, for packing (Python only)
+POSE_ORIGIN = slice(POSE_ORIGIN_X, POSE_ORIGIN_Z + 1)
+POSE_ROTATION = slice(POSE_R00, POSE_R22 + 1)
+POSE_TRANSLATION = slice(POSE_TX, POSE_TZ + 1)
+GRID_SHAPE = slice(GRID_NX, GRID_NZ + 1)
+
+
+@numba.njit(inline="always", **JIT)
+def _sdf_one(values, ip, fp, k, x, y, z):
+    """World-frame signed distance of obstacle k at (x, y, z) and its (unnormalised) gradient."""
+    s = fp[k, POSE_SCALE]
+    dx = x - fp[k, POSE_TX]
+    dy = y - fp[k, POSE_TY]
+    dz = z - fp[k, POSE_TZ]
+    # local = R^T (p - t) / s
+    lx = (fp[k, POSE_R00] * dx + fp[k, POSE_R10] * dy + fp[k, POSE_R20] * dz) / s
+    ly = (fp[k, POSE_R01] * dx + fp[k, POSE_R11] * dy + fp[k, POSE_R21] * dz) / s
+    lz = (fp[k, POSE_R02] * dx + fp[k, POSE_R12] * dy + fp[k, POSE_R22] * dz) / s
+    h = fp[k, POSE_SPACING]
+    off = ip[k, GRID_OFFSET]
+    nx = ip[k, GRID_NX]
+    ny = ip[k, GRID_NY]
+    nz = ip[k, GRID_NZ]
+    ux = (lx - fp[k, POSE_ORIGIN_X]) / h
+    uy = (ly - fp[k, POSE_ORIGIN_Y]) / h
+    uz = (lz - fp[k, POSE_ORIGIN_Z]) / h
+    cx = min(max(ux, 0.0), nx - 1.0)
+    cy = min(max(uy, 0.0), ny - 1.0)
+    cz = min(max(uz, 0.0), nz - 1.0)
+    ox = ux - cx
+    oy = uy - cy
+    oz = uz - cz
+    outside = math.sqrt(ox * ox + oy * oy + oz * oz)
+    i = min(int(math.floor(cx)), nx - 2)
+    j = min(int(math.floor(cy)), ny - 2)
+    fx = cx - i
+    fy = cy - j
+    sy = nz
+    sx = ny * nz
+    base = off + i * sx + j * sy
+    if nz == 1:  # 2D: bilinear
+        v00 = values[base]
+        v10 = values[base + sx]
+        v01 = values[base + sy]
+        v11 = values[base + sx + sy]
+        d = (1 - fx) * ((1 - fy) * v00 + fy * v01) + fx * ((1 - fy) * v10 + fy * v11)
+        gx = ((1 - fy) * (v10 - v00) + fy * (v11 - v01)) / h
+        gy = ((1 - fx) * (v01 - v00) + fx * (v11 - v10)) / h
+        gz = 0.0
+    else:
+        kk = min(int(math.floor(cz)), nz - 2)
+        fz = cz - kk
+        base += kk
+        v000 = values[base]
+        v001 = values[base + 1]
+        v010 = values[base + sy]
+        v011 = values[base + sy + 1]
+        v100 = values[base + sx]
+        v101 = values[base + sx + 1]
+        v110 = values[base + sx + sy]
+        v111 = values[base + sx + sy + 1]
+        c00 = v000 + fz * (v001 - v000)
+        c01 = v010 + fz * (v011 - v010)
+        c10 = v100 + fz * (v101 - v100)
+        c11 = v110 + fz * (v111 - v110)
+        c0 = c00 + fy * (c01 - c00)
+        c1 = c10 + fy * (c11 - c10)
+        d = c0 + fx * (c1 - c0)
+        gx = (c1 - c0) / h
+        gy = ((1 - fx) * (c01 - c00) + fx * (c11 - c10)) / h
+        e00 = v001 - v000
+        e01 = v011 - v010
+        e10 = v101 - v100
+        e11 = v111 - v110
+        gz = ((1 - fx) * ((1 - fy) * e00 + fy * e01) + fx * ((1 - fy) * e10 + fy * e11)) / h
+    if outside > 0.0:  # continued outside the box: the gradient points away from the box
+        d += outside * h
+        gx = ox / outside
+        gy = oy / outside
+        gz = oz / outside
+    # world: distance scales with s, gradient rotates with R (s cancels: d_w(p) = s d_l(p / s))
+    wx = fp[k, POSE_R00] * gx + fp[k, POSE_R01] * gy + fp[k, POSE_R02] * gz
+    wy = fp[k, POSE_R10] * gx + fp[k, POSE_R11] * gy + fp[k, POSE_R12] * gz
+    wz = fp[k, POSE_R20] * gx + fp[k, POSE_R21] * gy + fp[k, POSE_R22] * gz
+    return s * d, wx, wy, wz
+
+
+@numba.njit(inline="always", **JIT)
+def _box_distance_min(ip, fp, x, y, z):
+    """Min over obstacles of the world distance from (x, y, z) to the obstacle's grid box: a lower
+    bound of the field (which out there is that distance plus a positive boundary value), read
+    from the pose alone, without touching the grid."""
+    best = np.inf
+    for k in range(ip.shape[0]):
+        s = fp[k, POSE_SCALE]
+        h = fp[k, POSE_SPACING]
+        dx = x - fp[k, POSE_TX]
+        dy = y - fp[k, POSE_TY]
+        dz = z - fp[k, POSE_TZ]
+        ux = ((fp[k, POSE_R00] * dx + fp[k, POSE_R10] * dy + fp[k, POSE_R20] * dz) / s
+              - fp[k, POSE_ORIGIN_X]) / h
+        uy = ((fp[k, POSE_R01] * dx + fp[k, POSE_R11] * dy + fp[k, POSE_R21] * dz) / s
+              - fp[k, POSE_ORIGIN_Y]) / h
+        uz = ((fp[k, POSE_R02] * dx + fp[k, POSE_R12] * dy + fp[k, POSE_R22] * dz) / s
+              - fp[k, POSE_ORIGIN_Z]) / h
+        ox = ux - min(max(ux, 0.0), ip[k, GRID_NX] - 1.0)
+        oy = uy - min(max(uy, 0.0), ip[k, GRID_NY] - 1.0)
+        oz = uz - min(max(uz, 0.0), ip[k, GRID_NZ] - 1.0)
+        best = min(best, s * h * math.sqrt(ox * ox + oy * oy + oz * oz))
+    return best
+
+
+@numba.njit(inline="always", **JIT)
+def _sdf_min(values, ip, fp, x, y, z):
+    """Min over obstacles of the signed distance, with the gradient of the nearest one."""
+    best = np.inf
+    bx = 0.0
+    by = 0.0
+    bz = 0.0
+    for k in range(ip.shape[0]):
+        d, gx, gy, gz = _sdf_one(values, ip, fp, k, x, y, z)
+        if d < best:
+            best = d
+            bx = gx
+            by = gy
+            bz = gz
+    return best, bx, by, bz
+
+
+@numba.njit(parallel=True, **JIT)
+def signed_distance_kernel(values, ip, fp, points, out):
+    """Min signed distance over the packed obstacles at points (N, D) -> out (N,)."""
+    dim = points.shape[1]
+    for i in numba.prange(points.shape[0]):
+        z = points[i, 2] if dim == 3 else 0.0
+        d, gx, gy, gz = _sdf_min(values, ip, fp, points[i, 0], points[i, 1], z)
+        out[i] = d
+
+
+@numba.njit(**JIT)
+def _trace(values, ip, fp, p0x, p0y, p0z, p1x, p1y, p1z, d0, skin, min_step, lip):
+    """Sphere-trace p0 -> p1 (d(p0) = d0 >= skin). Returns (hit, f): the path fraction of the last
+    point found with d >= skin before the first crossing of d = skin (bisected), or (False, 1)."""
+    ex = p1x - p0x
+    ey = p1y - p0y
+    ez = p1z - p0z
+    length = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if length == 0.0:
+        return False, 1.0
+    t = 0.0
+    d = d0
+    while True:
+        # the field is lip-Lipschitz, so no point within (d - skin)/lip of here has d < skin: when
+        # that reaches the path's end, the rest is clear (most paths, far from any obstacle, end here)
+        clear = (d - skin) / lip
+        if t + clear >= length:
+            return False, 1.0
+        step = max(clear, min_step)
+        tn = min(t + step, length)
+        f = tn / length
+        dn, gx, gy, gz = _sdf_min(values, ip, fp, p0x + f * ex, p0y + f * ey, p0z + f * ez)
+        if dn < skin:
+            lo = t
+            hi = tn
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                fm = mid / length
+                dm, gx, gy, gz = _sdf_min(values, ip, fp, p0x + fm * ex, p0y + fm * ey, p0z + fm * ez)
+                if dm < skin:
+                    hi = mid
+                else:
+                    lo = mid
+            return True, lo / length
+        if tn >= length:
+            return False, 1.0
+        t = tn
+        d = dn
+
+
+@numba.njit(parallel=True, **JIT)
+def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit):
+    """Rule (d), reflection at obstacles, in place on x_new and v (N, D); hit[i] = 1 if i hit."""
+    dim = x_old.shape[1]
+    lip = math.sqrt(dim) + 1.0
+    for i in numba.prange(x_old.shape[0]):
+        ax = x_old[i, 0]
+        ay = x_old[i, 1]
+        az = x_old[i, 2] if dim == 3 else 0.0
+        bx = x_new[i, 0]
+        by = x_new[i, 1]
+        bz = x_new[i, 2] if dim == 3 else 0.0
+        vx = v[i, 0]
+        vy = v[i, 1]
+        vz = v[i, 2] if dim == 3 else 0.0
+        ex = bx - ax
+        ey = by - ay
+        ez = bz - az
+        if _box_distance_min(ip, fp, ax, ay, az) - skin >= lip * math.sqrt(ex * ex + ey * ey + ez * ez):
+            continue  # far from every grid box: by the Lipschitz bound the whole path stays clear
+        oldx, oldy, oldz = ax, ay, az
+        h = 0
+        d, gx, gy, gz = _sdf_min(values, ip, fp, ax, ay, az)
+        if d < skin:
+            # x_old is invalid (should not happen): push it out along the gradient, path with it
+            h = 1
+            for _ in range(8):
+                g = math.sqrt(gx * gx + gy * gy + gz * gz)
+                if g == 0.0:
+                    break
+                st = (skin - d) + 1e-3 * skin
+                px = st * gx / g
+                py = st * gy / g
+                pz = st * gz / g
+                ax += px
+                ay += py
+                az += pz
+                bx += px
+                by += py
+                bz += pz
+                d, gx, gy, gz = _sdf_min(values, ip, fp, ax, ay, az)
+                if d >= skin:
+                    break
+            g = math.sqrt(gx * gx + gy * gy + gz * gz)
+            if g > 0.0:
+                vn = (vx * gx + vy * gy + vz * gz) / g
+                if vn < 0.0:
+                    c = (1.0 + restitution) * vn / g
+                    vx -= c * gx
+                    vy -= c * gy
+                    vz -= c * gz
+            oldx, oldy, oldz = ax, ay, az
+            if d < skin:  # cannot get it out (a degenerate field): leave it where it was pushed
+                bx, by, bz = ax, ay, az
+                d = np.inf  # skip tracing
+        if d < np.inf:
+            for b in range(max_bounces + 1):
+                found, f = _trace(values, ip, fp, ax, ay, az, bx, by, bz, d, skin, min_step, lip)
+                if not found:
+                    break
+                h = 1
+                qx = ax + f * (bx - ax)
+                qy = ay + f * (by - ay)
+                qz = az + f * (bz - az)
+                d, gx, gy, gz = _sdf_min(values, ip, fp, qx, qy, qz)
+                g = math.sqrt(gx * gx + gy * gy + gz * gz)
+                if g > 0.0:
+                    nx = gx / g
+                    ny = gy / g
+                    nz = gz / g
+                    # normal part of v flips, scaled by e; tangential part stays
+                    vn = vx * nx + vy * ny + vz * nz
+                    if vn < 0.0:
+                        vx -= (1.0 + restitution) * vn * nx
+                        vy -= (1.0 + restitution) * vn * ny
+                        vz -= (1.0 + restitution) * vn * nz
+                    # the rest of the path is reflected the same way
+                    rx = bx - qx
+                    ry = by - qy
+                    rz = bz - qz
+                    rn = rx * nx + ry * ny + rz * nz
+                    if rn < 0.0:
+                        rx -= (1.0 + restitution) * rn * nx
+                        ry -= (1.0 + restitution) * rn * ny
+                        rz -= (1.0 + restitution) * rn * nz
+                else:
+                    rx = 0.0
+                    ry = 0.0
+                    rz = 0.0
+                ax, ay, az = qx, qy, qz
+                bx = qx + rx
+                by = qy + ry
+                bz = qz + rz
+                if b == max_bounces:  # still colliding (a corner): stay at the hit point
+                    bx, by, bz = qx, qy, qz
+            # a path traced clear to its end needs no check; after a bounce or a push-out, d < skin
+            # cannot happen by construction either, but there x_old (pushed out) is the safe place
+            if h:
+                dfin, gx, gy, gz = _sdf_min(values, ip, fp, bx, by, bz)
+                if dfin < skin:
+                    bx, by, bz = oldx, oldy, oldz
+        x_new[i, 0] = bx
+        x_new[i, 1] = by
+        v[i, 0] = vx
+        v[i, 1] = vy
+        if dim == 3:
+            x_new[i, 2] = bz
+            v[i, 2] = vz
+        hit[i] = h

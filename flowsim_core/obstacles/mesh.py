@@ -1,0 +1,77 @@
+"""Loading a triangle mesh (any format trimesh reads) and the checks that make it usable.
+
+Every failure is a MeshError whose message is one line naming the file, so that the command
+line and the viewer can show it as it is.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+
+import numpy as np
+import trimesh
+
+MAX_FACES = 200_000  # a bigger mesh makes the grid build and exact_inside slow; decimate it first
+MAX_BYTES = 64 * 2**20  # uploads through the viewer
+
+
+class MeshError(ValueError):
+    """A mesh that cannot be used as an obstacle; the message is one line naming the file."""
+
+
+def _err(name: str, msg: str) -> MeshError:
+    return MeshError(f"{name}: {' '.join(str(msg).split())}")
+
+
+def _validate(mesh, name: str) -> trimesh.Trimesh:
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise _err(name, f"not a triangle mesh (loaded a {type(mesh).__name__})")
+    faces = np.asarray(mesh.faces)
+    verts = np.asarray(mesh.vertices, dtype=np.float64)
+    if len(faces) == 0:
+        raise _err(name, "empty mesh (no faces)")
+    if len(faces) > MAX_FACES:
+        raise _err(name, f"{len(faces)} faces, more than MAX_FACES = {MAX_FACES}; decimate it")
+    if not np.all(np.isfinite(verts)):
+        raise _err(name, "non-finite vertex coordinates (nan or inf)")
+    if faces.min() < 0 or faces.max() >= len(verts):
+        raise _err(name, "face indices out of range")
+    # Loaded with process=False so that trimesh cannot silently drop non-finite vertices; merge
+    # duplicates now (STL stores each triangle's corners separately) so edges are shared.
+    with np.errstate(all="ignore"):
+        return trimesh.Trimesh(vertices=verts, faces=faces, process=True)
+
+
+def _load(file_obj, file_type, name: str) -> trimesh.Trimesh:
+    try:
+        # trimesh computes normals on whatever it read; nan there is checked below, not raised
+        with np.errstate(all="ignore"):
+            mesh = trimesh.load(file_obj, file_type=file_type, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for malformed files
+        raise _err(name, f"not a mesh ({type(exc).__name__}: {exc})"[:300]) from exc
+    return _validate(mesh, name)
+
+
+def load_mesh(path) -> trimesh.Trimesh:
+    """Load a triangle mesh file (any format trimesh reads), checked. Raises MeshError."""
+    name = str(path)
+    if not os.path.exists(name):
+        raise _err(name, "no such file")
+    if not os.path.isfile(name):
+        raise _err(name, "not a regular file")
+    if not os.access(name, os.R_OK):
+        raise _err(name, "cannot read (permission denied)")
+    if os.path.getsize(name) == 0:
+        raise _err(name, "empty file")
+    return _load(name, None, name)
+
+
+def load_mesh_bytes(data: bytes, file_type: str, name: str) -> trimesh.Trimesh:
+    """Load an uploaded mesh from its bytes; `file_type` is an extension ("stl", ".obj")."""
+    if len(data) == 0:
+        raise _err(name, "empty file")
+    if len(data) > MAX_BYTES:
+        raise _err(name, f"{len(data)} bytes, more than MAX_BYTES = {MAX_BYTES}")
+    ft = str(file_type).lower().lstrip(".")
+    return _load(io.BytesIO(bytes(data)), ft, name)

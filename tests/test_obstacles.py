@@ -244,7 +244,7 @@ def test_assets_load_watertight(name):
 # collisions, rule (d) (field.py, obstacle.py)
 
 
-def box_set(restitution_box_extent=1.0, h=0.1):
+def box_set(h=0.1):
     return ob.ObstacleSet([ob.Obstacle.from_mesh(trimesh.creation.box(extents=[1.0, 1.0, 1.0]), 3, h, name="box")])
 
 

@@ -37,13 +37,17 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--out", required=True, help="output .npz path")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    bench = sub.add_parser("bench", help="benchmarks: ms per step and particle-steps per second")
-    bench.add_argument("model", choices=["water", "smoke", "fire", "viewer"])
+    bench = sub.add_parser("bench", help="benchmarks: ms per step, particle-steps per second, real-time factors")
+    bench.add_argument("model", choices=["water", "smoke", "fire", "viewer", "scenes"],
+                       help="a model's kernel workload, the viewer's stream, or every shipped scene's real-time factor")
     bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
     bench.add_argument("--dimension", type=int, choices=[2, 3], default=3, help="water: 2 or 3")
     bench.add_argument("--sizes", default="10000,50000,100000,400000", help="water: particle counts")
     bench.add_argument("--repeats", type=int, default=5, help="timed runs per size (median reported)")
     bench.add_argument("--steps", type=int, default=10, help="steps per timed run")
+    bench.add_argument("--scene", dest="scenes", action="append", default=None,
+                       help="scenes: only this scene (repeatable; default: all shipped scenes)")
+    bench.add_argument("--sim-seconds", type=float, default=0.5, help="scenes: simulated seconds timed per scene")
 
     try:
         args = parser.parse_args(argv)

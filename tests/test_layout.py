@@ -22,3 +22,16 @@ def test_import_contracts_hold():
 def test_ruff_finds_nothing():
     result = run(sys.executable, "-m", "ruff", "check", "--no-cache", ".")
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-2000:]
+
+
+def test_every_package_is_installed():
+    """pyproject lists its packages by hand (app/ installs as flowsim_app): a new subpackage that is
+    missing there would be left out of a non-editable install, the one README's commands make."""
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(config["packages"])
+    for folder, name in (("flowsim_core", "flowsim_core"), ("app", "flowsim_app")):
+        for init in (ROOT / folder).rglob("__init__.py"):
+            package = ".".join([name, *init.parent.relative_to(ROOT / folder).parts])
+            assert package in listed, f"{package} is not in pyproject's [tool.setuptools] packages"

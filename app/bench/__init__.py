@@ -35,6 +35,14 @@ def cmd_bench(args) -> int:
         from .fire import bench_fire
 
         rows = [{"model": "fire", **bench_fire(repeats=args.repeats)}]
+    elif args.model == "scenes":
+        from flowsim_core.params import ParamError
+
+        from .scenes import bench_scenes
+
+        if not 0.0 < args.sim_seconds <= 600.0:  # also refuses NaN
+            raise ParamError(f"--sim-seconds: must be in (0, 600] s, got {args.sim_seconds}")
+        rows = bench_scenes(args.scenes, args.sim_seconds, windows=args.repeats)
     else:
         from ..viewer_bench import FULL_STREAM, bench_launch, bench_stream
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .params import ParamError, Spec, check_section
+from .params import ParamError, Spec, check_box
 
 FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
 
@@ -31,10 +31,7 @@ class Domain:
 
     @staticmethod
     def from_table(raw: dict, dimension: int) -> "Domain":
-        v = check_section("domain", raw, DOMAIN_SPECS, dimension)
-        lo, hi = np.array(v["lower"]), np.array(v["upper"])
-        if np.any(hi <= lo):
-            raise ParamError(f"domain: upper {v['upper']} must exceed lower {v['lower']} on every axis")
+        v = check_box("domain", raw, DOMAIN_SPECS, dimension)
         for face in v["open"]:
             if "xyz".index(face[0]) >= dimension:
                 raise ParamError(f"domain.open: face {face!r} does not exist in a {dimension}D scene")

@@ -42,13 +42,16 @@ never move, grow, decay nor die.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numba
 import numpy as np
 
-from .domain import Domain, collide_walls
+from .boundaries import collide
+from .domain import Domain
 from .jit import JIT, serial_if_small
-from .params import ParamError, Spec, check_section
+from .params import ParamError, Spec, check_box, check_section, split_structured
+from .particles import append_rows, keep_rows
 
 
 # Kinds "table"/"tables" are structured keys checked by the owner's from_table, not by check_section.
@@ -81,36 +84,6 @@ FIXED_EDDY_SPECS = {
     "radius": Spec("float", "m", "core radius a", required=True, lo=0.0, lo_open=True),
     "omega": Spec("float", "rad/s", "signed angular speed of the core (> 0 anticlockwise)", required=True),
 }
-
-def split_structured(section: str, raw: dict, specs: dict[str, Spec]) -> tuple[dict, dict]:
-    """Split a table into its scalar keys (for check_section) and its table/tables keys (checked here).
-
-    Shared by smoke and fire, whose tables nest an eddies table and arrays of tables.
-    """
-    if not isinstance(raw, dict):
-        raise ParamError(f"{section}: expected a table, got {raw!r}")
-    flat, nested = {}, {}
-    for key, value in raw.items():
-        spec = specs.get(key)
-        if spec is not None and spec.kind == "table":
-            if not isinstance(value, dict):
-                raise ParamError(f"{section}.{key}: expected a table ([{section}.{key}]), got {value!r}")
-            nested[key] = value
-        elif spec is not None and spec.kind == "tables":
-            if not isinstance(value, (list, tuple)) or not all(isinstance(v, dict) for v in value):
-                raise ParamError(f"{section}.{key}: expected an array of tables ([[{section}.{key}]]), got {value!r}")
-            nested[key] = tuple(value)
-        else:
-            flat[key] = value
-    scalar_specs = {k: s for k, s in specs.items() if s.kind not in ("table", "tables")}
-    return check_section(section, flat, scalar_specs, 2), nested
-
-
-def check_box(section: str, raw: dict, specs: dict[str, Spec]) -> dict:
-    v = check_section(section, raw, specs, 2)
-    if any(hi <= lo for lo, hi in zip(v["lower"], v["upper"])):
-        raise ParamError(f"{section}: upper {v['upper']} must exceed lower {v['lower']} on every axis")
-    return v
 
 
 @dataclass(frozen=True)
@@ -188,6 +161,8 @@ class EddyState:
     births, dropped: eddies born so far; births refused (capacity, or no spot outside the obstacles)
     """
 
+    ROWS: ClassVar[tuple[str, ...]] = ("centres", "radius", "omega", "age", "strength", "fixed", "ids")  # one row per eddy
+
     centres: np.ndarray
     radius: np.ndarray
     omega: np.ndarray
@@ -206,10 +181,7 @@ class EddyState:
         return int(self.centres.shape[0])
 
     def copy(self) -> "EddyState":
-        return replace(self, **{k: getattr(self, k).copy() for k in _ARRAYS})
-
-
-_ARRAYS = ("centres", "radius", "omega", "age", "strength", "fixed", "ids")
+        return replace(self, **{k: getattr(self, k).copy() for k in self.ROWS})
 
 
 def strength_at(age: np.ndarray, params: EddyParams) -> np.ndarray:
@@ -266,13 +238,9 @@ def _move(state: EddyState, params: EddyParams, dt: float, domain: Domain, obsta
     x_old = np.ascontiguousarray(state.centres[free])
     x_new = np.empty_like(x_old)
     v = np.empty_like(x_old)
-    lower, upper, open_mask = domain.arrays()
-    left = np.zeros(len(free), dtype=np.bool_)
     with serial_if_small(len(free)):
         advect_midpoint(x_old, _NO_EXTRA, dt, free.astype(np.int64), *fld.kernel_args(), x_new, v)
-        collide_walls(x_new, v, lower, upper, open_mask, 1.0, params.skin, left)
-        if obstacles is not None and len(obstacles):
-            obstacles.collide(x_old, x_new, v, params.skin, 1.0)
+        left, _ = collide(domain, obstacles, x_old, x_new, v, params.skin, 1.0)  # elastic
     state.centres[free] = x_new
     if left.any():
         gone = np.zeros(state.count, dtype=np.bool_)
@@ -293,10 +261,8 @@ def _remove_weak(state: EddyState, params: EddyParams) -> None:
 
 
 def _drop(state: EddyState, gone: np.ndarray) -> None:
-    keep = ~gone
     state.removed += int(gone.sum())
-    for name in _ARRAYS:
-        setattr(state, name, np.ascontiguousarray(getattr(state, name)[keep]))
+    keep_rows(state, ~gone)
 
 
 def _spawn_boxes(params: EddyParams, domain: Domain) -> tuple[np.ndarray, np.ndarray]:
@@ -343,19 +309,15 @@ def _birth(state: EddyState, params: EddyParams, domain: Domain, rng: np.random.
     radius = rng.uniform(params.radius_min, params.radius_max, n)
     speed = rng.uniform(params.omega_min, params.omega_max, n)
     sign = np.where(rng.random(n) < 0.5, -1.0, 1.0)
-    new = dict(
+    state.births += append_rows(
+        state,
         centres=centres,
         radius=radius,
         omega=sign * speed,
         age=np.full(n, age),
         strength=strength_at(np.full(n, age), params),
         fixed=np.zeros(n, dtype=np.bool_),
-        ids=np.arange(state.next_id, state.next_id + n, dtype=np.int64),
     )
-    for name in _ARRAYS:
-        setattr(state, name, np.ascontiguousarray(np.concatenate([getattr(state, name), new[name]])))
-    state.next_id += n
-    state.births += n
 
 
 # --------------------------------------------------------------------------------------------------

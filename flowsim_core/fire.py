@@ -32,25 +32,24 @@ from __future__ import annotations
 import math
 import time as _time
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
-import numba
 import numpy as np
 
-from .domain import Domain, collide_walls
+from .boundaries import collide
+from .domain import Domain
 from .eddies import (
     EddyParams,
     EddyState,
-    FixedEddy,
-    SpawnBox,
     advect_midpoint,
     build_field,
     init_eddies,
-    split_structured,
     step_eddies,
 )
 from .jit import serial_if_small
-from .neighbours import CellGrid, inverse_square_sums, reorder
-from .params import ParamError, Spec
+from .neighbours import CellGrid, inverse_square_sums
+from .params import ParamError, Spec, split_structured
+from .particles import append_rows, keep_rows, sort_by_cell
 
 FIRE_SPECS = {
     "reference_dt": Spec("float", "s", "the paper's clock dt0: damping is per this clock", default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
@@ -98,8 +97,8 @@ class FireParams:
     buoyancy: float = 0.1
     damping: float = 0.9
     extinguish_below: float = 2.0
-    yellow_above: float = 6.0
-    white_above: float = 12.0
+    yellow_above: float = FIRE_SPECS["yellow_above"].default  # the palette's bands: FIRE_SPECS is their one source
+    white_above: float = FIRE_SPECS["white_above"].default
     grace_time: float = 0.0
     leaves_smoke: bool = False
     smoke_density: float = 1.0
@@ -143,6 +142,8 @@ class FireState:
                 leaves_smoke)
     """
 
+    ROWS: ClassVar[tuple[str, ...]] = ("positions", "velocities", "pressure", "age", "ids")  # one row per particle
+
     positions: np.ndarray
     velocities: np.ndarray
     pressure: np.ndarray
@@ -166,11 +167,10 @@ class FireState:
         return int(self.positions.shape[0])
 
     def copy(self) -> "FireState":
-        arrays = ("positions", "velocities", "pressure", "age", "ids", "extinguished_positions", "extinguished_density")
+        arrays = (*self.ROWS, "extinguished_positions", "extinguished_density")
         return replace(self, eddies=self.eddies.copy(), **{k: getattr(self, k).copy() for k in arrays})
 
 
-_ARRAYS = ("positions", "velocities", "pressure", "age", "ids")
 _NO_SKIP = np.zeros(0, dtype=np.int64)
 
 
@@ -194,7 +194,7 @@ def step_fire(state: FireState, params: FireParams, dt: float, rng: np.random.Ge
     _emit(state, params, dt, rng, obstacles)
     if state.count:
         with serial_if_small(state.count):
-            grid = _bin(state, params)
+            grid = sort_by_cell(state, params.radius)  # bin
             vec = _pressure(state, params, grid)
             vec = _extinguish(state, params, vec)
             _forces(state, params, vec, dt)
@@ -251,24 +251,13 @@ def _emit(state: FireState, params: FireParams, dt: float, rng: np.random.Genera
         n = len(x)
     if n == 0:
         return
-    new = dict(
+    state.emitted += append_rows(
+        state,
         positions=x,
         velocities=np.tile(np.array(params.emit_velocity, dtype=np.float64), (n, 1)),
         pressure=np.zeros(n),
         age=np.zeros(n),
-        ids=np.arange(state.next_id, state.next_id + n, dtype=np.int64),
     )
-    for name in _ARRAYS:
-        setattr(state, name, np.ascontiguousarray(np.concatenate([getattr(state, name), new[name]])))
-    state.next_id += n
-    state.emitted += n
-
-
-def _bin(state: FireState, params: FireParams) -> CellGrid:
-    grid = CellGrid.build(state.positions, params.radius)
-    for name, arr in zip(_ARRAYS, reorder([getattr(state, k) for k in _ARRAYS], grid.order)):
-        setattr(state, name, arr)
-    return grid
 
 
 def _pressure(state: FireState, params: FireParams, grid: CellGrid) -> np.ndarray:
@@ -290,7 +279,7 @@ def _extinguish(state: FireState, params: FireParams, vec: np.ndarray) -> np.nda
         state.extinguished_density = np.concatenate(
             [state.extinguished_density, np.full(int(out.sum()), params.smoke_density)])
     state.extinguished += int(out.sum())
-    _keep(state, ~out)
+    keep_rows(state, ~out)
     return np.ascontiguousarray(vec[~out])
 
 
@@ -313,18 +302,9 @@ def _move(state: FireState, fld, dt: float) -> np.ndarray:
 def _collide(state: FireState, params: FireParams, domain: Domain, obstacles, x_new) -> None:
     """Walls, then obstacles: positions reflected along the whole path, the particle's own velocity
     turned around where it heads into the surface (the field's part is recomputed every clock)."""
-    v = state.velocities
-    lower, upper, open_mask = domain.arrays()
-    left = np.zeros(state.count, dtype=np.bool_)
-    collide_walls(x_new, v, lower, upper, open_mask, params.restitution, params.skin, left)
-    if obstacles is not None and len(obstacles):
-        state.collisions += int(obstacles.collide(state.positions, x_new, v, params.skin, params.restitution))
+    left, hits = collide(domain, obstacles, state.positions, x_new, state.velocities, params.skin, params.restitution)
+    state.collisions += hits
     state.positions = x_new
     if left.any():
         state.left_domain += int(left.sum())
-        _keep(state, ~left)
-
-
-def _keep(state: FireState, keep: np.ndarray) -> None:
-    for name in _ARRAYS:
-        setattr(state, name, np.ascontiguousarray(getattr(state, name)[keep]))
+        keep_rows(state, ~left)

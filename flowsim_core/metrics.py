@@ -1,8 +1,5 @@
-"""Measures of a running scene, for charts, tests and validation.
-
-Masses are per particle (every fluid particle is the same lump of water), so energies are per unit
-particle mass: J/kg summed over particles.
-"""
+"""Measures of a running scene, for charts, tests and validation: the dam break's surge front and
+the experiment it is checked against (Martin & Moyce 1952)."""
 
 from __future__ import annotations
 
@@ -12,11 +9,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .scenes import assets_root
-
-
-def kinetic_energy(velocities: np.ndarray) -> float:
-    """0.5 * sum |v|^2 over particles (m^2/s^2 per unit particle mass)."""
-    return 0.5 * float(np.sum(velocities.astype(np.float64) ** 2))
 
 
 def surge_front(positions: np.ndarray, wall: float = 0.0, axis: int = 0, quantile: float = 0.995) -> float:

@@ -3,8 +3,8 @@
 Particles are binned into cubic (square in 2D) cells whose side is at least the perception radius
 R, then counting-sorted by cell: after `CellGrid.build`, particle `order[k]` is the k-th in cell
 order, and the particles of cell c are `order[cell_start[c]:cell_start[c + 1]]`. Callers reorder
-their own arrays by `order`, so that the 3^D cells a particle reads hold contiguous, nearby
-memory.
+their own arrays by `order` (particles.sort_by_cell), so that the 3^D cells a particle reads hold
+contiguous, nearby memory.
 
 The grid spans the particles' own bounding box, so any position (outside the domain, exactly on a
 cell face) is binned correctly. When the box would need more than `max_cells` cells, the cell side
@@ -116,41 +116,6 @@ def _bounding_box(positions, lo, hi):
                 hi[d] = x
             if not np.isfinite(x):  # NaN passes both comparisons: record it so build() can refuse
                 lo[d] = x
-
-
-def gather_rows(src: np.ndarray, order: np.ndarray, out: np.ndarray) -> None:
-    """out[k] = src[order[k]] for 1D or 2D arrays: the reordering by cell, in parallel."""
-    (_gather_1d if src.ndim == 1 else _gather_2d)(src, order, out)
-
-
-@numba.njit(parallel=True, **JIT)
-def _gather_1d(src, order, out):
-    for k in numba.prange(order.shape[0]):
-        out[k] = src[order[k]]
-
-
-@numba.njit(parallel=True, **JIT)
-def _gather_2d(src, order, out):
-    # element by element: `out[k] = src[j]` would make a row view per particle (measured: 4x slower)
-    dim = src.shape[1]
-    for k in numba.prange(order.shape[0]):
-        j = order[k]
-        out[k, 0] = src[j, 0]
-        if dim > 1:
-            out[k, 1] = src[j, 1]
-        if dim > 2:
-            out[k, 2] = src[j, 2]
-        for d in range(3, dim):
-            out[k, d] = src[j, d]
-
-
-def reorder(arrays: list[np.ndarray], order: np.ndarray) -> list[np.ndarray]:
-    out = []
-    for a in arrays:
-        b = np.empty_like(a)
-        gather_rows(a, order, b)
-        out.append(b)
-    return out
 
 
 @numba.njit(inline="always", **JIT)

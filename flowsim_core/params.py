@@ -109,3 +109,37 @@ def check_section(
         else:
             out[key] = spec.default
     return out
+
+
+def split_structured(section: str, raw: dict, specs: dict[str, Spec], dimension: int = 2) -> tuple[dict, dict]:
+    """Split a table into its scalar keys (checked here by check_section) and its table/tables keys
+    (returned as they are, for the owner's from_table to check).
+
+    For tables that nest sub-tables and arrays of tables (smoke, fire and their eddies).
+    """
+    if not isinstance(raw, dict):
+        raise ParamError(f"{section}: expected a table, got {raw!r}")
+    flat, nested = {}, {}
+    for key, value in raw.items():
+        spec = specs.get(key)
+        if spec is not None and spec.kind == "table":
+            if not isinstance(value, dict):
+                raise ParamError(f"{section}.{key}: expected a table ([{section}.{key}]), got {value!r}")
+            nested[key] = value
+        elif spec is not None and spec.kind == "tables":
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, dict) for v in value):
+                raise ParamError(f"{section}.{key}: expected an array of tables ([[{section}.{key}]]), got {value!r}")
+            nested[key] = tuple(value)
+        else:
+            flat[key] = value
+    scalar_specs = {k: s for k, s in specs.items() if s.kind not in ("table", "tables")}
+    return check_section(section, flat, scalar_specs, dimension), nested
+
+
+def check_box(section: str, raw: dict, specs: dict[str, Spec], dimension: int = 2) -> dict:
+    """check_section for a table with a `lower` and an `upper` corner, which must be in that order
+    on every axis (a source, a spawn box, a block, the domain)."""
+    v = check_section(section, raw, specs, dimension)
+    if any(hi <= lo for lo, hi in zip(v["lower"], v["upper"])):
+        raise ParamError(f"{section}: upper {v['upper']} must exceed lower {v['lower']} on every axis")
+    return v

@@ -58,11 +58,13 @@ from __future__ import annotations
 import math
 import time as _time
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
 import numba
 import numpy as np
 
-from .domain import Domain, collide_walls, in_boxes
+from .boundaries import collide
+from .domain import Domain, in_boxes
 from .eddies import (
     EddyParams,
     EddyState,
@@ -71,14 +73,13 @@ from .eddies import (
     advect_midpoint_reference,
     build_field,
     field_velocity_reference,
-    check_box,
     init_eddies,
-    split_structured,
     step_eddies,
 )
 from .jit import JIT, N_CHUNKS, serial_if_small
-from .neighbours import CellGrid, gather_rows, reorder
-from .params import ParamError, Spec
+from .neighbours import CellGrid
+from .params import ParamError, Spec, check_box, split_structured
+from .particles import append_rows, gather, keep_rows, sort_by_cell
 
 INTEGRATORS = ("extrapolated", "midpoint")
 
@@ -181,6 +182,8 @@ class SmokeState:
     refused:   smoke the sources could not emit because of the budget (not in the ledger)
     """
 
+    ROWS: ClassVar[tuple[str, ...]] = ("positions", "velocity", "density", "ids")  # one row per particle
+
     positions: np.ndarray
     velocity: np.ndarray
     density: np.ndarray
@@ -198,15 +201,8 @@ class SmokeState:
         return int(self.positions.shape[0])
 
     def copy(self) -> "SmokeState":
-        return replace(
-            self,
-            positions=self.positions.copy(),
-            velocity=self.velocity.copy(),
-            density=self.density.copy(),
-            ids=self.ids.copy(),
-            eddies=self.eddies.copy(),
-            ledger=replace(self.ledger),
-        )
+        return replace(self, eddies=self.eddies.copy(), ledger=replace(self.ledger),
+                       **{k: getattr(self, k).copy() for k in self.ROWS})
 
 
 def init_smoke(params: SmokeParams, domain: Domain, rng: np.random.Generator, obstacles=None) -> SmokeState:
@@ -300,13 +296,8 @@ def _held(state: SmokeState, params: SmokeParams) -> np.ndarray:
 
 def _bin(state: SmokeState, params: SmokeParams, held: np.ndarray) -> tuple[CellGrid, np.ndarray]:
     """Counting-sort the particles by cell so that each one's neighbours lie close in memory."""
-    grid = CellGrid.build(state.positions, params.repulsion_radius)
-    state.positions, state.velocity, state.density, state.ids, held = reorder(
-        [state.positions, state.velocity, state.density, state.ids, held], grid.order
-    )
-    return grid, held
-
-
+    grid = sort_by_cell(state, params.repulsion_radius)
+    return grid, gather(held, grid.order)
 
 
 def _move(state: SmokeState, params: SmokeParams, grid: CellGrid, held: np.ndarray, fld, dt: float):
@@ -328,12 +319,9 @@ def _move(state: SmokeState, params: SmokeParams, grid: CellGrid, held: np.ndarr
 
 
 def _collide(state: SmokeState, params: SmokeParams, domain: Domain, obstacles, x_new, v) -> np.ndarray:
-    """Walls, then obstacles (traced along the whole path: no particle ends inside); -> left (N,) bool."""
-    lower, upper, open_mask = domain.arrays()
-    left = np.zeros(len(x_new), dtype=np.bool_)
-    collide_walls(x_new, v, lower, upper, open_mask, params.restitution, params.skin, left)
-    if obstacles is not None and len(obstacles):
-        state.collisions += int(obstacles.collide(state.positions, x_new, v, params.skin, params.restitution))
+    """Walls, then obstacles (boundaries.collide: no particle ends inside); -> left (N,) bool."""
+    left, hits = collide(domain, obstacles, state.positions, x_new, v, params.skin, params.restitution)
+    state.collisions += hits
     state.positions = x_new
     state.velocity = v
     return left
@@ -350,20 +338,7 @@ def _fade_and_remove(state: SmokeState, params: SmokeParams, held: np.ndarray, l
     state.ledger.removed += float(sums[1])
     state.ledger.left_domain += float(sums[2])
     if n < state.count:
-        state.positions = state.positions[:n]
-        state.velocity = state.velocity[:n]
-        state.density = state.density[:n]
-        state.ids = state.ids[:n]
-
-
-def take_rows(arrays: list[np.ndarray], index: np.ndarray) -> list[np.ndarray]:
-    """[a[index] for a in arrays], gathered in parallel (index need not be a permutation)."""
-    out = []
-    for a in arrays:
-        b = np.empty((len(index),) + a.shape[1:], dtype=a.dtype)
-        gather_rows(a, index, b)
-        out.append(b)
-    return out
+        keep_rows(state, slice(0, n))  # fade_and_compact moved the kept rows to the front
 
 
 def _refill(state: SmokeState, params: SmokeParams, domain: Domain, rng: np.random.Generator, obstacles) -> None:
@@ -406,15 +381,9 @@ def _sample_box(lo, hi, n: int, rng: np.random.Generator, obstacles, skin: float
 
 
 def _append(state: SmokeState, x: np.ndarray, d: np.ndarray) -> None:
-    n = len(d)
-    if n == 0:
-        return
-    state.positions = np.ascontiguousarray(np.concatenate([state.positions, x]))
-    state.velocity = np.ascontiguousarray(np.concatenate([state.velocity, np.full((n, 2), np.nan)]))
-    state.density = np.concatenate([state.density, d])
-    state.ids = np.concatenate([state.ids, np.arange(state.next_id, state.next_id + n, dtype=np.int64)])
-    state.next_id += n
-    state.ledger.emitted += float(np.sum(d))
+    """New particles of densities d at x, not moved yet (velocity NaN), counted as emitted."""
+    if append_rows(state, positions=x, velocity=np.full((len(d), 2), np.nan), density=d):
+        state.ledger.emitted += float(np.sum(d))
 
 
 # --------------------------------------------------------------------------------------------------

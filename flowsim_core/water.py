@@ -24,14 +24,17 @@ import functools
 import itertools
 import math
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numba
 import numpy as np
 
-from .domain import Domain, collide_walls, in_box
+from .boundaries import collide
+from .domain import Domain, in_box
 from .jit import JIT, N_CHUNKS, serial_if_small
-from .neighbours import CellGrid, reorder
-from .params import ParamError, Spec, check_section
+from .neighbours import CellGrid
+from .params import ParamError, Spec, check_box, check_section
+from .particles import append_rows, keep_rows, sort_by_cell
 
 WATER_SPECS = {
     "spacing": Spec("float", "m", "rest spacing h of the particles (the lattice of W_C and of initial blocks)", required=True, lo=0.0, lo_open=True),
@@ -70,9 +73,7 @@ class Box:
 
     @staticmethod
     def from_table(section: str, raw: dict, dimension: int) -> "Box":
-        v = check_section(section, raw, BOX_SPECS, dimension)
-        if any(hi <= lo for lo, hi in zip(v["lower"], v["upper"])):
-            raise ParamError(f"{section}: upper {v['upper']} must exceed lower {v['lower']} on every axis")
+        v = check_box(section, raw, BOX_SPECS, dimension)
         return Box(v["lower"], v["upper"], v["velocity"] or (0.0,) * dimension)
 
 
@@ -167,6 +168,8 @@ class WaterState:
     emit_phase: (E,) float64, m travelled by each emitter's inflow since its last layer
     """
 
+    ROWS: ClassVar[tuple[str, ...]] = ("positions", "velocities", "ids", "fill")  # one row per particle
+
     positions: np.ndarray
     velocities: np.ndarray
     ids: np.ndarray
@@ -184,14 +187,7 @@ class WaterState:
         return int(self.positions.shape[0])
 
     def copy(self) -> "WaterState":
-        return replace(
-            self,
-            positions=self.positions.copy(),
-            velocities=self.velocities.copy(),
-            ids=self.ids.copy(),
-            fill=self.fill.copy(),
-            emit_phase=self.emit_phase.copy(),
-        )
+        return replace(self, emit_phase=self.emit_phase.copy(), **{k: getattr(self, k).copy() for k in self.ROWS})
 
 
 def lattice_weight(radius: float, spacing: float, gamma: float, dimension: int) -> float:
@@ -281,7 +277,7 @@ def step_water(state: WaterState, params: WaterParams, domain: Domain, obstacles
 
 def _step(state: WaterState, params: WaterParams, domain: Domain, obstacles, dt: float) -> None:
     if state.count:
-        grid = _bin(state, params)
+        grid = sort_by_cell(state, params.radius)  # bin
         v_new, fill = compute_velocities(state, params, grid, dt)
         state.fill = fill
         _hold_boundary_zones(state, params, v_new)
@@ -291,17 +287,11 @@ def _step(state: WaterState, params: WaterParams, domain: Domain, obstacles, dt:
     state.time += dt
 
 
-def _bin(state: WaterState, params: WaterParams) -> CellGrid:
-    """Counting-sort the particles by cell so that each particle's neighbours lie close in memory."""
-    grid = CellGrid.build(state.positions, params.radius)
-    state.positions, state.velocities, state.ids, state.fill = reorder(
-        [state.positions, state.velocities, state.ids, state.fill], grid.order
-    )
-    return grid
-
-
 def compute_velocities(state: WaterState, params: WaterParams, grid: CellGrid, dt: float):
-    """Rules (a), (b), (c) from one snapshot; returns the new velocities and the fill fractions S."""
+    """Rules (a), (b), (c) from one snapshot; returns the new velocities and the fill fractions S.
+
+    `grid`: the state's particles sorted by cell of side >= params.radius (particles.sort_by_cell).
+    """
     n, dim = state.positions.shape
     v_new = np.empty_like(state.velocities)
     fill = np.empty(n)
@@ -343,25 +333,14 @@ def _hold_boundary_zones(state: WaterState, params: WaterParams, v_new: np.ndarr
 
 def _collide(state: WaterState, params: WaterParams, domain: Domain, obstacles, x_new, v_new) -> None:
     """Rule (d): the box walls, then the obstacles, traced along each particle's whole path so that
-    none is tunnelled and none ends inside (the obstacles' guarantee, which is why they go last)."""
-    skin = params.skin * params.spacing
-    lower, upper, open_mask = domain.arrays()
-    left = np.zeros(len(x_new), dtype=np.bool_)
-    collide_walls(x_new, v_new, lower, upper, open_mask, params.restitution, skin, left)
-    if obstacles is not None and len(obstacles):
-        state.collisions += obstacles.collide(state.positions, x_new, v_new, skin, params.restitution)
+    none is tunnelled and none ends inside (boundaries.collide); those beyond an open face leave."""
+    left, hits = collide(domain, obstacles, state.positions, x_new, v_new, params.skin * params.spacing,
+                         params.restitution)
+    state.collisions += hits
     state.positions, state.velocities = x_new, v_new
     if left.any():
-        _remove(state, left)
-
-
-def _remove(state: WaterState, gone: np.ndarray) -> None:
-    keep = ~gone
-    state.removed += int(gone.sum())
-    state.positions = state.positions[keep]
-    state.velocities = state.velocities[keep]
-    state.ids = state.ids[keep]
-    state.fill = state.fill[keep]
+        state.removed += int(left.sum())
+        keep_rows(state, ~left)
 
 
 def _emit(state: WaterState, params: WaterParams, obstacles, dt: float) -> None:
@@ -391,19 +370,8 @@ def _emit(state: WaterState, params: WaterParams, obstacles, dt: float) -> None:
                 state.budget_hits += 1
                 state.emit_phase[k] = min(state.emit_phase[k], 0.0)
                 break
-            _append(state, pts, np.broadcast_to(u, pts.shape))
-
-
-def _append(state: WaterState, x: np.ndarray, v: np.ndarray) -> None:
-    n = len(x)
-    if n == 0:
-        return
-    state.positions = np.ascontiguousarray(np.concatenate([state.positions, x]))
-    state.velocities = np.ascontiguousarray(np.concatenate([state.velocities, v]))
-    state.ids = np.concatenate([state.ids, np.arange(state.next_id, state.next_id + n, dtype=np.int64)])
-    state.fill = np.concatenate([state.fill, np.ones(n)])
-    state.next_id += n
-    state.emitted += n
+            state.emitted += append_rows(state, positions=pts, velocities=np.broadcast_to(u, pts.shape),
+                                         fill=np.ones(len(pts)))
 
 
 # --------------------------------------------------------------------------------------------------

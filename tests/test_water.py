@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from flowsim_core.domain import Domain
+from flowsim_core.particles import sort_by_cell
 from flowsim_core.water import (
     WaterParams,
     WaterState,
@@ -16,7 +17,6 @@ from flowsim_core.water import (
     step_water,
     water_velocity_reference,
 )
-from flowsim_core.water import _bin
 
 
 def params(dim=2, **kw):
@@ -33,7 +33,7 @@ def state_of(x, v=None):
 
 
 def new_velocities(p, st):
-    grid = _bin(st, p)
+    grid = sort_by_cell(st, p.radius)
     v, fill = compute_velocities(st, p, grid, p.dt)
     order = np.argsort(st.ids)
     return v[order], fill[order]
@@ -174,7 +174,7 @@ def test_kernel_equals_numpy_reference(dim, pressure_radius):
     x[5] = x[7]  # a coincident pair
     x[9] = np.round(x[9] * 4) / 4  # on cell faces
     st = state_of(x, rng.normal(0, 1, (n, dim)))
-    grid = _bin(st, p)
+    grid = sort_by_cell(st, p.radius)
     v, fill = compute_velocities(st, p, grid, p.dt)
     v_ref, fill_ref = water_velocity_reference(st.positions, st.velocities, st.ids, p, p.dt)
     # 1e-9 relative: the kernel's exp series (< 4e-8 relative in w) and summation order

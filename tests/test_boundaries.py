@@ -1,0 +1,46 @@
+"""Rule (d) for every model: walls reflect, open faces let particles leave, obstacles go last."""
+
+import numpy as np
+import pytest
+
+from flowsim_core.boundaries import collide
+from flowsim_core.domain import Domain
+from flowsim_core.obstacles import Obstacle, ObstacleSet
+
+BOX = Domain((0.0, 0.0), (1.0, 1.0), ("x+",))
+
+
+@pytest.mark.parametrize("obstacles", [None, ObstacleSet([])])
+def test_a_wall_reflects_and_an_open_face_lets_go(obstacles):
+    x_old = np.array([[0.1, 0.5], [0.9, 0.5], [0.5, 0.5]])
+    x_new = np.array([[-0.2, 0.5], [1.3, 0.5], [0.5, 0.6]])
+    v = np.array([[-3.0, 0.0], [4.0, 0.0], [0.0, 1.0]])
+    skin, e = 0.01, 0.5
+    left, hits = collide(BOX, obstacles, x_old, x_new, v, skin, e)
+    np.testing.assert_array_equal(left, [False, True, False])
+    assert hits == 0
+    # the mirror image of the overshoot past the skin, scaled by the restitution
+    assert x_new[0, 0] == pytest.approx(skin + e * (skin + 0.2))
+    assert v[0, 0] == pytest.approx(1.5)
+    np.testing.assert_array_equal(x_new[1:], [[1.3, 0.5], [0.5, 0.6]])  # left as it was, and untouched
+    np.testing.assert_array_equal(v[2], [0.0, 1.0])
+
+
+def test_walls_then_obstacles_leave_no_particle_inside_and_none_tunnels():
+    cyl = Obstacle.from_file("assets/meshes/cylinder.stl", dimension=2, spacing=0.02, translate=(0.75, 0.5), scale=0.3)
+    obstacles = ObstacleSet([cyl])
+    closed = Domain((0.0, 0.0), (1.0, 1.0), ())
+    rng = np.random.default_rng(3)
+    x_old = rng.random((4000, 2))
+    x_old = x_old[obstacles.signed_distance(x_old) > 0.01]
+    v = rng.normal(0.0, 1.0, x_old.shape)
+    x_new = x_old + 0.4 * v  # long steps: many cross a wall, or the whole cylinder (0.3 m across)
+    # paths straight through the cylinder's middle, ending beyond it
+    across = (x_old[:, 0] < 0.55) & (x_new[:, 0] > 0.95) & (np.abs(x_old[:, 1] - 0.5) < 0.05) & (np.abs(x_new[:, 1] - 0.5) < 0.05)
+    assert across.any()
+    left, hits = collide(closed, obstacles, x_old.copy(), x_new, v, 1e-3, 1.0)
+    assert not left.any()  # no open face
+    assert hits > 100
+    assert not obstacles.exact_inside(x_new).any()
+    assert obstacles.signed_distance(x_new).min() > 0
+    assert (x_new[across, 0] < 0.6).all()  # turned back at the cylinder, not through it

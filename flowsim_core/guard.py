@@ -35,10 +35,13 @@ RUNAWAY_FACTOR = 50.0  # speeds above this many times the scene's characteristic
 # by design for a particle that has not moved yet (its positions still catch a blow-up).
 STATE_ARRAYS = {
     "water": ("positions", "velocities"),
-    "eddies": ("centres", "radius", "omega", "strength"),
     "smoke": ("positions", "density"),
     "fire": ("positions", "velocities", "pressure"),
 }
+# Every model that has an eddy field (smoke's [smoke.eddies], fire's [fire.eddies]; the flame has
+# both) holds it as `state.eddies`; these of its arrays must stay finite. An eddy field stores no
+# velocity: a runaway in it shows as one in the particles it moves.
+EDDY_ARRAYS = ("centres", "radius", "omega", "strength")
 VELOCITY_ARRAYS = ("velocities", "velocity")
 
 
@@ -133,17 +136,22 @@ def _dataclasses_in(obj, depth: int = 0):
 
 
 def model_states(sim):
-    """(name, state) for each model state the simulation holds (None ones left out)."""
-    for name in STATE_ARRAYS:
+    """(name, state, arrays to keep finite) for each model state the simulation holds (None ones
+    left out), each followed by its eddy field, if it has one ("smoke.eddies", "fire.eddies")."""
+    for name, arrays in STATE_ARRAYS.items():
         state = getattr(sim, name, None)
-        if state is not None:
-            yield name, state
+        if state is None:
+            continue
+        yield name, state, arrays
+        eddies = getattr(state, "eddies", None)
+        if eddies is not None:
+            yield f"{name}.eddies", eddies, EDDY_ARRAYS
 
 
 def check_state(sim, speed_limit: float) -> tuple[str, str] | None:
     """(reason, detail) for the first problem in the simulation's state, or None if it is sound."""
-    for name, state in model_states(sim):
-        for field in STATE_ARRAYS[name]:
+    for name, state, arrays in model_states(sim):
+        for field in arrays:
             arr = getattr(state, field, None)
             if not isinstance(arr, np.ndarray) or arr.size == 0 or arr.dtype.kind not in "fc":
                 continue

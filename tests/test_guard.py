@@ -172,3 +172,26 @@ def test_smoke_scenes_pass_the_guard_with_their_unmoved_particles():
         assert guard.step() is None
     assert np.isnan(sim.smoke.velocity).any() or len(sim.smoke.positions) > 0
     assert gd.lookup_param(sim.scene, "scene.dt") == sim.scene.dt
+
+
+@pytest.mark.parametrize("model", ["smoke", "fire"])
+def test_every_eddy_field_is_checked(model, monkeypatch):
+    # the flame has two eddy fields, [fire.eddies] and [smoke.eddies]: a NaN in either is caught
+    sim = Simulation(load_scene("flame", ["smoke.eddies.initial=2"]), seed=3)
+    guard = gd.Guard(sim)
+    assert guard.step() is None
+    eddies = getattr(sim, model).eddies
+    assert eddies.count > 0
+    good = eddies.omega.copy()
+    real_step = sim.step
+
+    def poisoned():
+        real_step()
+        getattr(sim, model).eddies.omega[0] = np.nan
+
+    monkeypatch.setattr(sim, "step", poisoned)
+    event = guard.step()
+    assert event is not None and event.reason == "non-finite"
+    assert f"{model}.eddies.omega has 1 non-finite values" in event.detail
+    assert sim.step_count == 1  # rolled back
+    np.testing.assert_array_equal(getattr(sim, model).eddies.omega, good)

@@ -25,10 +25,19 @@ class Simulation:
     def __init__(self, scene: Scene, seed: int | None = None):
         self.scene = scene
         self.seed = scene.seed if seed is None else seed
-        self.obstacles = build_obstacles(scene)
+        self._obstacles_of = None  # the scene's obstacle specs that self.obstacles was built from
         self.reset()
 
     def reset(self) -> None:
+        """Back to t = 0 with the scene's current parameters, as a new Simulation(scene, seed).
+
+        The obstacles are rebuilt only when the scene's [[obstacle]] tables have changed (a
+        set_param("obstacle.*")): otherwise the ObstacleSet is kept as it is, with any poses set
+        on it and obstacles added or removed since (the viewer's live edits).
+        """
+        if self.scene.obstacles != self._obstacles_of:
+            self.obstacles = build_obstacles(self.scene)
+            self._obstacles_of = self.scene.obstacles
         self.rng = np.random.default_rng(self.seed)
         self.step_count = 0
         self.time = 0.0
@@ -89,7 +98,8 @@ class Simulation:
         """Change one scene parameter live (`water.alpha`, `water.gravity`, ...), keeping the state.
 
         The value is checked by the same rules as the scene file; on a ParamError nothing changes.
-        Parameters that shape the initial state (blocks) take effect at the next reset.
+        Parameters that shape the initial state (blocks) and the obstacles (`obstacle.0.translate`)
+        take effect at the next reset.
         """
         text = value if isinstance(value, str) else _toml_literal(value)
         self.scene = self.scene.with_overrides([f"{key}={text}"])

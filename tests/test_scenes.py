@@ -1,5 +1,7 @@
 """Scenes as data: every file loads and checks; obstacles hold in the 3D stream."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -45,3 +47,45 @@ def test_stream_3d_never_leaves_a_particle_inside_a_rock():
             assert not sim.obstacles.exact_inside(sim.water.positions).any()
     assert sim.water.collisions > hits_before  # the water did meet the rocks
     assert np.all(np.isfinite(sim.water.velocities))
+
+
+@pytest.mark.parametrize("name, override, where", [
+    ("dam-break-2d", "domain.upper=[-1.0, 1.0]", "domain"),
+    ("dam-break-2d", "water.block.0.upper=[0.0, 0.1]", "water.block[0]"),
+    ("chimney", "smoke.source.0.upper=[0.0, 0.0]", "smoke.source[0]"),
+    ("chimney", "smoke.eddies.spawn.0.lower=[9.0, 0.0]", "smoke.eddies.spawn[0]"),
+])
+def test_every_box_is_checked_by_one_rule(name, override, where):
+    # params.check_box: domain, water blocks, smoke sources and eddy spawn boxes alike
+    with pytest.raises(ParamError, match=rf"^{re.escape(where)}: upper .* must exceed lower .* on every axis$"):
+        load_scene(name, [override])
+
+
+@pytest.mark.parametrize("override, message", [
+    ("smoke.eddies=3", r"smoke.eddies: expected a table \(\[smoke.eddies\]\), got 3"),
+    ("smoke.source=1", r"smoke.source: expected an array of tables \(\[\[smoke.source\]\]\), got 1"),
+])
+def test_nested_tables_must_be_tables(override, message):
+    with pytest.raises(ParamError, match=message):
+        load_scene("chimney", [override])
+
+
+def test_an_obstacle_setting_takes_effect_at_the_next_reset():
+    sim = Simulation(load_scene("channel-circle"))
+    kept = sim.obstacles
+    sim.reset()
+    assert sim.obstacles is kept  # nothing changed: the set (and any live edits to it) is kept
+    sim.set_param("obstacle.0.translate", [2.0, 0.1])
+    sim.reset()
+    np.testing.assert_allclose(sim.obstacles[0].matrix[:2, 3], [2.0, 0.1])
+    fresh = Simulation(sim.scene)  # a reset is a new simulation of the scene as it is now
+    np.testing.assert_array_equal(sim.obstacles[0].matrix, fresh.obstacles[0].matrix)
+    np.testing.assert_array_equal(sim.water.positions, fresh.water.positions)
+    # the water starts round the cylinder where it now stands, and meets it there
+    assert sim.obstacles.signed_distance(sim.water.positions).min() > 0
+    assert kept.signed_distance(sim.water.positions).min() < 0  # the old place is filled
+    hits = 0
+    for _ in range(20):
+        sim.step()
+        hits = sim.water.collisions
+    assert hits > 0

@@ -51,12 +51,16 @@ class FrameRecorder:
             self._put("fire_counts", np.array([len(sim.fire.positions)]))
             self._put("fire_positions", sim.fire.positions.astype(np.float32))
             self._put("fire_pressure", sim.fire.pressure.astype(np.float32))
-        eddies = sim.eddies
-        if eddies is not None:
-            self._put("eddy_counts", np.array([len(eddies.radius)]))
-            self._put("eddies", np.column_stack([
-                eddies.centres, eddies.radius, eddies.omega * eddies.strength, eddies.fixed.astype(np.float64),
-            ]).reshape(-1, 5))
+        # every eddy field, named by its model: the smoke's as `eddies`, the flame's as `fire_eddies`
+        for prefix, model in (("", sim.smoke), ("fire_", sim.fire)):
+            if model is not None:
+                self._put_eddies(prefix, model.eddies)
+
+    def _put_eddies(self, prefix: str, eddies) -> None:
+        self._put(f"{prefix}eddy_counts", np.array([len(eddies.radius)]))
+        self._put(f"{prefix}eddies", np.column_stack([
+            eddies.centres, eddies.radius, eddies.omega * eddies.strength, eddies.fixed.astype(np.float64),
+        ]).reshape(-1, 5))
 
     def arrays(self, sim) -> dict[str, np.ndarray]:
         out = {"t": np.array(self.t, dtype=np.float64)}

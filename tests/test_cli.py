@@ -10,6 +10,7 @@ import trimesh
 
 from flowsim_app.cli import main
 from flowsim_core.scenes import assets_root, load_scene, scene_names
+from flowsim_core.simulation import Simulation
 
 TINY = ["--set", "water.budget=3000"]
 
@@ -122,3 +123,20 @@ def test_smoke_run_file_holds_images_eddies_particles_and_a_balanced_ledger(tmp_
     # and "present" is what the file's particles carry
     per_frame = np.split(d["smoke_density"].astype(np.float64), np.cumsum(d["smoke_counts"])[:-1])
     np.testing.assert_allclose([f.sum() for f in per_frame], ledger[:, 1], rtol=1e-6)  # float32 storage
+
+
+def test_flame_run_file_holds_both_eddy_fields(tmp_path):
+    out = tmp_path / "flame.npz"
+    extra = "smoke.eddies.initial=3"
+    assert main(["run", "flame", "--steps", "4", "--every", "2", "--out", str(out), "--quiet", "--set", extra]) == 0
+    d = np.load(out)
+    frames = len(d["t"])
+    # the smoke's field as `eddies` (as in every smoke scene), the flame's own as `fire_eddies`
+    start = Simulation(load_scene("flame", [extra]))
+    for prefix, eddies in (("", start.smoke.eddies), ("fire_", start.fire.eddies)):
+        counts, saved = d[f"{prefix}eddy_counts"], d[f"{prefix}eddies"]
+        assert counts.shape == (frames,) and saved.shape == (counts.sum(), 5)
+        first = np.column_stack([eddies.centres, eddies.radius, eddies.omega * eddies.strength, eddies.fixed])
+        np.testing.assert_array_equal(saved[: counts[0]], first)  # frame 0: the fields at t = 0
+    assert d["eddy_counts"][0] == 3 and (d["eddies"][:, 4] == 0).all()  # smoke: 3 initial free eddies
+    assert (d["fire_eddies"][:, 4] == 1).sum() == 4 * frames  # the flame's four fixed eddies

@@ -27,14 +27,14 @@ import numpy as np
 from .jit import JIT
 from .params import ParamError, Spec, check_section
 
-
 RAMPS = ("sky", "grey")
 
 DENSITY_SPECS = {
     "resolution": Spec("int", "px", "image pixels along the domain's longer side", default=256, lo=8, hi=8192),
     "kernel_px": Spec("float", "px", "splat kernel support radius h", default=2.0, lo=1.0, hi=32.0),
     "vmax": Spec("float", "smoke/m^2", "density shown as fully opaque (0: the image's maximum)", default=0.0, lo=0.0),
-    "ramp": Spec("str", "", "colormap: sky (white smoke over a sky) or grey (black to white, uniform in L*)", default="sky", choices=RAMPS),
+    "ramp": Spec("str", "", "colormap: sky (white smoke over a sky) or grey (black to white, uniform in L*)",
+                 default="sky", choices=RAMPS),
 }
 
 
@@ -46,7 +46,7 @@ class DensityParams:
     ramp: str = "sky"
 
     @staticmethod
-    def from_table(raw: dict, section: str = "image") -> "DensityParams":
+    def from_table(raw: dict, section: str = "image") -> DensityParams:
         return DensityParams(**check_section(section, raw, DENSITY_SPECS, 2))
 
     def shape(self, lower, upper) -> tuple[int, int]:

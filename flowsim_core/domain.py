@@ -30,7 +30,7 @@ class Domain:
     open: tuple[str, ...] = ()
 
     @staticmethod
-    def from_table(raw: dict, dimension: int) -> "Domain":
+    def from_table(raw: dict, dimension: int) -> Domain:
         v = check_box("domain", raw, DOMAIN_SPECS, dimension)
         for face in v["open"]:
             if "xyz".index(face[0]) >= dimension:

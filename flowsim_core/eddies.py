@@ -53,10 +53,10 @@ from .jit import JIT, serial_if_small
 from .params import ParamError, Spec, check_box, check_section, split_structured
 from .particles import append_rows, keep_rows
 
-
 # Kinds "table"/"tables" are structured keys checked by the owner's from_table, not by check_section.
 EDDY_SPECS = {
-    "reference_dt": Spec("float", "s", "the paper's clock dt0: decay and spawn_rate are per this clock (inherited from the parent table when absent)", default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
+    "reference_dt": Spec("float", "s", "the paper's clock dt0: decay and spawn_rate are per this clock "
+                         "(inherited from the parent table when absent)", default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
     "wind": Spec("vector", "m/s", "constant wind added to the eddies' field", default=(0.0, 0.0)),
     "spawn_rate": Spec("float", "1/clock", "expected births per reference clock (Poisson)", default=0.0, lo=0.0, hi=1e4),
     "initial": Spec("int", "eddies", "free eddies born at full strength when the field is made", default=0, lo=0, hi=1_000_000),
@@ -65,12 +65,16 @@ EDDY_SPECS = {
     "omega_min": Spec("float", "rad/s", "smallest |angular speed| of a new eddy's core", default=1.0, lo=0.0),
     "omega_max": Spec("float", "rad/s", "largest |angular speed| of a new eddy's core", default=4.0, lo=0.0),
     "growth_time": Spec("float", "s", "time a new eddy takes to ramp up to full strength", default=0.5, lo=0.0, hi=1e4),
-    "decay": Spec("float", "1/clock", "strength kept per reference clock after growth", default=0.99, lo=0.0, lo_open=True, hi=1.0),
+    "decay": Spec("float", "1/clock", "strength kept per reference clock after growth",
+                  default=0.99, lo=0.0, lo_open=True, hi=1.0),
     "remove_below": Spec("float", "1", "a grown free eddy weaker than this is removed", default=0.05, lo=0.0, hi=1.0),
-    "cutoff": Spec("float", "1", "reach of an eddy's tail, in core radii (exact Rankine up to half of it)", default=4.0, lo=2.0, hi=100.0),
-    "max_eddies": Spec("int", "eddies", "capacity: most eddies alive at once, fixed ones included", default=256, lo=0, hi=1_000_000),
+    "cutoff": Spec("float", "1", "reach of an eddy's tail, in core radii (exact Rankine up to half of it)",
+                   default=4.0, lo=2.0, hi=100.0),
+    "max_eddies": Spec("int", "eddies", "capacity: most eddies alive at once, fixed ones included",
+                       default=256, lo=0, hi=1_000_000),
     "skin": Spec("float", "m", "distance eddy centres keep from walls and obstacles", default=1e-3, lo=0.0, hi=1.0),
-    "spawn": Spec("tables", "", "[[...eddies.spawn]] boxes (lower, upper) where eddies are born; none = the whole domain", default=()),
+    "spawn": Spec("tables", "", "[[...eddies.spawn]] boxes (lower, upper) where eddies are born; none = the whole domain",
+                  default=()),
     "fixed": Spec("tables", "", "[[...eddies.fixed]] eddies fixed in place (centre, radius, omega)", default=()),
 }
 
@@ -121,7 +125,7 @@ class EddyParams:
     fixed: tuple[FixedEddy, ...] = ()
 
     @staticmethod
-    def from_table(raw: dict, section: str = "eddies", reference_dt: float | None = None) -> "EddyParams":
+    def from_table(raw: dict, section: str = "eddies", reference_dt: float | None = None) -> EddyParams:
         """Check one eddies table; `reference_dt` is the parent table's clock, used when absent here."""
         v, nested = split_structured(section, raw, EDDY_SPECS)
         if "reference_dt" not in raw and reference_dt is not None:
@@ -130,11 +134,12 @@ class EddyParams:
             SpawnBox(**check_box(f"{section}.spawn[{k}]", t, SPAWN_BOX_SPECS)) for k, t in enumerate(nested.get("spawn", ()))
         )
         fixed = tuple(
-            FixedEddy(**check_section(f"{section}.fixed[{k}]", t, FIXED_EDDY_SPECS, 2)) for k, t in enumerate(nested.get("fixed", ()))
+            FixedEddy(**check_section(f"{section}.fixed[{k}]", t, FIXED_EDDY_SPECS, 2))
+            for k, t in enumerate(nested.get("fixed", ()))
         )
         return EddyParams(spawn=spawn, fixed=fixed, **v).checked(section)
 
-    def checked(self, section: str = "eddies") -> "EddyParams":
+    def checked(self, section: str = "eddies") -> EddyParams:
         """Cross-parameter checks (each parameter alone is checked by its Spec)."""
         if self.radius_min > self.radius_max:
             raise ParamError(f"{section}.radius_min: {self.radius_min} m exceeds radius_max = {self.radius_max} m")
@@ -142,7 +147,8 @@ class EddyParams:
             raise ParamError(f"{section}.omega_min: {self.omega_min} rad/s exceeds omega_max = {self.omega_max} rad/s")
         if len(self.fixed) + self.initial > self.max_eddies:
             raise ParamError(
-                f"{section}.max_eddies: {self.max_eddies} is fewer than the {len(self.fixed)} fixed + {self.initial} initial eddies"
+                f"{section}.max_eddies: {self.max_eddies} is fewer than the {len(self.fixed)} fixed "
+                f"+ {self.initial} initial eddies"
             )
         return self
 
@@ -180,7 +186,7 @@ class EddyState:
     def count(self) -> int:
         return int(self.centres.shape[0])
 
-    def copy(self) -> "EddyState":
+    def copy(self) -> EddyState:
         return replace(self, **{k: getattr(self, k).copy() for k in self.ROWS})
 
 
@@ -215,7 +221,7 @@ def init_eddies(params: EddyParams, domain: Domain, rng: np.random.Generator, ob
 
 
 def step_eddies(state: EddyState, params: EddyParams, dt: float, rng: np.random.Generator, domain: Domain,
-                obstacles=None, field: "EddyField | None" = None) -> None:
+                obstacles=None, field: EddyField | None = None) -> None:
     """One clock of the eddy field, in place: move -> age -> remove -> birth.
 
     `field`: the snapshot `build_field(state, params)` if the caller already made it this clock.
@@ -384,7 +390,8 @@ def build_field(state: EddyState, params: EddyParams, max_cells_per_axis: int = 
     w = state.omega * state.strength
     live = np.nonzero(w != 0.0)[0]  # a newborn (strength 0) adds nothing
     if len(live) == 0:
-        return EddyField(wind, np.zeros(2), 1.0, np.ones(2, dtype=np.int64), np.zeros(2, dtype=np.int64), np.zeros((_NROW, 0)), _NO_SKIP)
+        return EddyField(wind, np.zeros(2), 1.0, np.ones(2, dtype=np.int64), np.zeros(2, dtype=np.int64),
+                         np.zeros((_NROW, 0)), _NO_SKIP)
     c = state.centres[live]
     a = state.radius[live]
     rc = params.cutoff * a
@@ -469,7 +476,7 @@ def _eddy_term(x, y, cx, cy, a2s, ws, rt2s, invs, m):
 
 
 @numba.njit(inline="always", fastmath=_FAST, **JIT)
-def _field_at(x, y, skip, wind, origin, inv_cell, dims, cell_start, items, item_eddy):
+def field_at(x, y, skip, wind, origin, inv_cell, dims, cell_start, items, item_eddy):
     """u(x, y), leaving out eddy `skip` (-1: none)."""
     ux = wind[0]
     uy = wind[1]
@@ -510,7 +517,7 @@ def field_velocity(points, skip, wind, origin, inv_cell, dims, cell_start, items
     has_skip = skip.shape[0] > 0
     for i in numba.prange(n):
         sk = skip[i] if has_skip else -1
-        ux, uy = _field_at(points[i, 0], points[i, 1], sk, wind, origin, inv_cell, dims, cell_start, items, item_eddy)
+        ux, uy = field_at(points[i, 0], points[i, 1], sk, wind, origin, inv_cell, dims, cell_start, items, item_eddy)
         out[i, 0] = ux
         out[i, 1] = uy
 
@@ -533,10 +540,10 @@ def advect_midpoint(x, extra, dt, skip, wind, origin, inv_cell, dims, cell_start
         ey = extra[i, 1] if has_extra else 0.0
         px = x[i, 0]
         py = x[i, 1]
-        ux, uy = _field_at(px, py, sk, wind, origin, inv_cell, dims, cell_start, items, item_eddy)
+        ux, uy = field_at(px, py, sk, wind, origin, inv_cell, dims, cell_start, items, item_eddy)
         mx = px + half * (ux + ex)
         my = py + half * (uy + ey)
-        ux, uy = _field_at(mx, my, sk, wind, origin, inv_cell, dims, cell_start, items, item_eddy)
+        ux, uy = field_at(mx, my, sk, wind, origin, inv_cell, dims, cell_start, items, item_eddy)
         vx = ux + ex
         vy = uy + ey
         x_out[i, 0] = px + dt * vx

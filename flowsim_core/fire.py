@@ -52,18 +52,22 @@ from .params import ParamError, Spec, split_structured
 from .particles import append_rows, keep_rows, sort_by_cell
 
 FIRE_SPECS = {
-    "reference_dt": Spec("float", "s", "the paper's clock dt0: damping is per this clock", default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
+    "reference_dt": Spec("float", "s", "the paper's clock dt0: damping is per this clock",
+                         default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
     "max_particles": Spec("int", "particles", "particle budget: the fuel pauses at it", default=20_000, lo=1, hi=10_000_000),
     "fuel_lower": Spec("vector", "m", "lower corner of the fuel box at the flame's base", required=True),
     "fuel_upper": Spec("vector", "m", "upper corner of the fuel box", required=True),
     "rate": Spec("float", "particles/s", "fire particles the fuel releases per second", default=600.0, lo=0.0, hi=1e7),
     "emit_velocity": Spec("vector", "m/s", "velocity of a new fire particle", default=(0.0, 0.0)),
-    "radius": Spec("float", "m", "R: perception radius of the pressure and repulsion", default=0.03, lo=0.0, lo_open=True, hi=10.0),
+    "radius": Spec("float", "m", "R: perception radius of the pressure and repulsion",
+                   default=0.03, lo=0.0, lo_open=True, hi=10.0),
     "softening": Spec("float", "1", "r_eff = max(r, softening * R) in rule (a)", default=0.2, lo=0.0, lo_open=True, hi=1.0),
     "repulsion": Spec("float", "m^3/s^2", "alpha: rule (a) repulsion coefficient", default=3e-5, lo=0.0, hi=1e3),
-    "pressure_coefficient": Spec("float", "m^2", "P = coefficient * sum 1/r_eff^2 (dimensionless P)", default=1e-4, lo=0.0, lo_open=True),
+    "pressure_coefficient": Spec("float", "m^2", "P = coefficient * sum 1/r_eff^2 (dimensionless P)",
+                                 default=1e-4, lo=0.0, lo_open=True),
     "buoyancy": Spec("float", "m/s^2", "upward acceleration per unit of pressure", default=0.1, lo=0.0, hi=1e4),
-    "damping": Spec("float", "1/clock", "fraction of its own velocity a particle keeps per reference clock", default=0.9, lo=0.0, hi=1.0),
+    "damping": Spec("float", "1/clock", "fraction of its own velocity a particle keeps per reference clock",
+                    default=0.9, lo=0.0, hi=1.0),
     "extinguish_below": Spec("float", "1", "a particle whose pressure falls below this goes out", default=2.0, lo=0.0),
     "yellow_above": Spec("float", "1", "pressure from which a particle is yellow (red below)", default=6.0, lo=0.0),
     "white_above": Spec("float", "1", "pressure from which a particle is white", default=12.0, lo=0.0),
@@ -107,14 +111,14 @@ class FireParams:
     eddies: EddyParams = field(default_factory=EddyParams)
 
     @staticmethod
-    def from_table(raw: dict, section: str = "fire") -> "FireParams":
+    def from_table(raw: dict, section: str = "fire") -> FireParams:
         v, nested = split_structured(section, raw, FIRE_SPECS)
         if any(hi <= lo for lo, hi in zip(v["fuel_lower"], v["fuel_upper"])):
             raise ParamError(f"{section}.fuel_upper: {v['fuel_upper']} must exceed fuel_lower {v['fuel_lower']} on every axis")
         eddies = EddyParams.from_table(nested.get("eddies", {}), f"{section}.eddies", reference_dt=v["reference_dt"])
         return FireParams(eddies=eddies, **v).checked(section)
 
-    def checked(self, section: str = "fire") -> "FireParams":
+    def checked(self, section: str = "fire") -> FireParams:
         if not self.extinguish_below <= self.yellow_above <= self.white_above:
             raise ParamError(
                 f"{section}: thresholds must rise: extinguish_below {self.extinguish_below} <= "
@@ -166,7 +170,7 @@ class FireState:
     def count(self) -> int:
         return int(self.positions.shape[0])
 
-    def copy(self) -> "FireState":
+    def copy(self) -> FireState:
         arrays = (*self.ROWS, "extinguished_positions", "extinguished_density")
         return replace(self, eddies=self.eddies.copy(), **{k: getattr(self, k).copy() for k in arrays})
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from .jit import JIT
 
+
 @dataclass
 class CellGrid:
     """A binned, sorted particle set.
@@ -39,7 +40,7 @@ class CellGrid:
     cell_size: float
 
     @staticmethod
-    def build(positions: np.ndarray, radius: float, max_cells: int | None = None) -> "CellGrid":
+    def build(positions: np.ndarray, radius: float, max_cells: int | None = None) -> CellGrid:
         n, dim = positions.shape
         if radius <= 0 or not np.isfinite(radius):
             raise ValueError(f"neighbour radius must be positive and finite, got {radius}")

@@ -34,7 +34,8 @@ SCENE_SPECS = {
     "steps": Spec("int", "steps", "default length of `flowsim run`", default=500, lo=1, hi=10_000_000),
     "save_every": Spec("int", "steps", "default frame interval of `flowsim run`", default=10, lo=1, hi=1_000_000),
     "seed": Spec("int", "", "default random seed", default=0, lo=0, hi=2**63 - 1),
-    "dt": Spec("float", "s", "time step of a scene without water (water has its own, water.dt)", default=None, lo=0.0, lo_open=True, hi=1.0),
+    "dt": Spec("float", "s", "time step of a scene without water (water has its own, water.dt)",
+               default=None, lo=0.0, lo_open=True, hi=1.0),
 }
 
 OBSTACLE_SPECS = {
@@ -83,7 +84,7 @@ class Scene:
     models_params: dict[str, Any] = field(default_factory=dict)  # smoke, fire, eddies, ...
     raw: dict = field(default_factory=dict)  # the checked tables, overrides applied
 
-    def with_overrides(self, overrides: list[str]) -> "Scene":
+    def with_overrides(self, overrides: list[str]) -> Scene:
         raw = copy.deepcopy(self.raw)
         for item in overrides:
             apply_override(raw, item)

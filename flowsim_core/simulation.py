@@ -12,11 +12,11 @@ from dataclasses import asdict
 
 import numpy as np
 
+from .density import render
+from .fire import fire_colours, init_fire, step_fire, take_extinguished
 from .jit import serial_if_small
 from .obstacles import Obstacle, ObstacleSet
 from .scenes import Scene
-from .density import render
-from .fire import fire_colours, init_fire, step_fire, take_extinguished
 from .smoke import add_smoke, init_smoke, step_smoke
 from .water import WaterState, init_water, settle_water, step_water
 

@@ -69,9 +69,9 @@ from .eddies import (
     EddyParams,
     EddyState,
     FixedEddy,
-    _field_at,
     advect_midpoint_reference,
     build_field,
+    field_at,
     field_velocity_reference,
     init_eddies,
     step_eddies,
@@ -84,15 +84,18 @@ from .particles import append_rows, gather, keep_rows, sort_by_cell
 INTEGRATORS = ("extrapolated", "midpoint")
 
 SMOKE_SPECS = {
-    "reference_dt": Spec("float", "s", "the paper's clock dt0: dissipation is per this clock", default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
+    "reference_dt": Spec("float", "s", "the paper's clock dt0: dissipation is per this clock",
+                         default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
     "max_particles": Spec("int", "particles", "particle budget: sources pause at it", default=200_000, lo=1, hi=10_000_000),
     "particle_density": Spec("float", "smoke", "amount of smoke a new particle carries", default=1.0, lo=0.0, lo_open=True),
-    "dissipation": Spec("float", "1/clock", "lambda: fraction of its density a particle loses per reference clock", default=0.01, lo=0.0, hi=0.999),
+    "dissipation": Spec("float", "1/clock", "lambda: fraction of its density a particle loses per reference clock",
+                        default=0.01, lo=0.0, hi=0.999),
     "remove_below": Spec("float", "smoke", "a particle thinner than this is removed", default=0.05, lo=0.0),
     "repulsion": Spec("float", "m^3/s", "kappa: rule (a) drift coefficient (diffusion)", default=2e-6, lo=0.0, hi=1.0),
     "repulsion_radius": Spec("float", "m", "R: perception radius of the repulsion", default=0.03, lo=0.0, lo_open=True, hi=10.0),
     "softening": Spec("float", "1", "r_eff = max(r, softening * R) in rule (a)", default=0.2, lo=0.0, lo_open=True, hi=1.0),
-    "integrator": Spec("str", "", "field step: extrapolated (one field evaluation) or midpoint (RK2, two)", default="extrapolated", choices=INTEGRATORS),
+    "integrator": Spec("str", "", "field step: extrapolated (one field evaluation) or midpoint (RK2, two)",
+                       default="extrapolated", choices=INTEGRATORS),
     "restitution": Spec("float", "1", "normal speed kept at a wall or obstacle (1 = elastic)", default=1.0, lo=0.0, hi=1.0),
     "skin": Spec("float", "m", "distance particles keep from walls and obstacles", default=1e-4, lo=0.0, hi=1.0),
     "source": Spec("tables", "", "[[smoke.source]] passive sources: lower, upper (m), amount (smoke)", default=()),
@@ -132,7 +135,7 @@ class SmokeParams:
     eddies: EddyParams = field(default_factory=EddyParams)
 
     @staticmethod
-    def from_table(raw: dict, section: str = "smoke") -> "SmokeParams":
+    def from_table(raw: dict, section: str = "smoke") -> SmokeParams:
         v, nested = split_structured(section, raw, SMOKE_SPECS)
         sources = tuple(
             Source(**check_box(f"{section}.source[{k}]", t, SOURCE_SPECS)) for k, t in enumerate(nested.get("source", ()))
@@ -140,7 +143,7 @@ class SmokeParams:
         eddies = EddyParams.from_table(nested.get("eddies", {}), f"{section}.eddies", reference_dt=v["reference_dt"])
         return SmokeParams(sources=sources, eddies=eddies, **v).checked(section)
 
-    def checked(self, section: str = "smoke") -> "SmokeParams":
+    def checked(self, section: str = "smoke") -> SmokeParams:
         if self.particle_density <= self.remove_below:
             raise ParamError(
                 f"{section}.particle_density: {self.particle_density} must exceed remove_below = {self.remove_below}, "
@@ -200,7 +203,7 @@ class SmokeState:
     def count(self) -> int:
         return int(self.positions.shape[0])
 
-    def copy(self) -> "SmokeState":
+    def copy(self) -> SmokeState:
         return replace(self, eddies=self.eddies.copy(), ledger=replace(self.ledger),
                        **{k: getattr(self, k).copy() for k in self.ROWS})
 
@@ -546,10 +549,10 @@ def smoke_move_kernel(x, v_prev, ids, held, cell_start, dims, chunks, capacity, 
                     mx = px + half * v_prev[i, 0]
                     my = py + half * v_prev[i, 1]
                 else:
-                    ux, uy = _field_at(px, py, -1, wind, origin, inv_cell, fdims, fcell_start, items, item_eddy)
+                    ux, uy = field_at(px, py, -1, wind, origin, inv_cell, fdims, fcell_start, items, item_eddy)
                     mx = px + half * (ux + ex)
                     my = py + half * (uy + ey)
-                ux, uy = _field_at(mx, my, -1, wind, origin, inv_cell, fdims, fcell_start, items, item_eddy)
+                ux, uy = field_at(mx, my, -1, wind, origin, inv_cell, fdims, fcell_start, items, item_eddy)
                 vx = ux + ex
                 vy = uy + ey
                 x_out[i, 0] = px + dt * vx

@@ -37,24 +37,32 @@ from .params import ParamError, Spec, check_box, check_section
 from .particles import append_rows, keep_rows, sort_by_cell
 
 WATER_SPECS = {
-    "spacing": Spec("float", "m", "rest spacing h of the particles (the lattice of W_C and of initial blocks)", required=True, lo=0.0, lo_open=True),
+    "spacing": Spec("float", "m", "rest spacing h of the particles (the lattice of W_C and of initial blocks)",
+                    required=True, lo=0.0, lo_open=True),
     "radius": Spec("float", "m", "perception radius R (rule (a) and (c) neighbourhood)", required=True, lo=0.0, lo_open=True),
     "alpha": Spec("float", "m^3/s^2", "rule (a) pressure coefficient", required=True, lo=0.0, hi=1e6),
-    "pressure_radius": Spec("float", "m", "reach rho of rule (a), <= R; unset: the paper's form over all of C (see module docstring)", default=None, lo=0.0, lo_open=True),
+    "pressure_radius": Spec("float", "m", "reach rho of rule (a), <= R; unset: the paper's form over all of C "
+                            "(see module docstring)", default=None, lo=0.0, lo_open=True),
     "beta": Spec("float", "1", "rule (c) viscosity per reference clock", default=0.1, lo=0.0, hi=1.0),
     "gamma": Spec("float", "1", "viscosity weight decay w(r) = exp(-gamma r / R)", default=4.6, lo=0.0, hi=50.0),
     "softening": Spec("float", "1", "r_eff = max(r, softening*h) in rule (a)", default=0.3, lo=0.0, lo_open=True, hi=1.0),
     "restitution": Spec("float", "1", "rule (d): normal speed kept in a collision (1 = elastic)", default=1.0, lo=0.0, hi=1.0),
-    "skin": Spec("float", "1", "collision radius, as a fraction of h, kept between particles and surfaces", default=0.5, lo=0.05, hi=1.0),
+    "skin": Spec("float", "1", "collision radius, as a fraction of h, kept between particles and surfaces",
+                 default=0.5, lo=0.05, hi=1.0),
     "gravity": Spec("vector", "m/s^2", "rule (b) gravity", default=None),
     "dt": Spec("float", "s", "time step", required=True, lo=0.0, lo_open=True, hi=1.0),
-    "reference_dt": Spec("float", "s", "the paper's clock dt0, at which beta is per clock", default=None, lo=0.0, lo_open=True, hi=1.0),
+    "reference_dt": Spec("float", "s", "the paper's clock dt0, at which beta is per clock",
+                         default=None, lo=0.0, lo_open=True, hi=1.0),
     "budget": Spec("int", "particles", "most particles alive at once; emitters pause at it", default=100_000, lo=1, hi=5_000_000),
-    "settle_time": Spec("float", "s", "let the blocks come to rest for this long before t = 0 (0: start as placed)", default=0.0, lo=0.0, hi=60.0),
-    "settle_upper": Spec("vector", "m", "upper corner of the box the water settles in (a gate, removed at t = 0); default: the domain", default=None),
-    "settle_damping": Spec("float", "1", "fraction of the velocity removed per step while settling", default=0.01, lo=0.0, hi=1.0),
+    "settle_time": Spec("float", "s", "let the blocks come to rest for this long before t = 0 (0: start as placed)",
+                        default=0.0, lo=0.0, hi=60.0),
+    "settle_upper": Spec("vector", "m", "upper corner of the box the water settles in (a gate, removed at t = 0); "
+                         "default: the domain", default=None),
+    "settle_damping": Spec("float", "1", "fraction of the velocity removed per step while settling",
+                           default=0.01, lo=0.0, hi=1.0),
     "block": Spec("tables", "", "initial blocks of water on the lattice", default=()),
-    "emitter": Spec("tables", "", "inflow zones: new layers enter at the upstream face, all inside move at the velocity", default=()),
+    "emitter": Spec("tables", "", "inflow zones: new layers enter at the upstream face, all inside move at the velocity",
+                    default=()),
     "sink": Spec("tables", "", "outflow zones: particles coast through them and leave by an open face", default=()),
 }
 
@@ -72,7 +80,7 @@ class Box:
     velocity: tuple[float, ...]
 
     @staticmethod
-    def from_table(section: str, raw: dict, dimension: int) -> "Box":
+    def from_table(section: str, raw: dict, dimension: int) -> Box:
         v = check_box(section, raw, BOX_SPECS, dimension)
         return Box(v["lower"], v["upper"], v["velocity"] or (0.0,) * dimension)
 
@@ -103,7 +111,7 @@ class WaterParams:
     sinks: tuple[Box, ...] = ()
 
     @staticmethod
-    def from_table(raw: dict, dimension: int) -> "WaterParams":
+    def from_table(raw: dict, dimension: int) -> WaterParams:
         v = check_section("water", raw, WATER_SPECS, dimension)
         boxes = {
             name: tuple(Box.from_table(f"water.{name}[{k}]", t, dimension) for k, t in enumerate(v.pop(name)))
@@ -125,7 +133,7 @@ class WaterParams:
             params = replace(params, reference_dt=params.dt)
         return params.checked()
 
-    def checked(self) -> "WaterParams":
+    def checked(self) -> WaterParams:
         """Cross-parameter checks (each parameter alone is checked by its Spec)."""
         if self.radius <= self.spacing:
             raise ParamError(
@@ -186,7 +194,7 @@ class WaterState:
     def count(self) -> int:
         return int(self.positions.shape[0])
 
-    def copy(self) -> "WaterState":
+    def copy(self) -> WaterState:
         return replace(self, emit_phase=self.emit_phase.copy(), **{k: getattr(self, k).copy() for k in self.ROWS})
 
 
@@ -495,7 +503,8 @@ def water_velocity_kernel(x, v, ids, cell_start, origin, cell_size, dims, chunks
                     ay += dy * s
                     az += dz * s
                     # coincident particles: push apart along x, the sign set by the ids
-                    ax += (inv_soft2 - pressure_shift if idi > bid[k] else pressure_shift - inv_soft2) if (pushes and r2 == 0.0) else 0.0
+                    ax += ((inv_soft2 - pressure_shift if idi > bid[k] else pressure_shift - inv_soft2)
+                           if (pushes and r2 == 0.0) else 0.0)
                     w = exp_nonpositive(r * decay) if near else 0.0
                     wsum += w
                     wx += w * bvx[k]

@@ -66,7 +66,8 @@ def test_inverse_square_sums_match_formula():
     inverse_square_sums(xs, ids, grid.cell_start, grid.origin, grid.dims, 1.0 / grid.cell_size, 1.0, 1e-6, vec, mag)
     back = np.empty_like(vec)
     back[grid.order] = vec
-    np.testing.assert_allclose(back[:, 0], [-(1 / 0.1**2 + 1 / 0.3**2), 1 / 0.1**2 - 1 / 0.2**2, 1 / 0.2**2 + 1 / 0.3**2], rtol=1e-12)
+    expected = [-(1 / 0.1**2 + 1 / 0.3**2), 1 / 0.1**2 - 1 / 0.2**2, 1 / 0.2**2 + 1 / 0.3**2]
+    np.testing.assert_allclose(back[:, 0], expected, rtol=1e-12)
     np.testing.assert_allclose(back[:, 1], 0.0, atol=1e-12)
 
 

@@ -11,11 +11,11 @@ from flowsim_core.neighbours import CellGrid, inverse_square_sums
 from flowsim_core.params import ParamError
 from flowsim_core.smoke import (
     SMOKE_SPECS,
-    fade_and_compact,
-    fade_and_compact_reference,
     SmokeParams,
     Source,
     add_smoke,
+    fade_and_compact,
+    fade_and_compact_reference,
     init_smoke,
     repulsion_reference,
     smoke_move_kernel,

@@ -163,7 +163,7 @@ def _toml_literal(value) -> str:
 
 
 def build_obstacles(scene: Scene) -> ObstacleSet:
-    spacing = scene.water.spacing if scene.water is not None else _smallest_length(scene)
+    spacing = obstacle_spacing(scene)
     obstacles = []
     for spec in scene.obstacles:
         rotate = spec.rotate if scene.dimension == 3 else (0.0, 0.0, spec.rotate[2])
@@ -175,9 +175,12 @@ def build_obstacles(scene: Scene) -> ObstacleSet:
     return ObstacleSet(obstacles, dimension=scene.dimension)
 
 
-def _smallest_length(scene: Scene) -> float:
-    """The length that sets an obstacle grid's resolution in a scene without water: the smoke's
-    repulsion radius or the fire's perception radius (the scale on which particles meet a wall)."""
+def obstacle_spacing(scene: Scene) -> float:
+    """The length that sets an obstacle grid's resolution: the water's spacing h, or in a scene
+    without water the smoke's repulsion radius or the fire's perception radius (the scale on which
+    particles meet a wall)."""
+    if scene.water is not None:
+        return float(scene.water.spacing)
     lengths = []
     if "smoke" in scene.models_params:
         lengths.append(scene.models_params["smoke"].repulsion_radius)

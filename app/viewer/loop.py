@@ -1,0 +1,362 @@
+"""The simulation thread: it owns the Simulation and its Guard, and is the only thread that changes
+them.
+
+The GUI's threads (and the tests) only post, through the thread-safe `request_*` methods:
+parameter changes and gizmo poses, coalesced to the latest value per key; commands (play, step,
+reset, scale, remove, add, swap) in a queue, run in order. Each turn the thread runs what was
+posted, then steps as many times as fit before the next frame is due (numba's kernels release the
+GIL), and at most `fps` times a second copies what is shown into a Frame (frame.py). A scene
+switch builds the whole new session on a worker thread while the old one runs on, then swaps it in
+at once. A step the guard rolls back is reported, and the setting that caused it undone.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from flowsim_core.guard import Guard, characteristic_speed, lookup_param
+from flowsim_core.obstacles import MeshError, load_mesh, load_mesh_bytes
+from flowsim_core.params import ParamError
+from flowsim_core.scenes import assets_root, load_scene
+from flowsim_core.simulation import Simulation, obstacle_spacing
+
+from . import drawing as dr
+from .controls import Controls, Panels
+from .data import SceneInfo
+from .frame import FrameStream, StepClock, make_frame
+from .obstacle_map import ObstacleMap, place_mesh, set_pose
+
+
+class Session:
+    """A scene's simulation, its guard and the viewer's names for its obstacles."""
+
+    def __init__(self, info: SceneInfo, sim: Simulation, obstacles: ObstacleMap):
+        self.info = info
+        self.sim = sim
+        self.guard = Guard(sim)
+        self.obstacles = obstacles
+        self.step_requests = 0
+
+
+class SimLoop:
+    """The simulation thread (`run`) and what it is asked to do. `notify(client, title, body,
+    colour, ...)` tells browsers; `show_scene(info)` rebuilds the panels for a new scene."""
+
+    def __init__(self, *, panels: Panels, stream: FrameStream, stop: threading.Event, ready: threading.Event,
+                 log: Callable[[str], None], notify, show_scene: Callable[[SceneInfo], None],
+                 fps: float, playing: bool, sim_threads: int | None):
+        self._panels = panels
+        self._stream = stream
+        self._stop = stop
+        self._ready = ready
+        self._log = log
+        self._notify = notify
+        self._show_scene = show_scene
+        self.frame_interval = 1.0 / float(fps)
+        self.playing = bool(playing)
+        self.sim_threads = sim_threads  # numba threads for the steps (None: all cores)
+        self.session: Session | None = None
+        self.info: SceneInfo | None = None
+        self.obstacle_views: tuple = ()
+        self.fatal: BaseException | None = None  # what stopped the thread before the first frame
+        self.clock = StepClock()
+        self._gen = 0
+        self._uid = 0
+        self._serial = 0
+        self._commands: queue.SimpleQueue = queue.SimpleQueue()
+        self._params: dict[str, tuple] = {}
+        self._poses: dict[int, tuple] = {}
+        self._input_lock = threading.Lock()
+        self._wake = threading.Event()
+        self._dirty = True
+        self._switching = threading.Lock()
+
+    # -- what other threads call: they only post ----------------------------------------------------
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    def _post(self, fn, *args) -> None:
+        self._commands.put((fn, args))
+        self._wake.set()
+
+    def request_param(self, key: str, value, origin: Controls | None = None) -> None:
+        with self._input_lock:
+            self._params[key] = (value, origin)
+        self._wake.set()
+
+    def request_play(self, playing: bool) -> None:
+        self._post(self._do_play, bool(playing))
+
+    def request_step(self) -> None:
+        self._post(self._do_step)
+
+    def request_reset(self, seed: int | None = None) -> None:
+        self._post(self._do_reset, seed)
+
+    def request_scale(self, uid: int, factor: float) -> None:
+        self._post(self._do_scale, uid, float(factor))
+
+    def request_remove(self, uid: int) -> None:
+        self._post(self._do_remove, uid)
+
+    def request_frame(self) -> None:
+        """Show again (a display setting changed while paused)."""
+        self._post(lambda: None)
+
+    def request_pose(self, uid: int, position, wxyz, origin: Controls | None = None) -> None:
+        with self._input_lock:
+            self._poses[uid] = (np.asarray(position, float), np.asarray(wxyz, float), origin)
+        self._wake.set()
+
+    def request_switch(self, name: str, origin: Controls | None = None, wait: bool = False) -> None:
+        """Build the new scene's session on a worker thread (the old one keeps running), then swap."""
+        client = origin.client if origin else None
+
+        def build():
+            if not self._switching.acquire(blocking=False):
+                self._notify(client, "Busy", "another scene is loading", "yellow")
+                return
+            note = None
+            try:
+                note = self._notify(client, f"Loading {name}", "building the scene and its obstacles", None,
+                                    loading=True, auto_close=None)
+                self._post(self._do_swap, self.make_session(name, None))
+            except (ParamError, MeshError, ValueError) as exc:
+                self._notify(client, "Scene not loaded", str(exc), "red")
+            finally:
+                self._switching.release()
+                for handle in note or ():
+                    try:
+                        handle.remove()
+                    except Exception:
+                        pass
+
+        if wait:
+            build()
+        else:
+            threading.Thread(target=build, name="flowsim-load", daemon=True).start()
+
+    def request_add_upload(self, name: str, content: bytes, client=None) -> int | None:
+        """An uploaded mesh file: checked and built here (the caller's thread), then added."""
+        try:
+            mesh = load_mesh_bytes(content, Path(name).suffix, name or "upload")
+            return self._add_mesh(mesh, Path(name).name or "upload", client)
+        except (MeshError, ValueError) as exc:
+            self._notify(client, "Mesh rejected", str(exc), "red", auto_close=15)
+            self._log(f"mesh rejected: {exc}")
+            return None
+
+    def request_add_asset(self, filename: str, client=None) -> int | None:
+        try:
+            mesh = load_mesh(assets_root() / "meshes" / filename)
+            return self._add_mesh(mesh, filename, client)
+        except (MeshError, ValueError) as exc:
+            self._notify(client, "Mesh rejected", str(exc), "red", auto_close=15)
+            return None
+
+    def _add_mesh(self, mesh, label: str, client) -> int:
+        info = self.info
+        ob = place_mesh(mesh, label, info)
+        uid = self._next_uid()
+        self._post(self._do_add, info.gen, ob, uid, label, client)
+        return uid
+
+    def _next_uid(self) -> int:
+        with self._input_lock:
+            self._uid += 1
+            return self._uid
+
+    # -- sessions ----------------------------------------------------------------------------------
+
+    def make_session(self, name: str, seed: int | None, overrides: tuple[str, ...] = ()) -> Session:
+        scene = load_scene(name, overrides)
+        sim = Simulation(scene, seed=seed)
+        with self._input_lock:
+            self._gen += 1
+            gen = self._gen
+        view = dr.scene_view(scene.dimension, scene.domain.lower, scene.domain.upper,
+                             None if scene.water is None else scene.water.gravity)
+        info = SceneInfo(
+            gen=gen, name=scene.name, source=str(name), scene=scene, seed=sim.seed, dimension=scene.dimension,
+            models=tuple(scene.models), lower=tuple(scene.domain.lower), upper=tuple(scene.domain.upper),
+            open_faces=tuple(scene.domain.open), spacing=obstacle_spacing(scene),
+            speed_scale=dr.SPEED_SCALE * characteristic_speed(scene), view=view,
+            has_eddies=sim.eddies is not None,
+        )
+        return Session(info, sim, ObstacleMap(sim, self._next_uid))
+
+    # -- the thread ---------------------------------------------------------------------------------
+
+    def run(self, initial: str, seed: int | None, overrides: tuple[str, ...]) -> None:
+        if self.sim_threads:
+            import numba
+
+            # numba's thread count is per calling thread: this limits only the simulation's kernels
+            numba.set_num_threads(max(1, min(int(self.sim_threads), numba.config.NUMBA_NUM_THREADS)))
+        try:
+            self._do_swap(self.make_session(initial, seed, overrides))
+        except BaseException as exc:  # noqa: BLE001 - reported by wait_ready
+            self.fatal = exc
+            self._ready.set()
+            return
+        next_frame = 0.0
+        while not self._stop.is_set():
+            try:
+                self._run_commands()
+                s = self.session
+                if self.playing or s.step_requests:
+                    self._run_steps(s, next_frame)
+                now = time.perf_counter()
+                # a frame is due when the next step would end nearer the frame's time than this one:
+                # with steps of 30 ms and frames every 33 ms, every step is shown, not every other
+                if self._dirty and now + 0.5e-3 * self.clock.step_ms >= next_frame:
+                    self._publish(s, now)
+                    # a frame late by a slow step is made up at the next step; more than one
+                    # frame's worth of lateness is let go
+                    next_frame = max(next_frame + self.frame_interval, now - self.frame_interval)
+                elif not (self.playing or s.step_requests):
+                    self._wake.wait(max(0.0, next_frame - now) if self._dirty else 0.2)
+                    self._wake.clear()
+            except Exception:  # keep serving: say what went wrong
+                self._log("simulation thread error:\n" + traceback.format_exc())
+                self.playing = False
+                time.sleep(0.2)
+
+    def _run_steps(self, s: Session, deadline: float) -> None:
+        """Step (at least once) until the next step would end past the next frame's time
+        `deadline`, or until something needs doing."""
+        while True:
+            t0 = time.perf_counter()
+            event = s.guard.step()
+            t1 = time.perf_counter()
+            self.clock.stepped(t1 - t0)
+            self._dirty = True
+            if event is not None:
+                self._serial += 1
+                self._log(event.message)
+                self._notify(None, "Step rolled back", event.message, "yellow", auto_close=12)
+                if event.cause is not None:
+                    self._panels.show_param(event.cause.key, self.session.sim.scene)
+                if not event.reverted:
+                    self._do_play(False)
+                return
+            if s.step_requests:
+                s.step_requests -= 1
+                if not self.playing:
+                    return
+            if t1 + 1e-3 * self.clock.step_ms > deadline or self._wake.is_set() or self._stop.is_set():
+                return
+
+    def _publish(self, s: Session, now: float) -> None:
+        self._stream.publish(make_frame(s.sim, s.info.gen, self._serial, self.obstacle_views, self.clock, now))
+        self._dirty = False
+
+    def _run_commands(self) -> None:
+        self._wake.clear()
+        with self._input_lock:
+            params, self._params = self._params, {}
+            poses, self._poses = self._poses, {}
+        while True:
+            try:
+                fn, args = self._commands.get_nowait()
+            except queue.Empty:
+                break
+            fn(*args)
+            self._dirty = True
+        for key, (value, origin) in params.items():
+            self._apply_param(key, value, origin)
+        for uid, (position, wxyz, origin) in poses.items():
+            self._apply_pose(uid, position, wxyz, origin)
+
+    # -- what the thread does ---------------------------------------------------------------------------
+
+    def _apply_param(self, key: str, value, origin) -> None:
+        guard = self.session.guard
+        try:
+            if key.endswith(".radius_range"):  # two parameters that must stay ordered
+                prefix = key.rsplit(".", 1)[0]
+                lo, hi = value
+                order = [(f"{prefix}.radius_min", lo), (f"{prefix}.radius_max", hi)]
+                if lo > lookup_param(guard.sim.scene, f"{prefix}.radius_max"):
+                    order.reverse()  # raise the maximum first
+                for k, v in order:
+                    guard.set_param(k, v)
+                key = f"{prefix}.radius_min"
+            else:
+                guard.set_param(key, value)
+        except ParamError as exc:
+            self._notify(origin.client if origin else None, "Setting refused", str(exc), "red")
+            if origin is not None:
+                origin.show_param(key, self.session.sim.scene)
+            return
+        self._dirty = True
+        self._panels.show_param(key, self.session.sim.scene, skip=origin)
+
+    def _apply_pose(self, uid: int, position, wxyz, origin) -> None:
+        ob = self.session.obstacles.find(uid)
+        if ob is None:
+            return
+        set_pose(ob, position, wxyz)
+        self._dirty = True
+        self._refresh_obstacles()
+        view = next((o for o in self.obstacle_views if o.uid == uid), None)
+        if view is not None:
+            self._panels.move_gizmo(view, skip=origin)
+
+    def _do_play(self, playing: bool) -> None:
+        self.playing = playing
+        self._panels.show_playing(playing)
+
+    def _do_step(self) -> None:
+        self.session.step_requests += 1
+
+    def _do_reset(self, seed: int | None) -> None:
+        s = self.session
+        if seed is not None:
+            s.sim.seed = int(seed)
+        s.guard.reset()
+        self._serial += 1
+        before = [o.uid for o in self.obstacle_views]
+        self._refresh_obstacles()
+        if [o.uid for o in self.obstacle_views] != before:  # the reset rebuilt the scene's obstacles
+            self._panels.sync_gizmos(self.obstacle_views)
+
+    def _do_scale(self, uid: int, factor: float) -> None:
+        obstacles = self.session.obstacles
+        ob = obstacles.find(uid)
+        if ob is not None:
+            ob.set_pose(scale=obstacles.base_scale(uid) * factor)
+            self._refresh_obstacles()
+
+    def _do_remove(self, uid: int) -> None:
+        self.session.obstacles.remove(uid)
+        self._refresh_obstacles(gizmos=True)
+
+    def _do_add(self, gen: int, ob, uid: int, label: str, client) -> None:
+        if gen != self.session.info.gen:
+            return  # the scene was switched meanwhile
+        self.session.obstacles.add(ob, uid, label)
+        self._refresh_obstacles(gizmos=True)
+        self._notify(client, "Obstacle added", f"{label}: drag its gizmo to move it", "green", auto_close=5)
+
+    def _do_swap(self, session: Session) -> None:
+        """Swap in a whole new session at once; the panels are rebuilt for its scene."""
+        self.session = session
+        self.info = session.info
+        self._serial += 1
+        self._dirty = True
+        self._refresh_obstacles()
+        self._show_scene(session.info)
+
+    def _refresh_obstacles(self, gizmos: bool = False) -> None:
+        self.obstacle_views = self.session.obstacles.views()
+        if gizmos:
+            self._panels.sync_gizmos(self.obstacle_views)

@@ -1,0 +1,59 @@
+"""The viewer package's own rules (app/viewer/__init__.py): each module imports only those above it
+in the package's list (no cycle), and only classroom.py touches private names: viser's, or the
+core's."""
+
+import ast
+from pathlib import Path
+
+import flowsim_app.viewer as package
+from flowsim_app.viewer import Commands, Viewer
+
+FOLDER = Path(package.__file__).parent
+ORDER = ("data", "drawing", "sliders", "controls", "obstacle_map", "frame", "panel", "nodes", "classroom",
+         "capture", "loop", "server", "cli", "__main__", "__init__")
+PRIVATE_API = "classroom"  # flowsim's layer around viser's internals
+ALLOWED_PRIVATE_IMPORTS: set[tuple[str, str]] = set()
+
+
+def modules():
+    for path in sorted(FOLDER.glob("*.py")):
+        yield path.stem, ast.parse(path.read_text())
+
+
+def test_the_list_names_every_module():
+    assert {name for name, _ in modules()} == set(ORDER)
+
+
+def test_each_module_imports_only_those_above_it():
+    for name, tree in modules():
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                imported = [node.module] if node.module else [a.name for a in node.names]
+                for other in imported:
+                    assert ORDER.index(other) < ORDER.index(name), f"{name}.py imports {other}.py"
+
+
+def _private(attr: str) -> bool:
+    return attr.startswith("_") and not attr.startswith("__")
+
+
+def test_only_classroom_touches_private_names():
+    for name, tree in modules():
+        if name == PRIVATE_API:
+            continue
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and _private(node.attr):
+                assert isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"), \
+                    f"{name}.py line {node.lineno}: .{node.attr} of another object"
+            if isinstance(node, ast.ImportFrom) and node.level == 0:
+                assert not any(_private(part) for part in node.module.split(".")), f"{name}.py imports {node.module}"
+                for alias in node.names:
+                    assert not _private(alias.name) or (name, alias.name) in ALLOWED_PRIVATE_IMPORTS, \
+                        f"{name}.py imports {alias.name} from {node.module}"
+
+
+def test_the_viewer_is_the_commands_its_panels_send():
+    members = set(Commands.__annotations__) | {k for k in vars(Commands) if not k.startswith("_")}
+    viewer = Viewer("channel-circle", port=0)  # not started: a Viewer has every member from the start
+    assert members and all(hasattr(viewer, m) for m in members if m not in ("scene",))
+    assert hasattr(Viewer, "scene")  # a property of the running session

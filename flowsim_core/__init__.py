@@ -10,8 +10,6 @@ are internal). A scene is loaded, run and measured like this:
         sim.step()
 """
 
-# isort: skip_file - the names are grouped by what a user does with them, not alphabetically
-
 # Scenes and their parameters
 from .params import ParamError as ParamError
 from .scenes import Scene as Scene

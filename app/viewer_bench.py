@@ -138,7 +138,7 @@ class ViewerProcess:
 
     def __enter__(self) -> "ViewerProcess":
         t0 = time.perf_counter()
-        cmd = [sys.executable, "-m", "flowsim_app.viewer_cli", "--scene", self.scene, "--port", "0", *self.extra]
+        cmd = [sys.executable, "-m", "flowsim_app.viewer", "--scene", self.scene, "--port", "0", *self.extra]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         found = threading.Event()

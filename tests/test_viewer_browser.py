@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from flowsim_app.viewer_browser import canvas_variance, chromium, missing_browser, slider, text_field, wait_for_clients, wait_until
+from flowsim_app.viewer import Viewer
+from tests.browser import canvas_variance, chromium, missing_browser, slider, text_field, wait_for_clients, wait_until
 
 MISSING = missing_browser()
 
@@ -36,8 +37,6 @@ def type_into(page, field, text):
 @pytest.fixture(scope="module")
 def viewer(tmp_path_factory):
     _require_browser()
-    from flowsim_app.viewer import Viewer
-
     # one core for the steps, the other for the browser's software rendering
     v = Viewer("channel-circle", port=0, out_dir=tmp_path_factory.mktemp("captures"), log=lambda m: None,
                sim_threads=1, fps=15)
@@ -62,9 +61,9 @@ def page(viewer, browser):
 
 
 def test_the_scene_nodes_exist(viewer, page):
-    nodes = viewer._display.nodes
-    assert {"water", "trails", "walls"} <= set(nodes)
-    assert len(viewer._display.meshes) == 1  # the circular obstacle
+    scene_nodes = viewer._nodes  # internal on purpose: the test checks the nodes sent to viser
+    assert {"water", "trails", "walls"} <= set(scene_nodes.nodes)
+    assert len(scene_nodes.meshes) == 1  # the circular obstacle
     assert len(viewer.controls) == 1 and viewer.controls[0].client is None  # one panel, shared
     assert page.get_by_text("Live").count() >= 1
 
@@ -110,10 +109,10 @@ def test_an_uploaded_stl_becomes_an_obstacle_the_particles_avoid(viewer, page, t
     assert viewer.sim.obstacles.deepest_penetration(water.positions) == 0.0
     near = np.abs(water.positions - (1.5, 0.0)).max(axis=1) < 0.25  # particles are all around it
     assert near.sum() > 50
-    wait_until(lambda: len(viewer._display.meshes) == before + 1, what="its mesh in the scene")
+    wait_until(lambda: len(viewer._nodes.meshes) == before + 1, what="its mesh in the scene")  # internal, as above
     # moved with its gizmo (as a drag reports it): the flow sees the new pose, the grid is not rebuilt
     grid = ob.grid
-    uid = ob.viewer_uid
+    uid = viewer.obstacle_list()[before].uid
     viewer.request_pose(uid, (1.7, 0.1, 0.0), (1.0, 0.0, 0.0, 0.0))
     wait_until(lambda: np.allclose(ob.translate, (1.7, 0.1)), what="the pose")
     assert ob.grid is grid
@@ -158,8 +157,6 @@ def test_a_screenshot_is_not_blank(viewer, page):
 
 
 def test_presenter_link_gives_that_browser_the_controls_and_the_others_watch(viewer, browser, page):
-    from flowsim_app.viewer import Viewer
-
     # the last test: the module's page and viewer rest, leaving the CPU to these two browsers
     page.close()
     viewer.request_play(False)

@@ -12,7 +12,6 @@ FOLDER = Path(package.__file__).parent
 ORDER = ("data", "drawing", "sliders", "controls", "obstacle_map", "frame", "panel", "nodes", "classroom",
          "capture", "loop", "server", "cli", "__main__", "__init__")
 PRIVATE_API = "classroom"  # flowsim's layer around viser's internals
-ALLOWED_PRIVATE_IMPORTS: set[tuple[str, str]] = set()
 
 
 def modules():
@@ -47,9 +46,7 @@ def test_only_classroom_touches_private_names():
                     f"{name}.py line {node.lineno}: .{node.attr} of another object"
             if isinstance(node, ast.ImportFrom) and node.level == 0:
                 assert not any(_private(part) for part in node.module.split(".")), f"{name}.py imports {node.module}"
-                for alias in node.names:
-                    assert not _private(alias.name) or (name, alias.name) in ALLOWED_PRIVATE_IMPORTS, \
-                        f"{name}.py imports {alias.name} from {node.module}"
+                assert not any(_private(a.name) for a in node.names), f"{name}.py imports a private name"
 
 
 def test_the_viewer_is_the_commands_its_panels_send():

@@ -1,10 +1,10 @@
 """Screenshots of every scene for the README: docs/screenshots/<scene>.png.
 
-One viewer, one headless Chromium (the browser tests' own, app/viewer_browser.py); each scene is
+One viewer, one headless Chromium (the browser tests' own, tests/browser.py); each scene is
 switched to, run for a while, and rendered by the browser (the viewer's Snapshot: the 3D canvas
-without the control panel).
+without the control panel). From the repository's root (it imports `tests.browser`):
 
-    python tools/screenshots.py [SCENE ...] [--out docs/screenshots] [--steps N] [--seconds S]
+    python -m tools.screenshots [SCENE ...] [--out docs/screenshots] [--steps N] [--seconds S]
 """
 
 from __future__ import annotations
@@ -16,12 +16,11 @@ from pathlib import Path
 
 import imageio.v3 as iio
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from flowsim_app.viewer import Viewer, on_white
+from flowsim_core import load_scene, scene_names
+from tests.browser import chromium, missing_browser, wait_for_clients
 
-from flowsim_app.viewer import Viewer, on_white  # noqa: E402
-from flowsim_app.viewer_browser import chromium, missing_browser, wait_for_clients  # noqa: E402
-from flowsim_core.scenes import load_scene, scene_names  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def shoot(scenes: list[str], out: Path, steps: int | None, seconds: float, size=(1200, 720)) -> list[Path]:

@@ -21,11 +21,19 @@ from pathlib import Path
 
 import numpy as np
 
-from flowsim_core.guard import Guard, characteristic_speed, lookup_param
-from flowsim_core.obstacles import MeshError, load_mesh, load_mesh_bytes
-from flowsim_core.params import ParamError
-from flowsim_core.scenes import assets_root, load_scene
-from flowsim_core.simulation import Simulation, obstacle_spacing
+from flowsim_core import (
+    Guard,
+    MeshError,
+    ParamError,
+    Simulation,
+    assets_root,
+    characteristic_speed,
+    load_mesh,
+    load_mesh_bytes,
+    load_scene,
+    lookup_param,
+    obstacle_spacing,
+)
 
 from . import drawing as dr
 from .controls import Controls, Panels

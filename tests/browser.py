@@ -1,6 +1,9 @@
-"""Headless Chromium for the viewer's browser tests and screenshots (Playwright, Debian's browser).
+"""Test helpers: headless Chromium for the viewer's browser tests and screenshots (Playwright,
+Debian's browser), and waiting for a condition.
 
-Nothing is downloaded: Playwright drives the system's Chromium (`apt-get install chromium`).
+Nothing is downloaded: Playwright drives the system's Chromium (`apt-get install chromium`). Not
+shipped with the package: the tests import it as `tests.browser` (pytest's `pythonpath = ["."]`),
+tools/screenshots.py the same way, run from the repository's root (`python -m tools.screenshots`).
 """
 
 from __future__ import annotations
@@ -80,9 +83,8 @@ def slider(page, label: str):
 
 def text_field(page, label: str):
     """The text input labelled `label` (viser's labels point at the element, not the input)."""
-    return page.locator(
-        f"xpath=//label[normalize-space(.)='{label}']/ancestor::*[.//input[not(@type) or @type='text']][1]//input[not(@type) or @type='text']"
-    ).first
+    text = "input[not(@type) or @type='text']"
+    return page.locator(f"xpath=//label[normalize-space(.)='{label}']/ancestor::*[.//{text}][1]//{text}").first
 
 
 def canvas_variance(png: bytes) -> float:

@@ -1,200 +1,77 @@
-"""The viewer's control panel: one `Controls` per panel (on `server.gui` for everyone, or on one
-presenter's `client.gui`). Callbacks only ask the Viewer for something (a parameter, a flag, a
-command); the Viewer's simulation thread does it. Values set by code (client None) are ignored, so
-syncing one panel from another cannot loop.
+"""The viewer's control panels: one `Controls` per panel (on `server.gui` for everyone, or on one
+presenter's `client.gui`), and `Panels`, the set of them that the simulation thread keeps in sync.
+
+Callbacks only ask for something (a parameter, a flag, a command) through `Commands`, the small
+protocol the Viewer implements; the Viewer's simulation thread does it. Values set by code (client
+None) are ignored, so syncing one panel from another cannot loop.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import threading
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
-from flowsim_core.guard import lookup_param
+from flowsim_core import lookup_param
 
-if TYPE_CHECKING:
-    from .viewer import SceneInfo, Viewer
-
-MESH_SUFFIXES = (".stl", ".obj", ".ply", ".glb")
+from .data import DisplaySettings, ObstacleView, SceneInfo
+from .sliders import SliderSpec, compose_vector, nice_step, round_up, slider_value, sliders_for
 
 
-# ------------------------------------------------------------------------------------------------
-# parameter sliders: a safe range around the scene's own value, the unit in the label
+class Commands(Protocol):
+    """What a panel sends (and the little it reads back): the Viewer is one."""
 
+    scene_names: Sequence[str]  # the scene dropdown's choices
+    display: DisplaySettings  # read to set the Display checkboxes
 
-@dataclass(frozen=True)
-class SliderSpec:
-    """One slider. `key` is the scene parameter set live (`Simulation.set_param`); `part` picks a
-    view of a vector parameter ("magnitude", "direction" in degrees) or "int"; `bounds(v0, scene)`
-    gives (lo, hi, step) from the scene's own value v0."""
+    @property
+    def playing(self) -> bool: ...
 
-    key: str
-    label: str
-    bounds: Callable
-    part: str = ""
-    hint: str = ""
+    @property
+    def recording(self) -> bool: ...
 
+    @property
+    def scene(self): ...  # the running Scene, with the parameters set so far
 
-def _scaled(lo_factor, hi_factor, floor_hi=0.0):
-    def bounds(v0, scene):
-        hi = max(hi_factor * v0, floor_hi)
-        return lo_factor * v0, hi, _nice_step(hi)
-    return bounds
+    def obstacle_list(self) -> tuple[ObstacleView, ...]: ...
 
+    def mesh_choices(self) -> list[str]: ...
 
-def _fixed(lo, hi, step):
-    return lambda v0, scene: (lo, hi, step)
+    def request_switch(self, name: str, origin: Controls | None = None, wait: bool = False) -> None: ...
 
+    def request_play(self, playing: bool) -> None: ...
 
-def _nice_step(span: float) -> float:
-    """A round step giving about 200 positions over `span`."""
-    if not span > 0:
-        return 1e-3
-    raw = span / 200.0
-    p = 10 ** math.floor(math.log10(raw))
-    return min((m * p for m in (1, 2, 5, 10) if m * p >= raw), default=raw)
+    def request_step(self) -> None: ...
 
+    def request_reset(self, seed: int | None = None) -> None: ...
 
-def _radius_bounds(v0, scene):
-    h = scene.water.spacing
-    lo = max(1.1 * h, scene.water.pressure_radius or 0.0)
-    hi = max(1.5 * v0, 2.0 * h)
-    return lo, hi, _nice_step(hi - lo)
+    def request_param(self, key: str, value, origin: Controls | None = None) -> None: ...
 
+    def request_pose(self, uid: int, position, wxyz, origin: Controls | None = None) -> None: ...
 
-def _budget_bounds(v0, scene):
-    return max(100, int(v0 // 10)), int(2 * v0), max(1, int(round(_nice_step(2 * v0))))
+    def request_scale(self, uid: int, factor: float) -> None: ...
 
+    def request_remove(self, uid: int) -> None: ...
 
-def _vector_bounds(lo, hi_floor, factor):
-    def bounds(v0, scene):
-        hi = max(hi_floor, factor * v0)
-        return lo, hi, _nice_step(hi - lo)
-    return bounds
+    def request_add_asset(self, filename: str, client=None) -> int | None: ...
 
+    def request_add_upload(self, name: str, content: bytes, client=None) -> int | None: ...
 
-WATER_SLIDERS = (
-    SliderSpec("water.alpha", "α pressure (m³/s²)", _scaled(0.0, 4.0), hint="rule (a): repulsion strength"),
-    SliderSpec("water.beta", "β viscosity (per clock)", _fixed(0.0, 1.0, 0.01), hint="rule (c): pull toward the neighbours' velocity"),
-    SliderSpec("water.radius", "R perception (m)", _radius_bounds, hint="radius of the neighbourhood C"),
-    SliderSpec("water.gamma", "γ weight decay (1)", _fixed(0.0, 10.0, 0.1), hint="w(r) = exp(-γ r / R)"),
-    SliderSpec("water.gravity", "|g| gravity (m/s²)", _vector_bounds(0.0, 20.0, 2.0), part="magnitude"),
-    SliderSpec("water.gravity", "g direction (° from −y)", _fixed(-180.0, 180.0, 1.0), part="direction"),
-    SliderSpec("water.dt", "dt time step (s)", lambda v0, s: (v0 / 4, 2 * v0, _nice_step(2 * v0)), hint="beyond about 2x the scene's dt the flow can blow up (the guard rolls it back)"),
-    SliderSpec("water.budget", "water budget (particles)", _budget_bounds, part="int", hint="emitters pause at it"),
-)
+    def set_display(self, attr: str, value) -> None: ...
 
+    def toggle_record(self, client=None) -> Path | None: ...
 
-def eddy_sliders(prefix: str) -> tuple[SliderSpec, ...]:
-    return (
-        SliderSpec(f"{prefix}.wind", "wind speed (m/s)", _vector_bounds(0.0, 2.0, 3.0), part="magnitude"),
-        SliderSpec(f"{prefix}.wind", "wind direction (° from +x)", _fixed(-180.0, 180.0, 1.0), part="direction"),
-        SliderSpec(f"{prefix}.spawn_rate", "eddy spawn rate (per clock)", _scaled(0.0, 4.0, 1.0)),
-        SliderSpec(f"{prefix}.radius_min", "eddy radius range (m)", lambda v0, s: (0.0, 1.0, 0.01), part="range"),
-        SliderSpec(f"{prefix}.decay", "eddy decay (strength kept per clock)", _fixed(0.9, 1.0, 0.001)),
-    )
-
-
-SMOKE_SLIDERS = (
-    SliderSpec("smoke.dissipation", "smoke dissipation λ (per clock)", _fixed(0.0, 0.2, 0.001)),
-    SliderSpec("smoke.max_particles", "smoke budget (particles)", _budget_bounds, part="int"),
-)
-
-STEP_SLIDERS = (  # the time step of a scene without water
-    SliderSpec("scene.dt", "dt time step (s)", lambda v0, s: (v0 / 4, 2 * v0, _nice_step(2 * v0))),
-)
-
-FIRE_SLIDERS = (
-    SliderSpec("fire.buoyancy", "fire buoyancy (m/s² per pressure)", _scaled(0.0, 4.0, 1.0)),
-    SliderSpec("fire.max_particles", "fire budget (particles)", _budget_bounds, part="int"),
-)
-
-
-def _raw_has_parent(scene, key: str) -> bool:
-    """set_param walks the scene's tables: every table above the key must be in the file."""
-    node = scene.raw
-    for part in key.split(".")[:-1]:
-        if not isinstance(node, dict) or not isinstance(node.get(part), dict):
-            return False
-        node = node[part]
-    return True
-
-
-def sliders_for(scene) -> list[SliderSpec]:
-    """The sliders of the models this scene uses, and only those."""
-    specs = list(WATER_SLIDERS) if scene.water is not None else []
-    for prefix in ("smoke.eddies", "fire.eddies", "eddies"):
-        specs += eddy_sliders(prefix)
-    specs += SMOKE_SLIDERS + FIRE_SLIDERS
-    if scene.water is None:
-        specs += STEP_SLIDERS
-    out = []
-    for spec in specs:
-        v = lookup_param(scene, spec.key)
-        if v is None or not _raw_has_parent(scene, spec.key):
-            continue
-        if spec.part == "direction" and isinstance(v, tuple) and len(v) == 3 and v[2] != 0.0:
-            continue  # a direction in the x-y plane only
-        out.append(spec)
-    owners = {s.key.split(".")[0] for s in out if ".eddies." in s.key}
-    if len(owners) > 1:  # a flame's eddies and its smoke's: say whose
-        out = [dataclasses.replace(s, label=f"{s.key.split('.')[0]} {s.label}") if ".eddies." in s.key else s
-               for s in out]
-    return out
-
-
-def vector_parts(v) -> tuple[float, float]:
-    """(magnitude, direction in degrees) of a gravity (from -y) or wind (from +x) vector."""
-    arr = np.asarray(v, dtype=float)
-    return float(np.linalg.norm(arr)), 0.0 if not np.any(arr[:2]) else float(np.degrees(np.arctan2(arr[1], arr[0])))
-
-
-def gravity_direction(v) -> float:
-    arr = np.asarray(v, dtype=float)
-    if not np.any(arr[:2]):
-        return 0.0
-    return float(np.degrees(np.arctan2(arr[0], -arr[1])))  # 0 = straight down -y, + toward +x
-
-
-def compose_vector(key: str, magnitude: float, direction_deg: float, dimension: int, old) -> list[float]:
-    a = math.radians(direction_deg)
-    if key.endswith("gravity"):
-        xy = (magnitude * math.sin(a), -magnitude * math.cos(a))
-    else:
-        xy = (magnitude * math.cos(a), magnitude * math.sin(a))
-    out = [xy[0], xy[1]]
-    if len(old) == 3:
-        out.append(0.0)
-    return out
-
-
-def slider_value(spec: SliderSpec, scene):
-    v = lookup_param(scene, spec.key)
-    if spec.part == "magnitude":
-        return float(np.linalg.norm(np.asarray(v, dtype=float)))
-    if spec.part == "direction":
-        return gravity_direction(v) if spec.key.endswith("gravity") else vector_parts(v)[1]
-    if spec.part == "range":
-        prefix = spec.key.rsplit(".", 1)[0]
-        return (float(v), float(lookup_param(scene, prefix + ".radius_max")))
-    if spec.part == "int":
-        return int(v)
-    return float(v)
-
-
-# ------------------------------------------------------------------------------------------------
-# the panel
+    def snapshot(self, client=None) -> Path | None: ...
 
 
 class Controls:
     """One control panel and its obstacle gizmos. `gui` and `scene_api` are server-wide (open
     classroom) or one presenter client's (`client` then set)."""
 
-    def __init__(self, viewer: "Viewer", gui, scene_api, client=None):
+    def __init__(self, viewer: Commands, gui, scene_api, client=None):
         self.viewer = viewer
         self.gui = gui
         self.scene_api = scene_api
@@ -203,13 +80,14 @@ class Controls:
         self._folders: list = []
         self._sliders: dict[int, tuple[SliderSpec, object]] = {}
         self._gizmos: dict[int, object] = {}
-        self._info: "SceneInfo | None" = None
+        self._info: SceneInfo | None = None
         self.play_button = None
+        self.record_button = None
         self.obstacle_select = None
 
     # -- building --------------------------------------------------------------------------------
 
-    def build(self, info: "SceneInfo") -> None:
+    def build(self, info: SceneInfo) -> None:
         with self.lock:
             self.remove()
             self._info = info
@@ -250,14 +128,14 @@ class Controls:
                 snap = gui.add_button("Snapshot")
                 snap.on_click(lambda e: v.snapshot(e.client))
 
-    def _add_slider(self, spec: SliderSpec, info: "SceneInfo") -> None:
+    def _add_slider(self, spec: SliderSpec, info: SceneInfo) -> None:
         scene = info.scene
         v0 = lookup_param(scene, spec.key)
         value = slider_value(spec, scene)
         if spec.part == "range":
             hi0 = value[1]
             handle = self.gui.add_multi_slider(
-                spec.label, 0.0, _round_up(2 * hi0), _nice_step(2 * hi0), value, min_range=_nice_step(2 * hi0),
+                spec.label, 0.0, round_up(2 * hi0), nice_step(2 * hi0), value, min_range=nice_step(2 * hi0),
                 hint=spec.hint or None,
             )
         else:
@@ -284,7 +162,7 @@ class Controls:
                 unit = arr / n if n > 0 else np.eye(len(arr))[1] * -1
                 v.request_param(spec.key, list(unit * float(mag)), self)
             else:
-                v.request_param(spec.key, compose_vector(spec.key, float(mag), float(dirs[0]), len(old), old), self)
+                v.request_param(spec.key, compose_vector(spec.key, float(mag), float(dirs[0]), old), self)
         elif spec.part == "range":
             prefix = spec.key.rsplit(".", 1)[0]
             lo, hi = (float(x) for x in handle.value)
@@ -294,7 +172,7 @@ class Controls:
         else:
             v.request_param(spec.key, float(handle.value), self)
 
-    def _display_controls(self, info: "SceneInfo") -> None:
+    def _display_controls(self, info: SceneInfo) -> None:
         v, gui, d = self.viewer, self.gui, self.viewer.display
         models = info.models
 
@@ -320,20 +198,21 @@ class Controls:
         toggle("Gizmos", "gizmos")
         toggle("Walls", "walls")
 
-    def _obstacle_controls(self, info: "SceneInfo") -> None:
+    def _obstacle_controls(self, info: SceneInfo) -> None:
         v, gui = self.viewer, self.gui
         meshes = v.mesh_choices()
         if meshes:
             pick = gui.add_dropdown("Mesh", meshes, initial_value=meshes[0])
             add = gui.add_button("Add mesh")
             add.on_click(lambda e: v.request_add_asset(pick.value, e.client))
-        upload = gui.add_upload_button("Upload mesh (STL, OBJ, PLY, GLB)", hint="placed at the domain's centre; drag it with the gizmo")
+        upload = gui.add_upload_button("Upload mesh (STL, OBJ, PLY, GLB)",
+                                       hint="placed at the domain's centre; drag it with the gizmo")
         upload.on_upload(lambda e: v.request_add_upload(e.target.value.name, e.target.value.content, e.client))
         labels = self._obstacle_labels(v.obstacle_list())
         self.obstacle_select = gui.add_dropdown("Obstacle", labels or ["(none)"], initial_value=(labels or ["(none)"])[0])
         scale = gui.add_slider("Scale (×)", 0.5, 1.5, 0.01, 1.0, hint="relative to its size when added; no rebuild")
         scale.on_update(lambda e: e.client is not None and self._selected() is not None
-                        and v.request_scale(self._selected(), float(e.target.value), self))
+                        and v.request_scale(self._selected(), float(e.target.value)))
         remove = gui.add_button("Remove obstacle")
         remove.on_click(lambda e: self._selected() is not None and v.request_remove(self._selected()))
         self.sync_gizmos(v.obstacle_list())
@@ -371,10 +250,9 @@ class Controls:
 
     def show_recording(self, recording: bool) -> None:
         with self.lock:
-            button = getattr(self, "record_button", None)
-            if button is not None:
+            if self.record_button is not None:
                 try:
-                    button.label = "Stop recording" if recording else "Record"
+                    self.record_button.label = "Stop recording" if recording else "Record"
                 except RuntimeError:
                     pass
 
@@ -400,7 +278,7 @@ class Controls:
                 except RuntimeError:
                     pass
 
-    def _make_gizmo(self, o, info: "SceneInfo"):
+    def _make_gizmo(self, o, info: SceneInfo):
         v = self.viewer
         two_d = info.dimension == 2
         size = 0.2 * info.min_extent
@@ -453,9 +331,70 @@ class Controls:
             self._gizmos = {}
             self._sliders = {}
             self.play_button = None
+            self.record_button = None
             self.obstacle_select = None
 
 
-def _round_up(x: float) -> float:
-    step = _nice_step(x) * 10
-    return math.ceil(x / step) * step if step > 0 else x
+class Panels:
+    """Every control panel on show. The GUI's threads add and drop panels (a presenter unlocks, a
+    browser leaves) while the simulation thread syncs them: all under one lock."""
+
+    def __init__(self):
+        self.lock = threading.RLock()
+        self._items: list[Controls] = []
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def items(self) -> list[Controls]:
+        with self.lock:
+            return list(self._items)
+
+    def add(self, controls: Controls, info: SceneInfo | None) -> None:
+        """Show `controls`, built for the running scene (if one runs yet)."""
+        with self.lock:
+            self._items.append(controls)
+            if info is not None:
+                controls.build(info)
+
+    def drop_client(self, client_id: int) -> None:
+        with self.lock:
+            self._items = [c for c in self._items if c.client is None or c.client.client_id != client_id]
+
+    def build(self, info: SceneInfo) -> None:
+        with self.lock:
+            for c in self._items:
+                c.build(info)
+
+    def show_param(self, key: str, scene, skip: Controls | None = None) -> None:
+        """The scene's value of `key` on every panel but `skip` (the one that set it)."""
+        with self.lock:
+            for c in self._items:
+                if c is not skip:
+                    c.show_param(key, scene)
+
+    def show_playing(self, playing: bool) -> None:
+        with self.lock:
+            for c in self._items:
+                c.show_playing(playing)
+
+    def show_recording(self, recording: bool) -> None:
+        with self.lock:
+            for c in self._items:
+                c.show_recording(recording)
+
+    def show_gizmos(self, visible: bool) -> None:
+        with self.lock:
+            for c in self._items:
+                c.show_gizmos(visible)
+
+    def sync_gizmos(self, obstacles: tuple[ObstacleView, ...]) -> None:
+        with self.lock:
+            for c in self._items:
+                c.sync_gizmos(obstacles)
+
+    def move_gizmo(self, view: ObstacleView, skip: Controls | None = None) -> None:
+        with self.lock:
+            for c in self._items:
+                if c is not skip:
+                    c.move_gizmo(view.uid, view.position, view.wxyz)

@@ -1,4 +1,4 @@
-"""`flowsim-viewer`: serve a scene to browsers (see app/viewer.py).
+"""`flowsim-viewer`: serve a scene to browsers (see app/viewer/server.py).
 
 Bad arguments (an unknown scene, a broken scene file) exit with code 2 and one line on stderr.
 Ctrl-C stops the server cleanly.
@@ -10,8 +10,9 @@ import argparse
 import sys
 import time
 
-from flowsim_core.obstacles import MeshError
-from flowsim_core.params import ParamError
+from flowsim_core import MeshError, ParamError
+
+from .server import Viewer
 
 EXIT_BAD_INPUT = 2
 SWITCH_INTERVAL = 1e-3  # s, see main()
@@ -28,7 +29,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     parser.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
     parser.add_argument("--presenter-token", default=None, metavar="T",
-                        help="only a browser that opens the presenter's link (printed, it carries T) or enters T gets the controls")
+                        help="only a browser that opens the presenter's link (printed, it carries T) or enters T "
+                             "gets the controls")
     parser.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
     parser.add_argument("--out", default=".", help="folder for recordings (.viser) and snapshots (.png)")
     parser.add_argument("--fps", type=float, default=30.0, help="most frames streamed per second")
@@ -41,8 +43,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--port {args.port}: not a port number")
     if not args.fps > 0:
         parser.error("--fps must be positive")
-
-    from .viewer import Viewer  # viser is imported only once the arguments are good
 
     # The simulation thread takes the GIL back after each numba kernel (they release it); with the
     # stream and server threads busy it waits up to the switch interval each time. 1 ms instead of
@@ -58,14 +58,14 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     try:
         viewer.start()
-        print(f"flowsim-viewer: serving {viewer._initial} at {viewer.url}", flush=True)
+        print(f"flowsim-viewer: serving {viewer.initial_scene} at {viewer.url}", flush=True)
         if args.presenter_token:
             print(f"flowsim-viewer: presenter's link (the controls): {viewer.presenter_url}", flush=True)
             print("flowsim-viewer: every other browser watches", flush=True)
         while True:
             time.sleep(0.5)
-            if viewer._fatal is not None:
-                print(f"flowsim-viewer: error: {viewer._fatal}", file=sys.stderr)
+            if viewer.fatal is not None:
+                print(f"flowsim-viewer: error: {viewer.fatal}", file=sys.stderr)
                 viewer.stop()
                 return 1
     except KeyboardInterrupt:

@@ -7,12 +7,13 @@ with +y up on the screen; 3D scenes are seen from their "up" side, up being agai
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numba
 import numpy as np
 
 from flowsim_core.jit import JIT
+
+from .data import View
 
 # Speed colour map, slow to fast: the ends of matplotlib's "turbo" without its darkest blue, so slow
 # particles still show on a white background.
@@ -27,10 +28,6 @@ EDDY_CW = np.array([40, 90, 215], np.uint8)  # clockwise: blue
 EDDY_FIXED = np.array([25, 25, 25], np.uint8)  # fixed in place: black and hatched, as in the paper
 EDDY_SEGMENTS = 32  # segments per circle
 HATCH_LINES = 5  # chords across a fixed eddy
-
-FIRE_RED = np.array([200, 30, 10], np.uint8)
-FIRE_YELLOW = np.array([255, 200, 30], np.uint8)
-FIRE_WHITE = np.array([255, 255, 235], np.uint8)
 
 OBSTACLE_2D = (20, 20, 20)  # the paper's figures: black walls and obstacles
 OBSTACLE_3D = (150, 140, 125)
@@ -116,16 +113,6 @@ def _float16_bits(bits, out):
         out[i] = h
 
 
-def fire_colours(pressure: np.ndarray, yellow_above: float, white_above: float) -> np.ndarray:
-    """MODEL.md §3: the highest pressure (the hottest) white, then yellow, then red."""
-    p = np.asarray(pressure, dtype=np.float64)
-    out = np.empty((len(p), 3), np.uint8)
-    out[:] = FIRE_RED
-    out[p >= yellow_above] = FIRE_YELLOW
-    out[p >= white_above] = FIRE_WHITE
-    return out
-
-
 def eddy_segments(centres, radius, omega, fixed, z: float = 0.0, strength=None) -> tuple[np.ndarray, np.ndarray]:
     """Every eddy as a circle of its core radius, all in one (S, 2, 3) float32 array of segments with
     (S, 2, 3) uint8 colours: red anticlockwise, blue clockwise, paler as its strength (0..1) is
@@ -165,7 +152,7 @@ def eddy_segments(centres, radius, omega, fixed, z: float = 0.0, strength=None) 
     return out, np.repeat(cols[:, None, :], 2, axis=1)
 
 
-def box_segments(lower, upper, walls_only_faces=None) -> np.ndarray:
+def box_segments(lower, upper) -> np.ndarray:
     """The domain's outline: 4 segments (2D, in z = 0) or 12 edges (3D), (S, 2, 3) float32."""
     lo = np.zeros(3)
     hi = np.zeros(3)
@@ -186,6 +173,18 @@ def box_segments(lower, upper, walls_only_faces=None) -> np.ndarray:
                 p[axis], q[axis] = lo[axis], hi[axis]
                 segs.append((p, q))
     return np.array(segs, np.float32)
+
+
+def wall_segments(lower, upper, open_faces=()) -> np.ndarray:
+    """The walls to draw, (S, 2, 3) float32: 3D, the box's 12 edges; 2D, its closed faces only
+    (an open face, where flow enters or leaves, is not drawn)."""
+    if len(lower) == 3:
+        return box_segments(lower, upper)
+    lo, hi = lower, upper
+    faces = {"y-": ((lo[0], lo[1]), (hi[0], lo[1])), "x+": ((hi[0], lo[1]), (hi[0], hi[1])),
+             "y+": ((hi[0], hi[1]), (lo[0], hi[1])), "x-": ((lo[0], hi[1]), (lo[0], lo[1]))}
+    out = [[(a[0], a[1], 0.0), (b[0], b[1], 0.0)] for face, (a, b) in faces.items() if face not in open_faces]
+    return np.array(out, np.float32).reshape(-1, 2, 3)
 
 
 class TrailCanvas:
@@ -296,17 +295,6 @@ def trail_reference(rgb, background, fade, a, b, colours, line_px=1):
     return rgb, np.clip(rgb, 0, 255).astype(np.uint8)
 
 
-@dataclass(frozen=True)
-class View:
-    """A camera that suits a scene. `up` is the scene's up direction for viser ("+y", "+z", ...)."""
-
-    up: str
-    position: tuple[float, float, float]
-    look_at: tuple[float, float, float]
-    up_vector: tuple[float, float, float]
-    fov: float  # radians, vertical
-
-
 def scene_view(dimension: int, lower, upper, gravity=None, fov_deg: float = 50.0) -> View:
     """2D: straight down on the plane z = 0, +y up on the screen, the whole domain in view.
     3D: from the front and above, up against gravity's main axis."""
@@ -360,23 +348,3 @@ def rotation_to_euler_xyz(R: np.ndarray) -> tuple[float, float, float]:
         rx = math.atan2(-float(R[1, 2]), float(R[1, 1]))
         rz = 0.0
     return math.degrees(rx), math.degrees(ry), math.degrees(rz)
-
-
-def kinetic_energy(velocities: np.ndarray) -> float:
-    """Mean 1/2 |v|^2 over the particles, J/kg (m^2/s^2)."""
-    if velocities is None or len(velocities) == 0:
-        return 0.0
-    return 0.5 * float(np.mean(np.einsum("ij,ij->i", velocities, velocities)))
-
-
-def density_spread(positions: np.ndarray, weights: np.ndarray) -> float:
-    """The density-weighted RMS distance of smoke from its centre of mass, m."""
-    if positions is None or len(positions) == 0:
-        return 0.0
-    w = np.asarray(weights, dtype=np.float64)
-    total = float(w.sum())
-    if total <= 0:
-        return 0.0
-    centre = (positions * w[:, None]).sum(axis=0) / total
-    d = positions - centre
-    return math.sqrt(float((np.einsum("ij,ij->i", d, d) * w).sum() / total))

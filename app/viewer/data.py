@@ -1,0 +1,92 @@
+"""Plain data passed between the viewer's threads: immutable, or copies. No viser, no threads.
+
+Every other module of the viewer may import this one; it imports none of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class View:
+    """A camera that suits a scene. `up` is the scene's up direction for viser ("+y", "+z", ...)."""
+
+    up: str
+    position: tuple[float, float, float]
+    look_at: tuple[float, float, float]
+    up_vector: tuple[float, float, float]
+    fov: float  # radians, vertical
+
+
+@dataclass(frozen=True)
+class SceneInfo:
+    """What the GUI and the display need to know about a session's scene."""
+
+    gen: int  # counts sessions: a frame of an older session is not shown
+    name: str
+    source: str  # what load_scene was given: a scene name or a path to a .toml
+    scene: object  # the Scene as loaded (slider ranges come from it)
+    seed: int
+    dimension: int
+    models: tuple[str, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    open_faces: tuple[str, ...]
+    spacing: float
+    speed_scale: float  # m/s at the top of the speed colour map
+    view: View
+    has_eddies: bool
+
+    @property
+    def min_extent(self) -> float:
+        return float(min(h - lo for lo, h in zip(self.lower, self.upper)))
+
+
+@dataclass(frozen=True)
+class ObstacleView:
+    """An obstacle as the viewer shows it: its uid and label (the viewer's own names for it, see
+    obstacle_map.py) and its pose in viser's terms."""
+
+    uid: int
+    label: str
+    mesh: object  # trimesh.Trimesh, local frame (never mutated)
+    position: tuple[float, float, float]
+    wxyz: tuple[float, float, float, float]
+    scale: float
+
+
+@dataclass
+class Frame:
+    """A copy of what is shown at one moment."""
+
+    gen: int
+    serial: int  # counts resets and rollbacks: trails restart when it changes
+    step: int
+    time: float
+    water_pos: np.ndarray | None = None  # (N, D) float32
+    water_speed: np.ndarray | None = None  # (N,) float32
+    water_ids: np.ndarray | None = None  # (N,) int64, 2D only (trails)
+    eddies: tuple | None = None  # (centres (K, 2), radius (K,), omega (K,), fixed (K,) bool, strength (K,))
+    smoke_image: np.ndarray | None = None  # (ny, nx, 3) uint8, row 0 at the top
+    fire_pos: np.ndarray | None = None  # (M, D) float32
+    fire_colours: np.ndarray | None = None  # (M, 3) uint8, the core's palette (flowsim_core.fire)
+    obstacles: tuple = ()  # ObstacleView, ...
+    stats: dict = field(default_factory=dict)
+    measures: dict | None = None
+
+
+@dataclass
+class DisplaySettings:
+    particles: bool = True
+    trails: bool = True
+    trail_length: float = 30.0  # frames
+    point_scale: float = 1.0  # x the particle spacing
+    eddies: bool = True
+    smoke: bool = True
+    fire: bool = True
+    obstacles: bool = True
+    gizmos: bool = True  # the obstacles' transform controls
+    walls: bool = True

@@ -1,0 +1,191 @@
+"""The frame: what is shown at one moment, copied out of the simulation, and handed to the stream.
+
+  * `make_frame` (simulation thread) copies the particles, the smoke image, the eddies and the
+    fire's colours (the core's palette: `Simulation.fire_colours`, the scene's FireParams
+    thresholds) into a Frame, with the live panel's statistics and, every MEASURE_EVERY seconds,
+    the charts' measures.
+  * `FrameStream` is the slot between the threads (the latest frame only: a slow browser skips
+    frames, it never queues them) and the stream thread's loop, which shows each new frame and
+    refreshes the live panel.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+import traceback
+from collections.abc import Callable
+
+import numpy as np
+
+from .data import Frame, ObstacleView
+from .drawing import speeds
+
+PANEL_EVERY = 0.25  # s between refreshes of the live panel
+MEASURE_EVERY = 0.5  # s between samples of the charts' measures
+RATE_EVERY = 0.5  # s over which steps per second are counted
+LEDGER = ("emitted", "present", "dissipated", "removed", "left_domain")  # the smoke ledger's entries
+
+
+class StepClock:
+    """How fast the simulation goes: the step time (ms, smoothed) and steps per second. Kept by
+    the simulation thread."""
+
+    def __init__(self):
+        self.step_ms = 0.0
+        self.steps_per_s = 0.0
+        self._mark = (time.perf_counter(), 0)
+        self._last_measure = 0.0
+
+    def stepped(self, seconds: float) -> None:
+        ms = 1e3 * seconds
+        self.step_ms = ms if self.step_ms == 0 else 0.9 * self.step_ms + 0.1 * ms
+
+    def count(self, step_count: int, now: float) -> None:
+        t0, n0 = self._mark
+        if now - t0 >= RATE_EVERY:
+            self.steps_per_s = (step_count - n0) / (now - t0) if step_count >= n0 else 0.0
+            self._mark = (now, step_count)
+
+    def measure_due(self, now: float) -> bool:
+        if now - self._last_measure >= MEASURE_EVERY:
+            self._last_measure = now
+            return True
+        return False
+
+
+def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], clock: StepClock, now: float) -> Frame:
+    """A copy of what `sim` shows now (simulation thread), with its statistics and, when due, the
+    charts' measures."""
+    f = Frame(gen=gen, serial=serial, step=sim.step_count, time=sim.time, obstacles=obstacles)
+    water, eddies, smoke, fire = sim.water, sim.eddies, sim.smoke, sim.fire
+    if water is not None and water.count:
+        f.water_pos = water.positions.astype(np.float32)
+        f.water_speed = speeds(water.velocities)
+        if sim.scene.dimension == 2:
+            f.water_ids = water.ids.copy()
+    if eddies is not None:
+        f.eddies = (np.array(eddies.centres), np.array(eddies.radius), np.array(eddies.omega),
+                    np.array(eddies.fixed, dtype=bool), np.array(eddies.strength))
+    if smoke is not None:
+        _, rgb = sim.density_image()
+        f.smoke_image = np.ascontiguousarray(rgb, dtype=np.uint8)
+    if fire is not None and len(fire.positions):
+        f.fire_pos = np.asarray(fire.positions, dtype=np.float32)
+        f.fire_colours = np.asarray(sim.fire_colours(), dtype=np.uint8).copy()
+    clock.count(sim.step_count, now)
+    f.stats = {
+        "step": sim.step_count, "time": sim.time, "step_ms": clock.step_ms, "steps_per_s": clock.steps_per_s,
+        "water": 0 if water is None else water.count,
+    }
+    if eddies is not None:
+        f.stats["eddies"] = int(len(eddies.radius))
+        f.stats["fixed"] = int(np.count_nonzero(eddies.fixed))
+    if smoke is not None:
+        f.stats["smoke"] = int(len(smoke.positions))
+    if fire is not None:
+        f.stats["fire"] = int(len(fire.positions))
+    if clock.measure_due(now):
+        f.measures = measures(sim)
+    return f
+
+
+def measures(sim) -> dict:
+    """The charts' samples of `sim` now (keys as the charts name them, see panel.py)."""
+    m = {"t": float(sim.time)}
+    water, eddies, smoke, fire = sim.water, sim.eddies, sim.smoke, sim.fire
+    if water is not None:
+        m["ke"] = mean_kinetic_energy(water.velocities)
+        m["penetration_mm"] = 1e3 * sim.obstacles.deepest_penetration(water.positions) if len(sim.obstacles) else 0.0
+    if smoke is not None:
+        for name in LEDGER:
+            m[f"ledger_{name}"] = float(getattr(smoke.ledger, name))
+        m["spread"] = density_spread(np.asarray(smoke.positions), np.asarray(smoke.density))
+    if eddies is not None:
+        m["eddies"] = float(len(eddies.radius))
+    if fire is not None:
+        m["fire"] = float(len(fire.positions))
+    return m
+
+
+def mean_kinetic_energy(velocities: np.ndarray) -> float:
+    """Mean 1/2 |v|^2 over the particles, J/kg (m^2/s^2): a chart that does not grow with N."""
+    if velocities is None or len(velocities) == 0:
+        return 0.0
+    return 0.5 * float(np.mean(np.einsum("ij,ij->i", velocities, velocities)))
+
+
+def density_spread(positions: np.ndarray, weights: np.ndarray) -> float:
+    """The density-weighted RMS distance of smoke from its centre of mass, m."""
+    if positions is None or len(positions) == 0:
+        return 0.0
+    w = np.asarray(weights, dtype=np.float64)
+    total = float(w.sum())
+    if total <= 0:
+        return 0.0
+    centre = (positions * w[:, None]).sum(axis=0) / total
+    d = positions - centre
+    return math.sqrt(float((np.einsum("ij,ij->i", d, d) * w).sum() / total))
+
+
+class FrameStream:
+    """The latest frame, from the simulation thread to the stream thread, and the stream thread's
+    loop (`run`). `ready` is set when the first frame was shown."""
+
+    def __init__(self, stop: threading.Event, ready: threading.Event, log: Callable[[str], None]):
+        self._stop = stop
+        self._ready = ready
+        self._log = log
+        self._frame: Frame | None = None
+        self._new = threading.Event()
+        self._times: list[float] = []
+        self.frames_shown = 0
+        self.first_frame_at: float | None = None
+
+    def publish(self, frame: Frame) -> None:
+        """Simulation thread: this frame supersedes any not shown yet."""
+        self._frame = frame
+        self._new.set()
+
+    def wake(self) -> None:
+        self._new.set()
+
+    def run(self, show: Callable[[Frame, float], bool], panel: Callable[[dict, float], None]) -> None:
+        """The stream thread: `show(frame, now)` each new frame (False: not shown, an older
+        session's), and `panel(stats, frames per second)` every PANEL_EVERY seconds."""
+        last_panel = 0.0
+        while not self._stop.is_set():
+            got = self._new.wait(PANEL_EVERY)
+            if self._stop.is_set():
+                break
+            try:
+                if got:
+                    self._new.clear()
+                    frame = self._frame
+                    if frame is not None:
+                        self._show(frame, show)
+                now = time.perf_counter()
+                if now - last_panel >= PANEL_EVERY and self._frame is not None:
+                    last_panel = now
+                    panel(self._frame.stats, self.rate())
+            except Exception:
+                self._log("stream thread error:\n" + traceback.format_exc())
+                time.sleep(0.2)
+
+    def _show(self, frame: Frame, show: Callable[[Frame, float], bool]) -> None:
+        now = time.perf_counter()
+        if not show(frame, now):
+            return
+        self.frames_shown += 1
+        self._times.append(now)
+        if len(self._times) > 120:
+            del self._times[:60]
+        if self.first_frame_at is None:
+            self.first_frame_at = now
+            self._ready.set()
+
+    def rate(self) -> float:
+        """Frames shown per second over the last second."""
+        now = time.perf_counter()
+        return float(sum(1 for t in self._times if now - t <= 1.0))

@@ -1,0 +1,230 @@
+"""The scene nodes (stream thread only): one viser node per thing shown, made once per scene and
+then only updated, inside `server.atomic()` so a browser gets a frame whole.
+
+  /walls             the domain's closed faces (line segments)
+  /flow/water        the water particles, coloured by speed (point cloud)
+  /flow/trails       2D: the trajectories, an image in the plane (drawing.TrailCanvas)
+  /flow/eddies       every eddy as a circle (one line-segment node)
+  /flow/smoke        the smoke's density image, in the plane
+  /flow/fire         the fire particles, in the core's palette (point cloud)
+  /obstacles/<uid>   each obstacle's mesh, at its pose
+
+The viewer benchmark counts a message that updates a node under /flow/ as a frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from . import drawing as dr
+from .data import DisplaySettings, Frame, ObstacleView, SceneInfo
+from .panel import LivePanel
+
+TRAIL_EVERY = 3  # 2D: one particle in this many (by id) draws its trajectory
+
+
+class SceneNodes:
+    """The scene nodes of the running scene, and the live panel beside them."""
+
+    def __init__(self, server, display: DisplaySettings):
+        self.server = server
+        self.display = display
+        self.gen = None
+        self.nodes: dict[str, object] = {}
+        self.meshes: dict[int, tuple] = {}
+        self.canvas: dr.TrailCanvas | None = None
+        self.trail_state = None
+        self.panel = LivePanel(server)
+
+    # scene (re)build
+
+    def build(self, info: SceneInfo) -> None:
+        scene = self.server.scene
+        for handle in self.nodes.values():
+            handle.remove()
+        for handle, _ in self.meshes.values():
+            handle.remove()
+        self.nodes, self.meshes = {}, {}
+        self.gen = info.gen
+        view = info.view
+        scene.set_up_direction(view.up)
+        cam = self.server.initial_camera
+        cam.position, cam.look_at, cam.up = view.position, view.look_at, view.up_vector
+        cam.fov = view.fov
+        for client in self.server.get_clients().values():
+            try:
+                client.camera.up_direction = view.up_vector
+                client.camera.position = view.position
+                client.camera.look_at = view.look_at
+                client.camera.fov = view.fov
+            except Exception:
+                pass  # a client that has not reported its camera yet gets the initial one
+        walls = dr.wall_segments(info.lower, info.upper, info.open_faces)
+        if len(walls):
+            width = 0.004 * info.min_extent if info.dimension == 3 else 0.01 * info.min_extent
+            self.nodes["walls"] = scene.add_line_segments("/walls", walls, dr.WALL_COLOUR, thickness=width)
+        if info.dimension == 2:
+            self.canvas = dr.TrailCanvas(info.lower, info.upper)
+            self.trail_state = None
+        else:
+            self.canvas = None
+        self.panel.build_charts(info)
+
+    # per frame
+
+    def show(self, frame: Frame, info: SceneInfo) -> None:
+        if frame.gen != self.gen:
+            self.build(info)
+        d = self.display
+        scene = self.server.scene
+        with self.server.atomic():
+            self._water(frame, info, d, scene)
+            self._eddies(frame, d, scene)
+            self._smoke(frame, info, d, scene)
+            self._fire(frame, info, d, scene)
+            self._obstacles(frame, info, d, scene)
+            if "walls" in self.nodes:
+                self.nodes["walls"].visible = d.walls
+        # send the frame now rather than at viser's next 1/60 s window, where a late frame and the
+        # next one would share a window and the older be superseded, unseen
+        self.server.flush()
+        if frame.measures is not None:
+            self.panel.record(frame.measures)
+
+    def _water(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
+        if frame.water_pos is None:
+            for key in ("water", "trails"):
+                if key in self.nodes:
+                    self.nodes[key].visible = False
+            return
+        n, dim = frame.water_pos.shape
+        colours = dr.speed_colours(frame.water_speed, info.speed_scale)
+        pts = np.zeros((n, 3), np.float32)
+        pts[:, :dim] = frame.water_pos
+        size = d.point_scale * info.spacing * (0.35 if dim == 2 else 0.9)
+        if dim == 2:
+            pts[:, 2] = 0.002 * info.min_extent  # above the trails
+        else:
+            pts = dr.to_float16(pts)  # the cloud's precision, converted here without the GIL
+        node = self.nodes.get("water")
+        if node is None:
+            self.nodes["water"] = scene.add_point_cloud(
+                "/flow/water", pts, colours, point_size=size, point_shape="circle",
+                precision="float32" if dim == 2 else "float16", point_shading="flat" if dim == 2 else "gradient")
+        else:
+            node.points = pts
+            node.colors = colours
+            node.point_size = size
+            node.visible = d.particles
+        if dim == 2 and self.canvas is not None:
+            self._trails(frame, info, d, scene, colours)
+
+    def _trails(self, frame, info, d, scene, colours) -> None:
+        state = (frame.serial, frame.step)
+        node = self.nodes.get("trails")
+        if not d.trails:
+            if node is not None:
+                node.visible = False
+            self.canvas.clear()
+            self.trail_state = None
+            return
+        if self.trail_state is not None and state[0] != self.trail_state[0]:
+            self.canvas.clear()  # a reset or a rollback: start over
+        if state != self.trail_state:
+            # every TRAIL_EVERY-th particle (by id) draws its trajectory: all of them would fill
+            # the channel solid, as the particles do
+            some = frame.water_ids % TRAIL_EVERY == 0
+            trail_colours = (colours[some].astype(np.float32) * 0.75).astype(np.uint8)  # darker than the points
+            self.canvas.draw(frame.water_ids[some], frame.water_pos[some], trail_colours, d.trail_length)
+            self.trail_state = state
+            self._plane_image("trails", self.canvas.image(), info, scene, depth=0.002, quality=80, visible=True)
+
+    def _eddies(self, frame: Frame, d: DisplaySettings, scene) -> None:
+        node = self.nodes.get("eddies")
+        if frame.eddies is None:
+            return
+        centres, radius, omega, fixed, strength = frame.eddies
+        segs, cols = dr.eddy_segments(centres, radius, omega, fixed, z=0.001, strength=strength)
+        if len(segs) == 0:
+            if node is not None:
+                node.visible = False
+            return
+        if node is None:
+            self.nodes["eddies"] = scene.add_line_segments("/flow/eddies", segs, cols, thickness=2.0,
+                                                           thickness_units="screen")
+        else:
+            node.points = segs
+            node.colors = cols
+            node.visible = d.eddies
+
+    def _smoke(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
+        if frame.smoke_image is None:
+            return
+        self._plane_image("smoke", frame.smoke_image, info, scene, depth=0.001, quality=85, visible=d.smoke)
+
+    def _plane_image(self, name: str, image, info: SceneInfo, scene, depth: float, quality: int, visible: bool) -> None:
+        """Show an image (row 0 at the top of the domain) in the plane, just below z = 0 by `depth`
+        times the domain's smallest extent; made once, then only its pixels change."""
+        image = np.ascontiguousarray(image[::-1])  # viser draws an image's row 0 at -y
+        node = self.nodes.get(name)
+        if node is None:
+            centre, w, h = dr.plane_pose(info.lower, info.upper, -depth * info.min_extent)
+            self.nodes[name] = scene.add_image(f"/flow/{name}", image, w, h, position=centre, format="jpeg",
+                                               jpeg_quality=quality, cast_shadow=False, receive_shadow=False)
+        else:
+            node.image = image
+            node.visible = visible
+
+    def _fire(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
+        node = self.nodes.get("fire")
+        if frame.fire_pos is None:
+            if node is not None:
+                node.visible = False
+            return
+        n, dim = frame.fire_pos.shape
+        pts = np.zeros((n, 3), np.float32)
+        pts[:, :dim] = frame.fire_pos
+        pts[:, 2] = 0.003 * info.min_extent if dim == 2 else pts[:, 2]
+        fire = info.scene.models_params.get("fire")
+        size = (0.5 * fire.radius if fire is not None else 0.01 * info.min_extent) * d.point_scale
+        if node is None:
+            self.nodes["fire"] = scene.add_point_cloud("/flow/fire", pts, frame.fire_colours, point_size=size,
+                                                       point_shape="circle", point_shading="flat", precision="float32")
+        else:
+            node.points = pts
+            node.colors = frame.fire_colours
+            node.visible = d.fire
+
+    def _obstacles(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
+        want = {o.uid: o for o in frame.obstacles}
+        for uid in list(self.meshes):
+            if uid not in want:
+                self.meshes.pop(uid)[0].remove()
+        for uid, o in want.items():
+            pose = (o.position, o.wxyz, o.scale)
+            if uid not in self.meshes:
+                mesh = o.mesh.copy()
+                colour = dr.OBSTACLE_2D if info.dimension == 2 else dr.OBSTACLE_3D
+                mesh.visual = trimesh.visual.ColorVisuals(mesh, face_colors=np.array([*colour, 255], np.uint8))
+                handle = scene.add_mesh_trimesh(f"/obstacles/{uid}", mesh, scale=self._mesh_scale(o, info),
+                                                position=o.position, wxyz=o.wxyz)
+                self.meshes[uid] = (handle, pose)
+            else:
+                handle, old = self.meshes[uid]
+                if old != pose:
+                    handle.position = o.position
+                    handle.wxyz = o.wxyz
+                    handle.scale = self._mesh_scale(o, info)
+                    self.meshes[uid] = (handle, pose)
+            handle.visible = d.obstacles
+
+    @staticmethod
+    def _mesh_scale(o: ObstacleView, info: SceneInfo):
+        """3D: the obstacle's scale. 2D: flattened to a thin slab around z = 0, so that it shows its
+        z = 0 section (what the water meets) from above, just over the particles."""
+        if info.dimension == 3:
+            return o.scale
+        lo, hi = o.mesh.bounds
+        depth = max(float(hi[2] - lo[2]), 1e-12)
+        return (o.scale, o.scale, 0.008 * info.min_extent / depth)

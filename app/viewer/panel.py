@@ -1,0 +1,103 @@
+"""The live panel and the charts (stream thread only): what every browser sees of the numbers,
+watchers included.
+
+The charts are uPlot plots of the measures the frames carry (frame.py's `measures`), HISTORY
+samples each; which charts a scene gets depends on its models.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .data import SceneInfo
+from .frame import LEDGER
+
+HISTORY = 600  # chart samples kept (5 minutes at frame.MEASURE_EVERY)
+LEDGER_COLOURS = ("#333333", "#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd")  # one per frame.LEDGER entry
+
+
+def chart_specs(info: SceneInfo) -> list[tuple[str, list[tuple[str, str, str]]]]:
+    """(title, [(measure key, label, colour), ...]) of each chart the scene gets."""
+    specs = []
+    if "water" in info.models:
+        specs.append(("Kinetic energy (J/kg)", [("ke", "½|v|² mean", "#1f77b4")]))
+        specs.append(("Deepest penetration (mm)", [("penetration_mm", "depth", "#d62728")]))
+    if "smoke" in info.models:
+        specs.append(("Smoke ledger (smoke)", [(f"ledger_{n}", n, c) for n, c in zip(LEDGER, LEDGER_COLOURS)]))
+        specs.append(("Density spread (m)", [("spread", "RMS radius", "#8c564b")]))
+    if info.has_eddies:
+        specs.append(("Eddies", [("eddies", "eddies", "#17becf")]))
+    if "fire" in info.models:
+        specs.append(("Fire particles", [("fire", "particles", "#ff7f0e")]))
+    return specs
+
+
+class LivePanel:
+    """The "Live" folder (state, rates, counts, browsers) and the "Charts" folder."""
+
+    def __init__(self, server):
+        self.server = server
+        self.history: dict[str, list[float]] = {}
+        self.charts: list[tuple] = []
+        gui = server.gui
+        self.live = gui.add_folder("Live", order=10)
+        with self.live:
+            self.stats = gui.add_markdown("starting...")
+        self.chart_folder = None
+
+    def build_charts(self, info: SceneInfo) -> None:
+        gui = self.server.gui
+        if self.chart_folder is not None:
+            self.chart_folder.remove()
+        self.history = {}
+        self.charts = []
+        self.chart_folder = gui.add_folder("Charts", order=11, expand_by_default=True)
+        with self.chart_folder:
+            for title, series in chart_specs(info):
+                data = tuple(np.zeros(1) for _ in range(len(series) + 1))
+                handle = gui.add_uplot(
+                    data=data,
+                    series=({"label": "t (s)"},) + tuple({"label": lab, "stroke": col, "width": 2} for _, lab, col in series),
+                    title=title, scales={"x": {"time": False, "auto": True}, "y": {"auto": True}},
+                    legend={"show": len(series) > 1}, aspect=2.0,
+                )
+                self.charts.append((handle, [k for k, _, _ in series]))
+
+    def record(self, m: dict) -> None:
+        """Append a frame's measures and redraw the charts."""
+        for key, value in m.items():
+            series = self.history.setdefault(key, [])
+            series.append(float(value))
+            if len(series) > HISTORY:
+                del series[: len(series) - HISTORY]
+        t = self.history.get("t", [])
+        if len(t) < 2:
+            return
+        for handle, keys in self.charts:
+            cols = [np.asarray(t, np.float64)]
+            for k in keys:
+                v = self.history.get(k, [])
+                cols.append(np.asarray(([math.nan] * (len(t) - len(v)) + v)[-len(t):], np.float64))
+            handle.data = tuple(cols)
+
+    def show(self, info: SceneInfo, playing: bool, stats: dict, stream_rate: float) -> None:
+        lines = [
+            f"**{info.name}** · {'running' if playing else 'paused'} · step {stats.get('step', 0)} · "
+            f"t = {stats.get('time', 0.0):.3f} s",
+            f"step {stats.get('step_ms', 0.0):.1f} ms · {stats.get('steps_per_s', 0.0):.1f} steps/s · "
+            f"stream {stream_rate:.0f} frames/s",
+        ]
+        counts = []
+        if "water" in info.models:
+            counts.append(f"water {stats.get('water', 0):,} particles")
+        if "eddies" in stats:
+            counts.append(f"{stats['eddies']} eddies ({stats.get('fixed', 0)} fixed)")
+        if "smoke" in stats:
+            counts.append(f"smoke {stats['smoke']:,}")
+        if "fire" in stats:
+            counts.append(f"fire {stats['fire']:,}")
+        lines.append(" · ".join(counts))
+        lines.append(f"{len(self.server.get_clients())} browsers")
+        self.stats.content = "  \n".join(lines)

@@ -1,0 +1,265 @@
+"""The Viewer: one simulation, streamed live to any number of browsers; its server's life cycle and
+threads, and the thread-safe methods the GUI (and the tests) call.
+
+Threads, after viser's boids example (build once; callbacks change a parameter or raise a flag; the
+loop steps, then pushes every changed handle inside `server.atomic()`):
+
+  * the simulation thread (loop.py) owns the Simulation and its Guard: it runs what the GUI
+    posted, steps, and at most `fps` times a second copies what is shown into a Frame (frame.py).
+  * the stream thread (frame.py's FrameStream) turns the latest Frame into scene-node updates
+    (nodes.py) and the live panel (panel.py); it never touches the simulation, so a slow browser or
+    a slow encode never slows the steps, and a slow step never blocks the GUI.
+  * viser's own threads run the GUI callbacks (controls.py) and send to the browsers; a client
+    that falls behind gets only the latest state of each node (viser drops superseded updates).
+
+Who gets the controls is classroom.py's; recording and snapshots are capture.py's.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from pathlib import Path
+
+import viser
+
+from flowsim_core import load_scene, scene_names
+
+from .capture import Capture
+from .classroom import Classroom, presenter_url, url_host, viser_unchecked
+from .controls import Controls, Panels
+from .data import DisplaySettings, Frame, ObstacleView, SceneInfo
+from .frame import FrameStream
+from .loop import SimLoop
+from .nodes import SceneNodes
+from .obstacle_map import mesh_choices
+
+FPS = 30.0  # frames streamed per second, at most
+PREFERRED_DEFAULT = ("stream-3d", "channel-circle")
+
+
+def default_scene() -> str:
+    names = scene_names()
+    for name in PREFERRED_DEFAULT:
+        if name in names:
+            return name
+    return names[0]
+
+
+class Viewer:
+    """`Viewer(scene).start()` serves the scene; `stop()` ends it. Thread-safe `request_*` methods
+    are what the GUI (and the tests) use to change things; it is the panels' `Commands`."""
+
+    def __init__(self, scene: str | None = None, *, host: str = "127.0.0.1", port: int = 8080,
+                 presenter_token: str | None = None, seed: int | None = None, fps: float = FPS,
+                 out_dir: str | Path = ".", log=None, sim_threads: int | None = None, playing: bool = True,
+                 overrides: tuple[str, ...] = ()):
+        self.scene_names = scene_names()
+        self.initial_scene = scene or default_scene()
+        self._overrides = tuple(overrides)  # `key=value` for the first scene only
+        load_scene(self.initial_scene, self._overrides)  # an unknown or broken scene fails here, before anything starts
+        self._initial_seed = seed
+        self.host, self.port = host, port
+        self.presenter_token = presenter_token or None
+        self.out_dir = Path(out_dir)
+        self.log = log or (lambda msg: print(f"flowsim-viewer: {msg}", file=sys.stderr, flush=True))
+        self.display = DisplaySettings()
+        self.server: viser.ViserServer | None = None
+        self.started_at = 0.0
+        self.panels = Panels()
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._stream = FrameStream(self._stop, self._ready, self.log)
+        self._loop = SimLoop(panels=self.panels, stream=self._stream, stop=self._stop, ready=self._ready,
+                             log=self.log, notify=self.notify, show_scene=self._show_scene, fps=fps,
+                             playing=playing, sim_threads=sim_threads)
+        self._nodes: SceneNodes | None = None  # made by start(), with the server
+        self._capture: Capture | None = None
+        self._classroom: Classroom | None = None
+        self._threads: list[threading.Thread] = []
+
+    # -- life cycle -------------------------------------------------------------------------------
+
+    def start(self) -> Viewer:
+        self.started_at = time.perf_counter()
+        note = viser_unchecked()
+        if note is not None:
+            self.log(note)
+        self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        self.port = self.server.get_port()
+        self.server.gui.configure_theme(control_width="medium", show_share_button=False,
+                                        titlebar_content=None)
+        self._nodes = SceneNodes(self.server, self.display)
+        self._capture = Capture(self.server, self.out_dir, lambda: self.info.name, self.panels, self.notify, self.log)
+        self._classroom = Classroom(self.server, self.presenter_token, self.panels, self._new_panel,
+                                    lambda: self.info, self.notify)
+        self.server.on_client_connect(self._classroom.on_connect)
+        self.server.on_client_disconnect(self._classroom.on_disconnect)
+        threads = ((self._loop.run, (self.initial_scene, self._initial_seed, self._overrides), "flowsim-sim"),
+                   (self._stream.run, (self._show, self._panel), "flowsim-stream"))
+        for target, args, name in threads:
+            t = threading.Thread(target=target, args=args, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+        return self
+
+    @property
+    def url(self) -> str:
+        return f"http://{url_host(self.host)}:{self.port}/"
+
+    @property
+    def presenter_url(self) -> str | None:
+        """The page with the token in it, for the presenter (see classroom.py); None without a token."""
+        return presenter_url(self.host, self.port, self.presenter_token)
+
+    def wait_ready(self, timeout: float = 60.0) -> None:
+        """Block until the first frame was shown (or raise what stopped the simulation)."""
+        if not self._ready.wait(timeout):
+            raise TimeoutError(f"no frame within {timeout} s")
+        if self.fatal is not None:
+            raise self.fatal
+
+    @property
+    def fatal(self) -> BaseException | None:
+        """What stopped the simulation before its first frame (a broken scene), else None."""
+        return self._loop.fatal
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._loop.wake()
+        self._stream.wake()
+        for t in self._threads:
+            t.join(timeout=5.0)
+        if self.server is not None:
+            self.server.stop()
+
+    # -- state (read from any thread) ---------------------------------------------------------------
+
+    @property
+    def info(self) -> SceneInfo | None:
+        return self._loop.info
+
+    @property
+    def sim(self):
+        return self._loop.session.sim
+
+    @property
+    def scene(self):
+        return self._loop.session.sim.scene
+
+    @property
+    def playing(self) -> bool:
+        return self._loop.playing
+
+    @property
+    def recording(self) -> bool:
+        return self._capture is not None and self._capture.recording
+
+    @property
+    def controls(self) -> list[Controls]:
+        return self.panels.items()
+
+    @property
+    def frames_shown(self) -> int:
+        return self._stream.frames_shown
+
+    @property
+    def first_frame_at(self) -> float | None:
+        return self._stream.first_frame_at
+
+    def stream_rate(self) -> float:
+        """Frames shown per second over the last second."""
+        return self._stream.rate()
+
+    def obstacle_list(self) -> tuple[ObstacleView, ...]:
+        return self._loop.obstacle_views
+
+    def mesh_choices(self) -> list[str]:
+        return mesh_choices()
+
+    # -- what the GUI (and tests) call: thread-safe, they only post ---------------------------------
+
+    def request_param(self, key: str, value, origin: Controls | None = None) -> None:
+        self._loop.request_param(key, value, origin)
+
+    def request_play(self, playing: bool) -> None:
+        self._loop.request_play(playing)
+
+    def request_step(self) -> None:
+        self._loop.request_step()
+
+    def request_reset(self, seed: int | None = None) -> None:
+        self._loop.request_reset(seed)
+
+    def request_pose(self, uid: int, position, wxyz, origin: Controls | None = None) -> None:
+        self._loop.request_pose(uid, position, wxyz, origin)
+
+    def request_scale(self, uid: int, factor: float) -> None:
+        self._loop.request_scale(uid, factor)
+
+    def request_remove(self, uid: int) -> None:
+        self._loop.request_remove(uid)
+
+    def request_frame(self) -> None:
+        """Show again (a display setting changed while paused)."""
+        self._loop.request_frame()
+
+    def request_switch(self, name: str, origin: Controls | None = None, wait: bool = False) -> None:
+        """Build the new scene's session on a worker thread (the old one keeps running), then swap."""
+        self._loop.request_switch(name, origin, wait)
+
+    def request_add_upload(self, name: str, content: bytes, client=None) -> int | None:
+        """An uploaded mesh file: checked and built here (the caller's thread), then added."""
+        return self._loop.request_add_upload(name, content, client)
+
+    def request_add_asset(self, filename: str, client=None) -> int | None:
+        return self._loop.request_add_asset(filename, client)
+
+    def set_display(self, attr: str, value) -> None:
+        setattr(self.display, attr, value)
+        if attr == "gizmos":
+            self.panels.show_gizmos(bool(value))
+        self.request_frame()
+
+    def toggle_record(self, client=None) -> Path | None:
+        """Start recording what is shown, or stop and write it to a .viser file (viser replays it)."""
+        return self._capture.toggle_record(client)
+
+    def snapshot(self, client=None) -> Path | None:
+        """Save what `client` (default: any connected one) shows as a PNG."""
+        return self._capture.snapshot(client)
+
+    def notify(self, client, title: str, body: str, color, *, loading=False, auto_close=8):
+        """A notification to one client, or to all when client is None; returns the handles."""
+        if self.server is None:
+            return []
+        clients = [client] if client is not None else list(self.server.get_clients().values())
+        out = []
+        for c in clients:
+            try:
+                out.append(c.add_notification(title, body, loading=loading, with_close_button=not loading,
+                                              auto_close_seconds=auto_close, color=color))
+            except Exception:
+                pass
+        return out
+
+    # -- wiring ---------------------------------------------------------------------------------------
+
+    def _new_panel(self, gui, scene_api, client) -> Controls:
+        return Controls(self, gui, scene_api, client)
+
+    def _show_scene(self, info: SceneInfo) -> None:
+        self._classroom.show_scene(info)
+
+    def _show(self, frame: Frame, now: float) -> bool:
+        """Stream thread: show `frame` unless it is of an older session."""
+        info = self.info
+        if info is None or frame.gen != info.gen:
+            return False
+        self._capture.tick(now)
+        self._nodes.show(frame, info)
+        return True
+
+    def _panel(self, stats: dict, stream_rate: float) -> None:
+        self._nodes.panel.show(self.info, self.playing, stats, stream_rate)

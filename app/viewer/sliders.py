@@ -1,0 +1,183 @@
+"""The parameter sliders: which of a scene's parameters get one, its safe range around the scene's own
+value (the unit in its label), and how a slider's value maps to the parameter. No viser here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from flowsim_core import lookup_param
+
+
+@dataclass(frozen=True)
+class SliderSpec:
+    """One slider. `key` is the scene parameter set live (`Simulation.set_param`); `part` picks a
+    view of a vector parameter ("magnitude", "direction" in degrees) or "int"; `bounds(v0, scene)`
+    gives (lo, hi, step) from the scene's own value v0."""
+
+    key: str
+    label: str
+    bounds: Callable
+    part: str = ""
+    hint: str = ""
+
+
+def _scaled(lo_factor, hi_factor, floor_hi=0.0):
+    def bounds(v0, scene):
+        hi = max(hi_factor * v0, floor_hi)
+        return lo_factor * v0, hi, nice_step(hi)
+    return bounds
+
+
+def _fixed(lo, hi, step):
+    return lambda v0, scene: (lo, hi, step)
+
+
+def nice_step(span: float) -> float:
+    """A round step giving about 200 positions over `span`."""
+    if not span > 0:
+        return 1e-3
+    raw = span / 200.0
+    p = 10 ** math.floor(math.log10(raw))
+    return min((m * p for m in (1, 2, 5, 10) if m * p >= raw), default=raw)
+
+
+def _radius_bounds(v0, scene):
+    h = scene.water.spacing
+    lo = max(1.1 * h, scene.water.pressure_radius or 0.0)
+    hi = max(1.5 * v0, 2.0 * h)
+    return lo, hi, nice_step(hi - lo)
+
+
+def _budget_bounds(v0, scene):
+    return max(100, int(v0 // 10)), int(2 * v0), max(1, int(round(nice_step(2 * v0))))
+
+
+def _vector_bounds(lo, hi_floor, factor):
+    def bounds(v0, scene):
+        hi = max(hi_floor, factor * v0)
+        return lo, hi, nice_step(hi - lo)
+    return bounds
+
+
+WATER_SLIDERS = (
+    SliderSpec("water.alpha", "α pressure (m³/s²)", _scaled(0.0, 4.0), hint="rule (a): repulsion strength"),
+    SliderSpec("water.beta", "β viscosity (per clock)", _fixed(0.0, 1.0, 0.01),
+               hint="rule (c): pull toward the neighbours' velocity"),
+    SliderSpec("water.radius", "R perception (m)", _radius_bounds, hint="radius of the neighbourhood C"),
+    SliderSpec("water.gamma", "γ weight decay (1)", _fixed(0.0, 10.0, 0.1), hint="w(r) = exp(-γ r / R)"),
+    SliderSpec("water.gravity", "|g| gravity (m/s²)", _vector_bounds(0.0, 20.0, 2.0), part="magnitude"),
+    SliderSpec("water.gravity", "g direction (° from −y)", _fixed(-180.0, 180.0, 1.0), part="direction"),
+    SliderSpec("water.dt", "dt time step (s)", lambda v0, s: (v0 / 4, 2 * v0, nice_step(2 * v0)),
+               hint="beyond about 2x the scene's dt the flow can blow up (the guard rolls it back)"),
+    SliderSpec("water.budget", "water budget (particles)", _budget_bounds, part="int", hint="emitters pause at it"),
+)
+
+
+def eddy_sliders(prefix: str) -> tuple[SliderSpec, ...]:
+    return (
+        SliderSpec(f"{prefix}.wind", "wind speed (m/s)", _vector_bounds(0.0, 2.0, 3.0), part="magnitude"),
+        SliderSpec(f"{prefix}.wind", "wind direction (° from +x)", _fixed(-180.0, 180.0, 1.0), part="direction"),
+        SliderSpec(f"{prefix}.spawn_rate", "eddy spawn rate (per clock)", _scaled(0.0, 4.0, 1.0)),
+        SliderSpec(f"{prefix}.radius_min", "eddy radius range (m)", lambda v0, s: (0.0, 1.0, 0.01), part="range"),
+        SliderSpec(f"{prefix}.decay", "eddy decay (strength kept per clock)", _fixed(0.9, 1.0, 0.001)),
+    )
+
+
+SMOKE_SLIDERS = (
+    SliderSpec("smoke.dissipation", "smoke dissipation λ (per clock)", _fixed(0.0, 0.2, 0.001)),
+    SliderSpec("smoke.max_particles", "smoke budget (particles)", _budget_bounds, part="int"),
+)
+
+STEP_SLIDERS = (  # the time step of a scene without water
+    SliderSpec("scene.dt", "dt time step (s)", lambda v0, s: (v0 / 4, 2 * v0, nice_step(2 * v0))),
+)
+
+FIRE_SLIDERS = (
+    SliderSpec("fire.buoyancy", "fire buoyancy (m/s² per pressure)", _scaled(0.0, 4.0, 1.0)),
+    SliderSpec("fire.max_particles", "fire budget (particles)", _budget_bounds, part="int"),
+)
+
+
+def _raw_has_parent(scene, key: str) -> bool:
+    """set_param walks the scene's tables: every table above the key must be in the file."""
+    node = scene.raw
+    for part in key.split(".")[:-1]:
+        if not isinstance(node, dict) or not isinstance(node.get(part), dict):
+            return False
+        node = node[part]
+    return True
+
+
+def sliders_for(scene) -> list[SliderSpec]:
+    """The sliders of the models this scene uses, and only those."""
+    specs = list(WATER_SLIDERS) if scene.water is not None else []
+    for prefix in ("smoke.eddies", "fire.eddies", "eddies"):
+        specs += eddy_sliders(prefix)
+    specs += SMOKE_SLIDERS + FIRE_SLIDERS
+    if scene.water is None:
+        specs += STEP_SLIDERS
+    out = []
+    for spec in specs:
+        v = lookup_param(scene, spec.key)
+        if v is None or not _raw_has_parent(scene, spec.key):
+            continue
+        if spec.part == "direction" and isinstance(v, tuple) and len(v) == 3 and v[2] != 0.0:
+            continue  # a direction in the x-y plane only
+        out.append(spec)
+    owners = {s.key.split(".")[0] for s in out if ".eddies." in s.key}
+    if len(owners) > 1:  # a flame's eddies and its smoke's: say whose
+        out = [dataclasses.replace(s, label=f"{s.key.split('.')[0]} {s.label}") if ".eddies." in s.key else s
+               for s in out]
+    return out
+
+
+def vector_parts(v) -> tuple[float, float]:
+    """(magnitude, direction in degrees) of a gravity (from -y) or wind (from +x) vector."""
+    arr = np.asarray(v, dtype=float)
+    return float(np.linalg.norm(arr)), 0.0 if not np.any(arr[:2]) else float(np.degrees(np.arctan2(arr[1], arr[0])))
+
+
+def gravity_direction(v) -> float:
+    arr = np.asarray(v, dtype=float)
+    if not np.any(arr[:2]):
+        return 0.0
+    return float(np.degrees(np.arctan2(arr[0], -arr[1])))  # 0 = straight down -y, + toward +x
+
+
+def compose_vector(key: str, magnitude: float, direction_deg: float, old) -> list[float]:
+    """The vector from its sliders' (magnitude, direction in degrees); `old` the current value, whose
+    length (2 or 3) it keeps."""
+    a = math.radians(direction_deg)
+    if key.endswith("gravity"):
+        xy = (magnitude * math.sin(a), -magnitude * math.cos(a))
+    else:
+        xy = (magnitude * math.cos(a), magnitude * math.sin(a))
+    out = [xy[0], xy[1]]
+    if len(old) == 3:
+        out.append(0.0)
+    return out
+
+
+def slider_value(spec: SliderSpec, scene):
+    v = lookup_param(scene, spec.key)
+    if spec.part == "magnitude":
+        return float(np.linalg.norm(np.asarray(v, dtype=float)))
+    if spec.part == "direction":
+        return gravity_direction(v) if spec.key.endswith("gravity") else vector_parts(v)[1]
+    if spec.part == "range":
+        prefix = spec.key.rsplit(".", 1)[0]
+        return (float(v), float(lookup_param(scene, prefix + ".radius_max")))
+    if spec.part == "int":
+        return int(v)
+    return float(v)
+
+
+def round_up(x: float) -> float:
+    step = nice_step(x) * 10
+    return math.ceil(x / step) * step if step > 0 else x

@@ -1,0 +1,42 @@
+"""The frame (app/viewer/frame.py): what is copied out of a simulation, its statistics and the
+charts' measures."""
+
+import time
+
+import numpy as np
+import pytest
+
+from flowsim_app.viewer.frame import StepClock, density_spread, make_frame, mean_kinetic_energy
+from flowsim_core import Simulation, fire_colours, load_scene
+
+
+def test_measures():
+    assert mean_kinetic_energy(np.array([[3.0, 4.0], [0.0, 0.0]])) == pytest.approx(6.25)  # a mean, not a sum
+    assert mean_kinetic_energy(np.zeros((0, 2))) == 0.0
+    pts = np.array([[1.0, 0.0], [-1.0, 0.0], [5.0, 5.0]])
+    assert density_spread(pts, np.array([1.0, 1.0, 0.0])) == pytest.approx(1.0)
+
+
+def test_a_fire_frame_is_coloured_by_the_scenes_own_thresholds():
+    # thresholds of the scene's own, neither the core's defaults (6 / 12) nor the viewer's old copy (4 / 10)
+    scene = load_scene("flame", ("fire.yellow_above=5.0", "fire.white_above=9.0"))
+    sim = Simulation(scene, seed=1)
+    while len(sim.fire.positions) < 20:
+        sim.step()
+    n = len(sim.fire.positions)
+    sim.fire.pressure[:] = np.linspace(0.0, 12.0, n)
+    sim.fire.pressure[:6] = (0.0, 4.9, 5.0, 8.9, 9.0, 12.0)
+    f = make_frame(sim, gen=1, serial=0, obstacles=(), clock=StepClock(), now=time.perf_counter())
+    assert f.fire_pos.shape == (n, 2) and f.fire_colours.shape == (n, 3) and f.fire_colours.dtype == np.uint8
+    np.testing.assert_array_equal(f.fire_colours, fire_colours(sim.fire.pressure, scene.models_params["fire"]))
+    red, red2, yellow, yellow2, white, white2 = (tuple(c) for c in f.fire_colours[:6])
+    assert red == red2 and yellow == yellow2 and white == white2 and len({red, yellow, white}) == 3
+    # the rest of a flame's frame: its smoke image, its eddies, the counts and the first measures
+    assert f.smoke_image.dtype == np.uint8 and f.smoke_image.ndim == 3
+    assert len(f.eddies) == 5 and f.stats["fire"] == n and f.stats["eddies"] == len(f.eddies[1])
+    assert f.measures["fire"] == n and "ledger_emitted" in f.measures and f.measures["t"] == pytest.approx(sim.time)
+
+
+def test_measures_are_sampled_every_half_second():
+    clock = StepClock()
+    assert clock.measure_due(100.0) and not clock.measure_due(100.2) and clock.measure_due(100.6)

@@ -12,7 +12,7 @@ import time
 
 from flowsim_core import MeshError, ParamError
 
-from .server import Viewer
+from .server import FPS, Viewer
 
 EXIT_BAD_INPUT = 2
 SWITCH_INTERVAL = 1e-3  # s, see main()
@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
                              "gets the controls")
     parser.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
     parser.add_argument("--out", default=".", help="folder for recordings (.viser) and snapshots (.png)")
-    parser.add_argument("--fps", type=float, default=30.0, help="most frames streamed per second")
+    parser.add_argument("--fps", type=float, default=FPS, help="most frames streamed per second")
     parser.add_argument("--threads", type=int, default=None, help="threads for the simulation's kernels (default: all cores)")
     parser.add_argument("--paused", action="store_true", help="start paused")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

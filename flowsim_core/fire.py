@@ -38,14 +38,8 @@ import numpy as np
 
 from .boundaries import collide
 from .domain import Domain
-from .eddies import (
-    EddyParams,
-    EddyState,
-    advect_midpoint,
-    build_field,
-    init_eddies,
-    step_eddies,
-)
+from .eddies import EddyParams, EddyState, init_eddies, step_eddies
+from .eddy_field import advect_midpoint, build_field
 from .jit import serial_if_small
 from .neighbours import CellGrid, inverse_square_sums
 from .params import ParamError, Spec, split_structured

@@ -65,17 +65,8 @@ import numpy as np
 
 from .boundaries import collide
 from .domain import Domain, in_boxes
-from .eddies import (
-    EddyParams,
-    EddyState,
-    FixedEddy,
-    advect_midpoint_reference,
-    build_field,
-    field_at,
-    field_velocity_reference,
-    init_eddies,
-    step_eddies,
-)
+from .eddies import EddyParams, EddyState, FixedEddy, init_eddies, step_eddies
+from .eddy_field import advect_midpoint_reference, build_field, field_at, field_velocity_reference
 from .jit import JIT, N_CHUNKS, serial_if_small
 from .neighbours import CellGrid
 from .params import ParamError, Spec, check_box, split_structured

@@ -6,22 +6,15 @@ import numpy as np
 import pytest
 
 from flowsim_core.domain import Domain
-from flowsim_core.eddies import (
-    EDDY_SPECS,
-    EddyParams,
-    EddyState,
-    FixedEddy,
-    SpawnBox,
+from flowsim_core.eddies import EDDY_SPECS, EddyParams, EddyState, FixedEddy, SpawnBox, init_eddies, step_eddies, strength_at
+from flowsim_core.eddy_field import (
     advect_midpoint,
     advect_midpoint_reference,
     build_field,
     cutoff_factor,
     eddy_velocity,
     field_velocity_reference,
-    init_eddies,
     rankine_profile,
-    step_eddies,
-    strength_at,
 )
 from flowsim_core.params import ParamError
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from flowsim_core.domain import Domain, in_boxes
-from flowsim_core.eddies import EddyParams, FixedEddy, build_field
+from flowsim_core.eddies import EddyParams, FixedEddy
+from flowsim_core.eddy_field import build_field
 from flowsim_core.neighbours import CellGrid, inverse_square_sums
 from flowsim_core.params import ParamError
 from flowsim_core.smoke import (

@@ -19,7 +19,8 @@ from flowsim_core.fire import (
     take_extinguished,
 )
 from flowsim_core.params import ParamError
-from flowsim_core.smoke import SmokeParams, add_smoke, init_smoke, repulsion_reference, step_smoke
+from flowsim_core.smoke import SmokeParams, add_smoke, init_smoke, step_smoke
+from flowsim_core.smoke_kernels import repulsion_reference
 
 DT = 1.0 / 60.0
 ROOM = Domain((0.0, 0.0), (1.0, 1.5), ("y+",))

@@ -10,18 +10,13 @@ from flowsim_core.eddies import EddyParams, FixedEddy
 from flowsim_core.eddy_field import build_field
 from flowsim_core.neighbours import CellGrid, inverse_square_sums
 from flowsim_core.params import ParamError
-from flowsim_core.smoke import (
-    SMOKE_SPECS,
-    SmokeParams,
-    Source,
-    add_smoke,
+from flowsim_core.smoke import SMOKE_SPECS, SmokeParams, Source, add_smoke, init_smoke, step_smoke
+from flowsim_core.smoke_kernels import (
     fade_and_compact,
     fade_and_compact_reference,
-    init_smoke,
     repulsion_reference,
     smoke_move_kernel,
     smoke_move_reference,
-    step_smoke,
 )
 
 DT0 = 1.0 / 30.0

@@ -10,7 +10,7 @@ import trimesh
 
 from flowsim_app.viewer import Viewer
 from flowsim_app.viewer.sliders import compose_vector, sliders_for
-from flowsim_app.viewer_bench import count_frames
+from flowsim_app.bench.viewer import count_frames
 from tests.browser import wait_until
 
 TINY = """

@@ -1,7 +1,7 @@
 """The viewer benchmark at the protocol level: `flowsim-viewer` in its own process, websocket clients
 speaking viser's protocol count the frames (a short run: that frames arrive, not how fast)."""
 
-from flowsim_app.viewer_bench import bench_stream
+from flowsim_app.bench.viewer import bench_stream
 
 
 def test_bench_stream_receives_frames_on_every_client():
@@ -13,7 +13,7 @@ def test_bench_stream_receives_frames_on_every_client():
 
 
 def test_ctrl_c_stops_the_viewer_cleanly():
-    from flowsim_app.viewer_bench import ViewerProcess
+    from flowsim_app.bench.viewer import ViewerProcess
 
     viewer = ViewerProcess("narrows")
     with viewer:

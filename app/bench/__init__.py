@@ -44,7 +44,7 @@ def cmd_bench(args) -> int:
             raise ParamError(f"--sim-seconds: must be in (0, 600] s, got {args.sim_seconds}")
         rows = bench_scenes(args.scenes, args.sim_seconds, windows=args.repeats)
     else:
-        from ..viewer_bench import FULL_STREAM, bench_launch, bench_stream
+        from .viewer import FULL_STREAM, bench_launch, bench_stream
 
         rows = [{"model": "viewer", **bench_stream(clients=c, overrides=FULL_STREAM)} for c in (1, 30)]
         for row in rows:

@@ -77,7 +77,7 @@ async def _client(url: str, until: float, count: ClientCount, started: asyncio.E
                     return
                 try:
                     payload = await asyncio.wait_for(ws.recv(), timeout)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     return
                 now = time.perf_counter()
                 count.bytes += len(payload)
@@ -136,7 +136,7 @@ class ViewerProcess:
         self.launch_s: float | None = None
         self.output: list[str] = []
 
-    def __enter__(self) -> "ViewerProcess":
+    def __enter__(self) -> ViewerProcess:
         t0 = time.perf_counter()
         cmd = [sys.executable, "-m", "flowsim_app.viewer", "--scene", self.scene, "--port", "0", *self.extra]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -226,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import json
 
-    p = argparse.ArgumentParser(prog="python -m flowsim_app.viewer_bench", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m flowsim_app.bench.viewer", description=__doc__.splitlines()[0])
     p.add_argument("--scene", default="stream-3d")
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--clients", type=int, default=1)

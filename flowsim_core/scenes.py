@@ -6,6 +6,9 @@ A scene file has the tables
   [water]      the fluid particles (flowsim_core.water), with [[water.block]], [[water.emitter]],
                [[water.sink]]
   [[obstacle]] mesh (path relative to assets/), translate (m), rotate (degrees), scale (1)
+  [quality]    optional: `draft` and `accurate`, each a list of `key=value` overrides that move the
+               scene along its speed-against-accuracy front (count, dt, method); `balanced` is the
+               scene as written (the viewer's Quality control, `flowsim run --quality`)
 and, for smoke and fire scenes, [smoke] and [fire] (flowsim_core.smoke, .fire), each with its
 [<table>.eddies] field (flowsim_core.eddies), and [image] (flowsim_core.density). Every parameter is checked against its
 `Spec` (unit, type, range) when the scene loads; `--set key=value` overrides are applied to the raw
@@ -37,6 +40,8 @@ SCENE_SPECS = {
     "dt": Spec("float", "s", "time step of a scene without water (water has its own, water.dt)",
                default=None, lo=0.0, lo_open=True, hi=1.0),
 }
+
+QUALITY_LEVELS = ("draft", "balanced", "accurate")
 
 OBSTACLE_SPECS = {
     "mesh": Spec("str", "", "mesh file, relative to assets/ (or absolute)", required=True),
@@ -83,6 +88,7 @@ class Scene:
     obstacles: tuple[ObstacleSpec, ...]
     models_params: dict[str, Any] = field(default_factory=dict)  # smoke, fire, eddies, ...
     raw: dict = field(default_factory=dict)  # the checked tables, overrides applied
+    quality: dict[str, tuple[str, ...]] = field(default_factory=dict)  # level -> its overrides
 
     def with_overrides(self, overrides: list[str]) -> Scene:
         raw = copy.deepcopy(self.raw)
@@ -99,8 +105,9 @@ def scene_names() -> list[str]:
     return sorted(p.stem for p in scene_dir().glob("*.toml"))
 
 
-def load_scene(name: str, overrides: list[str] | tuple[str, ...] = ()) -> Scene:
-    """Load a scene by name (a file of assets/scenes/) or by path, apply `key=value` overrides."""
+def load_scene(name: str, overrides: list[str] | tuple[str, ...] = (), quality: str = "balanced") -> Scene:
+    """Load a scene by name (a file of assets/scenes/) or by path, apply its `quality` level's
+    overrides, then the caller's `key=value` overrides (which win)."""
     path = Path(name)
     if not (path.suffix == ".toml" and path.exists()):
         path = scene_dir() / f"{name}.toml"
@@ -110,9 +117,30 @@ def load_scene(name: str, overrides: list[str] | tuple[str, ...] = ()) -> Scene:
         raw = tomllib.loads(path.read_text())
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ParamError(f"{path}: cannot read the scene ({exc})") from None
-    for item in overrides:
+    for item in (*quality_overrides(raw, quality), *overrides):
         apply_override(raw, item)
     return scene_from_tables(raw)
+
+
+def quality_overrides(raw: dict, level: str) -> tuple[str, ...]:
+    """The overrides of quality `level` in a scene's raw tables (none for "balanced")."""
+    if level not in QUALITY_LEVELS:
+        raise ParamError(f"quality: unknown level {level!r} (known: {', '.join(QUALITY_LEVELS)})")
+    return _quality_table(raw).get(level, ())
+
+
+def _quality_table(raw: dict) -> dict[str, tuple[str, ...]]:
+    table = raw.get("quality", {})
+    if not isinstance(table, dict):
+        raise ParamError("quality: expected a table of levels")
+    out = {}
+    for level, items in table.items():
+        if level not in QUALITY_LEVELS or level == "balanced":
+            raise ParamError(f"quality.{level}: unknown level (a scene sets draft and accurate; balanced is the scene)")
+        if not isinstance(items, list) or not all(isinstance(i, str) and "=" in i for i in items):
+            raise ParamError(f"quality.{level}: expected a list of \"key=value\" overrides")
+        out[level] = tuple(items)
+    return out
 
 
 def parse_value(text: str) -> Any:
@@ -152,7 +180,7 @@ def apply_override(raw: dict, item: str) -> None:
 
 
 def scene_from_tables(raw: dict) -> Scene:
-    known = {"scene", "domain", "water", "obstacle", *_model_tables()}
+    known = {"scene", "domain", "water", "obstacle", "quality", *_model_tables()}
     for key in raw:
         if key not in known:
             raise ParamError(f"{key}: unknown table (known: {', '.join(sorted(known))})")
@@ -183,7 +211,7 @@ def scene_from_tables(raw: dict) -> Scene:
         name=meta["name"], title=meta["title"], description=meta["description"], dimension=dim,
         models=meta["models"], steps=meta["steps"], save_every=meta["save_every"], seed=meta["seed"], dt=meta["dt"],
         domain=domain, water=water, obstacles=tuple(obstacles), models_params=models_params,
-        raw=copy.deepcopy(raw),
+        raw=copy.deepcopy(raw), quality=_quality_table(raw),
     )
 
 

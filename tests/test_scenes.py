@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from flowsim_core.params import ParamError
-from flowsim_core.scenes import load_scene, parse_value, scene_dir, scene_names
+from flowsim_core.scenes import QUALITY_LEVELS, load_scene, parse_value, scene_dir, scene_names
 from flowsim_core.simulation import Simulation
 
 
@@ -89,3 +89,52 @@ def test_an_obstacle_setting_takes_effect_at_the_next_reset():
         sim.step()
         hits = sim.water.collisions
     assert hits > 0
+
+
+QUALITY_SCENE = """
+[scene]
+name = "q"
+dimension = 2
+models = ["water"]
+[domain]
+lower = [0.0, 0.0]
+upper = [1.0, 1.0]
+[water]
+spacing = 0.05
+radius = 0.1
+alpha = 0.001
+dt = 0.002
+[quality]
+draft = ["water.dt=0.004", "water.spacing=0.1", "water.radius=0.2"]
+accurate = ["water.dt=0.001"]
+"""
+
+
+def test_a_quality_level_applies_its_overrides_and_the_callers_win(tmp_path):
+    path = tmp_path / "q.toml"
+    path.write_text(QUALITY_SCENE)
+    assert load_scene(str(path)).water.dt == 0.002  # balanced: the scene as written
+    draft = load_scene(str(path), quality="draft")
+    assert (draft.water.dt, draft.water.spacing) == (0.004, 0.1)
+    assert load_scene(str(path), ["water.dt=0.003"], quality="draft").water.dt == 0.003
+    assert load_scene(str(path), quality="accurate").water.dt == 0.001
+    with pytest.raises(ParamError, match="quality: unknown level 'fast'"):
+        load_scene(str(path), quality="fast")
+
+
+@pytest.mark.parametrize("table, message", [
+    ('[quality]\nbalanced = ["water.dt=0.1"]', r"quality.balanced: unknown level"),
+    ('[quality]\ndraft = "water.dt=0.1"', r"quality.draft: expected a list"),
+    ('[quality]\ndraft = ["water.nothing=1"]', r"water.nothing: unknown parameter"),
+])
+def test_a_bad_quality_table_is_refused_in_one_line(tmp_path, table, message):
+    path = tmp_path / "q.toml"
+    path.write_text(QUALITY_SCENE.split("[quality]")[0] + table)
+    with pytest.raises(ParamError, match=message):
+        load_scene(str(path), quality="draft")
+
+
+@pytest.mark.parametrize("name", scene_names())
+def test_every_shipped_scene_loads_at_every_quality(name):
+    for level in QUALITY_LEVELS:
+        load_scene(name, quality=level)

@@ -12,6 +12,7 @@ import time
 
 from flowsim_core.obstacles import MeshError
 from flowsim_core.params import ParamError
+from flowsim_core.scenes import QUALITY_LEVELS
 
 EXIT_BAD_INPUT = 2
 
@@ -33,6 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene parameter, e.g. water.alpha=0.05 (repeatable)")
+    run.add_argument("--quality", default="balanced", choices=QUALITY_LEVELS,
+                     help="move the scene along its speed-against-accuracy front (count, dt, method)")
     run.add_argument("--every", type=int, default=None, help="save a frame every K steps")
     run.add_argument("--out", required=True, help="output .npz path")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -48,6 +51,16 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--scene", dest="scenes", action="append", default=None,
                        help="scenes: only this scene (repeatable; default: all shipped scenes)")
     bench.add_argument("--sim-seconds", type=float, default=0.5, help="scenes: simulated seconds timed per scene")
+    bench.add_argument("--quality", default="balanced", choices=QUALITY_LEVELS, help="scenes: the quality level to run")
+
+    stability = sub.add_parser("stability", help="maps of where each method fails, with the derived bounds over them")
+    stability.add_argument("--out", required=True, help="output folder: stability.csv, <map>.png, summary.txt")
+    stability.add_argument("--quick", action="store_true", help="coarse maps (about 5 minutes on 2 cores)")
+    stability.add_argument("--map", dest="maps", action="append", default=None, help="only this map (repeatable)")
+    stability.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    stability.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                           help="run the points on this Dask cluster instead of a local pool")
+    stability.add_argument("--quiet", action="store_true", help="no line per run")
 
     try:
         args = parser.parse_args(argv)
@@ -62,6 +75,10 @@ def main(argv: list[str] | None = None) -> int:
             from .bench import cmd_bench
 
             return cmd_bench(args)
+        if args.command == "stability":
+            from .stability import cmd_stability
+
+            return cmd_stability(args)
     except (ParamError, MeshError) as exc:
         print(f"flowsim: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -90,7 +107,7 @@ def cmd_run(args) -> int:
             raise ParamError(f"{flag}: must be at least 1, got {value}")
     if args.seed is not None and args.seed < 0:
         raise ParamError(f"--seed: must be >= 0, got {args.seed}")
-    scene = load_scene(args.scene, args.overrides)
+    scene = load_scene(args.scene, args.overrides, quality=args.quality)
     steps = args.steps or scene.steps
     every = args.every or scene.save_every
     sim = Simulation(scene, seed=args.seed)

@@ -42,7 +42,7 @@ def cmd_bench(args) -> int:
 
         if not 0.0 < args.sim_seconds <= 600.0:  # also refuses NaN
             raise ParamError(f"--sim-seconds: must be in (0, 600] s, got {args.sim_seconds}")
-        rows = bench_scenes(args.scenes, args.sim_seconds, windows=args.repeats)
+        rows = bench_scenes(args.scenes, args.sim_seconds, windows=args.repeats, quality=args.quality)
     else:
         from .viewer import FULL_STREAM, bench_launch, bench_stream
 

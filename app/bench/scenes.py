@@ -16,11 +16,11 @@ def particle_count(sim: Simulation) -> int:
     return sum(len(m.positions) for m in (sim.water, sim.smoke, sim.fire) if m is not None)
 
 
-def bench_scene(name: str, sim_seconds: float = 0.5, windows: int = 5, overrides=()) -> dict:
+def bench_scene(name: str, sim_seconds: float = 0.5, windows: int = 5, overrides=(), quality: str = "balanced") -> dict:
     """Run `name` for `sim_seconds` of simulated time after a warm-up, in `windows` equal stretches;
     the real-time factor is the median over the stretches (the host's speed moves within a run)."""
     t0 = time.perf_counter()
-    sim = Simulation(load_scene(name, list(overrides)))
+    sim = Simulation(load_scene(name, list(overrides), quality=quality))
     setup_s = time.perf_counter() - t0
     for _ in range(WARMUP_STEPS):
         sim.step()
@@ -37,12 +37,12 @@ def bench_scene(name: str, sim_seconds: float = 0.5, windows: int = 5, overrides
         rates.append(per_window / wall)
     rtf = statistics.median(rtfs)
     return {
-        "scene": name, "dimension": sim.scene.dimension, "models": "+".join(sim.scene.models),
+        "scene": name, "quality": quality, "dimension": sim.scene.dimension, "models": "+".join(sim.scene.models),
         "particles": round(statistics.mean(counts)), "dt": sim.dt, "steps": per_window * windows,
         "steps_per_s": round(statistics.median(rates), 1), "real_time_factor": round(rtf, 4),
         "wall_s_per_sim_s": round(1.0 / rtf, 2), "setup_s": round(setup_s, 2),
     }
 
 
-def bench_scenes(names=None, sim_seconds: float = 0.5, windows: int = 5) -> list[dict]:
-    return [bench_scene(n, sim_seconds, windows) for n in (names or scene_names())]
+def bench_scenes(names=None, sim_seconds: float = 0.5, windows: int = 5, quality: str = "balanced") -> list[dict]:
+    return [bench_scene(n, sim_seconds, windows, quality=quality) for n in (names or scene_names())]

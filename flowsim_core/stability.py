@@ -2,16 +2,59 @@
 
 Each bound is a largest safe dt, derived from the scene's own parameters and a speed:
 
-- rule (a), the paper's water: linearised about a neighbour at distance h, the stiffness per
-  neighbour is |d(alpha/r^2)/dr| = 2 alpha / h^3; with n neighbours within rule (a)'s reach,
-  omega = sqrt(n 2 alpha / h^3) and symplectic Euler stays bounded while dt < 2 / omega;
+- rule (a), the paper's water: a central pair force f(r) n_j, f = alpha (1/r_eff^2 - s) within the
+  reach rho (s = 1/rho^2 in the contact form, 0 in the paper's). Linearised about the rest lattice
+  of spacing h, a wave of displacements u exp(i q.x) has omega(q)^2 among the eigenvalues of
+      D(q) = sum_j (1 - cos q.r_j) [ |f'(r_j)| n_j n_j^T - (f(r_j) / r_j) (I - n_j n_j^T) ]
+  (along the pair the stiffness |f'| = 2 alpha / r^3, across it the pair's push f / r, which
+  softens), and symplectic Euler on x'' = -omega^2 x stays bounded while dt < 2 / omega (its step
+  matrix has trace 2 - omega^2 dt^2). So dt < 2 / omega_max, omega_max^2 the largest eigenvalue of
+  D over q (`pressure_omega`, on a grid of q h over [0, pi]^D, the zone boundary included).
+  MODEL.md's estimate omega ~ sqrt(n 2 alpha / h^3) counts all n neighbours as if at h and fully
+  in phase (`pressure_omega_estimate`). It is exact for the contact form in 2D (4 neighbours, all
+  at h: at q h = (pi, 0) the two along x each give 2 * 2 alpha / h^3), but puts omega too high by
+  sqrt(3/2) in 3D (6 at h, but only the 2 along one axis in phase at the zone boundary: 8 alpha /
+  h^3 against the estimate's 12) and by 2.1x for the paper's form
+  at R = 2.5 h (20 neighbours, the far ones soft as 1/r^3, out of phase at the zone boundary):
+  there the lattice bound is 1.9 ms at h = 2.5 mm for every R from 1.5 h to 4 h, and the
+  (dt, R) map finds the same: blow-ups start at one dt for every R. In the flow, pairs come
+  closer than h (a splash, a compressed floor) and stiffen as (h / r)^3, so the measured boundary
+  lies below the lattice's (`flowsim stability`: docs/stability/summary.txt);
 - rule (c): the blend 1 - (1 - beta S)^(dt/dt0) is real only while beta S <= 1 (S = 1 at rest on the
-  lattice, more under compression): not a dt bound but a margin, reported as beta at rest;
+  lattice, more under compression): not a dt bound but a margin, reported as beta at rest. The
+  water kernel clamps beta S to 1 (full relaxation to the neighbours' mean), so no fractional
+  power of a negative is ever taken; the (dt, beta) map finds no effect of beta in [0, 1] (its
+  whole range) on where the water blows up;
 - advection, every model: CFL, dt <= C h / |v|max with C = 0.4. For water h is the particles'
   spacing; smoke and fire particles are tracers of an analytic eddy field, so their h is the field's
   smallest scale, the smallest eddy core (a tracer must not jump across a core in one step);
-- smoke and fire eddies: an order-2 step drifts outward by about (pi/4)(omega dt)^3 per turn round an
-  eddy's core, so dt <= (4 tol / pi)^(1/3) / omega_max keeps that drift under `tol` per turn.
+- smoke and fire eddies: inside an eddy's core the field is a rigid rotation, u = omega e_z x r,
+  on which a step of theta = omega dt multiplies the complex position z = x + i y by a fixed
+  amplification g(theta) (per step; the extrapolated integrator's is the principal root of its
+  two-step recursion). After one turn, 2 pi / theta steps, the orbit's radius has grown by
+  |g|^(2 pi / theta) - 1 (`turn_drift`, exact for the linear core), and dt <= `rotation_dt_bound`
+  keeps that under `tol` per turn. Per integrator (smoke.INTEGRATORS; fire steps by midpoint):
+    midpoint      g = 1 + i theta - theta^2 / 2, |g|^2 = 1 + theta^4 / 4: drift ~ (pi/4) theta^3
+    extrapolated  x_mid = x + dt/2 v_prev, v = u(x_mid), x += dt v; with w = dt v the step is
+                  (z, w_prev) -> (z + w, w), w = i theta (z + w_prev / 2), whose matrix has the
+                  characteristic polynomial g^2 - (1 + 3i theta / 2) g + i theta / 2: drift
+                  ~ (pi/2) theta^3, twice midpoint's (the second root, |g| ~ theta/2, dies out)
+    euler         (the paper's forward step, for reference) g = 1 + i theta: drift ~ pi theta, unstable
+                  at every dt, as MODEL.md says
+  The leading terms alone put the bound 0.2% (midpoint) and 2.4% (extrapolated) too far out at
+  tol = 1% (the drift there is 1.005% and 1.08%), so the bound solves the exact drift by
+  bisection. On a tracer (smoke.core_orbit_drift) the exact drift holds to 2% while the tracer
+  stays in the core (tests/test_stability.py).
+
+The physical bound on kinetic energy (`specific_energy_bound`, J/kg): water in a box with elastic
+walls keeps KE + gravity's potential + rule (a)'s potential (viscosity only removes energy), so
+its mean KE per particle can never pass the fastest block's or inflow's |v|^2 / 2, plus |g| times
+the domain's height along g (everything falling from the top to the floor), plus rule (a)'s
+potential per particle of the rest lattice, (alpha / 2) sum_j phi(|k_j| h) (`pair_potential`: what
+the water's expansion can give back; compression beyond rest is paid for by the fall). PBF has
+no such potential. Past ENERGY_FACTOR = 2 times it a run has blown up: that leaves room for a
+stable run's energy error (symplectic Euler keeps a modified energy within O(dt)) while a blow-up
+passes it within tens of steps, growing geometrically.
 
 |v|max is the scene's characteristic speed (guard.characteristic_speed) unless the caller passes
 the speed it measures now (the viewer's auto dt).
@@ -19,6 +62,7 @@ the speed it measures now (the viewer's auto dt).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -28,6 +72,7 @@ from .guard import characteristic_speed
 
 CFL = 0.4
 TURN_DRIFT = 0.01  # outward drift per turn round an eddy's core that the smoke's dt may cost
+ENERGY_FACTOR = 2.0  # mean kinetic energy past this many times specific_energy_bound has blown up
 
 
 @dataclass(frozen=True)
@@ -54,28 +99,121 @@ class Bounds:
         return self.dt_bound / self.dt
 
 
-def lattice_neighbours(reach: float, spacing: float, dimension: int) -> int:
-    """Points k != 0 of the lattice of spacing h with |k| h <= reach: rule (a)'s neighbours at rest."""
+def _lattice(reach: float, spacing: float, dimension: int) -> np.ndarray:
+    """The points k h != 0 of the rest lattice with |k h| < reach (strictly, as the kernel's test),
+    (J, D)."""
     m = int(math.floor(reach / spacing))
     axis = np.arange(-m, m + 1) * spacing
-    grids = np.meshgrid(*([axis] * dimension), indexing="ij")
-    r = np.sqrt(sum(g * g for g in grids)).ravel()
-    return int(np.sum((r > 0) & (r <= reach * (1 + 1e-12))))
+    points = np.stack(np.meshgrid(*([axis] * dimension), indexing="ij"), axis=-1).reshape(-1, dimension)
+    r = np.linalg.norm(points, axis=1)
+    return points[(r > 0) & (r < reach * (1 - 1e-12))]
 
 
-def pressure_dt_bound(alpha: float, spacing: float, reach: float, dimension: int) -> float:
-    """2 / omega with omega = sqrt(n 2 alpha / h^3): rule (a)'s explicit bound."""
+def lattice_neighbours(reach: float, spacing: float, dimension: int) -> int:
+    """Rule (a)'s neighbours of a particle of the rest lattice: the n of MODEL.md's estimate."""
+    return len(_lattice(reach, spacing, dimension))
+
+
+def pressure_omega_estimate(alpha: float, spacing: float, reach: float, dimension: int) -> float:
+    """MODEL.md's estimate omega = sqrt(n 2 alpha / h^3): every neighbour at h (module docstring)."""
     n = max(lattice_neighbours(reach, spacing, dimension), 1)
-    omega = math.sqrt(n * 2.0 * alpha / spacing**3)
+    return math.sqrt(n * 2.0 * alpha / spacing**3)
+
+
+def pressure_omega(alpha: float, spacing: float, reach: float, dimension: int, contact: bool = False) -> float:
+    """omega_max of the rest lattice's modes under rule (a) (module docstring), rad/s; `contact`:
+    the contact form alpha (1/r^2 - 1/rho^2), else the paper's alpha / r^2, reach rho either way."""
+    return math.sqrt(alpha / spacing**3 * _lattice_stiffness(reach / spacing, dimension, contact))
+
+
+@functools.lru_cache(maxsize=256)
+def _lattice_stiffness(reach: float, dimension: int, contact: bool, nq: int = 33) -> float:
+    """max over q of the largest eigenvalue of D(q) at alpha = h = 1 (omega^2 scales as alpha / h^3)."""
+    points = _lattice(reach, 1.0, dimension)
+    r = np.linalg.norm(points, axis=1)
+    n = points / r[:, None]
+    nn = n[:, :, None] * n[:, None, :]
+    along = 2.0 / r**3  # |f'(r)|
+    across = (1.0 / r**2 - (1.0 / reach**2 if contact else 0.0)) / r  # f(r) / r
+    k = along[:, None, None] * nn - across[:, None, None] * (np.eye(dimension) - nn)
+    axis = np.linspace(0.0, math.pi, nq)  # q h over a quarter (an eighth) of the zone: D(q) is even in each axis
+    q = np.stack(np.meshgrid(*([axis] * dimension), indexing="ij"), axis=-1).reshape(-1, dimension)
+    d = np.einsum("qj,jab->qab", 1.0 - np.cos(q @ points.T), k)
+    return float(np.linalg.eigvalsh(d).max())
+
+
+def pressure_dt_bound(alpha: float, spacing: float, reach: float, dimension: int, contact: bool = False) -> float:
+    """2 / omega_max: rule (a)'s explicit bound on the rest lattice (pressure_omega)."""
+    omega = pressure_omega(alpha, spacing, reach, dimension, contact)
     return 2.0 / omega if omega > 0 else math.inf
+
+
+def pair_potential(r: np.ndarray, reach: float, r_min: float, shift: float) -> np.ndarray:
+    """phi(r) / alpha: the potential of rule (a)'s softened pair force alpha (1/r_eff^2 - shift),
+    r_eff = max(r, r_min), zero from the reach on (1/m):
+        (1/r - 1/rho) - shift (rho - r)                                 r_min <= r < rho
+        phi(r_min) + (1/r_min^2 - shift) (r_min - r)                    r < r_min
+    shift = 1/rho^2 in the contact form, 0 in the paper's."""
+    r = np.asarray(r, dtype=float)
+    rr = np.maximum(r, r_min)
+    phi = (1.0 / rr - 1.0 / reach) - shift * (reach - rr) + (1.0 / r_min**2 - shift) * (rr - r)
+    return np.where(r < reach, phi, 0.0)
+
+
+def specific_energy_bound(scene) -> float:
+    """J/kg: the most kinetic energy a particle of the scene's water can have on average (module
+    docstring): the fastest block's or inflow's, plus the fall through the domain's height along
+    gravity, plus (the paper's method) rule (a)'s potential per particle of the rest lattice."""
+    water = scene.water
+    if water is None:
+        return 0.0
+    speeds = [float(np.linalg.norm(b.velocity)) for b in (*water.blocks, *water.emitters)]
+    e = 0.5 * max(speeds, default=0.0) ** 2
+    g = np.asarray(water.gravity, dtype=float)
+    if np.any(g):
+        extent = np.subtract(scene.domain.upper, scene.domain.lower)
+        e += float(abs(extent @ g))  # |g| times the height along g
+    if getattr(water, "method", "paper") == "paper":
+        r = np.linalg.norm(_lattice(water.pressure_reach, water.spacing, water.dimension), axis=1)
+        e += 0.5 * water.alpha * float(np.sum(pair_potential(r, water.pressure_reach, water.softening * water.spacing,
+                                                             water.pressure_shift)))
+    return e
 
 
 def cfl_dt_bound(length: float, speed: float, courant: float = CFL) -> float:
     return courant * length / speed if speed > 0 else math.inf
 
 
-def rotation_dt_bound(omega_max: float, tol: float = TURN_DRIFT) -> float:
-    return (4.0 * tol / math.pi) ** (1.0 / 3.0) / omega_max if omega_max > 0 else math.inf
+def amplification(integrator: str, theta: float) -> float:
+    """|g|: the growth of an orbit's radius per step of theta = omega dt on a rigid rotation
+    (module docstring), for integrator "midpoint", "extrapolated" or "euler"."""
+    if integrator == "midpoint":
+        return abs(1.0 + 1j * theta - 0.5 * theta * theta)
+    if integrator == "extrapolated":
+        return float(np.max(np.abs(np.roots([1.0, -(1.0 + 1.5j * theta), 0.5j * theta]))))
+    if integrator == "euler":
+        return abs(1.0 + 1j * theta)
+    raise ValueError(f"unknown integrator {integrator!r}")
+
+
+def turn_drift(integrator: str, theta: float) -> float:
+    """Relative growth of an orbit's radius over one turn round an eddy's core at omega dt = theta."""
+    if theta <= 0:
+        return 0.0
+    return amplification(integrator, theta) ** (2.0 * math.pi / theta) - 1.0
+
+
+def rotation_dt_bound(omega_max: float, tol: float = TURN_DRIFT, integrator: str = "extrapolated") -> float:
+    """The largest dt whose drift per turn round a core turning at omega_max is `tol`."""
+    if omega_max <= 0:
+        return math.inf
+    lo, hi = 0.0, 1.0  # theta; turn_drift(hi) > 0.01 for every integrator
+    while turn_drift(integrator, hi) < tol:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if turn_drift(integrator, mid) < tol else (lo, mid)
+    return lo / omega_max
 
 
 def _eddy_omega_max(eddies) -> float:
@@ -97,11 +235,13 @@ def scene_bounds(scene, speed: float | None = None, dt: float | None = None) -> 
     if water is not None:
         limits["water CFL"] = cfl_dt_bound(water.spacing, u)
         if getattr(water, "method", "paper") == "paper":
-            limits["rule (a)"] = pressure_dt_bound(water.alpha, water.spacing, water.pressure_reach, water.dimension)
+            limits["rule (a)"] = pressure_dt_bound(water.alpha, water.spacing, water.pressure_reach, water.dimension,
+                                                   contact=water.pressure_radius is not None)
             beta_fill = water.beta
     for model in ("smoke", "fire"):
         params = scene.models_params.get(model)
         if params is not None:
+            integrator = getattr(params, "integrator", "midpoint")  # fire steps by midpoint
             limits[f"{model} CFL"] = cfl_dt_bound(_eddy_radius_min(params.eddies), u)
-            limits[f"{model} eddies"] = rotation_dt_bound(_eddy_omega_max(params.eddies))
+            limits[f"{model} eddies"] = rotation_dt_bound(_eddy_omega_max(params.eddies), integrator=integrator)
     return Bounds(dt=step, limits=limits, beta_fill=beta_fill)

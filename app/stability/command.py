@@ -1,0 +1,66 @@
+"""`flowsim stability [--quick] --out DIR`: run every map through the sweep runner, then write
+DIR/stability.csv (one row per run), DIR/<map>.png and DIR/summary.txt (each map's caption: the
+measured boundary against the derived one)."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from flowsim_core.params import ParamError
+
+from ..sweep import Point, executor_for, run_points
+from .maps import MapSpec, all_maps
+from .report import boundary, plot, row_class, write_csv
+
+
+def points_of(spec: MapSpec) -> list[Point]:
+    return [Point(spec.measure, {**spec.fixed, spec.x.arg: x, spec.y.arg: y}, {"map": spec.name})
+            for y in spec.y.values for x in spec.x.values]
+
+
+def run_maps(maps: list[MapSpec], out: Path, executor, progress=None) -> dict[str, str]:
+    """Run `maps` on `executor` (cached under out/cache), write the CSV, PNGs and summary;
+    returns each map's caption by name."""
+    out.mkdir(parents=True, exist_ok=True)
+    points = [p for spec in maps for p in points_of(spec)]
+    rows = run_points(points, executor, out / "cache", progress)
+    write_csv(out / "stability.csv", rows)
+    captions = {}
+    for spec in maps:
+        mine = [r for r in rows if r["map"] == spec.name]
+        captions[spec.name] = boundary(spec, mine)["caption"]
+        plot(spec, mine, captions[spec.name], out / f"{spec.name}.png")
+    (out / "summary.txt").write_text("".join(f"{name}: {text}\n\n" for name, text in captions.items()))
+    return captions
+
+
+def cmd_stability(args) -> int:
+    workers = args.workers if args.workers is not None else os.cpu_count() or 1
+    if workers < 1:
+        raise ParamError(f"--workers: must be at least 1, got {workers}")
+    maps = all_maps(args.quick)
+    if args.maps:
+        known = {m.name for m in maps}
+        unknown = [m for m in args.maps if m not in known]
+        if unknown:
+            raise ParamError(f"--map: unknown map {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+        maps = [m for m in maps if m.name in args.maps]
+    start = time.perf_counter()
+    total = sum(len(m.x.values) * len(m.y.values) for m in maps)
+    print(f"flowsim stability: {len(maps)} maps, {total} runs", file=sys.stderr)
+
+    def progress(done, n, point, row):
+        if not args.quiet:
+            axes = " ".join(f"{k}={v:.3g}" for k, v in point.args.items() if isinstance(v, float))
+            print(f"[{done}/{n}] {point.labels['map']} {axes}: {row_class(row)}", file=sys.stderr)
+
+    with executor_for(args.scheduler, workers) as executor:
+        captions = run_maps(maps, Path(args.out), executor, progress)
+    for name, text in captions.items():
+        print(f"{name}: {text}\n")
+    print(f"wrote {args.out}/stability.csv, {len(maps)} PNGs and summary.txt in {time.perf_counter() - start:.0f} s",
+          file=sys.stderr)
+    return 0

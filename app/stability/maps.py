@@ -1,0 +1,188 @@
+"""The stability maps: what each sweeps, and the derived bounds drawn over it (MODEL.md §4).
+
+A map is a grid of runs of one case of flowsim_core.stability_cases over two axes, x and y; every
+other argument is fixed. `bounds(y)` gives the derived bounds at row y as x positions (a largest
+safe dt, or for the obstacle map a speed), by name: the plot draws each as a curve and the caption
+measures the observed boundary against the tightest one. `guides(y)` are drawn too (in grey) but
+not measured against: an estimate the bound replaces, a length to compare a step with. `marks`
+are shipped scenes' settings, drawn as stars.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flowsim_core import stability_cases as cases
+from flowsim_core.scenes import load_scene, scene_names
+from flowsim_core.smoke import INTEGRATORS
+from flowsim_core.stability import (
+    CFL,
+    TURN_DRIFT,
+    cfl_dt_bound,
+    pressure_omega_estimate,
+    rotation_dt_bound,
+    scene_bounds,
+)
+
+CASES = "flowsim_core.stability_cases"
+
+
+@dataclass(frozen=True)
+class Axis:
+    arg: str  # the case's keyword argument
+    label: str
+    values: tuple[float, ...]
+    log: bool = True
+
+
+@dataclass(frozen=True)
+class MapSpec:
+    name: str
+    title: str
+    measure: str  # module:function of the case
+    x: Axis
+    y: Axis
+    bounds: Callable[[float], dict[str, float]]  # row y -> {bound name: x position}
+    fixed: dict = field(default_factory=dict)
+    failure: str = "failure"  # what the caption calls the first non-stable run of a row
+    guides: Callable[[float], dict[str, float]] | None = None  # row y -> {name: x}, drawn only
+    hlines: Callable[[list[dict]], dict[str, float]] | None = None  # rows -> {name: y} lines
+    marks: dict[str, tuple[float, float]] = field(default_factory=dict)  # scene -> (x, y)
+    x_top: tuple[str, float] | None = None  # a second x scale on top: (label, factor)
+
+
+def geometric(lo: float, hi: float, n: int) -> tuple[float, ...]:
+    return tuple(float(v) for v in np.geomspace(lo, hi, n))
+
+
+def water_bounds(y_arg: str, **fixed) -> Callable[[float], dict[str, float]]:
+    """Row y -> the box's bounds (stability.scene_bounds: rule (a) for the paper's method, and CFL
+    at the scene's characteristic speed, the free fall's) with the case's argument y_arg = y."""
+
+    def bounds(y: float) -> dict[str, float]:
+        return scene_bounds(cases.box_scene(1e-4, **{**fixed, y_arg: y})).limits
+
+    return bounds
+
+
+def estimate_guide(y_arg: str, **fixed) -> Callable[[float], dict[str, float]]:
+    """Row y -> MODEL.md's estimate of rule (a)'s bound, 2 / sqrt(n 2 alpha / h^3)."""
+
+    def guide(y: float) -> dict[str, float]:
+        w = cases.box_scene(1e-4, **{**fixed, y_arg: y}).water
+        return {"rule (a), MODEL.md's estimate": 2.0 / pressure_omega_estimate(w.alpha, w.spacing, w.pressure_reach, w.dimension)}
+
+    return guide
+
+
+def _beta_lines(rows: list[dict]) -> dict[str, float]:
+    """beta S = 1 at rest (S = 1) and at the most compressed fill S that the stable runs reached."""
+    fills = [r["fill_max"] for r in rows if r.get("class") == cases.STABLE and r.get("fill_max")]
+    lines = {"beta S = 1 at rest": 1.0}
+    if fills:
+        lines[f"beta S = 1 at S = {np.median(fills):.2f} (median largest S)"] = 1.0 / float(np.median(fills))
+    return lines
+
+
+def water_maps(quick: bool) -> list[MapSpec]:
+    n_dt, n_y = (12, 6) if quick else (25, 11)
+    dts = geometric(5e-5, 1.3e-2, n_dt)
+    dam = load_scene(cases.BOX_SCENE).water
+    return [
+        MapSpec("water-alpha", "Paper's water in a box under gravity: dt against alpha (contact form)",
+                f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
+                Axis("alpha_scale", "alpha / (30 g h^2)", geometric(0.1, 100.0, n_y)),
+                water_bounds("alpha_scale"), failure="blow-up", guides=estimate_guide("alpha_scale"),
+                marks={cases.BOX_SCENE: (dam.dt, 1.0)}),
+        MapSpec("water-beta", "Paper's water in a box under gravity: dt against beta (contact form)",
+                f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
+                Axis("beta", "beta (rule (c), per reference clock)", tuple(np.linspace(0.0, 1.0, n_y).round(3)), log=False),
+                water_bounds("beta"), failure="blow-up", hlines=_beta_lines, marks={cases.BOX_SCENE: (dam.dt, dam.beta)}),
+        MapSpec("water-radius", "Paper's water in a box under gravity: dt against R (the paper's form, reach R)",
+                f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
+                Axis("radius", "R / h", tuple(np.linspace(1.5, 4.0, n_y).round(3)), log=False),
+                water_bounds("radius", form="paper"), fixed={"form": "paper"}, failure="blow-up",
+                guides=estimate_guide("radius", form="paper")),
+    ]
+
+
+def pbf_available() -> bool:
+    """PBF maps need `water.method = "pbf"` (another change adds it)."""
+    try:
+        load_scene(cases.BOX_SCENE, ["water.method=pbf"])
+    except Exception:  # noqa: BLE001 - any refusal: not there yet
+        return False
+    return True
+
+
+def pbf_maps(quick: bool) -> list[MapSpec]:
+    n_dt, n_y = (12, 5) if quick else (25, 8)
+    iterations = (1, 2, 4, 8, 16) if quick else (1, 2, 3, 4, 6, 8, 12, 16)
+    return [
+        MapSpec("pbf", "PBF water in a box under gravity: dt against constraint iterations",
+                f"{CASES}:water_box", Axis("dt", "dt (s)", geometric(5e-5, 1.3e-2, n_dt)),
+                Axis("iterations", "iterations K", tuple(float(k) for k in iterations[:n_y] if k)),
+                water_bounds("iterations", method="pbf"), fixed={"method": "pbf"}),
+    ]
+
+
+def eddy_scenes() -> dict[str, tuple[float, float, str]]:
+    """Shipped smoke and fire scenes: name -> (dt, fastest eddy's omega, integrator)."""
+    out = {}
+    for name in scene_names():
+        scene = load_scene(name)
+        for model in ("fire", "smoke"):  # the flame's fire eddies turn fastest
+            params = scene.models_params.get(model)
+            if params is not None:
+                omega = max([params.eddies.omega_max] + [abs(e.omega) for e in params.eddies.fixed])
+                out[f"{name} ({model})"] = (scene.dt, omega, getattr(params, "integrator", "midpoint"))
+    return out
+
+
+def smoke_maps(quick: bool) -> list[MapSpec]:
+    n_dt, n_y = (12, 6) if quick else (25, 11)
+    scenes = eddy_scenes()
+    out = []
+    for integrator in INTEGRATORS:
+        def bounds(omega: float, integrator=integrator) -> dict[str, float]:
+            return {f"drift {TURN_DRIFT:.0%} per turn": rotation_dt_bound(omega, integrator=integrator)}
+
+        def guides(omega: float) -> dict[str, float]:
+            # the tracer's eddy: core a = 0.2 m (smoke.core_orbit_drift), rim speed omega a
+            return {f"CFL on the core ({CFL} a / omega a)": cfl_dt_bound(0.2, omega * 0.2)}
+
+        out.append(MapSpec(
+            f"smoke-{integrator}", f"Smoke tracer round an eddy's core, {integrator} integrator: dt against omega",
+            f"{CASES}:smoke_orbit", Axis("dt", "dt (s)", geometric(2e-3, 0.5, n_dt)),
+            Axis("omega", "omega (rad/s)", geometric(0.5, 16.0, n_y)), bounds,
+            fixed={"integrator": integrator}, failure="drift past the tolerance", guides=guides,
+            marks={name: (dt, omega) for name, (dt, omega, used) in scenes.items() if used == integrator}))
+    return out
+
+
+def obstacle_maps(quick: bool) -> list[MapSpec]:
+    base = load_scene(cases.BOX_SCENE).water
+    h, dt = base.spacing, base.dt
+    n_v, n_y = (9, 5) if quick else (17, 9)
+
+    def bounds(thickness: float) -> dict[str, float]:
+        return {f"CFL (v dt = {CFL} h)": CFL * h / dt}
+
+    def guides(thickness: float) -> dict[str, float]:
+        return {"v dt = thickness": thickness * h / dt, f"v dt = skin ({base.skin} h)": base.skin * h / dt}
+
+    return [MapSpec(
+        "obstacle", f"Particles against a thin plate (20 deg off the grid), h = {h * 1e3:g} mm, dt = {dt * 1e3:g} ms",
+        f"{CASES}:plate_impact", Axis("speed", "impact speed (m/s)", geometric(0.1 * h / dt, 16 * h / dt, n_v)),
+        Axis("thickness", "plate thickness / h", geometric(0.1, 4.0, n_y)), bounds, guides=guides,
+        x_top=("step length v dt / h", dt / h))]
+
+
+def all_maps(quick: bool) -> list[MapSpec]:
+    maps = water_maps(quick)
+    if pbf_available():
+        maps += pbf_maps(quick)
+    return maps + smoke_maps(quick) + obstacle_maps(quick)

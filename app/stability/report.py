@@ -1,0 +1,175 @@
+"""What a map's runs say: the measured boundary against the derived bounds, the CSV and the PNG."""
+
+from __future__ import annotations
+
+import csv
+import math
+import textwrap
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from flowsim_core import stability_cases as cases
+
+from .maps import MapSpec
+
+COLOURS = {
+    cases.STABLE: "#4daf4a",
+    cases.DRIFTED: "#ffd92f",
+    cases.PENETRATED: "#984ea3",
+    cases.LOST: "#ff7f00",
+    cases.BLOWN_UP: "#e41a1c",
+    "error": "#999999",
+}
+LINE_STYLES = ("-", "--", ":", "-.")
+FIRST_COLUMNS = ("map", "class")
+
+
+def row_class(row: dict) -> str:
+    """A run's class; "error" for a point whose case raised (sweep.evaluate's row)."""
+    return row.get("class", "error")
+
+
+def boundary(spec: MapSpec, rows: list[dict]) -> dict:
+    """Per row y (runs by increasing x): the first non-stable x and the last stable x below it, each
+    as a multiple of the row's tightest derived bound. -> {"rows": [...], "caption": str}."""
+    per_row = []
+    for y in spec.y.values:
+        runs = sorted((r for r in rows if r[spec.y.arg] == y), key=lambda r: r[spec.x.arg])
+        bounds = spec.bounds(y)
+        name = min(bounds, key=bounds.get)
+        bound = bounds[name]
+        first = next((r for r in runs if row_class(r) != cases.STABLE), None)
+        ok = [r[spec.x.arg] for r in runs if row_class(r) == cases.STABLE and (first is None or r[spec.x.arg] < first[spec.x.arg])]
+        per_row.append({
+            "y": y, "bound": name, "bound_x": bound,
+            "first_fail": first[spec.x.arg] / bound if first else None,
+            "fail_class": row_class(first) if first else None,
+            "last_stable": max(ok) / bound if ok else None,
+        })
+    return {"rows": per_row, "caption": caption(spec, rows, per_row)}
+
+
+def _span(values: list[float]) -> str:
+    lo, hi = min(values), max(values)
+    return f"{lo:.2g}x" if math.isclose(lo, hi, rel_tol=0.02) else f"{lo:.2g}-{hi:.2g}x"
+
+
+def caption(spec: MapSpec, rows: list[dict], per_row: list[dict]) -> str:
+    counts = Counter(row_class(r) for r in rows)
+    parts = [", ".join(f"{n} {c}" for c, n in sorted(counts.items(), key=lambda kv: -kv[1])) + f" of {len(rows)} runs."]
+    for name in dict.fromkeys(p["bound"] for p in per_row):
+        mine = [p for p in per_row if p["bound"] == name]
+        failed = [p for p in mine if p["first_fail"] is not None]
+        where = f"in the {len(mine)} rows where {name} is the tightest bound"
+        if not failed:
+            parts.append(f"No {spec.failure} {where}, up to {max(r[spec.x.arg] for r in rows) / mine[0]['bound_x']:.2g}x it.")
+            continue
+        text = f"First {spec.failure} at {_span([p['first_fail'] for p in failed])} the {name} bound {where}"
+        stable = [p["last_stable"] for p in failed if p["last_stable"] is not None]
+        if stable:
+            text += f" (last stable below it: {_span(stable)})"
+        kinds = Counter(p["fail_class"] for p in failed)
+        text += "; " + ", ".join(f"{c}: {n}" for c, n in kinds.items())
+        if len(failed) < len(mine):
+            text += f"; {len(mine) - len(failed)} rows never fail"
+        parts.append(text + ".")
+    blown = [r for r in rows if row_class(r) == cases.BLOWN_UP and "guard_step" in r]
+    if blown:
+        missed = sum(1 for r in blown if r["guard_step"] < 0)
+        parts.append(f"The viewer's guard flags {len(blown) - missed} of {len(blown)} blow-ups"
+                     + (f" and misses {missed} (x: energy past {cases.ENERGY_FACTOR:g}x the physical bound, "
+                        f"speeds under its limit)." if missed else "."))
+    return " ".join(parts)
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    """One row per run; columns: map, class, then every other key in first-seen order."""
+    columns = list(FIRST_COLUMNS)
+    for row in rows:
+        columns += [k for k in row if k not in columns]
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns, restval="")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({**row, "class": row_class(row)})
+
+
+def _edges(values: tuple[float, ...], log: bool) -> np.ndarray:
+    v = np.log(values) if log else np.asarray(values, dtype=float)
+    if len(v) == 1:
+        mids = np.array([v[0] - 0.5, v[0] + 0.5])
+    else:
+        inner = 0.5 * (v[1:] + v[:-1])
+        mids = np.concatenate([[2 * v[0] - inner[0]], inner, [2 * v[-1] - inner[-1]]])
+    return np.exp(mids) if log else mids
+
+
+def plot(spec: MapSpec, rows: list[dict], text: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    names = list(COLOURS)
+    grid = np.full((len(spec.y.values), len(spec.x.values)), np.nan)
+    xi = {v: i for i, v in enumerate(spec.x.values)}
+    yi = {v: i for i, v in enumerate(spec.y.values)}
+    missed = []
+    for r in rows:
+        c = row_class(r)
+        grid[yi[r[spec.y.arg]], xi[r[spec.x.arg]]] = names.index(c)
+        if c == cases.BLOWN_UP and r.get("guard_step", 0) < 0:
+            missed.append((r[spec.x.arg], r[spec.y.arg]))
+    fig, ax = plt.subplots(figsize=(10, 6.5))
+    fig.subplots_adjust(left=0.08, right=0.68, top=0.88 if spec.x_top else 0.93, bottom=0.24)
+    xe, ye = _edges(spec.x.values, spec.x.log), _edges(spec.y.values, spec.y.log)
+    ax.pcolormesh(xe, ye, np.ma.masked_invalid(grid), cmap=ListedColormap([COLOURS[n] for n in names]),
+                  vmin=-0.5, vmax=len(names) - 0.5, edgecolors="white", linewidth=0.5)
+    if spec.x.log:
+        ax.set_xscale("log")
+    if spec.y.log:
+        ax.set_yscale("log")
+    handles = [Patch(color=COLOURS[n], label=n) for n in names if n in {row_class(r) for r in rows}]
+    if missed:
+        ax.plot(*zip(*missed), "kx", ms=6)
+        handles.append(Line2D([], [], color="k", marker="x", ls="", label="blown up, guard missed it"))
+    fine = (np.geomspace if spec.y.log else np.linspace)(spec.y.values[0], spec.y.values[-1], 400)
+    for fn, colour in ((spec.bounds, "k"), (spec.guides, "#555555")):
+        if fn is None:
+            continue
+        curves = {}
+        for y in fine:
+            for name, x in fn(float(y)).items():
+                curves.setdefault(name, []).append(x)
+        for k, (name, xs) in enumerate(curves.items()):
+            ls = LINE_STYLES[k % len(LINE_STYLES)] if colour == "k" else LINE_STYLES[(k + 2) % len(LINE_STYLES)]
+            ax.plot(xs, fine, color=colour, ls=ls, lw=1.6 if colour == "k" else 1.2)
+            handles.append(Line2D([], [], color=colour, ls=ls, label=name))
+    for name, (x, y) in spec.marks.items():
+        ax.plot([x], [y], marker="*", ms=13, color="white", mec="k", ls="")
+        ax.annotate(name, (x, y), xytext=(6, 6), textcoords="offset points", fontsize=7.5,
+                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.8))
+    if spec.marks:
+        handles.append(Line2D([], [], marker="*", ms=11, color="white", mec="k", ls="", label="a shipped scene's setting"))
+    if spec.hlines is not None:
+        for k, (name, y) in enumerate(spec.hlines(rows).items()):
+            ax.axhline(y, color="#1f3f9f", ls=LINE_STYLES[k % len(LINE_STYLES)], lw=1.4)
+            handles.append(Line2D([], [], color="#1f3f9f", ls=LINE_STYLES[k % len(LINE_STYLES)], label=name))
+    ax.set_xlim(xe[0], xe[-1])
+    ax.set_ylim(ye[0], ye[-1])
+    ax.set_xlabel(spec.x.label)
+    ax.set_ylabel(spec.y.label)
+    ax.set_title(spec.title, fontsize=10, pad=22 if spec.x_top else 6)
+    if spec.x_top is not None:
+        label, factor = spec.x_top
+        top = ax.secondary_xaxis("top", functions=(lambda v: v * factor, lambda s: s / factor))
+        top.set_xlabel(label, fontsize=8)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
+    fig.text(0.02, 0.015, "\n".join(textwrap.wrap(text, 150)), fontsize=8, va="bottom")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,265 @@
+"""The runs behind the stability maps (MODEL.md §4, "Stability of the explicit steps").
+
+Each case is a pure function of plain arguments that returns a dict of plain numbers, so that a
+sweep can run it in any worker (`flowsim stability`, app/stability). Every run gets one class:
+
+  stable      none of the below
+  blown up    a non-finite value, a step that raised, or kinetic energy past ENERGY_FACTOR times the
+              scene's physical bound, N times stability.specific_energy_bound (the fastest
+              block's or inflow's energy, plus the fall through the domain's height, plus rule
+              (a)'s potential per particle at rest: all the energy a closed box's water can
+              free; derivation there)
+  lost        particles gone from a closed box: fewer than at the start (`lost`), or some outside
+              the box at the end of a step (`outside`)
+  penetrated  a particle inside an obstacle at the end of a step, by the exact winding number
+              (ObstacleSet.exact_inside), or through a wall-to-wall plate to its far side
+  drifted     (smoke) the tracer's orbit grew by more than stability.TURN_DRIFT per turn round an
+              eddy's core: an accuracy failure, since a tracer of a bounded field cannot blow up
+
+Each run also records `guard_step`: the first step at which the viewer's guard
+(guard.check_state at the Guard's speed limit) would have rolled back, -1 if none, so that the maps
+show whether the guard catches every blow-up.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree  # the nearest pair, a measure only
+
+from .guard import RUNAWAY_FACTOR, characteristic_speed, check_state
+from .jit import serial_if_small
+from .obstacles import Obstacle, ObstacleSet
+from .scenes import Scene, load_scene, scene_from_tables
+from .simulation import Simulation
+from .smoke import core_orbit_drift
+from .stability import ENERGY_FACTOR, TURN_DRIFT, specific_energy_bound
+
+STABLE = "stable"
+BLOWN_UP = "blown up"
+LOST = "lost particles"
+PENETRATED = "penetrated"
+DRIFTED = "drifted"
+CLASSES = (STABLE, DRIFTED, PENETRATED, LOST, BLOWN_UP)  # in order of severity (a legend's order)
+
+MIN_STEPS = 200  # a run at a large dt still takes this many steps, enough for an instability to grow
+NEAREST_EVERY = 5  # steps between measures of the nearest pair (a k-d tree query)
+
+# The water maps' box: the dam break's water (h = 2.5 mm, R, rho, alpha = 30 g h^2, beta, its
+# reference clock) in a closed 0.15 m x 0.10 m box, a block of 0.05 m x 0.075 m (600 particles)
+# released at once from the lattice: it springs, falls, and splashes against the far wall within
+# BOX_DURATION, so a run meets the compression, the free fall and the splash of a dam break.
+BOX_SCENE = "dam-break-2d"
+BOX_UPPER = (0.15, 0.10)
+BOX_BLOCK = (0.05, 0.075)
+BOX_DURATION = 0.15  # s
+
+
+def kinetic_energy(velocities: np.ndarray) -> float:
+    """sum |v|^2 / 2 (J per kg of particle), inf if it overflows."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        ke = 0.5 * float(np.einsum("ij,ij->", velocities, velocities))
+    return ke if math.isfinite(ke) else math.inf
+
+
+# --------------------------------------------------------------------------------------------------
+# Watching a run
+
+
+def nearest_pair(positions: np.ndarray) -> float:
+    """The smallest distance between two particles (inf for fewer than two)."""
+    if len(positions) < 2:
+        return math.inf
+    d, _ = cKDTree(positions).query(positions, k=2)
+    return float(d[:, 1].min())
+
+
+def watch(sim: Simulation, steps: int, plate: Obstacle | None = None) -> dict:
+    """Step `sim` (a water scene in a closed box) `steps` times and classify the run.
+
+    Stops at the first non-finite value (nothing after it means anything); after an energy blow-up
+    it runs on to the end, so that `guard_step` says whether the guard would have caught it.
+    `plate`: an obstacle of the sim that spans its box from wall to wall, local x its normal: a
+    particle on its far side (local x > half its thickness) has gone through.
+    """
+    with serial_if_small(0):  # the cases are small: one thread each, so N workers use N cores
+        return _watch(sim, steps, plate)
+
+
+def _watch(sim: Simulation, steps: int, plate: Obstacle | None) -> dict:
+    water = sim.water
+    n0, h = water.count, sim.scene.water.spacing
+    bound = max(n0 * specific_energy_bound(sim.scene), 1e-300)
+    speed_limit = RUNAWAY_FACTOR * characteristic_speed(sim.scene)
+    lower, upper = np.asarray(sim.scene.domain.lower), np.asarray(sim.scene.domain.upper)
+    half_thickness = plate_thickness(plate) / 2 if plate is not None else math.inf
+    interacting = sim.scene.water.alpha > 0  # free particles have no nearest pair worth measuring
+    out = dict(particles=n0, steps=steps, steps_run=0, energy_ratio=0.0, max_speed=0.0, nearest=math.inf,
+               fill_max=0.0, lost=0, outside=0, inside=0, through=0, penetration=0.0, failed_step=-1, guard_step=-1, error="")
+    blown = False
+    for k in range(1, steps + 1):
+        try:
+            sim.step()
+        except Exception as exc:  # noqa: BLE001 - a step that raises has blown up
+            out["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+            blown = True
+            _first(out, "failed_step", k)
+            break
+        water = sim.water
+        out["steps_run"] = k
+        if out["guard_step"] < 0 and check_state(sim, speed_limit) is not None:
+            out["guard_step"] = k
+        x, v = water.positions, water.velocities
+        if not (np.isfinite(x).all() and np.isfinite(v).all()):
+            blown = True
+            _first(out, "failed_step", k)
+            break
+        ke = kinetic_energy(v)
+        out["energy_ratio"] = max(out["energy_ratio"], ke / bound)
+        out["max_speed"] = max(out["max_speed"], float(np.sqrt(np.max(np.einsum("ij,ij->i", v, v), initial=0.0))))
+        out["fill_max"] = max(out["fill_max"], float(np.max(water.fill, initial=0.0)))
+        if ke > ENERGY_FACTOR * bound:
+            blown = True
+            _first(out, "failed_step", k)
+            if out["guard_step"] >= 0:
+                break  # blown up and caught: the rest of the run adds nothing
+            continue
+        if interacting and k % NEAREST_EVERY == 0:
+            out["nearest"] = min(out["nearest"], nearest_pair(x) / h)
+        outside = int(np.count_nonzero(np.any((x < lower) | (x > upper), axis=1)))
+        out["lost"] = max(out["lost"], n0 - water.count)
+        out["outside"] = max(out["outside"], outside)
+        if outside or water.count < n0:
+            _first(out, "failed_step", k)
+        if len(sim.obstacles):
+            inside = sim.obstacles.exact_inside(x)
+            if inside.any():
+                out["inside"] = max(out["inside"], int(inside.sum()))
+                out["penetration"] = max(out["penetration"], float(-sim.obstacles.signed_distance(x[inside]).min()) / h)
+                _first(out, "failed_step", k)
+            if plate is not None:
+                through = int(np.count_nonzero(plate.to_local(x)[:, 0] > half_thickness))
+                if through:
+                    out["through"] = max(out["through"], through)
+                    _first(out, "failed_step", k)
+    out["class"] = BLOWN_UP if blown else LOST if (out["lost"] or out["outside"]) else PENETRATED if (out["inside"] or out["through"]) else STABLE
+    if not math.isfinite(out["nearest"]):
+        out["nearest"] = -1.0  # JSON has no inf: never measured
+    return out
+
+
+def _first(out: dict, key: str, step: int) -> None:
+    if out[key] < 0:
+        out[key] = step
+
+
+# --------------------------------------------------------------------------------------------------
+# Water in a closed box: the (dt, alpha), (dt, beta), (dt, R) and (dt, iterations) maps
+
+
+def box_scene(dt: float, alpha_scale: float = 1.0, beta: float | None = None, radius: float | None = None,
+              form: str = "contact", method: str | None = None, iterations: float | None = None) -> Scene:
+    """The water maps' box (BOX_*), with the step dt (s), alpha scaled by `alpha_scale`, beta, the
+    perception radius R = `radius` spacings, rule (a)'s `form`: "contact" (the dam break's, reach
+    rho = 1.28 h) or "paper" (over all of C, reach R), and the water `method` ("paper", "pbf")
+    with PBF's constraint `iterations` per step."""
+    raw = copy.deepcopy(load_scene(BOX_SCENE).raw)
+    water = raw["water"]
+    raw["domain"] = {"lower": [0.0, 0.0], "upper": list(BOX_UPPER)}
+    water["block"] = [{"lower": [0.0, 0.0], "upper": list(BOX_BLOCK)}]
+    for key in ("settle_time", "settle_upper"):  # released from the lattice at once
+        water.pop(key, None)
+    water["reference_dt"] = water.get("reference_dt", water["dt"])  # beta stays per the scene's clock
+    water["dt"] = float(dt)
+    water["alpha"] = water["alpha"] * float(alpha_scale)
+    if beta is not None:
+        water["beta"] = float(beta)
+    if radius is not None:
+        water["radius"] = float(radius) * water["spacing"]
+    if form == "paper":
+        water.pop("pressure_radius", None)
+    elif form != "contact":
+        raise ValueError(f"form must be 'contact' or 'paper', got {form!r}")
+    if method is not None:
+        water["method"] = method
+    if iterations is not None:
+        water["pbf_iterations"] = int(iterations)
+    return scene_from_tables(raw)
+
+
+def water_box(dt: float, alpha_scale: float = 1.0, beta: float | None = None, radius: float | None = None,
+              form: str = "contact", method: str | None = None, iterations: float | None = None,
+              duration: float = BOX_DURATION) -> dict:
+    """One run of the box (box_scene's arguments) for `duration` seconds, at least MIN_STEPS steps."""
+    scene = box_scene(dt, alpha_scale, beta, radius, form, method, iterations)
+    steps = max(int(math.ceil(duration / dt - 1e-9)), MIN_STEPS)
+    return watch(Simulation(scene), steps)
+
+
+# --------------------------------------------------------------------------------------------------
+# Obstacles: particles at speed v against a thin plate
+
+
+def plate_thickness(plate: Obstacle) -> float:
+    """World thickness of a plate made by `plate_obstacle` (its local x extent)."""
+    lo, hi = plate.mesh.bounds
+    return float(hi[0] - lo[0]) * plate.scale
+
+
+def plate_obstacle(thickness: float, spacing: float, centre=(0.06, 0.025), angle_deg: float = 20.0,
+                   length: float = 0.3) -> Obstacle:
+    """A 2D plate `thickness` m thick and `length` long (wall to wall in the impact box), a box
+    mesh made with trimesh in memory, its normal (local x) turned `angle_deg` from the x axis, so
+    that it lies across the obstacle grid's axes."""
+    mesh = trimesh.creation.box(extents=[thickness, length, 1.0])
+    return Obstacle.from_mesh(mesh, 2, spacing, translate=centre, rotate_deg=(0.0, 0.0, angle_deg), name="<plate>")
+
+
+# The impact box: 0.1 m x 0.05 m, closed; the plate crosses it at x = 0.06. A block of particles
+# at the dam break's spacing (216 of them, free: no rule (a), (c) nor gravity, so that only the
+# collision is tested) starts left of it at `speed` in random directions within 45 degrees of +x
+# (the block's velocity, +x at that speed, is what the guard reads as the scene's speed), and
+# bounces between the left wall and the plate.
+PLATE_BOX = (0.1, 0.05)
+PLATE_BLOCK = ((0.004, 0.002), (0.036, 0.048))
+PLATE_TRAVEL = 0.5  # m each particle travels in a run (at most PLATE_MAX_STEPS): 5 round trips to the plate
+PLATE_MAX_STEPS = 2000
+
+
+def plate_impact(speed: float, thickness: float, seed: int = 0) -> dict:
+    """Particles at `speed` (m/s) against a plate `thickness` spacings thick, at the dam break's
+    spacing h and dt (so speed * dt / h spacings a step) for PLATE_TRAVEL m, at least MIN_STEPS."""
+    base = load_scene(BOX_SCENE).water
+    h, dt = base.spacing, base.dt
+    lower, upper = PLATE_BLOCK
+    raw = {
+        "scene": {"name": "plate-impact", "dimension": 2, "models": ["water"]},
+        "domain": {"lower": [0.0, 0.0], "upper": list(PLATE_BOX)},
+        "water": {"spacing": h, "radius": base.radius, "alpha": 0.0, "beta": 0.0, "dt": dt,
+                  "block": [{"lower": list(lower), "upper": list(upper), "velocity": [float(speed), 0.0]}]},
+    }
+    sim = Simulation(scene_from_tables(raw))
+    plate = plate_obstacle(thickness * h, h)
+    sim.obstacles.add(plate)
+    angle = np.random.default_rng(seed).uniform(-math.pi / 4, math.pi / 4, sim.water.count)
+    sim.water.velocities[:] = speed * np.column_stack([np.cos(angle), np.sin(angle)])
+    steps = min(max(int(math.ceil(PLATE_TRAVEL / (speed * dt))), MIN_STEPS), PLATE_MAX_STEPS)
+    out = watch(sim, steps, plate=plate)
+    out["step_spacings"] = speed * dt / h
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Smoke: a tracer round an eddy's core
+
+
+def smoke_orbit(integrator: str, omega: float, dt: float) -> dict:
+    """One turn of a tracer at half the core radius of a fixed Rankine eddy (smoke.core_orbit_drift)."""
+    with serial_if_small(0):
+        drift = core_orbit_drift(integrator, omega, dt)
+    finite = math.isfinite(drift)
+    cls = BLOWN_UP if not finite else DRIFTED if drift > TURN_DRIFT else STABLE
+    return {"class": cls, "drift": drift if finite else -1.0, "omega_dt": omega * dt}

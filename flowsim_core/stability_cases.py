@@ -89,24 +89,51 @@ def watch(sim: Simulation, steps: int, plate: Obstacle | None = None) -> dict:
         return _watch(sim, steps, plate)
 
 
+def outside_box(domain, x: np.ndarray) -> int:
+    """How many of the positions x (N, D) lie outside the domain's box."""
+    lower, upper = np.asarray(domain.lower), np.asarray(domain.upper)
+    return int(np.count_nonzero(np.any((x < lower) | (x > upper), axis=1)))
+
+
+def obstacle_faults(obstacles: ObstacleSet, x: np.ndarray, plate: Obstacle | None = None) -> tuple[int, float, int]:
+    """(inside, depth, through): the positions x inside an obstacle by the exact winding number, the
+    deepest of them (m, by the distance grid: 0 where the grid cannot tell), and those on the far
+    side of the wall-to-wall `plate` (local x past half its thickness; see `watch`)."""
+    inside = obstacles.exact_inside(x) if len(obstacles) else np.zeros(len(x), bool)
+    depth = max(0.0, float(-obstacles.signed_distance(x[inside]).min())) if inside.any() else 0.0
+    through = 0
+    if plate is not None:
+        through = int(np.count_nonzero(plate.to_local(x)[:, 0] > plate_thickness(plate) / 2))
+    return int(inside.sum()), depth, through
+
+
 def _watch(sim: Simulation, steps: int, plate: Obstacle | None) -> dict:
     water = sim.water
     n0, h = water.count, sim.scene.water.spacing
     bound = max(n0 * specific_energy_bound(sim.scene), 1e-300)
     speed_limit = RUNAWAY_FACTOR * characteristic_speed(sim.scene)
-    lower, upper = np.asarray(sim.scene.domain.lower), np.asarray(sim.scene.domain.upper)
-    half_thickness = plate_thickness(plate) / 2 if plate is not None else math.inf
     interacting = sim.scene.water.alpha > 0  # free particles have no nearest pair worth measuring
     out = dict(particles=n0, steps=steps, steps_run=0, energy_ratio=0.0, max_speed=0.0, nearest=math.inf,
-               fill_max=0.0, lost=0, outside=0, inside=0, through=0, penetration=0.0, failed_step=-1, guard_step=-1, error="")
+               fill_max=0.0, lost=0, outside=0, inside=0, through=0, penetration=0.0, failed_step=-1, guard_step=-1,
+               error="")
+
+    def fail():  # the first step that went wrong, whatever went wrong
+        if out["failed_step"] < 0:
+            out["failed_step"] = k
+
+    def worst(key, value):
+        out[key] = max(out[key], value)
+        if value:
+            fail()
+
     blown = False
     for k in range(1, steps + 1):
         try:
             sim.step()
         except Exception as exc:  # noqa: BLE001 - a step that raises has blown up
             out["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+            fail()
             blown = True
-            _first(out, "failed_step", k)
             break
         water = sim.water
         out["steps_run"] = k
@@ -114,46 +141,32 @@ def _watch(sim: Simulation, steps: int, plate: Obstacle | None) -> dict:
             out["guard_step"] = k
         x, v = water.positions, water.velocities
         if not (np.isfinite(x).all() and np.isfinite(v).all()):
+            fail()
             blown = True
-            _first(out, "failed_step", k)
             break
         ke = kinetic_energy(v)
-        out["energy_ratio"] = max(out["energy_ratio"], ke / bound)
         out["max_speed"] = max(out["max_speed"], float(np.sqrt(np.max(np.einsum("ij,ij->i", v, v), initial=0.0))))
         out["fill_max"] = max(out["fill_max"], float(np.max(water.fill, initial=0.0)))
+        out["energy_ratio"] = max(out["energy_ratio"], ke / bound)
         if ke > ENERGY_FACTOR * bound:
+            fail()
             blown = True
-            _first(out, "failed_step", k)
             if out["guard_step"] >= 0:
                 break  # blown up and caught: the rest of the run adds nothing
-            continue
+            continue  # run on: does the guard ever see it?
         if interacting and k % NEAREST_EVERY == 0:
             out["nearest"] = min(out["nearest"], nearest_pair(x) / h)
-        outside = int(np.count_nonzero(np.any((x < lower) | (x > upper), axis=1)))
-        out["lost"] = max(out["lost"], n0 - water.count)
-        out["outside"] = max(out["outside"], outside)
-        if outside or water.count < n0:
-            _first(out, "failed_step", k)
-        if len(sim.obstacles):
-            inside = sim.obstacles.exact_inside(x)
-            if inside.any():
-                out["inside"] = max(out["inside"], int(inside.sum()))
-                out["penetration"] = max(out["penetration"], float(-sim.obstacles.signed_distance(x[inside]).min()) / h)
-                _first(out, "failed_step", k)
-            if plate is not None:
-                through = int(np.count_nonzero(plate.to_local(x)[:, 0] > half_thickness))
-                if through:
-                    out["through"] = max(out["through"], through)
-                    _first(out, "failed_step", k)
-    out["class"] = BLOWN_UP if blown else LOST if (out["lost"] or out["outside"]) else PENETRATED if (out["inside"] or out["through"]) else STABLE
+        worst("lost", n0 - water.count)
+        worst("outside", outside_box(sim.scene.domain, x))
+        inside, depth, through = obstacle_faults(sim.obstacles, x, plate)
+        worst("inside", inside)
+        worst("through", through)
+        out["penetration"] = max(out["penetration"], depth / h)
+    out["class"] = (BLOWN_UP if blown else LOST if (out["lost"] or out["outside"])
+                    else PENETRATED if (out["inside"] or out["through"]) else STABLE)
     if not math.isfinite(out["nearest"]):
         out["nearest"] = -1.0  # JSON has no inf: never measured
     return out
-
-
-def _first(out: dict, key: str, step: int) -> None:
-    if out[key] < 0:
-        out[key] = step
 
 
 # --------------------------------------------------------------------------------------------------

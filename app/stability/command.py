@@ -7,6 +7,8 @@ from __future__ import annotations
 import os
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 
 from flowsim_core.params import ParamError
@@ -39,8 +41,8 @@ def run_maps(maps: list[MapSpec], out: Path, executor, progress=None) -> dict[st
 
 def cmd_stability(args) -> int:
     workers = args.workers if args.workers is not None else os.cpu_count() or 1
-    if workers < 1:
-        raise ParamError(f"--workers: must be at least 1, got {workers}")
+    if workers < 0:
+        raise ParamError(f"--workers: must be >= 0, got {workers}")
     maps = all_maps(args.quick)
     if args.maps:
         known = {m.name for m in maps}
@@ -57,10 +59,21 @@ def cmd_stability(args) -> int:
             axes = " ".join(f"{k}={v:.3g}" for k, v in point.args.items() if isinstance(v, float))
             print(f"[{done}/{n}] {point.labels['map']} {axes}: {row_class(row)}", file=sys.stderr)
 
-    with executor_for(args.scheduler, workers) as executor:
+    with _executor(args.scheduler, workers) as executor:
         captions = run_maps(maps, Path(args.out), executor, progress)
     for name, text in captions.items():
         print(f"{name}: {text}\n")
     print(f"wrote {args.out}/stability.csv, {len(maps)} PNGs and summary.txt in {time.perf_counter() - start:.0f} s",
           file=sys.stderr)
     return 0
+
+
+@contextmanager
+def _executor(scheduler: str | None, workers: int):
+    """--workers 0: the points run one by one in this process (as `flowsim chart`'s)."""
+    if workers == 0 and not scheduler:
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            yield pool
+        return
+    with executor_for(scheduler, workers) as pool:
+        yield pool

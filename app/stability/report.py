@@ -41,7 +41,8 @@ def boundary(spec: MapSpec, rows: list[dict]) -> dict:
         name = min(bounds, key=bounds.get)
         bound = bounds[name]
         first = next((r for r in runs if row_class(r) != cases.STABLE), None)
-        ok = [r[spec.x.arg] for r in runs if row_class(r) == cases.STABLE and (first is None or r[spec.x.arg] < first[spec.x.arg])]
+        below = [r for r in runs if first is None or r[spec.x.arg] < first[spec.x.arg]]
+        ok = [r[spec.x.arg] for r in below if row_class(r) == cases.STABLE]
         per_row.append({
             "y": y, "bound": name, "bound_x": bound,
             "first_fail": first[spec.x.arg] / bound if first else None,

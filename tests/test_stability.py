@@ -1,0 +1,247 @@
+"""Stability: both sides of each derived bound (flowsim_core.stability), the runs that classify the
+maps (flowsim_core.stability_cases), the guard on blow-ups, and `flowsim stability` end to end."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from flowsim_app.cli import main
+from flowsim_core import stability as st
+from flowsim_core import stability_cases as sc
+from flowsim_core.guard import Guard, model_states
+from flowsim_core.obstacles import ObstacleSet
+from flowsim_core.scenes import load_scene, scene_from_tables
+from flowsim_core.simulation import Simulation
+from flowsim_core.smoke import core_orbit_drift
+
+STIFF = 100.0  # alpha = 100 x 30 g h^2: rule (a)'s bound (0.21 ms) is well under CFL's (1 ms)
+
+
+def box_bounds(**kw) -> dict:
+    return st.scene_bounds(sc.box_scene(1e-4, **kw)).limits
+
+
+def finite(sim) -> bool:
+    return all(np.isfinite(getattr(state, name)).all() for _, state, arrays in model_states(sim) for name in arrays)
+
+
+# --------------------------------------------------------------------------------------------------
+# Rule (a): the rest lattice's modes, and the box on either side of the bound
+
+
+def test_lattice_modes_match_the_closed_forms():
+    h, alpha = 0.0025, 0.001839
+    # 2D, 4 neighbours at h (the contact form): at q h = (pi, 0) the two along x each push
+    # 2 * 2 alpha / h^3, so omega^2 = 8 alpha / h^3 = MODEL.md's n 2 alpha / h^3 exactly
+    assert st.pressure_omega(alpha, h, 1.28 * h, 2, contact=True) == pytest.approx(math.sqrt(8 * alpha / h**3), rel=1e-12)
+    assert st.pressure_omega_estimate(alpha, h, 1.28 * h, 2) == pytest.approx(math.sqrt(8 * alpha / h**3), rel=1e-12)
+    # 3D, 6 at h: still 8 alpha / h^3 (two in phase), where the estimate says 12
+    assert st.pressure_omega(alpha, h, 1.2 * h, 3, contact=True) == pytest.approx(math.sqrt(8 * alpha / h**3), rel=1e-12)
+    assert st.pressure_omega_estimate(alpha, h, 1.2 * h, 3) == pytest.approx(math.sqrt(12 * alpha / h**3), rel=1e-12)
+    # the paper's form at R = 2.5 h: 20 neighbours, the far ones soft; the estimate is 2.1x high
+    ratio = st.pressure_omega_estimate(alpha, h, 2.5 * h, 2) / st.pressure_omega(alpha, h, 2.5 * h, 2)
+    assert ratio == pytest.approx(2.09, abs=0.01)
+
+
+@pytest.mark.parametrize("alpha_scale", [1.0, 10.0, STIFF])
+def test_inside_half_the_bound_the_box_stays_stable(alpha_scale):
+    limits = box_bounds(alpha_scale=alpha_scale)
+    dt = 0.5 * min(limits.values())  # the safe region: half the tightest of rule (a) and CFL
+    run = sc.water_box(dt, alpha_scale=alpha_scale)
+    assert run["class"] == sc.STABLE, run
+    # the bound is all the energy the box can free; a stable run stays under it (with no factor;
+    # the stiff box frees most of its lattice energy as it springs apart: 0.7 of the bound)
+    assert run["energy_ratio"] < 1.0
+    assert run["guard_step"] == -1
+    assert run["nearest"] > 0.3  # no pair came inside rule (a)'s softening (0.3 h)
+
+
+def test_at_4x_the_rule_a_bound_the_box_blows_up_and_the_guard_sees_it():
+    bound = box_bounds(alpha_scale=STIFF)["rule (a)"]
+    run = sc.water_box(4 * bound, alpha_scale=STIFF)
+    assert run["class"] == sc.BLOWN_UP
+    assert run["failed_step"] <= 10  # geometric growth: within a few steps
+    assert 0 < run["guard_step"] <= run["failed_step"] + 5
+
+
+def test_the_guard_rolls_back_every_blow_up_and_no_value_it_leaves_is_non_finite():
+    bound = box_bounds(alpha_scale=STIFF)["rule (a)"]
+    sim = Simulation(sc.box_scene(4 * bound, alpha_scale=STIFF))
+    unguarded = Simulation(sim.scene)
+    guard = Guard(sim)
+    events = []
+    for _ in range(40):
+        event = guard.step()
+        assert finite(sim)  # what the viewer would draw next
+        if event is not None:
+            events.append(event)
+            assert sim.step_count == event.step - 1  # back to the last good step
+    assert events and events[0].reason in ("runaway", "non-finite")
+    for _ in range(40):  # the same steps without the guard do reach non-finite values or huge speeds
+        unguarded.step()
+    v = unguarded.water.velocities
+    assert not np.isfinite(v).all() or np.abs(v).max() > guard.speed_limit
+
+
+@pytest.mark.xfail(strict=True, reason="the guard checks speeds against 50 x U only: a box that 'boils' at "
+                   "1.6 x CFL holds 20x its physical energy at speeds of 15-25 m/s, under the 50 m/s limit. "
+                   "Proposed for guard.py: also roll back when the mean kinetic energy passes "
+                   "stability.ENERGY_FACTOR x stability.specific_energy_bound(scene)")
+def test_the_guard_sees_a_box_that_boils_past_the_cfl_bound():
+    run = sc.water_box(1.6 * box_bounds()["water CFL"])
+    assert run["class"] == sc.BLOWN_UP and run["energy_ratio"] > 10  # the failure is real and large
+    assert run["guard_step"] > 0
+
+
+def test_rule_c_past_beta_s_1_takes_no_power_of_a_negative():
+    # beta = 1 with the floor compressed (S > 1) asks for (1 - beta S)^(dt/dt0) with a negative base;
+    # the kernel's clamp makes it a full relaxation, so the run stays finite and stable
+    dt = 0.5 * min(box_bounds(beta=1.0).values())
+    run = sc.water_box(dt, beta=1.0)
+    assert run["fill_max"] > 1.05  # beta S reached 1.05 or more
+    assert run["class"] == sc.STABLE
+
+
+@pytest.mark.parametrize("radius", [1.5, 4.0])
+def test_the_papers_form_follows_the_lattice_bound_not_the_estimate(radius):
+    limits = box_bounds(radius=radius, form="paper")
+    lattice = limits["rule (a)"]
+    w = sc.box_scene(1e-4, radius=radius, form="paper").water
+    estimate = 2 / st.pressure_omega_estimate(w.alpha, w.spacing, w.pressure_reach, 2)
+    assert lattice == pytest.approx(1.9e-3, rel=0.03)  # whatever R (stability's docstring)
+    assert estimate < 0.8 * lattice
+    # inside: half the tightest bound (CFL, 1 ms here) is stable at both ends of R; outside: twice
+    # the lattice bound, 2.6x (R = 1.5 h) to 6x (R = 4 h) the estimate, blows up
+    assert sc.water_box(0.5 * min(limits.values()), radius=radius, form="paper")["class"] == sc.STABLE
+    assert sc.water_box(2 * lattice, radius=radius, form="paper")["class"] == sc.BLOWN_UP
+
+
+# --------------------------------------------------------------------------------------------------
+# The energy bound
+
+
+def test_pair_potential_is_minus_the_integral_of_rule_a():
+    h = 0.0025
+    reach, r_min = 1.28 * h, 0.3 * h
+    for shift in (0.0, 1 / reach**2):
+        r = np.linspace(0.05 * h, 0.999 * reach, 2001)
+        phi = st.pair_potential(r, reach, r_min, shift)
+        force = 1 / np.maximum(r, r_min) ** 2 - shift
+        # -dphi/dr = the force, to the central difference's error (tiny against 1/r_min^2)
+        np.testing.assert_allclose(-np.gradient(phi, r), force, rtol=1e-3, atol=1e-3 / r_min**2)
+        assert st.pair_potential(np.array([reach, 2 * reach]), reach, r_min, shift).tolist() == [0.0, 0.0]
+
+
+def test_specific_energy_bound_counts_the_fall_the_inflow_and_the_lattice():
+    scene = sc.box_scene(1e-4)
+    w = scene.water
+    fall = 9.81 * sc.BOX_UPPER[1]
+    lattice = 0.5 * w.alpha * 4 * float(st.pair_potential(np.array([w.spacing]), w.pressure_reach,
+                                                          w.softening * w.spacing, w.pressure_shift)[0])
+    assert st.specific_energy_bound(scene) == pytest.approx(fall + lattice, rel=1e-9)
+    moving = scene.with_overrides(["water.block.0.velocity=[3.0, 4.0]"])
+    assert st.specific_energy_bound(moving) == pytest.approx(fall + lattice + 12.5, rel=1e-9)
+
+
+# --------------------------------------------------------------------------------------------------
+# Smoke: the drift per turn round an eddy's core
+
+
+@pytest.mark.parametrize("integrator", ["extrapolated", "midpoint"])
+def test_the_exact_drift_per_turn_matches_a_tracer(integrator):
+    for theta in (0.05, 0.2, 0.4):
+        # 2%: the tracer's turn has a whole number of steps, so it runs up to half a step long
+        assert core_orbit_drift(integrator, 3.0, theta / 3.0) == pytest.approx(st.turn_drift(integrator, theta), rel=0.02)
+
+
+@pytest.mark.parametrize("integrator", ["extrapolated", "midpoint"])
+def test_smoke_on_either_side_of_its_bound(integrator):
+    omega = 4.0
+    bound = st.rotation_dt_bound(omega, integrator=integrator)
+    assert st.turn_drift(integrator, omega * bound) == pytest.approx(st.TURN_DRIFT, rel=1e-9)
+    inside = sc.smoke_orbit(integrator, omega, 0.9 * bound)
+    at = sc.smoke_orbit(integrator, omega, bound)
+    outside = sc.smoke_orbit(integrator, omega, 1.5 * bound)
+    assert inside["class"] == sc.STABLE and inside["drift"] < 0.8 * st.TURN_DRIFT  # ~0.9^3 of it
+    assert at["drift"] == pytest.approx(st.TURN_DRIFT, rel=0.02)  # whole steps per turn, as above
+    assert outside["class"] == sc.DRIFTED and outside["drift"] > 3 * st.TURN_DRIFT  # ~1.5^3 of it
+    assert st.rotation_dt_bound(omega, integrator="extrapolated") < st.rotation_dt_bound(omega, integrator="midpoint")
+
+
+def test_scene_bounds_use_each_models_integrator():
+    scene = load_scene("chimney")
+    eddies = scene.models_params["smoke"].eddies
+    omega = max([eddies.omega_max] + [abs(e.omega) for e in eddies.fixed])
+    limits = st.scene_bounds(scene).limits
+    assert limits["smoke eddies"] == pytest.approx(st.rotation_dt_bound(omega, integrator="extrapolated"))
+    midpoint = st.scene_bounds(scene.with_overrides(["smoke.integrator=\"midpoint\""])).limits
+    assert midpoint["smoke eddies"] > limits["smoke eddies"]
+
+
+# --------------------------------------------------------------------------------------------------
+# Obstacles: a thin plate at any speed
+
+
+def step_scale() -> tuple[float, float]:
+    """The plate case's h and dt (the dam break's): speed * dt / h spacings a step."""
+    water = load_scene(sc.BOX_SCENE).water
+    return water.spacing, water.dt
+
+
+@pytest.mark.parametrize("spacings_per_step", [0.5, 16.0])
+def test_no_particle_ends_a_step_inside_a_thin_plate(spacings_per_step):
+    h, dt = step_scale()
+    run = sc.plate_impact(spacings_per_step * h / dt, 0.1)  # a plate a tenth of a spacing thick
+    assert run["inside"] == 0 and run["through"] == 0 and run["lost"] == 0
+    assert run["energy_ratio"] == pytest.approx(1.0, abs=1e-9)  # elastic: the speed is kept
+
+
+def test_slow_particles_against_a_plate_stay_in_the_box():
+    h, dt = step_scale()
+    assert sc.plate_impact(0.5 * h / dt, 0.5)["class"] == sc.STABLE
+
+
+@pytest.mark.xfail(strict=True, reason="boundaries.collide reflects off the walls, then off the obstacles: a "
+                   "particle bounced off the plate near the floor can end the step beyond the floor (the next "
+                   "step's walls put it back; through an open face it would be removed). Seen from about "
+                   "2 spacings a step in the obstacle map")
+def test_fast_particles_against_a_plate_stay_in_the_box():
+    h, dt = step_scale()
+    assert sc.plate_impact(16 * h / dt, 0.5)["outside"] == 0
+
+
+def test_the_fault_checks_see_a_particle_inside_behind_and_outside():
+    h = 0.0025
+    plate = sc.plate_obstacle(0.5 * h, h, centre=(0.06, 0.025), angle_deg=0.0)
+    obstacles = ObstacleSet([plate], dimension=2)
+    x = np.array([[0.06, 0.025], [0.07, 0.025], [0.03, 0.025], [0.03, -0.001]])  # inside, behind, clear, below
+    inside, depth, through = sc.obstacle_faults(obstacles, x, plate)
+    assert (inside, through) == (1, 1)
+    assert 0 < depth <= 0.25 * h + 1e-12  # the centre of a plate 0.5 h thick
+    box = scene_from_tables({"scene": {"name": "b", "dimension": 2, "models": ["water"]},
+                                "domain": {"lower": [0.0, 0.0], "upper": list(sc.PLATE_BOX)},
+                                "water": {"spacing": h, "radius": 2.5 * h, "alpha": 0.0, "dt": 1e-4}}).domain
+    assert sc.outside_box(box, x) == 1
+
+
+# --------------------------------------------------------------------------------------------------
+# The command
+
+
+def test_flowsim_stability_writes_the_csv_a_png_and_the_captions(tmp_path, capsys):
+    out = tmp_path / "s"
+    assert main(["stability", "--quick", "--map", "smoke-midpoint", "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    rows = list(csv.DictReader(open(out / "stability.csv")))
+    assert len(rows) == 12 * 6 and {r["map"] for r in rows} == {"smoke-midpoint"}
+    assert {r["class"] for r in rows} == {sc.STABLE, sc.DRIFTED}
+    assert (out / "smoke-midpoint.png").stat().st_size > 10_000
+    summary = (out / "summary.txt").read_text()
+    assert summary.startswith("smoke-midpoint: ") and "drift 1% per turn bound" in summary
+    assert "smoke-midpoint: " in capsys.readouterr().out
+
+
+def test_flowsim_stability_refuses_an_unknown_map(tmp_path, capsys):
+    assert main(["stability", "--map", "nonsense", "--out", str(tmp_path)]) == 2
+    assert "unknown map nonsense" in capsys.readouterr().err

@@ -8,7 +8,7 @@ the scene's meshes.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 
@@ -16,6 +16,7 @@ from .density import render
 from .fire import fire_colours, init_fire, step_fire, take_extinguished
 from .jit import serial_if_small
 from .obstacles import Obstacle, ObstacleSet
+from .params import ParamError
 from .scenes import Scene
 from .smoke import add_smoke, init_smoke, step_smoke
 from .water import WaterState, init_water, settle_water, step_water
@@ -103,6 +104,23 @@ class Simulation:
         """
         text = value if isinstance(value, str) else _toml_literal(value)
         self.scene = self.scene.with_overrides([f"{key}={text}"])
+
+    def set_dt(self, dt: float) -> None:
+        """Change the time step alone, cheaply enough for every step (the viewer's auto dt): no
+        table is checked again. The clocks that per-clock rates count in keep their values (the
+        water's reference_dt, pinned in the scene's tables; the smoke's and the fire's never
+        follow dt), so beta, the dissipation and the decays keep their meaning per the scene's own
+        clock."""
+        dt = float(dt)
+        if not 0.0 < dt <= 1.0:
+            raise ParamError(f"dt: {dt} s is outside (0, 1]")
+        scene, raw = self.scene, dict(self.scene.raw)
+        if scene.water is not None:
+            raw["water"] = {"reference_dt": scene.water.reference_dt, **raw.get("water", {}), "dt": dt}
+            self.scene = replace(scene, water=replace(scene.water, dt=dt), raw=raw)
+        else:
+            raw["scene"] = {**raw.get("scene", {}), "dt": dt}
+            self.scene = replace(scene, dt=dt, raw=raw)
 
     def snapshot(self) -> dict:
         """Everything `restore` needs to go back to this moment (the guard's last good state)."""

@@ -238,7 +238,7 @@ def test_flowsim_stability_writes_the_csv_a_png_and_the_captions(tmp_path, capsy
     assert {r["class"] for r in rows} == {sc.STABLE, sc.DRIFTED}
     assert (out / "smoke-midpoint.png").stat().st_size > 10_000
     summary = (out / "summary.txt").read_text()
-    assert summary.startswith("smoke-midpoint: ") and "drift 1% per turn bound" in summary
+    assert summary.startswith("smoke-midpoint: ") and "Against drift 1% per turn" in summary
     assert "smoke-midpoint: " in capsys.readouterr().out
 
 

@@ -15,7 +15,7 @@ from flowsim_core.params import ParamError
 
 from ..sweep import Point, executor_for, run_points
 from .maps import MapSpec, all_maps
-from .report import boundary, plot, row_class, write_csv
+from .report import caption, plot, row_class, write_csv
 
 
 def points_of(spec: MapSpec) -> list[Point]:
@@ -33,7 +33,7 @@ def run_maps(maps: list[MapSpec], out: Path, executor, progress=None) -> dict[st
     captions = {}
     for spec in maps:
         mine = [r for r in rows if r["map"] == spec.name]
-        captions[spec.name] = boundary(spec, mine)["caption"]
+        captions[spec.name] = caption(spec, mine)
         plot(spec, mine, captions[spec.name], out / f"{spec.name}.png")
     (out / "summary.txt").write_text("".join(f"{name}: {text}\n\n" for name, text in captions.items()))
     return captions

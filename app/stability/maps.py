@@ -52,6 +52,7 @@ class MapSpec:
     hlines: Callable[[list[dict]], dict[str, float]] | None = None  # rows -> {name: y} lines
     marks: dict[str, tuple[float, float]] = field(default_factory=dict)  # scene -> (x, y)
     x_top: tuple[str, float] | None = None  # a second x scale on top: (label, factor)
+    never: tuple[str, ...] = ()  # classes the caption says no run had, when none did
 
 
 def geometric(lo: float, hi: float, n: int) -> tuple[float, ...]:
@@ -159,8 +160,16 @@ def smoke_maps(quick: bool) -> list[MapSpec]:
             f"{CASES}:smoke_orbit", Axis("dt", "dt (s)", geometric(2e-3, 0.5, n_dt)),
             Axis("omega", "omega (rad/s)", geometric(0.5, 16.0, n_y)), bounds,
             fixed={"integrator": integrator}, failure="drift past the tolerance", guides=guides,
-            marks={name: (dt, omega) for name, (dt, omega, used) in scenes.items() if used == integrator}))
+            marks=_by_point({name: (dt, omega) for name, (dt, omega, used) in scenes.items() if used == integrator})))
     return out
+
+
+def _by_point(marks: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
+    """One label per point: scenes at the same setting share it ("chimney (smoke), smoke-obstacle (smoke)")."""
+    names: dict[tuple[float, float], list[str]] = {}
+    for name, point in marks.items():
+        names.setdefault(point, []).append(name)
+    return {", ".join(group): point for point, group in names.items()}
 
 
 def obstacle_maps(quick: bool) -> list[MapSpec]:
@@ -178,7 +187,7 @@ def obstacle_maps(quick: bool) -> list[MapSpec]:
         "obstacle", f"Particles against a thin plate (20 deg off the grid), h = {h * 1e3:g} mm, dt = {dt * 1e3:g} ms",
         f"{CASES}:plate_impact", Axis("speed", "impact speed (m/s)", geometric(0.1 * h / dt, 16 * h / dt, n_v)),
         Axis("thickness", "plate thickness / h", geometric(0.1, 4.0, n_y)), bounds, guides=guides,
-        x_top=("step length v dt / h", dt / h))]
+        x_top=("step length v dt / h", dt / h), never=(cases.PENETRATED,))]
 
 
 def all_maps(quick: bool) -> list[MapSpec]:

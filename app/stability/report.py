@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from flowsim_core import stability_cases as cases
+from flowsim_core.stability import ENERGY_FACTOR
 
 from .maps import MapSpec
 
@@ -31,57 +32,68 @@ def row_class(row: dict) -> str:
     return row.get("class", "error")
 
 
-def boundary(spec: MapSpec, rows: list[dict]) -> dict:
-    """Per row y (runs by increasing x): the first non-stable x and the last stable x below it, each
-    as a multiple of the row's tightest derived bound. -> {"rows": [...], "caption": str}."""
+def boundary(spec: MapSpec, rows: list[dict]) -> list[dict]:
+    """Per row y (its runs by increasing x): the first non-stable x, its class, the last stable x
+    below it, and the row's derived bounds by name (x positions)."""
     per_row = []
     for y in spec.y.values:
         runs = sorted((r for r in rows if r[spec.y.arg] == y), key=lambda r: r[spec.x.arg])
-        bounds = spec.bounds(y)
-        name = min(bounds, key=bounds.get)
-        bound = bounds[name]
         first = next((r for r in runs if row_class(r) != cases.STABLE), None)
         below = [r for r in runs if first is None or r[spec.x.arg] < first[spec.x.arg]]
         ok = [r[spec.x.arg] for r in below if row_class(r) == cases.STABLE]
-        per_row.append({
-            "y": y, "bound": name, "bound_x": bound,
-            "first_fail": first[spec.x.arg] / bound if first else None,
-            "fail_class": row_class(first) if first else None,
-            "last_stable": max(ok) / bound if ok else None,
-        })
-    return {"rows": per_row, "caption": caption(spec, rows, per_row)}
+        bounds = spec.bounds(y)
+        per_row.append({"y": y, "bounds": bounds, "tightest": min(bounds, key=bounds.get),
+                        "first_fail": first[spec.x.arg] if first else None,
+                        "fail_class": row_class(first) if first else None,
+                        "last_stable": max(ok) if ok else None})
+    return per_row
 
 
-def _span(values: list[float]) -> str:
+def _span(values: list[float], unit: str = "x") -> str:
     lo, hi = min(values), max(values)
-    return f"{lo:.2g}x" if math.isclose(lo, hi, rel_tol=0.02) else f"{lo:.2g}-{hi:.2g}x"
+    return f"{lo:.2g}{unit}" if math.isclose(lo, hi, rel_tol=0.02) else f"{lo:.2g}-{hi:.2g}{unit}"
 
 
-def caption(spec: MapSpec, rows: list[dict], per_row: list[dict]) -> str:
+def caption(spec: MapSpec, rows: list[dict]) -> str:
+    """The map in a few sentences: its classes, where each row first fails against each derived
+    bound (with the last stable run below, so the boundary lies between), and the guard's record."""
+    per_row = boundary(spec, rows)
     counts = Counter(row_class(r) for r in rows)
-    parts = [", ".join(f"{n} {c}" for c, n in sorted(counts.items(), key=lambda kv: -kv[1])) + f" of {len(rows)} runs."]
-    for name in dict.fromkeys(p["bound"] for p in per_row):
-        mine = [p for p in per_row if p["bound"] == name]
-        failed = [p for p in mine if p["first_fail"] is not None]
-        where = f"in the {len(mine)} rows where {name} is the tightest bound"
-        if not failed:
-            parts.append(f"No {spec.failure} {where}, up to {max(r[spec.x.arg] for r in rows) / mine[0]['bound_x']:.2g}x it.")
-            continue
-        text = f"First {spec.failure} at {_span([p['first_fail'] for p in failed])} the {name} bound {where}"
-        stable = [p["last_stable"] for p in failed if p["last_stable"] is not None]
-        if stable:
-            text += f" (last stable below it: {_span(stable)})"
-        kinds = Counter(p["fail_class"] for p in failed)
-        text += "; " + ", ".join(f"{c}: {n}" for c, n in kinds.items())
-        if len(failed) < len(mine):
-            text += f"; {len(mine) - len(failed)} rows never fail"
+    parts = [", ".join(f"{n} {c}" for c, n in counts.most_common()) + f" of {len(rows)} runs."]
+    failed = [p for p in per_row if p["first_fail"] is not None]
+    for name in spec.bounds(spec.y.values[0]):
+        # against each bound, the rows where it is the tightest; a bound never tightest, all rows
+        mine = [p for p in per_row if p["tightest"] == name]
+        where = f"the {len(mine)} rows where it is the tightest bound" if mine else "every row (never the tightest)"
+        mine = mine or per_row
+        fails = [p for p in mine if p["first_fail"] is not None]
+        if fails:
+            first = _span([p["first_fail"] / p["bounds"][name] for p in fails])
+            text = f"Against {name}, in {where}: first {spec.failure} at {first}"
+            stable = [p["last_stable"] / p["bounds"][name] for p in fails if p["last_stable"] is not None]
+            if stable:
+                text += f", last stable below it at {_span(stable)}"
+            if len(fails) < len(mine):
+                text += f"; {len(mine) - len(fails)} rows never fail"
+        else:
+            top = max(r[spec.x.arg] for r in rows if r[spec.y.arg] in {p["y"] for p in mine})
+            text = f"Against {name}, in {where}: stable up to {top / max(p['bounds'][name] for p in mine):.2g}x"
         parts.append(text + ".")
+    if failed and spec.x_top is not None:
+        label, factor = spec.x_top
+        parts.append(f"First {spec.failure} at {label} = {_span([p['first_fail'] * factor for p in failed], '')}.")
+    if failed:
+        kinds = Counter(p["fail_class"] for p in failed)
+        parts.append("Rows fail by " + ", ".join(f"{c} ({n})" for c, n in kinds.most_common()) + ".")
+        never = [c for c in spec.never if not counts.get(c)]
+        if never:
+            parts.append("No run " + " or ".join(never) + ".")
     blown = [r for r in rows if row_class(r) == cases.BLOWN_UP and "guard_step" in r]
     if blown:
         missed = sum(1 for r in blown if r["guard_step"] < 0)
         parts.append(f"The viewer's guard flags {len(blown) - missed} of {len(blown)} blow-ups"
-                     + (f" and misses {missed} (x: energy past {cases.ENERGY_FACTOR:g}x the physical bound, "
-                        f"speeds under its limit)." if missed else "."))
+                     + (f" and misses {missed} (x: energy past {ENERGY_FACTOR:g}x the physical bound at speeds "
+                        "under the guard's limit)." if missed else "."))
     return " ".join(parts)
 
 
@@ -126,8 +138,9 @@ def plot(spec: MapSpec, rows: list[dict], text: str, path: Path) -> None:
         grid[yi[r[spec.y.arg]], xi[r[spec.x.arg]]] = names.index(c)
         if c == cases.BLOWN_UP and r.get("guard_step", 0) < 0:
             missed.append((r[spec.x.arg], r[spec.y.arg]))
-    fig, ax = plt.subplots(figsize=(10, 6.5))
-    fig.subplots_adjust(left=0.08, right=0.68, top=0.88 if spec.x_top else 0.93, bottom=0.24)
+    lines = textwrap.wrap(text, 150)
+    fig, ax = plt.subplots(figsize=(10, 5.6 + 0.14 * len(lines)))
+    fig.subplots_adjust(left=0.08, right=0.68, top=0.82 if spec.x_top else 0.93, bottom=0.1 + 0.028 * len(lines))
     xe, ye = _edges(spec.x.values, spec.x.log), _edges(spec.y.values, spec.y.log)
     ax.pcolormesh(xe, ye, np.ma.masked_invalid(grid), cmap=ListedColormap([COLOURS[n] for n in names]),
                   vmin=-0.5, vmax=len(names) - 0.5, edgecolors="white", linewidth=0.5)
@@ -171,6 +184,6 @@ def plot(spec: MapSpec, rows: list[dict], text: str, path: Path) -> None:
         top = ax.secondary_xaxis("top", functions=(lambda v: v * factor, lambda s: s / factor))
         top.set_xlabel(label, fontsize=8)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
-    fig.text(0.02, 0.015, "\n".join(textwrap.wrap(text, 150)), fontsize=8, va="bottom")
+    fig.text(0.02, 0.012, "\n".join(lines), fontsize=8, va="bottom")
     fig.savefig(path, dpi=110)
     plt.close(fig)

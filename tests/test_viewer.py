@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from flowsim_app.viewer import Viewer
-from flowsim_app.viewer.sliders import compose_vector, sliders_for
 from flowsim_app.bench.viewer import count_frames
+from flowsim_app.viewer import Viewer
+from flowsim_app.viewer.bounds import LEVEL_COLOURS
+from flowsim_app.viewer.sliders import compose_vector, sliders_for
+from flowsim_core.water import WATER_SPECS
 from tests.browser import wait_until
 
 TINY = """
@@ -47,6 +49,29 @@ lower = [0.36, -0.1]
 upper = [0.4, 0.1]
 """
 
+QUALITY = """
+[quality]
+draft = ["water.spacing=0.04", "water.radius=0.1"]
+accurate = ["water.spacing=0.015"]
+"""
+
+
+class Sender:
+    """A panel's sender as the loop sees it (`origin.client`), keeping the notifications it gets."""
+
+    def __init__(self):
+        self.client = self
+        self.notes: list[tuple[str, str]] = []
+
+    def add_notification(self, title, body, **kw):
+        self.notes.append((title, body))
+
+    def show_param(self, key, scene):
+        pass
+
+
+def panel_text(viewer) -> str:
+    return viewer._nodes.panel.stats.content  # internal on purpose: what every browser is sent
 
 
 # ------------------------------------------------------------------------------------------------
@@ -149,6 +174,52 @@ def test_recording_writes_a_viser_file(viewer):
     assert "__VISER_EMBED_DATA__" in page
 
 
+def test_the_live_panel_shows_the_real_time_factor_and_the_margin(viewer):
+    wait_until(lambda: "× real time" in panel_text(viewer) and "margin" in panel_text(viewer), what="the panel")
+    text = panel_text(viewer)
+    assert "to the water CFL bound" in text and "dt 2 ms" in text
+    assert any(colour in text for colour in LEVEL_COLOURS.values())
+    wait_until(lambda: viewer._nodes.panel.history.get("rtf", [0])[-1] > 0, what="a real-time factor measured")
+
+
+def test_a_setting_that_leaves_the_safe_region_notifies_its_sender(viewer):
+    viewer.request_play(False)  # no steps: nothing blows up and rolls back meanwhile
+    sender = Sender()
+    try:
+        viewer.request_param("water.alpha", 1.0, sender)  # rule (a)'s bound 1.87 ms < dt 2 ms
+        wait_until(lambda: sender.notes, what="the notification")
+        title, body = sender.notes[0]
+        assert title == "Outside the safe region" and "rule (a)" in body and "7 %" in body
+        assert viewer.scene.water.alpha == 1.0  # applied all the same
+        wait_until(lambda: "⚠ settings: water.alpha" in panel_text(viewer), what="the warning in the panel")
+        viewer.request_param("water.alpha", 0.03, sender)
+        wait_until(lambda: "⚠" not in panel_text(viewer), what="the warning gone")
+        assert len(sender.notes) == 1  # back inside: no second notification
+    finally:
+        viewer.request_play(True)
+
+
+def test_auto_dt_sets_dt_from_the_speed_and_keeps_the_clock(viewer):
+    base, clock = viewer.sim.dt, viewer.scene.water.reference_dt
+    viewer.request_auto_dt(True)
+    wait_until(lambda: viewer.auto_dt and viewer.sim.dt != base, what="auto dt")
+    wait_until(lambda: "(auto)" in panel_text(viewer), what="the dt in use in the panel")
+    assert base / 16 <= viewer.sim.dt <= 16 * base and viewer.scene.water.reference_dt == clock
+    viewer.request_auto_dt(False)
+    wait_until(lambda: not viewer.auto_dt and viewer.sim.dt == base, what="the scene's dt back")
+
+
+@pytest.mark.skipif("method" not in WATER_SPECS, reason="the water has one method yet (water.method)")
+def test_the_water_method_switches_the_model_with_a_reset(viewer):
+    steps = viewer.sim.step_count
+    viewer.request_param("water.method", "pbf", reset=True)
+    wait_until(lambda: viewer.scene.water.method == "pbf", what="pbf")
+    assert viewer.sim.step_count < steps
+    wait_until(lambda: viewer.sim.step_count > 3, what="pbf steps")
+    viewer.request_param("water.method", "paper", reset=True)
+    wait_until(lambda: viewer.scene.water.method == "paper", what="the paper's model")
+
+
 def test_a_scene_switch_swaps_everything_at_once(viewer, tiny_path, tmp_path):
     other = tmp_path / "tiny3.toml"
     other.write_text(TINY.replace('name = "tiny"', 'name = "tiny-slow"').replace("1.0, 0.0]", "0.5, 0.0]"))
@@ -161,6 +232,25 @@ def test_a_scene_switch_swaps_everything_at_once(viewer, tiny_path, tmp_path):
     viewer.request_switch("no-such-scene", wait=True)  # refused: the running scene stays
     time.sleep(0.2)
     assert viewer.scene.name == "tiny-slow"
+
+
+def test_the_quality_control_reloads_at_that_level_and_holds_for_the_next_scene(viewer, tmp_path):
+    path = tmp_path / "tiny-q.toml"
+    path.write_text(TINY.replace('name = "tiny"', 'name = "tiny-q"') + QUALITY)
+    viewer.request_switch(str(path), wait=True)
+    wait_until(lambda: viewer.info.name == "tiny-q", what="the scene")
+    seed, gen = viewer.sim.seed, viewer.info.gen
+    viewer.request_quality("draft", wait=True)
+    wait_until(lambda: viewer.info.gen == gen + 1, what="the reload")
+    assert viewer.quality == viewer.info.quality == "draft" and viewer.scene.water.spacing == 0.04
+    assert viewer.sim.seed == seed and viewer.info.source == str(path)
+    other = tmp_path / "tiny-q2.toml"
+    other.write_text(path.read_text().replace('name = "tiny-q"', 'name = "tiny-q2"'))
+    viewer.request_switch(str(other), wait=True)
+    wait_until(lambda: viewer.info.name == "tiny-q2", what="the next scene")
+    assert viewer.info.quality == "draft" and viewer.scene.water.spacing == 0.04
+    viewer.request_quality("balanced", wait=True)
+    wait_until(lambda: viewer.info.quality == "balanced" and viewer.scene.water.spacing == 0.02, what="balanced")
 
 
 def test_a_smoke_scene_shows_density_and_eddies_and_its_sliders_act_live():

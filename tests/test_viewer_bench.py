@@ -1,14 +1,16 @@
 """The viewer benchmark at the protocol level: `flowsim-viewer` in its own process, websocket clients
-speaking viser's protocol count the frames (a short run: that frames arrive, not how fast)."""
+speaking viser's protocol count the frames and read the live panel (a short run: that frames
+arrive and the real-time factor is read, not how fast)."""
 
 from flowsim_app.bench.viewer import bench_stream
 
 
-def test_bench_stream_receives_frames_on_every_client():
-    result = bench_stream("channel-circle", seconds=1.5, clients=2, warmup=0.5)
+def test_bench_stream_receives_frames_on_every_client_and_reports_the_real_time_factor():
+    result = bench_stream("channel-circle", seconds=1.5, clients=2, warmup=0.5, quality="draft")
     assert result["errors"] == []
     assert len(result["frames_per_s"]) == 2 and min(result["frames_per_s"]) > 0
-    assert result["steps_per_s"] > 0 and result["particles"] > 1000
+    assert result["steps_per_s"] > 0 and result["particles"] > 100
+    assert result["quality"] == "draft" and result["real_time_factor_median"] > 0
     assert 0 < result["launch_to_first_frame_s"] < 120
 
 

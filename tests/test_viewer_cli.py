@@ -13,3 +13,6 @@ def test_unknown_scene_is_one_line_and_exit_2(capsys):
     with pytest.raises(SystemExit) as exc:
         viewer_main(["--port", "70000"])
     assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:
+        viewer_main(["--quality", "best"])
+    assert exc.value.code == 2

@@ -9,7 +9,7 @@ import flowsim_app.viewer as package
 from flowsim_app.viewer import Commands, Viewer
 
 FOLDER = Path(package.__file__).parent
-ORDER = ("data", "drawing", "sliders", "controls", "obstacle_map", "frame", "panel", "nodes", "classroom",
+ORDER = ("data", "drawing", "sliders", "bounds", "controls", "obstacle_map", "frame", "panel", "nodes", "classroom",
          "capture", "loop", "server", "cli", "__main__", "__init__")
 PRIVATE_API = "classroom"  # flowsim's layer around viser's internals
 

@@ -6,7 +6,8 @@ window of messages: [8 bytes: msgpack length][8 bytes: zstd length][zstd(msgpack
 buffers]. The msgpack holds {"messages": [...]} with each message's "type" and fields; arrays are
 placeholders pointing into the binary buffers, which we do not need to read. A frame is a window
 that updates a node under /flow/ (the particles, trails, smoke, eddies, fire). The viewer's live
-panel (a markdown GUI element) gives the step count and the particle count.
+panel (an HTML GUI element) gives the step count, the particle count and the real-time factor
+(simulated seconds per wall second over the viewer's last second, streaming included: MODEL.md §4).
 
 `bench_stream(scene, seconds, clients)` is the function for `flowsim bench viewer`.
 """
@@ -29,12 +30,15 @@ import viser
 import websockets
 import zstandard
 
+from flowsim_core.scenes import QUALITY_LEVELS
+
 FLOW_PREFIX = "/flow/"
 # stream-3d started full: the initial block spans the whole channel (2.0 x 0.15 x 0.6 m at h =
 # 1.5 cm: 133 x 10 x 40 = 53,200 lattice points, about 50k outside the rocks)
 FULL_STREAM = ("water.block.0.upper=[2.0, 0.15, 0.3]", "water.budget=60000")
 _STEP = re.compile(r"· step (\d+) · t =")
 _WATER = re.compile(r"water ([\d,]+) particles")
+_RTF = re.compile(r"([\d.]+)× real time")
 _URL = re.compile(r"at (http://\S+)")
 
 
@@ -60,6 +64,7 @@ class ClientCount:
     frames: list[float] = field(default_factory=list)  # arrival times of frames
     bytes: int = 0
     steps: list[tuple[float, int]] = field(default_factory=list)  # (time, step) from the panel
+    rtf: list[tuple[float, float]] = field(default_factory=list)  # (time, real-time factor) from the panel
     particles: int = 0
     error: str | None = None
 
@@ -97,6 +102,9 @@ async def _client(url: str, until: float, count: ClientCount, started: asyncio.E
                             w = _WATER.search(content)
                             if w:
                                 count.particles = int(w.group(1).replace(",", ""))
+                            r = _RTF.search(content)
+                            if r:
+                                count.rtf.append((now, float(r.group(1))))
     except Exception as exc:  # a refused or dropped connection is a result, not a crash
         count.error = f"{type(exc).__name__}: {exc}"
 
@@ -183,27 +191,35 @@ class ViewerProcess:
                 self.proc.wait()
 
 
+def _viewer_args(overrides: tuple[str, ...], quality: str | None) -> tuple[str, ...]:
+    return tuple(a for o in overrides for a in ("--set", o)) + (("--quality", quality) if quality else ())
+
+
 def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int = 1, warmup: float = 2.0,
-                 overrides: tuple[str, ...] = ()) -> dict:
+                 overrides: tuple[str, ...] = (), quality: str | None = None) -> dict:
     """Frames per second received by each of `clients` websocket clients over `seconds`, with
-    the simulation's steps per second and the time from launch to the first frame. `overrides`
-    (`key=value`) change the scene, e.g. to start stream-3d with 50k particles (FULL_STREAM)."""
-    extra = tuple(a for o in overrides for a in ("--set", o))
-    with ViewerProcess(scene, extra) as viewer:
+    the simulation's steps per second, its real-time factor (the median of the live panel's over
+    the same seconds) and the time from launch to the first frame. `overrides` (`key=value`)
+    change the scene, e.g. to start stream-3d with 50k particles (FULL_STREAM); `quality` is the
+    viewer's level (draft, balanced, accurate: the scene's [quality] table)."""
+    with ViewerProcess(scene, _viewer_args(overrides, quality)) as viewer:
         counts = count_frames(viewer.url, seconds, clients, warmup)
         end = max((c.frames[-1] for c in counts if c.frames), default=time.perf_counter())
         start = end - seconds
         rates = [_rate(c.frames, start, end) for c in counts]
         steps = _steps_rate(counts[0].steps, start, end)
+        rtf = [r for t, r in counts[0].rtf if start <= t <= end]
         errors = [c.error for c in counts if c.error]
         return {
             "scene": scene,
+            "quality": quality or "balanced",
             "clients": clients,
             "seconds": seconds,
             "frames_per_s_median": statistics.median(rates) if rates else 0.0,
             "frames_per_s_min": min(rates) if rates else 0.0,
             "frames_per_s": rates,
             "steps_per_s": steps,
+            "real_time_factor_median": statistics.median(rtf) if rtf else 0.0,
             "megabytes_per_s": sum(c.bytes for c in counts) / (seconds + warmup) / 1e6,
             "particles": counts[0].particles,
             "launch_to_first_frame_s": viewer.launch_s,
@@ -211,12 +227,12 @@ def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int =
         }
 
 
-def bench_launch(scene: str = "stream-3d", repeats: int = 3, overrides: tuple[str, ...] = ()) -> dict:
+def bench_launch(scene: str = "stream-3d", repeats: int = 3, overrides: tuple[str, ...] = (),
+                 quality: str | None = None) -> dict:
     """Launch to first frame, s: the first launch warms numba's cache; the median of the others."""
     times = []
-    extra = tuple(a for o in overrides for a in ("--set", o))
     for _ in range(repeats + 1):
-        with ViewerProcess(scene, extra) as viewer:
+        with ViewerProcess(scene, _viewer_args(overrides, quality)) as viewer:
             times.append(viewer.launch_s)
     warm = times[1:] or times
     return {"scene": scene, "cold_s": times[0], "warm_s": warm, "warm_median_s": statistics.median(warm)}
@@ -232,13 +248,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clients", type=int, default=1)
     p.add_argument("--launch", action="store_true", help="measure launch to first frame instead")
     p.add_argument("--full", action="store_true", help="stream-3d started with ~50k particles (FULL_STREAM)")
+    p.add_argument("--quality", default=None, choices=QUALITY_LEVELS, help="the viewer's quality level")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
     overrides = tuple(args.overrides) + (FULL_STREAM if args.full else ())
     if args.launch:
-        result = bench_launch(args.scene, overrides=overrides)
+        result = bench_launch(args.scene, overrides=overrides, quality=args.quality)
     else:
-        result = bench_stream(args.scene, args.seconds, args.clients, overrides=overrides)
+        result = bench_stream(args.scene, args.seconds, args.clients, overrides=overrides, quality=args.quality)
     print(json.dumps(result, indent=2))
     return 0
 

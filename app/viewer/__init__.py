@@ -5,6 +5,7 @@ private API but classroom.py):
   data.py          plain data passed between the threads (SceneInfo, Frame, ObstacleView, ...);
   drawing.py       what is drawn, as plain numpy: colours, trails, eddy circles, cameras;
   sliders.py       which parameters get a slider, their ranges, slider values <-> parameters;
+  bounds.py        the margin to the stability bounds, the warnings, auto dt, the real-time factor;
   controls.py      the control panels (Controls), their `Commands` protocol, the set of them (Panels);
   obstacle_map.py  the viewer's uids and labels for the core's obstacles; placing a new mesh;
   frame.py         a frame copied out of the simulation, its statistics and measures; the stream thread;

@@ -11,6 +11,7 @@ import sys
 import time
 
 from flowsim_core import MeshError, ParamError
+from flowsim_core.scenes import QUALITY_LEVELS
 
 from .server import FPS, Viewer
 
@@ -36,6 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps", type=float, default=FPS, help="most frames streamed per second")
     parser.add_argument("--threads", type=int, default=None, help="threads for the simulation's kernels (default: all cores)")
     parser.add_argument("--paused", action="store_true", help="start paused")
+    parser.add_argument("--quality", default="balanced", choices=QUALITY_LEVELS,
+                        help="the scenes' quality level (their [quality] tables; default balanced, the scene as written)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a parameter of the first scene, e.g. water.budget=80000 (repeatable)")
     args = parser.parse_args(argv)
@@ -52,7 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         viewer = Viewer(args.scene, host=args.host, port=args.port, presenter_token=args.presenter_token,
                         seed=args.seed, fps=args.fps, out_dir=args.out,
-                        sim_threads=args.threads, playing=not args.paused, overrides=args.overrides)
+                        sim_threads=args.threads, playing=not args.paused, overrides=args.overrides,
+                        quality=args.quality)
     except (ParamError, MeshError) as exc:
         print(f"flowsim-viewer: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

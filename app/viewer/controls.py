@@ -16,9 +16,14 @@ from typing import Protocol
 import numpy as np
 
 from flowsim_core import lookup_param
+from flowsim_core.scenes import QUALITY_LEVELS
+from flowsim_core.water import WATER_SPECS
 
+from .bounds import AUTO_FRACTION, AUTO_RANGE
 from .data import DisplaySettings, ObstacleView, SceneInfo
 from .sliders import SliderSpec, compose_vector, nice_step, round_up, slider_value, sliders_for
+
+DT_KEYS = ("water.dt", "scene.dt")  # the dt sliders: auto dt sets dt instead
 
 
 class Commands(Protocol):
@@ -32,6 +37,9 @@ class Commands(Protocol):
 
     @property
     def recording(self) -> bool: ...
+
+    @property
+    def auto_dt(self) -> bool: ...
 
     @property
     def scene(self): ...  # the running Scene, with the parameters set so far
@@ -48,7 +56,11 @@ class Commands(Protocol):
 
     def request_reset(self, seed: int | None = None) -> None: ...
 
-    def request_param(self, key: str, value, origin: Controls | None = None) -> None: ...
+    def request_param(self, key: str, value, origin: Controls | None = None, reset: bool = False) -> None: ...
+
+    def request_auto_dt(self, on: bool) -> None: ...
+
+    def request_quality(self, quality: str, origin: Controls | None = None) -> None: ...
 
     def request_pose(self, uid: int, position, wxyz, origin: Controls | None = None) -> None: ...
 
@@ -84,6 +96,8 @@ class Controls:
         self.play_button = None
         self.record_button = None
         self.obstacle_select = None
+        self.auto_box = None
+        self.method_select = None
 
     # -- building --------------------------------------------------------------------------------
 
@@ -98,6 +112,9 @@ class Controls:
                 names = list(v.scene_names) + ([] if info.name in v.scene_names else [info.source])
                 scene = gui.add_dropdown("Scene", names, initial_value=info.name if info.name in v.scene_names else info.source)
                 scene.on_update(lambda e: e.client is not None and v.request_switch(e.target.value, self))
+                quality = gui.add_dropdown("Quality", QUALITY_LEVELS, initial_value=info.quality,
+                                           hint=quality_hint(info.scene))
+                quality.on_update(lambda e: e.client is not None and v.request_quality(e.target.value, self))
                 self.play_button = gui.add_button("Pause" if v.playing else "Play", icon=None)
                 self.play_button.on_click(lambda e: v.request_play(not v.playing))
                 step = gui.add_button("Step")
@@ -105,12 +122,25 @@ class Controls:
                 seed = gui.add_number("Seed", int(info.seed), min=0, step=1)
                 reset = gui.add_button("Reset")
                 reset.on_click(lambda e: v.request_reset(int(seed.value)))
+                self.auto_box = gui.add_checkbox(
+                    "Auto dt", v.auto_dt, hint=f"each step dt = {AUTO_FRACTION} × the stability bound at the fastest "
+                    f"particle's speed, within {AUTO_RANGE:g}× of the scene's dt either way")
+                self.auto_box.on_update(lambda e: e.client is not None and v.request_auto_dt(bool(e.target.value)))
             par = gui.add_folder("Parameters", order=2)
             self._folders.append(par)
             self._sliders = {}
             with par:
+                methods = WATER_SPECS.get("method")
+                if info.scene.water is not None and methods is not None and methods.choices:
+                    self.method_select = gui.add_dropdown(
+                        "Water method", methods.choices, initial_value=lookup_param(info.scene, "water.method"),
+                        hint="paper: the behavioural rules (a)-(d); pbf: Position Based Fluids (Macklin & Müller "
+                             "2013). The scene resets.")
+                    self.method_select.on_update(
+                        lambda e: e.client is not None and v.request_param("water.method", e.target.value, self, reset=True))
                 for spec in sliders_for(info.scene):
                     self._add_slider(spec, info)
+                self.show_auto_dt(v.auto_dt)
             disp = gui.add_folder("Display", order=3, expand_by_default=False)
             self._folders.append(disp)
             with disp:
@@ -231,8 +261,13 @@ class Controls:
     # -- syncing from the simulation --------------------------------------------------------------
 
     def show_param(self, key: str, scene) -> None:
-        """Show the scene's current value of `key` on this panel's sliders."""
+        """Show the scene's current value of `key` on this panel's sliders (and dropdowns)."""
         with self.lock:
+            if key == "water.method" and self.method_select is not None:
+                try:
+                    self.method_select.value = lookup_param(scene, key)
+                except RuntimeError:
+                    pass
             for spec, handle in self._sliders.values():
                 if spec.key == key or (spec.part == "range" and key.rsplit(".", 1)[0] == spec.key.rsplit(".", 1)[0]):
                     try:
@@ -247,6 +282,18 @@ class Controls:
                     self.play_button.label = "Pause" if playing else "Play"
                 except RuntimeError:
                     pass
+
+    def show_auto_dt(self, on: bool) -> None:
+        """The Auto dt box, and the dt slider disabled while auto dt sets dt."""
+        with self.lock:
+            try:
+                if self.auto_box is not None:
+                    self.auto_box.value = on
+                for spec, handle in self._sliders.values():
+                    if spec.key in DT_KEYS:
+                        handle.disabled = on
+            except RuntimeError:
+                pass
 
     def show_recording(self, recording: bool) -> None:
         with self.lock:
@@ -333,6 +380,17 @@ class Controls:
             self.play_button = None
             self.record_button = None
             self.obstacle_select = None
+            self.auto_box = None
+            self.method_select = None
+
+
+def quality_hint(scene) -> str:
+    """The Quality control's hint: what each level changes in this scene."""
+    if not scene.quality:
+        return "this scene names no quality levels: draft and accurate are balanced, the scene as written"
+    levels = [f"{q}: {', '.join(scene.quality[q]) or 'as written'}" for q in QUALITY_LEVELS
+              if q in scene.quality]
+    return "reloads the scene. balanced: the scene as written; " + "; ".join(levels)
 
 
 class Panels:
@@ -387,6 +445,11 @@ class Panels:
         with self.lock:
             for c in self._items:
                 c.show_gizmos(visible)
+
+    def show_auto_dt(self, on: bool) -> None:
+        with self.lock:
+            for c in self._items:
+                c.show_auto_dt(on)
 
     def sync_gizmos(self, obstacles: tuple[ObstacleView, ...]) -> None:
         with self.lock:

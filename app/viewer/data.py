@@ -28,6 +28,8 @@ class SceneInfo:
     gen: int  # counts sessions: a frame of an older session is not shown
     name: str
     source: str  # what load_scene was given: a scene name or a path to a .toml
+    overrides: tuple[str, ...]  # and its `key=value` overrides (the first scene's --set)
+    quality: str  # and its quality level (scenes.QUALITY_LEVELS)
     scene: object  # the Scene as loaded (slider ranges come from it)
     seed: int
     dimension: int

@@ -2,8 +2,9 @@
 
   * `make_frame` (simulation thread) copies the particles, the smoke image, the eddies and the
     fire's colours (the core's palette: `Simulation.fire_colours`, the scene's FireParams
-    thresholds) into a Frame, with the live panel's statistics and, every MEASURE_EVERY seconds,
-    the charts' measures.
+    thresholds) into a Frame, with the live panel's statistics (the loop adds its own: the
+    margin to the stability bound, the dt in use) and, every MEASURE_EVERY seconds, the charts'
+    measures.
   * `FrameStream` is the slot between the threads (the latest frame only: a slow browser skips
     frames, it never queues them) and the stream thread's loop, which shows each new frame and
     refreshes the live panel.
@@ -24,29 +25,34 @@ from .drawing import speeds
 
 PANEL_EVERY = 0.25  # s between refreshes of the live panel
 MEASURE_EVERY = 0.5  # s between samples of the charts' measures
-RATE_EVERY = 0.5  # s over which steps per second are counted
+RATE_EVERY = 1.0  # s over which steps per second and the real-time factor are counted
 LEDGER = ("emitted", "present", "dissipated", "removed", "left_domain")  # the smoke ledger's entries
 
 
 class StepClock:
-    """How fast the simulation goes: the step time (ms, smoothed) and steps per second. Kept by
-    the simulation thread."""
+    """How fast the simulation goes: the step time (ms, smoothed), steps per second, and the
+    real-time factor (simulated seconds per wall second, MODEL.md §4: the wall time counts all the
+    simulation thread does, frames and the GIL it shares with the stream included). Kept by the
+    simulation thread."""
 
     def __init__(self):
         self.step_ms = 0.0
         self.steps_per_s = 0.0
-        self._mark = (time.perf_counter(), 0)
+        self.rtf = 0.0
+        self._mark = (time.perf_counter(), 0, 0.0)
         self._last_measure = 0.0
 
     def stepped(self, seconds: float) -> None:
         ms = 1e3 * seconds
         self.step_ms = ms if self.step_ms == 0 else 0.9 * self.step_ms + 0.1 * ms
 
-    def count(self, step_count: int, now: float) -> None:
-        t0, n0 = self._mark
+    def count(self, step_count: int, sim_time: float, now: float) -> None:
+        t0, n0, s0 = self._mark
         if now - t0 >= RATE_EVERY:
-            self.steps_per_s = (step_count - n0) / (now - t0) if step_count >= n0 else 0.0
-            self._mark = (now, step_count)
+            back = step_count < n0 or sim_time < s0  # a reset, a rollback or a new scene
+            self.steps_per_s = 0.0 if back else (step_count - n0) / (now - t0)
+            self.rtf = 0.0 if back else (sim_time - s0) / (now - t0)
+            self._mark = (now, step_count, sim_time)
 
     def measure_due(self, now: float) -> bool:
         if now - self._last_measure >= MEASURE_EVERY:
@@ -55,9 +61,10 @@ class StepClock:
         return False
 
 
-def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], clock: StepClock, now: float) -> Frame:
-    """A copy of what `sim` shows now (simulation thread), with its statistics and, when due, the
-    charts' measures."""
+def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], clock: StepClock, now: float,
+               live: dict | None = None) -> Frame:
+    """A copy of what `sim` shows now (simulation thread), with its statistics (`live` added to
+    them) and, when due, the charts' measures (the real-time factor among them)."""
     f = Frame(gen=gen, serial=serial, step=sim.step_count, time=sim.time, obstacles=obstacles)
     water, eddies, smoke, fire = sim.water, sim.eddies, sim.smoke, sim.fire
     if water is not None and water.count:
@@ -74,10 +81,11 @@ def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], 
     if fire is not None and len(fire.positions):
         f.fire_pos = np.asarray(fire.positions, dtype=np.float32)
         f.fire_colours = np.asarray(sim.fire_colours(), dtype=np.uint8).copy()
-    clock.count(sim.step_count, now)
+    clock.count(sim.step_count, sim.time, now)
     f.stats = {
-        "step": sim.step_count, "time": sim.time, "step_ms": clock.step_ms, "steps_per_s": clock.steps_per_s,
-        "water": 0 if water is None else water.count,
+        "step": sim.step_count, "time": sim.time, "dt": sim.dt, "step_ms": clock.step_ms,
+        "steps_per_s": clock.steps_per_s, "rtf": clock.rtf, "water": 0 if water is None else water.count,
+        **(live or {}),
     }
     if eddies is not None:
         f.stats["eddies"] = int(len(eddies.radius))
@@ -88,6 +96,7 @@ def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], 
         f.stats["fire"] = int(len(fire.positions))
     if clock.measure_due(now):
         f.measures = measures(sim)
+        f.measures["rtf"] = clock.rtf
     return f
 
 

@@ -3,11 +3,17 @@ them.
 
 The GUI's threads (and the tests) only post, through the thread-safe `request_*` methods:
 parameter changes and gizmo poses, coalesced to the latest value per key; commands (play, step,
-reset, scale, remove, add, swap) in a queue, run in order. Each turn the thread runs what was
-posted, then steps as many times as fit before the next frame is due (numba's kernels release the
-GIL), and at most `fps` times a second copies what is shown into a Frame (frame.py). A scene
-switch builds the whole new session on a worker thread while the old one runs on, then swaps it in
-at once. A step the guard rolls back is reported, and the setting that caused it undone.
+reset, auto dt, a setting that needs a reset, scale, remove, add, swap) in a queue, run in order.
+Each turn the thread runs what was posted, then steps as many times as fit before the next frame is
+due (numba's kernels release the GIL), and at most `fps` times a second copies what is shown into a
+Frame (frame.py), with the margin to the stability bound at the fastest particle's speed
+(bounds.py). A scene switch, or a reload at another quality level, builds the whole new session on
+a worker thread while the old one runs on, then swaps it in at once; the quality level chosen holds
+for the scenes switched to after it. A step the guard rolls back is reported, and the setting that
+caused it undone; with auto dt on and nothing to undo, auto dt backs off instead.
+
+A setting that takes the scene (its bounds at its characteristic speed) out of the safe region is
+applied all the same: its sender is told which bound and by how much, and the live panel shows it.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ from flowsim_core import (
 )
 
 from . import drawing as dr
+from .bounds import AutoDt, BoundsWatch, level, max_speed, outside_text, settings_warning
 from .controls import Controls, Panels
 from .data import SceneInfo
 from .frame import FrameStream, StepClock, make_frame
@@ -59,7 +66,7 @@ class SimLoop:
 
     def __init__(self, *, panels: Panels, stream: FrameStream, stop: threading.Event, ready: threading.Event,
                  log: Callable[[str], None], notify, show_scene: Callable[[SceneInfo], None],
-                 fps: float, playing: bool, sim_threads: int | None):
+                 fps: float, playing: bool, sim_threads: int | None, quality: str = "balanced"):
         self._panels = panels
         self._stream = stream
         self._stop = stop
@@ -70,6 +77,10 @@ class SimLoop:
         self.frame_interval = 1.0 / float(fps)
         self.playing = bool(playing)
         self.sim_threads = sim_threads  # numba threads for the steps (None: all cores)
+        self.quality = quality  # the level scenes are loaded at (scenes.QUALITY_LEVELS)
+        self.auto: AutoDt | None = None  # auto dt, when on
+        self.warning: str | None = None  # why the settings are outside the safe region, after a change
+        self.watch = BoundsWatch()
         self.session: Session | None = None
         self.info: SceneInfo | None = None
         self.obstacle_views: tuple = ()
@@ -95,10 +106,18 @@ class SimLoop:
         self._commands.put((fn, args))
         self._wake.set()
 
-    def request_param(self, key: str, value, origin: Controls | None = None) -> None:
+    def request_param(self, key: str, value, origin: Controls | None = None, reset: bool = False) -> None:
+        """Set a parameter live; `reset`: one that takes effect only from a reset (the water's
+        method), so the simulation is reset with it."""
+        if reset:
+            self._post(self._do_param_reset, key, value, origin)
+            return
         with self._input_lock:
             self._params[key] = (value, origin)
         self._wake.set()
+
+    def request_auto_dt(self, on: bool) -> None:
+        self._post(self._do_auto_dt, bool(on))
 
     def request_play(self, playing: bool) -> None:
         self._post(self._do_play, bool(playing))
@@ -126,6 +145,16 @@ class SimLoop:
 
     def request_switch(self, name: str, origin: Controls | None = None, wait: bool = False) -> None:
         """Build the new scene's session on a worker thread (the old one keeps running), then swap."""
+        self._load(name, lambda: self.make_session(name, None, (), self.quality), origin, wait)
+
+    def request_quality(self, quality: str, origin: Controls | None = None, wait: bool = False) -> None:
+        """Reload the running scene at another quality level (its seed and first overrides kept),
+        as a scene switch does."""
+        info, seed = self.info, self.session.sim.seed
+        self._load(f"{info.name} ({quality})", lambda: self.make_session(info.source, seed, info.overrides, quality),
+                   origin, wait)
+
+    def _load(self, name: str, make: Callable[[], Session], origin: Controls | None, wait: bool) -> None:
         client = origin.client if origin else None
 
         def build():
@@ -136,7 +165,7 @@ class SimLoop:
             try:
                 note = self._notify(client, f"Loading {name}", "building the scene and its obstacles", None,
                                     loading=True, auto_close=None)
-                self._post(self._do_swap, self.make_session(name, None))
+                self._post(self._do_swap, make())
             except (ParamError, MeshError, ValueError) as exc:
                 self._notify(client, "Scene not loaded", str(exc), "red")
             finally:
@@ -184,8 +213,9 @@ class SimLoop:
 
     # -- sessions ----------------------------------------------------------------------------------
 
-    def make_session(self, name: str, seed: int | None, overrides: tuple[str, ...] = ()) -> Session:
-        scene = load_scene(name, overrides)
+    def make_session(self, name: str, seed: int | None, overrides: tuple[str, ...] = (),
+                     quality: str = "balanced") -> Session:
+        scene = load_scene(name, overrides, quality=quality)
         sim = Simulation(scene, seed=seed)
         with self._input_lock:
             self._gen += 1
@@ -193,7 +223,8 @@ class SimLoop:
         view = dr.scene_view(scene.dimension, scene.domain.lower, scene.domain.upper,
                              None if scene.water is None else scene.water.gravity)
         info = SceneInfo(
-            gen=gen, name=scene.name, source=str(name), scene=scene, seed=sim.seed, dimension=scene.dimension,
+            gen=gen, name=scene.name, source=str(name), overrides=tuple(overrides), quality=quality, scene=scene,
+            seed=sim.seed, dimension=scene.dimension,
             models=tuple(scene.models), lower=tuple(scene.domain.lower), upper=tuple(scene.domain.upper),
             open_faces=tuple(scene.domain.open), spacing=obstacle_spacing(scene),
             speed_scale=dr.SPEED_SCALE * characteristic_speed(scene), view=view,
@@ -210,7 +241,7 @@ class SimLoop:
             # numba's thread count is per calling thread: this limits only the simulation's kernels
             numba.set_num_threads(max(1, min(int(self.sim_threads), numba.config.NUMBA_NUM_THREADS)))
         try:
-            self._do_swap(self.make_session(initial, seed, overrides))
+            self._do_swap(self.make_session(initial, seed, overrides, self.quality))
         except BaseException as exc:  # noqa: BLE001 - reported by wait_ready
             self.fatal = exc
             self._ready.set()
@@ -243,6 +274,8 @@ class SimLoop:
         `deadline`, or until something needs doing."""
         while True:
             t0 = time.perf_counter()
+            if self.auto is not None:
+                s.sim.set_dt(self.auto.pick(self.watch.at(s.sim.scene, max_speed(s.sim))))
             event = s.guard.step()
             t1 = time.perf_counter()
             self.clock.stepped(t1 - t0)
@@ -252,9 +285,13 @@ class SimLoop:
                 self._log(event.message)
                 self._notify(None, "Step rolled back", event.message, "yellow", auto_close=12)
                 if event.cause is not None:
-                    self._panels.show_param(event.cause.key, self.session.sim.scene)
+                    self._panels.show_param(event.cause.key, s.sim.scene)
+                    self._check_settings(s.sim.scene)
                 if not event.reverted:
-                    self._do_play(False)
+                    if self.auto is not None and self.auto.back_off():  # a smaller dt will not repeat it
+                        self._notify(None, "Auto dt backs off", f"to {self.auto.fraction:.2g} × the bound", "yellow")
+                    else:
+                        self._do_play(False)
                 return
             if s.step_requests:
                 s.step_requests -= 1
@@ -264,7 +301,9 @@ class SimLoop:
                 return
 
     def _publish(self, s: Session, now: float) -> None:
-        self._stream.publish(make_frame(s.sim, s.info.gen, self._serial, self.obstacle_views, self.clock, now))
+        live = {"bounds": self.watch.at(s.sim.scene, max_speed(s.sim)), "auto_dt": self.auto is not None,
+                "warning": self.warning}
+        self._stream.publish(make_frame(s.sim, s.info.gen, self._serial, self.obstacle_views, self.clock, now, live))
         self._dirty = False
 
     def _run_commands(self) -> None:
@@ -286,8 +325,9 @@ class SimLoop:
 
     # -- what the thread does ---------------------------------------------------------------------------
 
-    def _apply_param(self, key: str, value, origin) -> None:
+    def _apply_param(self, key: str, value, origin) -> bool:
         guard = self.session.guard
+        before = self.watch.at(guard.sim.scene)
         try:
             if key.endswith(".radius_range"):  # two parameters that must stay ordered
                 prefix = key.rsplit(".", 1)[0]
@@ -304,9 +344,36 @@ class SimLoop:
             self._notify(origin.client if origin else None, "Setting refused", str(exc), "red")
             if origin is not None:
                 origin.show_param(key, self.session.sim.scene)
-            return
+            return False
         self._dirty = True
-        self._panels.show_param(key, self.session.sim.scene, skip=origin)
+        scene = guard.sim.scene
+        self._panels.show_param(key, scene, skip=origin)
+        after = self.watch.at(scene)
+        warning = settings_warning(before, after)
+        if warning is not None:
+            self._notify(origin.client if origin else None, "Outside the safe region", f"{key}: {warning}",
+                         "orange", auto_close=12)
+            self.warning = f"{key}: {outside_text(after)}"
+        self._check_settings(scene)
+        return True
+
+    def _check_settings(self, scene) -> None:
+        """The live panel's warning goes once the settings are back inside the safe region."""
+        if self.warning is not None and level(self.watch.at(scene)) != "outside":
+            self.warning = None
+
+    def _do_param_reset(self, key: str, value, origin) -> None:
+        if self._apply_param(key, value, origin):
+            self._do_reset(None)
+
+    def _do_auto_dt(self, on: bool) -> None:
+        sim = self.session.sim
+        if on and self.auto is None:
+            self.auto = AutoDt(sim.dt)
+        elif not on and self.auto is not None:
+            sim.set_dt(self.auto.base_dt)
+            self.auto = None
+        self._panels.show_auto_dt(on)
 
     def _apply_pose(self, uid: int, position, wxyz, origin) -> None:
         ob = self.session.obstacles.find(uid)
@@ -330,6 +397,9 @@ class SimLoop:
         s = self.session
         if seed is not None:
             s.sim.seed = int(seed)
+        if self.auto is not None:  # the settling before t = 0 runs at the scene's own dt
+            s.sim.set_dt(self.auto.base_dt)
+            self.auto = AutoDt(self.auto.base_dt)
         s.guard.reset()
         self._serial += 1
         before = [o.uid for o in self.obstacle_views]
@@ -359,6 +429,10 @@ class SimLoop:
         """Swap in a whole new session at once; the panels are rebuilt for its scene."""
         self.session = session
         self.info = session.info
+        self.quality = session.info.quality
+        self.warning = None
+        if self.auto is not None:
+            self.auto = AutoDt(session.sim.dt)
         self._serial += 1
         self._dirty = True
         self._refresh_obstacles()

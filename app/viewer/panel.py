@@ -1,21 +1,28 @@
 """The live panel and the charts (stream thread only): what every browser sees of the numbers,
 watchers included.
 
+The live panel is one HTML element: state; speed (step time, steps/s, the real-time factor,
+frames/s); the margin to the stability bound at the fastest particle's speed and the dt in use, in
+the margin's colour (bounds.py); a warning while the settings are outside the safe region; counts.
+
 The charts are uPlot plots of the measures the frames carry (frame.py's `measures`), HISTORY
 samples each; which charts a scene gets depends on its models.
 """
 
 from __future__ import annotations
 
+import html
 import math
 
 import numpy as np
 
+from .bounds import LEVEL_COLOURS, level, margin_text, ms, rtf_text
 from .data import SceneInfo
 from .frame import LEDGER
 
 HISTORY = 600  # chart samples kept (5 minutes at frame.MEASURE_EVERY)
 LEDGER_COLOURS = ("#333333", "#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd")  # one per frame.LEDGER entry
+PANEL_STYLE = "font-size: 0.875rem; line-height: 1.5"  # as viser's markdown text
 
 
 def chart_specs(info: SceneInfo) -> list[tuple[str, list[tuple[str, str, str]]]]:
@@ -44,7 +51,7 @@ class LivePanel:
         gui = server.gui
         self.live = gui.add_folder("Live", order=10)
         with self.live:
-            self.stats = gui.add_markdown("starting...")
+            self.stats = gui.add_html("starting...")
         self.chart_folder = None
 
     def build_charts(self, info: SceneInfo) -> None:
@@ -84,11 +91,17 @@ class LivePanel:
 
     def show(self, info: SceneInfo, playing: bool, stats: dict, stream_rate: float) -> None:
         lines = [
-            f"**{info.name}** · {'running' if playing else 'paused'} · step {stats.get('step', 0)} · "
+            f"<b>{html.escape(info.name)}</b> · {'running' if playing else 'paused'} · step {stats.get('step', 0)} · "
             f"t = {stats.get('time', 0.0):.3f} s",
             f"step {stats.get('step_ms', 0.0):.1f} ms · {stats.get('steps_per_s', 0.0):.1f} steps/s · "
-            f"stream {stream_rate:.0f} frames/s",
+            f"<b>{rtf_text(stats.get('rtf', 0.0))}</b> · stream {stream_rate:.0f} frames/s",
         ]
+        bounds = stats.get("bounds")
+        if bounds is not None:
+            dt = f"dt {ms(stats.get('dt', bounds.dt))}" + (" (auto)" if stats.get("auto_dt") else "")
+            lines.append(_coloured(level(bounds), f"● {margin_text(bounds)} · {dt}"))
+        if stats.get("warning"):
+            lines.append(_coloured("outside", f"⚠ settings: {html.escape(stats['warning'])}"))
         counts = []
         if "water" in info.models:
             counts.append(f"water {stats.get('water', 0):,} particles")
@@ -100,4 +113,8 @@ class LivePanel:
             counts.append(f"fire {stats['fire']:,}")
         lines.append(" · ".join(counts))
         lines.append(f"{len(self.server.get_clients())} browsers")
-        self.stats.content = "  \n".join(lines)
+        self.stats.content = f'<div style="{PANEL_STYLE}">' + "<br>".join(lines) + "</div>"
+
+
+def _coloured(name: str, text: str) -> str:
+    return f'<span style="color: {LEVEL_COLOURS[name]}">{text}</span>'

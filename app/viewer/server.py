@@ -54,11 +54,12 @@ class Viewer:
     def __init__(self, scene: str | None = None, *, host: str = "127.0.0.1", port: int = 8080,
                  presenter_token: str | None = None, seed: int | None = None, fps: float = FPS,
                  out_dir: str | Path = ".", log=None, sim_threads: int | None = None, playing: bool = True,
-                 overrides: tuple[str, ...] = ()):
+                 overrides: tuple[str, ...] = (), quality: str = "balanced"):
         self.scene_names = scene_names()
         self.initial_scene = scene or default_scene()
         self._overrides = tuple(overrides)  # `key=value` for the first scene only
-        load_scene(self.initial_scene, self._overrides)  # an unknown or broken scene fails here, before anything starts
+        # an unknown or broken scene, or a bad quality level, fails here, before anything starts
+        load_scene(self.initial_scene, self._overrides, quality=quality)
         self._initial_seed = seed
         self.host, self.port = host, port
         self.presenter_token = presenter_token or None
@@ -73,7 +74,7 @@ class Viewer:
         self._stream = FrameStream(self._stop, self._ready, self.log)
         self._loop = SimLoop(panels=self.panels, stream=self._stream, stop=self._stop, ready=self._ready,
                              log=self.log, notify=self.notify, show_scene=self._show_scene, fps=fps,
-                             playing=playing, sim_threads=sim_threads)
+                             playing=playing, sim_threads=sim_threads, quality=quality)
         self._nodes: SceneNodes | None = None  # made by start(), with the server
         self._capture: Capture | None = None
         self._classroom: Classroom | None = None
@@ -157,6 +158,15 @@ class Viewer:
         return self._capture is not None and self._capture.recording
 
     @property
+    def auto_dt(self) -> bool:
+        return self._loop.auto is not None
+
+    @property
+    def quality(self) -> str:
+        """The quality level scenes are loaded at (the Quality control's)."""
+        return self._loop.quality
+
+    @property
     def controls(self) -> list[Controls]:
         return self.panels.items()
 
@@ -180,8 +190,16 @@ class Viewer:
 
     # -- what the GUI (and tests) call: thread-safe, they only post ---------------------------------
 
-    def request_param(self, key: str, value, origin: Controls | None = None) -> None:
-        self._loop.request_param(key, value, origin)
+    def request_param(self, key: str, value, origin: Controls | None = None, reset: bool = False) -> None:
+        """Set a parameter live (`reset`: and reset the simulation, for one that needs it)."""
+        self._loop.request_param(key, value, origin, reset)
+
+    def request_auto_dt(self, on: bool) -> None:
+        self._loop.request_auto_dt(on)
+
+    def request_quality(self, quality: str, origin: Controls | None = None, wait: bool = False) -> None:
+        """Reload the running scene at quality level `quality` (scenes.QUALITY_LEVELS)."""
+        self._loop.request_quality(quality, origin, wait)
 
     def request_play(self, playing: bool) -> None:
         self._loop.request_play(playing)

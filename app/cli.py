@@ -62,6 +62,16 @@ def main(argv: list[str] | None = None) -> int:
                            help="run the points on this Dask cluster instead of a local pool")
     stability.add_argument("--quiet", action="store_true", help="no line per run")
 
+    chart = sub.add_parser("chart", help="speed against accuracy: error against cost per measure, for every method and scene")
+    chart.add_argument("--out", required=True, help="output folder: chart.csv, chart.png, cache/")
+    chart.add_argument("--quick", action="store_true", help="a few points per scene (under 10 minutes on 2 cores)")
+    chart.add_argument("--scene", dest="scenes", action="append", default=None,
+                       help="only this scene (repeatable; default: every shipped scene, or the quick chart's)")
+    chart.add_argument("--workers", type=int, default=2,
+                       help="local worker processes, one numba thread each (default: 2; 0: in this process)")
+    chart.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                       help="run the points on this Dask cluster instead of a local pool")
+
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, or argparse's own one-line error (exit 2)
@@ -79,6 +89,10 @@ def main(argv: list[str] | None = None) -> int:
             from .stability import cmd_stability
 
             return cmd_stability(args)
+        if args.command == "chart":
+            from .chart import cmd_chart
+
+            return cmd_chart(args)
     except (ParamError, MeshError) as exc:
         print(f"flowsim: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -1,4 +1,4 @@
-"""Accuracy measured against things outside the model: the dam break against Martin & Moyce (1952).
+"""The dam break against Martin & Moyce (1952).
 
 The front is `metrics.surge_front` (the 99.5 % quantile of the distance from the wall). Errors are
 (model - experiment) / experiment at each measured T <= T_MAX, the model's front interpolated
@@ -11,26 +11,42 @@ import math
 
 import numpy as np
 
-from .metrics import martin_moyce, surge_front
-from .scenes import load_scene
-from .simulation import Simulation
+from ..metrics import martin_moyce, surge_front
+from ..scenes import load_scene
+from ..simulation import Simulation
 
 T_MAX = 3.0  # the experiment's points up to here are compared (the column has hit the far wall after)
+T_RUN = T_MAX + 0.2  # a run goes this far, so that the last point is interpolated, not extrapolated
+
+
+class FrontRecorder:
+    """The surge front of a dam-break Simulation, in the experiment's units: T = t sqrt(2 g / L),
+    Z = front / L, with L the column's width (the gate's position, water.settle_upper)."""
+
+    def __init__(self, sim: Simulation):
+        water = sim.scene.water
+        self.L = water.settle_upper[0]
+        self.scale = math.sqrt(2 * float(np.linalg.norm(water.gravity)) / self.L)
+        self.t_end = T_RUN / self.scale
+        self.T, self.Z = [], []
+        self.record(sim)
+
+    def record(self, sim: Simulation) -> None:
+        self.T.append(sim.time * self.scale)
+        self.Z.append(surge_front(sim.water.positions) / self.L)
+
+    def errors(self) -> list[tuple[str, float, float, float]]:
+        return dam_break_errors(np.array(self.T), np.array(self.Z))
 
 
 def dam_break_front(scene_name: str, overrides: list[str]) -> tuple[np.ndarray, np.ndarray, float]:
     """Run a dam-break scene to T_MAX (+ 0.2): -> (T, Z, L), with T = t sqrt(2 g / L) and Z = front / L."""
-    scene = load_scene(scene_name, overrides)
-    L = scene.water.settle_upper[0]  # the gate's position is the column's width
-    g = float(np.linalg.norm(scene.water.gravity))
-    sim = Simulation(scene)
-    scale = math.sqrt(2 * g / L)
-    Ts, Zs = [0.0], [surge_front(sim.water.positions) / L]
-    while sim.time * scale < T_MAX + 0.2:
+    sim = Simulation(load_scene(scene_name, overrides))
+    front = FrontRecorder(sim)
+    while sim.time < front.t_end:
         sim.step()
-        Ts.append(sim.time * scale)
-        Zs.append(surge_front(sim.water.positions) / L)
-    return np.array(Ts), np.array(Zs), L
+        front.record(sim)
+    return np.array(front.T), np.array(front.Z), front.L
 
 
 def dam_break_errors(T: np.ndarray, Z: np.ndarray) -> list[tuple[str, float, float, float]]:
@@ -41,3 +57,9 @@ def dam_break_errors(T: np.ndarray, Z: np.ndarray) -> list[tuple[str, float, flo
             if t <= T_MAX:
                 out.append((series.name, float(t), float(z), float(np.interp(t, T, Z))))
     return out
+
+
+def front_summary(errors: list[tuple[str, float, float, float]]) -> dict:
+    """{front_worst: the largest |relative error|, front_mean: the mean signed relative error}."""
+    rel = np.array([(zm - z) / z for _, _, z, zm in errors])
+    return {"front_worst": float(np.abs(rel).max()), "front_mean": float(rel.mean())}

@@ -1,0 +1,83 @@
+"""`flowsim chart`: speed against accuracy, per scene (MODEL.md §4).
+
+The points (plan.py) run through the sweep runner (flowsim_app.sweep: a local process pool, or a
+Dask cluster with --scheduler), each cached under DIR/cache by its config and the code version;
+then table.py turns the results into chart.csv and plot.py draws chart.png.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from pathlib import Path
+
+from flowsim_core.params import ParamError
+from flowsim_core.scenes import load_scene
+from flowsim_core.validation.runs import WARMUP_STEPS
+
+from ..sweep import executor_for, run_points
+from . import plan as planning
+from .plot import draw
+from .table import build_rows, write_csv
+
+COST_NOTE = ("cost: wall seconds per simulated second of the steps alone (1 / real-time factor), after {warmup} warm-up "
+             "steps, settling and measuring not timed; one numba thread per point, {workers} at a time on a "
+             "{cores}-core machine. Errors below each panel's title say what they are measured against.")
+
+
+def cmd_chart(args) -> int:
+    if args.workers < 0:
+        raise ParamError(f"--workers: must be >= 0, got {args.workers}")
+    for name in args.scenes or ():
+        load_scene(name)  # an unknown scene is bad input (exit 2), before any work
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    points = planning.plan(args.scenes, quick=args.quick)
+    where = args.scheduler or (f"{args.workers} local workers" if args.workers else "this process")
+    print(f"flowsim chart: {len(points)} points ({'quick' if args.quick else 'full'}) on {where}", file=sys.stderr)
+    start = time.perf_counter()
+    computed = []
+
+    def progress(done, total, point, row):
+        computed.append(point)
+        print(f"[{done}/{total}] {describe(row)}", file=sys.stderr, flush=True)
+
+    with _executor(args.scheduler, args.workers) as executor:
+        results = run_points(points, executor, out / "cache", progress)
+    rows, orders = build_rows(results)
+    write_csv(rows, out / "chart.csv")
+    note = COST_NOTE.format(warmup=WARMUP_STEPS, workers=args.workers or 1, cores=os.cpu_count())
+    draw(rows, orders, out / "chart.png", note)
+    wall = time.perf_counter() - start
+    print(f"wrote {out / 'chart.csv'} ({len(rows)} rows) and {out / 'chart.png'}: {len(computed)} points computed, "
+          f"{len(points) - len(computed)} from the cache, in {wall:.0f} s", file=sys.stderr)
+    for (scene, method), o in sorted(orders.items()):
+        print(f"  self-convergence {scene} {method}: order {o.get('dt', math.nan):.2f} in dt, "
+              f"{o.get('h', math.nan):.2f} in h", file=sys.stderr)
+    return 0
+
+
+def describe(row: dict) -> str:
+    """One line for a finished point."""
+    series = row.get("method") or row.get("integrator") or ""
+    what = f"{row['scene']} {row['fn']} {row['study']} {series}".strip()
+    spacing = row.get("spacing_m")
+    h = f" h={spacing:.3g}" if isinstance(spacing, float) and math.isfinite(spacing) else ""
+    if row.get("failed") or isinstance(row.get("error"), str):
+        return f"{what} dt={row['dt']:.3g}{h}: FAILED {row.get('failed') or row.get('error')}"
+    return f"{what} dt={row['dt']:.3g}{h}: {row['cost']:.3g} s per simulated s, {row['particles']:.0f} particles"
+
+
+@contextmanager
+def _executor(scheduler: str | None, workers: int):
+    """--workers 0: the points run one by one in this process (a thread of it)."""
+    if workers == 0 and not scheduler:
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            yield pool
+        return
+    with executor_for(scheduler, workers) as pool:
+        yield pool

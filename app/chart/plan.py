@@ -1,0 +1,265 @@
+"""Which points the chart runs, per scene: `--quick` or the full sweep.
+
+Around each scene's shipped default the sweep moves one thing at a time (a star, not a grid):
+dt as a fraction of the method's stability bound (flowsim_core.stability), the spacing (and so
+the count), R / h, the water method, the smoke integrator and the smoke's count. A point that
+changes the spacing or R keeps the default's fraction of the bound. For water it adds the two
+self-convergence studies, each refining one thing toward the fine run (dt / 8, h / 2):
+  conv-dt  at h / 2, dt = dt0, dt0 / 2, dt0 / 4      (only dt differs from the reference)
+  conv-h   at dt0 / 8, h = 2 h0, sqrt2 h0, h0        (only h differs from the reference)
+so that each order shows alone, and in 2D the reference's twin at a dt larger by one part in a
+million: in a chaotic flow (a splash) that alone moves the fields, and the distance between the
+twins is the floor below which no run can be said to converge. Smoke and fire compare with a
+fine-dt run (dt0 / 8, per integrator) and with its twin of another particle seed (their floor).
+
+Every point is a `flowsim_app.sweep.Point` of plain data: `worker.measure` runs it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from flowsim_core.scenes import load_scene, scene_names
+from flowsim_core.smoke import INTEGRATORS
+from flowsim_core.validation import refined_overrides, step_bound, water_method, water_methods
+
+from ..sweep import Point
+
+MEASURE = "flowsim_app.chart.worker:measure"
+SQRT2 = math.sqrt(2.0)
+REFERENCE_DT = 1 / 8  # the fine run: dt / 8 ...
+REFERENCE_SPACING = 1 / 2  # ... and h / 2 (water)
+CONVERGENCE_DT = (1.0, 0.5, 0.25)  # dt0 times these, at the reference's spacing
+CONVERGENCE_SPACING = (2.0, SQRT2, 1.0)  # h0 times these, at the reference's dt
+TWIN_DT = 1.0 + 1e-6  # the water reference's twin: a perturbation a chaotic flow amplifies
+
+
+@dataclass(frozen=True)
+class Axes:
+    """One scene's sweep: dt fractions of the bound, spacing factors, R / h, smoke count factors,
+    whether to run the self-convergence studies, and the hydrostatic column's own axes."""
+
+    dt: tuple[float, ...] = ()
+    spacing: tuple[float, ...] = ()
+    radius: tuple[float, ...] = ()
+    count: tuple[float, ...] = ()
+    convergence: bool = False
+    hydrostatic_dt: tuple[float, ...] | None = None  # None: no column; () the default alone
+    hydrostatic_spacing: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class WaterRun:
+    """How a water scene is measured: the observable's time (s) and bin (m), the projection of a
+    3D flow, and whether it is a dam break (the front against Martin & Moyce)."""
+
+    observe: float
+    bin: float
+    plane: tuple[int, int] = (0, 1)
+    front: bool = False
+
+
+@dataclass(frozen=True)
+class SmokeRun:
+    duration: float = 10.0
+    snapshots: int = 4
+    image_px: int = 64
+
+
+@dataclass(frozen=True)
+class FireRun:
+    """The flame is averaged from `start`, once it has caught: at dt / 8 its first particles, born
+    one a clock, go out alone, and it takes about a second, by chance, to catch."""
+
+    duration: float = 8.0
+    start: float = 3.0
+
+
+DAM_T2 = 2.0 / math.sqrt(2 * 9.81 / 0.1)  # s: T = 2 for the column of width L = 0.1 m (front near Z = 2.3)
+
+RUNS = {
+    "dam-break-2d": WaterRun(observe=DAM_T2, bin=0.025, front=True),
+    "dam-break-3d": WaterRun(observe=DAM_T2, bin=0.025, front=True),
+    "channel-circle": WaterRun(observe=0.5, bin=0.1),
+    "channel-u": WaterRun(observe=0.5, bin=0.1),
+    "narrows": WaterRun(observe=0.5, bin=0.1),
+    "inflow-both-sides": WaterRun(observe=1.0, bin=0.1),
+    "stream-3d": WaterRun(observe=0.3, bin=0.1, plane=(0, 2)),  # seen from above: the wakes of the rocks
+    "chimney": SmokeRun(),
+    "cigarette": SmokeRun(),
+    "smoke-obstacle": SmokeRun(),
+    "flame": FireRun(),
+}
+
+FULL_2D = Axes(dt=(0.125, 0.5, 1.0, 1.5), spacing=(1 / SQRT2, SQRT2, 2.0), radius=(2.0, 3.0, 3.5), convergence=True)
+FULL_3D = Axes(dt=(0.125, 0.5, 1.0, 1.5), spacing=(SQRT2, 2.0), radius=(1.4, 2.0, 2.5), convergence=True)
+FULL_SMOKE = Axes(dt=(0.25, 0.5, 1.0, 2.0, 4.0), count=(0.5, 2.0))
+FULL_FIRE = Axes(dt=(0.25, 0.5, 1.0, 1.5))
+FULL = {
+    "dam-break-2d": Axes(**{**FULL_2D.__dict__, "hydrostatic_dt": (0.5, 1.0, 1.5), "hydrostatic_spacing": (SQRT2, 2.0)}),
+    "dam-break-3d": Axes(**{**FULL_3D.__dict__, "hydrostatic_dt": (1.0,), "hydrostatic_spacing": (2.0,)}),
+    "stream-3d": Axes(dt=(0.5, 1.0, 1.5), spacing=(SQRT2, 2.0), radius=(2.0,), convergence=True),
+}
+QUICK = {  # the dam break's convergence studies (about 7 minutes of a core per method) only in the full chart
+    "dam-break-2d": Axes(dt=(0.5, 1.0), spacing=(SQRT2, 2.0), radius=(2.0, 3.0), hydrostatic_dt=(1.0,),
+                         hydrostatic_spacing=(2.0,)),
+    "dam-break-3d": Axes(dt=(1.0,), spacing=(2.0,), hydrostatic_dt=()),
+    "channel-circle": Axes(dt=(1.0,), spacing=(2.0,), convergence=True),
+    "chimney": Axes(dt=(0.25, 1.0, 2.0)),
+    "flame": Axes(dt=(0.25, 0.5, 1.5)),
+}
+QUICK_OTHER = Axes(dt=(1.0,))  # a scene named with --scene --quick that QUICK does not list
+
+
+def default_scenes(quick: bool) -> list[str]:
+    return list(QUICK) if quick else scene_names()
+
+
+def axes_for(name: str, quick: bool) -> Axes:
+    if quick:
+        return QUICK.get(name, QUICK_OTHER)
+    scene = load_scene(name)
+    if name in FULL:
+        return FULL[name]
+    if scene.water is not None:
+        return FULL_2D if scene.dimension == 2 else FULL_3D
+    return FULL_FIRE if "fire" in scene.models else FULL_SMOKE
+
+
+def run_for(name: str):
+    """How to measure a scene: its entry in RUNS, else one made from its models."""
+    if name in RUNS:
+        return RUNS[name]
+    scene = load_scene(name)
+    if scene.water is not None:
+        extent = min(hi - lo for lo, hi in zip(scene.domain.lower, scene.domain.upper))
+        return WaterRun(observe=min(0.5, scene.steps * scene.water.dt / 2), bin=extent / 10)
+    return FireRun() if "fire" in scene.models else SmokeRun()
+
+
+def plan(names: list[str] | None = None, quick: bool = False) -> list[Point]:
+    """Every point of the chart for these scenes (default: all shipped scenes; with `quick`, the
+    quick chart's), the most expensive first so that the pool's last minutes are not one long run."""
+    points = []
+    for name in names or default_scenes(quick):
+        points += scene_points(name, axes_for(name, quick), run_for(name))
+    return sorted(points, key=lambda p: -p.labels["estimate"])
+
+
+def scene_points(name: str, axes: Axes, run) -> list[Point]:
+    scene = load_scene(name)
+    if scene.water is not None:
+        points = []
+        for method in water_methods(name):
+            points += _water_points(scene, method, axes, run)
+        return points
+    if "fire" in scene.models:
+        return _fire_points(scene, axes, run)
+    return _smoke_points(scene, axes, run)
+
+
+@dataclass
+class _Builder:
+    """Makes the points of one scene and series: fills in the labels every row carries."""
+
+    scene: object
+    fn: str
+    run_args: dict
+    series: dict
+    estimate_per_step: float
+    duration: float
+    points: list = field(default_factory=list)
+
+    def add(self, study: str, dt_fraction: float | None = None, dt: float | None = None, seed: int = 0,
+            default: bool = False, **change) -> None:
+        name = self.scene.name
+        base = refined_overrides(self.scene, **change, **self.series)
+        bound = step_bound(name, base)
+        dt = dt if dt is not None else dt_fraction * bound
+        overrides = refined_overrides(self.scene, dt=dt, **change, **self.series)
+        loaded = load_scene(name, overrides)
+        water = loaded.water
+        labels = {
+            "scene": name, "study": study, "default": default, "seed": seed,
+            "method": self.series.get("method", ""), "integrator": self.series.get("integrator", ""),
+            "spacing_m": water.spacing if water is not None else math.nan,
+            "R_over_h": water.radius / water.spacing if water is not None else math.nan,
+            "dt": dt, "dt_bound": bound, "dt_over_bound": dt / bound,
+            "estimate": self.estimate_per_step * (change.get("spacing", 1.0) ** -self.scene.dimension)
+            * (self.duration / dt),
+        }
+        args = {"fn": self.fn, "scene": name, "overrides": overrides, "seed": seed, **self.run_args}
+        self.points.append(Point(MEASURE, args, labels))
+
+
+def _water_points(scene, method: str, axes: Axes, run: WaterRun) -> list[Point]:
+    own = method == water_method(scene)
+    series = {"method": method}
+    per_step = float(_lattice_count(scene))
+    flow = _Builder(scene, "water_flow", {"observe": run.observe, "bin_size": run.bin, "plane": list(run.plane),
+                                          "front": run.front}, series, per_step,
+                    run.observe if not run.front else 0.23)
+    dt0 = scene.water.dt
+    base_fraction = dt0 / step_bound(scene.name, refined_overrides(scene, **series))
+    flow.add("default" if own else "dt", dt=dt0, default=own)
+    for fraction in axes.dt:
+        flow.add("dt", dt_fraction=fraction)
+    for f in axes.spacing:
+        flow.add("spacing", dt_fraction=base_fraction, spacing=f)
+    for q in axes.radius:
+        flow.add("radius", dt_fraction=base_fraction, radius_over_h=q)
+    if axes.convergence:
+        flow.add("reference", dt=dt0 * REFERENCE_DT, spacing=REFERENCE_SPACING)
+        if scene.dimension == 2:  # in 3D the twin would cost as much as the reference again
+            flow.add("noise", dt=dt0 * REFERENCE_DT * TWIN_DT, spacing=REFERENCE_SPACING)
+        for k in CONVERGENCE_DT:
+            flow.add("conv-dt", dt=dt0 * k, spacing=REFERENCE_SPACING)
+        for f in CONVERGENCE_SPACING:
+            flow.add("conv-h", dt=dt0 * REFERENCE_DT, spacing=f)
+    points = flow.points
+    if axes.hydrostatic_dt is not None:
+        column = _Builder(scene, "hydrostatic_column", {"settle": 1.0, "duration": 0.1}, series, per_step, 1.1)
+        column.add("default" if own else "dt", dt=dt0, default=own)
+        for fraction in axes.hydrostatic_dt:
+            column.add("dt", dt_fraction=fraction)
+        for f in axes.hydrostatic_spacing:
+            column.add("spacing", dt_fraction=base_fraction, spacing=f)
+        points += column.points
+    return points
+
+
+def _lattice_count(scene) -> int:
+    """Particles the scene starts with (its blocks on the lattice), at least its inflow's layer."""
+    from flowsim_core.water import lattice_points
+
+    n = sum(len(lattice_points(b, scene.water.spacing)) for b in scene.water.blocks)
+    return max(n, 1000)
+
+
+def _smoke_points(scene, axes: Axes, run: SmokeRun) -> list[Point]:
+    args = {"duration": run.duration, "snapshots": run.snapshots, "image_px": run.image_px}
+    own = scene.models_params["smoke"].integrator
+    points = []
+    for integrator in INTEGRATORS:
+        b = _Builder(scene, "smoke_flow", args, {"integrator": integrator}, 1000.0, run.duration)
+        b.add("default" if integrator == own else "dt", dt=scene.dt, default=integrator == own)
+        for fraction in axes.dt:
+            b.add("dt", dt_fraction=fraction)
+        b.add("reference", dt=scene.dt * REFERENCE_DT)
+        if integrator == own:
+            b.add("noise", dt=scene.dt * REFERENCE_DT, seed=1)
+            for c in axes.count:
+                b.add("count", dt=scene.dt, count=c)
+        points += b.points
+    return points
+
+
+def _fire_points(scene, axes: Axes, run: FireRun) -> list[Point]:
+    b = _Builder(scene, "flame", {"duration": run.duration, "start": run.start}, {}, 3000.0, run.duration)
+    b.add("default", dt=scene.dt, default=True)
+    for fraction in axes.dt:
+        b.add("dt", dt_fraction=fraction)
+    b.add("reference", dt=scene.dt * REFERENCE_DT)
+    b.add("noise", dt=scene.dt * REFERENCE_DT, seed=1)
+    return b.points

@@ -1,0 +1,92 @@
+"""`flowsim chart`: its plan, its rows (errors against references, orders, Pareto fronts) and a tiny
+chart end to end through the command line, served from the cache the second time."""
+
+import csv
+import math
+
+import pytest
+
+from flowsim_app import sweep
+from flowsim_app.chart import plan as planning
+from flowsim_app.chart.table import COLUMNS, build_rows
+from flowsim_app.cli import main
+from flowsim_core.validation import water_methods
+
+
+def test_the_plan_has_the_default_the_reference_its_twin_and_both_convergence_studies():
+    points = planning.plan(["dam-break-2d"])
+    flows = [p for p in points if p.args["fn"] == "water_flow"]
+    default = [p for p in flows if p.labels["default"]]
+    assert len(default) == 1 and default[0].args["overrides"] == []  # the scene as shipped
+    h0, dt0 = default[0].labels["spacing_m"], default[0].labels["dt"]
+    for method in water_methods("dam-break-2d"):  # every method the scene loads with is swept
+        mine = [p for p in flows if p.labels["method"] == method]
+        (ref,) = [p for p in mine if p.labels["study"] == "reference"]
+        assert ref.labels["spacing_m"] == pytest.approx(h0 / 2) and ref.labels["dt"] == pytest.approx(dt0 / 8)
+        conv_dt = [p for p in mine if p.labels["study"] == "conv-dt"]
+        conv_h = [p for p in mine if p.labels["study"] == "conv-h"]
+        # each study differs from the reference in one thing only
+        assert {p.labels["spacing_m"] for p in conv_dt} == {ref.labels["spacing_m"]} and len(conv_dt) == 3
+        assert {p.labels["dt"] for p in conv_h} == {ref.labels["dt"]} and len(conv_h) == 3
+        (twin,) = [p for p in mine if p.labels["study"] == "noise"]
+        assert twin.labels["dt"] != ref.labels["dt"] and twin.labels["dt"] == pytest.approx(ref.labels["dt"], rel=1e-5)
+    assert any(p.args["fn"] == "hydrostatic_column" for p in points)
+    assert points[0].labels["study"] in ("reference", "noise")  # the longest first
+    assert len(planning.plan(["dam-break-2d"], quick=True)) < len(points) / 2
+
+
+def _result(study, dt, spacing, field, **extra):
+    return {"scene": "s", "fn": "water_flow", "method": "paper", "integrator": "", "study": study, "default": study == "default",
+            "dt": dt, "spacing_m": spacing, "dt_over_bound": 0.5, "R_over_h": 2.5, "cost": 1.0 / dt, "particles": 1.0 / spacing,
+            "field": field, "count_start": 10, "count_end": 10, "closed": True, **extra}
+
+
+def test_rows_compare_with_the_reference_fit_the_order_and_mark_the_front():
+    # errors built as 0.05 dt on one cell: first order in dt, exactly
+    ref = _result("reference", 1.0, 1.0, [1.0, 0.0])
+    conv = [_result("conv-dt", dt, 1.0, [1.0 + 0.05 * dt, 0.0]) for dt in (8.0, 4.0, 2.0)]
+    rows, orders = build_rows([ref, *conv, {**_result("dt", 3.0, 2.0, [1.0, 0.0]), "failed": "runaway"}])
+    convergence = [r for r in rows if r["measure"] == "self-convergence"]
+    assert [r["error"] for r in convergence if r["study"] == "conv-dt"] == pytest.approx([0.4, 0.2, 0.1])
+    assert orders[("s", "paper")]["dt"] == pytest.approx(1.0, abs=0.005)
+    assert all(r["order"] == pytest.approx(1.0, abs=0.005) for r in convergence if r["study"] == "conv-dt")
+    assert not any(r["study"] == "reference" for r in convergence)  # no run is compared with itself
+    (failed,) = [r for r in convergence if r["status"]]
+    assert failed["status"].startswith("blew up") and math.isnan(failed["error"])
+    counts = [r for r in rows if r["measure"] == "closed-box count"]
+    assert counts and all(r["error"] == 0.0 for r in counts)
+    # every conv-dt point is cheaper but worse than the next: all are on the front
+    assert all(r["pareto"] for r in convergence if r["study"] == "conv-dt")
+
+
+def tiny_plan(names=None, quick=False):
+    """Three chimney points, half a second each: the default, dt at the bound, the fine reference."""
+    axes = planning.Axes(dt=(1.0,))
+    points = planning.scene_points("chimney", axes, planning.SmokeRun(duration=0.5, snapshots=2, image_px=16))
+    return [p for p in points if p.labels["integrator"] == "extrapolated" and p.labels["study"] != "noise"]
+
+
+def test_a_tiny_chart_runs_end_to_end_and_a_rerun_comes_from_the_cache(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(planning, "plan", tiny_plan)
+    # the code version hashes every source file of the tree, which others may be editing while this
+    # runs; held fixed here, so that the rerun meets the same version (test_sweep tests the version)
+    monkeypatch.setattr(sweep, "code_version", lambda: "fixed")
+    argv = ["chart", "--scene", "chimney", "--out", str(tmp_path), "--workers", "0"]
+    assert main(argv) == 0
+    first = capsys.readouterr().err
+    assert "3 points computed, 0 from the cache" in first
+    assert first.count("chimney smoke_flow") == 3  # one progress line per point
+    with open(tmp_path / "chart.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0])[: len(COLUMNS)] == COLUMNS
+    measures = {r["measure"] for r in rows}
+    assert measures == {"orbit drift", "smoke ledger", "smoke image"}
+    assert sum(r["default"] == "True" for r in rows) == 3  # the default point, in each panel
+    assert (tmp_path / "chart.png").stat().st_size > 10_000
+    assert main(argv) == 0
+    assert "0 points computed, 3 from the cache" in capsys.readouterr().err
+
+
+def test_an_unknown_scene_is_bad_input(tmp_path, capsys):
+    assert main(["chart", "--scene", "no-such-scene", "--out", str(tmp_path)]) == 2
+    assert "unknown scene" in capsys.readouterr().err

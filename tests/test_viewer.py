@@ -177,7 +177,7 @@ def test_recording_writes_a_viser_file(viewer):
 def test_the_live_panel_shows_the_real_time_factor_and_the_margin(viewer):
     wait_until(lambda: "× real time" in panel_text(viewer) and "margin" in panel_text(viewer), what="the panel")
     text = panel_text(viewer)
-    assert "to the water CFL bound" in text and "dt 2 ms" in text
+    assert "● dt 2 ms · margin" in text and "to water CFL" in text
     assert any(colour in text for colour in LEVEL_COLOURS.values())
     wait_until(lambda: viewer._nodes.panel.history.get("rtf", [0])[-1] > 0, what="a real-time factor measured")
 
@@ -191,7 +191,7 @@ def test_a_setting_that_leaves_the_safe_region_notifies_its_sender(viewer):
         title, body = sender.notes[0]
         assert title == "Outside the safe region" and "rule (a)" in body and "7 %" in body
         assert viewer.scene.water.alpha == 1.0  # applied all the same
-        wait_until(lambda: "⚠ settings: water.alpha" in panel_text(viewer), what="the warning in the panel")
+        wait_until(lambda: "⚠ water.alpha: dt 2 ms is 7 % past the rule (a) bound" in panel_text(viewer), what="the warning in the panel")
         viewer.request_param("water.alpha", 0.03, sender)
         wait_until(lambda: "⚠" not in panel_text(viewer), what="the warning gone")
         assert len(sender.notes) == 1  # back inside: no second notification

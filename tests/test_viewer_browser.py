@@ -68,6 +68,13 @@ def test_the_scene_nodes_exist(viewer, page):
     assert page.get_by_text("Live").count() >= 1
 
 
+def test_the_live_panel_and_the_speed_controls_reach_the_page(viewer, page):
+    page.get_by_text("× real time").first.wait_for(timeout=30_000)
+    page.get_by_text("margin").first.wait_for(timeout=30_000)
+    for label in ("Quality", "Auto dt"):
+        assert page.get_by_text(label, exact=True).count() >= 1
+
+
 def test_moving_a_slider_changes_the_parameter_live(viewer, page):
     beta = viewer.scene.water.beta
     steps = viewer.sim.step_count

@@ -92,11 +92,11 @@ def ms(seconds: float) -> str:
 
 
 def margin_text(bounds: Bounds) -> str:
-    """e.g. "margin 2.50× to the water CFL bound (1.1 ms)" (two decimals: 1.49 is amber, 1.50 green)."""
+    """e.g. "margin 2.50× to water CFL (1.1 ms)" (two decimals: 1.49 is amber, 1.50 green)."""
     if not bounds.limits or not math.isfinite(bounds.dt_bound):
-        return "no bound applies at this speed"
+        return "no bound at this speed"
     m = bounds.margin
-    return f"margin {m:.{2 if m < 10 else 0}f}× to the {bounds.binding} bound ({ms(bounds.dt_bound)})"
+    return f"margin {m:.{2 if m < 10 else 0}f}× to {bounds.binding} ({ms(bounds.dt_bound)})"
 
 
 def outside_text(bounds: Bounds) -> str:
@@ -104,7 +104,7 @@ def outside_text(bounds: Bounds) -> str:
     parts = []
     if bounds.margin < 1.0:
         over = 1.0 / bounds.margin - 1.0
-        parts.append(f"dt {ms(bounds.dt)} is {100 * over:.0f} % past the {bounds.binding} bound {ms(bounds.dt_bound)}")
+        parts.append(f"dt {ms(bounds.dt)} is {100 * over:.0f} % past the {bounds.binding} bound ({ms(bounds.dt_bound)})")
     if bounds.beta_fill is not None and bounds.beta_fill > 1.0:
         parts.append(f"rule (c): β S = {bounds.beta_fill:.2f} at rest, past 1")
     return "; ".join(parts)

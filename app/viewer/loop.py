@@ -353,7 +353,7 @@ class SimLoop:
         if warning is not None:
             self._notify(origin.client if origin else None, "Outside the safe region", f"{key}: {warning}",
                          "orange", auto_close=12)
-            self.warning = f"{key}: {outside_text(after)}"
+            self.warning = f"{key}: {outside_text(after)} at the scene's speed"
         self._check_settings(scene)
         return True
 

@@ -22,7 +22,7 @@ from .frame import LEDGER
 
 HISTORY = 600  # chart samples kept (5 minutes at frame.MEASURE_EVERY)
 LEDGER_COLOURS = ("#333333", "#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd")  # one per frame.LEDGER entry
-PANEL_STYLE = "font-size: 0.875rem; line-height: 1.5"  # as viser's markdown text
+PANEL_STYLE = "font-size: 0.875rem; line-height: 1.5; padding: 0 0.5rem"  # as viser's markdown text
 
 
 def chart_specs(info: SceneInfo) -> list[tuple[str, list[tuple[str, str, str]]]]:
@@ -99,9 +99,9 @@ class LivePanel:
         bounds = stats.get("bounds")
         if bounds is not None:
             dt = f"dt {ms(stats.get('dt', bounds.dt))}" + (" (auto)" if stats.get("auto_dt") else "")
-            lines.append(_coloured(level(bounds), f"● {margin_text(bounds)} · {dt}"))
+            lines.append(_coloured(level(bounds), f"● {dt} · {margin_text(bounds)}"))
         if stats.get("warning"):
-            lines.append(_coloured("outside", f"⚠ settings: {html.escape(stats['warning'])}"))
+            lines.append(_coloured("outside", f"⚠ {html.escape(stats['warning'], quote=False)}"))
         counts = []
         if "water" in info.models:
             counts.append(f"water {stats.get('water', 0):,} particles")

@@ -191,7 +191,8 @@ def test_a_setting_that_leaves_the_safe_region_notifies_its_sender(viewer):
         title, body = sender.notes[0]
         assert title == "Outside the safe region" and "rule (a)" in body and "7 %" in body
         assert viewer.scene.water.alpha == 1.0  # applied all the same
-        wait_until(lambda: "⚠ water.alpha: dt 2 ms is 7 % past the rule (a) bound" in panel_text(viewer), what="the warning in the panel")
+        wait_until(lambda: "⚠ water.alpha: dt 2 ms is 7 % past the rule (a) bound" in panel_text(viewer),
+                   what="the warning in the panel")
         viewer.request_param("water.alpha", 0.03, sender)
         wait_until(lambda: "⚠" not in panel_text(viewer), what="the warning gone")
         assert len(sender.notes) == 1  # back inside: no second notification

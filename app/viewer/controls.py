@@ -390,7 +390,7 @@ def quality_hint(scene) -> str:
         return "this scene names no quality levels: draft and accurate are balanced, the scene as written"
     levels = [f"{q}: {', '.join(scene.quality[q]) or 'as written'}" for q in QUALITY_LEVELS
               if q in scene.quality]
-    return "reloads the scene. balanced: the scene as written; " + "; ".join(levels)
+    return "Reloads the scene. balanced: the scene as written; " + "; ".join(levels)
 
 
 class Panels:

@@ -66,13 +66,16 @@ def tiny_plan(names=None, quick=False):
     return [p for p in points if p.labels["integrator"] == "extrapolated" and p.labels["study"] != "noise"]
 
 
-def test_a_tiny_chart_runs_end_to_end_and_a_rerun_comes_from_the_cache(tmp_path, monkeypatch, capsys):
+def test_a_tiny_chart_runs_end_to_end_on_a_cluster_and_a_rerun_comes_from_the_cache(tmp_path, monkeypatch, capsys):
+    from dask.distributed import LocalCluster
+
     monkeypatch.setattr(planning, "plan", tiny_plan)
     # the code version hashes every source file of the tree, which others may be editing while this
     # runs; held fixed here, so that the rerun meets the same version (test_sweep tests the version)
     monkeypatch.setattr(sweep, "code_version", lambda: "fixed")
-    argv = ["chart", "--scene", "chimney", "--out", str(tmp_path), "--workers", "0"]
-    assert main(argv) == 0
+    argv = ["chart", "--scene", "chimney", "--out", str(tmp_path)]
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster:
+        assert main([*argv, "--scheduler", cluster.scheduler_address]) == 0  # what --scheduler does
     first = capsys.readouterr().err
     assert "3 points computed, 0 from the cache" in first
     assert first.count("chimney smoke_flow") == 3  # one progress line per point
@@ -83,7 +86,7 @@ def test_a_tiny_chart_runs_end_to_end_and_a_rerun_comes_from_the_cache(tmp_path,
     assert measures == {"orbit drift", "smoke ledger", "smoke image"}
     assert sum(r["default"] == "True" for r in rows) == 3  # the default point, in each panel
     assert (tmp_path / "chart.png").stat().st_size > 10_000
-    assert main(argv) == 0
+    assert main([*argv, "--workers", "0"]) == 0  # in this process, from the cache
     assert "0 points computed, 3 from the cache" in capsys.readouterr().err
 
 

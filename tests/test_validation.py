@@ -43,6 +43,11 @@ def test_dam_break_2d_front_tracks_the_experiment():
 # --------------------------------------------------------------------------------------------------
 # The hydrostatic column
 
+# the contact form of rule (a), a push of the pair's distance alone, as the dam breaks were calibrated before
+CONTACT = {
+    "dam-break-2d": ["water.pressure=contact", "water.pressure_radius=0.0032", "water.alpha=0.001839"],
+    "dam-break-3d": ["water.pressure=contact", "water.pressure_radius=0.006", "water.alpha=0.007358"],
+}
 SINGLE_FILE = {"dam-break-2d": "water.block.0.upper=[0.0025, 0.05]", "dam-break-3d": "water.block.0.upper=[0.005, 0.1, 0.005]"}
 
 
@@ -50,8 +55,8 @@ SINGLE_FILE = {"dam-break-2d": "water.block.0.upper=[0.0025, 0.05]", "dam-break-
 def test_a_single_file_settles_at_the_exact_rest_height_of_rule_a(scene):
     """20 particles stacked in a box one spacing wide: rule (a)'s pushes between them carry the
     weight above each gap, which `lattice_column_height` solves from the rule's formula alone."""
-    r = hydrostatic_column(scene, [SINGLE_FILE[scene]], settle=0.5, duration=0.05)
-    exact = lattice_column_height(load_scene(scene).water, r["layers"], lateral=False)
+    r = hydrostatic_column(scene, [*CONTACT[scene], SINGLE_FILE[scene]], settle=0.5, duration=0.05)
+    exact = lattice_column_height(load_scene(scene, CONTACT[scene]).water, r["layers"], lateral=False)
     # After 0.5 s of damped settling the file still rings (rms speed under 1 % of sqrt(g H), which
     # moves its top by under 0.1 % of H: measured 0.03 %); 0.2 % leaves room for that ringing only.
     assert r["height"] == pytest.approx(exact, rel=2e-3)
@@ -62,14 +67,15 @@ def test_a_single_file_settles_at_the_exact_rest_height_of_rule_a(scene):
 
 
 def test_a_wide_column_keeps_its_count_and_comes_to_rest():
-    r = hydrostatic_column("dam-break-2d", ["water.block.0.upper=[0.025, 0.05]"], settle=0.5, duration=0.05)
+    r = hydrostatic_column("dam-break-2d", [*CONTACT["dam-break-2d"], "water.block.0.upper=[0.025, 0.05]"],
+                           settle=0.5, duration=0.05)
     assert r["count_end"] == r["count_start"] == 200  # a closed box: not one particle lost or made
     # settled and stopped, the column is left with the ringing of its slowest mode, which 0.5 s of
     # damping at 1 % a step (80 / s) takes down to about 1 % of the free-fall speed sqrt(g H)
     assert r["spurious_speed"] < 0.03
     # a column of many files is not a lattice any more (the files next to the walls close up, the
     # others stagger), so its height is the single file's only to within the rearrangement: 5 %
-    exact = lattice_column_height(load_scene("dam-break-2d").water, r["layers"])
+    exact = lattice_column_height(load_scene("dam-break-2d", CONTACT["dam-break-2d"]).water, r["layers"])
     assert r["height"] == pytest.approx(exact, rel=0.05)
 
 
@@ -102,8 +108,8 @@ def test_fit_order_recovers_a_power_law():
     assert math.isnan(fit_order([2.0], [0.1])[0])  # one point fixes no order
 
 
-FLYING_BLOB = [  # 400 particles thrown across an empty box, no gravity, no wall reached by 20 ms
-    "water.gravity=[0.0, 0.0]", "water.settle_time=0.0",
+FLYING_BLOB = [  # 400 particles thrown across an empty box, spreading under rule (a), no gravity, no wall by 20 ms
+    *CONTACT["dam-break-2d"], "water.gravity=[0.0, 0.0]", "water.settle_time=0.0",
     "water.block.0.lower=[0.3, 0.1]", "water.block.0.upper=[0.35, 0.15]", "water.block.0.velocity=[1.0, 0.5]",
 ]
 

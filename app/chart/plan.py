@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from flowsim_core.scenes import load_scene, scene_names
 from flowsim_core.smoke import INTEGRATORS
 from flowsim_core.validation import refined_overrides, step_bound, water_method, water_methods
+from flowsim_core.water import lattice_points
 
 from ..sweep import Point
 
@@ -33,6 +34,7 @@ REFERENCE_SPACING = 1 / 2  # ... and h / 2 (water)
 CONVERGENCE_DT = (1.0, 0.5, 0.25)  # dt0 times these, at the reference's spacing
 CONVERGENCE_SPACING = (2.0, SQRT2, 1.0)  # h0 times these, at the reference's dt
 TWIN_DT = 1.0 + 1e-6  # the water reference's twin: a perturbation a chaotic flow amplifies
+HYDROSTATIC = {"settle": 1.0, "duration": 0.1}  # s: the column settles for a second, then is watched for 0.1 s
 
 
 @dataclass(frozen=True)
@@ -219,7 +221,7 @@ def _water_points(scene, method: str, axes: Axes, run: WaterRun) -> list[Point]:
             flow.add("conv-h", dt=dt0 * REFERENCE_DT, spacing=f)
     points = flow.points
     if axes.hydrostatic_dt is not None:
-        column = _Builder(scene, "hydrostatic_column", {"settle": 1.0, "duration": 0.1}, series, per_step, 1.1)
+        column = _Builder(scene, "hydrostatic_column", HYDROSTATIC, series, per_step, sum(HYDROSTATIC.values()))
         column.add("default" if own else "dt", dt=dt0, default=own)
         for fraction in axes.hydrostatic_dt:
             column.add("dt", dt_fraction=fraction)
@@ -230,9 +232,7 @@ def _water_points(scene, method: str, axes: Axes, run: WaterRun) -> list[Point]:
 
 
 def _lattice_count(scene) -> int:
-    """Particles the scene starts with (its blocks on the lattice), at least its inflow's layer."""
-    from flowsim_core.water import lattice_points
-
+    """Particles the scene starts with (its blocks on the lattice), at least a thousand (an inflow's)."""
     n = sum(len(lattice_points(b, scene.water.spacing)) for b in scene.water.blocks)
     return max(n, 1000)
 

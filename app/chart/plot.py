@@ -10,7 +10,7 @@ import math
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.ticker import NullFormatter
+from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
 
 from .table import MEASURES, noise_floors
 
@@ -67,10 +67,17 @@ def _panel(ax, m, rows, marker, floors, orders) -> None:
     _span_a_decade(ax)
     if any(r["error"] == 0 for r in ok):
         ax.text(0.02, 0.03, f"0 (exact) drawn at {ZERO:g}", transform=ax.transAxes, fontsize=8, color="dimgrey")
-    failed = [r for r in rows if r["status"] and math.isfinite(r.get("cost", math.nan))]
-    if failed:
+    failed = [r for r in rows if r["status"]]
+    shown = [r for r in failed if math.isfinite(r.get("cost", math.nan))]
+    if shown:
         top = ax.get_ylim()[1]
-        ax.scatter([r["cost"] for r in failed], [top] * len(failed), marker="x", c="red", s=50, clip_on=False, zorder=6)
+        ax.scatter([r["cost"] for r in shown], [top] * len(shown), marker="x", c="red", s=50, clip_on=False, zorder=6)
+    if failed:
+        counts = {}
+        for r in failed:
+            counts[series(r)] = counts.get(series(r), 0) + 1
+        ax.text(0.02, 0.97, "failed: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())),
+                transform=ax.transAxes, va="top", fontsize=8, color="red")
     if m.name == "self-convergence" and orders:
         lines = [f"{scene} {method}: order {_order(o.get('dt'))} in dt, {_order(o.get('h'))} in h"
                  for (scene, method), o in sorted(orders.items())]
@@ -83,13 +90,18 @@ def _panel(ax, m, rows, marker, floors, orders) -> None:
 
 
 def _span_a_decade(ax) -> None:
-    """At least one decade on each axis, labelled at its powers of ten only: a narrower log axis
-    gets a label at every minor tick, and they run into each other."""
+    """At least one decade on each axis, labelled at 1, 2 and 5 times its powers of ten where it
+    spans under three decades, else at the powers alone (matplotlib labels every minor tick of a
+    narrow log axis, and they run into each other)."""
     for get, set_, axis in ((ax.get_xlim, ax.set_xlim, ax.xaxis), (ax.get_ylim, ax.set_ylim, ax.yaxis)):
         lo, hi = get()
         if hi / lo < 10:
             mid = math.sqrt(lo * hi)
-            set_(mid / math.sqrt(10), mid * math.sqrt(10))
+            lo, hi = mid / math.sqrt(10), mid * math.sqrt(10)
+            set_(lo, hi)
+        subs = (1.0, 2.0, 5.0) if hi / lo < 1e3 else (1.0,)
+        axis.set_major_locator(LogLocator(base=10, subs=subs))
+        axis.set_major_formatter(LogFormatterSciNotation(labelOnlyBase=False))
         axis.set_minor_formatter(NullFormatter())
 
 
@@ -109,7 +121,7 @@ def _legend(ax, rows, marker) -> None:
         Line2D([], [], linestyle="none", marker="o", markerfacecolor="none", markeredgecolor="grey",
                label="fine run's twin, other seed"),
         Line2D([], [], color="grey", linestyle=":", label="noise floor (that twin's error)"),
-        Line2D([], [], linestyle="none", marker="x", color="red", label="failed (blew up), at its cost"),
+        Line2D([], [], linestyle="none", marker="x", color="red", label="failed (blew up), at its cost until then"),
     ]
     ax.legend(handles=handles, loc="center", fontsize=9, ncol=2, frameon=False,
               title="colour: method / integrator; marker: scene", title_fontsize=9)

@@ -3,7 +3,8 @@ on one numba thread.
 
 One thread per point: the pool runs as many points at once as it has workers, so each point's
 cost is that of a single core, and points do not oversubscribe the cores they share. A run that
-blows up (flowsim_core.guard's test) is a result too: `failed`, with the reason.
+blows up (flowsim_core.guard's test) is a result too: `failed`, with the reason, and its cost
+until then.
 """
 
 from __future__ import annotations
@@ -22,4 +23,4 @@ def measure(fn: str, scene: str, **kwargs) -> dict:
     try:
         return getattr(validation, fn)(scene, **kwargs)
     except validation.Blowup as exc:
-        return {"failed": str(exc)}
+        return {**exc.cost, "failed": str(exc)}

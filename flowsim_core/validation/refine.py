@@ -6,10 +6,12 @@ plain config that any worker can load):
 
 - spacing h -> f h: the lattice and so the count (N ~ f^-D); R, pressure_radius (rule (a)'s reach)
   and the collision skin keep their ratios to h; alpha scales as f, which holds the sound speed
-  sqrt(2 n alpha / h) and so the fraction a column is compressed by its own weight (rule (a)'s
-  stiffness per neighbour is 2 alpha / h^3; a layer under m layers is compressed by
-  m g h^3 / (2 alpha) of h, with m ~ H / h: the fraction ~ g H h / alpha). The scenes' alpha =
-  30 g h^2 is that, at their own h. The budget grows with the count.
+  and so the fraction a column is compressed by its own weight. alpha is in m^3/s^2: with every
+  length of the sum in proportion to h, each form's sound speed is sqrt(alpha / h) times a number
+  (the contact form's stiffness per neighbour is 2 alpha / h^3, a wave's speed h sqrt(2 n alpha /
+  h^3); the density form's, sqrt(alpha pi R / 2 h^2) in 2D, water.py), so a finer spacing
+  converges to the same weakly compressible water instead of a softer one. The budget grows
+  with the count.
 - perception radius R = q h (pressure_radius is kept, as long as it stays within R).
 - dt: water.reference_dt is held at the scene's own clock, so that the paper's per-clock beta keeps
   its meaning (MODEL.md §1, "Time step"); the settling damping, a fraction per step, becomes the

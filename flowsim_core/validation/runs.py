@@ -38,7 +38,12 @@ EDDY_MODELS = ("smoke", "fire")
 
 
 class Blowup(RuntimeError):
-    """A run left the model's sound states (non-finite values or a runaway speed, flowsim_core.guard)."""
+    """A run left the model's sound states (non-finite values or a runaway speed, flowsim_core.guard);
+    `cost` is the run's cost up to then (TimedRun.cost)."""
+
+    def __init__(self, message: str, cost: dict):
+        super().__init__(message)
+        self.cost = cost
 
 
 def particle_count(sim: Simulation) -> int:
@@ -74,7 +79,15 @@ class TimedRun:
             schedule.apply(sim)
         problem = check_state(sim, self.speed_limit)
         if problem is not None:
-            raise Blowup(f"{problem[0]} at t = {sim.time:.4g} s: {problem[1]}")
+            raise Blowup(f"{problem[0]} at t = {sim.time:.4g} s: {problem[1]}", self.cost())
+
+    def step_reading(self, t: float, read):
+        """One step; where it reaches time t (from before it), `read()` of the state interpolated to
+        t (lerp_at) between its values before and after the step, else None."""
+        sim = self.sim
+        before = (sim.time, read()) if t <= sim.time + sim.dt * (1 + 1e-3) else None
+        self.step()
+        return None if before is None else lerp_at(t, *before, sim.time, read())
 
     def until(self, t: float) -> None:
         """Step while the clock is short of t (to within a thousandth of a step)."""

@@ -20,7 +20,7 @@ import numpy as np
 from ..density import splat
 from ..simulation import Simulation
 from ..smoke import core_orbit_drift
-from .runs import TimedRun, lerp_at, scheduled_scene
+from .runs import TimedRun, scheduled_scene
 
 IMAGE_KERNEL_PX = 2.0
 
@@ -52,11 +52,10 @@ def smoke_flow(scene_name: str, overrides=(), seed: int = 0, duration: float = 8
     images = []
     worst = ledger_error(sim.smoke.ledger)
     while len(images) < len(times):
-        before = (sim.time, smoke_image(sim, image_px)) if sim.time + sim.dt >= times[len(images)] - 1e-3 * sim.dt else None
-        run.step()
+        image = run.step_reading(times[len(images)], lambda: smoke_image(sim, image_px))
+        if image is not None:
+            images.append(image)
         worst = max(worst, ledger_error(sim.smoke.ledger))
-        if before is not None:
-            images.append(lerp_at(times[len(images)], *before, sim.time, smoke_image(sim, image_px)))
     omega = fastest_omega(params.eddies)
     ledger = sim.smoke.ledger
     return {

@@ -37,9 +37,10 @@ from ..guard import characteristic_speed
 from ..scenes import load_scene
 from ..simulation import Simulation
 from .dam_break import FrontRecorder, front_summary
-from .runs import TimedRun, lerp_at
+from .runs import TimedRun
 
 KERNEL_BINS = 2.0  # support radius of the binning kernel, in bins
+LATTICE_FORMS = ("paper", "contact")  # rule (a)'s forms whose push between two particles depends on them alone
 
 
 def is_closed(scene) -> bool:
@@ -79,14 +80,12 @@ def water_flow(scene_name: str, overrides=(), seed: int = 0, duration: float | N
         duration = observe if observe is not None else sim.scene.steps * sim.dt
     field = None
     while sim.time < duration - 1e-3 * sim.dt or (observe is not None and field is None):
-        before = None
-        if observe is not None and field is None and sim.time + sim.dt >= observe - 1e-3 * sim.dt:
-            before = (sim.time, flow_fields(sim, bin_size, plane))
-        run.step()
+        if observe is not None and field is None:
+            field = run.step_reading(observe, lambda: flow_fields(sim, bin_size, plane))
+        else:
+            run.step()
         if recorder is not None:
             recorder.record(sim)
-        if before is not None:
-            field = lerp_at(observe, *before, sim.time, flow_fields(sim, bin_size, plane))
     out = {**run.cost(), "count_start": count_start, "count_end": sim.water.count, "closed": is_closed(sim.scene),
            "spacing": sim.scene.water.spacing, "dt": sim.dt, "t_end": sim.time}
     if recorder is not None:
@@ -184,7 +183,7 @@ def hydrostatic_column(scene_name: str, overrides=(), seed: int = 0, settle: flo
            "height_error": abs(height / rest - 1.0),
            "spurious_speed": math.sqrt(float(np.mean(speeds2))) / math.sqrt(g * rest),
            "spacing": water.spacing, "dt": sim.dt}
-    if getattr(water, "method", "paper") == "paper":
+    if getattr(water, "method", "paper") == "paper" and getattr(water, "pressure", "contact") in LATTICE_FORMS:
         out["lattice_height"] = lattice_column_height(water, layers)
     out.update(pressure_line(sim.water.positions, water, up, height))
     return out
@@ -200,8 +199,13 @@ def lattice_column_height(params, layers: int, lateral: bool = True) -> float:
     between them (d = sqrt(l^2 + (y_k - y_j)^2), d softened to r_min), whose vertical part balances
     g. The bottom layer rests on the floor at the collision skin. Solved for y_2..y_n from the rest
     lattice; returns y_n + h/2 (the top layer's height plus half a spacing, as the column's height
-    is measured). Independent of the simulation's code: the rule's formula alone.
+    is measured). Independent of the simulation's code: the rule's formula alone. For the paper's
+    and the contact form (LATTICE_FORMS); the density form weights each push by the fills around
+    both particles, which this does not model.
     """
+    form = getattr(params, "pressure", "contact" if params.pressure_radius is not None else "paper")
+    if form not in LATTICE_FORMS:
+        raise ValueError(f"lattice_column_height: rule (a)'s {form!r} form is not a pair force of the distance alone")
     h = params.spacing
     g = float(np.linalg.norm(params.gravity))
     reach, shift, r_min = params.pressure_reach, params.pressure_shift, params.softening * h

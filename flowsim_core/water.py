@@ -16,6 +16,24 @@ is beta); as dt -> 0 it converges. W_C is the paper's lattice normaliser: the we
 of a lattice of spacing h inside C, so a particle with few neighbours (spray, a free surface) feels
 proportionally less viscosity. r_eff = max(r, softening*h) is the named softening of rule (a)'s
 1/r^2: without it two particles that meet get an unbounded push (tests show that failure).
+
+Rule (a) has three forms (`water.pressure`):
+  paper    alpha sum_{j in C} n_j / r_eff^2: the paper's. It always pushes, so water behaves like a
+           gas: with nothing to hold it, a block expands, and under gravity it is held up only by
+           compression (a dam-break column that rests at its height 2L has S ~ 2 at its foot).
+  contact  alpha sum_{r_j < rho} n_j (1/r_eff^2 - 1/rho^2), rho = pressure_radius <= R: a push
+           between near neighbours only, which vanishes at rho, so a free surface holds; but a
+           column still rests on compression (S ~ 1.8 at the foot at alpha = 30 g h^2).
+  density  alpha sum_{j in C} n_j / r_eff^2 * (P_o + P_j) / 2,  P = max(0, S - 1): the paper's
+           sum referenced to a rest density. Water at or below the rest lattice's fill is not
+           pushed, only compression pushes, as pressure does in a liquid; each pair's weight is the
+           mean of its two excesses, so the pair's pushes still cancel (momentum is conserved) and
+           a surface particle (S < 1) is held up by the compressed water beneath it. S comes from
+           a first pass over the same snapshot (fill_kernel), not from the previous step: a lagged
+           S would be a delayed spring, and the step would depend on the last one's positions.
+           Here alpha is a stiffness (a sound speed of about sqrt(alpha pi R / 2 h^2) in 2D,
+           sqrt(alpha pi R^2 / 3 h^3) in 3D, from the sum's continuum limit) and must be far larger
+           than in the other forms for the same compression.
 """
 
 from __future__ import annotations
@@ -36,13 +54,18 @@ from .neighbours import CellGrid
 from .params import ParamError, Spec, check_box, check_section
 from .particles import append_rows, keep_rows, sort_by_cell
 
+PRESSURE_FORMS = ("paper", "contact", "density")  # rule (a)'s forms (module docstring)
+
 WATER_SPECS = {
     "spacing": Spec("float", "m", "rest spacing h of the particles (the lattice of W_C and of initial blocks)",
                     required=True, lo=0.0, lo_open=True),
     "radius": Spec("float", "m", "perception radius R (rule (a) and (c) neighbourhood)", required=True, lo=0.0, lo_open=True),
     "alpha": Spec("float", "m^3/s^2", "rule (a) pressure coefficient", required=True, lo=0.0, hi=1e6),
-    "pressure_radius": Spec("float", "m", "reach rho of rule (a), <= R; unset: the paper's form over all of C "
-                            "(see module docstring)", default=None, lo=0.0, lo_open=True),
+    "pressure": Spec("str", "", "rule (a)'s form: paper (sum over C), contact (within pressure_radius) or density "
+                     "(each pair weighted by its excess fill); unset: contact if pressure_radius is set, else paper "
+                     "(see module docstring)", default=None, choices=PRESSURE_FORMS),
+    "pressure_radius": Spec("float", "m", "reach rho of the contact form of rule (a), <= R; only with "
+                            "pressure = contact", default=None, lo=0.0, lo_open=True),
     "beta": Spec("float", "1", "rule (c) viscosity per reference clock", default=0.1, lo=0.0, hi=1.0),
     "gamma": Spec("float", "1", "viscosity weight decay w(r) = exp(-gamma r / R)", default=4.6, lo=0.0, hi=50.0),
     "softening": Spec("float", "1", "r_eff = max(r, softening*h) in rule (a)", default=0.3, lo=0.0, lo_open=True, hi=1.0),
@@ -93,6 +116,7 @@ class WaterParams:
     spacing: float
     radius: float
     alpha: float
+    pressure: str = "paper"
     pressure_radius: float | None = None
     beta: float = 0.1
     gamma: float = 4.6
@@ -131,6 +155,8 @@ class WaterParams:
             params = replace(params, gravity=(0.0,) * dimension)
         if "reference_dt" not in raw:
             params = replace(params, reference_dt=params.dt)
+        if v["pressure"] is None and params.pressure_radius is not None:
+            params = replace(params, pressure="contact")
         return params.checked()
 
     def checked(self) -> WaterParams:
@@ -142,6 +168,11 @@ class WaterParams:
             )
         if self.radius > 20 * self.spacing:
             raise ParamError(f"water.radius: R = {self.radius} m is over 20 spacings; neighbour sums would be huge")
+        if (self.pressure == "contact") != (self.pressure_radius is not None):
+            raise ParamError(
+                f"water.pressure_radius: the contact form's reach, set exactly when pressure = 'contact' "
+                f"(pressure = {self.pressure!r}, pressure_radius = {self.pressure_radius})"
+            )
         if self.pressure_radius is not None and not (self.spacing * self.softening < self.pressure_radius <= self.radius):
             raise ParamError(
                 f"water.pressure_radius: {self.pressure_radius} m must lie between the softening length "
@@ -305,9 +336,16 @@ def compute_velocities(state: WaterState, params: WaterParams, grid: CellGrid, d
     fill = np.empty(n)
     g = np.zeros(3)
     g[:dim] = params.gravity
+    chunks, capacity = grid.chunks(N_CHUNKS), grid.max_block_count()
+    if params.pressure == "density":  # a first pass: every S of this snapshot before any pair weight
+        fill_kernel(state.positions, grid.cell_start, grid.origin, grid.cell_size, grid.dims, chunks, capacity,
+                    params.radius, params.gamma, params.lattice_weight, fill)
+        half_weight = 0.5 * np.maximum(fill - 1.0, 0.0)
+    else:
+        half_weight = None
     water_velocity_kernel(
-        state.positions, state.velocities, state.ids,
-        grid.cell_start, grid.origin, grid.cell_size, grid.dims, grid.chunks(N_CHUNKS), grid.max_block_count(),
+        state.positions, state.velocities, state.ids, half_weight,
+        grid.cell_start, grid.origin, grid.cell_size, grid.dims, chunks, capacity,
         params.radius, params.softening * params.spacing, params.alpha,
         params.pressure_reach**2, params.pressure_shift, params.gamma, params.lattice_weight, params.beta,
         dt / params.reference_dt, g, dt, v_new, fill,
@@ -421,10 +459,82 @@ def exp_nonpositive(t):
     return e * e
 
 
+@numba.njit(inline="always", **JIT)
+def gather_block(c, x, cell_start, origin, cell_size, dims, r2max, bx, by, bz, rows):
+    """The particles of the 3^D block of cells around cell c that can be within R of any point of
+    it: their positions into bx, by, bz and their rows into `rows`, in row order. Returns (m, base):
+    how many, and where the cell's own particles start in the buffers."""
+    dim = x.shape[1]
+    cx = c % dims[0]
+    cy = (c // dims[0]) % dims[1]
+    cz = c // (dims[0] * dims[1])
+    # the cell's box: a candidate farther than R from all of it cannot be anyone's neighbour
+    lox = origin[0] + cx * cell_size
+    loy = origin[1] + cy * cell_size
+    loz = origin[2] + cz * cell_size
+    m = 0
+    base = 0
+    for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+        for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+            row = (zz * dims[1] + yy) * dims[0]
+            # the cells of a row are consecutive, so their particles are one run of indices
+            for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
+                ex = max(lox - x[j, 0], 0.0, x[j, 0] - lox - cell_size)
+                ey = max(loy - x[j, 1], 0.0, x[j, 1] - loy - cell_size)
+                ez = max(loz - x[j, 2], 0.0, x[j, 2] - loz - cell_size) if dim == 3 else 0.0
+                if j == cell_start[c]:
+                    base = m
+                elif ex * ex + ey * ey + ez * ez >= r2max:
+                    continue
+                bx[m] = x[j, 0]
+                by[m] = x[j, 1]
+                if dim == 3:
+                    bz[m] = x[j, 2]
+                rows[m] = j
+                m += 1
+    return m, base
+
+
 @numba.njit(parallel=True, fastmath=True, **JIT)
-def water_velocity_kernel(x, v, ids, cell_start, origin, cell_size, dims, chunks, capacity, radius, r_min, alpha,
-                          pressure_r2, pressure_shift, gamma, lattice_w, beta, relax_exponent, g, dt, v_out, fill_out):
+def fill_kernel(x, cell_start, origin, cell_size, dims, chunks, capacity, radius, gamma, lattice_w, fill_out):
+    """The fill fraction S = sum_j w_j / W_C of every particle (cell order) into fill_out (N,): the
+    first pass of the density form, so that every pair weight comes from the same snapshot."""
+    dim = x.shape[1]
+    r2max = radius * radius
+    decay = -gamma / radius
+    for chunk in numba.prange(chunks.shape[0] - 1):
+        bx = np.zeros(capacity)
+        by = np.zeros(capacity)
+        bz = np.zeros(capacity)
+        rows = np.zeros(capacity, dtype=np.int64)
+        for c in range(chunks[chunk], chunks[chunk + 1]):
+            if cell_start[c] == cell_start[c + 1]:
+                continue
+            m, base = gather_block(c, x, cell_start, origin, cell_size, dims, r2max, bx, by, bz, rows)
+            for i in range(cell_start[c], cell_start[c + 1]):
+                k_self = base + i - cell_start[c]
+                px = x[i, 0]
+                py = x[i, 1]
+                pz = x[i, 2] if dim == 3 else 0.0
+                wsum = 0.0
+                for k in range(m):
+                    dx = px - bx[k]
+                    dy = py - by[k]
+                    dz = pz - bz[k]
+                    r2 = dx * dx + dy * dy + dz * dz
+                    wsum += exp_nonpositive(math.sqrt(r2) * decay) if (r2 < r2max and k != k_self) else 0.0
+                fill_out[i] = wsum / lattice_w
+
+
+@numba.njit(parallel=True, fastmath=True, **JIT)
+def water_velocity_kernel(x, v, ids, half_weight, cell_start, origin, cell_size, dims, chunks, capacity, radius, r_min,
+                          alpha, pressure_r2, pressure_shift, gamma, lattice_w, beta, relax_exponent, g, dt, v_out,
+                          fill_out):
     """Rules (a)-(c) for particles in cell order; writes v_out (N, D) and fill_out (N,).
+
+    half_weight: None for the paper's and the contact form; for the density form (N,) max(0, S - 1) / 2,
+    and rule (a)'s term for the pair (o, j) is weighted by half_weight[o] + half_weight[j]. (None
+    compiles the kernel without the weights, so those forms' results stay as they were to the bit.)
 
     Cell by cell: the particles of the 3^D block around a cell are gathered once into contiguous
     buffers (`capacity` = the largest block), then each particle of the cell runs over them with no
@@ -442,46 +552,29 @@ def water_velocity_kernel(x, v, ids, cell_start, origin, cell_size, dims, chunks
         bvy = np.zeros(capacity)
         bvz = np.zeros(capacity)
         bid = np.zeros(capacity, dtype=np.int64)
+        bhw = np.zeros(capacity)
+        rows = np.zeros(capacity, dtype=np.int64)
         for c in range(chunks[chunk], chunks[chunk + 1]):
             if cell_start[c] == cell_start[c + 1]:
                 continue
-            cx = c % dims[0]
-            cy = (c // dims[0]) % dims[1]
-            cz = c // (dims[0] * dims[1])
-            # the cell's box: a candidate farther than R from all of it cannot be anyone's neighbour
-            lox = origin[0] + cx * cell_size
-            loy = origin[1] + cy * cell_size
-            loz = origin[2] + cz * cell_size
-            m = 0
-            base = 0  # where the cell's own particles start in the buffers
-            for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
-                for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-                    row = (zz * dims[1] + yy) * dims[0]
-                    # the cells of a row are consecutive, so their particles are one run of indices
-                    for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
-                        ex = max(lox - x[j, 0], 0.0, x[j, 0] - lox - cell_size)
-                        ey = max(loy - x[j, 1], 0.0, x[j, 1] - loy - cell_size)
-                        ez = max(loz - x[j, 2], 0.0, x[j, 2] - loz - cell_size) if dim == 3 else 0.0
-                        if j == cell_start[c]:
-                            base = m
-                        elif ex * ex + ey * ey + ez * ez >= r2max:
-                            continue
-                        bx[m] = x[j, 0]
-                        by[m] = x[j, 1]
-                        bvx[m] = v[j, 0]
-                        bvy[m] = v[j, 1]
-                        if dim == 3:
-                            bz[m] = x[j, 2]
-                            bvz[m] = v[j, 2]
-                        bid[m] = ids[j]
-                        m += 1
+            m, base = gather_block(c, x, cell_start, origin, cell_size, dims, r2max, bx, by, bz, rows)
+            for k in range(m):
+                j = rows[k]
+                bvx[k] = v[j, 0]
+                bvy[k] = v[j, 1]
+                if dim == 3:
+                    bvz[k] = v[j, 2]
+                bid[k] = ids[j]
+                if half_weight is not None:
+                    bhw[k] = half_weight[j]
             for i in range(cell_start[c], cell_start[c + 1]):
                 k_self = base + i - cell_start[c]
                 px = x[i, 0]
                 py = x[i, 1]
                 pz = x[i, 2] if dim == 3 else 0.0
                 idi = ids[i]
-                ax = 0.0  # rule (a): sum of n_j / r_eff^2
+                hwi = 0.0 if half_weight is None else half_weight[i]
+                ax = 0.0  # rule (a): sum of n_j / r_eff^2, each times its pair weight
                 ay = 0.0
                 az = 0.0
                 wsum = 0.0  # rule (c): sum of w_j, and of w_j v_j
@@ -499,12 +592,16 @@ def water_velocity_kernel(x, v, ids, cell_start, origin, cell_size, dims, chunks
                     reff = max(r, r_min)
                     reff2 = reff * reff  # one division: (1/reff^2 - shift) / r
                     s = (1.0 - pressure_shift * reff2) / (reff2 * max(r, 1e-300)) if pushes else 0.0
+                    # coincident particles: push apart along x, the sign set by the ids
+                    s0 = ((inv_soft2 - pressure_shift if idi > bid[k] else pressure_shift - inv_soft2)
+                          if (pushes and r2 == 0.0) else 0.0)
+                    if half_weight is not None:
+                        s *= hwi + bhw[k]
+                        s0 *= hwi + bhw[k]
                     ax += dx * s
                     ay += dy * s
                     az += dz * s
-                    # coincident particles: push apart along x, the sign set by the ids
-                    ax += ((inv_soft2 - pressure_shift if idi > bid[k] else pressure_shift - inv_soft2)
-                           if (pushes and r2 == 0.0) else 0.0)
+                    ax += s0
                     w = exp_nonpositive(r * decay) if near else 0.0
                     wsum += w
                     wx += w * bvx[k]
@@ -535,10 +632,14 @@ def water_velocity_reference(x, v, ids, params: WaterParams, dt: float):
     coincident = near & (r == 0) & (r < params.pressure_reach)
     unit[..., 0] += np.where(coincident, np.sign(ids[:, None] - ids[None, :]), 0.0)
     pushes = near & (r < params.pressure_reach)
-    a = np.sum(np.where(pushes[..., None], unit * (1.0 / reff[..., None] ** 2 - params.pressure_shift), 0.0), axis=1)
     w = np.where(near, np.exp(-params.gamma * r / params.radius), 0.0)
     wsum = w.sum(axis=1)
     fill = wsum / params.lattice_weight
+    term = 1.0 / reff**2 - params.pressure_shift
+    if params.pressure == "density":  # each pair weighted by its mean excess fill
+        excess = np.maximum(fill - 1.0, 0.0)
+        term = term * 0.5 * (excess[:, None] + excess[None, :])
+    a = np.sum(np.where(pushes[..., None], unit * term[..., None], 0.0), axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         vbar = np.where(wsum[:, None] > 0, (w @ v) / wsum[:, None], v)
     k = np.where(wsum > 0, 1.0 - (1.0 - np.minimum(params.beta * fill, 1.0)) ** (dt / params.reference_dt), 0.0)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from flowsim_core.domain import Domain
+from flowsim_core.params import ParamError
 from flowsim_core.particles import sort_by_cell
 from flowsim_core.water import (
     WaterParams,
@@ -96,6 +97,63 @@ def test_contact_form_pushes_only_within_its_radius():
     np.testing.assert_allclose(v[0], [-p.dt * p.alpha * (1 / 0.12**2 - 1 / 0.15**2), 0.0], rtol=1e-12)
 
 
+def test_pressure_form_and_its_reach_go_together():
+    assert params(2).pressure == "paper"  # unset, and no reach: the paper's form, as before
+    assert params(2, pressure_radius=0.15).pressure == "contact"
+    for bad in ({"pressure": "contact"}, {"pressure": "paper", "pressure_radius": 0.15},
+                {"pressure": "density", "pressure_radius": 0.15}, {"pressure": "gas"}):
+        with pytest.raises(ParamError):
+            params(2, **bad)
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_density_form_leaves_the_rest_lattice_alone(dim):
+    # a block on the rest lattice: S <= 1 everywhere (1 inside, less at the faces), so the density
+    # form exerts no force at all, where the paper's form pushes every face outward
+    x = np.stack(np.meshgrid(*[np.arange(7) * 0.1] * dim, indexing="ij"), -1).reshape(-1, dim)
+    radius = 0.25 if dim == 2 else 0.165
+    v_density, fill = new_velocities(params(dim, radius=radius, pressure="density"), state_of(x))
+    v_paper, _ = new_velocities(params(dim, radius=radius), state_of(x))
+    assert fill.max() == pytest.approx(1.0, rel=1e-7)
+    # round-off: S - 1 <= 4e-8 (the exp series) in the interior gives a push under 1e-6 m/s
+    assert np.abs(v_density).max() < 1e-6
+    assert np.abs(v_paper).max() > 0.1
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_density_form_pushes_a_compressed_pair_apart(dim):
+    # R = 1.1 h: the rest lattice's neighbours inside C are the 2D nearest ones at h, so
+    # W_C = 2D exp(-gamma h / R), and a pair at r = h/2 has S = exp(-gamma r / R) / W_C = 2.02 > 1
+    p = params(dim, radius=0.11, pressure="density")
+    h, r = p.spacing, 0.05
+    fill = math.exp(-p.gamma * r / p.radius) / (2 * dim * math.exp(-p.gamma * h / p.radius))
+    x = np.zeros((2, dim))
+    x[1, 0] = r
+    v, s = new_velocities(p, state_of(x))
+    np.testing.assert_allclose(s, fill, rtol=1e-7)
+    # the pair's weight is the mean of the two excess fills, (S - 1 + S - 1) / 2 = S - 1
+    expected = p.dt * p.alpha * (fill - 1) / r**2
+    np.testing.assert_allclose(v[:, 0], [-expected, expected], rtol=1e-6)  # 1e-6: the exp series in S
+    np.testing.assert_allclose(v[:, 1:], 0.0, atol=1e-15)
+    # stretched to where S <= 1, the pair feels nothing: water below rest density is not pulled
+    # together nor pushed apart
+    x[1, 0] = 0.09
+    v, s = new_velocities(p, state_of(x))
+    assert s.max() < 1 and np.all(v == 0.0)
+
+
+def test_density_form_conserves_momentum_and_supports_the_surface():
+    # a compressed clump: the weight of each pair is symmetric, so rule (a) still cancels pair by
+    # pair (Newton's third law); a particle with S < 1 beside compressed water is pushed too, by its
+    # neighbours' excess (this is what holds a free surface up)
+    rng = np.random.default_rng(3)
+    p = params(2, pressure="density")
+    x = rng.uniform(0, 0.6, (80, 2))
+    v, fill = new_velocities(p, state_of(x))
+    assert fill.min() < 1 < fill.max()
+    np.testing.assert_allclose(v.sum(axis=0), 0.0, atol=1e-12 * np.abs(v).sum())
+    assert np.all(np.abs(v[fill < 1]).max(axis=1) > 0)
+
+
 # --- rule (c) and the lattice normaliser ------------------------------------------------------
 
 
@@ -162,15 +220,17 @@ def test_viscosity_converges_as_dt_shrinks():
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-@pytest.mark.parametrize("pressure_radius", [None, 0.2])
-def test_kernel_equals_numpy_reference(dim, pressure_radius):
+@pytest.mark.parametrize("pressure", ["paper", "contact", "density"])
+def test_kernel_equals_numpy_reference(dim, pressure):
     rng = np.random.default_rng(7)
-    table = dict(alpha=0.3, beta=0.4, dt=1e-2, reference_dt=2e-2, gravity=[0.0, -9.81, 0.0][:dim])
-    if pressure_radius:
-        table["pressure_radius"] = pressure_radius
+    table = dict(alpha=0.3, beta=0.4, dt=1e-2, reference_dt=2e-2, gravity=[0.0, -9.81, 0.0][:dim], pressure=pressure)
+    if pressure == "contact":
+        table["pressure_radius"] = 0.2
     p = params(dim, **table)
     n = 300
-    x = rng.uniform(0, 1, (n, dim))
+    # a box that holds about the rest lattice's count (S near 1), so that the density form's
+    # weights are zero for some particles and not for others
+    x = rng.uniform(0, 1.6 if dim == 2 else 0.6, (n, dim))
     x[5] = x[7]  # a coincident pair
     x[9] = np.round(x[9] * 4) / 4  # on cell faces
     st = state_of(x, rng.normal(0, 1, (n, dim)))
@@ -180,6 +240,7 @@ def test_kernel_equals_numpy_reference(dim, pressure_radius):
     # 1e-9 relative: the kernel's exp series (< 4e-8 relative in w) and summation order
     np.testing.assert_allclose(v, v_ref, rtol=1e-7, atol=1e-9 * np.abs(v_ref).max())
     np.testing.assert_allclose(fill, fill_ref, rtol=1e-7, atol=1e-12)
+    assert 0.05 < np.mean(fill > 1) < 0.95
 
 
 # --- rule (d): walls --------------------------------------------------------------------------
@@ -223,6 +284,29 @@ def test_box_of_water_under_gravity_comes_to_rest_and_stays_in():
     scale = math.sqrt(2 * g * 0.24)
     assert speeds[-1] < 0.02 * scale
     assert speeds[-1] < 0.1 * max(speeds[:3])
+
+
+def test_density_form_column_rests_at_about_rest_density():
+    # the same column under the density form: at rest, and compressed by a few per cent at most
+    # (the contact form at the dam-break scenes' alpha = 30 g h^2 squeezes the column's foot to
+    # S = 1.8); the top layers, below rest density, sink in until the water beneath holds them, so
+    # the column stands a little under its lattice height H = 0.24 m
+    h, g = 0.01, 9.81
+    p = WaterParams.from_table(
+        {
+            "spacing": h, "radius": 2.5 * h, "pressure": "density", "alpha": 0.5, "beta": 0.3, "dt": 2.5e-4,
+            "gravity": [0.0, -g], "block": [{"lower": [0.0, 0.0], "upper": [0.12, 0.24]}],
+        },
+        2,
+    )
+    box = Domain.from_table({"lower": [0.0, 0.0], "upper": [0.12, 0.4]}, 2)
+    st = init_water(p)
+    for _ in range(4000):  # 1 s
+        step_water(st, p, box)
+    rms = np.sqrt(np.mean(np.sum(st.velocities**2, axis=1)))
+    assert rms < 0.02 * math.sqrt(2 * g * 0.24)
+    assert st.fill.max() < 1.05
+    assert 0.9 * 0.24 < st.positions[:, 1].max() + 0.5 * h < 0.24 * 1.02
 
 
 def test_emitters_and_sinks_keep_count_bounded():

@@ -1,6 +1,6 @@
 """Dam-break validation: run dam-break-2d / -3d, compare the surge front with Martin & Moyce (1952).
 
-    python tools/dam_break.py                      # both scenes, table + docs/dam_break.png
+    python tools/dam_break.py                      # both scenes: docs/dam_break.txt and docs/dam_break.png
     python tools/dam_break.py --scene dam-break-2d --set water.beta=0.1 --no-plot
     python tools/dam_break.py --sweep water.beta=0.1,0.2,0.3 --scene dam-break-2d
 
@@ -13,11 +13,13 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import time
 from pathlib import Path
 
 import numpy as np
 
 from flowsim_core.metrics import martin_moyce
+from flowsim_core.scenes import load_scene
 from flowsim_core.validation import T_MAX, dam_break_errors, dam_break_front
 
 
@@ -26,26 +28,36 @@ def main() -> None:
     ap.add_argument("--scene", action="append", default=None)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--sweep", action="append", default=[], help="key=v1,v2,... (grid over all)")
-    ap.add_argument("--no-plot", action="store_true")
+    ap.add_argument("--no-plot", action="store_true", help="no docs/dam_break.png nor docs/dam_break.txt")
     ap.add_argument("--json", default=None, help="write the curves and errors here")
     args = ap.parse_args()
     scenes = args.scene or ["dam-break-2d", "dam-break-3d"]
     grid = [[f"{k}={v}" for v in vals.split(",")] for k, vals in (s.split("=", 1) for s in args.sweep)]
-    results = {}
+    results, table = {}, []
     for name in scenes:
         for combo in itertools.product(*grid) if grid else [()]:
             overrides = args.overrides + list(combo)
-            T, Z, _ = dam_break_front(name, overrides)
+            start = time.perf_counter()
+            T, Z, L = dam_break_front(name, overrides)
+            wall = time.perf_counter() - start
             errs = dam_break_errors(T, Z)
             rel = [(zm - z) / z for _, _, z, zm in errs]
             label = f"{name} {' '.join(overrides)}".strip()
-            print(f"{label}: max |error| {max(map(abs, rel)):.1%}, mean error {np.mean(rel):+.1%}")
-            for (series, t, z, zm), r in zip(errs, rel):
-                print(f"   {series:10s} T={t:5.2f}  experiment Z={z:5.2f}  model Z={zm:5.2f}  error {r:+6.1%}")
+            lines = [f"{label}: max |error| {max(map(abs, rel)):.1%}, mean error {np.mean(rel):+.1%}"]
+            lines += [f"   {series:10s} T={t:5.2f}  experiment Z={z:5.2f}  model Z={zm:5.2f}  error {r:+6.1%}"
+                      for (series, t, z, zm), r in zip(errs, rel)]
+            print("\n".join(lines))
+            table += lines
+            # cost: the run covers the settling behind the gate and then t = T sqrt(L / 2g) after release
+            water = load_scene(name, overrides).water
+            released = T[-1] * np.sqrt(L / (2 * np.linalg.norm(water.gravity)))
+            print(f"   wall {wall:.1f} s: {wall / (released + water.settle_time):.1f} s per simulated second, "
+                  f"{wall / released:.1f} s per second after release (settling {water.settle_time} s counted)")
             results[label] = {"T": T.tolist(), "Z": Z.tolist(), "errors": errs}
     if args.json:
         Path(args.json).write_text(json.dumps(results))
     if not args.no_plot:
+        Path("docs/dam_break.txt").write_text("\n".join(table) + "\n")
         plot(results, Path("docs/dam_break.png"))
 
 

@@ -19,7 +19,9 @@ def test_the_plan_has_the_default_the_reference_its_twin_and_both_convergence_st
     default = [p for p in flows if p.labels["default"]]
     assert len(default) == 1 and default[0].args["overrides"] == []  # the scene as shipped
     h0, dt0 = default[0].labels["spacing_m"], default[0].labels["dt"]
-    for method in water_methods("dam-break-2d"):  # every method the scene loads with is swept
+    methods = water_methods("dam-break-2d")  # every method the scene loads with is swept ...
+    assert {p.labels["method"] for p in flows} == set(methods)
+    for method in methods[:1]:  # ... and the scene's own one converges (the others on channel-circle)
         mine = [p for p in flows if p.labels["method"] == method]
         (ref,) = [p for p in mine if p.labels["study"] == "reference"]
         assert ref.labels["spacing_m"] == pytest.approx(h0 / 2) and ref.labels["dt"] == pytest.approx(dt0 / 8)

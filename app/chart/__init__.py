@@ -24,9 +24,11 @@ from . import plan as planning
 from .plot import draw
 from .table import build_rows, write_csv
 
-COST_NOTE = ("cost: wall seconds per simulated second of the steps alone (1 / real-time factor), after {warmup} warm-up "
-             "steps, settling and measuring not timed; one numba thread per point, {workers} at a time on a "
-             "{cores}-core machine. Errors below each panel's title say what they are measured against.")
+COST_NOTE = ("cost: seconds per simulated second of the steps alone (1 / real-time factor) on one core: one numba thread "
+             "per point, timed by its CPU clock (its wall time on a free core; the wall clock, swung by other work on "
+             "the machine, is in chart.csv as wall_cost), after {warmup} warm-up steps, settling and measuring not "
+             "timed; {workers} points at a time on a {cores}-core machine. Each panel's title says what its error is "
+             "measured against.")
 
 
 def cmd_chart(args) -> int:

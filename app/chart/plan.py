@@ -18,7 +18,7 @@ Every point is a `flowsim_app.sweep.Point` of plain data: `worker.measure` runs 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from flowsim_core.scenes import load_scene, scene_names
 from flowsim_core.smoke import INTEGRATORS
@@ -99,8 +99,8 @@ FULL_3D = Axes(dt=(0.125, 0.5, 1.0, 1.5), spacing=(SQRT2, 2.0), radius=(1.4, 2.0
 FULL_SMOKE = Axes(dt=(0.25, 0.5, 1.0, 2.0, 4.0), count=(0.5, 2.0))
 FULL_FIRE = Axes(dt=(0.25, 0.5, 1.0, 1.5))
 FULL = {
-    "dam-break-2d": Axes(**{**FULL_2D.__dict__, "hydrostatic_dt": (0.5, 1.0, 1.5), "hydrostatic_spacing": (SQRT2, 2.0)}),
-    "dam-break-3d": Axes(**{**FULL_3D.__dict__, "hydrostatic_dt": (1.0,), "hydrostatic_spacing": (2.0,)}),
+    "dam-break-2d": replace(FULL_2D, hydrostatic_dt=(0.5, 1.0, 1.5), hydrostatic_spacing=(SQRT2, 2.0)),
+    "dam-break-3d": replace(FULL_3D, hydrostatic_dt=(1.0,), hydrostatic_spacing=(2.0,)),
     "stream-3d": Axes(dt=(0.5, 1.0, 1.5), spacing=(SQRT2, 2.0), radius=(2.0,), convergence=True),
 }
 QUICK = {  # the dam break's convergence studies (about 7 minutes of a core per method) only in the full chart
@@ -112,6 +112,7 @@ QUICK = {  # the dam break's convergence studies (about 7 minutes of a core per 
     "flame": Axes(dt=(0.25, 0.5, 1.5)),
 }
 QUICK_OTHER = Axes(dt=(1.0,))  # a scene named with --scene --quick that QUICK does not list
+OTHER_METHOD_CONVERGENCE = {"channel-circle"}  # where the full chart's other water methods converge too
 
 
 def default_scenes(quick: bool) -> list[str]:
@@ -145,16 +146,28 @@ def plan(names: list[str] | None = None, quick: bool = False) -> list[Point]:
     quick chart's), the most expensive first so that the pool's last minutes are not one long run."""
     points = []
     for name in names or default_scenes(quick):
-        points += scene_points(name, axes_for(name, quick), run_for(name))
+        points += scene_points(name, axes_for(name, quick), run_for(name), quick)
     return sorted(points, key=lambda p: -p.labels["estimate"])
 
 
-def scene_points(name: str, axes: Axes, run) -> list[Point]:
+def other_method_axes(name: str, axes: Axes, quick: bool) -> Axes:
+    """The sweep of a water method that is not the scene's own, kept within the chart's time (PBF
+    costs several times the paper's model per simulated second): in the quick chart the scene's
+    own settings and dt at the method's own bound (and the column's own point); in the full one
+    the whole star, with the convergence studies only where OTHER_METHOD_CONVERGENCE names it."""
+    if quick:
+        return Axes(dt=(1.0,), hydrostatic_dt=None if axes.hydrostatic_dt is None else ())
+    return replace(axes, convergence=axes.convergence and name in OTHER_METHOD_CONVERGENCE)
+
+
+def scene_points(name: str, axes: Axes, run, quick: bool = False) -> list[Point]:
+    """A scene's points on `axes`, for every water method (`other_method_axes`)."""
     scene = load_scene(name)
     if scene.water is not None:
         points = []
         for method in water_methods(name):
-            points += _water_points(scene, method, axes, run)
+            own = method == water_method(scene)
+            points += _water_points(scene, method, axes if own else other_method_axes(name, axes, quick), run)
         return points
     if "fire" in scene.models:
         return _fire_points(scene, axes, run)

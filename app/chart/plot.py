@@ -1,7 +1,8 @@
 """chart.png: one panel per measure, error (log) against cost (log), one colour per water method or
 smoke integrator, one marker per scene, each scene's shipped default a large star, its Pareto
-front a dashed line, its noise floor (where a measure has one) a dotted line, failed points a red
-cross on the panel's top edge. An error of exactly 0 (a conserved count) is drawn on the floor."""
+front a dashed line, each series' noise floor (where a measure has one) a dotted line, failed
+points a red cross on the panel's top edge and a count in its corner. An error of exactly 0 (a
+conserved count) is drawn on the floor."""
 
 from __future__ import annotations
 
@@ -60,8 +61,9 @@ def _panel(ax, m, rows, marker, floors, orders) -> None:
         if len(front) > 1:
             xs, ys = zip(*front)
             ax.step(xs, ys, where="post", color="black", linestyle="--", linewidth=1.0, zorder=2)
-        if (m.name, scene) in floors:
-            ax.axhline(max(floors[(m.name, scene)], ZERO), color="grey", linestyle=":", linewidth=1.2, zorder=1)
+    for floor in floors:
+        if floor["measure"] == m.name:
+            ax.axhline(max(floor["error"], ZERO), color=COLOURS[series(floor)], linestyle=":", linewidth=1.2, zorder=1)
     ax.set_xscale("log")
     ax.set_yscale("log")
     _span_a_decade(ax)
@@ -85,7 +87,7 @@ def _panel(ax, m, rows, marker, floors, orders) -> None:
                 bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "lightgrey"})
     ax.set_title(f"{m.model}: {m.name}\nagainst {m.against}", fontsize=10)
     ax.set_ylabel(m.unit, fontsize=9)
-    ax.set_xlabel("cost: wall s per simulated s", fontsize=9)
+    ax.set_xlabel("cost: s on one core per simulated s", fontsize=9)
     ax.grid(True, which="major", alpha=0.3)
 
 
@@ -120,8 +122,8 @@ def _legend(ax, rows, marker) -> None:
         Line2D([], [], color="black", linestyle="--", label="Pareto front (per scene)"),
         Line2D([], [], linestyle="none", marker="o", markerfacecolor="none", markeredgecolor="grey",
                label="fine run's twin, other seed"),
-        Line2D([], [], color="grey", linestyle=":", label="noise floor (that twin's error)"),
-        Line2D([], [], linestyle="none", marker="x", color="red", label="failed (blew up), at its cost until then"),
+        Line2D([], [], color="grey", linestyle=":", label="noise floor: that twin's error (series' colour)"),
+        Line2D([], [], linestyle="none", marker="x", color="red", label="failed (blew up or raised), at its cost until then"),
     ]
     ax.legend(handles=handles, loc="center", fontsize=9, ncol=2, frameon=False,
               title="colour: method / integrator; marker: scene", title_fontsize=9)

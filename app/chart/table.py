@@ -156,9 +156,10 @@ def mark_pareto(rows: list[dict]) -> None:
                                     and (o["cost"] < row["cost"] or o["error"] < row["error"]) for o in members)
 
 
-def noise_floors(rows: list[dict]) -> dict:
-    """(measure, scene) -> the error of the reference's twin: the floor of what the measure resolves."""
-    return {(row["measure"], row["scene"]): row["error"] for row in rows if row["study"] == "noise" and _finite(row["error"])}
+def noise_floors(rows: list[dict]) -> list[dict]:
+    """The rows of the references' twins: each one's error is the floor of what its measure resolves
+    for its scene and series."""
+    return [row for row in rows if row["study"] == "noise" and _finite(row["error"])]
 
 
 def _finite(x) -> bool:

@@ -1,13 +1,17 @@
 """Runs that the measures share: a timed, guarded stepping loop, and eddy births that do not
 depend on dt.
 
-Cost (MODEL.md §4): wall seconds per simulated second, 1 / the real-time factor. Only `sim.step()`
-is timed, from the step after `WARMUP_STEPS` (numba's kernels loaded and the first allocations
-made; a water scene's settling, done when the Simulation is built, is not timed either), so what a
-measure computes on the side (fronts, images) does not count. As `flowsim bench scenes` does, the
-timed steps are cut into `WINDOWS` consecutive stretches and the cost is the median of theirs: a
-machine shared with other work slows some stretches, and the median keeps them out. The particle
-count beside it is the mean over the timed steps, for every model the scene runs.
+Cost (MODEL.md §4): wall seconds per simulated second, 1 / the real-time factor, of a run on one
+core (the chart's workers run one numba thread each). Only `sim.step()` is timed, from the step
+after `WARMUP_STEPS` (numba's kernels loaded and the first allocations made; a water scene's
+settling, done when the Simulation is built, is not timed either), so what a measure computes on
+the side (fronts, images) does not count. `cost` is timed by the stepping thread's CPU clock,
+which is its wall time when it has a core to itself, and does not count the time it waits for one:
+on a machine shared with other work (this one, 2 cores, ran at a load of 5 to 13 while the chart
+was made) wall time swung up to 12x with the others' load, CPU time by a few per cent. `wall_cost`
+is the wall clock's reading beside it. As `flowsim bench scenes` does, the timed steps are cut into
+`WINDOWS` consecutive stretches and each cost is the median of theirs. The particle count beside it
+is the mean over the timed steps, for every model the scene runs.
 
 Eddy births. A scene's free eddies are born at random, a Poisson number per clock with mean
 spawn_rate * dt / dt0, drawn from the simulation's random stream; at another dt the draws fall
@@ -60,7 +64,8 @@ class TimedRun:
         self.schedules = tuple(schedules)
         self.warmup_steps = warmup_steps
         self.speed_limit = RUNAWAY_FACTOR * characteristic_speed(sim.scene)
-        self.walls: list[float] = []  # per timed step, s
+        self.walls: list[float] = []  # per timed step, wall s
+        self.cpus: list[float] = []  # per timed step, CPU s of this thread
         self.steps: list[float] = []  # per timed step, simulated s
         self.count_sum = 0
         for schedule in self.schedules:
@@ -68,11 +73,12 @@ class TimedRun:
 
     def step(self) -> None:
         sim = self.sim
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         sim.step()
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
         if sim.step_count > self.warmup_steps:
             self.walls.append(wall)
+            self.cpus.append(cpu)
             self.steps.append(sim.dt)
             self.count_sum += particle_count(sim)
         for schedule in self.schedules:
@@ -95,14 +101,19 @@ class TimedRun:
             self.step()
 
     def cost(self) -> dict:
-        """{cost: wall s per simulated s (the median of the windows'), particles: mean count, timed_steps}."""
+        """{cost, wall_cost: s per simulated s (module docstring), particles: mean count, timed_steps}."""
         n = len(self.walls)
         if n == 0:
-            return {"cost": math.nan, "particles": float(particle_count(self.sim)), "timed_steps": 0}
+            return {"cost": math.nan, "wall_cost": math.nan, "particles": float(particle_count(self.sim)), "timed_steps": 0}
         cuts = np.linspace(0, n, min(WINDOWS, n) + 1).astype(int)
-        walls, steps = np.array(self.walls), np.array(self.steps)
-        costs = [walls[a:b].sum() / steps[a:b].sum() for a, b in zip(cuts[:-1], cuts[1:])]
-        return {"cost": float(np.median(costs)), "particles": self.count_sum / n, "timed_steps": n}
+        steps = np.array(self.steps)
+
+        def median_rate(seconds):
+            seconds = np.array(seconds)
+            return float(np.median([seconds[a:b].sum() / steps[a:b].sum() for a, b in zip(cuts[:-1], cuts[1:])]))
+
+        return {"cost": median_rate(self.cpus), "wall_cost": median_rate(self.walls), "particles": self.count_sum / n,
+                "timed_steps": n}
 
 
 class BirthSchedule:

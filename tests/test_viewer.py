@@ -57,10 +57,11 @@ accurate = ["water.spacing=0.015"]
 
 
 class Sender:
-    """A panel's sender as the loop sees it (`origin.client`), keeping the notifications it gets."""
+    """A request's origin as the loop sees it (`origin.client`, `origin.panel`), keeping the
+    notifications it gets."""
 
     def __init__(self):
-        self.client = self
+        self.client = self.panel = self
         self.notes: list[tuple[str, str]] = []
 
     def add_notification(self, title, body, **kw):

@@ -82,7 +82,7 @@ class Viewer:
         return []
 
     def __getattr__(self, name):
-        if not name.startswith("request_"):
+        if not name.startswith("request_") and name not in ("set_display", "notify", "toggle_record", "snapshot"):
             raise AttributeError(name)
         return lambda *args, **kw: self.sent.append((name, args, kw))
 
@@ -108,7 +108,8 @@ def test_the_quality_control_offers_every_level_and_says_what_each_changes(tmp_p
     assert tuple(quality.options) == QUALITY_LEVELS and quality.value == "balanced"
     assert "draft: water.spacing=0.04, water.radius=0.1" in quality.kw["hint"]
     quality.fire("draft")
-    assert viewer.sent[-1] == ("request_quality", ("draft", controls), {})
+    name, (level, origin), _ = viewer.sent[-1]
+    assert (name, level, origin.panel) == ("request_quality", "draft", controls)
     _, _, plain = build(tmp_path, TINY)
     assert tuple(plain.find("Quality").options) == QUALITY_LEVELS
     assert "draft and accurate are balanced" in plain.find("Quality").kw["hint"]
@@ -130,7 +131,8 @@ def test_the_method_dropdown_sets_the_method_with_a_reset(tmp_path):
     method = gui.find("Water method")
     assert set(method.options) >= {"paper", "pbf"} and method.value == "paper"
     method.fire("pbf")
-    assert viewer.sent[-1] == ("request_param", ("water.method", "pbf", controls), {"reset": True})
+    name, (key, value, origin), kw = viewer.sent[-1]
+    assert (name, key, value, origin.panel, kw) == ("request_param", "water.method", "pbf", controls, {"reset": True})
 
 
 def test_a_scene_without_water_gets_auto_dt_for_its_own_dt_and_no_method(tmp_path):

@@ -1,8 +1,14 @@
 """Capture: "Record" (what is shown, as a .viser file that viser replays, and the same recording in
-one HTML page any browser replays offline) and "Snapshot" (what one browser renders, as a PNG)."""
+one HTML page any browser replays offline) and "Snapshot" (what one browser renders, as a PNG).
+
+Files are named from a slug of the scene's name (a scene file names itself: `../x` must not write
+outside the output folder) and the time, inside the output folder (checked after resolving), and
+never overwrite one: each is created exclusively, with a counter suffix when the name is taken.
+"""
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -17,6 +23,39 @@ from .controls import Panels
 def recording_html(data: bytes) -> str | None:
     """A standalone page replaying a .viser recording (None if viser's client page is not found)."""
     return embed_recording(data)
+
+
+SLUG_LENGTH = 60  # characters of a scene's name kept in a file name
+
+
+def slug(name) -> str:
+    """A file name's stem from a scene's name: letters, digits, '.', '_' and '-' only, no leading
+    dot, at most SLUG_LENGTH characters ("scene" if nothing is left)."""
+    text = re.sub(r"[^A-Za-z0-9._-]+", "-", str(name)).strip(".-_")
+    return re.sub(r"-{2,}", "-", text)[:SLUG_LENGTH].rstrip(".-_") or "scene"
+
+
+def claim(out_dir: Path, stem: str, suffixes: tuple[str, ...]) -> list[Path]:
+    """New, empty files `out_dir / (stem + suffix)` for every suffix, created exclusively (never an
+    existing file, nor a link's target), with "-2", "-3", ... after the stem when one is taken.
+    Each lies in `out_dir` once resolved."""
+    folder = Path(out_dir).resolve()
+    folder.mkdir(parents=True, exist_ok=True)
+    for n in range(1, 10_000):
+        name = slug(stem) + ("" if n == 1 else f"-{n}")
+        paths = [folder / f"{name}{suffix}" for suffix in suffixes]
+        if any(p.resolve().parent != folder for p in paths):
+            continue  # a link that leads out of the folder holds the name: taken
+        made = []
+        try:
+            for path in paths:
+                with open(path, "xb"):
+                    made.append(path)
+            return paths
+        except FileExistsError:
+            for path in made:
+                path.unlink(missing_ok=True)
+    raise FileExistsError(f"{folder}: every name for {stem} is taken")
 
 
 def on_white(image: np.ndarray) -> np.ndarray:
@@ -41,6 +80,7 @@ class Capture:
         self._lock = threading.Lock()
         self._serializer = None
         self._last = 0.0
+        self._snapping = threading.Lock()  # one snapshot at a time: each can wait on a browser for 20 s
 
     @property
     def recording(self) -> bool:
@@ -64,19 +104,37 @@ class Capture:
             else:
                 serializer, self._serializer = self._serializer, None
                 data = serializer.serialize()
-                self.out_dir.mkdir(parents=True, exist_ok=True)
-                path = self.out_dir / f"{self._name()}-{time.strftime('%Y%m%d-%H%M%S')}.viser"
-                path.write_bytes(data)
-                page = recording_html(data)
-                if page is not None:  # the same recording in one file that any browser replays offline
-                    path.with_suffix(".html").write_text(page)
-                self._notify(client, "Recording saved", f"{path} ({len(data) / 1e6:.1f} MB)", "green", auto_close=15)
-                self._log(f"recording saved: {path}")
+                try:
+                    path, html = claim(self.out_dir, f"{self._name()}-{time.strftime('%Y%m%d-%H%M%S')}",
+                                       (".viser", ".html"))
+                    path.write_bytes(data)
+                    page = recording_html(data)
+                    if page is not None:  # the same recording in one file that any browser replays offline
+                        html.write_text(page)
+                    else:
+                        html.unlink(missing_ok=True)
+                except (OSError, ValueError) as exc:
+                    path = None
+                    self._notify(client, "Recording not saved", str(exc), "red", auto_close=15)
+                    self._log(f"recording not saved: {exc}")
+                else:
+                    self._notify(client, "Recording saved", f"{path.name} ({len(data) / 1e6:.1f} MB)", "green",
+                                 auto_close=15)
+                    self._log(f"recording saved: {path}")
         self._panels.show_recording(self._serializer is not None)
         return path
 
     def snapshot(self, client=None) -> Path | None:
-        """Save what `client` (default: any connected one) shows as a PNG."""
+        """Save what `client` (default: any connected one) shows as a PNG. One at a time."""
+        if not self._snapping.acquire(blocking=False):
+            self._notify(client, "Busy", "a snapshot is being taken", "yellow", auto_close=5)
+            return None
+        try:
+            return self._snapshot(client)
+        finally:
+            self._snapping.release()
+
+    def _snapshot(self, client) -> Path | None:
         import imageio.v3 as iio
 
         if client is None:
@@ -91,8 +149,11 @@ class Capture:
         except Exception as exc:
             self._notify(client, "Snapshot failed", str(exc), "red")
             return None
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        path = self.out_dir / f"{self._name()}-{time.strftime('%Y%m%d-%H%M%S')}.png"
-        iio.imwrite(path, on_white(image))
-        self._notify(client, "Snapshot saved", str(path), "green", auto_close=8)
+        try:
+            (path,) = claim(self.out_dir, f"{self._name()}-{time.strftime('%Y%m%d-%H%M%S')}", (".png",))
+            iio.imwrite(path, on_white(image), extension=".png")
+        except (OSError, ValueError) as exc:
+            self._notify(client, "Snapshot not saved", str(exc), "red")
+            return None
+        self._notify(client, "Snapshot saved", path.name, "green", auto_close=8)
         return path

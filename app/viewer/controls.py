@@ -8,8 +8,9 @@ None) are ignored, so syncing one panel from another cannot loop.
 
 from __future__ import annotations
 
+import math
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Protocol
 
@@ -20,10 +21,26 @@ from flowsim_core.scenes import QUALITY_LEVELS
 from flowsim_core.water import WATER_SPECS
 
 from .bounds import AUTO_FRACTION, AUTO_RANGE
-from .data import DisplaySettings, ObstacleView, SceneInfo
-from .sliders import SliderSpec, compose_vector, nice_step, round_up, slider_value, sliders_for
+from .data import DISPLAY_RANGES, DisplaySettings, ObstacleView, Origin, SceneInfo
+from .sliders import (
+    OBSTACLE_SCALE,
+    SEED_MAX,
+    SliderSpec,
+    checked_bool,
+    checked_choice,
+    checked_number,
+    checked_pose,
+    checked_range,
+    checked_seed,
+    compose_vector,
+    nice_step,
+    round_up,
+    slider_value,
+    sliders_for,
+)
 
 DT_KEYS = ("water.dt", "scene.dt")  # the dt sliders: auto dt sets dt instead
+DEFAULT_DISPLAY = DisplaySettings()  # what a panel shows for a stored setting it cannot
 
 
 class Commands(Protocol):
@@ -48,25 +65,25 @@ class Commands(Protocol):
 
     def mesh_choices(self) -> list[str]: ...
 
-    def request_switch(self, name: str, origin: Controls | None = None, wait: bool = False) -> None: ...
+    def request_switch(self, name: str, origin: Origin | None = None, wait: bool = False) -> None: ...
 
     def request_play(self, playing: bool) -> None: ...
 
     def request_step(self) -> None: ...
 
-    def request_reset(self, seed: int | None = None) -> None: ...
+    def request_reset(self, seed: int | None = None, origin: Origin | None = None) -> None: ...
 
-    def request_param(self, key: str, value, origin: Controls | None = None, reset: bool = False) -> None: ...
+    def request_param(self, key: str, value, origin: Origin | None = None, reset: bool = False) -> None: ...
 
     def request_auto_dt(self, on: bool) -> None: ...
 
-    def request_quality(self, quality: str, origin: Controls | None = None) -> None: ...
+    def request_quality(self, quality: str, origin: Origin | None = None) -> None: ...
 
-    def request_pose(self, uid: int, position, wxyz, origin: Controls | None = None) -> None: ...
+    def request_pose(self, uid: int, position, wxyz, origin: Origin | None = None) -> None: ...
 
-    def request_scale(self, uid: int, factor: float) -> None: ...
+    def request_scale(self, uid: int, factor: float, origin: Origin | None = None) -> None: ...
 
-    def request_remove(self, uid: int) -> None: ...
+    def request_remove(self, uid: int, origin: Origin | None = None) -> None: ...
 
     def request_add_asset(self, filename: str, client=None) -> int | None: ...
 
@@ -78,10 +95,19 @@ class Commands(Protocol):
 
     def snapshot(self, client=None) -> Path | None: ...
 
+    def notify(self, client, title: str, body: str, color, **kw): ...  # to one client (None: all)
+
 
 class Controls:
     """One control panel and its obstacle gizmos. `gui` and `scene_api` are server-wide (open
-    classroom) or one presenter client's (`client` then set)."""
+    classroom) or one presenter client's (`client` then set).
+
+    Every value a browser sends is checked here, whatever its widget allows (a browser can send
+    NaN, 1e30, a string for a number, a name that is not among a dropdown's options): a value
+    refused is not acted on, its sender is told why, and the control shows the value in force
+    again. Every number control holds a float, so that viser's cast of what a browser sends
+    (`type(value)(sent)`) cannot make an int too large for msgpack, which viser would echo to
+    every other browser and close each of them with it."""
 
     def __init__(self, viewer: Commands, gui, scene_api, client=None):
         self.viewer = viewer
@@ -91,13 +117,45 @@ class Controls:
         self.lock = threading.RLock()
         self._folders: list = []
         self._sliders: dict[int, tuple[SliderSpec, object]] = {}
+        self._bounds: dict[int, tuple[float, float]] = {}  # id(slider) -> its (min, max)
         self._gizmos: dict[int, object] = {}
         self._info: SceneInfo | None = None
+        self._seed = 0  # the Seed field's value in force: what Reset uses
+        self._mesh: str | None = None  # the Mesh dropdown's
+        self._obstacle: str | None = None  # the Obstacle dropdown's
+        self._scale = 1.0  # the Scale slider's
         self.play_button = None
         self.record_button = None
         self.obstacle_select = None
         self.auto_box = None
         self.method_select = None
+
+    # -- what a browser sends --------------------------------------------------------------------
+
+    def _on_value(self, handle, check: Callable, act: Callable, in_force: Callable) -> None:
+        """When a browser changes `handle`: `act(check(value), client)`. A value `check` refuses
+        (ValueError) is not acted on: its sender is told why, and `handle` shows `in_force()`."""
+
+        def update(event):
+            if event.client is None:  # set by code
+                return
+            try:
+                value = check(event.target.value)
+            except (ValueError, TypeError) as exc:
+                self._refuse(event.client, handle, str(exc), in_force)
+                return
+            act(value, event.client)
+
+        handle.on_update(update)
+
+    def _refuse(self, client, handle, why: str, in_force: Callable) -> None:
+        label = getattr(handle, "label", "")
+        self.viewer.notify(client, "Refused", f"{label}: {why}" if label else why, "red", auto_close=10)
+        with self.lock:
+            try:
+                handle.value = in_force()
+            except Exception:  # a removed handle (a rebuild meanwhile): the rebuild shows the value
+                pass
 
     # -- building --------------------------------------------------------------------------------
 
@@ -105,39 +163,47 @@ class Controls:
         with self.lock:
             self.remove()
             self._info = info
+            self._seed = int(info.seed)
             v, gui = self.viewer, self.gui
             sim_folder = gui.add_folder("Simulation", order=1)
             self._folders.append(sim_folder)
             with sim_folder:
                 names = list(v.scene_names) + ([] if info.name in v.scene_names else [info.source])
-                scene = gui.add_dropdown("Scene", names, initial_value=info.name if info.name in v.scene_names else info.source)
-                scene.on_update(lambda e: e.client is not None and v.request_switch(e.target.value, self))
+                current = info.name if info.name in v.scene_names else info.source
+                scene = gui.add_dropdown("Scene", names, initial_value=current)
+                self._on_value(scene, lambda x: checked_choice(x, names),
+                               lambda x, client: v.request_switch(x, Origin(self, client)), lambda: current)
                 quality = gui.add_dropdown("Quality", QUALITY_LEVELS, initial_value=info.quality,
                                            hint=quality_hint(info.scene))
-                quality.on_update(lambda e: e.client is not None and v.request_quality(e.target.value, self))
+                self._on_value(quality, lambda x: checked_choice(x, QUALITY_LEVELS),
+                               lambda x, client: v.request_quality(x, Origin(self, client)), lambda: info.quality)
                 self.play_button = gui.add_button("Pause" if v.playing else "Play", icon=None)
                 self.play_button.on_click(lambda e: v.request_play(not v.playing))
                 step = gui.add_button("Step")
                 step.on_click(lambda e: v.request_step())
-                seed = gui.add_number("Seed", int(info.seed), min=0, step=1)
+                seed = gui.add_number("Seed", float(self._seed), min=0, max=SEED_MAX, step=1)
+                self._on_value(seed, checked_seed, lambda x, client: setattr(self, "_seed", x),
+                               lambda: float(self._seed))
                 reset = gui.add_button("Reset")
-                reset.on_click(lambda e: v.request_reset(int(seed.value)))
+                reset.on_click(lambda e: v.request_reset(self._seed, Origin(self, e.client)))
                 self.auto_box = gui.add_checkbox(
                     "Auto dt", v.auto_dt, hint=f"each step dt = {AUTO_FRACTION} × the stability bound at the fastest "
                     f"particle's speed, within {AUTO_RANGE:g}× of the scene's dt either way")
-                self.auto_box.on_update(lambda e: e.client is not None and v.request_auto_dt(bool(e.target.value)))
+                self._on_value(self.auto_box, checked_bool, lambda x, client: v.request_auto_dt(x), lambda: v.auto_dt)
             par = gui.add_folder("Parameters", order=2)
             self._folders.append(par)
             self._sliders = {}
             with par:
                 methods = WATER_SPECS.get("method")
                 if info.scene.water is not None and methods is not None and methods.choices:
+                    choices = tuple(methods.choices)
                     self.method_select = gui.add_dropdown(
-                        "Water method", methods.choices, initial_value=lookup_param(info.scene, "water.method"),
+                        "Water method", choices, initial_value=lookup_param(info.scene, "water.method"),
                         hint="paper: the behavioural rules (a)-(d); pbf: Position Based Fluids (Macklin & Müller "
                              "2013). The scene resets.")
-                    self.method_select.on_update(
-                        lambda e: e.client is not None and v.request_param("water.method", e.target.value, self, reset=True))
+                    self._on_value(self.method_select, lambda x: checked_choice(x, choices),
+                                   lambda x, client: v.request_param("water.method", x, Origin(self, client), reset=True),
+                                   lambda: lookup_param(v.scene, "water.method"))
                 for spec in sliders_for(info.scene):
                     self._add_slider(spec, info)
                 self.show_auto_dt(v.auto_dt)
@@ -164,60 +230,82 @@ class Controls:
         value = slider_value(spec, scene)
         if spec.part == "range":
             hi0 = value[1]
+            lo, hi = 0.0, round_up(2 * hi0)
             handle = self.gui.add_multi_slider(
-                spec.label, 0.0, round_up(2 * hi0), nice_step(2 * hi0), value, min_range=nice_step(2 * hi0),
+                spec.label, lo, hi, nice_step(2 * hi0), value, min_range=nice_step(2 * hi0),
                 hint=spec.hint or None,
             )
         else:
             base = np.linalg.norm(np.asarray(v0, dtype=float)) if spec.part in ("magnitude", "direction") else v0
             lo, hi, step = spec.bounds(float(base), scene)
-            if spec.part == "int":
-                lo, hi, step = int(lo), int(hi), int(step)
-                value = int(min(max(value, lo), hi))
+            if spec.part == "int":  # whole numbers, held as floats (the class's docstring)
+                lo, hi, step = float(int(lo)), float(int(hi)), float(int(step))
+                value = float(min(max(value, lo), hi))
             else:
                 lo, hi = min(lo, value), max(hi, value)
             handle = self.gui.add_slider(spec.label, lo, hi, step, value, hint=spec.hint or None)
         self._sliders[id(handle)] = (spec, handle)
-        handle.on_update(lambda e, spec=spec: e.client is not None and self._slider_moved(spec, e.target))
+        self._bounds[id(handle)] = (lo, hi)
 
-    def _slider_moved(self, spec: SliderSpec, handle) -> None:
+        def check(x, lo=lo, hi=hi):
+            if spec.part == "range":
+                return checked_range(x, lo, hi)
+            return checked_number(x, lo, hi, integer=spec.part == "int")
+
+        self._on_value(handle, check, lambda x, client: self._slider_moved(spec, handle, x, Origin(self, client)),
+                       lambda: slider_value(spec, self.viewer.scene))
+
+    def _slider_moved(self, spec: SliderSpec, handle, value, origin: Origin) -> None:
+        """Slider `handle` of `spec` moved to `value` (checked)."""
         v = self.viewer
         if spec.part in ("magnitude", "direction"):
-            mag = next(h.value for s, h in self._sliders.values() if s.key == spec.key and s.part == "magnitude")
-            dirs = [h.value for s, h in self._sliders.values() if s.key == spec.key and s.part == "direction"]
+            def part(name):
+                s, h = next((s, h) for s, h in self._sliders.values() if s.key == spec.key and s.part == name)
+                if h is handle:
+                    return value
+                try:  # the other slider of the pair, as it shows now
+                    return checked_number(h.value, *self._bounds[id(h)])
+                except (ValueError, TypeError):
+                    return slider_value(s, v.scene)
+
+            has_direction = any(s.key == spec.key and s.part == "direction" for s, _ in self._sliders.values())
+            mag = part("magnitude")
             old = lookup_param(v.scene, spec.key)
-            if not dirs:  # no direction slider: keep the scene's direction
+            if not has_direction:  # no direction slider: keep the scene's direction
                 arr = np.asarray(old, dtype=float)
                 n = np.linalg.norm(arr)
                 unit = arr / n if n > 0 else np.eye(len(arr))[1] * -1
-                v.request_param(spec.key, list(unit * float(mag)), self)
+                v.request_param(spec.key, list(unit * float(mag)), origin)
             else:
-                v.request_param(spec.key, compose_vector(spec.key, float(mag), float(dirs[0]), old), self)
+                v.request_param(spec.key, compose_vector(spec.key, float(mag), float(part("direction")), old), origin)
         elif spec.part == "range":
             prefix = spec.key.rsplit(".", 1)[0]
-            lo, hi = (float(x) for x in handle.value)
-            v.request_param(prefix + ".radius_range", (lo, hi), self)
+            v.request_param(prefix + ".radius_range", tuple(value), origin)
         elif spec.part == "int":
-            v.request_param(spec.key, int(handle.value), self)
+            v.request_param(spec.key, int(value), origin)
         else:
-            v.request_param(spec.key, float(handle.value), self)
+            v.request_param(spec.key, float(value), origin)
 
     def _display_controls(self, info: SceneInfo) -> None:
         v, gui, d = self.viewer, self.gui, self.viewer.display
         models = info.models
 
         def toggle(label, attr):
-            box = gui.add_checkbox(label, getattr(d, attr))
-            box.on_update(lambda e: e.client is not None and v.set_display(attr, bool(e.target.value)))
+            box = gui.add_checkbox(label, bool(getattr(d, attr)))
+            self._on_value(box, checked_bool, lambda x, client: v.set_display(attr, x), lambda: bool(getattr(d, attr)))
+
+        def number(label, attr, step, integer=False):
+            lo, hi = DISPLAY_RANGES[attr]
+            handle = gui.add_slider(label, lo, hi, step, shown(getattr(d, attr), lo, hi, getattr(DEFAULT_DISPLAY, attr)))
+            self._on_value(handle, lambda x: checked_number(x, lo, hi, integer=integer),
+                           lambda x, client: v.set_display(attr, x), lambda: shown(getattr(d, attr), lo, hi, lo))
 
         if "water" in models:
             toggle("Particles", "particles")
             if info.dimension == 2:
                 toggle("Trails", "trails")
-                length = gui.add_slider("Trail length (frames)", 1, 120, 1, int(d.trail_length))
-                length.on_update(lambda e: e.client is not None and v.set_display("trail_length", float(e.target.value)))
-            size = gui.add_slider("Point size (× spacing)", 0.2, 3.0, 0.1, float(d.point_scale))
-            size.on_update(lambda e: e.client is not None and v.set_display("point_scale", float(e.target.value)))
+                number("Trail length (frames)", "trail_length", 1.0, integer=True)
+            number("Point size (× spacing)", "point_scale", 0.1)
         if info.has_eddies:
             toggle("Eddies", "eddies")
         if "smoke" in models:
@@ -230,33 +318,51 @@ class Controls:
 
     def _obstacle_controls(self, info: SceneInfo) -> None:
         v, gui = self.viewer, self.gui
-        meshes = v.mesh_choices()
+        meshes = list(v.mesh_choices())
         if meshes:
+            self._mesh = meshes[0]
             pick = gui.add_dropdown("Mesh", meshes, initial_value=meshes[0])
+            self._on_value(pick, lambda x: checked_choice(x, meshes),
+                           lambda x, client: setattr(self, "_mesh", x), lambda: self._mesh)
             add = gui.add_button("Add mesh")
-            add.on_click(lambda e: v.request_add_asset(pick.value, e.client))
+            add.on_click(lambda e: v.request_add_asset(self._mesh, e.client))
         upload = gui.add_upload_button("Upload mesh (STL, OBJ, PLY, GLB)",
                                        hint="placed at the domain's centre; drag it with the gizmo")
         upload.on_upload(lambda e: v.request_add_upload(e.target.value.name, e.target.value.content, e.client))
-        labels = self._obstacle_labels(v.obstacle_list())
-        self.obstacle_select = gui.add_dropdown("Obstacle", labels or ["(none)"], initial_value=(labels or ["(none)"])[0])
-        scale = gui.add_slider("Scale (×)", 0.5, 1.5, 0.01, 1.0, hint="relative to its size when added; no rebuild")
-        scale.on_update(lambda e: e.client is not None and self._selected() is not None
-                        and v.request_scale(self._selected(), float(e.target.value)))
+        labels = self._obstacle_labels(v.obstacle_list()) or ["(none)"]
+        self._obstacle = labels[0]
+        self.obstacle_select = gui.add_dropdown("Obstacle", labels, initial_value=labels[0])
+        self._on_value(self.obstacle_select, lambda x: checked_choice(x, self._obstacle_options()),
+                       lambda x, client: setattr(self, "_obstacle", x), lambda: self._obstacle)
+        lo, hi, step = OBSTACLE_SCALE
+        self._scale = 1.0
+        scale = gui.add_slider("Scale (×)", lo, hi, step, 1.0, hint="relative to its size when added; no rebuild")
+        self._on_value(scale, lambda x: checked_number(x, lo, hi), self._scale_moved, lambda: self._scale)
         remove = gui.add_button("Remove obstacle")
-        remove.on_click(lambda e: self._selected() is not None and v.request_remove(self._selected()))
+        remove.on_click(lambda e: self._selected() is not None and v.request_remove(self._selected(), Origin(self, e.client)))
         self.sync_gizmos(v.obstacle_list())
+
+    def _scale_moved(self, factor: float, client) -> None:
+        self._scale = factor
+        uid = self._selected()
+        if uid is not None:
+            self.viewer.request_scale(uid, factor, Origin(self, client))
+
+    def _obstacle_options(self) -> list[str]:
+        options = getattr(self.obstacle_select, "options", None)
+        return list(options) if options is not None else []
 
     @staticmethod
     def _obstacle_labels(obstacles) -> list[str]:
         return [f"{o.uid}: {o.label}" for o in obstacles]
 
     def _selected(self) -> int | None:
-        if self.obstacle_select is None:
+        """The uid of the obstacle chosen in the Obstacle dropdown (its value in force)."""
+        text = self._obstacle
+        if text is None:
             return None
-        text = str(self.obstacle_select.value)
         head = text.split(":", 1)[0]
-        return int(head) if head.isdigit() else None
+        return int(head) if head.isdigit() and len(head) < 12 else None
 
     # -- syncing from the simulation --------------------------------------------------------------
 
@@ -318,10 +424,12 @@ class Controls:
                     self._gizmos[uid] = self._make_gizmo(o, info)
             if self.obstacle_select is not None:
                 labels = self._obstacle_labels(obstacles) or ["(none)"]
+                if self._obstacle not in labels:
+                    self._obstacle = labels[-1]
                 try:
                     self.obstacle_select.options = labels
-                    if self.obstacle_select.value not in labels:
-                        self.obstacle_select.value = labels[-1]
+                    if self.obstacle_select.value != self._obstacle:
+                        self.obstacle_select.value = self._obstacle
                 except RuntimeError:
                     pass
 
@@ -338,8 +446,15 @@ class Controls:
         def moved(event, uid=o.uid):
             if event.client is None:
                 return
-            v.request_pose(uid, np.asarray(event.target.position, dtype=float),
-                           np.asarray(event.target.wxyz, dtype=float), self)
+            try:
+                position, wxyz = checked_pose(event.target.position, event.target.wxyz, info.lower, info.upper)
+            except (ValueError, TypeError) as exc:
+                v.notify(event.client, "Refused", f"obstacle {uid}: {exc}", "red", auto_close=10)
+                view = next((ob for ob in v.obstacle_list() if ob.uid == uid), None)
+                if view is not None:
+                    self.move_gizmo(uid, view.position, view.wxyz)
+                return
+            v.request_pose(uid, position, wxyz, Origin(self, event.client))
 
         gizmo.on_update(moved)
         return gizmo
@@ -382,6 +497,16 @@ class Controls:
             self.obstacle_select = None
             self.auto_box = None
             self.method_select = None
+
+
+def shown(value, lo: float, hi: float, default: float) -> float:
+    """A stored setting as a slider of [lo, hi] can show it: clamped, `default` if not a number
+    (a panel is built whole whatever was stored)."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return float(default)
+    return min(max(x, lo), hi) if math.isfinite(x) else float(default)
 
 
 def quality_hint(scene) -> str:

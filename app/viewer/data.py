@@ -48,6 +48,16 @@ class SceneInfo:
 
 
 @dataclass(frozen=True)
+class Origin:
+    """Who asked for something: the panel it came from (`panel`, a Controls: a refused setting is
+    shown back on it, the other panels are synced) and the browser that sent it (`client`, a
+    viser ClientHandle: told of a refusal or a failure; None: the code, or nobody known)."""
+
+    panel: object
+    client: object = None
+
+
+@dataclass(frozen=True)
 class ObstacleView:
     """An obstacle as the viewer shows it: its uid and label (the viewer's own names for it, see
     obstacle_map.py) and its pose in viser's terms."""
@@ -80,8 +90,15 @@ class Frame:
     measures: dict | None = None
 
 
+DISPLAY_RANGES = {"trail_length": (1.0, 120.0), "point_scale": (0.2, 3.0)}  # frames; × the particle spacing
+
+
 @dataclass
 class DisplaySettings:
+    """What is drawn, as every browser sees it. A setting out of its range (DISPLAY_RANGES) or of
+    the wrong type is refused (ValueError) and the setting kept, so the panels built later for
+    any scene can show every setting."""
+
     particles: bool = True
     trails: bool = True
     trail_length: float = 30.0  # frames
@@ -92,3 +109,22 @@ class DisplaySettings:
     obstacles: bool = True
     gizmos: bool = True  # the obstacles' transform controls
     walls: bool = True
+
+    def __setattr__(self, attr: str, value) -> None:
+        object.__setattr__(self, attr, display_value(attr, value))
+
+
+def display_value(attr: str, value):
+    """`value` checked for the display setting `attr` (a bool, or a number within its range)."""
+    if attr in DISPLAY_RANGES:
+        lo, hi = DISPLAY_RANGES[attr]
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ValueError(f"{attr}: {value!r} is not a number")
+        if not lo <= float(value) <= hi:  # NaN fails too
+            raise ValueError(f"{attr}: {float(value):g} is outside [{lo:g}, {hi:g}]")
+        return float(value)
+    if attr not in DisplaySettings.__dataclass_fields__:
+        raise ValueError(f"no display setting {attr!r}")
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{attr}: {value!r} is not true or false")
+    return bool(value)

@@ -25,8 +25,6 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from flowsim_core import (
     Guard,
     MeshError,
@@ -39,14 +37,29 @@ from flowsim_core import (
     load_scene,
     lookup_param,
     obstacle_spacing,
+    scene_names,
 )
+from flowsim_core.scenes import QUALITY_LEVELS
 
 from . import drawing as dr
 from .bounds import AutoDt, BoundsWatch, level, max_speed, outside_text, settings_warning
-from .controls import Controls, Panels
-from .data import SceneInfo
+from .controls import Panels
+from .data import Origin, SceneInfo
 from .frame import FrameStream, StepClock, make_frame
-from .obstacle_map import ObstacleMap, place_mesh, set_pose
+from .obstacle_map import ObstacleMap, mesh_choices, place_mesh, set_pose
+from .sliders import (
+    OBSTACLE_SCALE,
+    brief,
+    checked_choice,
+    checked_number,
+    checked_pose,
+    checked_seed,
+    checked_setting,
+)
+
+MAX_QUEUED = 256  # commands waiting at once: more are refused (Busy), a flood of clicks never piles up
+MAX_PENDING_STEPS = 30  # Step clicks waiting at once: more are dropped
+LABEL_LENGTH = 60  # characters of an upload's file name kept as its label
 
 
 class Session:
@@ -96,25 +109,60 @@ class SimLoop:
         self._wake = threading.Event()
         self._dirty = True
         self._switching = threading.Lock()
+        self._operator_sources: set[str] = set()  # scenes the code loaded (--scene PATH): a browser may reload them
 
     # -- what other threads call: they only post ----------------------------------------------------
+    #
+    # Every value is checked here before it is queued (a refusal is told to its sender at once),
+    # and again when the simulation thread applies it; a request that fails when applied is
+    # reported to its sender, and the loop goes on as before.
 
     def wake(self) -> None:
         self._wake.set()
 
-    def _post(self, fn, *args) -> None:
-        self._commands.put((fn, args))
+    def _post(self, fn, *args, origin: Origin | None = None) -> None:
+        if self._commands.qsize() >= MAX_QUEUED:
+            self._refuse(origin, "Busy", f"{MAX_QUEUED} requests are waiting: try again in a moment")
+            return
+        self._commands.put((fn, args, origin))
         self._wake.set()
 
-    def request_param(self, key: str, value, origin: Controls | None = None, reset: bool = False) -> None:
+    def _refuse(self, origin: Origin | None, what: str, why: str) -> None:
+        """A request refused: its sender is told (and the log, for a request from the code)."""
+        self._log(f"refused: {what}: {why}")
+        client = _client(origin)
+        if client is not None:
+            self._notify(client, "Refused", f"{what}: {why}", "red", auto_close=10)
+
+    def _failed(self, origin: Origin | None, what: str) -> None:
+        """A request that raised when applied: its sender is told (everyone, when no sender is
+        known); the loop goes on."""
+        self._log(f"request failed: {what}\n" + traceback.format_exc())
+        why = traceback.format_exc(limit=0).strip().splitlines()[-1]
+        self._notify(_client(origin), "Request failed", f"{what}: {why}", "red", auto_close=12)
+
+    def request_param(self, key: str, value, origin: Origin | None = None, reset: bool = False) -> None:
         """Set a parameter live; `reset`: one that takes effect only from a reset (the water's
         method), so the simulation is reset with it."""
+        try:
+            if not isinstance(key, str) or len(key) > 100:
+                raise ValueError(f"no parameter {brief(key)}")
+            value = checked_setting(value)
+        except ValueError as exc:
+            self._refuse(origin, "Setting", str(exc))
+            self._show_back(origin, key)
+            return
         if reset:
-            self._post(self._do_param_reset, key, value, origin)
+            self._post(self._do_param_reset, key, value, origin, origin=origin)
             return
         with self._input_lock:
             self._params[key] = (value, origin)
         self._wake.set()
+
+    def _show_back(self, origin: Origin | None, key) -> None:
+        panel, s = _panel(origin), self.session
+        if panel is not None and s is not None and isinstance(key, str):
+            panel.show_param(key, s.sim.scene)
 
     def request_auto_dt(self, on: bool) -> None:
         self._post(self._do_auto_dt, bool(on))
@@ -125,37 +173,68 @@ class SimLoop:
     def request_step(self) -> None:
         self._post(self._do_step)
 
-    def request_reset(self, seed: int | None = None) -> None:
-        self._post(self._do_reset, seed)
+    def request_reset(self, seed: int | None = None, origin: Origin | None = None) -> None:
+        if seed is not None:
+            try:
+                seed = checked_seed(seed)
+            except ValueError as exc:
+                self._refuse(origin, "Reset", str(exc))
+                return
+        self._post(self._do_reset, seed, origin=origin)
 
-    def request_scale(self, uid: int, factor: float) -> None:
-        self._post(self._do_scale, uid, float(factor))
+    def request_scale(self, uid: int, factor: float, origin: Origin | None = None) -> None:
+        try:
+            factor = checked_number(factor, *OBSTACLE_SCALE[:2])
+        except ValueError as exc:
+            self._refuse(origin, "Scale", str(exc))
+            return
+        self._post(self._do_scale, uid, factor, origin=origin)
 
-    def request_remove(self, uid: int) -> None:
-        self._post(self._do_remove, uid)
+    def request_remove(self, uid: int, origin: Origin | None = None) -> None:
+        self._post(self._do_remove, uid, origin=origin)
 
     def request_frame(self) -> None:
         """Show again (a display setting changed while paused)."""
         self._post(lambda: None)
 
-    def request_pose(self, uid: int, position, wxyz, origin: Controls | None = None) -> None:
+    def request_pose(self, uid: int, position, wxyz, origin: Origin | None = None) -> None:
+        info = self.info
+        try:
+            if info is None:
+                raise ValueError("no scene runs yet")
+            position, wxyz = checked_pose(position, wxyz, info.lower, info.upper)
+        except ValueError as exc:
+            self._refuse(origin, f"obstacle {brief(uid)}", str(exc))
+            return
         with self._input_lock:
-            self._poses[uid] = (np.asarray(position, float), np.asarray(wxyz, float), origin)
+            self._poses[uid] = (position, wxyz, origin)
         self._wake.set()
 
-    def request_switch(self, name: str, origin: Controls | None = None, wait: bool = False) -> None:
-        """Build the new scene's session on a worker thread (the old one keeps running), then swap."""
+    def request_switch(self, name: str, origin: Origin | None = None, wait: bool = False) -> None:
+        """Build the new scene's session on a worker thread (the old one keeps running), then swap.
+        From a browser (`origin` given) only a shipped scene, or one the operator loaded (the
+        command line's --scene PATH), may be named: never a path of the browser's choosing."""
+        if origin is None:
+            self._operator_sources.add(str(name))
+        elif not (isinstance(name, str) and (name in scene_names() or name in self._operator_sources)):
+            self._refuse(origin, "Scene", f"{brief(name)} is not one of the scenes offered")
+            return
         self._load(name, lambda: self.make_session(name, None, (), self.quality), origin, wait)
 
-    def request_quality(self, quality: str, origin: Controls | None = None, wait: bool = False) -> None:
+    def request_quality(self, quality: str, origin: Origin | None = None, wait: bool = False) -> None:
         """Reload the running scene at another quality level (its seed and first overrides kept),
         as a scene switch does."""
+        try:
+            quality = checked_choice(quality, QUALITY_LEVELS)
+        except ValueError as exc:
+            self._refuse(origin, "Quality", str(exc))
+            return
         info, seed = self.info, self.session.sim.seed
         self._load(f"{info.name} ({quality})", lambda: self.make_session(info.source, seed, info.overrides, quality),
                    origin, wait)
 
-    def _load(self, name: str, make: Callable[[], Session], origin: Controls | None, wait: bool) -> None:
-        client = origin.client if origin else None
+    def _load(self, name: str, make: Callable[[], Session], origin: Origin | None, wait: bool) -> None:
+        client = _client(origin)
 
         def build():
             if not self._switching.acquire(blocking=False):
@@ -165,9 +244,12 @@ class SimLoop:
             try:
                 note = self._notify(client, f"Loading {name}", "building the scene and its obstacles", None,
                                     loading=True, auto_close=None)
-                self._post(self._do_swap, make())
+                self._post(self._do_swap, make(), origin=origin)
             except (ParamError, MeshError, ValueError) as exc:
                 self._notify(client, "Scene not loaded", str(exc), "red")
+            except Exception as exc:  # noqa: BLE001 - whatever stops a scene, its sender is told
+                self._log(f"scene {name} not loaded:\n" + traceback.format_exc())
+                self._notify(client, "Scene not loaded", f"{type(exc).__name__}: see the server's log", "red")
             finally:
                 self._switching.release()
                 for handle in note or ():
@@ -182,16 +264,28 @@ class SimLoop:
             threading.Thread(target=build, name="flowsim-load", daemon=True).start()
 
     def request_add_upload(self, name: str, content: bytes, client=None) -> int | None:
-        """An uploaded mesh file: checked and built here (the caller's thread), then added."""
+        """An uploaded mesh file: checked and built here (the caller's thread), then added. It is
+        held in memory only: its name is a label, never a path."""
+        label = upload_label(name)
         try:
-            mesh = load_mesh_bytes(content, Path(name).suffix, name or "upload")
-            return self._add_mesh(mesh, Path(name).name or "upload", client)
+            if not isinstance(content, (bytes, bytearray)):
+                raise MeshError(f"{label}: not a file's content")
+            mesh = load_mesh_bytes(bytes(content), Path(label).suffix, label)
+            return self._add_mesh(mesh, label, client)
         except (MeshError, ValueError) as exc:
             self._notify(client, "Mesh rejected", str(exc), "red", auto_close=15)
             self._log(f"mesh rejected: {exc}")
-            return None
+        except Exception as exc:  # noqa: BLE001 - a malformed file can make a reader raise anything
+            self._log(f"mesh rejected: {label}:\n" + traceback.format_exc())
+            self._notify(client, "Mesh rejected", f"{label}: cannot read it ({type(exc).__name__})", "red",
+                         auto_close=15)
+        return None
 
     def request_add_asset(self, filename: str, client=None) -> int | None:
+        """One of the shipped meshes (mesh_choices), by its file name exactly: never a path."""
+        if not (isinstance(filename, str) and filename in mesh_choices()):
+            self._refuse(Origin(None, client), "Mesh", f"{brief(filename)} is not one of the shipped meshes")
+            return None
         try:
             mesh = load_mesh(assets_root() / "meshes" / filename)
             return self._add_mesh(mesh, filename, client)
@@ -203,7 +297,7 @@ class SimLoop:
         info = self.info
         ob = place_mesh(mesh, label, info)
         uid = self._next_uid()
-        self._post(self._do_add, info.gen, ob, uid, label, client)
+        self._post(self._do_add, info.gen, ob, uid, label, client, origin=Origin(None, client))
         return uid
 
     def _next_uid(self) -> int:
@@ -240,6 +334,7 @@ class SimLoop:
 
             # numba's thread count is per calling thread: this limits only the simulation's kernels
             numba.set_num_threads(max(1, min(int(self.sim_threads), numba.config.NUMBA_NUM_THREADS)))
+        self._operator_sources.add(str(initial))
         try:
             self._do_swap(self.make_session(initial, seed, overrides, self.quality))
         except BaseException as exc:  # noqa: BLE001 - reported by wait_ready
@@ -264,9 +359,13 @@ class SimLoop:
                 elif not (self.playing or s.step_requests):
                     self._wake.wait(max(0.0, next_frame - now) if self._dirty else 0.2)
                     self._wake.clear()
-            except Exception:  # keep serving: say what went wrong
+            except Exception:  # a failing step (not a request: those are caught one by one), keep serving
                 self._log("simulation thread error:\n" + traceback.format_exc())
-                self.playing = False
+                self._dirty = False  # no frame again until something changes
+                if self.playing:  # the same step would fail again: pause, and say so
+                    self._do_play(False)
+                    self._notify(None, "Simulation paused", "a step failed (the server's log says why)", "red",
+                                 auto_close=None)
                 time.sleep(0.2)
 
     def _run_steps(self, s: Session, deadline: float) -> None:
@@ -313,15 +412,24 @@ class SimLoop:
             poses, self._poses = self._poses, {}
         while True:
             try:
-                fn, args = self._commands.get_nowait()
+                fn, args, origin = self._commands.get_nowait()
             except queue.Empty:
                 break
-            fn(*args)
             self._dirty = True
+            try:
+                fn(*args)
+            except Exception:  # a bad request never stops the loop: its sender is told
+                self._failed(origin, getattr(fn, "__name__", "request").removeprefix("_do_").replace("_", " "))
         for key, (value, origin) in params.items():
-            self._apply_param(key, value, origin)
+            try:
+                self._apply_param(key, value, origin)
+            except Exception:
+                self._failed(origin, f"setting {key}")
         for uid, (position, wxyz, origin) in poses.items():
-            self._apply_pose(uid, position, wxyz, origin)
+            try:
+                self._apply_pose(uid, position, wxyz, origin)
+            except Exception:
+                self._failed(origin, f"moving obstacle {uid}")
 
     # -- what the thread does ---------------------------------------------------------------------------
 
@@ -340,18 +448,18 @@ class SimLoop:
                 key = f"{prefix}.radius_min"
             else:
                 guard.set_param(key, value)
-        except ParamError as exc:
-            self._notify(origin.client if origin else None, "Setting refused", str(exc), "red")
-            if origin is not None:
-                origin.show_param(key, self.session.sim.scene)
+        except (ParamError, ValueError, TypeError) as exc:
+            self._log(f"setting refused: {key}: {exc}")
+            self._notify(_client(origin), "Setting refused", str(exc), "red")
+            self._show_back(origin, key)
             return False
         self._dirty = True
         scene = guard.sim.scene
-        self._panels.show_param(key, scene, skip=origin)
+        self._panels.show_param(key, scene, skip=_panel(origin))
         after = self.watch.at(scene)
         warning = settings_warning(before, after)
         if warning is not None:
-            self._notify(origin.client if origin else None, "Outside the safe region", f"{key}: {warning}",
+            self._notify(_client(origin), "Outside the safe region", f"{key}: {warning}",
                          "orange", auto_close=12)
             self.warning = f"{key}: {outside_text(after)} at the scene's speed"
         self._check_settings(scene)
@@ -379,28 +487,38 @@ class SimLoop:
         ob = self.session.obstacles.find(uid)
         if ob is None:
             return
+        info = self.session.info
+        position, wxyz = checked_pose(position, wxyz, info.lower, info.upper)  # this session's domain
         set_pose(ob, position, wxyz)
         self._dirty = True
         self._refresh_obstacles()
         view = next((o for o in self.obstacle_views if o.uid == uid), None)
         if view is not None:
-            self._panels.move_gizmo(view, skip=origin)
+            self._panels.move_gizmo(view, skip=_panel(origin))
 
     def _do_play(self, playing: bool) -> None:
         self.playing = playing
         self._panels.show_playing(playing)
 
     def _do_step(self) -> None:
-        self.session.step_requests += 1
+        s = self.session
+        s.step_requests = min(s.step_requests + 1, MAX_PENDING_STEPS)
 
     def _do_reset(self, seed: int | None) -> None:
         s = self.session
-        if seed is not None:
-            s.sim.seed = int(seed)
-        if self.auto is not None:  # the settling before t = 0 runs at the scene's own dt
-            s.sim.set_dt(self.auto.base_dt)
-            self.auto = AutoDt(self.auto.base_dt)
-        s.guard.reset()
+        seed = None if seed is None else checked_seed(seed)
+        old_seed, snap = s.sim.seed, s.sim.snapshot()
+        try:
+            if seed is not None:
+                s.sim.seed = seed
+            if self.auto is not None:  # the settling before t = 0 runs at the scene's own dt
+                s.sim.set_dt(self.auto.base_dt)
+                self.auto = AutoDt(self.auto.base_dt)
+            s.guard.reset()
+        except Exception:  # the scene as it was, running on
+            s.sim.seed = old_seed
+            s.sim.restore(snap)
+            raise
         self._serial += 1
         before = [o.uid for o in self.obstacle_views]
         self._refresh_obstacles()
@@ -408,6 +526,7 @@ class SimLoop:
             self._panels.sync_gizmos(self.obstacle_views)
 
     def _do_scale(self, uid: int, factor: float) -> None:
+        factor = checked_number(factor, *OBSTACLE_SCALE[:2])
         obstacles = self.session.obstacles
         ob = obstacles.find(uid)
         if ob is not None:
@@ -442,3 +561,24 @@ class SimLoop:
         self.obstacle_views = self.session.obstacles.views()
         if gizmos:
             self._panels.sync_gizmos(self.obstacle_views)
+
+
+def _client(origin: Origin | None):
+    """The browser that sent a request (None: the code, or not known)."""
+    return None if origin is None else origin.client
+
+
+def _panel(origin: Origin | None):
+    """The panel a request came from (None: the code)."""
+    return None if origin is None else origin.panel
+
+
+def upload_label(name) -> str:
+    """An uploaded file's label: its base name, printable, at most LABEL_LENGTH characters (the
+    suffix kept, it names the format). Never a path: uploads are held in memory."""
+    text = Path(str(name) if isinstance(name, str) else "upload").name
+    text = "".join(ch for ch in text if ch.isprintable()).strip() or "upload"
+    if len(text) > LABEL_LENGTH:
+        suffix = Path(text).suffix[:8]
+        text = text[: LABEL_LENGTH - len(suffix) - 1] + "…" + suffix
+    return text

@@ -207,17 +207,17 @@ class Viewer:
     def request_step(self) -> None:
         self._loop.request_step()
 
-    def request_reset(self, seed: int | None = None) -> None:
-        self._loop.request_reset(seed)
+    def request_reset(self, seed: int | None = None, origin=None) -> None:
+        self._loop.request_reset(seed, origin)
 
     def request_pose(self, uid: int, position, wxyz, origin: Controls | None = None) -> None:
         self._loop.request_pose(uid, position, wxyz, origin)
 
-    def request_scale(self, uid: int, factor: float) -> None:
-        self._loop.request_scale(uid, factor)
+    def request_scale(self, uid: int, factor: float, origin=None) -> None:
+        self._loop.request_scale(uid, factor, origin)
 
-    def request_remove(self, uid: int) -> None:
-        self._loop.request_remove(uid)
+    def request_remove(self, uid: int, origin=None) -> None:
+        self._loop.request_remove(uid, origin)
 
     def request_frame(self) -> None:
         """Show again (a display setting changed while paused)."""

@@ -19,7 +19,17 @@ Each bound is a largest safe dt, derived from the scene's own parameters and a s
   there the lattice bound is 1.9 ms at h = 2.5 mm for every R from 1.5 h to 4 h, and the
   (dt, R) map finds the same: blow-ups start at one dt for every R. In the flow, pairs come
   closer than h (a splash, a compressed floor) and stiffen as (h / r)^3, so the measured boundary
-  lies below the lattice's (`flowsim stability`: docs/stability/summary.txt);
+  lies below the lattice's (`flowsim stability`: docs/stability/summary.txt).
+  The density form, f = alpha (P_o + P_j) / (2 r_eff^2) with P = max(0, S - 1), pushes nothing at
+  rest (S = 1); compressed, its linear part is the change of S: for a wave, delta S = (i / W_C)
+  sum_j w'(r_j) sin(q.r_j) n_j.u, and the force alpha / 2 delta S sum_k (n_k / r_k^2)(1 + e^(-i q.r_k))
+  gives the rank-one D(q) = (alpha gamma / (2 W_C R)) b a^T with a = sum_j w_j sin(q.r_j) n_j and
+  b = sum_j sin(q.r_j) n_j / r_j^2 (w' = -(gamma / R) w), whose eigenvalue is a . b. Where the
+  water is compressed to S > 1 the pairs also push as the paper's form times S - 1, which adds
+  (S - 1) times its D: at the dam break's alpha that is 4.3 times the density term, so a splash to
+  S = 1.5 takes the bound to 0.56x the rest lattice's. For the other forms a fill S is read as the lattice squeezed to
+  spacing h S^(-1/D), omega^2 growing as S^(3/D). `fill` (scene_bounds, pressure_omega) takes the
+  largest S in the water now: 1, the rest lattice, by default;
 - rule (c): the blend 1 - (1 - beta S)^(dt/dt0) is real only while beta S <= 1 (S = 1 at rest on the
   lattice, more under compression): not a dt bound but a margin, reported as beta at rest. The
   water kernel clamps beta S to 1 (full relaxation to the neighbours' mean), so no fractional
@@ -120,31 +130,57 @@ def pressure_omega_estimate(alpha: float, spacing: float, reach: float, dimensio
     return math.sqrt(n * 2.0 * alpha / spacing**3)
 
 
-def pressure_omega(alpha: float, spacing: float, reach: float, dimension: int, contact: bool = False) -> float:
-    """omega_max of the rest lattice's modes under rule (a) (module docstring), rad/s; `contact`:
-    the contact form alpha (1/r^2 - 1/rho^2), else the paper's alpha / r^2, reach rho either way."""
-    return math.sqrt(alpha / spacing**3 * _lattice_stiffness(reach / spacing, dimension, contact))
+FORMS = ("paper", "contact", "density")  # rule (a)'s forms (water.pressure)
+
+
+def pressure_form(water) -> str:
+    """The water's rule (a) form; parameters from before `water.pressure`: contact when a
+    pressure_radius is set, else the paper's."""
+    return getattr(water, "pressure", None) or ("contact" if water.pressure_radius is not None else "paper")
+
+
+def pressure_omega(alpha: float, spacing: float, reach: float, dimension: int, form: str = "paper",
+                   gamma: float = 4.6, fill: float = 1.0) -> float:
+    """omega_max of the lattice's modes under rule (a) of the given `form` (module docstring),
+    rad/s, at the fill S = `fill` (1: the rest lattice; the largest S in the water now for a live
+    bound). `reach`: rho for the contact form, R for the others; `gamma`: rule (c)'s weight decay,
+    which sets the fill S."""
+    if form not in FORMS:
+        raise ValueError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
+    rest = _lattice_stiffness(reach / spacing, dimension, form, gamma)
+    excess = max(float(fill) - 1.0, 0.0)
+    if form == "density":  # the pairs' weight (P_o + P_j) / 2 = S - 1 adds the paper's stiffness times it
+        stiffness = rest + excess * _lattice_stiffness(reach / spacing, dimension, "paper", gamma)
+    else:  # S of a lattice squeezed to spacing h / S^(1/D): omega^2 grows as 1 / h^3
+        stiffness = rest * (1.0 + excess) ** (3.0 / dimension)
+    return math.sqrt(alpha / spacing**3 * stiffness)
 
 
 @functools.lru_cache(maxsize=256)
-def _lattice_stiffness(reach: float, dimension: int, contact: bool, nq: int = 33) -> float:
+def _lattice_stiffness(reach: float, dimension: int, form: str, gamma: float, nq: int = 33) -> float:
     """max over q of the largest eigenvalue of D(q) at alpha = h = 1 (omega^2 scales as alpha / h^3)."""
     points = _lattice(reach, 1.0, dimension)
     r = np.linalg.norm(points, axis=1)
     n = points / r[:, None]
-    nn = n[:, :, None] * n[:, None, :]
-    along = 2.0 / r**3  # |f'(r)|
-    across = (1.0 / r**2 - (1.0 / reach**2 if contact else 0.0)) / r  # f(r) / r
-    k = along[:, None, None] * nn - across[:, None, None] * (np.eye(dimension) - nn)
     axis = np.linspace(0.0, math.pi, nq)  # q h over a quarter (an eighth) of the zone: D(q) is even in each axis
     q = np.stack(np.meshgrid(*([axis] * dimension), indexing="ij"), axis=-1).reshape(-1, dimension)
+    if form == "density":  # D = (gamma / (2 W_C R)) b a^T, rank one: its eigenvalue is a . b
+        w = np.exp(-gamma * r / reach)
+        sin = np.sin(q @ points.T)
+        a, b = sin @ (w[:, None] * n), sin @ (n / r[:, None] ** 2)
+        return float(gamma / (2.0 * w.sum() * reach) * np.max(np.sum(a * b, axis=1)))
+    nn = n[:, :, None] * n[:, None, :]
+    along = 2.0 / r**3  # |f'(r)|
+    across = (1.0 / r**2 - (1.0 / reach**2 if form == "contact" else 0.0)) / r  # f(r) / r
+    k = along[:, None, None] * nn - across[:, None, None] * (np.eye(dimension) - nn)
     d = np.einsum("qj,jab->qab", 1.0 - np.cos(q @ points.T), k)
     return float(np.linalg.eigvalsh(d).max())
 
 
-def pressure_dt_bound(alpha: float, spacing: float, reach: float, dimension: int, contact: bool = False) -> float:
-    """2 / omega_max: rule (a)'s explicit bound on the rest lattice (pressure_omega)."""
-    omega = pressure_omega(alpha, spacing, reach, dimension, contact)
+def pressure_dt_bound(alpha: float, spacing: float, reach: float, dimension: int, form: str = "paper",
+                      gamma: float = 4.6, fill: float = 1.0) -> float:
+    """2 / omega_max: rule (a)'s explicit bound at the fill S = `fill` (pressure_omega)."""
+    omega = pressure_omega(alpha, spacing, reach, dimension, form, gamma, fill)
     return 2.0 / omega if omega > 0 else math.inf
 
 
@@ -173,7 +209,7 @@ def specific_energy_bound(scene) -> float:
     if np.any(g):
         extent = np.subtract(scene.domain.upper, scene.domain.lower)
         e += float(abs(extent @ g))  # |g| times the height along g
-    if getattr(water, "method", "paper") == "paper":
+    if getattr(water, "method", "paper") == "paper" and pressure_form(water) != "density":  # density: none at rest
         r = np.linalg.norm(_lattice(water.pressure_reach, water.spacing, water.dimension), axis=1)
         e += 0.5 * water.alpha * float(np.sum(pair_potential(r, water.pressure_reach, water.softening * water.spacing,
                                                              water.pressure_shift)))
@@ -224,9 +260,10 @@ def _eddy_radius_min(eddies) -> float:
     return min([eddies.radius_min] + [e.radius for e in eddies.fixed])
 
 
-def scene_bounds(scene, speed: float | None = None, dt: float | None = None) -> Bounds:
+def scene_bounds(scene, speed: float | None = None, dt: float | None = None, fill: float | None = None) -> Bounds:
     """Every bound that applies to `scene`'s models, at |v|max = `speed` (default: the scene's
-    characteristic speed) and step `dt` (default: the scene's)."""
+    characteristic speed), step `dt` (default: the scene's) and the water's largest fill S =
+    `fill` (default: 1, the rest lattice; a live bound passes max(sim.water.fill))."""
     u = characteristic_speed(scene) if speed is None else float(speed)
     water = scene.water
     step = dt if dt is not None else (water.dt if water is not None else scene.dt)
@@ -236,7 +273,7 @@ def scene_bounds(scene, speed: float | None = None, dt: float | None = None) -> 
         limits["water CFL"] = cfl_dt_bound(water.spacing, u)
         if getattr(water, "method", "paper") == "paper":
             limits["rule (a)"] = pressure_dt_bound(water.alpha, water.spacing, water.pressure_reach, water.dimension,
-                                                   contact=water.pressure_radius is not None)
+                                                   pressure_form(water), water.gamma, 1.0 if fill is None else fill)
             beta_fill = water.beta
     for model in ("smoke", "fire"):
         params = scene.models_params.get(model)
@@ -245,3 +282,19 @@ def scene_bounds(scene, speed: float | None = None, dt: float | None = None) -> 
             limits[f"{model} CFL"] = cfl_dt_bound(_eddy_radius_min(params.eddies), u)
             limits[f"{model} eddies"] = rotation_dt_bound(_eddy_omega_max(params.eddies), integrator=integrator)
     return Bounds(dt=step, limits=limits, beta_fill=beta_fill)
+
+
+# The safe region, as the stability maps measured it (`flowsim stability`, docs/stability): the
+# share of each derived bound up to which every run of the maps stayed stable. The derived bounds
+# are where linear theory puts the edge, on the rest lattice; in a flow, pairs come closer and the
+# floor is compressed, so water fails earlier. The eddies' bound is a tolerance solved exactly, so
+# it is its own safe region.
+SAFE_FRACTION = {"rule (a)": 0.25, "water CFL": 0.6}
+
+
+def safe_bounds(scene, speed: float | None = None, dt: float | None = None, fill: float | None = None) -> Bounds:
+    """scene_bounds with each limit cut to its SAFE_FRACTION: the region the viewer should warn
+    outside of (`margin` < 1)."""
+    bounds = scene_bounds(scene, speed, dt, fill)
+    limits = {name: limit * SAFE_FRACTION.get(name, 1.0) for name, limit in bounds.limits.items()}
+    return Bounds(dt=bounds.dt, limits=limits, beta_fill=bounds.beta_fill)

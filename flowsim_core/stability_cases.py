@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import copy
 import math
+import time
 
 import numpy as np
 import trimesh
@@ -48,8 +49,8 @@ CLASSES = (STABLE, DRIFTED, PENETRATED, LOST, BLOWN_UP)  # in order of severity 
 MIN_STEPS = 200  # a run at a large dt still takes this many steps, enough for an instability to grow
 NEAREST_EVERY = 5  # steps between measures of the nearest pair (a k-d tree query)
 
-# The water maps' box: the dam break's water (h = 2.5 mm, R, rho, alpha = 30 g h^2, beta, its
-# reference clock) in a closed 0.15 m x 0.10 m box, a block of 0.05 m x 0.075 m (600 particles)
+# The water maps' box: the dam break's water (h = 2.5 mm, R = 2.5 h, beta, its reference clock; rule
+# (a)'s form and alpha as box_scene is told) in a closed 0.15 m x 0.10 m box, a block of 0.05 m x 0.075 m (600 particles)
 # released at once from the lattice: it springs, falls, and splashes against the far wall within
 # BOX_DURATION, so a run meets the compression, the free fall and the splash of a dam break.
 BOX_SCENE = "dam-break-2d"
@@ -85,8 +86,11 @@ def watch(sim: Simulation, steps: int, plate: Obstacle | None = None) -> dict:
     `plate`: an obstacle of the sim that spans its box from wall to wall, local x its normal: a
     particle on its far side (local x > half its thickness) has gone through.
     """
+    start = time.perf_counter()
     with serial_if_small(0):  # the cases are small: one thread each, so N workers use N cores
-        return _watch(sim, steps, plate)
+        out = _watch(sim, steps, plate)
+    out["wall_s"] = round(time.perf_counter() - start, 3)  # what the run cost (a sweep's budget)
+    return out
 
 
 def outside_box(domain, x: np.ndarray) -> int:
@@ -173,12 +177,26 @@ def _watch(sim: Simulation, steps: int, plate: Obstacle | None) -> dict:
 # Water in a closed box: the (dt, alpha), (dt, beta), (dt, R) and (dt, iterations) maps
 
 
+def form_preset(pressure: str, spacing: float, gravity: float) -> dict:
+    """Rule (a)'s `pressure` form for the box, each at the calibration of README's Validation:
+    alpha = 30 g h^2 for the paper's and the contact form (the contact form's reach rho = 1.28 h),
+    0.12 m^3/s^2 for the density form (the dam break's, at h = 2.5 mm)."""
+    presets = {
+        "paper": {"alpha": 30 * gravity * spacing**2},
+        "contact": {"alpha": 30 * gravity * spacing**2, "pressure_radius": 1.28 * spacing},
+        "density": {"alpha": 0.12, "pressure": "density"},
+    }
+    if pressure not in presets:
+        raise ValueError(f"pressure must be one of {', '.join(presets)}, got {pressure!r}")
+    return presets[pressure]
+
+
 def box_scene(dt: float, alpha_scale: float = 1.0, beta: float | None = None, radius: float | None = None,
-              form: str = "contact", method: str | None = None, iterations: float | None = None) -> Scene:
-    """The water maps' box (BOX_*), with the step dt (s), alpha scaled by `alpha_scale`, beta, the
-    perception radius R = `radius` spacings, rule (a)'s `form`: "contact" (the dam break's, reach
-    rho = 1.28 h) or "paper" (over all of C, reach R), and the water `method` ("paper", "pbf")
-    with PBF's constraint `iterations` per step."""
+              pressure: str | None = None, method: str | None = None, iterations: float | None = None) -> Scene:
+    """The water maps' box (BOX_*) with the step dt (s); rule (a)'s form `pressure` ("paper",
+    "contact", "density": form_preset; None: the dam break's own form and alpha), its alpha times
+    `alpha_scale`; beta; the perception radius R = `radius` spacings (the reach too, but in the
+    contact form); the water `method` ("paper", "pbf") and PBF's constraint `iterations`."""
     raw = copy.deepcopy(load_scene(BOX_SCENE).raw)
     water = raw["water"]
     raw["domain"] = {"lower": [0.0, 0.0], "upper": list(BOX_UPPER)}
@@ -187,15 +205,15 @@ def box_scene(dt: float, alpha_scale: float = 1.0, beta: float | None = None, ra
         water.pop(key, None)
     water["reference_dt"] = water.get("reference_dt", water["dt"])  # beta stays per the scene's clock
     water["dt"] = float(dt)
+    if pressure is not None:
+        for key in ("pressure", "pressure_radius"):  # a form without `pressure` reads as before it existed
+            water.pop(key, None)
+        water.update(form_preset(pressure, water["spacing"], float(np.linalg.norm(water["gravity"]))))
     water["alpha"] = water["alpha"] * float(alpha_scale)
     if beta is not None:
         water["beta"] = float(beta)
     if radius is not None:
         water["radius"] = float(radius) * water["spacing"]
-    if form == "paper":
-        water.pop("pressure_radius", None)
-    elif form != "contact":
-        raise ValueError(f"form must be 'contact' or 'paper', got {form!r}")
     if method is not None:
         water["method"] = method
     if iterations is not None:
@@ -203,11 +221,20 @@ def box_scene(dt: float, alpha_scale: float = 1.0, beta: float | None = None, ra
     return scene_from_tables(raw)
 
 
+def available(**kw) -> bool:
+    """Whether box_scene(**kw) loads (a form or method another change is adding may not be there)."""
+    try:
+        box_scene(1e-4, **kw)
+    except Exception:  # noqa: BLE001 - any refusal: not there yet
+        return False
+    return True
+
+
 def water_box(dt: float, alpha_scale: float = 1.0, beta: float | None = None, radius: float | None = None,
-              form: str = "contact", method: str | None = None, iterations: float | None = None,
+              pressure: str | None = None, method: str | None = None, iterations: float | None = None,
               duration: float = BOX_DURATION) -> dict:
     """One run of the box (box_scene's arguments) for `duration` seconds, at least MIN_STEPS steps."""
-    scene = box_scene(dt, alpha_scale, beta, radius, form, method, iterations)
+    scene = box_scene(dt, alpha_scale, beta, radius, pressure, method, iterations)
     steps = max(int(math.ceil(duration / dt - 1e-9)), MIN_STEPS)
     return watch(Simulation(scene), steps)
 

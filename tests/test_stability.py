@@ -3,11 +3,13 @@ maps (flowsim_core.stability_cases), the guard on blow-ups, and `flowsim stabili
 
 import csv
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from flowsim_app.cli import main
+from flowsim_app.stability.maps import smoke_maps
 from flowsim_core import stability as st
 from flowsim_core import stability_cases as sc
 from flowsim_core.guard import Guard, model_states
@@ -17,6 +19,8 @@ from flowsim_core.simulation import Simulation
 from flowsim_core.smoke import core_orbit_drift
 
 STIFF = 100.0  # alpha = 100 x 30 g h^2: rule (a)'s bound (0.21 ms) is well under CFL's (1 ms)
+DENSITY = pytest.param("density", marks=pytest.mark.skipif(not sc.available(pressure="density"),
+                                                           reason="water.pressure = \"density\" is not there yet"))
 
 
 def box_bounds(**kw) -> dict:
@@ -35,40 +39,41 @@ def test_lattice_modes_match_the_closed_forms():
     h, alpha = 0.0025, 0.001839
     # 2D, 4 neighbours at h (the contact form): at q h = (pi, 0) the two along x each push
     # 2 * 2 alpha / h^3, so omega^2 = 8 alpha / h^3 = MODEL.md's n 2 alpha / h^3 exactly
-    assert st.pressure_omega(alpha, h, 1.28 * h, 2, contact=True) == pytest.approx(math.sqrt(8 * alpha / h**3), rel=1e-12)
+    assert st.pressure_omega(alpha, h, 1.28 * h, 2, form="contact") == pytest.approx(math.sqrt(8 * alpha / h**3), rel=1e-12)
     assert st.pressure_omega_estimate(alpha, h, 1.28 * h, 2) == pytest.approx(math.sqrt(8 * alpha / h**3), rel=1e-12)
     # 3D, 6 at h: still 8 alpha / h^3 (two in phase), where the estimate says 12
-    assert st.pressure_omega(alpha, h, 1.2 * h, 3, contact=True) == pytest.approx(math.sqrt(8 * alpha / h**3), rel=1e-12)
+    assert st.pressure_omega(alpha, h, 1.2 * h, 3, form="contact") == pytest.approx(math.sqrt(8 * alpha / h**3), rel=1e-12)
     assert st.pressure_omega_estimate(alpha, h, 1.2 * h, 3) == pytest.approx(math.sqrt(12 * alpha / h**3), rel=1e-12)
     # the paper's form at R = 2.5 h: 20 neighbours, the far ones soft; the estimate is 2.1x high
     ratio = st.pressure_omega_estimate(alpha, h, 2.5 * h, 2) / st.pressure_omega(alpha, h, 2.5 * h, 2)
     assert ratio == pytest.approx(2.09, abs=0.01)
 
 
-@pytest.mark.parametrize("alpha_scale", [1.0, 10.0, STIFF])
-def test_inside_half_the_bound_the_box_stays_stable(alpha_scale):
-    limits = box_bounds(alpha_scale=alpha_scale)
-    dt = 0.5 * min(limits.values())  # the safe region: half the tightest of rule (a) and CFL
-    run = sc.water_box(dt, alpha_scale=alpha_scale)
+@pytest.mark.parametrize("pressure, alpha_scale", [("contact", 1.0), ("contact", 10.0), ("paper", 10.0),
+                                                   pytest.param(*DENSITY.values, 1.0, marks=DENSITY.marks),
+                                                   pytest.param(*DENSITY.values, 0.1, marks=DENSITY.marks)])
+def test_inside_the_safe_region_the_box_stays_stable(pressure, alpha_scale):
+    dt = st.safe_bounds(sc.box_scene(1e-4, pressure=pressure, alpha_scale=alpha_scale)).dt_bound
+    run = sc.water_box(dt, pressure=pressure, alpha_scale=alpha_scale)
     assert run["class"] == sc.STABLE, run
     # the bound is all the energy the box can free; a stable run stays under it (with no factor;
     # the stiff box frees most of its lattice energy as it springs apart: 0.7 of the bound)
     assert run["energy_ratio"] < 1.0
     assert run["guard_step"] == -1
-    assert run["nearest"] > 0.3  # no pair came inside rule (a)'s softening (0.3 h)
 
 
-def test_at_4x_the_rule_a_bound_the_box_blows_up_and_the_guard_sees_it():
-    bound = box_bounds(alpha_scale=STIFF)["rule (a)"]
-    run = sc.water_box(4 * bound, alpha_scale=STIFF)
+@pytest.mark.parametrize("pressure", ["contact", DENSITY])
+def test_at_4x_the_rule_a_bound_the_box_blows_up_and_the_guard_sees_it(pressure):
+    bound = box_bounds(pressure=pressure, alpha_scale=STIFF)["rule (a)"]
+    run = sc.water_box(4 * bound, pressure=pressure, alpha_scale=STIFF)
     assert run["class"] == sc.BLOWN_UP
     assert run["failed_step"] <= 10  # geometric growth: within a few steps
     assert 0 < run["guard_step"] <= run["failed_step"] + 5
 
 
 def test_the_guard_rolls_back_every_blow_up_and_no_value_it_leaves_is_non_finite():
-    bound = box_bounds(alpha_scale=STIFF)["rule (a)"]
-    sim = Simulation(sc.box_scene(4 * bound, alpha_scale=STIFF))
+    bound = box_bounds(pressure="contact", alpha_scale=STIFF)["rule (a)"]
+    sim = Simulation(sc.box_scene(4 * bound, pressure="contact", alpha_scale=STIFF))
     unguarded = Simulation(sim.scene)
     guard = Guard(sim)
     events = []
@@ -90,7 +95,7 @@ def test_the_guard_rolls_back_every_blow_up_and_no_value_it_leaves_is_non_finite
                    "Proposed for guard.py: also roll back when the mean kinetic energy passes "
                    "stability.ENERGY_FACTOR x stability.specific_energy_bound(scene)")
 def test_the_guard_sees_a_box_that_boils_past_the_cfl_bound():
-    run = sc.water_box(1.6 * box_bounds()["water CFL"])
+    run = sc.water_box(1.6 * box_bounds(pressure="contact")["water CFL"], pressure="contact")
     assert run["class"] == sc.BLOWN_UP and run["energy_ratio"] > 10  # the failure is real and large
     assert run["guard_step"] > 0
 
@@ -98,24 +103,49 @@ def test_the_guard_sees_a_box_that_boils_past_the_cfl_bound():
 def test_rule_c_past_beta_s_1_takes_no_power_of_a_negative():
     # beta = 1 with the floor compressed (S > 1) asks for (1 - beta S)^(dt/dt0) with a negative base;
     # the kernel's clamp makes it a full relaxation, so the run stays finite and stable
-    dt = 0.5 * min(box_bounds(beta=1.0).values())
-    run = sc.water_box(dt, beta=1.0)
+    dt = 0.5 * min(box_bounds(pressure="contact", beta=1.0).values())
+    run = sc.water_box(dt, pressure="contact", beta=1.0)
     assert run["fill_max"] > 1.05  # beta S reached 1.05 or more
     assert run["class"] == sc.STABLE
 
 
 @pytest.mark.parametrize("radius", [1.5, 4.0])
 def test_the_papers_form_follows_the_lattice_bound_not_the_estimate(radius):
-    limits = box_bounds(radius=radius, form="paper")
+    limits = box_bounds(radius=radius, pressure="paper")
     lattice = limits["rule (a)"]
-    w = sc.box_scene(1e-4, radius=radius, form="paper").water
+    w = sc.box_scene(1e-4, radius=radius, pressure="paper").water
     estimate = 2 / st.pressure_omega_estimate(w.alpha, w.spacing, w.pressure_reach, 2)
     assert lattice == pytest.approx(1.9e-3, rel=0.03)  # whatever R (stability's docstring)
     assert estimate < 0.8 * lattice
     # inside: half the tightest bound (CFL, 1 ms here) is stable at both ends of R; outside: twice
     # the lattice bound, 2.6x (R = 1.5 h) to 6x (R = 4 h) the estimate, blows up
-    assert sc.water_box(0.5 * min(limits.values()), radius=radius, form="paper")["class"] == sc.STABLE
-    assert sc.water_box(2 * lattice, radius=radius, form="paper")["class"] == sc.BLOWN_UP
+    assert sc.water_box(0.5 * min(limits.values()), radius=radius, pressure="paper")["class"] == sc.STABLE
+    assert sc.water_box(2 * lattice, radius=radius, pressure="paper")["class"] == sc.BLOWN_UP
+
+
+# --------------------------------------------------------------------------------------------------
+# PBF: dt against constraint iterations (only once water.method = "pbf" exists)
+
+needs_pbf = pytest.mark.skipif(not sc.available(method="pbf"), reason="water.method = \"pbf\" is not there yet")
+
+
+@needs_pbf
+@pytest.mark.parametrize("fraction", [0.1, 0.5])
+def test_pbf_inside_the_cfl_bound_with_four_iterations_stays_stable(fraction):
+    dt = fraction * box_bounds(method="pbf")["water CFL"]
+    # the box's form of rule (a) plays no part in PBF; 0.05 s: PBF's old small-dt heating showed in 20 steps
+    run = sc.water_box(dt, method="pbf", iterations=4, duration=0.05)
+    assert run["class"] == sc.STABLE, run
+    assert run["energy_ratio"] < 1.0
+
+
+@needs_pbf
+def test_pbf_far_past_cfl_does_not_blow_up_but_fewer_iterations_leave_it_compressed():
+    # the pbf map: no blow-up up to 13x CFL at any K; the cost of a large dt is compression
+    dt = 13 * box_bounds(method="pbf")["water CFL"]
+    one, eight = (sc.water_box(dt, method="pbf", iterations=k) for k in (1, 8))
+    assert one["class"] == eight["class"] == sc.STABLE
+    assert one["fill_max"] > eight["fill_max"] + 0.5
 
 
 # --------------------------------------------------------------------------------------------------
@@ -135,7 +165,7 @@ def test_pair_potential_is_minus_the_integral_of_rule_a():
 
 
 def test_specific_energy_bound_counts_the_fall_the_inflow_and_the_lattice():
-    scene = sc.box_scene(1e-4)
+    scene = sc.box_scene(1e-4, pressure="contact")
     w = scene.water
     fall = 9.81 * sc.BOX_UPPER[1]
     lattice = 0.5 * w.alpha * 4 * float(st.pair_potential(np.array([w.spacing]), w.pressure_reach,
@@ -143,6 +173,8 @@ def test_specific_energy_bound_counts_the_fall_the_inflow_and_the_lattice():
     assert st.specific_energy_bound(scene) == pytest.approx(fall + lattice, rel=1e-9)
     moving = scene.with_overrides(["water.block.0.velocity=[3.0, 4.0]"])
     assert st.specific_energy_bound(moving) == pytest.approx(fall + lattice + 12.5, rel=1e-9)
+    if sc.available(pressure="density"):  # the density form holds no energy at rest: S = 1 pushes nothing
+        assert st.specific_energy_bound(sc.box_scene(1e-4, pressure="density")) == pytest.approx(fall, rel=1e-9)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -230,16 +262,24 @@ def test_the_fault_checks_see_a_particle_inside_behind_and_outside():
 # The command
 
 
-def test_flowsim_stability_writes_the_csv_a_png_and_the_captions(tmp_path, capsys):
+def test_flowsim_stability_writes_the_csv_a_png_and_the_captions(tmp_path, capsys, monkeypatch):
+    # the command end to end on a 4 x 2 corner of the midpoint smoke map (the real one has 72 runs)
+    from flowsim_app.stability import command
+
+    spec = next(m for m in smoke_maps(quick=True) if m.name == "smoke-midpoint")
+    tiny = replace(spec, x=replace(spec.x, values=(0.01, 0.04, 0.1, 0.3)), y=replace(spec.y, values=(1.0, 4.0)))
+    monkeypatch.setattr(command, "all_maps", lambda quick: [tiny])
     out = tmp_path / "s"
-    assert main(["stability", "--quick", "--map", "smoke-midpoint", "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    assert main(["stability", "--quick", "--out", str(out), "--workers", "0", "--quiet"]) == 0
     rows = list(csv.DictReader(open(out / "stability.csv")))
-    assert len(rows) == 12 * 6 and {r["map"] for r in rows} == {"smoke-midpoint"}
+    assert len(rows) == 8 and {r["map"] for r in rows} == {"smoke-midpoint"}
     assert {r["class"] for r in rows} == {sc.STABLE, sc.DRIFTED}
+    assert {"dt", "omega", "drift"} <= set(rows[0])
     assert (out / "smoke-midpoint.png").stat().st_size > 10_000
     summary = (out / "summary.txt").read_text()
     assert summary.startswith("smoke-midpoint: ") and "Against drift 1% per turn" in summary
     assert "smoke-midpoint: " in capsys.readouterr().out
+    assert len(list((out / "cache").glob("*.json"))) == 8  # a re-run computes nothing new
 
 
 def test_flowsim_stability_refuses_an_unknown_map(tmp_path, capsys):

@@ -20,8 +20,10 @@ from flowsim_core.scenes import load_scene, scene_names
 from flowsim_core.smoke import INTEGRATORS
 from flowsim_core.stability import (
     CFL,
+    FORMS,
     TURN_DRIFT,
     cfl_dt_bound,
+    pressure_form,
     pressure_omega_estimate,
     rotation_dt_bound,
     scene_bounds,
@@ -53,6 +55,7 @@ class MapSpec:
     marks: dict[str, tuple[float, float]] = field(default_factory=dict)  # scene -> (x, y)
     x_top: tuple[str, float] | None = None  # a second x scale on top: (label, factor)
     never: tuple[str, ...] = ()  # classes the caption says no run had, when none did
+    annotate: str | None = None  # a measure written in each cell
 
 
 def geometric(lo: float, hi: float, n: int) -> tuple[float, ...]:
@@ -88,45 +91,60 @@ def _beta_lines(rows: list[dict]) -> dict[str, float]:
     return lines
 
 
+FORM_TITLES = {"paper": "the paper's form, over all of C", "contact": "the contact form, reach 1.28 h",
+               "density": "the density form, pushing only where S > 1"}
+
+
 def water_maps(quick: bool) -> list[MapSpec]:
-    n_dt, n_y = (12, 6) if quick else (25, 11)
-    dts = geometric(5e-5, 1.3e-2, n_dt)
+    """(dt, alpha) for each of rule (a)'s forms, (dt, beta) for the dam break's own form, (dt, R) for
+    the paper's form and the dam break's (in the contact form R does not reach rule (a))."""
+    dts = water_dts(quick)
+    n_y = 6 if quick else 11
     dam = load_scene(cases.BOX_SCENE).water
-    return [
-        MapSpec("water-alpha", "Paper's water in a box under gravity: dt against alpha (contact form)",
-                f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
-                Axis("alpha_scale", "alpha / (30 g h^2)", geometric(0.1, 100.0, n_y)),
-                water_bounds("alpha_scale"), failure="blow-up", guides=estimate_guide("alpha_scale"),
-                marks={cases.BOX_SCENE: (dam.dt, 1.0)}),
-        MapSpec("water-beta", "Paper's water in a box under gravity: dt against beta (contact form)",
-                f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
-                Axis("beta", "beta (rule (c), per reference clock)", tuple(np.linspace(0.0, 1.0, n_y).round(3)), log=False),
-                water_bounds("beta"), failure="blow-up", hlines=_beta_lines, marks={cases.BOX_SCENE: (dam.dt, dam.beta)}),
-        MapSpec("water-radius", "Paper's water in a box under gravity: dt against R (the paper's form, reach R)",
-                f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
-                Axis("radius", "R / h", tuple(np.linspace(1.5, 4.0, n_y).round(3)), log=False),
-                water_bounds("radius", form="paper"), fixed={"form": "paper"}, failure="blow-up",
-                guides=estimate_guide("radius", form="paper")),
-    ]
+    own = pressure_form(dam)
+    forms = [f for f in FORMS if cases.available(pressure=f)]
+    maps = []
+    for form in forms:
+        alpha0 = cases.form_preset(form, dam.spacing, float(np.linalg.norm(dam.gravity)))["alpha"]
+        unit = "30 g h^2" if form != "density" else f"{alpha0:g} m^3/s^2"
+        maps.append(MapSpec(
+            f"water-alpha-{form}", f"Paper's water in a box under gravity, {FORM_TITLES[form]}: dt against alpha",
+            f"{CASES}:water_box", Axis("dt", "dt (s)", dts), Axis("alpha_scale", f"alpha / ({unit})", geometric(0.1, 100.0, n_y)),
+            water_bounds("alpha_scale", pressure=form), fixed={"pressure": form}, failure="blow-up",
+            guides=estimate_guide("alpha_scale", pressure=form) if form != "density" else None,
+            marks={cases.BOX_SCENE: (dam.dt, dam.alpha / alpha0)} if form == own else {}))
+    maps.append(MapSpec(
+        "water-beta", f"Paper's water in a box under gravity, {FORM_TITLES[own]} (the dam break's): dt against beta",
+        f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
+        Axis("beta", "beta (rule (c), per reference clock)", tuple(np.linspace(0.0, 1.0, n_y).round(3)), log=False),
+        water_bounds("beta", pressure=own), fixed={"pressure": own}, failure="blow-up", hlines=_beta_lines,
+        marks={cases.BOX_SCENE: (dam.dt, dam.beta)}))
+    for form in dict.fromkeys(("paper", own)):
+        if form == "contact":
+            continue
+        maps.append(MapSpec(
+            f"water-radius-{form}", f"Paper's water in a box under gravity, {FORM_TITLES[form]}: dt against R",
+            f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
+            Axis("radius", "R / h (rule (a)'s reach)", tuple(np.linspace(1.5, 4.0, n_y).round(3)), log=False),
+            water_bounds("radius", pressure=form), fixed={"pressure": form}, failure="blow-up",
+            guides=estimate_guide("radius", pressure=form) if form == "paper" else None,
+            marks={cases.BOX_SCENE: (dam.dt, dam.radius / dam.spacing)} if form == own else {}))
+    return maps
 
 
-def pbf_available() -> bool:
-    """PBF maps need `water.method = "pbf"` (another change adds it)."""
-    try:
-        load_scene(cases.BOX_SCENE, ["water.method=pbf"])
-    except Exception:  # noqa: BLE001 - any refusal: not there yet
-        return False
-    return True
+def water_dts(quick: bool) -> tuple[float, ...]:
+    """The water maps' dt axis: 0.1 ms (the quick maps; 50 us, 3000 steps a run, in the full ones)
+    to 13 ms, 63x the stiffest form's rule (a) bound and 13x CFL's."""
+    return geometric(1e-4, 1.3e-2, 9) if quick else geometric(5e-5, 1.3e-2, 25)
 
 
 def pbf_maps(quick: bool) -> list[MapSpec]:
-    n_dt, n_y = (12, 5) if quick else (25, 8)
-    iterations = (1, 2, 4, 8, 16) if quick else (1, 2, 3, 4, 6, 8, 12, 16)
+    iterations = (1, 2, 4, 8) if quick else (1, 2, 3, 4, 6, 8, 12, 16)
     return [
-        MapSpec("pbf", "PBF water in a box under gravity: dt against constraint iterations",
-                f"{CASES}:water_box", Axis("dt", "dt (s)", geometric(5e-5, 1.3e-2, n_dt)),
-                Axis("iterations", "iterations K", tuple(float(k) for k in iterations[:n_y] if k)),
-                water_bounds("iterations", method="pbf"), fixed={"method": "pbf"}),
+        MapSpec("pbf", "PBF water in a box under gravity: dt against constraint iterations (numbers: the largest fill S)",
+                f"{CASES}:water_box", Axis("dt", "dt (s)", water_dts(quick)),
+                Axis("iterations", "iterations K", tuple(float(k) for k in iterations)),
+                water_bounds("iterations", method="pbf"), fixed={"method": "pbf"}, annotate="fill_max"),
     ]
 
 
@@ -192,6 +210,6 @@ def obstacle_maps(quick: bool) -> list[MapSpec]:
 
 def all_maps(quick: bool) -> list[MapSpec]:
     maps = water_maps(quick)
-    if pbf_available():
+    if cases.available(method="pbf"):  # water.method = "pbf": another change adds it
         maps += pbf_maps(quick)
     return maps + smoke_maps(quick) + obstacle_maps(quick)

@@ -15,14 +15,9 @@ from flowsim_core.stability import ENERGY_FACTOR
 
 from .maps import MapSpec
 
-COLOURS = {
-    cases.STABLE: "#4daf4a",
-    cases.DRIFTED: "#ffd92f",
-    cases.PENETRATED: "#984ea3",
-    cases.LOST: "#ff7f00",
-    cases.BLOWN_UP: "#e41a1c",
-    "error": "#999999",
-}
+# one colour per class, in stability_cases.CLASSES' order (stable, drifted, penetrated, lost, blown
+# up), then a point whose case raised
+COLOURS = dict(zip((*cases.CLASSES, "error"), ("#4daf4a", "#ffd92f", "#984ea3", "#ff7f00", "#e41a1c", "#999999")))
 LINE_STYLES = ("-", "--", ":", "-.")
 FIRST_COLUMNS = ("map", "class")
 
@@ -149,6 +144,10 @@ def plot(spec: MapSpec, rows: list[dict], text: str, path: Path) -> None:
     if spec.y.log:
         ax.set_yscale("log")
     handles = [Patch(color=COLOURS[n], label=n) for n in names if n in {row_class(r) for r in rows}]
+    if spec.annotate is not None:
+        for r in rows:
+            if isinstance(r.get(spec.annotate), (int, float)):
+                ax.annotate(f"{r[spec.annotate]:.2g}", (r[spec.x.arg], r[spec.y.arg]), ha="center", va="center", fontsize=7)
     if missed:
         ax.plot(*zip(*missed), "kx", ms=6)
         handles.append(Line2D([], [], color="k", marker="x", ls="", label="blown up, guard missed it"))

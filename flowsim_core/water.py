@@ -53,10 +53,15 @@ from .jit import JIT, N_CHUNKS, serial_if_small
 from .neighbours import CellGrid
 from .params import ParamError, Spec, check_box, check_section
 from .particles import append_rows, keep_rows, sort_by_cell
+from .pbf import PBF_SPECS, step_pbf
 
 PRESSURE_FORMS = ("paper", "contact", "density")  # rule (a)'s forms (module docstring)
 
+METHODS = ("paper", "pbf")  # the fluid particles (this module) and Position Based Fluids (flowsim_core.pbf)
+
 WATER_SPECS = {
+    "method": Spec("str", "", "paper (the fluid particles, MODEL.md §1) or pbf (Position Based Fluids, MODEL.md §4)",
+                   default="paper", choices=METHODS),
     "spacing": Spec("float", "m", "rest spacing h of the particles (the lattice of W_C and of initial blocks)",
                     required=True, lo=0.0, lo_open=True),
     "radius": Spec("float", "m", "perception radius R (rule (a) and (c) neighbourhood)", required=True, lo=0.0, lo_open=True),
@@ -87,6 +92,7 @@ WATER_SPECS = {
     "emitter": Spec("tables", "", "inflow zones: new layers enter at the upstream face, all inside move at the velocity",
                     default=()),
     "sink": Spec("tables", "", "outflow zones: particles coast through them and leave by an open face", default=()),
+    **PBF_SPECS,
 }
 
 BOX_SPECS = {
@@ -133,6 +139,12 @@ class WaterParams:
     blocks: tuple[Box, ...] = ()
     emitters: tuple[Box, ...] = ()
     sinks: tuple[Box, ...] = ()
+    method: str = "paper"
+    pbf_iterations: int = PBF_SPECS["pbf_iterations"].default
+    pbf_relaxation: float = PBF_SPECS["pbf_relaxation"].default
+    pbf_scorr_k: float = PBF_SPECS["pbf_scorr_k"].default
+    pbf_xsph: float = PBF_SPECS["pbf_xsph"].default
+    pbf_unilateral: bool = PBF_SPECS["pbf_unilateral"].default
 
     @staticmethod
     def from_table(raw: dict, dimension: int) -> WaterParams:
@@ -315,7 +327,9 @@ def step_water(state: WaterState, params: WaterParams, domain: Domain, obstacles
 
 
 def _step(state: WaterState, params: WaterParams, domain: Domain, obstacles, dt: float) -> None:
-    if state.count:
+    if state.count and params.method == "pbf":
+        _leave(state, step_pbf(state, params, domain, obstacles, dt))
+    elif state.count:
         grid = sort_by_cell(state, params.radius)  # bin
         v_new, fill = compute_velocities(state, params, grid, dt)
         state.fill = fill
@@ -384,6 +398,11 @@ def _collide(state: WaterState, params: WaterParams, domain: Domain, obstacles, 
                          params.restitution)
     state.collisions += hits
     state.positions, state.velocities = x_new, v_new
+    _leave(state, left)
+
+
+def _leave(state: WaterState, left: np.ndarray) -> None:
+    """Remove the particles beyond an open face."""
     if left.any():
         state.removed += int(left.sum())
         keep_rows(state, ~left)

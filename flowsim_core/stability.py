@@ -14,12 +14,12 @@ Each bound is a largest safe dt, derived from the scene's own parameters and a s
   in phase (`pressure_omega_estimate`). It is exact for the contact form in 2D (4 neighbours, all
   at h: at q h = (pi, 0) the two along x each give 2 * 2 alpha / h^3), but puts omega too high by
   sqrt(3/2) in 3D (6 at h, but only the 2 along one axis in phase at the zone boundary: 8 alpha /
-  h^3 against the estimate's 12) and by 2.1x for the paper's form
-  at R = 2.5 h (20 neighbours, the far ones soft as 1/r^3, out of phase at the zone boundary):
-  there the lattice bound is 1.9 ms at h = 2.5 mm for every R from 1.5 h to 4 h, and the
-  (dt, R) map finds the same: blow-ups start at one dt for every R. In the flow, pairs come
-  closer than h (a splash, a compressed floor) and stiffen as (h / r)^3, so the measured boundary
-  lies below the lattice's (`flowsim stability`: docs/stability/summary.txt).
+  h^3 against the estimate's 12) and by 2.1x for the paper's form at R = 2.5 h (20 neighbours,
+  the far ones soft as 1/r^3, out of phase at the zone boundary): there the lattice bound is
+  1.9 ms at h = 2.5 mm for every R from 1.5 h to 4 h, and the (dt, R) map finds the same:
+  blow-ups start at one dt for every R. In the flow, pairs come closer than h (a splash, a
+  compressed floor) and stiffen as (h / r)^3, so the measured boundary lies below the lattice's:
+  the maps find it at 0.5-0.9x (RULE_A_SAFE below; docs/stability/summary.txt).
   The density form, f = alpha (P_o + P_j) / (2 r_eff^2) with P = max(0, S - 1), pushes nothing at
   rest (S = 1); compressed, its linear part is the change of S: for a wave, delta S = (i / W_C)
   sum_j w'(r_j) sin(q.r_j) n_j.u, and the force alpha / 2 delta S sum_k (n_k / r_k^2)(1 + e^(-i q.r_k))
@@ -27,14 +27,15 @@ Each bound is a largest safe dt, derived from the scene's own parameters and a s
   b = sum_j sin(q.r_j) n_j / r_j^2 (w' = -(gamma / R) w), whose eigenvalue is a . b. Where the
   water is compressed to S > 1 the pairs also push as the paper's form times S - 1, which adds
   (S - 1) times its D: at the dam break's alpha that is 4.3 times the density term, so a splash to
-  S = 1.5 takes the bound to 0.56x the rest lattice's. For the other forms a fill S is read as the lattice squeezed to
-  spacing h S^(-1/D), omega^2 growing as S^(3/D). `fill` (scene_bounds, pressure_omega) takes the
-  largest S in the water now: 1, the rest lattice, by default;
+  S = 1.5 takes the bound to 0.56x the rest lattice's. For the other forms a fill S is read as the
+  lattice squeezed to spacing h S^(-1/D), omega^2 growing as S^(3/D). `fill` (scene_bounds,
+  pressure_omega) takes the largest S in the water now: 1, the rest lattice, by default;
 - rule (c): the blend 1 - (1 - beta S)^(dt/dt0) is real only while beta S <= 1 (S = 1 at rest on the
   lattice, more under compression): not a dt bound but a margin, reported as beta at rest. The
   water kernel clamps beta S to 1 (full relaxation to the neighbours' mean), so no fractional
-  power of a negative is ever taken; the (dt, beta) map finds no effect of beta in [0, 1] (its
-  whole range) on where the water blows up;
+  power of a negative is ever taken, and beta S > 1 never blew up a run. Beta matters the other
+  way: it damps rule (a)'s instability. In the density form the (dt, beta) map finds the first
+  blow-up at 0.32x the lattice bound with beta = 0, 0.51x at 0.1-0.2 and 0.81x from 0.3 on;
 - advection, every model: CFL, dt <= C h / |v|max with C = 0.4. For water h is the particles'
   spacing; smoke and fire particles are tracers of an analytic eddy field, so their h is the field's
   smallest scale, the smallest eddy core (a tracer must not jump across a core in one step);
@@ -61,10 +62,12 @@ walls keeps KE + gravity's potential + rule (a)'s potential (viscosity only remo
 its mean KE per particle can never pass the fastest block's or inflow's |v|^2 / 2, plus |g| times
 the domain's height along g (everything falling from the top to the floor), plus rule (a)'s
 potential per particle of the rest lattice, (alpha / 2) sum_j phi(|k_j| h) (`pair_potential`: what
-the water's expansion can give back; compression beyond rest is paid for by the fall). PBF has
-no such potential. Past ENERGY_FACTOR = 2 times it a run has blown up: that leaves room for a
-stable run's energy error (symplectic Euler keeps a modified energy within O(dt)) while a blow-up
-passes it within tens of steps, growing geometrically.
+the water's expansion can give back; compression beyond rest is paid for by the fall). The density
+form holds none at rest (S = 1 pushes nothing), and PBF has no such potential. Past ENERGY_FACTOR
+= 2 times it a run has blown up: that leaves room for a stable run's energy error (symplectic
+Euler keeps a modified energy within O(dt)) while a blow-up passes it within tens of steps,
+growing geometrically. Inside the safe region (`safe_bounds`) no run of the full maps passed 0.7
+of the bound; near the boundary runs heat up, and those under 2x count as stable.
 
 |v|max is the scene's characteristic speed (guard.characteristic_speed) unless the caller passes
 the speed it measures now (the viewer's auto dt).
@@ -80,7 +83,7 @@ import numpy as np
 
 from .guard import characteristic_speed
 
-CFL = 0.4
+CFL = 0.4  # C of the advection bound
 TURN_DRIFT = 0.01  # outward drift per turn round an eddy's core that the smoke's dt may cost
 ENERGY_FACTOR = 2.0  # mean kinetic energy past this many times specific_energy_bound has blown up
 
@@ -285,16 +288,34 @@ def scene_bounds(scene, speed: float | None = None, dt: float | None = None, fil
 
 
 # The safe region, as the stability maps measured it (`flowsim stability`, docs/stability): the
-# share of each derived bound up to which every run of the maps stayed stable. The derived bounds
-# are where linear theory puts the edge, on the rest lattice; in a flow, pairs come closer and the
-# floor is compressed, so water fails earlier. The eddies' bound is a tolerance solved exactly, so
-# it is its own safe region.
-SAFE_FRACTION = {"rule (a)": 0.25, "water CFL": 0.6}
+# share of each derived bound up to which every run of the full maps was stable, rounded down to
+# 0.05. The derived bounds are where linear theory puts the edge, on the rest lattice; in a flow
+# pairs come closer and the floor is compressed, so water fails earlier. Rule (a), by form (the
+# first blow-up of any row, the last stable run below it, as shares of the lattice bound):
+#   paper    0.4   (first blow-up 0.52-0.87, last stable 0.41-0.69: (dt, alpha), (dt, R))
+#   contact  0.45  (0.62-1.25 and 0.49-1.0: (dt, alpha))
+#   density  0.35  (0.46-1.27 and 0.36-1.0: (dt, alpha), (dt, R); higher for stiffer water), and
+#            0.25 without viscosity (beta < 0.1: 0.32 and 0.25; beta >= 0.3 holds to 0.64)
+# CFL (C = 0.4 at the scene's characteristic speed) was never what failed: its own C is its margin.
+# The eddies' bound is a tolerance solved exactly (first drift past it at 1.1-1.2x), its own region.
+RULE_A_SAFE = {"paper": 0.4, "contact": 0.45, "density": 0.35}
+RULE_A_SAFE_INVISCID = 0.25  # the density form with beta < INVISCID_BETA
+INVISCID_BETA = 0.1
+
+
+def rule_a_safe_fraction(water) -> float:
+    """The share of rule (a)'s bound that is safe for this water (the table above)."""
+    form = pressure_form(water)
+    if form == "density" and water.beta < INVISCID_BETA:
+        return RULE_A_SAFE_INVISCID
+    return RULE_A_SAFE[form]
 
 
 def safe_bounds(scene, speed: float | None = None, dt: float | None = None, fill: float | None = None) -> Bounds:
-    """scene_bounds with each limit cut to its SAFE_FRACTION: the region the viewer should warn
-    outside of (`margin` < 1)."""
+    """scene_bounds with rule (a)'s limit cut to its measured safe share: the region the viewer
+    should warn outside of (`margin` < 1). The other limits are their own safe region."""
     bounds = scene_bounds(scene, speed, dt, fill)
-    limits = {name: limit * SAFE_FRACTION.get(name, 1.0) for name, limit in bounds.limits.items()}
+    limits = dict(bounds.limits)
+    if "rule (a)" in limits:
+        limits["rule (a)"] *= rule_a_safe_fraction(scene.water)
     return Bounds(dt=bounds.dt, limits=limits, beta_fill=bounds.beta_fill)

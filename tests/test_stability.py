@@ -49,12 +49,14 @@ def test_lattice_modes_match_the_closed_forms():
     assert ratio == pytest.approx(2.09, abs=0.01)
 
 
-@pytest.mark.parametrize("pressure, alpha_scale", [("contact", 1.0), ("contact", 10.0), ("paper", 10.0),
-                                                   pytest.param(*DENSITY.values, 1.0, marks=DENSITY.marks),
-                                                   pytest.param(*DENSITY.values, 0.1, marks=DENSITY.marks)])
-def test_inside_the_safe_region_the_box_stays_stable(pressure, alpha_scale):
-    dt = st.safe_bounds(sc.box_scene(1e-4, pressure=pressure, alpha_scale=alpha_scale)).dt_bound
-    run = sc.water_box(dt, pressure=pressure, alpha_scale=alpha_scale)
+@pytest.mark.parametrize("pressure, alpha_scale, beta", [
+    ("contact", 1.6, None), ("contact", 10.0, None), ("paper", 10.0, None),  # the rows that fail first
+    pytest.param(*DENSITY.values, 0.8, None, marks=DENSITY.marks),
+    pytest.param(*DENSITY.values, 1.0, 0.0, marks=DENSITY.marks),  # no viscosity: its own, smaller share
+])
+def test_inside_the_safe_region_the_box_stays_stable(pressure, alpha_scale, beta):
+    dt = st.safe_bounds(sc.box_scene(1e-4, pressure=pressure, alpha_scale=alpha_scale, beta=beta)).dt_bound
+    run = sc.water_box(dt, pressure=pressure, alpha_scale=alpha_scale, beta=beta)
     assert run["class"] == sc.STABLE, run
     # the bound is all the energy the box can free; a stable run stays under it (with no factor;
     # the stiff box frees most of its lattice energy as it springs apart: 0.7 of the bound)
@@ -64,6 +66,7 @@ def test_inside_the_safe_region_the_box_stays_stable(pressure, alpha_scale):
 
 @pytest.mark.parametrize("pressure", ["contact", DENSITY])
 def test_at_4x_the_rule_a_bound_the_box_blows_up_and_the_guard_sees_it(pressure):
+    # outside: 4x the derived bound, 10x (paper) to 16x (density, beta = 0) the safe share of it
     bound = box_bounds(pressure=pressure, alpha_scale=STIFF)["rule (a)"]
     run = sc.water_box(4 * bound, pressure=pressure, alpha_scale=STIFF)
     assert run["class"] == sc.BLOWN_UP
@@ -91,12 +94,13 @@ def test_the_guard_rolls_back_every_blow_up_and_no_value_it_leaves_is_non_finite
 
 
 @pytest.mark.xfail(strict=True, reason="the guard checks speeds against 50 x U only: a box that 'boils' at "
-                   "1.6 x CFL holds 20x its physical energy at speeds of 15-25 m/s, under the 50 m/s limit. "
-                   "Proposed for guard.py: also roll back when the mean kinetic energy passes "
-                   "stability.ENERGY_FACTOR x stability.specific_energy_bound(scene)")
+                   "1.6 x CFL holds 9x all the energy it could ever free, at speeds up to 19 m/s, under the 50 m/s "
+                   "limit (the maps: 29-51 such runs per map of the paper's and the contact form). Proposed for "
+                   "guard.py: also roll back when the mean kinetic energy passes stability.ENERGY_FACTOR x "
+                   "stability.specific_energy_bound(scene)")
 def test_the_guard_sees_a_box_that_boils_past_the_cfl_bound():
     run = sc.water_box(1.6 * box_bounds(pressure="contact")["water CFL"], pressure="contact")
-    assert run["class"] == sc.BLOWN_UP and run["energy_ratio"] > 10  # the failure is real and large
+    assert run["class"] == sc.BLOWN_UP and run["energy_ratio"] > 5  # the failure is real and large
     assert run["guard_step"] > 0
 
 

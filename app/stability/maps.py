@@ -26,6 +26,7 @@ from flowsim_core.stability import (
     pressure_form,
     pressure_omega_estimate,
     rotation_dt_bound,
+    safe_bounds,
     scene_bounds,
 )
 
@@ -72,12 +73,18 @@ def water_bounds(y_arg: str, **fixed) -> Callable[[float], dict[str, float]]:
     return bounds
 
 
-def estimate_guide(y_arg: str, **fixed) -> Callable[[float], dict[str, float]]:
-    """Row y -> MODEL.md's estimate of rule (a)'s bound, 2 / sqrt(n 2 alpha / h^3)."""
+def water_guides(y_arg: str, **fixed) -> Callable[[float], dict[str, float]]:
+    """Row y -> the measured safe region (stability.safe_bounds) and, for the forms it is written
+    for (paper, contact), MODEL.md's estimate of rule (a)'s bound, 2 / sqrt(n 2 alpha / h^3)."""
 
     def guide(y: float) -> dict[str, float]:
-        w = cases.box_scene(1e-4, **{**fixed, y_arg: y}).water
-        return {"rule (a), MODEL.md's estimate": 2.0 / pressure_omega_estimate(w.alpha, w.spacing, w.pressure_reach, w.dimension)}
+        scene = cases.box_scene(1e-4, **{**fixed, y_arg: y})
+        out = {"safe region (stability.safe_bounds)": safe_bounds(scene).dt_bound}
+        w = scene.water
+        if pressure_form(w) != "density":
+            out["rule (a), MODEL.md's estimate"] = 2.0 / pressure_omega_estimate(w.alpha, w.spacing, w.pressure_reach,
+                                                                                  w.dimension)
+        return out
 
     return guide
 
@@ -91,8 +98,8 @@ def _beta_lines(rows: list[dict]) -> dict[str, float]:
     return lines
 
 
-FORM_TITLES = {"paper": "the paper's form, over all of C", "contact": "the contact form, reach 1.28 h",
-               "density": "the density form, pushing only where S > 1"}
+FORM_TITLES = {"paper": "paper's form (all of C)", "contact": "contact form (reach 1.28 h)",
+               "density": "density form (pushes where S > 1)"}
 
 
 def water_maps(quick: bool) -> list[MapSpec]:
@@ -108,26 +115,27 @@ def water_maps(quick: bool) -> list[MapSpec]:
         alpha0 = cases.form_preset(form, dam.spacing, float(np.linalg.norm(dam.gravity)))["alpha"]
         unit = "30 g h^2" if form != "density" else f"{alpha0:g} m^3/s^2"
         maps.append(MapSpec(
-            f"water-alpha-{form}", f"Paper's water in a box under gravity, {FORM_TITLES[form]}: dt against alpha",
+            f"water-alpha-{form}", f"Water in a box under gravity, rule (a)'s {FORM_TITLES[form]}: dt against alpha",
             f"{CASES}:water_box", Axis("dt", "dt (s)", dts), Axis("alpha_scale", f"alpha / ({unit})", geometric(0.1, 100.0, n_y)),
             water_bounds("alpha_scale", pressure=form), fixed={"pressure": form}, failure="blow-up",
-            guides=estimate_guide("alpha_scale", pressure=form) if form != "density" else None,
+            guides=water_guides("alpha_scale", pressure=form),
             marks={cases.BOX_SCENE: (dam.dt, dam.alpha / alpha0)} if form == own else {}))
     maps.append(MapSpec(
-        "water-beta", f"Paper's water in a box under gravity, {FORM_TITLES[own]} (the dam break's): dt against beta",
+        "water-beta", f"Water in a box, rule (a)'s {FORM_TITLES[own]}, the dam break's: dt against beta",
         f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
         Axis("beta", "beta (rule (c), per reference clock)", tuple(np.linspace(0.0, 1.0, n_y).round(3)), log=False),
         water_bounds("beta", pressure=own), fixed={"pressure": own}, failure="blow-up", hlines=_beta_lines,
+        guides=water_guides("beta", pressure=own),
         marks={cases.BOX_SCENE: (dam.dt, dam.beta)}))
     for form in dict.fromkeys(("paper", own)):
         if form == "contact":
             continue
         maps.append(MapSpec(
-            f"water-radius-{form}", f"Paper's water in a box under gravity, {FORM_TITLES[form]}: dt against R",
+            f"water-radius-{form}", f"Water in a box under gravity, rule (a)'s {FORM_TITLES[form]}: dt against R",
             f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
             Axis("radius", "R / h (rule (a)'s reach)", tuple(np.linspace(1.5, 4.0, n_y).round(3)), log=False),
             water_bounds("radius", pressure=form), fixed={"pressure": form}, failure="blow-up",
-            guides=estimate_guide("radius", pressure=form) if form == "paper" else None,
+            guides=water_guides("radius", pressure=form),
             marks={cases.BOX_SCENE: (dam.dt, dam.radius / dam.spacing)} if form == own else {}))
     return maps
 
@@ -141,7 +149,7 @@ def water_dts(quick: bool) -> tuple[float, ...]:
 def pbf_maps(quick: bool) -> list[MapSpec]:
     iterations = (1, 2, 4, 8) if quick else (1, 2, 3, 4, 6, 8, 12, 16)
     return [
-        MapSpec("pbf", "PBF water in a box under gravity: dt against constraint iterations (numbers: the largest fill S)",
+        MapSpec("pbf", "PBF water in a box under gravity: dt against iterations (numbers: the largest fill S)",
                 f"{CASES}:water_box", Axis("dt", "dt (s)", water_dts(quick)),
                 Axis("iterations", "iterations K", tuple(float(k) for k in iterations)),
                 water_bounds("iterations", method="pbf"), fixed={"method": "pbf"}, annotate="fill_max"),

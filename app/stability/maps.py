@@ -99,50 +99,44 @@ def _beta_lines(rows: list[dict]) -> dict[str, float]:
 
 
 FORM_TITLES = {"paper": "paper's form (all of C)", "contact": "contact form (reach 1.28 h)",
-               "density": "density form (pushes where S > 1)"}
+               "density": "density form (S > 1 pushes)"}
 
 
 def water_maps(quick: bool) -> list[MapSpec]:
     """(dt, alpha) for each of rule (a)'s forms, (dt, beta) for the dam break's own form, (dt, R) for
     the paper's form and the dam break's (in the contact form R does not reach rule (a))."""
-    dts = water_dts(quick)
     n_y = 6 if quick else 11
     dam = load_scene(cases.BOX_SCENE).water
     own = pressure_form(dam)
-    forms = [f for f in FORMS if cases.available(pressure=f)]
+
+    def water_map(name: str, what: str, y: Axis, form: str, mark_y: float, **kw) -> MapSpec:
+        return MapSpec(
+            name, f"Water in a box, rule (a)'s {FORM_TITLES[form]}{what}: dt against {name.split('-')[1]}",
+            f"{CASES}:water_box", Axis("dt", "dt (s)", water_dts(quick)), y, water_bounds(y.arg, pressure=form),
+            fixed={"pressure": form}, failure="blow-up", guides=water_guides(y.arg, pressure=form),
+            marks={cases.BOX_SCENE: (dam.dt, mark_y)} if form == own else {}, **kw)
+
     maps = []
-    for form in forms:
+    for form in (f for f in FORMS if cases.available(pressure=f)):
         alpha0 = cases.form_preset(form, dam.spacing, float(np.linalg.norm(dam.gravity)))["alpha"]
         unit = "30 g h^2" if form != "density" else f"{alpha0:g} m^3/s^2"
-        maps.append(MapSpec(
-            f"water-alpha-{form}", f"Water in a box under gravity, rule (a)'s {FORM_TITLES[form]}: dt against alpha",
-            f"{CASES}:water_box", Axis("dt", "dt (s)", dts), Axis("alpha_scale", f"alpha / ({unit})", geometric(0.1, 100.0, n_y)),
-            water_bounds("alpha_scale", pressure=form), fixed={"pressure": form}, failure="blow-up",
-            guides=water_guides("alpha_scale", pressure=form),
-            marks={cases.BOX_SCENE: (dam.dt, dam.alpha / alpha0)} if form == own else {}))
-    maps.append(MapSpec(
-        "water-beta", f"Water in a box, rule (a)'s {FORM_TITLES[own]}, the dam break's: dt against beta",
-        f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
-        Axis("beta", "beta (rule (c), per reference clock)", tuple(np.linspace(0.0, 1.0, n_y).round(3)), log=False),
-        water_bounds("beta", pressure=own), fixed={"pressure": own}, failure="blow-up", hlines=_beta_lines,
-        guides=water_guides("beta", pressure=own),
-        marks={cases.BOX_SCENE: (dam.dt, dam.beta)}))
+        maps.append(water_map(f"water-alpha-{form}", "", Axis("alpha_scale", f"alpha / ({unit})", geometric(0.1, 100.0, n_y)),
+                              form, dam.alpha / alpha0))
+    betas = tuple(np.linspace(0.0, 1.0, n_y).round(3))
+    maps.append(water_map("water-beta", " (the dam break's)",
+                          Axis("beta", "beta (rule (c), per reference clock)", betas, log=False), own, dam.beta,
+                          hlines=_beta_lines))
+    radii = tuple(np.linspace(1.5, 4.0, n_y).round(3))
     for form in dict.fromkeys(("paper", own)):
-        if form == "contact":
-            continue
-        maps.append(MapSpec(
-            f"water-radius-{form}", f"Water in a box under gravity, rule (a)'s {FORM_TITLES[form]}: dt against R",
-            f"{CASES}:water_box", Axis("dt", "dt (s)", dts),
-            Axis("radius", "R / h (rule (a)'s reach)", tuple(np.linspace(1.5, 4.0, n_y).round(3)), log=False),
-            water_bounds("radius", pressure=form), fixed={"pressure": form}, failure="blow-up",
-            guides=water_guides("radius", pressure=form),
-            marks={cases.BOX_SCENE: (dam.dt, dam.radius / dam.spacing)} if form == own else {}))
+        if form != "contact":
+            maps.append(water_map(f"water-radius-{form}", "", Axis("radius", "R / h (rule (a)'s reach)", radii, log=False),
+                                  form, dam.radius / dam.spacing))
     return maps
 
 
 def water_dts(quick: bool) -> tuple[float, ...]:
-    """The water maps' dt axis: 0.1 ms (the quick maps; 50 us, 3000 steps a run, in the full ones)
-    to 13 ms, 63x the stiffest form's rule (a) bound and 13x CFL's."""
+    """The water maps' dt axis, up to 13 ms (13x CFL's bound), from 0.1 ms in the quick maps and
+    50 us (3000 steps a run) in the full ones."""
     return geometric(1e-4, 1.3e-2, 9) if quick else geometric(5e-5, 1.3e-2, 25)
 
 

@@ -47,6 +47,7 @@ from .obstacles import load_mesh_bytes as load_mesh_bytes
 
 # Speed against accuracy
 from .stability import Bounds as Bounds
+from .stability import safe_bounds as safe_bounds
 from .stability import scene_bounds as scene_bounds
 from .metrics import martin_moyce as martin_moyce
 from .metrics import surge_front as surge_front

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from flowsim_app.viewer import bounds as bd
-from flowsim_core import Bounds, Simulation, load_scene, scene_bounds
+from flowsim_core import Bounds, Simulation, load_scene, safe_bounds
 
 
 @pytest.mark.parametrize("name", ["stream-3d", "cigarette", "flame"])
@@ -16,7 +16,7 @@ def test_the_watch_gives_the_cores_bounds_at_every_speed(name):
     scene = load_scene(name)
     watch = bd.BoundsWatch()
     for speed in (None, 0.05, 0.7, 4.0):
-        mine, core = watch.at(scene, speed), scene_bounds(scene, speed=speed)
+        mine, core = watch.at(scene, speed), safe_bounds(scene, speed=speed)
         assert mine.limits == pytest.approx(core.limits, rel=1e-12) and mine.dt == core.dt
         assert mine.beta_fill == core.beta_fill
     assert math.isinf(watch.at(scene, 0.0).limits[next(k for k in core.limits if bd.is_cfl(k))])
@@ -34,7 +34,7 @@ def test_a_new_dt_alone_keeps_the_watchs_bounds_and_a_new_parameter_does_not():
     watch.at(sim.scene, 1.0)
     assert watch._ref is cached
     sim.set_param("smoke.eddies.wind", [0.5, 0.0])  # the characteristic speed, and so the CFL bound, change
-    assert watch.at(sim.scene).limits == pytest.approx(scene_bounds(sim.scene).limits)
+    assert watch.at(sim.scene).limits == pytest.approx(safe_bounds(sim.scene).limits)
     assert watch._ref is not cached
 
 
@@ -55,9 +55,11 @@ def test_levels_and_the_warning_for_a_setting():
 def test_auto_dt_follows_the_speed_within_its_range_and_backs_off():
     scene = load_scene("dam-break-2d")
     watch, auto = bd.BoundsWatch(), bd.AutoDt(scene.water.dt)
-    slow, fast = auto.pick(watch.at(scene, 1.0)), auto.pick(watch.at(scene, 2.0))
-    assert fast == pytest.approx(bd.AUTO_FRACTION * watch.at(scene, 2.0).dt_bound)
-    assert slow == pytest.approx(2 * fast)  # the water's CFL binds: dt ∝ 1 / speed
+    # at these speeds the water's CFL binds (rule (a)'s bound does not depend on speed): dt ∝ 1 / speed
+    slow, fast = auto.pick(watch.at(scene, 20.0)), auto.pick(watch.at(scene, 40.0))
+    assert watch.at(scene, 20.0).binding == "water CFL"
+    assert fast == pytest.approx(bd.AUTO_FRACTION * watch.at(scene, 40.0).dt_bound)
+    assert slow == pytest.approx(2 * fast)
     assert auto.pick(watch.at(scene, 1e3)) == pytest.approx(scene.water.dt / bd.AUTO_RANGE)
     assert auto.pick(watch.at(scene, 0.0)) <= scene.water.dt * bd.AUTO_RANGE
     while auto.back_off():

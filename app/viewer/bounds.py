@@ -2,7 +2,8 @@
 steps' stability bounds (flowsim_core.stability), the warning when a setting leaves the safe region,
 auto dt, and the real-time factor's text. No viser here.
 
-  * `BoundsWatch.at(scene, speed)`: `scene_bounds(scene, speed=...)`, cheap enough for every step.
+  * `BoundsWatch.at(scene, speed)`: `safe_bounds(scene, speed=...)` (rule (a) cut to the share the
+    stability maps measured safe), cheap enough for every step.
   * `level(bounds)`: "safe" (margin above SAFE_MARGIN), "near" (1 to SAFE_MARGIN) or "outside"
     (below 1, or rule (c)'s beta S above 1); LEVEL_COLOURS colour them.
   * `settings_warning(before, after)`: what to tell the one who moved a slider that took the scene
@@ -18,7 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from flowsim_core import Bounds, characteristic_speed, scene_bounds
+from flowsim_core import Bounds, characteristic_speed, safe_bounds
 
 SAFE_MARGIN = 1.5  # a margin above this is safe; from 1 to this, near the bound
 LEVEL_COLOURS = {"safe": "#2b8a3e", "near": "#e67700", "outside": "#e03131"}  # green, amber, red
@@ -46,7 +47,7 @@ def is_cfl(name: str) -> bool:
 
 
 class BoundsWatch:
-    """`scene_bounds(scene, speed=...)` without its cost at every step. Only the CFL bounds depend
+    """`safe_bounds(scene, speed=...)` without its cost at every step. Only the CFL bounds depend
     on the speed, as C h / |v| (stability.cfl_dt_bound), and the rest cost up to milliseconds (the
     eddies' bound is a bisection): so the bounds at the characteristic speed U are computed once
     per set of parameters, and the CFL bounds scaled by U / speed. A new dt alone (auto dt) is not
@@ -76,7 +77,7 @@ class BoundsWatch:
         if old is None or old[0] is not key[0] or old[1:] != key[1:]:
             self._key = key
             self._speed = characteristic_speed(scene)
-            self._ref = scene_bounds(scene, speed=self._speed)
+            self._ref = safe_bounds(scene, speed=self._speed)
         return self._ref
 
 

@@ -1,7 +1,7 @@
 """The sweep runner: results in order, cached by config and code version, through any executor."""
 
 import json
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 
 from flowsim_app.sweep import Point, executor_for, run_points
 
@@ -21,7 +21,7 @@ def points(xs):
 
 
 def test_results_come_in_order_and_the_cache_serves_a_rerun(tmp_path):
-    with ProcessPoolExecutor(2) as pool:
+    with executor_for(None, workers=2) as pool:  # the local process pool flowsim chart uses
         rows = run_points(points([3.0, 1.0, 2.0]), pool, tmp_path)
     assert [r["square"] for r in rows] == [9.0, 1.0, 4.0]
     assert rows[0]["series"] == "s" and rows[0]["x"] == 3.0

@@ -1,13 +1,15 @@
 """The control panel (app/viewer/controls.py), built on a stand-in for viser's GUI: the Quality
-control, Auto dt and the water method's dropdown, and what each sends."""
+control, Auto dt and the water method's dropdown, and what each sends; and what each control does
+with a value its widget would never send (refused, its sender told, the value in force shown)."""
 
+import math
 import threading
 from types import SimpleNamespace
 
 import pytest
 
 from flowsim_app.viewer.controls import Controls
-from flowsim_app.viewer.data import DisplaySettings
+from flowsim_app.viewer.data import DisplaySettings, ObstacleView
 from flowsim_app.viewer.loop import SimLoop
 from flowsim_core.scenes import QUALITY_LEVELS
 from flowsim_core.water import WATER_SPECS
@@ -140,3 +142,106 @@ def test_a_scene_without_water_gets_auto_dt_for_its_own_dt_and_no_method(tmp_pat
     assert not any(h.label == "Water method" for h in gui.handles)
     controls.show_auto_dt(True)
     assert gui.find("dt time step (s)").disabled  # scene.dt
+
+
+# what a browser sends (issue 10): checked here whatever the widget allows
+
+
+def refusals(viewer) -> list[str]:
+    return [args[2] for name, args, _ in viewer.sent if name == "notify" and args[1] == "Refused"]
+
+
+def requests(viewer) -> list[str]:
+    return [name for name, _, _ in viewer.sent if name.startswith("request_") or name == "set_display"]
+
+
+def test_every_number_control_holds_a_float(tmp_path):
+    """viser casts what a browser sends to the type of the control's value: an int control would
+    make 1e30 a Python int too large for msgpack, echoed to every other browser."""
+    _, _, gui = build(tmp_path, TINY)
+    numbers = [h for h in gui.handles if h.kind in ("number", "slider", "multi_slider")]
+    assert {h.label for h in numbers} >= {"Seed", "water budget (particles)", "Trail length (frames)", "Scale (×)"}
+    for h in numbers:
+        values = h.value if isinstance(h.value, tuple) else (h.value,)
+        assert all(type(x) is float for x in values), (h.label, h.value)
+
+
+def test_a_refused_seed_tells_its_sender_and_reset_uses_the_seed_in_force(tmp_path):
+    controls, viewer, gui = build(tmp_path, TINY)
+    seed, reset = gui.find("Seed"), gui.find("Reset")
+    shown = seed.value
+    for bad in (1e30, -1.0, math.nan, 2.5):
+        seed.fire(bad)
+        assert seed.value == shown
+    assert len(refusals(viewer)) == 4 and all(r.startswith("Seed: seed: ") for r in refusals(viewer))
+    reset.fire()
+    name, (value, origin), _ = viewer.sent[-1]
+    assert (name, value, origin.panel) == ("request_reset", int(shown), controls)
+    seed.fire(7.0)
+    reset.fire()
+    assert viewer.sent[-1][1][0] == 7
+
+
+def test_a_slider_refuses_what_is_past_its_ends_and_shows_the_scene_s_value(tmp_path):
+    controls, viewer, gui = build(tmp_path, TINY)
+    alpha = gui.find("α pressure (m³/s²)")
+    for bad in (1e3, -1.0, math.inf, math.nan):
+        alpha.fire(bad)
+        assert alpha.value == 0.02
+    budget = gui.find("water budget (particles)")
+    budget.fire(budget.value + 0.5)
+    assert len(refusals(viewer)) == 5 and "whole number" in refusals(viewer)[-1]
+    assert requests(viewer) == []
+    alpha.fire(0.03)
+    name, (key, value, origin), _ = viewer.sent[-1]
+    assert (name, key, value, origin.panel) == ("request_param", "water.alpha", 0.03, controls)
+
+
+def test_a_dropdown_refuses_what_is_not_among_its_options(tmp_path):
+    controls, viewer, gui = build(tmp_path, TINY)
+    for label, bad in (("Scene", "/etc/x.toml"), ("Scene", "../tiny"), ("Quality", "ultra"), ("Obstacle", "1: x")):
+        handle = gui.find(label)
+        shown = handle.value
+        handle.fire(bad)
+        assert handle.value == shown
+    assert len(refusals(viewer)) == 4 and requests(viewer) == []
+
+
+def test_a_display_setting_out_of_range_is_refused(tmp_path):
+    controls, viewer, gui = build(tmp_path, TINY)
+    size = gui.find("Point size (× spacing)")
+    size.fire(50.0)
+    assert size.value == 1.0 and refusals(viewer) and requests(viewer) == []
+    size.fire(2.0)
+    assert viewer.sent[-1][:2] == ("set_display", ("point_scale", 2.0))
+
+
+def test_a_panel_is_built_whole_from_any_stored_display_setting(tmp_path):
+    """Before: a stored point size of 50 made viser refuse the slider, and the panel stopped there
+    (no Obstacles, no Capture)."""
+    controls, viewer, gui = build(tmp_path, TINY)
+    whole = [h.label for h in gui.handles]
+    object.__setattr__(viewer.display, "point_scale", 50.0)  # past DisplaySettings' own check
+    object.__setattr__(viewer.display, "trail_length", math.nan)
+    gui.handles.clear()
+    controls.build(controls._info)
+    assert [h.label for h in gui.handles] == whole
+    assert gui.find("Point size (× spacing)").value == 3.0 and gui.find("Trail length (frames)").value == 30.0
+
+
+def test_a_gizmo_refuses_a_pose_that_is_not_one_and_moves_back(tmp_path):
+    view = ObstacleView(4, "cube.stl", None, (0.2, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), 1.0)
+    controls, viewer, gui = build(tmp_path, TINY)
+    viewer.obstacle_list = lambda: (view,)
+    controls.sync_gizmos((view,))
+    gizmo = controls.scene_api.handles[-1]
+    for position, wxyz in (((math.nan, 0, 0), (1, 0, 0, 0)), ((0.2, 0, 0), (0, 0, 0, 0)), ((1e300, 0, 0), (1, 0, 0, 0))):
+        gizmo.position, gizmo.wxyz = position, wxyz
+        gizmo.fire()
+        assert gizmo.position == view.position and gizmo.wxyz == view.wxyz
+    assert len([n for n, a, _ in viewer.sent if n == "notify" and a[1] == "Refused"]) == 3
+    assert requests(viewer) == []
+    gizmo.position, gizmo.wxyz = (0.25, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
+    gizmo.fire()
+    name, (uid, position, wxyz, origin), _ = viewer.sent[-1]
+    assert (name, uid, tuple(position), origin.panel) == ("request_pose", 4, (0.25, 0.0, 0.0), controls)

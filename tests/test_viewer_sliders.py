@@ -1,7 +1,11 @@
 """The parameter sliders (app/viewer/sliders.py): which a scene gets, their ranges, and the vector
-parameters composed from a magnitude and a direction."""
+parameters composed from a magnitude and a direction; and the checks of values as a browser sends
+them."""
+
+import math
 
 import numpy as np
+import pytest
 
 from flowsim_app.viewer import sliders as sl
 from flowsim_core import load_scene, lookup_param
@@ -31,3 +35,69 @@ def test_gravity_sliders_compose_the_vector():
     np.testing.assert_allclose(g, scene.water.gravity, atol=1e-9)
     wind = sl.compose_vector("smoke.eddies.wind", 2.0, 90.0, (0.0, 0.0))
     np.testing.assert_allclose(wind, (0.0, 2.0), atol=1e-12)
+
+
+# values as a browser sends them (issue 10): each check refuses with a ValueError saying why
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e30, -1e30, 2**70, "1", [1.0], None, True,
+                                 np.bool_(False), 10**5000], ids=lambda v: sl.brief(v, 20))
+def test_a_number_must_be_a_finite_number_within_the_range(bad):
+    with pytest.raises(ValueError):
+        sl.checked_number(bad, 0.0, 10.0)
+
+
+def test_a_number_within_the_range_is_taken_and_a_hair_past_an_end_is_that_end():
+    assert sl.checked_number(np.float32(2.5), 0.0, 10.0) == 2.5 and sl.checked_number(3, 0.0, 10.0) == 3.0
+    assert sl.checked_number(10.0 + 1e-12, 0.0, 10.0) == 10.0
+    with pytest.raises(ValueError, match="whole"):
+        sl.checked_number(2.5, 0.0, 10.0, integer=True)
+
+
+def test_a_seed_is_a_whole_number_a_browser_holds_exactly():
+    assert sl.checked_seed(5.0) == 5 and sl.checked_seed(sl.SEED_MAX) == sl.SEED_MAX
+    for bad in (-1, 1e30, sl.SEED_MAX + 1, 0.5, math.nan, "7"):
+        with pytest.raises(ValueError, match="seed"):
+            sl.checked_seed(bad)
+    with pytest.raises(ValueError, match="-1 is outside"):  # a whole-number range has no slack
+        sl.checked_seed(-1)
+
+
+def test_choices_checkboxes_and_ranges():
+    assert sl.checked_choice("b", ("a", "b")) == "b"
+    for bad in ("c", 5, None, ["a"]):
+        with pytest.raises(ValueError, match="not one of the choices"):
+            sl.checked_choice(bad, ("a", "b"))
+    assert sl.checked_bool(np.bool_(True)) is True
+    with pytest.raises(ValueError):
+        sl.checked_bool(1)
+    assert sl.checked_range([0.1, 0.2], 0.0, 1.0) == (0.1, 0.2)
+    for bad in ((0.3, 0.2), (0.1,), (0.1, 0.2, 0.3), (0.1, math.nan), (0.1, 2.0), "ab"):
+        with pytest.raises(ValueError):
+            sl.checked_range(bad, 0.0, 1.0)
+
+
+def test_a_pose_is_finite_near_the_domain_and_a_real_rotation():
+    lower, upper = (0.0, -0.1), (0.4, 0.1)
+    p, q = sl.checked_pose([0.2, 0.0, 0.0], [2.0, 0.0, 0.0, 0.0], lower, upper)
+    np.testing.assert_array_equal(p, (0.2, 0.0, 0.0))
+    np.testing.assert_array_equal(q, (1.0, 0.0, 0.0, 0.0))  # made a unit quaternion
+    for position, wxyz in [([0.2, 0, 0], [0, 0, 0, 0]), ([math.nan, 0, 0], [1, 0, 0, 0]),
+                           ([0.2, 0, 0], [math.inf, 0, 0, 0]), ([1e300, 0, 0], [1, 0, 0, 0]),
+                           ([0.2, 0, 0], [1e308, 1e308, 0, 0]), ([0.2, 0], [1, 0, 0, 0]),
+                           ("abc", [1, 0, 0, 0]), (None, None), ([[0.2], [0], [0]], [1, 0, 0, 0])]:
+        with pytest.raises(ValueError):
+            sl.checked_pose(position, wxyz, lower, upper)
+
+
+def test_a_setting_is_a_bool_a_short_text_a_finite_number_or_a_short_vector():
+    assert sl.checked_setting(3) == 3 and isinstance(sl.checked_setting(3), int)
+    assert sl.checked_setting((0.0, -9.81)) == [0.0, -9.81] and sl.checked_setting("pbf") == "pbf"
+    for bad in (math.nan, 1e300, 10**30, [1.0] * 5, [], [math.inf, 0.0], "x" * 101, None, {"a": 1}):
+        with pytest.raises(ValueError):
+            sl.checked_setting(bad)
+
+
+def test_what_a_message_shows_of_a_value_is_short():
+    assert sl.brief("x" * 1000).endswith("…") and len(sl.brief("x" * 1000)) == 40
+    assert sl.brief(10**5000) == "a number too long to show"

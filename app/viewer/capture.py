@@ -26,6 +26,7 @@ def recording_html(data: bytes) -> str | None:
 
 
 SLUG_LENGTH = 60  # characters of a scene's name kept in a file name
+SAVE_EVERY_S = 1.0  # a browser may start a recording, or take a snapshot, at most this often: each is a file
 
 
 def slug(name) -> str:
@@ -81,6 +82,7 @@ class Capture:
         self._serializer = None
         self._last = 0.0
         self._snapping = threading.Lock()  # one snapshot at a time: each can wait on a browser for 20 s
+        self._asked = {"record": -SAVE_EVERY_S, "snapshot": -SAVE_EVERY_S}  # when a browser last asked
 
     @property
     def recording(self) -> bool:
@@ -93,11 +95,25 @@ class Capture:
                 self._serializer.insert_sleep(max(0.0, now - self._last))
                 self._last = now
 
+    def _too_soon(self, what: str, client) -> bool:
+        """A browser's second recording or snapshot within SAVE_EVERY_S (a flood of clicks would
+        fill the disk): refused, the browser told. The code (client None) is not limited."""
+        now = time.perf_counter()
+        if client is None:
+            return False
+        if now - self._asked[what] < SAVE_EVERY_S:
+            self._notify(client, "Busy", f"one {what} a second at most", "yellow", auto_close=5)
+            return True
+        self._asked[what] = now
+        return False
+
     def toggle_record(self, client=None) -> Path | None:
         """Start recording what is shown, or stop and write it to a .viser file (viser replays it)."""
         path = None
         with self._lock:
             if self._serializer is None:
+                if self._too_soon("record", client):
+                    return None
                 self._serializer = self.server.get_scene_serializer()
                 self._last = time.perf_counter()
                 self._notify(None, "Recording", "the scene is being recorded", "blue", auto_close=4)
@@ -128,6 +144,9 @@ class Capture:
         """Save what `client` (default: any connected one) shows as a PNG. One at a time."""
         if not self._snapping.acquire(blocking=False):
             self._notify(client, "Busy", "a snapshot is being taken", "yellow", auto_close=5)
+            return None
+        if self._too_soon("snapshot", client):
+            self._snapping.release()
             return None
         try:
             return self._snapshot(client)

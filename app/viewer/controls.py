@@ -193,6 +193,7 @@ class Controls:
             par = gui.add_folder("Parameters", order=2)
             self._folders.append(par)
             self._sliders = {}
+            self._bounds = {}
             with par:
                 methods = WATER_SPECS.get("method")
                 if info.scene.water is not None and methods is not None and methods.choices:
@@ -492,6 +493,7 @@ class Controls:
                     pass
             self._gizmos = {}
             self._sliders = {}
+            self._bounds = {}
             self.play_button = None
             self.record_button = None
             self.obstacle_select = None

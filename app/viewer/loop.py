@@ -60,6 +60,7 @@ from .sliders import (
 MAX_QUEUED = 256  # commands waiting at once: more are refused (Busy), a flood of clicks never piles up
 MAX_PENDING_STEPS = 30  # Step clicks waiting at once: more are dropped
 LABEL_LENGTH = 60  # characters of an upload's file name kept as its label
+MAX_OBSTACLES = 16  # obstacles in a scene at once: each costs every step its distance grid
 
 
 class Session:
@@ -105,6 +106,9 @@ class SimLoop:
         self._commands: queue.SimpleQueue = queue.SimpleQueue()
         self._params: dict[str, tuple] = {}
         self._poses: dict[int, tuple] = {}
+        self._reset: tuple | None = None  # (seed, origin) of the reset waiting in the queue
+        self._adding = threading.Lock()  # one mesh built at a time (its distance grid takes a while)
+        self._adds_waiting = 0  # meshes built and queued, not yet in the scene
         self._input_lock = threading.Lock()
         self._wake = threading.Event()
         self._dirty = True
@@ -120,12 +124,13 @@ class SimLoop:
     def wake(self) -> None:
         self._wake.set()
 
-    def _post(self, fn, *args, origin: Origin | None = None) -> None:
+    def _post(self, fn, *args, origin: Origin | None = None) -> bool:
         if self._commands.qsize() >= MAX_QUEUED:
             self._refuse(origin, "Busy", f"{MAX_QUEUED} requests are waiting: try again in a moment")
-            return
+            return False
         self._commands.put((fn, args, origin))
         self._wake.set()
+        return True
 
     def _refuse(self, origin: Origin | None, what: str, why: str) -> None:
         """A request refused: its sender is told (and the log, for a request from the code)."""
@@ -180,7 +185,11 @@ class SimLoop:
             except ValueError as exc:
                 self._refuse(origin, "Reset", str(exc))
                 return
-        self._post(self._do_reset, seed, origin=origin)
+        with self._input_lock:  # resets asked for while one waits are that one (the latest seed)
+            waiting, self._reset = self._reset is not None, (seed, origin)
+        if not waiting and not self._post(self._do_waiting_reset, origin=origin):
+            with self._input_lock:
+                self._reset = None
 
     def request_scale(self, uid: int, factor: float, origin: Origin | None = None) -> None:
         try:
@@ -267,6 +276,8 @@ class SimLoop:
         """An uploaded mesh file: checked and built here (the caller's thread), then added. It is
         held in memory only: its name is a label, never a path."""
         label = upload_label(name)
+        if not self._may_add(client):
+            return None
         try:
             if not isinstance(content, (bytes, bytearray)):
                 raise MeshError(f"{label}: not a file's content")
@@ -279,6 +290,8 @@ class SimLoop:
             self._log(f"mesh rejected: {label}:\n" + traceback.format_exc())
             self._notify(client, "Mesh rejected", f"{label}: cannot read it ({type(exc).__name__})", "red",
                          auto_close=15)
+        finally:
+            self._adding.release()
         return None
 
     def request_add_asset(self, filename: str, client=None) -> int | None:
@@ -286,18 +299,38 @@ class SimLoop:
         if not (isinstance(filename, str) and filename in mesh_choices()):
             self._refuse(Origin(None, client), "Mesh", f"{brief(filename)} is not one of the shipped meshes")
             return None
+        if not self._may_add(client):
+            return None
         try:
             mesh = load_mesh(assets_root() / "meshes" / filename)
             return self._add_mesh(mesh, filename, client)
         except (MeshError, ValueError) as exc:
             self._notify(client, "Mesh rejected", str(exc), "red", auto_close=15)
             return None
+        finally:
+            self._adding.release()
+
+    def _may_add(self, client) -> bool:
+        """Whether a mesh may be built now (then `_adding` is held): one at a time, and at most
+        MAX_OBSTACLES in the scene."""
+        if len(self.obstacle_views) + self._adds_waiting >= MAX_OBSTACLES:
+            self._refuse(Origin(None, client), "Mesh", f"the scene has {MAX_OBSTACLES} obstacles, the most it may")
+            return False
+        if not self._adding.acquire(blocking=False):
+            self._refuse(Origin(None, client), "Busy", "another mesh is being added")
+            return False
+        return True
 
     def _add_mesh(self, mesh, label: str, client) -> int:
         info = self.info
         ob = place_mesh(mesh, label, info)
         uid = self._next_uid()
-        self._post(self._do_add, info.gen, ob, uid, label, client, origin=Origin(None, client))
+        with self._input_lock:
+            self._adds_waiting += 1
+        if not self._post(self._do_add, info.gen, ob, uid, label, client, origin=Origin(None, client)):
+            with self._input_lock:
+                self._adds_waiting -= 1
+            return None
         return uid
 
     def _next_uid(self) -> int:
@@ -504,6 +537,11 @@ class SimLoop:
         s = self.session
         s.step_requests = min(s.step_requests + 1, MAX_PENDING_STEPS)
 
+    def _do_waiting_reset(self) -> None:
+        with self._input_lock:
+            (seed, _), self._reset = self._reset, None
+        self._do_reset(seed)
+
     def _do_reset(self, seed: int | None) -> None:
         s = self.session
         seed = None if seed is None else checked_seed(seed)
@@ -538,6 +576,8 @@ class SimLoop:
         self._refresh_obstacles(gizmos=True)
 
     def _do_add(self, gen: int, ob, uid: int, label: str, client) -> None:
+        with self._input_lock:
+            self._adds_waiting -= 1
         if gen != self.session.info.gen:
             return  # the scene was switched meanwhile
         self.session.obstacles.add(ob, uid, label)

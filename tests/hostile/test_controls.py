@@ -221,11 +221,12 @@ def test_a_huge_seed_cuts_off_no_one(viewer, hostile, watcher):
     before, since = state(viewer), mark(hostile)
     seed = value_of(watcher, "Seed")
     hostile.set_value("Seed", 1e30)
+    time.sleep(1.0)
+    assert_unharmed(viewer, before, hostile, watcher)  # before: the watcher and a late browser closed, 1011
     body = wait_refused(hostile, since)[0]["body"]
     assert "Seed" in body and "1e+30" in body
     watcher.wait_for(lambda: value_of(watcher, "Seed") == seed, 10, "the watcher's Seed back")
     hostile.wait_for(lambda: value_of(hostile, "Seed") == seed, 10, "the sender's Seed back")
-    assert_unharmed(viewer, before, hostile, watcher)
     assert not any(n.get("title") == "Refused" for n in notes_since(watcher, 0))  # told: the sender only
 
 
@@ -523,6 +524,26 @@ def test_a_flood_of_resets_runs_as_few_resets(viewer, hostile, watcher):
     wait_until(lambda: viewer.sim.step_count > steps + 5, 20, "steps after the flood")
     assert time.perf_counter() - t0 < 15
     assert viewer._loop._commands.qsize() < 10  # internal on purpose: nothing piled up
+    assert_unharmed(viewer, state(viewer), hostile, watcher)
+
+
+def test_a_flood_of_record_clicks_writes_a_file_a_second_at_most(viewer, hostile, watcher, places):
+    """Each Record, Stop pair wrote a recording (and its 800 kB page): 200 clicks, 100 files' worth."""
+    _, _, out = places
+    if viewer.recording:
+        viewer.toggle_record()
+    made = set(out.iterdir())
+    uuid = hostile.wait_uuid("Record", "GuiButtonMessage")  # its label changes, its uuid does not
+    t0 = time.perf_counter()
+    for _ in range(200):
+        hostile.update(uuid, value=True)
+    time.sleep(2.0)
+    if viewer.recording:
+        viewer.toggle_record()
+    elapsed = time.perf_counter() - t0
+    recordings = [p for p in set(out.iterdir()) - made if p.suffix == ".viser"]
+    assert 1 <= len(recordings) <= elapsed + 2
+    assert hostile.told("one record a second")
     assert_unharmed(viewer, state(viewer), hostile, watcher)
 
 

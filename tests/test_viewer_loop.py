@@ -1,0 +1,210 @@
+"""The simulation loop (app/viewer/loop.py) without a server, run by hand one turn at a time: every
+request is checked before it is queued and again when it is applied, and a request that fails is
+reported to its sender while the loop goes on (issue 10, item 3)."""
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from flowsim_app.viewer.controls import Panels
+from flowsim_app.viewer.data import Origin
+from flowsim_app.viewer.loop import LABEL_LENGTH, MAX_OBSTACLES, MAX_PENDING_STEPS, MAX_QUEUED, SimLoop, upload_label
+from tests.browser import wait_until
+from tests.hostile.test_controls import SCENE
+
+
+class Stream:
+    def __init__(self):
+        self.frames = 0
+
+    def publish(self, frame):
+        self.frames += 1
+
+
+class Notes:
+    """The loop's `notify`: (client, title, body) of each notification."""
+
+    def __init__(self):
+        self.sent: list[tuple] = []
+
+    def __call__(self, client, title, body, colour, **kw):
+        self.sent.append((client, title, body))
+        return []
+
+    def to(self, client, title=None) -> list[str]:
+        return [b for c, t, b in self.sent if c is client and (title is None or t == title)]
+
+
+@pytest.fixture
+def loop(tmp_path):
+    path = tmp_path / "hostile.toml"
+    path.write_text(SCENE)
+    notes = Notes()
+    lp = SimLoop(panels=Panels(), stream=Stream(), stop=threading.Event(), ready=threading.Event(), log=lambda m: None,
+                 notify=notes, show_scene=lambda info: None, fps=30, playing=True, sim_threads=None)
+    lp.notes, lp.path = notes, path
+    lp._operator_sources.add(str(path))
+    lp._do_swap(lp.make_session(str(path), 3))
+    for _ in range(3):
+        lp.session.guard.step()
+    return lp
+
+
+def snapshot(lp) -> dict:
+    s = lp.session
+    return {"seed": s.sim.seed, "step": s.sim.step_count, "raw": repr(s.sim.scene.raw),
+            "water": s.sim.water.positions.copy(),
+            "poses": [(o.uid, o.position, o.wxyz, o.scale) for o in lp.obstacle_views]}
+
+
+def assert_same(lp, before) -> None:
+    now = snapshot(lp)
+    assert (now["seed"], now["step"], now["raw"]) == (before["seed"], before["step"], before["raw"])
+    np.testing.assert_array_equal(now["water"], before["water"])
+    assert repr(now["poses"]) == repr(before["poses"])
+    assert lp.playing
+
+
+def test_bad_values_are_refused_before_they_are_queued(loop):
+    client = object()
+    origin = Origin(None, client)
+    uid = loop.obstacle_views[0].uid
+    before = snapshot(loop)
+    loop.request_reset(-1, origin)
+    loop.request_reset(1e30, origin)
+    loop.request_scale(uid, math.nan, origin)
+    loop.request_scale(uid, 0.0, origin)
+    loop.request_pose(uid, (0.2, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), origin)
+    loop.request_pose(uid, (math.nan, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), origin)
+    loop.request_param("water.alpha", math.nan, origin)
+    loop.request_param("water.alpha", "x" * 1000, origin)
+    loop.request_quality("ultra", origin)
+    loop.request_switch(str(loop.path.parent / "elsewhere.toml"), origin)
+    loop.request_switch("../../etc/passwd", origin)
+    assert loop.request_add_asset("/etc/passwd", client) is None
+    assert loop.request_add_asset("../meshes/cylinder.stl", client) is None
+    assert len(loop.notes.to(client, "Refused")) == 13
+    assert loop._commands.qsize() == 0 and not loop._params and not loop._poses
+    loop._run_commands()
+    assert_same(loop, before)
+
+
+def test_a_bad_value_past_the_requests_is_refused_when_applied_and_the_loop_goes_on(loop):
+    """Before: each of these raised in the simulation thread, which paused everyone and told no one."""
+    client = object()
+    origin = Origin(None, client)
+    uid = loop.obstacle_views[0].uid
+    before = snapshot(loop)
+    loop._post(loop._do_reset, -1, origin=origin)  # past request_reset's check, as a later caller might
+    loop._post(loop._do_scale, uid, math.nan, origin=origin)
+    loop._post(loop._do_scale, uid, -1.0, origin=origin)
+    loop._poses[uid] = (np.array([0.2, 0.0, 0.0]), np.zeros(4), origin)
+    loop._params["water.alpha"] = ("abc", origin)
+    loop._run_commands()
+    failed = loop.notes.to(client, "Request failed") + loop.notes.to(client, "Setting refused")
+    assert len(failed) == 5, loop.notes.sent
+    assert_same(loop, before)
+
+
+def test_a_reset_that_fails_puts_the_scene_back(loop, monkeypatch):
+    client = object()
+    before = snapshot(loop)
+    sim = loop.session.sim
+
+    def broken():
+        sim.water = None  # half done
+        raise RuntimeError("broken reset")
+
+    monkeypatch.setattr(sim, "reset", broken)
+    loop.request_reset(9, Origin(None, client))
+    loop._run_commands()
+    assert any("broken reset" in b for b in loop.notes.to(client, "Request failed"))
+    assert_same(loop, before)
+
+
+def test_pending_steps_and_queued_commands_are_bounded(loop):
+    loop.playing = False
+    for _ in range(10 * MAX_PENDING_STEPS):
+        loop.request_step()
+    loop._run_commands()
+    assert loop.session.step_requests == MAX_PENDING_STEPS
+    client = object()
+    for _ in range(MAX_QUEUED + 10):
+        loop.request_remove(99, Origin(None, client))
+    assert loop._commands.qsize() == MAX_QUEUED
+    assert len(loop.notes.to(client, "Refused")) == 10
+
+
+def test_resets_asked_for_while_one_waits_are_that_one(loop):
+    """1,000 Reset clicks are one reset, with the latest seed: the loop is not kept resetting."""
+    for seed in range(1000):
+        loop.request_reset(seed)
+    assert loop._commands.qsize() == 1
+    loop._run_commands()
+    assert loop.session.sim.seed == 999 and loop.session.sim.step_count == 0
+    loop.request_reset(5)
+    loop._run_commands()
+    assert loop.session.sim.seed == 5
+
+
+def test_the_operator_s_scenes_may_be_reloaded_from_a_browser_and_no_other_path(loop, tmp_path):
+    client = object()
+    other = tmp_path / "other.toml"
+    other.write_text(SCENE.replace('name = "hostile"', 'name = "other"'))
+    loop.request_switch(str(other), Origin(None, client), wait=True)
+    assert loop.notes.to(client, "Refused") and loop._commands.qsize() == 0
+    loop.request_switch(str(loop.path), Origin(None, client), wait=True)  # the operator's: allowed
+    loop._run_commands()
+    assert loop.info.source == str(loop.path) and len(loop.notes.to(client, "Refused")) == 1
+
+
+def test_an_upload_s_label_is_short_printable_and_never_a_path():
+    assert upload_label("cube.stl") == "cube.stl"
+    assert upload_label("../../etc/cube.stl") == "cube.stl"
+    label = upload_label("\x1b[31m" + "x" * 500 + "\n.stl")
+    assert len(label) <= LABEL_LENGTH and label.isprintable() and label.endswith(".stl")
+    assert upload_label(None) == upload_label("") == upload_label("/") == "upload"
+
+
+def test_a_failing_step_pauses_tells_everyone_and_the_loop_goes_on(loop, monkeypatch):
+    """A step that raises (not a request) pauses the scene: the Play button and every browser are
+    told, and the loop keeps serving requests."""
+    notes = loop.notes
+    shown = []
+    loop._panels.show_playing = shown.append
+    first = loop.session
+    thread = threading.Thread(target=loop.run, args=(str(loop.path), 3, ()), daemon=True)
+    thread.start()
+    try:
+        wait_until(lambda: loop.session is not first and loop.session.sim.step_count > 2, 30, "steps")
+        monkeypatch.setattr(loop.session.guard, "step", lambda: 1 / 0)
+        wait_until(lambda: not loop.playing, 10, "paused")
+        assert shown and shown[-1] is False
+        assert any(c is None and t == "Simulation paused" for c, t, _ in notes.sent)
+        monkeypatch.undo()
+        loop.request_play(True)
+        steps = loop.session.sim.step_count
+        wait_until(lambda: loop.session.sim.step_count > steps + 2, 10, "steps again")
+    finally:
+        loop._stop.set()
+        loop.wake()
+        thread.join(5)
+    assert not thread.is_alive()
+
+
+def test_obstacles_are_added_one_at_a_time_and_at_most_max_obstacles(loop):
+    """Each Add mesh builds a distance grid and costs every step after it: a flood of clicks would
+    fill the scene with obstacles."""
+    client = object()
+    have = len(loop.obstacle_views)
+    loop._adding.acquire()  # a mesh being built: the next is told Busy
+    assert loop.request_add_asset("cylinder.stl", client) is None
+    loop._adding.release()
+    assert loop.notes.to(client, "Refused") == ["Busy: another mesh is being added"]
+    for _ in range(MAX_OBSTACLES + 3 - have):
+        loop.request_add_asset("cylinder.stl", client)
+        loop._run_commands()
+    assert len(loop.obstacle_views) == MAX_OBSTACLES == len(loop.session.sim.obstacles)
+    assert sum("the most it may" in b for b in loop.notes.to(client, "Refused")) == 3

@@ -12,6 +12,7 @@ from flowsim_app.bench.viewer import count_frames
 from flowsim_app.viewer import Viewer
 from flowsim_app.viewer.bounds import LEVEL_COLOURS
 from flowsim_app.viewer.sliders import compose_vector, sliders_for
+from flowsim_core import safe_bounds
 from flowsim_core.water import WATER_SPECS
 from tests.browser import wait_until
 
@@ -178,7 +179,8 @@ def test_recording_writes_a_viser_file(viewer):
 def test_the_live_panel_shows_the_real_time_factor_and_the_margin(viewer):
     wait_until(lambda: "× real time" in panel_text(viewer) and "margin" in panel_text(viewer), what="the panel")
     text = panel_text(viewer)
-    assert "● dt 2 ms · margin" in text and "to water CFL" in text
+    binding = safe_bounds(viewer.scene).binding  # at rest the speed is the scene's own: the bound it names
+    assert "● dt 2 ms · margin" in text and f"to {binding}" in text
     assert any(colour in text for colour in LEVEL_COLOURS.values())
     wait_until(lambda: viewer._nodes.panel.history.get("rtf", [0])[-1] > 0, what="a real-time factor measured")
 
@@ -187,12 +189,13 @@ def test_a_setting_that_leaves_the_safe_region_notifies_its_sender(viewer):
     viewer.request_play(False)  # no steps: nothing blows up and rolls back meanwhile
     sender = Sender()
     try:
-        viewer.request_param("water.alpha", 1.0, sender)  # rule (a)'s bound 1.87 ms < dt 2 ms
+        viewer.request_param("water.alpha", 1.0, sender)  # rule (a)'s safe bound falls below dt = 2 ms
         wait_until(lambda: sender.notes, what="the notification")
         title, body = sender.notes[0]
-        assert title == "Outside the safe region" and "rule (a)" in body and "7 %" in body
+        past = round(100 * (viewer.scene.water.dt / safe_bounds(viewer.scene).dt_bound - 1))
+        assert title == "Outside the safe region" and "rule (a)" in body and f"{past} %" in body
         assert viewer.scene.water.alpha == 1.0  # applied all the same
-        wait_until(lambda: "⚠ water.alpha: dt 2 ms is 7 % past the rule (a) bound" in panel_text(viewer),
+        wait_until(lambda: f"⚠ water.alpha: dt 2 ms is {past} % past the rule (a) bound" in panel_text(viewer),
                    what="the warning in the panel")
         viewer.request_param("water.alpha", 0.03, sender)
         wait_until(lambda: "⚠" not in panel_text(viewer), what="the warning gone")

@@ -81,7 +81,9 @@ def build() -> dict[str, trimesh.Trimesh]:
         "boulder.glb": rock(3, roughness=0.25, stretch=(1.0, 1.0, 1.3)),
         "plate.stl": trimesh.creation.box(extents=[0.02, 1.0, 1.0]),
         # a chimney stack 0.2 wide and 1 tall, its base at y = 0 (the smoke scenes' ground)
-        "chimney.stl": trimesh.creation.box(extents=[0.2, 1.0, 1.0], transform=trimesh.transformations.translation_matrix([0.0, 0.5, 0.0])),
+        "chimney.stl": trimesh.creation.box(
+            extents=[0.2, 1.0, 1.0], transform=trimesh.transformations.translation_matrix([0.0, 0.5, 0.0])
+        ),
     }
 
 

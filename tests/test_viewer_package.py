@@ -1,5 +1,5 @@
 """The viewer package's own rules (app/viewer/__init__.py): each module imports only those above it
-in the package's list (no cycle), and only classroom.py touches private names: viser's, or the
+in the package's list (no cycle), and only viser_guard.py touches private names: viser's, or the
 core's."""
 
 import ast
@@ -9,9 +9,9 @@ import flowsim_app.viewer as package
 from flowsim_app.viewer import Commands, Viewer
 
 FOLDER = Path(package.__file__).parent
-ORDER = ("data", "drawing", "sliders", "bounds", "controls", "obstacle_map", "frame", "panel", "nodes", "classroom",
-         "capture", "loop", "server", "cli", "__main__", "__init__")
-PRIVATE_API = "classroom"  # flowsim's layer around viser's internals
+ORDER = ("data", "drawing", "sliders", "bounds", "controls", "obstacle_map", "frame", "panel", "nodes", "viser_guard",
+         "classroom", "capture", "loop", "server", "cli", "__main__", "__init__")
+PRIVATE_API = "viser_guard"  # flowsim's layer around viser's internals
 
 
 def modules():
@@ -36,7 +36,7 @@ def _private(attr: str) -> bool:
     return attr.startswith("_") and not attr.startswith("__")
 
 
-def test_only_classroom_touches_private_names():
+def test_only_the_viser_layer_touches_private_names():
     for name, tree in modules():
         if name == PRIVATE_API:
             continue

@@ -1,7 +1,7 @@
 """The browser viewer (viser): one simulation, streamed live to any number of browsers.
 
 One module per concern, each importing only those above it in this list (and none of them viser's
-private API but classroom.py):
+private API but viser_guard.py):
   data.py          plain data passed between the threads (SceneInfo, Frame, ObstacleView, ...);
   drawing.py       what is drawn, as plain numpy: colours, trails, eddy circles, cameras;
   sliders.py       which parameters get a slider, their ranges, slider values <-> parameters;
@@ -11,7 +11,8 @@ private API but classroom.py):
   frame.py         a frame copied out of the simulation, its statistics and measures; the stream thread;
   panel.py         the live panel and the charts;
   nodes.py         the scene nodes, updated each frame;
-  classroom.py     who gets the controls (the presenter's link and token); viser's internals;
+  viser_guard.py   viser's internals: the checks on what browsers send, the few reads viser has no API for;
+  classroom.py     who gets the controls (the presenter's link and token, its tries limited);
   capture.py       recording and snapshots;
   loop.py          the simulation thread and its command queue;
   server.py        the Viewer: the server's life cycle and threads, the methods the GUI calls;
@@ -21,7 +22,6 @@ private API but classroom.py):
 from .capture import on_white as on_white
 from .capture import recording_html as recording_html
 from .classroom import PRESENTER_PATH as PRESENTER_PATH
-from .classroom import VISER_CHECKED as VISER_CHECKED
 from .controls import Commands as Commands
 from .controls import Controls as Controls
 from .data import DisplaySettings as DisplaySettings
@@ -32,3 +32,4 @@ from .data import View as View
 from .server import FPS as FPS
 from .server import Viewer as Viewer
 from .server import default_scene as default_scene
+from .viser_guard import VISER_CHECKED as VISER_CHECKED

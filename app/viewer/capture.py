@@ -4,6 +4,11 @@ one HTML page any browser replays offline) and "Snapshot" (what one browser rend
 Files are named from a slug of the scene's name (a scene file names itself: `../x` must not write
 outside the output folder) and the time, inside the output folder (checked after resolving), and
 never overwrite one: each is created exclusively, with a counter suffix when the name is taken.
+
+Both are capped, as a browser could otherwise fill the server's memory: a recording stops itself
+(and is saved, its recorder told) at MAX_RECORDING_BYTES held or after MAX_RECORDING_SECONDS; a
+snapshot asks for at most MAX_SNAPSHOT_PIXELS, and a reply of more is refused before it is decoded
+(its PNG header is read first: viser_guard.py).
 """
 
 from __future__ import annotations
@@ -16,8 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .classroom import embed_recording
 from .controls import Panels
+from .viser_guard import RecordingMeter, embed_recording
+
+MAX_RECORDING_BYTES = 256 * 2**20  # held in memory until saved (2.6 MB/s on channel-circle: 100 s)
+MAX_RECORDING_SECONDS = 600.0
+MAX_SNAPSHOT_PIXELS = 3840 * 2160  # 4K UHD: 33 MB decoded
 
 
 def recording_html(data: bytes) -> str | None:
@@ -59,6 +68,16 @@ def claim(out_dir: Path, stem: str, suffixes: tuple[str, ...]) -> list[Path]:
     raise FileExistsError(f"{folder}: every name for {stem} is taken")
 
 
+def snapshot_size(width, height, max_pixels: int = MAX_SNAPSHOT_PIXELS) -> tuple[int, int]:
+    """The render asked of a browser whose view is width x height (as its camera message says):
+    scaled down, keeping its shape, to at most `max_pixels`."""
+    w, h = max(1, min(int(width), 1 << 15)), max(1, min(int(height), 1 << 15))
+    if w * h > max_pixels:
+        k = (max_pixels / (w * h)) ** 0.5
+        w, h = max(1, int(w * k)), max(1, int(h * k))
+    return w, h
+
+
 def on_white(image: np.ndarray) -> np.ndarray:
     """A render (H, W, 4) with a transparent background, over white as the browser shows it."""
     if image.ndim != 3 or image.shape[2] != 4:
@@ -78,9 +97,12 @@ class Capture:
         self._panels = panels
         self._notify = notify
         self._log = log
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         self._serializer = None
         self._last = 0.0
+        self._meter: RecordingMeter | None = None
+        self._recorder = None  # the browser that started the recording
+        self._started = 0.0
         self._snapping = threading.Lock()  # one snapshot at a time: each can wait on a browser for 20 s
         self._asked = {"record": -SAVE_EVERY_S, "snapshot": -SAVE_EVERY_S}  # when a browser last asked
 
@@ -94,6 +116,29 @@ class Capture:
             if self._serializer is not None:
                 self._serializer.insert_sleep(max(0.0, now - self._last))
                 self._last = now
+                self._check_caps(now)
+
+    def _check_caps(self, now: float) -> None:
+        """Stop a recording at its caps: saved on a thread of its own (compressing is slow), the
+        recorder told why."""
+        held = self._meter.update() if self._meter is not None else None
+        if held is not None and held > MAX_RECORDING_BYTES:
+            why = f"it held {held / 2**20:.0f} MiB, the most a recording may"
+        elif now - self._started > MAX_RECORDING_SECONDS:
+            why = f"it ran {MAX_RECORDING_SECONDS / 60:.0f} minutes, the longest a recording may"
+        else:
+            return
+        serializer, self._meter = self._serializer, None  # checked once
+
+        def stop():
+            with self._lock:
+                if self._serializer is not serializer:
+                    return  # stopped by hand meanwhile
+                self._notify(self._recorder, "Recording stopped", why, "orange", auto_close=15)
+                self._log(f"recording stopped: {why}")
+                self.toggle_record(self._recorder)
+
+        threading.Thread(target=stop, name="flowsim-record-cap", daemon=True).start()
 
     def _too_soon(self, what: str, client) -> bool:
         """A browser's second recording or snapshot within SAVE_EVERY_S (a flood of clicks would
@@ -115,7 +160,9 @@ class Capture:
                 if self._too_soon("record", client):
                     return None
                 self._serializer = self.server.get_scene_serializer()
-                self._last = time.perf_counter()
+                self._last = self._started = time.perf_counter()
+                self._meter = RecordingMeter(self._serializer)
+                self._recorder = client
                 self._notify(None, "Recording", "the scene is being recorded", "blue", auto_close=4)
             else:
                 serializer, self._serializer = self._serializer, None
@@ -163,7 +210,7 @@ class Capture:
             client = clients[0]
         try:
             cam = client.camera
-            width, height = int(cam.image_width), int(cam.image_height)
+            width, height = snapshot_size(cam.image_width, cam.image_height)
             image = client.get_render(height=height, width=width, transport_format="png", timeout=20.0)
         except Exception as exc:
             self._notify(client, "Snapshot failed", str(exc), "red")

@@ -7,6 +7,7 @@ Ctrl-C stops the server cleanly.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 
@@ -32,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--presenter-token", default=None, metavar="T",
                         help="only a browser that opens the presenter's link (printed, it carries T) or enters T "
                              "gets the controls")
+    parser.add_argument("--allow-origin", dest="allow_origins", action="append", default=[], metavar="ORIGIN",
+                        help="also accept browsers on web pages of ORIGIN, e.g. https://classroom.example "
+                             "(repeatable; default: only this server's own pages)")
     parser.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
     parser.add_argument("--out", default=".", help="folder for recordings (.viser) and snapshots (.png)")
     parser.add_argument("--fps", type=float, default=FPS, help="most frames streamed per second")
@@ -46,6 +50,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--port {args.port}: not a port number")
     if not args.fps > 0:
         parser.error("--fps must be positive")
+    for origin in args.allow_origins:
+        if not re.fullmatch(r"https?://[^/\s]+", origin.strip().rstrip("/")):
+            parser.error(f"--allow-origin {origin}: not an origin (scheme://host[:port], e.g. https://classroom.example)")
 
     # The simulation thread takes the GIL back after each numba kernel (they release it); with the
     # stream and server threads busy it waits up to the switch interval each time. 1 ms instead of
@@ -56,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         viewer = Viewer(args.scene, host=args.host, port=args.port, presenter_token=args.presenter_token,
                         seed=args.seed, fps=args.fps, out_dir=args.out,
                         sim_threads=args.threads, playing=not args.paused, overrides=args.overrides,
-                        quality=args.quality)
+                        quality=args.quality, allow_origins=tuple(args.allow_origins))
     except (ParamError, MeshError) as exc:
         print(f"flowsim-viewer: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -12,7 +12,9 @@ loop steps, then pushes every changed handle inside `server.atomic()`):
   * viser's own threads run the GUI callbacks (controls.py) and send to the browsers; a client
     that falls behind gets only the latest state of each node (viser drops superseded updates).
 
-Who gets the controls is classroom.py's; recording and snapshots are capture.py's.
+Who gets the controls is classroom.py's; recording and snapshots are capture.py's; what a browser
+may send at all (and what viser's own threads need to be safe) is viser_guard.py's, installed on the
+server as it starts.
 """
 
 from __future__ import annotations
@@ -25,15 +27,17 @@ from pathlib import Path
 import viser
 
 from flowsim_core import load_scene, scene_names
+from flowsim_core.obstacles import mesh as obstacle_mesh
 
-from .capture import Capture
-from .classroom import Classroom, presenter_url, url_host, viser_unchecked
+from .capture import MAX_SNAPSHOT_PIXELS, Capture
+from .classroom import Classroom, presenter_url, url_host
 from .controls import Controls, Panels
 from .data import DisplaySettings, Frame, ObstacleView, SceneInfo
 from .frame import FrameStream
 from .loop import SimLoop
 from .nodes import SceneNodes
 from .obstacle_map import mesh_choices
+from .viser_guard import ViserGuard, allowed_origins, viser_unchecked
 
 FPS = 30.0  # frames streamed per second, at most
 PREFERRED_DEFAULT = ("stream-3d", "channel-circle")
@@ -54,7 +58,7 @@ class Viewer:
     def __init__(self, scene: str | None = None, *, host: str = "127.0.0.1", port: int = 8080,
                  presenter_token: str | None = None, seed: int | None = None, fps: float = FPS,
                  out_dir: str | Path = ".", log=None, sim_threads: int | None = None, playing: bool = True,
-                 overrides: tuple[str, ...] = (), quality: str = "balanced"):
+                 overrides: tuple[str, ...] = (), quality: str = "balanced", allow_origins: tuple[str, ...] = ()):
         self.scene_names = scene_names()
         self.initial_scene = scene or default_scene()
         self._overrides = tuple(overrides)  # `key=value` for the first scene only
@@ -63,6 +67,7 @@ class Viewer:
         self._initial_seed = seed
         self.host, self.port = host, port
         self.presenter_token = presenter_token or None
+        self.allow_origins = tuple(allow_origins)  # web pages' origins let in besides the server's own
         self.out_dir = Path(out_dir)
         self.log = log or (lambda msg: print(f"flowsim-viewer: {msg}", file=sys.stderr, flush=True))
         self.display = DisplaySettings()
@@ -78,6 +83,7 @@ class Viewer:
         self._nodes: SceneNodes | None = None  # made by start(), with the server
         self._capture: Capture | None = None
         self._classroom: Classroom | None = None
+        self.guard: ViserGuard | None = None
         self._threads: list[threading.Thread] = []
 
     # -- life cycle -------------------------------------------------------------------------------
@@ -89,12 +95,17 @@ class Viewer:
             self.log(note)
         self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
         self.port = self.server.get_port()
+        self.guard = ViserGuard(self.server, origins=allowed_origins(self.host, self.port, self.allow_origins),
+                                upload_bytes=obstacle_mesh.MAX_BYTES, render_pixels=MAX_SNAPSHOT_PIXELS,
+                                notify=self.notify, log=self.log)
+        for note in self.guard.install():
+            self.log(note)
         self.server.gui.configure_theme(control_width="medium", show_share_button=False,
                                         titlebar_content=None)
         self._nodes = SceneNodes(self.server, self.display)
         self._capture = Capture(self.server, self.out_dir, lambda: self.info.name, self.panels, self.notify, self.log)
         self._classroom = Classroom(self.server, self.presenter_token, self.panels, self._new_panel,
-                                    lambda: self.info, self.notify)
+                                    lambda: self.info, self.notify, self.log)
         self.server.on_client_connect(self._classroom.on_connect)
         self.server.on_client_disconnect(self._classroom.on_disconnect)
         threads = ((self._loop.run, (self.initial_scene, self._initial_seed, self._overrides), "flowsim-sim"),

@@ -1,0 +1,540 @@
+"""flowsim's layer around viser's internals: what the viewer needs that viser has no public handle
+for, and the checks that stand between a browser and viser's handlers.
+
+This is the only module of the viewer that touches viser's private API (tests/test_viewer_package.py
+checks that). Everything here was read against viser VISER_CHECKED; each use fails soft should viser
+change (a helper returns None, `ViserGuard.install` returns a note of what it could not install), so
+that the viewer keeps working with less. docs/viser-notes.md has each hole, why, and a minimal
+reproduction, for reporting upstream.
+
+The guard (`ViserGuard(server, ...).install()`), a firewall for every message a browser sends:
+
+  * one decision per message, before any of viser's handlers sees it: viser hands each incoming
+    message to two dispatchers (the server's and the connection's), both wrapped here, and the
+    first to run decides for both;
+  * a share-URL request is refused (viser would open a public tunnel for any browser);
+  * a GUI update may carry a value only, of the control's own kind, for a control of the shared
+    panel or of that browser's own panel (viser would set any field of the handle: its callbacks,
+    `removed`, its props);
+  * an upload is capped in size and checked as it streams in, at most one in flight per browser
+    (viser believes the declared size and holds every part until the last);
+  * a render (Snapshot) must be a PNG whose header asks for at most `render_pixels` pixels, and
+    no animation (viser decodes whatever comes back);
+  * message types viser's client never sends to flowsim's controls are dropped;
+  * a websocket from a web page of another origin is closed (viser checks no Origin);
+  * what a departed browser held is freed whether or not it ever sent a camera message (viser frees
+    uploads and drags only of browsers it counted as clients);
+  * the message buffers' events are set on the server's event loop only (viser sets an
+    asyncio.Event from whichever thread queues a message).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import math
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import viser
+
+VISER_CHECKED = "1.1.1"  # the viser version these functions were read against
+
+NOTES_BURST = 5  # a browser is told of this many refusals at once at most ...
+NOTE_EVERY_S = 1.0  # ... and of one more each this long (the rest are counted, and told with the next)
+MAX_TEXT = 4096  # characters in a text or dropdown value
+SAFE_INT = 2**53  # integers beyond this cannot reach a browser exactly (JavaScript's doubles)
+MIN_PART = 64 * 1024  # bytes: an upload in smaller parts is refused (viser's client sends 512 KiB)
+UPLOAD_STALL_S = 60.0  # an upload with no part for this long is dropped
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+# The message types viser's client sends (viser/client/src), by what the guard does with them.
+CHECKED = ("GuiUpdateMessage", "FileTransferStartUpload", "FileTransferPart", "GetRenderResponseMessage")
+REFUSED = ("ShareUrlRequest", "ShareUrlDisconnect")
+PASSED = ("ViewerCameraMessage", "GuiButtonHoldMessage", "ScenePointerMessage", "TransformControlsUpdateMessage",
+          "TransformControlsDragStartMessage", "TransformControlsDragEndMessage", "SceneNodeDragMessage",
+          "SceneNodeClickMessage", "LocalStorageGetItemResponseMessage", "CommandTriggerMessage",
+          "GuiFormSubmitMessage")
+# everything else is dropped, e.g. GuiFormDirtyMessage (viser rebroadcasts it as sent; flowsim has no forms)
+
+
+def viser_unchecked() -> str | None:
+    """A note when the installed viser is not the one this layer was checked against."""
+    if viser.__version__ == VISER_CHECKED:
+        return None
+    return (f"viser {viser.__version__} is installed, flowsim's use of its internals was checked against "
+            f"{VISER_CHECKED}: the presenter's link, recordings' pages and the guard may not work")
+
+
+# ------------------------------------------------------------------------------------------------
+# small reads of viser's internals
+
+
+def websocket_path(server, client) -> str | None:
+    """The path the client's websocket asked for (None if unknown). viser has no public handle on
+    a connection's request, so this reads its server's live connections; should that change, the
+    token field still unlocks the controls (and the tests of the link fail)."""
+    try:
+        return str(server._websock_server._live_connections[client.client_id].request.path)
+    except (AttributeError, KeyError, TypeError):
+        return None
+
+
+def embed_recording(data: bytes) -> str | None:
+    """viser's client page with a .viser recording embedded (None if its page is not found), as
+    viser's own `StateSerializer.as_html` builds it, which cannot follow a `serialize()`: the
+    client's built index.html in viser's package, and the recording in window.__VISER_EMBED_DATA__."""
+    client = Path(viser.__file__).parent / "client" / "build" / "index.html"
+    try:
+        html = client.read_text()
+        head = html.index("</head>")
+    except (OSError, ValueError):
+        return None
+    inject = (f'<script>window.__VISER_EMBED_DATA__="{base64.b64encode(data).decode("ascii")}";'
+              "window.__VISER_EMBED_CONFIG__={darkMode:false};</script>")
+    return html[:head] + inject + html[head:]
+
+
+class RecordingMeter:
+    """The bytes a recording (viser's StateSerializer) holds so far: its binary buffers and the
+    bytes inside its messages (images travel as bytes). viser keeps both in lists it only
+    appends to; `update()` reads what was added since the last call. None when viser changed."""
+
+    def __init__(self, serializer):
+        self._serializer = serializer
+        self._messages = 0
+        self._buffers = 0
+        self.bytes = 0
+
+    def update(self) -> int | None:
+        try:
+            messages, buffers = self._serializer._messages, self._serializer._binary_buffers
+            new_messages, new_buffers = messages[self._messages:], buffers[self._buffers:]
+            self.bytes += sum(_inline_bytes(m) + 64 for _, m in new_messages)
+            self.bytes += sum(memoryview(b).nbytes for b in new_buffers)
+        except (AttributeError, TypeError, ValueError):
+            return None
+        self._messages += len(new_messages)
+        self._buffers += len(new_buffers)
+        return self.bytes
+
+
+def _inline_bytes(obj, depth: int = 0) -> int:
+    if isinstance(obj, (bytes, bytearray, memoryview)):
+        return len(obj)
+    if depth > 4:
+        return 0
+    if isinstance(obj, dict):
+        return sum(_inline_bytes(v, depth + 1) for v in obj.values())
+    if isinstance(obj, (list, tuple)):
+        return sum(_inline_bytes(v, depth + 1) for v in obj[:64])
+    return 0
+
+
+# ------------------------------------------------------------------------------------------------
+# what a browser may ask for
+
+
+def allowed_origins(host: str, port: int, extra: Iterable[str] = ()) -> frozenset[str]:
+    """The Origin headers accepted on the websocket: this server's own pages (loopback names, the
+    host it was bound to and, bound to every interface, this machine's names and addresses), and
+    `extra` (flowsim-viewer --allow-origin)."""
+    hosts = {"127.0.0.1", "localhost", "[::1]"}
+    if host in ("0.0.0.0", "::", ""):
+        try:
+            name = socket.gethostname()
+            hosts |= {name, socket.getfqdn()}
+            hosts |= set(socket.gethostbyname_ex(name)[2])
+        except OSError:
+            pass
+    else:
+        hosts.add(f"[{host}]" if ":" in host and not host.startswith("[") else host)
+    own = {f"http://{h.lower()}:{port}" for h in hosts if h}
+    return frozenset(own | {normal_origin(o) for o in extra})
+
+
+def normal_origin(origin: str) -> str:
+    return origin.strip().rstrip("/").lower()
+
+
+def png_size(payload: bytes) -> tuple[int, int] | None:
+    """(width, height) from a PNG's header, or None when `payload` is not a still PNG (no
+    signature, no header first, or an animation: viser's decoder reads every frame of an APNG)."""
+    if len(payload) < 33 or payload[:8] != PNG_SIGNATURE or payload[12:16] != b"IHDR":
+        return None
+    width, height = int.from_bytes(payload[16:20], "big"), int.from_bytes(payload[20:24], "big")
+    at = 8
+    while at + 8 <= len(payload):  # the chunks before the image data: an acTL there makes an APNG
+        length, kind = int.from_bytes(payload[at:at + 4], "big"), payload[at + 4:at + 8]
+        if kind == b"acTL":
+            return None
+        if kind == b"IDAT":
+            break
+        at += 12 + length
+    return width, height
+
+
+def value_fits(current, value) -> bool:
+    """Whether `value`, from a browser, is of the kind of a control whose value is `current`, and
+    survives viser's cast and its echo to every browser (a 1e30 seed would be a Python int that
+    viser cannot encode). Ranges are the controls' business (controls.py)."""
+    if isinstance(current, tuple):
+        return (isinstance(value, (list, tuple)) and len(value) == len(current) and len(current) > 0
+                and all(_scalar_fits(current[0], v) for v in value))
+    return _scalar_fits(current, value)
+
+
+def _scalar_fits(current, value) -> bool:
+    if isinstance(current, bool):
+        return isinstance(value, bool)
+    if isinstance(current, int):
+        return (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                and abs(value) <= SAFE_INT)
+    if isinstance(current, float):
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and (
+            isinstance(value, float) or abs(value) <= SAFE_INT)
+    if isinstance(current, str):
+        return isinstance(value, str) and len(value) <= MAX_TEXT
+    return False  # an upload's value, or None: never from a GUI update
+
+
+# ------------------------------------------------------------------------------------------------
+# the guard
+
+
+@dataclass
+class _Upload:
+    client_id: int
+    api: object  # the GuiApi whose upload button it goes to
+    declared: int
+    parts: int
+    received: int = 0
+    last: float = 0.0
+
+
+class _Refused(Exception):
+    """A browser's request refused: `title` and `body` are what its user is told."""
+
+    def __init__(self, title: str, body: str):
+        super().__init__(f"{title}: {body}")
+        self.title, self.body = title, body
+
+
+class ViserGuard:
+    """Checks every message browsers send to `server` (see the module's docstring). `origins`: the
+    Origin headers accepted (None: any); `upload_bytes`: the largest upload, and `upload_total`
+    the most held at once by all browsers; `render_pixels`: the largest render accepted;
+    `notify(client, title, body, color)` tells a browser; `log(text)` the server's log."""
+
+    def __init__(self, server, *, origins: frozenset[str] | None, upload_bytes: int, render_pixels: int,
+                 notify: Callable, log: Callable[[str], None], upload_total: int | None = None):
+        self.server = server
+        self.origins = origins
+        self.upload_bytes = int(upload_bytes)
+        self.upload_total = int(upload_total if upload_total is not None else 2 * upload_bytes)
+        self.render_pixels = int(render_pixels)
+        self._notify = notify
+        self._log = log
+        self._uploads: dict[str, _Upload] = {}
+        self._note_budget: dict[int, tuple[float, float]] = {}  # per browser: (notes it may get, when)
+        self._quiet: dict[int, int] = {}  # refusals not told, per browser
+        self.refused: list[tuple[int, str]] = []  # (client id, what), the latest few, for tests and logs
+        self._lock = threading.Lock()
+        self._loop = None
+
+    # -- installing ------------------------------------------------------------------------------
+
+    def install(self) -> list[str]:
+        """Wrap viser's dispatch and hooks; returns notes of what could not be installed."""
+        notes = []
+        try:
+            ws = self.server._websock_server
+            self._ws = ws
+            self._loop = ws._broadcast_buffer.event_loop
+            self._messages = _message_classes()
+        except AttributeError as exc:
+            return [f"the viser guard is not installed ({exc}): browsers are not checked"]
+        self._own_event(ws._broadcast_buffer)
+        ws._handle_incoming_message = self._wrap(ws._handle_incoming_message)
+        for name in REFUSED:  # the handlers that open or close a public tunnel: gone as well
+            cls = self._messages.get(name)
+            if cls is not None and cls in getattr(ws, "_incoming_handlers", {}):
+                ws.unregister_handler(cls)
+        ws.on_client_connect(self._on_connect)
+        ws.on_client_disconnect(self._on_disconnect)
+        if "GuiUpdateMessage" not in self._messages:
+            notes.append("viser's GUI messages were not found: GUI updates are not checked")
+        return notes
+
+    def _own_event(self, buffer) -> None:
+        """viser's buffer sets its asyncio.Event from the thread that queues a message; an Event
+        is not thread-safe (once: 'deque mutated during iteration', a frame lost). From any other
+        thread it is now set by the loop (call_soon_threadsafe, as viser does right after)."""
+        event, loop = buffer.message_event, self._loop
+
+        def set_on_loop():
+            plain = type(event).set  # asyncio.Event's own (the instance's `set` is this function)
+            try:
+                running = asyncio.get_running_loop()
+            except RuntimeError:
+                running = None
+            if running is loop:
+                plain(event)
+                return
+            try:
+                loop.call_soon_threadsafe(plain, event)
+            except RuntimeError:  # the loop is closed: nothing waits
+                pass
+
+        event.set = set_on_loop
+
+    async def _on_connect(self, conn) -> None:
+        """A new websocket (before any of its messages is read): its origin, its buffer's event, and
+        its own dispatcher."""
+        conn._handle_incoming_message = self._wrap(conn._handle_incoming_message)
+        try:
+            self._own_event(conn._state.message_buffer)
+        except AttributeError:
+            pass
+        connection = self._ws._live_connections.get(conn.client_id)
+        origin = None if connection is None else connection.request.headers.get("Origin")
+        if origin is not None and self.origins is not None and normal_origin(origin) not in self.origins:
+            self._note(conn.client_id, f"websocket from origin {origin!r} closed (not this server's page; "
+                                       "flowsim-viewer --allow-origin adds one)", tell=False)
+            await connection.close(1008, "origin not allowed")
+
+    async def _on_disconnect(self, conn) -> None:
+        """Free what a departed websocket held, camera message or not."""
+        client_id = conn.client_id
+        for transfer, upload in list(self._uploads.items()):
+            if upload.client_id == client_id:
+                self._drop_upload(transfer)
+        try:
+            self.server.gui._drop_uploads_from_client(client_id)
+            await self.server.scene._drop_active_drags_for_client(client_id)
+        except Exception:  # viser changed: its own disconnect still frees counted clients
+            pass
+        self._note_budget.pop(client_id, None)
+        self._quiet.pop(client_id, None)
+
+    # -- the firewall ----------------------------------------------------------------------------
+
+    def _wrap(self, dispatch):
+        async def guarded(client_id, message):
+            if self.admit(client_id, message):
+                await dispatch(client_id, message)
+                if type(message).__name__ == "FileTransferPart":
+                    self._sweep_uploads()  # the last part: viser took the file, its acks can go
+
+        return guarded
+
+    def admit(self, client_id: int, message) -> bool:
+        """The one decision on a message (cached on it: both dispatchers ask)."""
+        verdict = getattr(message, "_flowsim_admitted", None)
+        if verdict is None:
+            try:
+                verdict = self._decide(client_id, message)
+            except _Refused as exc:
+                self._note(client_id, str(exc), title=exc.title, body=exc.body)
+                verdict = False
+            except Exception as exc:  # a malformed message: fields of the wrong type
+                self._note(client_id, f"malformed {type(message).__name__} dropped ({type(exc).__name__})", tell=False)
+                verdict = False
+            try:
+                message._flowsim_admitted = verdict
+            except AttributeError:
+                pass
+        return verdict
+
+    def _decide(self, client_id: int, message) -> bool:
+        kind = type(message).__name__
+        if kind in REFUSED:
+            raise _Refused("Refused", "sharing this viewer by a public link is off on this server")
+        if kind == "GuiUpdateMessage":
+            return self._gui_update(client_id, message)
+        if kind == "FileTransferStartUpload":
+            return self._upload_start(client_id, message)
+        if kind == "FileTransferPart":
+            return self._upload_part(client_id, message)
+        if kind == "GetRenderResponseMessage":
+            return self._render(client_id, message)
+        return kind in PASSED
+
+    def _gui_update(self, client_id: int, message) -> bool:
+        if not isinstance(message.uuid, str) or not isinstance(message.updates, dict):
+            raise TypeError("uuid or updates")
+        handle = self._input_handle(client_id, message.uuid)
+        if handle is None:
+            return False  # not a control of this browser's (or one just removed): nothing to tell
+        label = getattr(handle, "label", None) or "a control"
+        if set(message.updates) != {"value"}:
+            fields = ", ".join(sorted(map(str, message.updates)))[:80]
+            self._revert(client_id, message.uuid, handle)
+            raise _Refused("Refused", f"{label}: only a control's value can be changed (not {fields})")
+        value, current = message.updates["value"], handle._impl.value
+        if type(handle).__name__ == "GuiUploadButtonHandle" or not value_fits(current, value):
+            self._revert(client_id, message.uuid, handle)
+            raise _Refused("Refused", f"{label}: {_short(value)} is not a value for this control")
+        return True
+
+    def _input_handle(self, client_id: int, uuid: str):
+        """The control `uuid` of the shared panel or of this browser's own, None if neither."""
+        handle = self.server.gui._gui_input_handle_from_uuid.get(uuid)
+        if handle is None:
+            client = self.server.get_clients().get(client_id)
+            if client is not None:
+                handle = client.gui._gui_input_handle_from_uuid.get(uuid)
+        if handle is None or handle._impl.removed:
+            return None
+        return handle
+
+    def _revert(self, client_id: int, uuid: str, handle) -> None:
+        """Show the refused browser the control's value again (the server kept it)."""
+        client = self.server.get_clients().get(client_id)
+        if client is None or isinstance(handle._impl.value, bool):
+            return
+        try:
+            cls = self._messages["GuiUpdateMessage"]
+            client._websock_connection.queue_message(cls(uuid, {"value": handle._impl.value}))
+        except Exception:
+            pass
+
+    def _upload_start(self, client_id: int, message) -> bool:
+        self._sweep_uploads()
+        source, transfer = message.source_component_uuid, message.transfer_uuid
+        handle = self._input_handle(client_id, source) if isinstance(source, str) else None
+        if handle is None or type(handle).__name__ != "GuiUploadButtonHandle":
+            return False  # no upload button of this browser's
+        if not isinstance(transfer, str) or len(transfer) > 100 or transfer in self._uploads:
+            return False
+        size, parts, name = message.size_bytes, message.part_count, message.filename
+        if not (isinstance(size, int) and isinstance(parts, int) and isinstance(name, str)):
+            raise TypeError("size, parts or name")
+        if not 0 <= size <= self.upload_bytes:
+            raise _Refused("Upload refused", f"{_short(name)}: {size / 2**20:.1f} MiB, more than the "
+                                             f"{self.upload_bytes / 2**20:.0f} MiB this server takes")
+        if not (size > 0) <= parts <= max(1, -(-size // MIN_PART)) or len(name) > 255:
+            raise _Refused("Upload refused", f"{_short(name)}: {parts} parts for {size} bytes")
+        if any(u.client_id == client_id for u in self._uploads.values()):
+            raise _Refused("Upload refused", "another upload from this browser is still in progress")
+        if sum(u.declared for u in self._uploads.values()) + size > self.upload_total:
+            raise _Refused("Upload refused", "the server is receiving other uploads: try again in a moment")
+        api = handle._impl.gui_api
+        self._uploads[transfer] = _Upload(client_id, api, size, parts, last=time.monotonic())
+        return True
+
+    def _upload_part(self, client_id: int, message) -> bool:
+        upload = self._uploads.get(message.transfer_uuid) if isinstance(message.transfer_uuid, str) else None
+        if upload is None or upload.client_id != client_id:
+            return False  # not an upload this browser started (viser would take another's parts)
+        content = message.content
+        if not isinstance(content, (bytes, bytearray)) or not isinstance(message.part_index, int):
+            self._drop_upload(message.transfer_uuid)
+            raise TypeError("content or part index")
+        upload.received += len(content)
+        upload.last = time.monotonic()
+        if upload.received > upload.declared:
+            self._drop_upload(message.transfer_uuid)
+            raise _Refused("Upload refused", f"the file is bigger than the {upload.declared} bytes it was "
+                                             "announced with")
+        return True
+
+    def _drop_upload(self, transfer: str) -> None:
+        """Forget an upload: viser's parts of it, and the acknowledgements viser keeps for ever
+        in the shared buffer (one a part, replayed to every new browser)."""
+        upload = self._uploads.pop(transfer, None)
+        if upload is None:
+            return
+        try:
+            upload.api._current_file_upload_states.pop(transfer, None)
+            buffer = upload.api._websock_interface.get_message_buffer()
+            if buffer.persistent_messages:
+                buffer.remove_from_buffer(lambda m: type(m).__name__ == "FileTransferPartAck"
+                                          and getattr(m, "transfer_uuid", None) == transfer)
+        except Exception:
+            pass
+
+    def _sweep_uploads(self) -> None:
+        """Forget finished uploads (viser took them), drop stalled ones."""
+        now = time.monotonic()
+        for transfer, upload in list(self._uploads.items()):
+            try:
+                finished = transfer not in upload.api._current_file_upload_states
+            except AttributeError:
+                finished = True
+            if finished or now - upload.last > UPLOAD_STALL_S:
+                self._drop_upload(transfer)
+
+    def _render(self, client_id: int, message) -> bool:
+        """A render must be a still PNG of at most render_pixels: anything else becomes viser's
+        'could not capture' (an empty payload), so the Snapshot fails at once, undecoded."""
+        payload = message.payload
+        size = png_size(payload) if isinstance(payload, (bytes, bytearray)) else None
+        if size is None or not 0 < size[0] * size[1] <= self.render_pixels:
+            message.payload = b""  # admitted, empty: the waiting Snapshot fails now, not at its timeout
+            what = "not a still PNG" if size is None else f"{size[0]} × {size[1]} pixels"
+            self._note(client_id, f"render refused: {what}", title="Snapshot refused",
+                       body=f"the browser sent {what}; at most {self.render_pixels:,} pixels are taken")
+        return True
+
+    # -- telling ---------------------------------------------------------------------------------
+
+    def _note(self, client_id: int, what: str, *, tell: bool = True, title: str = "", body: str = "") -> None:
+        """Log a refusal and tell the browser (NOTES_BURST at once, then one each NOTE_EVERY_S: a
+        flood of bad messages is not a flood of notifications)."""
+        with self._lock:
+            self.refused = [*self.refused[-99:], (client_id, what)]
+            now = time.monotonic()
+            budget, then = self._note_budget.get(client_id, (NOTES_BURST, now))
+            budget = min(NOTES_BURST, budget + (now - then) / NOTE_EVERY_S)
+            due = budget >= 1.0
+            self._note_budget[client_id] = (budget - 1.0 if due else budget, now)
+            if due:
+                quiet, self._quiet[client_id] = self._quiet.get(client_id, 0), 0
+            else:
+                self._quiet[client_id] = self._quiet.get(client_id, 0) + 1
+        if not due:
+            return
+        more = f" ({quiet} more since)" if quiet else ""
+        self._log(f"browser {client_id}: {what}{more}")
+        if tell:
+            client = self.server.get_clients().get(client_id)
+            if client is not None:
+                self._notify(client, title, body + more, "red")
+
+    # -- for tests -------------------------------------------------------------------------------
+
+    def uploads_held(self) -> int:
+        """Uploads viser holds parts of, in the shared panel and every browser's own."""
+        apis = [self.server.gui] + [c.gui for c in self.server.get_clients().values()]
+        return sum(len(getattr(api, "_current_file_upload_states", {})) for api in apis)
+
+    def loop_thread(self) -> int | None:
+        """The id of the thread running viser's event loop."""
+        try:
+            return self._ws._server_thread.ident
+        except AttributeError:
+            return None
+
+    def buffer_events(self) -> list:
+        """The asyncio.Events of viser's message buffers (the shared one and each websocket's)."""
+        try:
+            return [self._ws._broadcast_buffer.message_event] + [
+                s.message_buffer.message_event for s in list(self._ws._client_state_from_id.values())]
+        except AttributeError:
+            return []
+
+
+def _message_classes() -> dict[str, type]:
+    from viser import _messages
+
+    return {name: getattr(_messages, name) for name in (*CHECKED, *REFUSED, *PASSED) if hasattr(_messages, name)}
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

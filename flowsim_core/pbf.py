@@ -33,13 +33,17 @@ Decisions the paper leaves open, or that measurement overturned (tests/test_pbf.
   than the lattice's, which is all that is left to do against clumping once C is unilateral (the
   paper's form also pushes a free surface outward, which nothing holds back (k = 0.01: a column
   grows 2 %; at small dt its surface sprays). Without s_corr a resting column clumps into pairs (nearest
-  neighbours at 0.05 h) and churns at 0.2 m/s; with it, it rests (the test: rms 0.08 % of the
+  neighbours at 0.05 h) and churns at 0.2 m/s; with it, it rests (the test: rms 0.04 % of the
   free-fall speed in 2D).
 - eps is a fraction of D_rest (MODEL.md: "small against the sum at rest"): the paper's eps = 600
   is in its own units; a fraction means the same softening at every spacing.
 - XSPH is weighted by W_ij / rho0 (the SPH volume m / rho of a particle at rest), so c is a plain
   number: sum_j W_ij / rho0 < 1, and c is at most the share of the way to the neighbours' mean
-  velocity taken per step, at any spacing. The paper's c = 0.01 is the default.
+  velocity taken per step, at any spacing. The paper's c is per step; here, as rule (c)'s beta,
+  it is per reference clock dt0 (water.reference_dt, the scene's dt unless set), applied as
+  1 - (1 - c)^(dt / dt0) per step, so the viscosity per second does not change with dt (with
+  the paper's per-step c, halving dt doubles it: the dam break's front moved by 7 %). The paper's
+  c = 0.01 is the default.
 - Walls are mirrors (free slip): a particle near a wall sees the images of itself and its
   neighbours in it (and in two or three walls at an edge or a corner). On the rest lattice the
   images continue it exactly, so rho = rho0 up to the walls; beside a thin sheet they are a thin
@@ -78,7 +82,8 @@ PBF_SPECS = {
     "pbf_scorr_k": Spec("float", "1", "PBF: artificial pressure k of s_corr (module docstring)", default=0.1, lo=0.0, hi=1.0),
     "pbf_unilateral": Spec("bool", "", "PBF: C = max(rho/rho0 - 1, 0), else the paper's C = rho/rho0 - 1",
                            default=True),
-    "pbf_xsph": Spec("float", "1", "PBF: XSPH viscosity c, per step (module docstring)", default=0.01, lo=0.0, hi=1.0),
+    "pbf_xsph": Spec("float", "1", "PBF: XSPH viscosity c, per reference clock (module docstring)", default=0.01, lo=0.0,
+                     hi=1.0),
 }
 
 SCORR_N = 4  # the paper's exponent of s_corr
@@ -93,22 +98,31 @@ def kernel_constants(h: float, dimension: int) -> tuple[float, float]:
     return 4.0 / (math.pi * h**8), 30.0 / (math.pi * h**5)
 
 
-@functools.lru_cache(maxsize=64)
-def rest_lattice(radius: float, spacing: float, dimension: int) -> tuple[float, float]:
-    """(rho0, sum_k |grad_k C_i|^2) of an interior particle of the rest lattice of spacing h.
-
-    rho0 = sum of W(|k| h) over the lattice points k with |k| h < h_k, self included (so C = 0 on
-    the lattice). There grad_i C_i = 0 by symmetry, so the sum is (1/rho0^2) sum_{k != 0} |gradW|^2.
-    """
-    poly6, spiky = kernel_constants(radius, dimension)
+def _lattice_distances(radius: float, spacing: float, dimension: int) -> np.ndarray:
+    """|k| h for the points k of the lattice of spacing h with |k| h < radius (0 included)."""
     m = int(math.ceil(radius / spacing))
     axis = np.arange(-m, m + 1) * spacing
-    grids = np.meshgrid(*([axis] * dimension), indexing="ij")
-    r = np.sqrt(sum(g * g for g in grids)).ravel()
-    r = r[r < radius]
+    r = np.sqrt(sum(g * g for g in np.meshgrid(*([axis] * dimension), indexing="ij"))).ravel()
+    return r[r < radius]
+
+
+@functools.lru_cache(maxsize=64)
+def rest_lattice(radius: float, spacing: float, dimension: int) -> tuple[float, float]:
+    """(rho0, D_rest = sum_k |grad_k C_i|^2) of an interior particle of the rest lattice of spacing h.
+
+    rho0 = sum of W(|k| h) over the lattice points k with |k| h < h_k, self included (so C = 0 on
+    the lattice). There grad_i C_i = 0 by symmetry, so D_rest = (1/rho0^2) sum_{k != 0} |gradW|^2.
+    """
+    poly6, spiky = kernel_constants(radius, dimension)
+    r = _lattice_distances(radius, spacing, dimension)
     rho0 = float(np.sum(poly6 * (radius**2 - r**2) ** 3))
     grad = spiky * (radius - r[r > 0]) ** 2
     return rho0, float(np.sum(grad**2)) / rho0**2
+
+
+def lattice_neighbours(radius: float, spacing: float, dimension: int) -> int:
+    """The neighbours a particle of the rest lattice has within h_k."""
+    return len(_lattice_distances(radius, spacing, dimension)) - 1
 
 
 def wall_box(domain) -> np.ndarray:
@@ -156,7 +170,8 @@ def step_pbf(state, params, domain, obstacles, dt: float) -> np.ndarray:
         x_pred, x_next = x_next, x_pred
 
     # 4. velocities from the move, then XSPH viscosity
-    state.velocities = constraint.xsph(x_pred, (x_pred - x0) / dt, params.pbf_xsph)
+    c = 1.0 - (1.0 - params.pbf_xsph) ** (dt / params.reference_dt)  # c per reference clock (docstring)
+    state.velocities = constraint.xsph(x_pred, (x_pred - x0) / dt, c)
     state.positions, state.fill = x_pred, constraint.density
     state.collisions += collisions
     return left
@@ -178,20 +193,20 @@ class DensityConstraint:
         self.scorr_shift = (((h * h - params.spacing**2) / (h * h * (1.0 - SCORR_DQ**2))) ** 3) ** SCORR_N
         self.box = wall_box(domain)
         self.held = held
-        self.nbr_start, self.nbr = neighbour_list(x, grid, h)
+        self.nbr, self.count = neighbour_list(x, grid, h, 2 * lattice_neighbours(h, params.spacing, dim) + 8)
         self.lam = np.empty(n)
         self.density = np.empty(n)
 
     def project(self, x: np.ndarray, x_out: np.ndarray) -> None:
         """Every lambda from x, then x_out = x + dx."""
-        pbf_lambda_kernel(x, self.nbr_start, self.nbr, self.box, self.h, self.poly6, self.spiky, self.rho0, self.eps,
+        pbf_lambda_kernel(x, self.nbr, self.count, self.box, self.h, self.poly6, self.spiky, self.rho0, self.eps,
                           self.c_floor, self.lam, self.density)
-        pbf_delta_kernel(x, self.nbr_start, self.nbr, self.box, self.lam, self.held, self.h, self.poly6, self.spiky,
+        pbf_delta_kernel(x, self.nbr, self.count, self.box, self.lam, self.held, self.h, self.poly6, self.spiky,
                          self.rho0, self.scorr_scale, self.inv_w_dq, self.scorr_shift, x_out)
 
     def xsph(self, x: np.ndarray, v: np.ndarray, c: float) -> np.ndarray:
         v_out = np.empty_like(v)
-        xsph_kernel(x, v, self.nbr_start, self.nbr, self.box, self.held, self.h, self.poly6, c / self.rho0, v_out)
+        xsph_kernel(x, v, self.nbr, self.count, self.box, self.held, self.h, self.poly6, c / self.rho0, v_out)
         return v_out
 
 
@@ -205,20 +220,22 @@ def _zone_arrays(params, dim: int):
     return lo, hi, vel, coast
 
 
-def neighbour_list(x: np.ndarray, grid: CellGrid, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs closer than `radius`, for particles in the grid's cell order, as CSR:
-    particle i's neighbours (itself excluded) are nbr[start[i]:start[i + 1]] (int32)."""
+def neighbour_list(x: np.ndarray, grid: CellGrid, radius: float, capacity: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs closer than `radius`, for particles in the grid's cell order: particle i's
+    neighbours (itself excluded, in cell order) are nbr[i, :count[i]] (nbr (N, C) int32). C starts
+    at `capacity`; a particle with more neighbours (the overflow the kernel reports in count) makes
+    the list be built again with room for the most any has, so none is ever dropped."""
     n = len(x)
-    counts = np.zeros(n, dtype=np.int64)
-    chunks, capacity = grid.chunks(N_CHUNKS), grid.max_block_count()
-    neighbour_list_kernel(x, grid.cell_start, grid.origin, grid.cell_size, grid.dims, chunks, capacity, radius,
-                          True, counts, np.zeros(0, dtype=np.int32))
-    start = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(counts, out=start[1:])
-    nbr = np.empty(start[-1], dtype=np.int32)
-    neighbour_list_kernel(x, grid.cell_start, grid.origin, grid.cell_size, grid.dims, chunks, capacity, radius,
-                          False, start, nbr)
-    return start, nbr
+    chunks, block = grid.chunks(N_CHUNKS), grid.max_block_count()
+    count = np.zeros(n, dtype=np.int64)
+    while True:
+        nbr = np.empty((n, capacity), dtype=np.int32)
+        neighbour_list_kernel(x, grid.cell_start, grid.origin, grid.cell_size, grid.dims, chunks, block, radius, nbr,
+                              count)
+        most = int(count.max()) if n else 0
+        if most <= capacity:
+            return nbr, count
+        capacity = most
 
 
 # --------------------------------------------------------------------------------------------------
@@ -239,18 +256,20 @@ def hold_kernel(x, v, v_pred, lo, hi, vel, coast, held):
 
 
 @numba.njit(parallel=True, fastmath=True, **JIT)
-def neighbour_list_kernel(x, cell_start, origin, cell_size, dims, chunks, capacity, radius, count_only, start, nbr):
-    """count_only: start[i] = the number of j != i closer than `radius`; else write them into
-    nbr[start[i]:...] in cell order. Chunks of whole cells: the 3^D block around a cell is gathered
-    once (candidates farther than `radius` from the cell's box dropped), then each particle of the
-    cell runs over it, as in water.water_velocity_kernel."""
+def neighbour_list_kernel(x, cell_start, origin, cell_size, dims, chunks, block, radius, nbr, count):
+    """count[i] = the number of j != i closer than `radius`, and the first nbr.shape[1] of them
+    (in cell order) into nbr[i]. Chunks of whole cells: the 3^D block around a cell is gathered once
+    (`block` = the most any holds; candidates farther than `radius` from the cell's box dropped),
+    then each particle of the cell runs over it, as in water.water_velocity_kernel."""
     dim = x.shape[1]
+    capacity = nbr.shape[1]
     r2max = radius * radius
     for chunk in numba.prange(chunks.shape[0] - 1):
-        bx = np.zeros(capacity)
-        by = np.zeros(capacity)
-        bz = np.zeros(capacity)
-        bj = np.zeros(capacity, dtype=np.int32)
+        bx = np.zeros(block)
+        by = np.zeros(block)
+        bz = np.zeros(block)
+        bj = np.zeros(block, dtype=np.int32)
+        row_buffer = np.zeros(block + 1, dtype=np.int32)
         for c in range(chunks[chunk], chunks[chunk + 1]):
             if cell_start[c] == cell_start[c + 1]:
                 continue
@@ -283,23 +302,16 @@ def neighbour_list_kernel(x, cell_start, origin, cell_size, dims, chunks, capaci
                 px = x[i, 0]
                 py = x[i, 1]
                 pz = x[i, 2] if dim == 3 else 0.0
-                if count_only:  # branch-free, so it vectorises; the particle itself is always counted
-                    count = 0
-                    for k in range(m):
-                        dx = px - bx[k]
-                        dy = py - by[k]
-                        dz = pz - bz[k]
-                        count += dx * dx + dy * dy + dz * dz < r2max
-                    start[i] = count - 1
-                else:
-                    out = start[i]
-                    for k in range(m):
-                        dx = px - bx[k]
-                        dy = py - by[k]
-                        dz = pz - bz[k]
-                        if dx * dx + dy * dy + dz * dz < r2max and k != k_self:
-                            nbr[out] = bj[k]
-                            out += 1
+                out = 0
+                for k in range(m):  # branch-free: write every candidate, keep it by moving on
+                    dx = px - bx[k]
+                    dy = py - by[k]
+                    dz = pz - bz[k]
+                    row_buffer[out] = bj[k]
+                    out += dx * dx + dy * dy + dz * dz < r2max and k != k_self
+                count[i] = out
+                for k in range(min(out, capacity)):
+                    nbr[i, k] = row_buffer[k]
 
 
 @numba.njit(inline="always", fastmath=True, **JIT)
@@ -331,9 +343,9 @@ def _image(xj, plane, mirrored):
     return 2.0 * plane - xj if mirrored else xj
 
 
-# The kernels below run over particle i's neighbours j and their images in the walls near i
-# (mirror_planes): `mask` picks the axes an image is mirrored on, 0 for the neighbours themselves.
-# Image masks also take i's own image (k = nbr_start[i] - 1 stands for j = i). The walls are
+# The kernels below run over particle i's neighbours j, then over their images in the walls near i
+# (mirror_planes): `mask` picks the axes an image is mirrored on; the images include i's own
+# (k = -1 stands for j = i). The walls are
 # mirrors (free slip): on the rest lattice the images continue it exactly, so rho = rho0 up to the
 # walls, edges and corners; beside a thin sheet they are a thin sheet, so a wall adds no density the
 # water lacks. An image moves with its particle, so it enters every sum as a neighbour does,
@@ -341,130 +353,150 @@ def _image(xj, plane, mirrored):
 # projection stays a sum of constraint gradients (without that, a resting column gains energy).
 
 
+@numba.njit(inline="always", fastmath=True, **JIT)
+def _pair(dx, dy, dz, h, poly6, spiky):
+    """(W, s, r^2) of a pair at separation (dx, dy, dz): gradW = s (dx, dy, dz), toward the
+    other particle; W = s = 0 from h on, s = 0 at r = 0."""
+    r2 = dx * dx + dy * dy + dz * dz
+    t = max(h * h - r2, 0.0)
+    r = math.sqrt(r2)
+    q = max(h - r, 0.0)
+    return poly6 * t * t * t, -spiky * q * q / max(r, 1e-300), r2
+
+
+@numba.njit(inline="always", fastmath=True, **JIT)
+def _image_offset(x, i, j, p0, p1, p2, m0, m1, m2):
+    """x_i - (the image of x_j mirrored on the axes m0, m1, m2 in the planes p0, p1, p2)."""
+    dim = x.shape[1]
+    dx = x[i, 0] - _image(x[j, 0], p0, m0)
+    dy = x[i, 1] - _image(x[j, 1], p1, m1)
+    dz = x[i, 2] - _image(x[j, 2], p2, m2) if dim == 3 else 0.0
+    return dx, dy, dz
+
+
 @numba.njit(parallel=True, fastmath=True, **JIT)
-def pbf_lambda_kernel(x, nbr_start, nbr, box, h, poly6, spiky, rho0, eps, c_floor, lam_out, density_out):
+def pbf_lambda_kernel(x, nbr, count, box, h, poly6, spiky, rho0, eps, c_floor, lam_out, density_out):
     """Eq. (1), (11): lam_out[i] = lambda_i and density_out[i] = rho_i / rho0, for every i from the
     same positions x, with C_i floored at c_floor (0: unilateral; -1: the paper's C). Pairs of the
     list farther than h apart (they moved) add nothing."""
     n, dim = x.shape
-    h2 = h * h
     for i in numba.prange(n):
-        near, p0, p1, p2 = mirror_planes(x, i, box, h)
-        px = x[i, 0]
-        py = x[i, 1]
-        pz = x[i, 2] if dim == 3 else 0.0
-        rho = poly6 * h2 * h2 * h2  # self: W(0)
+        rho = poly6 * h**6  # self: W(0)
         gx = 0.0  # rho0 grad_i C_i
         gy = 0.0
         gz = 0.0
         g2 = 0.0  # rho0^2 sum_{j != i} |grad_j C_i|^2 (an image's own share, cross terms left out)
-        for mask in range(1 << dim):
+        for k in range(count[i]):
+            j = nbr[i, k]
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
+            w, s, r2 = _pair(dx, dy, dz, h, poly6, spiky)
+            rho += w
+            gx += s * dx
+            gy += s * dy
+            gz += s * dz
+            g2 += s * s * r2
+        near, p0, p1, p2 = mirror_planes(x, i, box, h)
+        for mask in range(1, 1 << dim):
             if mask & near != mask:
                 continue
-            m0 = (mask & 1) != 0
-            m1 = (mask & 2) != 0
-            m2 = (mask & 4) != 0
-            for k in range(nbr_start[i] - (mask > 0), nbr_start[i + 1]):
-                j = np.int64(i) if k < nbr_start[i] else np.int64(nbr[k])
-                dx = px - _image(x[j, 0], p0, m0)
-                dy = py - _image(x[j, 1], p1, m1)
-                dz = pz - _image(x[j, 2], p2, m2) if dim == 3 else 0.0
-                r2 = dx * dx + dy * dy + dz * dz
-                if r2 < h2:
-                    t = h2 - r2
-                    rho += poly6 * t * t * t
-                    r = math.sqrt(r2)
-                    if r > 0.0:
-                        q = h - r
-                        s = -spiky * q * q / r  # gradW = s (x_i - x_j): toward j
-                        if j == i:
-                            s *= 2.0
-                        else:
-                            g2 += s * s * r2
-                        gx += s * dx
-                        gy += s * dy
-                        gz += s * dz
+            for k in range(-1, count[i]):
+                j = np.int64(i) if k < 0 else np.int64(nbr[i, k])
+                dx, dy, dz = _image_offset(x, i, j, p0, p1, p2, mask & 1, mask & 2, mask & 4)
+                w, s, r2 = _pair(dx, dy, dz, h, poly6, spiky)
+                rho += w
+                if j == i:
+                    s *= 2.0
+                else:
+                    g2 += s * s * r2
+                gx += s * dx
+                gy += s * dy
+                gz += s * dz
         density_out[i] = rho / rho0
         c = max(rho / rho0 - 1.0, c_floor)
         lam_out[i] = -c / ((gx * gx + gy * gy + gz * gz + g2) / (rho0 * rho0) + eps)
 
 
+@numba.njit(inline="always", fastmath=True, **JIT)
+def _scorr(w, scorr_scale, inv_w_dq, scorr_shift):
+    """Eq. (13), less its value at the rest spacing: -scorr_scale max((W / W(dq))^4 - shift, 0)."""
+    ratio = w * inv_w_dq
+    ratio *= ratio
+    return -scorr_scale * max(ratio * ratio - scorr_shift, 0.0)  # n = SCORR_N = 4
+
+
 @numba.njit(parallel=True, fastmath=True, **JIT)
-def pbf_delta_kernel(x, nbr_start, nbr, box, lam, held, h, poly6, spiky, rho0, scorr_scale, inv_w_dq, scorr_shift, x_out):
+def pbf_delta_kernel(x, nbr, count, box, lam, held, h, poly6, spiky, rho0, scorr_scale, inv_w_dq, scorr_shift, x_out):
     """Eq. (12)-(14): x_out[i] = x_i + dx_i, with s_corr = -scorr_scale max((W(r) / W(dq))^4 -
     scorr_shift, 0) (scorr_scale = k / D_rest, m^2: module docstring); a held particle stays."""
     n, dim = x.shape
-    h2 = h * h
     for i in numba.prange(n):
-        px = x[i, 0]
-        py = x[i, 1]
-        pz = x[i, 2] if dim == 3 else 0.0
         mx = 0.0
         my = 0.0
         mz = 0.0
         if not held[i]:
-            near, p0, p1, p2 = mirror_planes(x, i, box, h)
             li = lam[i]
-            for mask in range(1 << dim):
+            for k in range(count[i]):
+                j = nbr[i, k]
+                dx = x[i, 0] - x[j, 0]
+                dy = x[i, 1] - x[j, 1]
+                dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
+                w, s, _ = _pair(dx, dy, dz, h, poly6, spiky)
+                s *= li + lam[j] + _scorr(w, scorr_scale, inv_w_dq, scorr_shift)
+                mx += s * dx
+                my += s * dy
+                mz += s * dz
+            near, p0, p1, p2 = mirror_planes(x, i, box, h)
+            for mask in range(1, 1 << dim):
                 if mask & near != mask:
                     continue
-                m0 = (mask & 1) != 0
-                m1 = (mask & 2) != 0
-                m2 = (mask & 4) != 0
-                for k in range(nbr_start[i] - (mask > 0), nbr_start[i + 1]):
-                    j = np.int64(i) if k < nbr_start[i] else np.int64(nbr[k])
-                    dx = px - _image(x[j, 0], p0, m0)
-                    dy = py - _image(x[j, 1], p1, m1)
-                    dz = pz - _image(x[j, 2], p2, m2) if dim == 3 else 0.0
-                    r2 = dx * dx + dy * dy + dz * dz
-                    if r2 < h2 and r2 > 0.0:
-                        t = h2 - r2
-                        ratio = poly6 * t * t * t * inv_w_dq
-                        ratio *= ratio
-                        scorr = -scorr_scale * max(ratio * ratio - scorr_shift, 0.0)  # n = SCORR_N = 4
-                        r = math.sqrt(r2)
-                        q = h - r
-                        s = (li + lam[j] + scorr) * (-spiky * q * q / r)
-                        mx += s * dx
-                        my += s * dy
-                        mz += s * dz
-        x_out[i, 0] = px + mx / rho0
-        x_out[i, 1] = py + my / rho0
+                for k in range(-1, count[i]):
+                    j = np.int64(i) if k < 0 else np.int64(nbr[i, k])
+                    dx, dy, dz = _image_offset(x, i, j, p0, p1, p2, mask & 1, mask & 2, mask & 4)
+                    w, s, _ = _pair(dx, dy, dz, h, poly6, spiky)
+                    s *= li + lam[j] + _scorr(w, scorr_scale, inv_w_dq, scorr_shift)
+                    mx += s * dx
+                    my += s * dy
+                    mz += s * dz
+        x_out[i, 0] = x[i, 0] + mx / rho0
+        x_out[i, 1] = x[i, 1] + my / rho0
         if dim == 3:
-            x_out[i, 2] = pz + mz / rho0
+            x_out[i, 2] = x[i, 2] + mz / rho0
 
 
 @numba.njit(parallel=True, fastmath=True, **JIT)
-def xsph_kernel(x, v, nbr_start, nbr, box, held, h, poly6, c_over_rho0, v_out):
+def xsph_kernel(x, v, nbr, count, box, held, h, poly6, c_over_rho0, v_out):
     """Eq. (17): v_out[i] = v_i + (c / rho0) sum_j (v_j - v_i) W_ij over the neighbours and their
     images (an image's velocity mirrored), from one snapshot of v; a held particle keeps v_i."""
     n, dim = x.shape
-    h2 = h * h
     for i in numba.prange(n):
         ax = 0.0
         ay = 0.0
         az = 0.0
         if not held[i]:
+            for k in range(count[i]):
+                j = nbr[i, k]
+                dx = x[i, 0] - x[j, 0]
+                dy = x[i, 1] - x[j, 1]
+                dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
+                w, _, _ = _pair(dx, dy, dz, h, poly6, 0.0)
+                ax += w * (v[j, 0] - v[i, 0])
+                ay += w * (v[j, 1] - v[i, 1])
+                if dim == 3:
+                    az += w * (v[j, 2] - v[i, 2])
             near, p0, p1, p2 = mirror_planes(x, i, box, h)
-            for mask in range(1 << dim):
+            for mask in range(1, 1 << dim):
                 if mask & near != mask:
                     continue
-                m0 = (mask & 1) != 0
-                m1 = (mask & 2) != 0
-                m2 = (mask & 4) != 0
-                for k in range(nbr_start[i] - (mask > 0), nbr_start[i + 1]):
-                    j = np.int64(i) if k < nbr_start[i] else np.int64(nbr[k])
-                    dx = x[i, 0] - _image(x[j, 0], p0, m0)
-                    dy = x[i, 1] - _image(x[j, 1], p1, m1)
-                    dz = x[i, 2] - _image(x[j, 2], p2, m2) if dim == 3 else 0.0
-                    r2 = dx * dx + dy * dy + dz * dz
-                    if r2 < h2:
-                        t = h2 - r2
-                        w = poly6 * t * t * t
-                        ax += w * ((-v[j, 0] if m0 else v[j, 0]) - v[i, 0])
-                        ay += w * ((-v[j, 1] if m1 else v[j, 1]) - v[i, 1])
-                        if dim == 3:
-                            az += w * ((-v[j, 2] if m2 else v[j, 2]) - v[i, 2])
+                for k in range(-1, count[i]):
+                    j = np.int64(i) if k < 0 else np.int64(nbr[i, k])
+                    dx, dy, dz = _image_offset(x, i, j, p0, p1, p2, mask & 1, mask & 2, mask & 4)
+                    w, _, _ = _pair(dx, dy, dz, h, poly6, 0.0)
+                    ax += w * ((-v[j, 0] if mask & 1 else v[j, 0]) - v[i, 0])
+                    ay += w * ((-v[j, 1] if mask & 2 else v[j, 1]) - v[i, 1])
+                    if dim == 3:
+                        az += w * ((-v[j, 2] if mask & 4 else v[j, 2]) - v[i, 2])
         v_out[i, 0] = v[i, 0] + c_over_rho0 * ax
         v_out[i, 1] = v[i, 1] + c_over_rho0 * ay
         if dim == 3:

@@ -65,13 +65,16 @@ def test_kernels_integrate_to_one(dim):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_neighbour_list_is_every_pair_within_radius(dim):
+@pytest.mark.parametrize("capacity", [1, 64])
+def test_neighbour_list_is_every_pair_within_radius(dim, capacity):
+    # capacity 1: every row overflows, and the list is built again with room for all
     rng = np.random.default_rng(5)
     x, grid = sorted_by_cell(rng.uniform(0, 0.6, (500, dim)), 0.1)
-    start, nbr = neighbour_list(x, grid, 0.1)
-    got = [set(nbr[start[i]:start[i + 1]].tolist()) for i in range(len(x))]
+    nbr, count = neighbour_list(x, grid, 0.1, capacity)
+    got = [set(nbr[i, :count[i]].tolist()) for i in range(len(x))]
     assert got == brute_force_neighbour_sets(x, 0.1)
-    assert all(np.all(np.diff(nbr[start[i]:start[i + 1]]) > 0) for i in range(len(x)))  # in cell order
+    assert all(np.all(np.diff(nbr[i, :count[i]]) > 0) for i in range(len(x)))  # in cell order
+    assert count.max() > 1
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -83,7 +86,7 @@ def test_kernels_equal_their_numpy_twins(dim, unilateral):
     rng = np.random.default_rng(11 + dim)
     n, h, spacing, side = 300, 0.1, 0.05, (0.8 if dim == 2 else 0.5)  # 10-15 neighbours: C of either sign
     x_list, grid = sorted_by_cell(rng.uniform(0.0, side, (n, dim)), h)
-    start, nbr = neighbour_list(x_list, grid, h)
+    nbr, count = neighbour_list(x_list, grid, h, 64)
     pairs = pair_matrix(x_list, h)
     x = np.clip(x_list + rng.normal(0.0, 0.01, x_list.shape), 0.0, side)
     box = wall_box(Domain((0.0,) * dim, (side,) * dim, ("x+",)))
@@ -91,7 +94,7 @@ def test_kernels_equal_their_numpy_twins(dim, unilateral):
     poly6, spiky = kernel_constants(h, dim)
     eps, floor = 0.01 * grad2, 0.0 if unilateral else -1.0
     lam, density = np.empty(n), np.empty(n)
-    pbf_lambda_kernel(x, start, nbr, box, h, poly6, spiky, rho0, eps, floor, lam, density)
+    pbf_lambda_kernel(x, nbr, count, box, h, poly6, spiky, rho0, eps, floor, lam, density)
     lam_ref, density_ref = pbf_lambda_reference(x, pairs, box, h, rho0, eps, floor)
     # fastmath reassociates the sums: equal to round-off of the largest term
     np.testing.assert_allclose(density, density_ref, rtol=1e-12, atol=1e-12)
@@ -103,14 +106,14 @@ def test_kernels_equal_their_numpy_twins(dim, unilateral):
     inv_w_dq = 1.0 / (poly6 * (h * h * (1 - SCORR_DQ**2)) ** 3)
     x_out = np.empty_like(x)
     shift = 0.3  # s_corr acts on pairs where (W(r) / W(dq))^4 > 0.3 only
-    pbf_delta_kernel(x, start, nbr, box, lam, held, h, poly6, spiky, rho0, scorr_scale, inv_w_dq, shift, x_out)
+    pbf_delta_kernel(x, nbr, count, box, lam, held, h, poly6, spiky, rho0, scorr_scale, inv_w_dq, shift, x_out)
     x_ref = pbf_delta_reference(x, pairs, box, lam, held, h, rho0, scorr_scale, shift)
     np.testing.assert_allclose(x_out, x_ref, rtol=0, atol=1e-12)
     assert np.array_equal(x_out[held], x[held]) and np.abs(x_out - x).max() > 1e-4
 
     v = rng.normal(size=x.shape)
     v_out = np.empty_like(v)
-    xsph_kernel(x, v, start, nbr, box, held, h, poly6, 0.05 / rho0, v_out)
+    xsph_kernel(x, v, nbr, count, box, held, h, poly6, 0.05 / rho0, v_out)
     np.testing.assert_allclose(v_out, xsph_reference(x, v, pairs, box, held, h, 0.05, rho0), rtol=0, atol=1e-12)
 
 
@@ -179,9 +182,11 @@ def test_step_conserves_momentum_without_walls_or_gravity(dim):
 
 
 def settled_column(dim, **kw):
-    """A column of width 0.1 m and height 0.2 m (the dam break's, at h = L / 10), settled for 1.5 s
-    (the 3D cubic lattice takes about that long to find its packing)."""
+    """A column of width 0.1 m and height 0.2 m (the dam break's, at h = L / 10) with the dam-break
+    scenes' R (2.5 h in 2D, 1.65 h in 3D), settled for 1.5 s (the 3D cubic lattice takes about that
+    long to find its packing)."""
     h = 0.01
+    kw = {"radius": (2.5 if dim == 2 else 1.65) * h, **kw}
     upper = (0.1, 0.2) if dim == 2 else (0.1, 0.2, 0.05)
     kw = {"dt": 1e-3, "settle_time": 1.5, **kw}
     p = pbf_params(dim, gravity=[0.0, -G, 0.0][:dim],
@@ -206,7 +211,8 @@ def test_column_at_rest_stays_at_rest(dim):
     # spurious speeds (a hydrostatic column should not move at all), against the free-fall speed
     # over the column, sqrt(2 g H) = 2 m/s: rms under 0.5 % at every step, a quarter of the bound
     # the paper's model is held to (tests/test_water.py), and no particle over 2 %. Measured:
-    # rms 0.08 % (2D), 0.3 % (3D).
+    # rms 0.04 % (2D), 0.05 % (3D). (With R = 2 h in 3D or 3 h in 2D, as the dam break's PBF
+    # settings use, some motion stays: rms 0.3-0.5 %.)
     scale = math.sqrt(2 * G * 0.2)
     assert max(rms) < 0.005 * scale
     assert max(top_speed) < 0.02 * scale

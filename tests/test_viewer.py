@@ -179,8 +179,8 @@ def test_recording_writes_a_viser_file(viewer):
 def test_the_live_panel_shows_the_real_time_factor_and_the_margin(viewer):
     wait_until(lambda: "× real time" in panel_text(viewer) and "margin" in panel_text(viewer), what="the panel")
     text = panel_text(viewer)
-    binding = safe_bounds(viewer.scene).binding  # at rest the speed is the scene's own: the bound it names
-    assert "● dt 2 ms · margin" in text and f"to {binding}" in text
+    names = safe_bounds(viewer.scene).limits  # which one binds depends on the fastest particle now
+    assert "● dt 2 ms · margin" in text and any(f"to {name} (" in text for name in names)
     assert any(colour in text for colour in LEVEL_COLOURS.values())
     wait_until(lambda: viewer._nodes.panel.history.get("rtf", [0])[-1] > 0, what="a real-time factor measured")
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import ipaddress
 import math
 import socket
 import threading
@@ -142,7 +143,8 @@ def _inline_bytes(obj, depth: int = 0) -> int:
 def allowed_origins(host: str, port: int, extra: Iterable[str] = ()) -> frozenset[str]:
     """The Origin headers accepted on the websocket: this server's own pages (loopback names, the
     host it was bound to and, bound to every interface, this machine's names and addresses), and
-    `extra` (flowsim-viewer --allow-origin)."""
+    `extra` (flowsim-viewer --allow-origin). Besides these, a page served at any of this machine's
+    addresses is let in (same_address_origin)."""
     hosts = {"127.0.0.1", "localhost", "[::1]"}
     if host in ("0.0.0.0", "::", ""):
         try:
@@ -159,6 +161,21 @@ def allowed_origins(host: str, port: int, extra: Iterable[str] = ()) -> frozense
 
 def normal_origin(origin: str) -> str:
     return origin.strip().rstrip("/").lower()
+
+
+def same_address_origin(origin: str, host: str | None, port: int) -> bool:
+    """A page this server served at an IP address (a browser on the network opening
+    http://192.168.1.20:PORT/ of a server bound to every interface): the Origin is the Host the
+    browser asked for, and that is an address, not a name (a name could be another site's,
+    re-pointed at this machine: DNS rebinding)."""
+    if not host or normal_origin(origin) != f"http://{host.strip().lower()}":
+        return False
+    name, _, given_port = host.strip().rpartition(":")
+    try:
+        ipaddress.ip_address(name.strip("[]"))
+    except ValueError:
+        return False
+    return given_port == str(port)
 
 
 def png_size(payload: bytes) -> tuple[int, int] | None:
@@ -301,8 +318,10 @@ class ViserGuard:
         except AttributeError:
             pass
         connection = self._ws._live_connections.get(conn.client_id)
-        origin = None if connection is None else connection.request.headers.get("Origin")
-        if origin is not None and self.origins is not None and normal_origin(origin) not in self.origins:
+        headers = None if connection is None else connection.request.headers
+        origin = None if headers is None else headers.get("Origin")
+        if (origin is not None and self.origins is not None and normal_origin(origin) not in self.origins
+                and not same_address_origin(origin, headers.get("Host"), self.server.get_port())):
             self._note(conn.client_id, f"websocket from origin {origin!r} closed (not this server's page; "
                                        "flowsim-viewer --allow-origin adds one)", tell=False)
             await connection.close(1008, "origin not allowed")

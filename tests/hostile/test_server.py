@@ -27,7 +27,7 @@ import pytest
 from flowsim_app.viewer import Viewer, capture
 from flowsim_app.viewer import classroom as token_rules
 from flowsim_app.viewer.cli import main as viewer_main
-from flowsim_app.viewer.viser_guard import allowed_origins, png_size, value_fits
+from flowsim_app.viewer.viser_guard import allowed_origins, png_size, same_address_origin, value_fits
 from flowsim_core import lookup_param
 from tests.hostile.viser_client import PART_BYTES, HostileClient, png_header
 
@@ -178,22 +178,21 @@ def test_an_integer_too_big_for_a_browser_is_refused(viewer, client, watcher):
     """viser casts a browser's number to the control's type: 1e30 for an integer control became a
     Python int that viser then echoed to every browser and could not encode, closing them all
     with code 1011 (issue 10, item 2; the Seed field was one such control)."""
-    ints = [h for h in viewer.server.gui._gui_input_handle_from_uuid.values()
-            if type(h._impl.value) is int and not h._impl.removed]
-    if not ints:
-        pytest.skip("no control of the shared panel has an integer value")
-    uuid = ints[0]._impl.uuid
+    probe = viewer.server.gui.add_number("Integer probe", 7, min=0, step=1)  # flowsim's panel has none now
+    uuid = probe._impl.uuid
+    client.wait_uuid("Integer probe"), watcher.wait_uuid("Integer probe")
     before = client.value_of(uuid)
     for value in (1e30, 2**60, float("nan")):
         client.update(uuid, value=value)
     client.wait_told("is not a value for this control")
     client.wait_for(lambda: client.value_of(uuid) == before, 10, "the sender's control shown its value again")
     time.sleep(0.5)
-    assert watcher.value_of(uuid) == before
+    assert watcher.value_of(uuid) == before and probe.value == 7
+    probe.remove()
     still_served(viewer, client, watcher)
 
 
-def test_a_control_of_no_one_s_or_unknown_fields_only_is_dropped(viewer, client, watcher):
+def test_unknown_controls_malformed_and_unused_messages_are_dropped(viewer, client, watcher):
     client.update("0" * 36, value=1.0)  # no such control
     client.send("GuiUpdateMessage", uuid=["not", "a", "uuid"], updates=[1, 2])  # fields of the wrong type
     client.send("GuiFormDirtyMessage", uuid=client.uuid_of("Reset"))  # viser rebroadcasts it as sent
@@ -415,6 +414,12 @@ def test_the_allowed_origins_are_this_server_s_own():
     assert "http://127.0.0.1:8081" not in own and "http://evil.example" not in own
     assert "http://192.168.1.20:9000" in allowed_origins("192.168.1.20", 9000)
     assert "https://a.example" in allowed_origins("127.0.0.1", 1, ["HTTPS://A.example/"])
+    # a page served at an address of this machine's (bound to every interface): its Origin is its Host
+    assert same_address_origin("http://192.168.1.20:9000", "192.168.1.20:9000", 9000)
+    assert same_address_origin("http://[fe80::1]:9000", "[fe80::1]:9000", 9000)
+    assert not same_address_origin("http://evil.example:9000", "evil.example:9000", 9000)  # a name: rebinding
+    assert not same_address_origin("http://192.168.1.20:9000", "192.168.1.21:9000", 9000)
+    assert not same_address_origin("http://192.168.1.20:9001", "192.168.1.20:9001", 9000)
     with pytest.raises(SystemExit) as exit_:
         viewer_main(["--allow-origin", "not an origin"])
     assert exit_.value.code == 2

@@ -22,11 +22,18 @@ class FrameRecorder:
     def __init__(self):
         self.t: list[float] = []
         self.frames: dict[str, list[np.ndarray]] = {}
+        self.nbytes = 0  # held so far (the caller caps it)
 
     def _put(self, key: str, value: np.ndarray) -> None:
         self.frames.setdefault(key, []).append(value)
+        self.nbytes += value.nbytes
 
     def add(self, sim) -> None:
+        # float32 storage: a speed below 1e-38 m/s is stored as a denormal or 0, as it should be
+        with np.errstate(under="ignore"):
+            self._add(sim)
+
+    def _add(self, sim) -> None:
         self.t.append(sim.time)
         dim = sim.scene.dimension
         water = sim.water
@@ -73,12 +80,16 @@ class FrameRecorder:
 def write_npz(path: str | Path, arrays: dict[str, np.ndarray]) -> None:
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for name, array in arrays.items():
-            buf = io.BytesIO()
-            np.lib.format.write_array(buf, np.asanyarray(array), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=FIXED_TIME)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            zf.writestr(info, buf.getvalue())
-    tmp.replace(path)  # a run that fails half way never leaves a truncated file under the name
+    try:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for name, array in arrays.items():
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, np.asanyarray(array), allow_pickle=False)
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=FIXED_TIME)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, buf.getvalue())
+        tmp.replace(path)  # a run that fails half way never leaves a truncated file under the name
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # nor a .part beside it (a full disk, an interrupt)
+        raise

@@ -12,13 +12,14 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .params import ParamError, Spec, check_box
+from .params import MAX_COORDINATE, ParamError, Spec, check_box
 
 FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
+MIN_EXTENT = 1e-6  # m: the thinnest box (a particle spacing's lower bound, water.spacing)
 
 DOMAIN_SPECS = {
-    "lower": Spec("vector", "m", "lower corner of the simulation box", required=True),
-    "upper": Spec("vector", "m", "upper corner of the simulation box", required=True),
+    "lower": Spec("vector", "m", "lower corner of the simulation box", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+    "upper": Spec("vector", "m", "upper corner of the simulation box", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
     "open": Spec("list", "", "faces particles may leave through (the others are walls)", default=(), choices=FACES),
 }
 
@@ -32,6 +33,8 @@ class Domain:
     @staticmethod
     def from_table(raw: dict, dimension: int) -> Domain:
         v = check_box("domain", raw, DOMAIN_SPECS, dimension)
+        if min(hi - lo for lo, hi in zip(v["lower"], v["upper"])) < MIN_EXTENT:
+            raise ParamError(f"domain: upper {v['upper']} must exceed lower {v['lower']} by {MIN_EXTENT} m on every axis")
         for face in v["open"]:
             if "xyz".index(face[0]) >= dimension:
                 raise ParamError(f"domain.open: face {face!r} does not exist in a {dimension}D scene")

@@ -33,20 +33,37 @@ from .boundaries import collide
 from .domain import Domain
 from .eddy_field import NO_EXTRA, EddyField, advect_midpoint, build_field
 from .jit import serial_if_small
-from .params import ParamError, Spec, check_box, check_section, split_structured
+from .params import (
+    MAX_ANGULAR_SPEED,
+    MAX_COORDINATE,
+    MAX_SPEED,
+    MIN_DT,
+    ParamError,
+    Spec,
+    check_box,
+    check_section,
+    split_structured,
+)
 from .particles import append_rows, keep_rows
+
+# Every point reads every eddy whose disc holds it, and every free eddy reads the others: the field
+# costs about eddies x points, so its capacity is bounded (the paper's fields hold tens to hundreds).
+MAX_EDDIES = 10_000
 
 # Kinds "table"/"tables" are structured keys checked by the owner's from_table, not by check_section.
 EDDY_SPECS = {
     "reference_dt": Spec("float", "s", "the paper's clock dt0: decay and spawn_rate are per this clock "
-                         "(inherited from the parent table when absent)", default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
-    "wind": Spec("vector", "m/s", "constant wind added to the eddies' field", default=(0.0, 0.0)),
+                         "(inherited from the parent table when absent)", default=1.0 / 30.0, lo=MIN_DT, hi=10.0),
+    "wind": Spec("vector", "m/s", "constant wind added to the eddies' field", default=(0.0, 0.0), norm_hi=MAX_SPEED),
     "spawn_rate": Spec("float", "1/clock", "expected births per reference clock (Poisson)", default=0.0, lo=0.0, hi=1e4),
-    "initial": Spec("int", "eddies", "free eddies born at full strength when the field is made", default=0, lo=0, hi=1_000_000),
-    "radius_min": Spec("float", "m", "smallest core radius a of a new eddy", default=0.05, lo=0.0, lo_open=True),
-    "radius_max": Spec("float", "m", "largest core radius a of a new eddy", default=0.2, lo=0.0, lo_open=True),
-    "omega_min": Spec("float", "rad/s", "smallest |angular speed| of a new eddy's core", default=1.0, lo=0.0),
-    "omega_max": Spec("float", "rad/s", "largest |angular speed| of a new eddy's core", default=4.0, lo=0.0),
+    "initial": Spec("int", "eddies", "free eddies born at full strength when the field is made", default=0, lo=0,
+                    hi=MAX_EDDIES),
+    "radius_min": Spec("float", "m", "smallest core radius a of a new eddy", default=0.05, lo=1e-6, hi=MAX_COORDINATE),
+    "radius_max": Spec("float", "m", "largest core radius a of a new eddy", default=0.2, lo=1e-6, hi=MAX_COORDINATE),
+    "omega_min": Spec("float", "rad/s", "smallest |angular speed| of a new eddy's core", default=1.0, lo=0.0,
+                      hi=MAX_ANGULAR_SPEED),
+    "omega_max": Spec("float", "rad/s", "largest |angular speed| of a new eddy's core", default=4.0, lo=0.0,
+                      hi=MAX_ANGULAR_SPEED),
     "growth_time": Spec("float", "s", "time a new eddy takes to ramp up to full strength", default=0.5, lo=0.0, hi=1e4),
     "decay": Spec("float", "1/clock", "strength kept per reference clock after growth",
                   default=0.99, lo=0.0, lo_open=True, hi=1.0),
@@ -54,7 +71,7 @@ EDDY_SPECS = {
     "cutoff": Spec("float", "1", "reach of an eddy's tail, in core radii (exact Rankine up to half of it)",
                    default=4.0, lo=2.0, hi=100.0),
     "max_eddies": Spec("int", "eddies", "capacity: most eddies alive at once, fixed ones included",
-                       default=256, lo=0, hi=1_000_000),
+                       default=256, lo=0, hi=MAX_EDDIES),
     "skin": Spec("float", "m", "distance eddy centres keep from walls and obstacles", default=1e-3, lo=0.0, hi=1.0),
     "spawn": Spec("tables", "", "[[...eddies.spawn]] boxes (lower, upper) where eddies are born; none = the whole domain",
                   default=()),
@@ -62,14 +79,15 @@ EDDY_SPECS = {
 }
 
 SPAWN_BOX_SPECS = {
-    "lower": Spec("vector", "m", "lower corner", required=True),
-    "upper": Spec("vector", "m", "upper corner", required=True),
+    "lower": Spec("vector", "m", "lower corner", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+    "upper": Spec("vector", "m", "upper corner", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
 }
 
 FIXED_EDDY_SPECS = {
-    "centre": Spec("vector", "m", "centre of the eddy", required=True),
-    "radius": Spec("float", "m", "core radius a", required=True, lo=0.0, lo_open=True),
-    "omega": Spec("float", "rad/s", "signed angular speed of the core (> 0 anticlockwise)", required=True),
+    "centre": Spec("vector", "m", "centre of the eddy", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+    "radius": Spec("float", "m", "core radius a", required=True, lo=1e-6, hi=MAX_COORDINATE),
+    "omega": Spec("float", "rad/s", "signed angular speed of the core (> 0 anticlockwise)", required=True,
+                  lo=-MAX_ANGULAR_SPEED, hi=MAX_ANGULAR_SPEED),
 }
 
 

@@ -50,6 +50,7 @@ _NO_SKIP = np.zeros(0, dtype=np.int64)
 # cell's eddies are contiguous in memory, and stored row-wise so the inner loop runs in SIMD lanes.
 _CX, _CY, _A2, _W, _RT2, _INVSPAN = range(6)
 _NROW = 6
+MAX_REGISTRATIONS = 4_000_000  # (cell, eddy) pairs a field lists: 250 MB (issue 10: memory stays capped)
 
 
 @dataclass
@@ -109,7 +110,6 @@ def build_field(state: EddyState, params: EddyParams, max_cells_per_axis: int = 
     hi = (c + rc[:, None]).max(axis=0)
     extent = hi - lo
     cell = max(0.25 * float(rc.min()), float(extent.max()) / max_cells_per_axis)
-    dims = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)
     rt = 0.5 * rc
     data = np.empty((_NROW, len(live)))
     data[_CX] = c[:, 0]
@@ -118,8 +118,16 @@ def build_field(state: EddyState, params: EddyParams, max_cells_per_axis: int = 
     data[_W] = w[live]
     data[_RT2] = rt * rt
     data[_INVSPAN] = 1.0 / (rc * rc - rt * rt)
-    counts = np.zeros(int(dims[0] * dims[1]) + 1, dtype=np.int64)
-    _register(data[_CX], data[_CY], rc, lo, 1.0 / cell, cell, dims, counts, counts, _NO_SKIP, True)
+    # counted before they are listed: past MAX_REGISTRATIONS (many eddies with wide discs) the cells
+    # double until the list fits; a point still reads every eddy whose disc holds it, the field
+    # stays exact, only slower (one cell of all the eddies at worst)
+    for _ in range(2 * max_cells_per_axis.bit_length() + 2):
+        dims = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)
+        counts = np.zeros(int(dims[0] * dims[1]) + 1, dtype=np.int64)
+        _register(data[_CX], data[_CY], rc, lo, 1.0 / cell, cell, dims, counts, counts, _NO_SKIP, True)
+        if counts.sum() <= MAX_REGISTRATIONS or dims.max() == 1:
+            break
+        cell *= 2.0
     cell_start = np.zeros_like(counts)
     np.cumsum(counts[:-1], out=cell_start[1:])
     local = np.empty(int(cell_start[-1]), dtype=np.int64)

@@ -42,23 +42,24 @@ from .eddies import EddyParams, EddyState, init_eddies, step_eddies
 from .eddy_field import advect_midpoint, build_field
 from .jit import serial_if_small
 from .neighbours import CellGrid, inverse_square_sums
-from .params import ParamError, Spec, split_structured
+from .params import MAX_AMOUNT, MAX_COORDINATE, MAX_SPEED, MIN_DT, ParamError, Spec, split_structured
 from .particles import append_rows, keep_rows, sort_by_cell
 
 FIRE_SPECS = {
     "reference_dt": Spec("float", "s", "the paper's clock dt0: damping is per this clock",
-                         default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
+                         default=1.0 / 30.0, lo=MIN_DT, hi=10.0),
     "max_particles": Spec("int", "particles", "particle budget: the fuel pauses at it", default=20_000, lo=1, hi=10_000_000),
-    "fuel_lower": Spec("vector", "m", "lower corner of the fuel box at the flame's base", required=True),
-    "fuel_upper": Spec("vector", "m", "upper corner of the fuel box", required=True),
+    "fuel_lower": Spec("vector", "m", "lower corner of the fuel box at the flame's base", required=True,
+                       lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+    "fuel_upper": Spec("vector", "m", "upper corner of the fuel box", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
     "rate": Spec("float", "particles/s", "fire particles the fuel releases per second", default=600.0, lo=0.0, hi=1e7),
-    "emit_velocity": Spec("vector", "m/s", "velocity of a new fire particle", default=(0.0, 0.0)),
+    "emit_velocity": Spec("vector", "m/s", "velocity of a new fire particle", default=(0.0, 0.0), norm_hi=MAX_SPEED),
     "radius": Spec("float", "m", "R: perception radius of the pressure and repulsion",
-                   default=0.03, lo=0.0, lo_open=True, hi=10.0),
+                   default=0.03, lo=1e-6, hi=10.0),
     "softening": Spec("float", "1", "r_eff = max(r, softening * R) in rule (a)", default=0.2, lo=0.0, lo_open=True, hi=1.0),
     "repulsion": Spec("float", "m^3/s^2", "alpha: rule (a) repulsion coefficient", default=3e-5, lo=0.0, hi=1e3),
     "pressure_coefficient": Spec("float", "m^2", "P = coefficient * sum 1/r_eff^2 (dimensionless P)",
-                                 default=1e-4, lo=0.0, lo_open=True),
+                                 default=1e-4, lo=0.0, lo_open=True, hi=1.0),
     "buoyancy": Spec("float", "m/s^2", "upward acceleration per unit of pressure", default=0.1, lo=0.0, hi=1e4),
     "damping": Spec("float", "1/clock", "fraction of its own velocity a particle keeps per reference clock",
                     default=0.9, lo=0.0, hi=1.0),
@@ -67,7 +68,8 @@ FIRE_SPECS = {
     "white_above": Spec("float", "1", "pressure from which a particle is white", default=12.0, lo=0.0),
     "grace_time": Spec("float", "s", "a particle younger than this does not go out", default=0.0, lo=0.0, hi=100.0),
     "leaves_smoke": Spec("bool", "", "an extinguished particle leaves a smoke particle", default=False),
-    "smoke_density": Spec("float", "smoke", "smoke left by an extinguished particle", default=1.0, lo=0.0, lo_open=True),
+    "smoke_density": Spec("float", "smoke", "smoke left by an extinguished particle", default=1.0, lo=0.0, lo_open=True,
+                          hi=MAX_AMOUNT),
     "restitution": Spec("float", "1", "normal speed kept at a wall or obstacle (1 = elastic)", default=1.0, lo=0.0, hi=1.0),
     "skin": Spec("float", "m", "distance particles keep from walls and obstacles", default=1e-4, lo=0.0, hi=1.0),
     "eddies": Spec("table", "", "[fire.eddies] the flame's eddy arrangement (eddies.EDDY_SPECS)", default=None),

@@ -1,7 +1,9 @@
 """The step guard: a step that goes wrong is rolled back, and the setting that caused it is named.
 
 A step has gone wrong when it leaves a non-finite value (nan, inf) in any model's state, raises,
-or runs away: some speed exceeds RUNAWAY_FACTOR times the scene's characteristic speed U. U is
+or runs away: some speed exceeds RUNAWAY_FACTOR times the scene's characteristic speed U, or some
+particle moved too far for the obstacles to trace its path (`ObstacleSet.lost`; the collision put
+it back at rest, so its own state reads sound). U is
 the largest of the speeds the scene itself sets (emitter and block velocities, wind, fire
 particles' emit velocity, eddies' rim speed omega_max * radius_max) and the free-fall speed
 sqrt(|g| H) over the domain's height H along gravity (likewise sqrt(b H) for a buoyancy b); a scene
@@ -148,8 +150,17 @@ def model_states(sim):
             yield f"{name}.eddies", eddies, EDDY_ARRAYS
 
 
-def check_state(sim, speed_limit: float) -> tuple[str, str] | None:
-    """(reason, detail) for the first problem in the simulation's state, or None if it is sound."""
+def lost_paths(sim) -> int:
+    """Particles whose path the obstacles could not trace so far (ObstacleSet.lost): each was put
+    back where its step began, at rest, so its own state reads sound; a step that adds one ran away."""
+    return int(getattr(getattr(sim, "obstacles", None), "lost", 0))
+
+
+def check_state(sim, speed_limit: float, lost_before: int | None = None) -> tuple[str, str] | None:
+    """(reason, detail) for the first problem in the simulation's state, or None if it is sound.
+    `lost_before`: lost_paths(sim) before the step (None: not checked)."""
+    if lost_before is not None and lost_paths(sim) > lost_before:
+        return "runaway", f"{lost_paths(sim) - lost_before} particles moved too far to trace against the obstacles"
     for name, state, arrays in model_states(sim):
         for field in arrays:
             arr = getattr(state, field, None)
@@ -217,9 +228,10 @@ class Guard:
     def step(self) -> GuardEvent | None:
         """One step; None if it went well, else the event (the state is then rolled back)."""
         sim = self.sim
+        lost = lost_paths(sim)
         try:
             sim.step()
-            problem = check_state(sim, self.speed_limit)
+            problem = check_state(sim, self.speed_limit, lost)
         except (KeyboardInterrupt, SystemExit):
             raise
         except Exception as exc:  # a model that raises mid-step leaves its state half-done

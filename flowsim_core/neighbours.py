@@ -21,6 +21,8 @@ import numpy as np
 
 from .jit import JIT
 
+_MAX_GROWTH_STEPS = 4000  # CellGrid.build: log(2e308) / log(1.25) = 3180 passes cover any finite extent
+
 
 @dataclass
 class CellGrid:
@@ -52,14 +54,25 @@ class CellGrid:
             _bounding_box(positions, lo, hi)
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
             raise ValueError("particle positions are not finite")
-        extent = hi - lo
+        with np.errstate(over="ignore"):  # an extent past float64 (lo -1e308, hi 1e308) reads inf
+            extent = hi - lo
+            reach = extent / radius
+        if not (np.all(np.isfinite(extent)) and np.all(np.isfinite(reach))):
+            raise ValueError(f"particle positions span {extent.max():.3g} m: too far to bin at radius {radius:.3g} m")
         cell = float(radius)
-        while True:
-            dims = np.ones(3, dtype=np.int64)
-            dims[:dim] = np.floor(extent[:dim] / cell).astype(np.int64) + 1
-            if int(np.prod(dims)) <= max_cells:
+        # counted in float64, which cannot wrap; extent / cell starts finite (< 2e308) and falls 1.25x
+        # a pass, so _MAX_GROWTH_STEPS passes always end the loop
+        for _ in range(_MAX_GROWTH_STEPS):
+            per_axis = np.floor(extent[:dim] / cell) + 1.0
+            with np.errstate(over="ignore"):
+                total = float(np.prod(per_axis))
+            if total <= max_cells:
                 break
             cell *= 1.25
+        else:
+            raise AssertionError("the cell grid's growth did not converge")
+        dims = np.ones(3, dtype=np.int64)
+        dims[:dim] = per_axis.astype(np.int64)
         order = np.empty(n, dtype=np.int64)
         cell_start = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
         cell_of = np.empty(n, dtype=np.int64)

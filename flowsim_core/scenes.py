@@ -18,6 +18,7 @@ tables first, so they are checked by exactly the same rules.
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -25,8 +26,11 @@ from pathlib import Path
 from typing import Any
 
 from .domain import Domain
-from .params import ParamError, Spec, check_section
+from .params import MAX_COORDINATE, MIN_DT, ParamError, Spec, brief, check_section, short
 from .water import WaterParams
+
+MAX_SCENE_BYTES = 1 << 20  # a scene file is a page of TOML; a bigger one is not a scene
+MAX_OBSTACLES = 100  # [[obstacle]] tables: each builds a distance grid when the scene starts
 
 SCENE_SPECS = {
     "name": Spec("str", "", "the scene's name, as on the command line", required=True),
@@ -38,15 +42,15 @@ SCENE_SPECS = {
     "save_every": Spec("int", "steps", "default frame interval of `flowsim run`", default=10, lo=1, hi=1_000_000),
     "seed": Spec("int", "", "default random seed", default=0, lo=0, hi=2**63 - 1),
     "dt": Spec("float", "s", "time step of a scene without water (water has its own, water.dt)",
-               default=None, lo=0.0, lo_open=True, hi=1.0),
+               default=None, lo=MIN_DT, hi=1.0),
 }
 
 QUALITY_LEVELS = ("draft", "balanced", "accurate")
 
 OBSTACLE_SPECS = {
     "mesh": Spec("str", "", "mesh file, relative to assets/ (or absolute)", required=True),
-    "translate": Spec("vector", "m", "position of the mesh's origin", default=None),
-    "rotate": Spec("vector", "deg", "rotation about x, y, z (2D: about z only)", default=None),
+    "translate": Spec("vector", "m", "position of the mesh's origin", default=None, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+    "rotate": Spec("vector", "deg", "rotation about x, y, z (2D: about z only)", default=None, lo=-1e4, hi=1e4),
     "scale": Spec("float", "1", "uniform scale", default=1.0, lo=0.0, lo_open=True, hi=1e4),
 }
 
@@ -109,17 +113,43 @@ def load_scene(name: str, overrides: list[str] | tuple[str, ...] = (), quality: 
     """Load a scene by name (a file of assets/scenes/) or by path, apply its `quality` level's
     overrides, then the caller's `key=value` overrides (which win)."""
     path = Path(name)
-    if not (path.suffix == ".toml" and path.exists()):
+    if not (path.suffix == ".toml" and _exists(path)):
         path = scene_dir() / f"{name}.toml"
-        if not path.exists():
-            raise ParamError(f"unknown scene {name!r} (known: {', '.join(scene_names())})")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ParamError(f"{path}: cannot read the scene ({exc})") from None
+        if not _exists(path):
+            raise ParamError(f"unknown scene {brief(name)} (known: {', '.join(scene_names())})")
+    raw = _read_scene(path)
     for item in (*quality_overrides(raw, quality), *overrides):
         apply_override(raw, item)
     return scene_from_tables(raw)
+
+
+def _exists(path: Path) -> bool:
+    try:
+        return path.exists()
+    except (OSError, ValueError):  # a name too long for the file system, a NUL byte
+        return False
+
+
+def _read_scene(path: Path) -> dict:
+    """The tables of a scene file: a regular file (never a folder, a pipe or a device, which could
+    block) of at most MAX_SCENE_BYTES, of UTF-8 TOML. Raises ParamError naming the file."""
+    where = short(str(path))
+    try:
+        if not path.is_file():
+            raise ParamError(f"{where}: not a scene file (a folder, a device or a pipe)")
+        size = path.stat().st_size
+        if size > MAX_SCENE_BYTES:
+            raise ParamError(f"{where}: {size} bytes is too big for a scene file (at most {MAX_SCENE_BYTES})")
+        with open(path, "rb") as f:
+            data = f.read(MAX_SCENE_BYTES + 1)
+        if len(data) > MAX_SCENE_BYTES:  # grown since stat
+            raise ParamError(f"{where}: too big for a scene file (at most {MAX_SCENE_BYTES} bytes)")
+        return tomllib.loads(data.decode("utf-8"))
+    except ParamError:
+        raise
+    # ValueError: an integer past Python's 4300 digits; RecursionError: arrays nested too deep
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise ParamError(f"{where}: cannot read the scene ({_toml_failure(exc)})") from None
 
 
 def quality_overrides(raw: dict, level: str) -> tuple[str, ...]:
@@ -144,27 +174,43 @@ def _quality_table(raw: dict) -> dict[str, tuple[str, ...]]:
 
 
 def parse_value(text: str) -> Any:
-    """A `--set` value: a TOML literal (1.5, [0, -9.81], true, "x"), else a bare string."""
+    """A `--set` value: a TOML literal (1.5, [0, -9.81], true, "x"), else a bare string.
+
+    Raises ParamError for a literal TOML cannot hold (an integer past 4300 digits, arrays nested
+    past Python's recursion limit)."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except (ValueError, RecursionError) as exc:
+        raise ParamError(f"cannot read the value ({_toml_failure(exc)})") from None
+
+
+def _toml_failure(exc: Exception) -> str:
+    """Why tomllib could not hold a value, in one short line."""
+    if isinstance(exc, RecursionError):
+        return "arrays or tables nested too deep"
+    if "4300 digits" in str(exc):  # Python's limit on int(str)
+        return "an integer of more than 4300 digits"
+    return short(" ".join(str(exc).split()), 120)
 
 
 def apply_override(raw: dict, item: str) -> None:
     """Apply one `key=value`: the key is a dotted path into the tables, array items by index
     (`water.alpha`, `obstacle.0.translate`, `water.emitter.1.velocity`)."""
     if "=" not in item:
-        raise ParamError(f"--set {item!r}: expected key=value")
+        raise ParamError(f"--set {brief(item)}: expected key=value")
     key, _, text = item.partition("=")
-    parts = key.strip().split(".")
-    if not all(parts):
-        raise ParamError(f"--set {item!r}: the key {key!r} is malformed")
+    key = key.strip()
+    parts = key.split(".")
+    if not all(parts) or len(key) > 200:
+        raise ParamError(f"--set {brief(item)}: the key {brief(key)} is malformed")
     node: Any = raw
     for depth, part in enumerate(parts[:-1]):
         where = ".".join(parts[: depth + 1])
         if isinstance(node, list):
-            if not part.isdigit() or int(part) >= len(node):
+            # ASCII digits only: int() also reads other scripts' digits, and isdigit() passes '²'
+            if not (part.isascii() and part.isdigit()) or int(part) >= len(node):
                 raise ParamError(f"--set {key}: {where} has no item {part} (it has {len(node)})")
             node = node[int(part)]
         elif isinstance(node, dict) and part in node and isinstance(node[part], (dict, list)):
@@ -176,7 +222,10 @@ def apply_override(raw: dict, item: str) -> None:
         raise ParamError(f"--set {key}: name a key of one item, e.g. {key}.0.<key>")
     if not isinstance(node, dict):
         raise ParamError(f"--set {key}: unknown parameter")
-    node[last] = parse_value(text.strip())  # unknown keys are refused by the table's own check
+    try:
+        node[last] = parse_value(text.strip())  # unknown keys are refused by the table's own check
+    except ParamError as exc:
+        raise ParamError(f"--set {key}: {exc}") from None
 
 
 def scene_from_tables(raw: dict) -> Scene:
@@ -193,11 +242,16 @@ def scene_from_tables(raw: dict) -> Scene:
     elif "water" in raw:
         raise ParamError("water: the scene has a [water] table but 'water' is not in scene.models")
     obstacles = []
-    for k, table in enumerate(raw.get("obstacle", [])):
+    tables = raw.get("obstacle", [])
+    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
+        raise ParamError(f"obstacle: expected an array of tables ([[obstacle]]), got {brief(tables)}")
+    if len(tables) > MAX_OBSTACLES:
+        raise ParamError(f"obstacle: {len(tables)} obstacles, more than {MAX_OBSTACLES} (each builds a distance grid)")
+    for k, table in enumerate(tables):
         v = check_section(f"obstacle[{k}]", table, OBSTACLE_SPECS)
-        translate = Spec("vector", "m", "").coerce(f"obstacle[{k}].translate", v["translate"] or [0.0] * dim, dim)
+        translate = OBSTACLE_SPECS["translate"].coerce(f"obstacle[{k}].translate", v["translate"] or [0.0] * dim, dim)
         rotate = v["rotate"] or (0.0, 0.0, 0.0)
-        rotate = Spec("vector", "deg", "").coerce(f"obstacle[{k}].rotate", rotate, 3)
+        rotate = OBSTACLE_SPECS["rotate"].coerce(f"obstacle[{k}].rotate", rotate, 3)
         obstacles.append(ObstacleSpec(v["mesh"], translate, rotate, v["scale"]))
     models_params = {}
     for table, parse in _model_tables().items():
@@ -207,12 +261,46 @@ def scene_from_tables(raw: dict) -> Scene:
             models_params[table] = parse(raw.get(table, {}))
     if water is None and meta["dt"] is None:
         raise ParamError("scene.dt: missing (a scene without water sets its time step here, in s)")
+    check_speeds(domain, water.dt if water is not None else meta["dt"], water, models_params)
     return Scene(
         name=meta["name"], title=meta["title"], description=meta["description"], dimension=dim,
         models=meta["models"], steps=meta["steps"], save_every=meta["save_every"], seed=meta["seed"], dt=meta["dt"],
         domain=domain, water=water, obstacles=tuple(obstacles), models_params=models_params,
         raw=copy.deepcopy(raw), quality=_quality_table(raw),
     )
+
+
+def speed_limit(domain: Domain, dt: float) -> float:
+    """m/s: the domain's largest extent per step, the fastest any particle of the scene may go
+    (check_speeds; a headless run that exceeds it has blown up)."""
+    return max(hi - lo for lo, hi in zip(domain.lower, domain.upper)) / dt
+
+
+def check_speeds(domain: Domain, dt: float, water, models_params: dict) -> None:
+    """The scene's speed limit: no speed it sets (a block's or an emitter's velocity, a wind, the
+    fire's emit velocity, an eddy's rim speed |omega| a) may carry a particle across the domain's
+    largest extent L in one step, |v| dt <= L. No flow these models show needs more, and it keeps
+    every path a step traces within the domain's scale."""
+    extent = max(hi - lo for lo, hi in zip(domain.lower, domain.upper))
+    limit = speed_limit(domain, dt)
+    speeds = []  # (key, speed in m/s, what)
+    if water is not None:
+        for name, boxes in (("block", water.blocks), ("emitter", water.emitters)):
+            speeds += [(f"water.{name}[{k}].velocity", math.hypot(*b.velocity), "|velocity|") for k, b in enumerate(boxes)]
+    for table, params in models_params.items():
+        eddies = getattr(params, "eddies", None)
+        if eddies is not None:
+            speeds.append((f"{table}.eddies.wind", math.hypot(*eddies.wind), "|wind|"))
+            speeds.append((f"{table}.eddies.omega_max", eddies.omega_max * eddies.radius_max,
+                           "the rim speed omega_max radius_max"))
+            speeds += [(f"{table}.eddies.fixed[{k}].omega", abs(e.omega) * e.radius, "the rim speed |omega| radius")
+                       for k, e in enumerate(eddies.fixed)]
+        if getattr(params, "emit_velocity", None) is not None:
+            speeds.append((f"{table}.emit_velocity", math.hypot(*params.emit_velocity), "|emit_velocity|"))
+    for key, speed, what in speeds:
+        if speed > limit:
+            raise ParamError(f"{key}: {what} = {speed:.4g} m/s is over the scene's speed limit of {limit:.4g} m/s "
+                             f"(it would cross the domain's {extent:.4g} m in one {dt:.4g} s step)")
 
 
 def _model_tables() -> dict:

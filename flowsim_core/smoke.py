@@ -66,7 +66,7 @@ from .eddies import EddyParams, EddyState, FixedEddy, init_eddies, step_eddies
 from .eddy_field import build_field
 from .jit import N_CHUNKS, serial_if_small
 from .neighbours import CellGrid
-from .params import ParamError, Spec, check_box, split_structured
+from .params import MAX_AMOUNT, MAX_COORDINATE, MIN_DT, ParamError, Spec, check_box, split_structured
 from .particles import append_rows, gather, keep_rows, sort_by_cell
 from .smoke_kernels import fade_and_compact, smoke_move_kernel
 
@@ -74,14 +74,15 @@ INTEGRATORS = ("extrapolated", "midpoint")
 
 SMOKE_SPECS = {
     "reference_dt": Spec("float", "s", "the paper's clock dt0: dissipation is per this clock",
-                         default=1.0 / 30.0, lo=0.0, lo_open=True, hi=10.0),
+                         default=1.0 / 30.0, lo=MIN_DT, hi=10.0),
     "max_particles": Spec("int", "particles", "particle budget: sources pause at it", default=200_000, lo=1, hi=10_000_000),
-    "particle_density": Spec("float", "smoke", "amount of smoke a new particle carries", default=1.0, lo=0.0, lo_open=True),
+    "particle_density": Spec("float", "smoke", "amount of smoke a new particle carries (amount / it counts particles)",
+                             default=1.0, lo=1.0 / MAX_AMOUNT, hi=MAX_AMOUNT),
     "dissipation": Spec("float", "1/clock", "lambda: fraction of its density a particle loses per reference clock",
                         default=0.01, lo=0.0, hi=0.999),
     "remove_below": Spec("float", "smoke", "a particle thinner than this is removed", default=0.05, lo=0.0),
     "repulsion": Spec("float", "m^3/s", "kappa: rule (a) drift coefficient (diffusion)", default=2e-6, lo=0.0, hi=1.0),
-    "repulsion_radius": Spec("float", "m", "R: perception radius of the repulsion", default=0.03, lo=0.0, lo_open=True, hi=10.0),
+    "repulsion_radius": Spec("float", "m", "R: perception radius of the repulsion", default=0.03, lo=1e-6, hi=10.0),
     "softening": Spec("float", "1", "r_eff = max(r, softening * R) in rule (a)", default=0.2, lo=0.0, lo_open=True, hi=1.0),
     "integrator": Spec("str", "", "field step: extrapolated (one field evaluation) or midpoint (RK2, two)",
                        default="extrapolated", choices=INTEGRATORS),
@@ -92,9 +93,10 @@ SMOKE_SPECS = {
 }
 
 SOURCE_SPECS = {
-    "lower": Spec("vector", "m", "lower corner of the source box", required=True),
-    "upper": Spec("vector", "m", "upper corner of the source box", required=True),
-    "amount": Spec("float", "smoke", "target amount of smoke the source holds", required=True, lo=0.0, lo_open=True),
+    "lower": Spec("vector", "m", "lower corner of the source box", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+    "upper": Spec("vector", "m", "upper corner of the source box", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+    "amount": Spec("float", "smoke", "target amount of smoke the source holds", required=True, lo=0.0, lo_open=True,
+                   hi=MAX_AMOUNT),
 }
 
 

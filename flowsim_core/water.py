@@ -39,7 +39,6 @@ Rule (a) has three forms (`water.pressure`):
 from __future__ import annotations
 
 import functools
-import itertools
 import math
 from dataclasses import dataclass, replace
 from typing import ClassVar
@@ -51,7 +50,16 @@ from .boundaries import collide
 from .domain import Domain, in_box
 from .jit import JIT, N_CHUNKS, serial_if_small
 from .neighbours import CellGrid
-from .params import ParamError, Spec, check_box, check_section
+from .params import (
+    MAX_ACCELERATION,
+    MAX_COORDINATE,
+    MAX_SPEED,
+    MIN_DT,
+    ParamError,
+    Spec,
+    check_box,
+    check_section,
+)
 from .particles import append_rows, keep_rows, sort_by_cell
 from .pbf import PBF_SPECS, step_pbf
 
@@ -62,8 +70,8 @@ METHODS = ("paper", "pbf")  # the fluid particles (this module) and Position Bas
 WATER_SPECS = {
     "method": Spec("str", "", "paper (the fluid particles, MODEL.md §1) or pbf (Position Based Fluids, MODEL.md §4)",
                    default="paper", choices=METHODS),
-    "spacing": Spec("float", "m", "rest spacing h of the particles (the lattice of W_C and of initial blocks)",
-                    required=True, lo=0.0, lo_open=True),
+    "spacing": Spec("float", "m", "rest spacing h of the particles (the lattice of W_C and of initial blocks); "
+                    "1 um to 1 km", required=True, lo=1e-6, hi=1e3),
     "radius": Spec("float", "m", "perception radius R (rule (a) and (c) neighbourhood)", required=True, lo=0.0, lo_open=True),
     "alpha": Spec("float", "m^3/s^2", "rule (a) pressure coefficient", required=True, lo=0.0, hi=1e6),
     "pressure": Spec("str", "", "rule (a)'s form: paper (sum over C), contact (within pressure_radius) or density "
@@ -77,15 +85,15 @@ WATER_SPECS = {
     "restitution": Spec("float", "1", "rule (d): normal speed kept in a collision (1 = elastic)", default=1.0, lo=0.0, hi=1.0),
     "skin": Spec("float", "1", "collision radius, as a fraction of h, kept between particles and surfaces",
                  default=0.5, lo=0.05, hi=1.0),
-    "gravity": Spec("vector", "m/s^2", "rule (b) gravity", default=None),
-    "dt": Spec("float", "s", "time step", required=True, lo=0.0, lo_open=True, hi=1.0),
+    "gravity": Spec("vector", "m/s^2", "rule (b) gravity, |g| <= 100 g", default=None, norm_hi=MAX_ACCELERATION),
+    "dt": Spec("float", "s", "time step", required=True, lo=MIN_DT, hi=1.0),
     "reference_dt": Spec("float", "s", "the paper's clock dt0, at which beta is per clock",
-                         default=None, lo=0.0, lo_open=True, hi=1.0),
+                         default=None, lo=MIN_DT, hi=1.0),
     "budget": Spec("int", "particles", "most particles alive at once; emitters pause at it", default=100_000, lo=1, hi=5_000_000),
     "settle_time": Spec("float", "s", "let the blocks come to rest for this long before t = 0 (0: start as placed)",
                         default=0.0, lo=0.0, hi=60.0),
     "settle_upper": Spec("vector", "m", "upper corner of the box the water settles in (a gate, removed at t = 0); "
-                         "default: the domain", default=None),
+                         "default: the domain", default=None, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
     "settle_damping": Spec("float", "1", "fraction of the velocity removed per step while settling",
                            default=0.01, lo=0.0, hi=1.0),
     "block": Spec("tables", "", "initial blocks of water on the lattice", default=()),
@@ -96,10 +104,14 @@ WATER_SPECS = {
 }
 
 BOX_SPECS = {
-    "lower": Spec("vector", "m", "lower corner", required=True),
-    "upper": Spec("vector", "m", "upper corner", required=True),
-    "velocity": Spec("vector", "m/s", "velocity of the water", default=None),
+    "lower": Spec("vector", "m", "lower corner", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+    "upper": Spec("vector", "m", "upper corner", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+    # the scene's own speed limit (scenes.check_speeds: a domain's extent per step) is tighter
+    "velocity": Spec("vector", "m/s", "velocity of the water", default=None, norm_hi=MAX_SPEED),
 }
+
+MAX_SETTLE_STEPS = 1_000_000  # settle_time / dt: the settling runs at every reset, before t = 0
+MAX_LAYERS_PER_STEP = 1000  # an emitter's |v| dt / h: the layers _emit releases in one step
 
 
 @dataclass(frozen=True)
@@ -192,6 +204,23 @@ class WaterParams:
             )
         if len(self.gravity) != self.dimension:
             raise ParamError(f"water.gravity: expected {self.dimension} components")
+        if self.settle_time / self.dt > MAX_SETTLE_STEPS:
+            raise ParamError(f"water.settle_time: {self.settle_time} s is {self.settle_time / self.dt:.3g} steps of "
+                             f"dt = {self.dt} s, over {MAX_SETTLE_STEPS} (settling runs at every reset)")
+        # counted, not built: a block far bigger than the budget must not be built to be refused
+        lattice = sum(lattice_count(block, self.spacing) for block in self.blocks)
+        if lattice > self.budget:
+            raise ParamError(f"water.block: the initial blocks' lattice holds {lattice:.4g} points at spacing "
+                             f"{self.spacing} m, over water.budget = {self.budget}")
+        for k, em in enumerate(self.emitters):
+            layers = math.hypot(*em.velocity) * self.dt / self.spacing  # released per step (_emit)
+            if layers > MAX_LAYERS_PER_STEP:
+                raise ParamError(f"water.emitter[{k}].velocity: |v| dt = {layers:.4g} spacings a step, over "
+                                 f"{MAX_LAYERS_PER_STEP} (the emitter releases a layer per spacing travelled)")
+            layer = lattice_count(em, self.spacing, across=int(np.argmax(np.abs(em.velocity))))
+            if layer > self.budget:
+                raise ParamError(f"water.emitter[{k}]: one inflow layer holds {layer:.4g} points at spacing "
+                                 f"{self.spacing} m, over water.budget = {self.budget}")
         return self
 
     @property
@@ -251,6 +280,16 @@ def lattice_weight(radius: float, spacing: float, gamma: float, dimension: int) 
     return float(np.sum(np.exp(-gamma * r[inside] / radius)))
 
 
+def lattice_count(box: Box, spacing: float, across: int | None = None) -> int:
+    """How many points lattice_points(box, spacing) holds (one layer across axis `across`, as an
+    emitter releases), by arithmetic: a Python int, so a box of any size is counted, never built."""
+    count = 1
+    for d, (lo, hi) in enumerate(zip(box.lower, box.upper)):
+        if d != across:
+            count *= int(math.floor((hi - lo) / spacing + 1e-9))
+    return count
+
+
 def lattice_points(box: Box, spacing: float) -> np.ndarray:
     """Points of the lattice of spacing h that fill `box`, half a spacing in from each face."""
     axes = []
@@ -259,7 +298,9 @@ def lattice_points(box: Box, spacing: float) -> np.ndarray:
         axes.append(lo + (np.arange(n) + 0.5) * spacing + 0.5 * ((hi - lo) - n * spacing))
     if any(len(a) == 0 for a in axes):
         return np.zeros((0, len(box.lower)))
-    return np.array(list(itertools.product(*axes)), dtype=np.float64).reshape(-1, len(box.lower))
+    # the points in itertools.product's order (last axis fastest), built as arrays, not as tuples
+    grids = np.meshgrid(*axes, indexing="ij")
+    return np.stack(grids, axis=-1).astype(np.float64).reshape(-1, len(box.lower))
 
 
 def init_water(params: WaterParams, obstacles=None) -> WaterState:

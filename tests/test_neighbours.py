@@ -82,3 +82,13 @@ def test_max_block_count_is_the_fullest_block(dim):
     blocks = sum(padded[tuple(slice(o, o + n) for o, n in zip(offset, counts.shape))]
                  for offset in np.ndindex(*(3,) * dim))
     assert grid.max_block_count() == blocks.max() > 10
+
+
+def test_positions_too_far_apart_to_bin_are_refused_by_name():
+    # finite positions whose extent overflows (or whose extent / R does): the old growth loop cast
+    # inf to int64 and built a grid of negative size; now it refuses, and every other span bins
+    for pts, radius in ((np.array([[-1e308, 0.0], [1e308, 0.0]]), 0.05), (np.array([[0.0, 0.0], [1e300, 0.0]]), 1e-300)):
+        with pytest.raises(ValueError, match="too far to bin"):
+            CellGrid.build(pts, radius)
+    grid = CellGrid.build(np.array([[0.0, 0.0], [1e300, 0.0]]), 0.05)  # wide, but binnable: cells grow
+    assert int(np.prod(grid.dims)) <= 4096 and grid.cell_size >= 0.05

@@ -346,3 +346,41 @@ def test_set_queries_and_guards():
     assert s.signed_distance(x_new)[0] >= s.min_skin - 1e-12 and v[0, 0] < 0
     with pytest.raises(ValueError, match="skin"):
         s.collide(x_old, x_new, v, skin=-1.0)
+
+
+# ------------------------------------------------------------------------------------------------
+# paths that cannot be traced (issue 10, item 1): run in a child process, so that a kernel that
+# loops for ever fails by its timeout instead of hanging the suite
+
+UNTRACEABLE = """
+import numpy as np, trimesh
+from flowsim_core import obstacles as ob
+from flowsim_core.obstacles.field import TRACE_LOST, collide_kernel
+s = ob.ObstacleSet([ob.Obstacle.from_mesh(trimesh.creation.box(extents=[1.0, 1.0, 1.0]), 3, 0.1, name="box")])
+skin = 0.05
+x_old = np.array([[-0.7, 0.1, 0.0]] * 4)
+v = np.array([[np.inf, 0.0, 0.0], [1e300, 1e300, 0.0], [np.nan, 0.0, 0.0], [1e200, 0.0, 0.0]])
+x_new = x_old + v  # inf, a length past float64 (overflows to inf), nan, and 1e200 m: finite
+hits = s.collide(x_old, x_new, v, skin)
+assert hits == 4 and s.lost == 4, (hits, s.lost)
+np.testing.assert_array_equal(x_new, x_old)  # each back where its path began, outside, at rest
+np.testing.assert_array_equal(v, 0.0)
+assert s.signed_distance(x_new).min() >= skin
+# the step cap: min_step 0 on a path along a face just outside the skin, where sphere tracing
+# steps (d - skin) / L = 1e-13 m at a time: 1e12 steps, for ever in effect, until MAX_TRACE_STEPS
+x_old = np.array([[-0.5 - skin - 1e-12, -0.3, 0.0]])
+x_new = x_old + [[0.0, 0.6, 0.0]]
+v = np.array([[0.0, 0.6, 0.0]])
+hit = np.zeros(1, np.int8)
+collide_kernel(*s._packed(), x_old, x_new, v, s.min_skin if s.min_skin > skin else skin, 1.0, 0.0, 3, hit)
+assert hit[0] == TRACE_LOST and (x_new == x_old).all() and (v == 0).all(), (hit, x_new, v)
+print("ok")
+"""
+
+
+def test_an_untraceable_path_ends_at_its_start_at_rest_in_bounded_time():
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-c", UNTRACEABLE], capture_output=True, text=True, timeout=180)
+    assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr[-2000:]

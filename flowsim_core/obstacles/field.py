@@ -32,6 +32,12 @@ import numpy as np
 from ..jit import JIT
 
 MAX_BOUNCES = 3
+# Sphere tracing stops after this many steps (or after length / min_step + 2, which any finite path
+# needs at most): a path that runs along a surface within the skin for 65536 minimum steps (8192
+# skins) is longer than any obstacle grid's perimeter, so only a runaway path meets the cap.
+MAX_TRACE_STEPS = 1 << 16
+# _trace's outcome, and collide_kernel's hit[i]: the path was clear, it hit, or it could not be traced
+TRACE_CLEAR, TRACE_HIT, TRACE_LOST = 0, 1, 2
 
 # The packed layout, K obstacles (named columns; numba compiles them as constants).
 #
@@ -194,22 +200,30 @@ def signed_distance_kernel(values, ip, fp, points, out):
 
 @numba.njit(**JIT)
 def _trace(values, ip, fp, p0x, p0y, p0z, p1x, p1y, p1z, d0, skin, min_step, lip):
-    """Sphere-trace p0 -> p1 (d(p0) = d0 >= skin). Returns (hit, f): the path fraction of the last
-    point found with d >= skin before the first crossing of d = skin (bisected), or (False, 1)."""
+    """Sphere-trace p0 -> p1 (d(p0) = d0 >= skin). Returns (status, f): TRACE_HIT and the path
+    fraction of the last point found with d >= skin before the first crossing of d = skin
+    (bisected); TRACE_CLEAR and 1; or TRACE_LOST and 0 for a path that cannot be traced: its length
+    is not finite (a velocity or a step that overflowed), or it needs more than MAX_TRACE_STEPS."""
     ex = p1x - p0x
     ey = p1y - p0y
     ez = p1z - p0z
     length = math.sqrt(ex * ex + ey * ey + ez * ez)
     if length == 0.0:
-        return False, 1.0
+        return TRACE_CLEAR, 1.0
+    if not (math.isfinite(length) and math.isfinite(d0)):
+        return TRACE_LOST, 0.0  # inf or nan: every step would land on p0 again, for ever
+    # each step but the last advances at least min_step, so this many always reach the end
+    budget = float(MAX_TRACE_STEPS)
+    if min_step > 0.0:
+        budget = min(budget, length / min_step + 2.0)
     t = 0.0
     d = d0
-    while True:
+    for _ in range(int(budget)):
         # the field is lip-Lipschitz, so no point within (d - skin)/lip of here has d < skin: when
         # that reaches the path's end, the rest is clear (most paths, far from any obstacle, end here)
         clear = (d - skin) / lip
         if t + clear >= length:
-            return False, 1.0
+            return TRACE_CLEAR, 1.0
         step = max(clear, min_step)
         tn = min(t + step, length)
         f = tn / length
@@ -225,16 +239,20 @@ def _trace(values, ip, fp, p0x, p0y, p0z, p1x, p1y, p1z, d0, skin, min_step, lip
                     hi = mid
                 else:
                     lo = mid
-            return True, lo / length
+            return TRACE_HIT, lo / length
         if tn >= length:
-            return False, 1.0
+            return TRACE_CLEAR, 1.0
+        if math.isnan(dn):  # the field read nan: no step from here is safe
+            return TRACE_LOST, 0.0
         t = tn
         d = dn
+    return TRACE_LOST, 0.0
 
 
 @numba.njit(parallel=True, **JIT)
 def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit):
-    """Rule (d), reflection at obstacles, in place on x_new and v (N, D); hit[i] = 1 if i hit."""
+    """Rule (d), reflection at obstacles, in place on x_new and v (N, D); hit[i] = 1 if i hit,
+    TRACE_LOST if its path could not be traced (it is then put back at x_old, at rest)."""
     dim = x_old.shape[1]
     lip = math.sqrt(dim) + 1.0
     for i in numba.prange(x_old.shape[0]):
@@ -289,8 +307,17 @@ def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step,
                 d = np.inf  # skip tracing
         if d < np.inf:
             for b in range(max_bounces + 1):
-                found, f = _trace(values, ip, fp, ax, ay, az, bx, by, bz, d, skin, min_step, lip)
-                if not found:
+                status, f = _trace(values, ip, fp, ax, ay, az, bx, by, bz, d, skin, min_step, lip)
+                if status == TRACE_LOST:
+                    # a path that cannot be traced (its length overflowed): the particle stays where
+                    # its path began, outside, and stops; hit[i] = TRACE_LOST counts it
+                    h = TRACE_LOST
+                    bx, by, bz = oldx, oldy, oldz
+                    vx = 0.0
+                    vy = 0.0
+                    vz = 0.0
+                    break
+                if status == TRACE_CLEAR:
                     break
                 h = 1
                 qx = ax + f * (bx - ax)
@@ -329,7 +356,7 @@ def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step,
                     bx, by, bz = qx, qy, qz
             # a path traced clear to its end needs no check; after a bounce or a push-out, d < skin
             # cannot happen by construction either, but there x_old (pushed out) is the safe place
-            if h:
+            if h == 1:
                 dfin, gx, gy, gz = _sdf_min(values, ip, fp, bx, by, bz)
                 if dfin < skin:
                     bx, by, bz = oldx, oldy, oldz

@@ -117,13 +117,15 @@ def _build_grid(mesh, dimension: int, spacing: float, margin: float, name: str):
         pts = seg.reshape(-1, 2)
         lo = pts.min(axis=0) - margin
         hi = pts.max(axis=0) + margin
-    dims = np.floor((hi - lo) / spacing).astype(np.int64) + 2  # +2: the last node is >= hi
-    if int(np.prod(dims)) > MAX_GRID_NODES:
+    per_axis = np.floor((hi - lo) / spacing) + 2.0  # +2: the last node is >= hi
+    # counted in float64: an int64 product of a huge grid's axes wraps round, even below zero
+    if not float(np.prod(per_axis)) <= MAX_GRID_NODES:
         raise _err(
             name,
-            f"a grid of {' x '.join(map(str, dims))} nodes at spacing {spacing:g} exceeds "
+            f"a grid of {' x '.join(f'{n:.0f}' for n in per_axis)} nodes at spacing {spacing:g} exceeds "
             f"MAX_GRID_NODES = {MAX_GRID_NODES}; use a coarser particle spacing or a smaller mesh",
         )
+    dims = per_axis.astype(np.int64)
     dist = np.empty(tuple(dims))
     wind = np.empty(tuple(dims))
     if dimension == 3:

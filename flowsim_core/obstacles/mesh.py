@@ -14,6 +14,7 @@ import trimesh
 
 MAX_FACES = 200_000  # a bigger mesh makes the grid build and exact_inside slow; decimate it first
 MAX_BYTES = 64 * 2**20  # uploads through the viewer
+MAX_FILE_BYTES = 64 * 2**20  # mesh files (200,000 faces take under 60 MB even as ASCII STL)
 
 
 class MeshError(ValueError):
@@ -62,8 +63,11 @@ def load_mesh(path) -> trimesh.Trimesh:
         raise _err(name, "not a regular file")
     if not os.access(name, os.R_OK):
         raise _err(name, "cannot read (permission denied)")
-    if os.path.getsize(name) == 0:
+    size = os.path.getsize(name)
+    if size == 0:
         raise _err(name, "empty file")
+    if size > MAX_FILE_BYTES:  # a bigger file would be read whole before MAX_FACES is checked
+        raise _err(name, f"{size} bytes, more than MAX_FILE_BYTES = {MAX_FILE_BYTES}")
     return _load(name, None, name)
 
 

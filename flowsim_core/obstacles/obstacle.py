@@ -40,6 +40,7 @@ from .field import (
     POSE_SCALE,
     POSE_SPACING,
     POSE_TRANSLATION,
+    TRACE_LOST,
     collide_kernel,
     signed_distance_kernel,
 )
@@ -241,6 +242,7 @@ class ObstacleSet:
         self._ip = np.zeros((0, GRID_COLUMNS), np.int64)
         self._fp = np.zeros((0, POSE_COLUMNS))
         self._poses: tuple = ()
+        self.lost = 0  # particles whose path could not be traced (collide), put back at rest
         for ob in obstacles:
             self.add(ob)
 
@@ -320,7 +322,10 @@ class ObstacleSet:
         """Rule (d): after x_new = x_old + v dt, reflect particles at obstacles, IN PLACE on x_new
         and v (float64 (N, D)). On return every particle has interpolated d >= max(skin, min_skin)
         and none has crossed an obstacle. A particle whose x_old is closer than that is first
-        pushed out along the gradient. Returns the number of particles that hit."""
+        pushed out along the gradient. Returns the number of particles that hit.
+
+        A path that cannot be traced (its length is not finite: a velocity that overflowed) leaves
+        its particle at x_old with v = 0, and counts in `lost`."""
         if not self._obstacles or len(x_new) == 0:
             return 0
         for name, a in (("x_old", x_old), ("x_new", x_new), ("v", v)):
@@ -338,4 +343,5 @@ class ObstacleSet:
         hit = np.zeros(len(x_new), np.int8)
         collide_kernel(*self._packed(), x_old, x_new, v, skin, float(restitution), 0.125 * skin,
                        MAX_BOUNCES, hit)
-        return int(hit.sum())
+        self.lost += int(np.count_nonzero(hit == TRACE_LOST))
+        return int(np.count_nonzero(hit))

@@ -180,6 +180,7 @@ def _make_files(tmp: Path) -> None:
     (tmp / "huge.toml").write_text("# padding\n" * 200_000)  # 2 MB
     (tmp / "deep.toml").write_text("v = " + "[" * 50_000 + "]" * 50_000)
     os.mkfifo(tmp / "pipe.stl")
+    os.mkfifo(tmp / "pipe.npz")
     (tmp / "folder.stl").mkdir()
 
 
@@ -209,7 +210,9 @@ def _matrix(tmp: Path) -> list[tuple[list[str], str]]:
         (run("narrows", "--quality", "x" * 5000), "--quality: invalid choice"),
         # --out
         (["run", "narrows", "--out", ""], "--out: "),
-        (["run", "narrows", "--out", "/dev/null"], "--out: /dev/null exists and is not a regular file"),
+        # a pipe, not /dev/null: a regression must not replace a system file (the old code, as root,
+        # renamed its .npz over /dev/null)
+        (["run", "narrows", "--out", str(tmp / "pipe.npz")], "pipe.npz exists and is not a regular file"),
         (["run", "narrows", "--out", str(tmp / ("a" * 300))], "--out: "),
         (["run", "narrows", "--out", str(tmp / "binary.toml" / "x.npz")], "--out: the folder"),
         # scene paths

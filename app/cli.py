@@ -191,8 +191,9 @@ def check_out(flag: str, out: str) -> Path:
     try:
         if path.is_dir():
             raise ParamError(f"{flag}: {where} is a folder; name the .npz file to write")
-        if path.exists() and not path.is_file():
-            raise ParamError(f"{flag}: {where} exists and is not a regular file")
+        for name in (path, path.with_name(path.name + ".part")):  # write_npz writes the .part, then renames
+            if name.exists() and not name.is_file():
+                raise ParamError(f"{flag}: {short(str(name))} exists and is not a regular file")
         folder = path.parent
         if not folder.is_dir():
             raise ParamError(f"{flag}: the folder {short(str(folder))} does not exist")

@@ -16,7 +16,7 @@ import json
 import multiprocessing
 import os
 from collections.abc import Callable, Iterable
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,7 +64,12 @@ def evaluate(point: Point) -> dict:
 
 @contextmanager
 def executor_for(scheduler: str | None, workers: int):
-    """A local process pool of `workers`, or the executor of the Dask cluster at `scheduler`."""
+    """A local process pool of `workers`, or the executor of the Dask cluster at `scheduler`;
+    `workers` = 0: the points run one by one in this process (a thread of it)."""
+    if workers == 0 and not scheduler:
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            yield pool
+        return
     if scheduler:
         from dask.distributed import Client
 

@@ -11,8 +11,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from pathlib import Path
 
 from flowsim_core.params import ParamError
@@ -48,7 +46,7 @@ def cmd_chart(args) -> int:
         computed.append(point)
         print(f"[{done}/{total}] {describe(row)}", file=sys.stderr, flush=True)
 
-    with _executor(args.scheduler, args.workers) as executor:
+    with executor_for(args.scheduler, args.workers) as executor:
         results = run_points(points, executor, out / "cache", progress)
     rows, orders = build_rows(results)
     write_csv(rows, out / "chart.csv")
@@ -73,13 +71,3 @@ def describe(row: dict) -> str:
         return f"{what} dt={row['dt']:.3g}{h}: FAILED {row.get('failed') or row.get('error')}"
     return f"{what} dt={row['dt']:.3g}{h}: {row['cost']:.3g} s per simulated s, {row['particles']:.0f} particles"
 
-
-@contextmanager
-def _executor(scheduler: str | None, workers: int):
-    """--workers 0: the points run one by one in this process (a thread of it)."""
-    if workers == 0 and not scheduler:
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            yield pool
-        return
-    with executor_for(scheduler, workers) as pool:
-        yield pool

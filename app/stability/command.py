@@ -7,8 +7,6 @@ from __future__ import annotations
 import os
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from pathlib import Path
 
 from flowsim_core.params import ParamError
@@ -59,7 +57,7 @@ def cmd_stability(args) -> int:
             axes = " ".join(f"{k}={v:.3g}" for k, v in point.args.items() if isinstance(v, float))
             print(f"[{done}/{n}] {point.labels['map']} {axes}: {row_class(row)}", file=sys.stderr)
 
-    with _executor(args.scheduler, workers) as executor:
+    with executor_for(args.scheduler, workers) as executor:
         captions = run_maps(maps, Path(args.out), executor, progress)
     for name, text in captions.items():
         print(f"{name}: {text}\n")
@@ -67,13 +65,3 @@ def cmd_stability(args) -> int:
           file=sys.stderr)
     return 0
 
-
-@contextmanager
-def _executor(scheduler: str | None, workers: int):
-    """--workers 0: the points run one by one in this process (as `flowsim chart`'s)."""
-    if workers == 0 and not scheduler:
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            yield pool
-        return
-    with executor_for(scheduler, workers) as pool:
-        yield pool

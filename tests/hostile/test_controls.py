@@ -29,42 +29,12 @@ from flowsim_app.viewer import Viewer
 from flowsim_app.viewer.data import Origin
 from tests.browser import wait_until
 from tests.hostile.viser_client import HostileClient, png_header
+from tests.test_viewer import TINY
 
 TEST_SECONDS = 120  # the longest any test here may take
 
-SCENE = """
-[scene]
-name = "hostile"
-dimension = 2
-models = ["water"]
-
-[domain]
-lower = [0.0, -0.1]
-upper = [0.4, 0.1]
-open = ["x-", "x+"]
-
-[water]
-spacing = 0.02
-radius = 0.05
-alpha = 0.02
-beta = 0.3
-dt = 0.002
-budget = 2000
-
-[[water.block]]
-lower = [0.0, -0.1]
-upper = [0.4, 0.1]
-velocity = [1.0, 0.0]
-
-[[water.emitter]]
-lower = [0.0, -0.1]
-upper = [0.04, 0.1]
-velocity = [1.0, 0.0]
-
-[[water.sink]]
-lower = [0.36, -0.1]
-upper = [0.4, 0.1]
-
+# the viewer tests' tiny channel, with an obstacle for the gizmo and scale cases
+SCENE = TINY.replace('name = "tiny"', 'name = "hostile"') + """
 [[obstacle]]
 mesh = "meshes/cylinder.stl"
 translate = [0.2, 0.0]

@@ -387,7 +387,7 @@ def pbf_lambda_kernel(x, nbr, count, box, h, poly6, spiky, rho0, eps, c_floor, l
         gz = 0.0
         g2 = 0.0  # rho0^2 sum_{j != i} |grad_j C_i|^2 (an image's own share, cross terms left out)
         for k in range(count[i]):
-            j = nbr[i, k]
+            j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
             dx = x[i, 0] - x[j, 0]
             dy = x[i, 1] - x[j, 1]
             dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
@@ -404,6 +404,8 @@ def pbf_lambda_kernel(x, nbr, count, box, h, poly6, spiky, rho0, eps, c_floor, l
             for k in range(-1, count[i]):
                 j = np.int64(i) if k < 0 else np.int64(nbr[i, k])
                 dx, dy, dz = _image_offset(x, i, j, p0, p1, p2, mask & 1, mask & 2, mask & 4)
+                if dx * dx + dy * dy + dz * dz >= h * h:
+                    continue  # most images lie beyond h: they add nothing, so skip the sqrt
                 w, s, r2 = _pair(dx, dy, dz, h, poly6, spiky)
                 rho += w
                 if j == i:
@@ -438,7 +440,7 @@ def pbf_delta_kernel(x, nbr, count, box, lam, held, h, poly6, spiky, rho0, scorr
         if not held[i]:
             li = lam[i]
             for k in range(count[i]):
-                j = nbr[i, k]
+                j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
                 dx = x[i, 0] - x[j, 0]
                 dy = x[i, 1] - x[j, 1]
                 dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
@@ -454,6 +456,8 @@ def pbf_delta_kernel(x, nbr, count, box, lam, held, h, poly6, spiky, rho0, scorr
                 for k in range(-1, count[i]):
                     j = np.int64(i) if k < 0 else np.int64(nbr[i, k])
                     dx, dy, dz = _image_offset(x, i, j, p0, p1, p2, mask & 1, mask & 2, mask & 4)
+                    if dx * dx + dy * dy + dz * dz >= h * h:
+                        continue  # beyond h: nothing to add (as in pbf_lambda_kernel)
                     w, s, _ = _pair(dx, dy, dz, h, poly6, spiky)
                     s *= li + lam[j] + _scorr(w, scorr_scale, inv_w_dq, scorr_shift)
                     mx += s * dx
@@ -476,7 +480,7 @@ def xsph_kernel(x, v, nbr, count, box, held, h, poly6, c_over_rho0, v_out):
         az = 0.0
         if not held[i]:
             for k in range(count[i]):
-                j = nbr[i, k]
+                j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
                 dx = x[i, 0] - x[j, 0]
                 dy = x[i, 1] - x[j, 1]
                 dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
@@ -492,6 +496,8 @@ def xsph_kernel(x, v, nbr, count, box, held, h, poly6, c_over_rho0, v_out):
                 for k in range(-1, count[i]):
                     j = np.int64(i) if k < 0 else np.int64(nbr[i, k])
                     dx, dy, dz = _image_offset(x, i, j, p0, p1, p2, mask & 1, mask & 2, mask & 4)
+                    if dx * dx + dy * dy + dz * dz >= h * h:
+                        continue  # beyond h: nothing to add (as in pbf_lambda_kernel)
                     w, _, _ = _pair(dx, dy, dz, h, poly6, 0.0)
                     ax += w * ((-v[j, 0] if mask & 1 else v[j, 0]) - v[i, 0])
                     ay += w * ((-v[j, 1] if mask & 2 else v[j, 1]) - v[i, 1])

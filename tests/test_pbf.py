@@ -297,6 +297,19 @@ def test_pbf_dam_break_3d_front_tracks_the_experiment():
     assert abs(rel.mean()) < 0.02
 
 
+def test_the_3d_dam_breaks_draft_level_is_pbf_and_stays_within_10_percent():
+    """dam-break-3d's draft (its [quality] table: PBF at 3x its CFL dt, K = 3, R = 1.5 h, a tank
+    13 layers across) is what the viewer's Quality control runs for speed; it must still be a dam
+    break."""
+    scene = load_scene("dam-break-3d", quality="draft")
+    assert scene.water.method == "pbf"
+    T, Z, _ = dam_break_front("dam-break-3d", [], quality="draft")
+    rel = np.array([(zm - z) / z for _, _, z, zm in dam_break_errors(T, Z)])
+    # 10 % is the paper model's own target (issue #9); measured 7.0 % (c = 0.2 was chosen on this
+    # run, so this pins the calibration rather than predicting it)
+    assert np.abs(rel).max() < 0.10
+
+
 # --- the method in scenes, the simulation and the command line ----------------------------------
 
 

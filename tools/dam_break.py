@@ -3,6 +3,7 @@
     python tools/dam_break.py                      # both scenes: docs/dam_break.txt and docs/dam_break.png
     python tools/dam_break.py --scene dam-break-2d --set water.beta=0.1 --no-plot
     python tools/dam_break.py --sweep water.beta=0.1,0.2,0.3 --scene dam-break-2d
+    python tools/dam_break.py --quality draft --no-plot   # the scenes' draft levels
 
 The measure itself is `flowsim_core.validation` (the front, the errors); this script runs it over
 scenes and settings, prints the table and draws the figure.
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from flowsim_core.metrics import martin_moyce
-from flowsim_core.scenes import load_scene
+from flowsim_core.scenes import QUALITY_LEVELS, load_scene
 from flowsim_core.validation import T_MAX, dam_break_errors, dam_break_front
 
 
@@ -27,6 +28,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scene", action="append", default=None)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--quality", default="balanced", choices=QUALITY_LEVELS, help="the scenes' quality level")
     ap.add_argument("--sweep", action="append", default=[], help="key=v1,v2,... (grid over all)")
     ap.add_argument("--no-plot", action="store_true", help="no docs/dam_break.png nor docs/dam_break.txt")
     ap.add_argument("--json", default=None, help="write the curves and errors here")
@@ -38,18 +40,18 @@ def main() -> None:
         for combo in itertools.product(*grid) if grid else [()]:
             overrides = args.overrides + list(combo)
             start = time.perf_counter()
-            T, Z, L = dam_break_front(name, overrides)
+            T, Z, L = dam_break_front(name, overrides, args.quality)
             wall = time.perf_counter() - start
             errs = dam_break_errors(T, Z)
             rel = [(zm - z) / z for _, _, z, zm in errs]
-            label = f"{name} {' '.join(overrides)}".strip()
+            label = " ".join([name, *([args.quality] if args.quality != "balanced" else []), *overrides])
             lines = [f"{label}: max |error| {max(map(abs, rel)):.1%}, mean error {np.mean(rel):+.1%}"]
             lines += [f"   {series:10s} T={t:5.2f}  experiment Z={z:5.2f}  model Z={zm:5.2f}  error {r:+6.1%}"
                       for (series, t, z, zm), r in zip(errs, rel)]
             print("\n".join(lines))
             table += lines
             # cost: the run covers the settling behind the gate and then t = T sqrt(L / 2g) after release
-            water = load_scene(name, overrides).water
+            water = load_scene(name, overrides, quality=args.quality).water
             released = T[-1] * np.sqrt(L / (2 * np.linalg.norm(water.gravity)))
             print(f"   wall {wall:.1f} s: {wall / (released + water.settle_time):.1f} s per simulated second, "
                   f"{wall / released:.1f} s per second after release (settling {water.settle_time} s counted)")

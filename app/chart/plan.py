@@ -111,7 +111,8 @@ QUICK = {  # the dam break's convergence studies (about 7 minutes of a core per 
     "chimney": Axes(dt=(0.25, 1.0, 2.0)),
     "flame": Axes(dt=(0.25, 0.5, 1.5)),
 }
-QUICK_OTHER = Axes(dt=(1.0,))  # a scene named with --scene --quick that QUICK does not list
+QUICK_OTHER = Axes(dt=(1.0,), convergence=True)  # a scene named with --scene --quick that QUICK does not list: its
+# default point against its fine run (water: dt / 8, h / 2; smoke: dt / 8)
 OTHER_METHOD_CONVERGENCE = {"channel-circle"}  # where the full chart's other water methods converge too
 
 

@@ -39,9 +39,10 @@ class FrontRecorder:
         return dam_break_errors(np.array(self.T), np.array(self.Z))
 
 
-def dam_break_front(scene_name: str, overrides: list[str]) -> tuple[np.ndarray, np.ndarray, float]:
-    """Run a dam-break scene to T_MAX (+ 0.2): -> (T, Z, L), with T = t sqrt(2 g / L) and Z = front / L."""
-    sim = Simulation(load_scene(scene_name, overrides))
+def dam_break_front(scene_name: str, overrides: list[str], quality: str = "balanced") -> tuple[np.ndarray, np.ndarray, float]:
+    """Run a dam-break scene (at its `quality` level) to T_MAX (+ 0.2): -> (T, Z, L), with
+    T = t sqrt(2 g / L) and Z = front / L."""
+    sim = Simulation(load_scene(scene_name, overrides, quality=quality))
     front = FrontRecorder(sim)
     while sim.time < front.t_end:
         sim.step()

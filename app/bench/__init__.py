@@ -22,6 +22,10 @@ def cmd_bench(args) -> int:
 
         sizes = [int(s) for s in args.sizes.split(",")]
         rows = bench_water(sizes, args.dimension, args.repeats, args.steps)
+    elif args.model == "pbf":
+        from .pbf import bench_pbf
+
+        rows = bench_pbf([int(s) for s in args.sizes.split(",")], args.dimension, args.repeats, args.steps)
     elif args.model == "smoke":
         from flowsim_core.smoke import INTEGRATORS
 

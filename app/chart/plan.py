@@ -219,6 +219,9 @@ def _water_points(scene, method: str, axes: Axes, run: WaterRun) -> list[Point]:
     dt0 = scene.water.dt
     base_fraction = dt0 / step_bound(scene.name, refined_overrides(scene, **series))
     flow.add("default" if own else "dt", dt=dt0, default=own)
+    draft_dt = _draft_dt(scene)
+    if own and draft_dt is not None:
+        flow.add("draft", dt=draft_dt)  # the viewer's Quality draft: what its speed costs in accuracy
     for fraction in axes.dt:
         flow.add("dt", dt_fraction=fraction)
     for f in axes.spacing:
@@ -243,6 +246,17 @@ def _water_points(scene, method: str, axes: Axes, run: WaterRun) -> list[Point]:
             column.add("spacing", dt_fraction=base_fraction, spacing=f)
         points += column.points
     return points
+
+
+def _draft_dt(scene) -> float | None:
+    """The dt of the scene's draft quality level where that level changes dt alone (its
+    reference_dt kept): such a draft is a point of the dt axis. None for any other draft (a
+    method or a spacing of its own: dam-break-3d's and stream-3d's are measured by their own runs)."""
+    draft = scene.quality.get("draft", ())
+    keys = {item.split("=", 1)[0].strip() for item in draft}
+    if not draft or not keys <= {"water.dt", "water.reference_dt"}:
+        return None
+    return load_scene(scene.name, quality="draft").water.dt
 
 
 def _lattice_count(scene) -> int:

@@ -12,12 +12,11 @@ from flowsim_core.water import (
     WaterParams,
     WaterState,
     compute_velocities,
-    hold_zones_kernel,
     init_water,
     lattice_weight,
     step_water,
-    water_velocity_reference,
 )
+from flowsim_core.water_kernels import hold_zones_kernel, water_velocity_reference
 
 
 def params(dim=2, **kw):

@@ -10,7 +10,9 @@ import pytest
 
 from flowsim_app.viewer.controls import Panels
 from flowsim_app.viewer.data import Origin
-from flowsim_app.viewer.loop import LABEL_LENGTH, MAX_OBSTACLES, MAX_PENDING_STEPS, MAX_QUEUED, SimLoop, upload_label
+from flowsim_app.viewer.loop import SimLoop
+from flowsim_app.viewer.request_handlers import MAX_PENDING_STEPS
+from flowsim_app.viewer.request_queue import LABEL_LENGTH, MAX_OBSTACLES, MAX_QUEUED, upload_label
 from tests.browser import wait_until
 from tests.hostile.test_controls import SCENE
 

@@ -14,7 +14,9 @@ private API but viser_guard.py):
   viser_guard.py   viser's internals: the checks on what browsers send, the few reads viser has no API for;
   classroom.py     who gets the controls (the presenter's link and token, its tries limited);
   capture.py       recording and snapshots;
-  loop.py          the simulation thread and its command queue;
+  request_handlers.py  what the simulation thread does with a request: settings, poses, commands;
+  request_queue.py     the thread-safe `request_*` methods: checked, then posted to the queue;
+  loop.py          the simulation thread: it runs the queue, steps, and publishes frames;
   server.py        the Viewer: the server's life cycle and threads, the methods the GUI calls;
   cli.py           `flowsim-viewer` (also `python -m flowsim_app.viewer`).
 """

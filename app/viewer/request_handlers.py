@@ -1,0 +1,181 @@
+"""What the simulation thread does with what was posted to it (loop.py runs it between steps): a
+setting or a gizmo pose applied, and the queued commands (play, step, reset, auto dt, a setting that
+needs a reset, scale, remove, add, swap); and the Session they act on.
+
+A setting that takes the scene (its bounds at its characteristic speed) out of the safe region is
+applied all the same: its sender is told which bound and by how much, and the live panel shows it.
+"""
+
+from __future__ import annotations
+
+from flowsim_core import Guard, ParamError, Simulation, lookup_param
+
+from .bounds import AutoDt, level, outside_text, settings_warning
+from .data import Origin, SceneInfo
+from .obstacle_map import ObstacleMap, set_pose
+from .sliders import OBSTACLE_SCALE, checked_number, checked_pose, checked_seed
+
+MAX_PENDING_STEPS = 30  # Step clicks waiting at once: more are dropped
+
+
+class Session:
+    """A scene's simulation, its guard and the viewer's names for its obstacles."""
+
+    def __init__(self, info: SceneInfo, sim: Simulation, obstacles: ObstacleMap):
+        self.info = info
+        self.sim = sim
+        self.guard = Guard(sim)
+        self.obstacles = obstacles
+        self.step_requests = 0
+
+
+class RequestHandlers:
+    """The handlers of SimLoop (loop.py), run on the simulation thread only; SimLoop.__init__ sets
+    the state they change."""
+
+    def _apply_param(self, key: str, value, origin) -> bool:
+        guard = self.session.guard
+        before = self.watch.at(guard.sim.scene)
+        try:
+            if key.endswith(".radius_range"):  # two parameters that must stay ordered
+                prefix = key.rsplit(".", 1)[0]
+                lo, hi = value
+                order = [(f"{prefix}.radius_min", lo), (f"{prefix}.radius_max", hi)]
+                if lo > lookup_param(guard.sim.scene, f"{prefix}.radius_max"):
+                    order.reverse()  # raise the maximum first
+                for k, v in order:
+                    guard.set_param(k, v)
+                key = f"{prefix}.radius_min"
+            else:
+                guard.set_param(key, value)
+        except (ParamError, ValueError, TypeError) as exc:
+            self._log(f"setting refused: {key}: {exc}")
+            self._notify(client_of(origin), "Setting refused", str(exc), "red")
+            self._show_back(origin, key)
+            return False
+        self._dirty = True
+        scene = guard.sim.scene
+        self._panels.show_param(key, scene, skip=panel_of(origin))
+        after = self.watch.at(scene)
+        warning = settings_warning(before, after)
+        if warning is not None:
+            self._notify(client_of(origin), "Outside the safe region", f"{key}: {warning}",
+                         "orange", auto_close=12)
+            self.warning = f"{key}: {outside_text(after)} at the scene's speed"
+        self._check_settings(scene)
+        return True
+
+    def _check_settings(self, scene) -> None:
+        """The live panel's warning goes once the settings are back inside the safe region."""
+        if self.warning is not None and level(self.watch.at(scene)) != "outside":
+            self.warning = None
+
+    def _do_param_reset(self, key: str, value, origin) -> None:
+        if self._apply_param(key, value, origin):
+            self._do_reset(None)
+
+    def _do_auto_dt(self, on: bool) -> None:
+        sim = self.session.sim
+        if on and self.auto is None:
+            self.auto = AutoDt(sim.dt)
+        elif not on and self.auto is not None:
+            sim.set_dt(self.auto.base_dt)
+            self.auto = None
+        self._panels.show_auto_dt(on)
+
+    def _apply_pose(self, uid: int, position, wxyz, origin) -> None:
+        ob = self.session.obstacles.find(uid)
+        if ob is None:
+            return
+        info = self.session.info
+        position, wxyz = checked_pose(position, wxyz, info.lower, info.upper)  # this session's domain
+        set_pose(ob, position, wxyz)
+        self._dirty = True
+        self._refresh_obstacles()
+        view = next((o for o in self.obstacle_views if o.uid == uid), None)
+        if view is not None:
+            self._panels.move_gizmo(view, skip=panel_of(origin))
+
+    def _do_play(self, playing: bool) -> None:
+        self.playing = playing
+        self._panels.show_playing(playing)
+
+    def _do_step(self) -> None:
+        s = self.session
+        s.step_requests = min(s.step_requests + 1, MAX_PENDING_STEPS)
+
+    def _do_waiting_reset(self) -> None:
+        with self._input_lock:
+            (seed, _), self._reset = self._reset, None
+        self._do_reset(seed)
+
+    def _do_reset(self, seed: int | None) -> None:
+        s = self.session
+        seed = None if seed is None else checked_seed(seed)
+        old_seed, snap = s.sim.seed, s.sim.snapshot()
+        try:
+            if seed is not None:
+                s.sim.seed = seed
+            if self.auto is not None:  # the settling before t = 0 runs at the scene's own dt
+                s.sim.set_dt(self.auto.base_dt)
+                self.auto = AutoDt(self.auto.base_dt)
+            s.guard.reset()
+        except Exception:  # the scene as it was, running on
+            s.sim.seed = old_seed
+            s.sim.restore(snap)
+            raise
+        self._serial += 1
+        before = [o.uid for o in self.obstacle_views]
+        self._refresh_obstacles()
+        if [o.uid for o in self.obstacle_views] != before:  # the reset rebuilt the scene's obstacles
+            self._panels.sync_gizmos(self.obstacle_views)
+
+    def _do_scale(self, uid: int, factor: float) -> None:
+        factor = checked_number(factor, *OBSTACLE_SCALE[:2])
+        obstacles = self.session.obstacles
+        ob = obstacles.find(uid)
+        if ob is not None:
+            ob.set_pose(scale=obstacles.base_scale(uid) * factor)
+            self._refresh_obstacles()
+
+    def _do_remove(self, uid: int) -> None:
+        self.session.obstacles.remove(uid)
+        self._refresh_obstacles(gizmos=True)
+
+    def _do_add(self, gen: int, ob, uid: int, label: str, client) -> None:
+        with self._input_lock:
+            self._adds_waiting -= 1
+        if gen != self.session.info.gen:
+            return  # the scene was switched meanwhile
+        self.session.obstacles.add(ob, uid, label)
+        self._refresh_obstacles(gizmos=True)
+        self._notify(client, "Obstacle added", f"{label}: drag its gizmo to move it", "green", auto_close=5)
+
+    def _do_swap(self, session: Session) -> None:
+        """Swap in a whole new session at once; the panels are rebuilt for its scene."""
+        self.session = session
+        self.info = session.info
+        self.quality = session.info.quality
+        self.warning = None
+        if self.auto is not None:
+            self.auto = AutoDt(session.sim.dt)
+        self._serial += 1
+        self._dirty = True
+        self._refresh_obstacles()
+        self._show_scene(session.info)
+
+    def _refresh_obstacles(self, gizmos: bool = False) -> None:
+        self.obstacle_views = self.session.obstacles.views()
+        if gizmos:
+            self._panels.sync_gizmos(self.obstacle_views)
+
+
+def client_of(origin: Origin | None):
+    """The browser that sent a request (None: the code, or not known)."""
+    return None if origin is None else origin.client
+
+
+def panel_of(origin: Origin | None):
+    """The panel a request came from (None: the code)."""
+    return None if origin is None else origin.panel
+

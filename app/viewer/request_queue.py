@@ -1,0 +1,272 @@
+"""What other threads ask the simulation thread (loop.py) to do: the thread-safe `request_*` methods.
+
+The GUI's threads (and the tests) only post: parameter changes and gizmo poses, coalesced to the
+latest value per key; commands (play, step, reset, auto dt, a setting that needs a reset, scale,
+remove, add, swap) in a queue, run in order by request_handlers.py. A scene switch, or a reload at
+another quality level, builds the whole new session on a worker thread while the old one runs on,
+then posts the swap; an uploaded or shipped mesh is built on the caller's thread, then posted.
+"""
+
+from __future__ import annotations
+
+import threading
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+
+from flowsim_core import MeshError, ParamError, assets_root, load_mesh, load_mesh_bytes, scene_names
+from flowsim_core.scenes import QUALITY_LEVELS
+
+from .data import Origin
+from .obstacle_map import mesh_choices, place_mesh
+from .request_handlers import Session, client_of, panel_of
+from .sliders import (
+    OBSTACLE_SCALE,
+    brief,
+    checked_choice,
+    checked_number,
+    checked_pose,
+    checked_seed,
+    checked_setting,
+)
+
+MAX_QUEUED = 256  # commands waiting at once: more are refused (Busy), a flood of clicks never piles up
+LABEL_LENGTH = 60  # characters of an upload's file name kept as its label
+MAX_OBSTACLES = 16  # obstacles in a scene at once: each costs every step its distance grid
+
+
+class RequestQueue:
+    """The requests of SimLoop (loop.py), called from any thread; SimLoop.__init__ sets the queue,
+    the latest-value tables and the locks they post to."""
+
+    # Every value is checked here before it is queued (a refusal is told to its sender at once),
+    # and again when the simulation thread applies it; a request that fails when applied is
+    # reported to its sender, and the loop goes on as before.
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    def _post(self, fn, *args, origin: Origin | None = None) -> bool:
+        if self._commands.qsize() >= MAX_QUEUED:
+            self._refuse(origin, "Busy", f"{MAX_QUEUED} requests are waiting: try again in a moment")
+            return False
+        self._commands.put((fn, args, origin))
+        self._wake.set()
+        return True
+
+    def _refuse(self, origin: Origin | None, what: str, why: str) -> None:
+        """A request refused: its sender is told (and the log, for a request from the code)."""
+        self._log(f"refused: {what}: {why}")
+        client = client_of(origin)
+        if client is not None:
+            self._notify(client, "Refused", f"{what}: {why}", "red", auto_close=10)
+
+    def _failed(self, origin: Origin | None, what: str) -> None:
+        """A request that raised when applied: its sender is told (everyone, when no sender is
+        known); the loop goes on."""
+        self._log(f"request failed: {what}\n" + traceback.format_exc())
+        why = traceback.format_exc(limit=0).strip().splitlines()[-1]
+        self._notify(client_of(origin), "Request failed", f"{what}: {why}", "red", auto_close=12)
+
+    def request_param(self, key: str, value, origin: Origin | None = None, reset: bool = False) -> None:
+        """Set a parameter live; `reset`: one that takes effect only from a reset (the water's
+        method), so the simulation is reset with it."""
+        try:
+            if not isinstance(key, str) or len(key) > 100:
+                raise ValueError(f"no parameter {brief(key)}")
+            value = checked_setting(value)
+        except ValueError as exc:
+            self._refuse(origin, "Setting", str(exc))
+            self._show_back(origin, key)
+            return
+        if reset:
+            self._post(self._do_param_reset, key, value, origin, origin=origin)
+            return
+        with self._input_lock:
+            self._params[key] = (value, origin)
+        self._wake.set()
+
+    def _show_back(self, origin: Origin | None, key) -> None:
+        panel, s = panel_of(origin), self.session
+        if panel is not None and s is not None and isinstance(key, str):
+            panel.show_param(key, s.sim.scene)
+
+    def request_auto_dt(self, on: bool) -> None:
+        self._post(self._do_auto_dt, bool(on))
+
+    def request_play(self, playing: bool) -> None:
+        self._post(self._do_play, bool(playing))
+
+    def request_step(self) -> None:
+        self._post(self._do_step)
+
+    def request_reset(self, seed: int | None = None, origin: Origin | None = None) -> None:
+        if seed is not None:
+            try:
+                seed = checked_seed(seed)
+            except ValueError as exc:
+                self._refuse(origin, "Reset", str(exc))
+                return
+        with self._input_lock:  # resets asked for while one waits are that one (the latest seed)
+            waiting, self._reset = self._reset is not None, (seed, origin)
+        if not waiting and not self._post(self._do_waiting_reset, origin=origin):
+            with self._input_lock:
+                self._reset = None
+
+    def request_scale(self, uid: int, factor: float, origin: Origin | None = None) -> None:
+        try:
+            factor = checked_number(factor, *OBSTACLE_SCALE[:2])
+        except ValueError as exc:
+            self._refuse(origin, "Scale", str(exc))
+            return
+        self._post(self._do_scale, uid, factor, origin=origin)
+
+    def request_remove(self, uid: int, origin: Origin | None = None) -> None:
+        self._post(self._do_remove, uid, origin=origin)
+
+    def request_frame(self) -> None:
+        """Show again (a display setting changed while paused)."""
+        self._post(lambda: None)
+
+    def request_pose(self, uid: int, position, wxyz, origin: Origin | None = None) -> None:
+        info = self.info
+        try:
+            if info is None:
+                raise ValueError("no scene runs yet")
+            position, wxyz = checked_pose(position, wxyz, info.lower, info.upper)
+        except ValueError as exc:
+            self._refuse(origin, f"obstacle {brief(uid)}", str(exc))
+            return
+        with self._input_lock:
+            self._poses[uid] = (position, wxyz, origin)
+        self._wake.set()
+
+    def request_switch(self, name: str, origin: Origin | None = None, wait: bool = False) -> None:
+        """Build the new scene's session on a worker thread (the old one keeps running), then swap.
+        From a browser (`origin` given) only a shipped scene, or one the operator loaded (the
+        command line's --scene PATH), may be named: never a path of the browser's choosing."""
+        if origin is None:
+            self._operator_sources.add(str(name))
+        elif not (isinstance(name, str) and (name in scene_names() or name in self._operator_sources)):
+            self._refuse(origin, "Scene", f"{brief(name)} is not one of the scenes offered")
+            return
+        self._load(name, lambda: self.make_session(name, None, (), self.quality), origin, wait)
+
+    def request_quality(self, quality: str, origin: Origin | None = None, wait: bool = False) -> None:
+        """Reload the running scene at another quality level (its seed and first overrides kept),
+        as a scene switch does."""
+        try:
+            quality = checked_choice(quality, QUALITY_LEVELS)
+        except ValueError as exc:
+            self._refuse(origin, "Quality", str(exc))
+            return
+        info, seed = self.info, self.session.sim.seed
+        self._load(f"{info.name} ({quality})", lambda: self.make_session(info.source, seed, info.overrides, quality),
+                   origin, wait)
+
+    def _load(self, name: str, make: Callable[[], Session], origin: Origin | None, wait: bool) -> None:
+        client = client_of(origin)
+
+        def build():
+            if not self._switching.acquire(blocking=False):
+                self._notify(client, "Busy", "another scene is loading", "yellow")
+                return
+            note = None
+            try:
+                note = self._notify(client, f"Loading {name}", "building the scene and its obstacles", None,
+                                    loading=True, auto_close=None)
+                self._post(self._do_swap, make(), origin=origin)
+            except (ParamError, MeshError, ValueError) as exc:
+                self._notify(client, "Scene not loaded", str(exc), "red")
+            except Exception as exc:  # noqa: BLE001 - whatever stops a scene, its sender is told
+                self._log(f"scene {name} not loaded:\n" + traceback.format_exc())
+                self._notify(client, "Scene not loaded", f"{type(exc).__name__}: see the server's log", "red")
+            finally:
+                self._switching.release()
+                for handle in note or ():
+                    try:
+                        handle.remove()
+                    except Exception:
+                        pass
+
+        if wait:
+            build()
+        else:
+            threading.Thread(target=build, name="flowsim-load", daemon=True).start()
+
+    def request_add_upload(self, name: str, content: bytes, client=None) -> int | None:
+        """An uploaded mesh file: checked and built here (the caller's thread), then added. It is
+        held in memory only: its name is a label, never a path."""
+        label = upload_label(name)
+        if not self._may_add(client):
+            return None
+        try:
+            if not isinstance(content, (bytes, bytearray)):
+                raise MeshError(f"{label}: not a file's content")
+            mesh = load_mesh_bytes(bytes(content), Path(label).suffix, label)
+            return self._add_mesh(mesh, label, client)
+        except (MeshError, ValueError) as exc:
+            self._notify(client, "Mesh rejected", str(exc), "red", auto_close=15)
+            self._log(f"mesh rejected: {exc}")
+        except Exception as exc:  # noqa: BLE001 - a malformed file can make a reader raise anything
+            self._log(f"mesh rejected: {label}:\n" + traceback.format_exc())
+            self._notify(client, "Mesh rejected", f"{label}: cannot read it ({type(exc).__name__})", "red",
+                         auto_close=15)
+        finally:
+            self._adding.release()
+        return None
+
+    def request_add_asset(self, filename: str, client=None) -> int | None:
+        """One of the shipped meshes (mesh_choices), by its file name exactly: never a path."""
+        if not (isinstance(filename, str) and filename in mesh_choices()):
+            self._refuse(Origin(None, client), "Mesh", f"{brief(filename)} is not one of the shipped meshes")
+            return None
+        if not self._may_add(client):
+            return None
+        try:
+            mesh = load_mesh(assets_root() / "meshes" / filename)
+            return self._add_mesh(mesh, filename, client)
+        except (MeshError, ValueError) as exc:
+            self._notify(client, "Mesh rejected", str(exc), "red", auto_close=15)
+            return None
+        finally:
+            self._adding.release()
+
+    def _may_add(self, client) -> bool:
+        """Whether a mesh may be built now (then `_adding` is held): one at a time, and at most
+        MAX_OBSTACLES in the scene."""
+        if len(self.obstacle_views) + self._adds_waiting >= MAX_OBSTACLES:
+            self._refuse(Origin(None, client), "Mesh", f"the scene has {MAX_OBSTACLES} obstacles, the most it may")
+            return False
+        if not self._adding.acquire(blocking=False):
+            self._refuse(Origin(None, client), "Busy", "another mesh is being added")
+            return False
+        return True
+
+    def _add_mesh(self, mesh, label: str, client) -> int:
+        info = self.info
+        ob = place_mesh(mesh, label, info)
+        uid = self._next_uid()
+        with self._input_lock:
+            self._adds_waiting += 1
+        if not self._post(self._do_add, info.gen, ob, uid, label, client, origin=Origin(None, client)):
+            with self._input_lock:
+                self._adds_waiting -= 1
+            return None
+        return uid
+
+    def _next_uid(self) -> int:
+        with self._input_lock:
+            self._uid += 1
+            return self._uid
+
+
+def upload_label(name) -> str:
+    """An uploaded file's label: its base name, printable, at most LABEL_LENGTH characters (the
+    suffix kept, it names the format). Never a path: uploads are held in memory."""
+    text = Path(str(name) if isinstance(name, str) else "upload").name
+    text = "".join(ch for ch in text if ch.isprintable()).strip() or "upload"
+    if len(text) > LABEL_LENGTH:
+        suffix = Path(text).suffix[:8]
+        text = text[: LABEL_LENGTH - len(suffix) - 1] + "…" + suffix
+    return text

@@ -245,7 +245,7 @@ def neighbour_list(x: np.ndarray, grid: CellGrid, radius: float, capacity: int) 
 @numba.njit(parallel=True, **JIT)
 def hold_kernel(x, v, v_pred, lo, hi, vel, coast, held):
     """A particle in a zone is held: v_pred = the zone's velocity (an emitter) or v (a sink, which
-    wins where zones overlap, as in water.hold_zones_kernel); faces count as inside."""
+    wins where zones overlap, as in water_kernels.hold_zones_kernel); faces count as inside."""
     n, dim = x.shape
     for i in numba.prange(n):
         for z in range(lo.shape[0]):
@@ -260,7 +260,7 @@ def neighbour_list_kernel(x, cell_start, origin, cell_size, dims, chunks, block,
     """count[i] = the number of j != i closer than `radius`, and the first nbr.shape[1] of them
     (in cell order) into nbr[i]. Chunks of whole cells: the 3^D block around a cell is gathered once
     (`block` = the most any holds; candidates farther than `radius` from the cell's box dropped),
-    then each particle of the cell runs over it, as in water.water_velocity_kernel."""
+    then each particle of the cell runs over it, as in water_kernels.water_velocity_kernel."""
     dim = x.shape[1]
     capacity = nbr.shape[1]
     r2max = radius * radius

@@ -280,5 +280,15 @@ def test_a_smoke_scene_shows_density_and_eddies_and_its_sliders_act_live():
         wait_until(lambda: "spread" in nodes.panel.history and len(nodes.panel.history["spread"]) >= 2,
                    what="chart samples")
         assert {"ledger_emitted", "ledger_present", "eddies"} <= set(nodes.panel.history)
+        # the smoke layer hidden: its node goes invisible and the frames carry no image (none is made)
+        v.set_display("smoke", False)
+        wait_until(lambda: not nodes.nodes["smoke"].visible, what="the smoke layer hidden")
+        stream = v._stream  # internal on purpose: the frames the simulation thread publishes
+        step = stream._frame.step
+        wait_until(lambda: stream._frame.step > step + 2, what="frames while hidden")
+        assert stream._frame.smoke_image is None
+        v.set_display("smoke", True)
+        wait_until(lambda: nodes.nodes["smoke"].visible and stream._frame.smoke_image is not None,
+                   what="the smoke layer shown again")
     finally:
         v.stop()

@@ -40,3 +40,17 @@ def test_a_fire_frame_is_coloured_by_the_scenes_own_thresholds():
 def test_measures_are_sampled_every_half_second():
     clock = StepClock()
     assert clock.measure_due(100.0) and not clock.measure_due(100.2) and clock.measure_due(100.6)
+
+
+def test_the_density_image_is_made_only_while_the_smoke_layer_is_shown(monkeypatch):
+    """Issue 9: pay only for what is shown. Record and Snapshot save what the browser shows, so a
+    hidden smoke layer is neither shown nor saved, and its splat is not computed."""
+    sim = Simulation(load_scene("chimney"), seed=1)
+    sim.step()
+    calls = []
+    real = Simulation.density_image
+    monkeypatch.setattr(Simulation, "density_image", lambda self: calls.append(1) or real(self))
+    hidden = make_frame(sim, gen=1, serial=0, obstacles=(), clock=StepClock(), now=time.perf_counter(), smoke_image=False)
+    assert hidden.smoke_image is None and calls == []
+    shown = make_frame(sim, gen=1, serial=1, obstacles=(), clock=StepClock(), now=time.perf_counter())
+    assert shown.smoke_image is not None and calls == [1]

@@ -62,9 +62,10 @@ class StepClock:
 
 
 def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], clock: StepClock, now: float,
-               live: dict | None = None) -> Frame:
+               live: dict | None = None, smoke_image: bool = True) -> Frame:
     """A copy of what `sim` shows now (simulation thread), with its statistics (`live` added to
-    them) and, when due, the charts' measures (the real-time factor among them)."""
+    them) and, when due, the charts' measures (the real-time factor among them). The smoke's
+    density image, the costliest copy, only with `smoke_image` (the smoke layer is shown)."""
     f = Frame(gen=gen, serial=serial, step=sim.step_count, time=sim.time, obstacles=obstacles)
     water, eddies, smoke, fire = sim.water, sim.eddies, sim.smoke, sim.fire
     if water is not None and water.count:
@@ -75,7 +76,7 @@ def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], 
     if eddies is not None:
         f.eddies = (np.array(eddies.centres), np.array(eddies.radius), np.array(eddies.omega),
                     np.array(eddies.fixed, dtype=bool), np.array(eddies.strength))
-    if smoke is not None:
+    if smoke is not None and smoke_image:
         _, rgb = sim.density_image()
         f.smoke_image = np.ascontiguousarray(rgb, dtype=np.uint8)
     if fire is not None and len(fire.positions):

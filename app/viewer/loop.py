@@ -29,7 +29,7 @@ from flowsim_core import Simulation, characteristic_speed, load_scene, obstacle_
 from . import drawing as dr
 from .bounds import AutoDt, BoundsWatch, max_speed
 from .controls import Panels
-from .data import SceneInfo
+from .data import DisplaySettings, SceneInfo
 from .frame import FrameStream, StepClock, make_frame
 from .obstacle_map import ObstacleMap
 from .request_handlers import RequestHandlers, Session
@@ -43,7 +43,8 @@ class SimLoop(RequestQueue, RequestHandlers):
 
     def __init__(self, *, panels: Panels, stream: FrameStream, stop: threading.Event, ready: threading.Event,
                  log: Callable[[str], None], notify, show_scene: Callable[[SceneInfo], None],
-                 fps: float, playing: bool, sim_threads: int | None, quality: str = "balanced"):
+                 fps: float, playing: bool, sim_threads: int | None, quality: str = "balanced",
+                 display: DisplaySettings | None = None):
         self._panels = panels
         self._stream = stream
         self._stop = stop
@@ -55,6 +56,7 @@ class SimLoop(RequestQueue, RequestHandlers):
         self.playing = bool(playing)
         self.sim_threads = sim_threads  # numba threads for the steps (None: all cores)
         self.quality = quality  # the level scenes are loaded at (scenes.QUALITY_LEVELS)
+        self.display = display or DisplaySettings()  # what is shown: a hidden layer costs nothing
         self.auto: AutoDt | None = None  # auto dt, when on
         self.warning: str | None = None  # why the settings are outside the safe region, after a change
         self.watch = BoundsWatch()
@@ -175,7 +177,8 @@ class SimLoop(RequestQueue, RequestHandlers):
     def _publish(self, s: Session, now: float) -> None:
         live = {"bounds": self.watch.at(s.sim.scene, max_speed(s.sim)), "auto_dt": self.auto is not None,
                 "warning": self.warning}
-        self._stream.publish(make_frame(s.sim, s.info.gen, self._serial, self.obstacle_views, self.clock, now, live))
+        self._stream.publish(make_frame(s.sim, s.info.gen, self._serial, self.obstacle_views, self.clock, now, live,
+                                        smoke_image=self.display.smoke))
         self._dirty = False
 
     def _run_commands(self) -> None:

@@ -159,7 +159,10 @@ class SceneNodes:
             node.visible = d.eddies
 
     def _smoke(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
-        if frame.smoke_image is None:
+        if frame.smoke_image is None:  # no smoke, or its layer hidden: then no image was made (frame.py)
+            node = self.nodes.get("smoke")
+            if node is not None:
+                node.visible = False
             return
         self._plane_image("smoke", frame.smoke_image, info, scene, depth=0.001, quality=85, visible=d.smoke)
 

@@ -79,7 +79,7 @@ class Viewer:
         self._stream = FrameStream(self._stop, self._ready, self.log)
         self._loop = SimLoop(panels=self.panels, stream=self._stream, stop=self._stop, ready=self._ready,
                              log=self.log, notify=self.notify, show_scene=self._show_scene, fps=fps,
-                             playing=playing, sim_threads=sim_threads, quality=quality)
+                             playing=playing, sim_threads=sim_threads, quality=quality, display=self.display)
         self._nodes: SceneNodes | None = None  # made by start(), with the server
         self._capture: Capture | None = None
         self._classroom: Classroom | None = None

@@ -4,7 +4,7 @@ One viewer, one headless Chromium (the browser tests' own, tests/browser.py); ea
 switched to, run for a while, and rendered by the browser (the viewer's Snapshot: the 3D canvas
 without the control panel). From the repository's root (it imports `tests.browser`):
 
-    python -m tools.screenshots [SCENE ...] [--out docs/screenshots] [--steps N] [--seconds S]
+    python -m tools.screenshots [SCENE ...] [--out docs/screenshots] [--steps N] [--seconds S] [--quality L]
 """
 
 from __future__ import annotations
@@ -18,15 +18,17 @@ import imageio.v3 as iio
 
 from flowsim_app.viewer import Viewer, on_white
 from flowsim_core import load_scene, scene_names
+from flowsim_core.scenes import QUALITY_LEVELS
 from tests.browser import chromium, missing_browser, wait_for_clients
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def shoot(scenes: list[str], out: Path, steps: int | None, seconds: float, size=(1200, 720)) -> list[Path]:
+def shoot(scenes: list[str], out: Path, steps: int | None, seconds: float, size=(1200, 720),
+          quality: str = "balanced") -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    viewer = Viewer(scenes[0], port=0, log=lambda m: print(f"  viewer: {m}", file=sys.stderr))
+    viewer = Viewer(scenes[0], port=0, log=lambda m: print(f"  viewer: {m}", file=sys.stderr), quality=quality)
     viewer.start()
     viewer.set_display("gizmos", False)
     try:
@@ -51,7 +53,7 @@ def shoot(scenes: list[str], out: Path, steps: int | None, seconds: float, size=
                 viewer.request_play(False)
                 time.sleep(1.0)  # the last frame reaches the browser
                 image = client.get_render(height=size[1], width=size[0], transport_format="png", timeout=60)
-                path = out / f"{name}.png"
+                path = out / (f"{name}.png" if quality == "balanced" else f"{name}-{quality}.png")
                 iio.imwrite(path, on_white(image))
                 written.append(path)
                 print(f"{path}  ({viewer.sim.step_count} steps, t = {viewer.sim.time:.2f} s)")
@@ -67,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=str(ROOT / "docs" / "screenshots"))
     p.add_argument("--steps", type=int, default=None, help="steps before the shot (default: a third of the scene's)")
     p.add_argument("--seconds", type=float, default=60.0, help="most wall-clock seconds per scene")
+    p.add_argument("--quality", default="balanced", choices=QUALITY_LEVELS, help="the viewer's quality level")
     args = p.parse_args(argv)
     missing = missing_browser()
     if missing:
@@ -77,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"screenshots: unknown scene(s) {', '.join(unknown)}", file=sys.stderr)
         return 2
-    shoot(names, Path(args.out), args.steps, args.seconds)
+    shoot(names, Path(args.out), args.steps, args.seconds, quality=args.quality)
     return 0
 
 

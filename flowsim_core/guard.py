@@ -1,10 +1,12 @@
 """The step guard: a step that goes wrong is rolled back, and the setting that caused it is named.
 
 A step has gone wrong when it leaves a non-finite value (nan, inf) in any model's state, raises,
-or runs away: some speed exceeds RUNAWAY_FACTOR times the scene's characteristic speed U, or some
-particle moved too far for the obstacles to trace its path (`ObstacleSet.lost`; the collision put
-it back at rest, so its own state reads sound). U is
-the largest of the speeds the scene itself sets (emitter and block velocities, wind, fire
+or runs away: some speed exceeds RUNAWAY_FACTOR times the scene's characteristic speed U, the
+water's mean kinetic energy per unit mass exceeds ENERGY_FACTOR times the most its scene can free
+(stability.specific_energy_bound: water that "boils" at a few times its bound while each particle
+stays under the speed limit), or some particle moved too far for the obstacles to trace its path
+(`ObstacleSet.lost`; the collision put it back at rest, so its own state reads sound). U
+(stability.characteristic_speed) is the largest of the speeds the scene itself sets (emitter and block velocities, wind, fire
 particles' emit velocity, eddies' rim speed omega_max * radius_max) and the free-fall speed
 sqrt(|g| H) over the domain's height H along gravity (likewise sqrt(b H) for a buoyancy b); a scene
 with none of them falls back to its smallest extent per second. Behavioural models have no CFL
@@ -22,13 +24,12 @@ one directly.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .params import ParamError
+from .stability import ENERGY_FACTOR, characteristic_speed, specific_energy_bound
 
 RUNAWAY_FACTOR = 50.0  # speeds above this many times the scene's characteristic speed run away
 
@@ -86,57 +87,6 @@ def lookup_param(scene, key: str):
     return node
 
 
-def characteristic_speed(scene) -> float:
-    """U, m/s: the scale speeds are judged against (module docstring)."""
-    lower = np.asarray(scene.domain.lower, dtype=float)
-    upper = np.asarray(scene.domain.upper, dtype=float)
-    extent = upper - lower
-    speeds = [0.0]
-
-    def height_along(direction) -> float:
-        d = np.zeros(len(extent))
-        v = np.asarray(direction, dtype=float)[: len(extent)]
-        d[: len(v)] = v
-        n = float(np.linalg.norm(d))
-        return float(np.abs(extent @ d) / n) if n > 0 else float(extent.max())
-
-    water = scene.water
-    if water is not None:
-        for box in (*water.blocks, *water.emitters):
-            speeds.append(float(np.linalg.norm(box.velocity)))
-        g = float(np.linalg.norm(water.gravity))
-        if g > 0:
-            speeds.append(math.sqrt(g * height_along(water.gravity)))
-    up = np.zeros(len(extent))
-    up[1] = 1.0  # buoyancy pushes up +y in the 2D plane
-    for params in scene.models_params.values():
-        for obj in _dataclasses_in(params):
-            for name in ("wind", "velocity", "emit_velocity"):
-                value = getattr(obj, name, None)
-                if isinstance(value, (tuple, list, np.ndarray)) and len(value):
-                    speeds.append(float(np.linalg.norm(np.asarray(value, dtype=float))))
-            omega, radius = getattr(obj, "omega_max", None), getattr(obj, "radius_max", None)
-            if isinstance(omega, (int, float)) and isinstance(radius, (int, float)):
-                speeds.append(abs(float(omega)) * float(radius))
-            buoyancy = getattr(obj, "buoyancy", None)
-            if isinstance(buoyancy, (int, float)) and buoyancy > 0:
-                speeds.append(math.sqrt(float(buoyancy) * height_along(up)))
-    u = max(s for s in speeds if math.isfinite(s))
-    return u if u > 0 else float(extent.min())  # nothing sets a speed: an extent per second
-
-
-def _dataclasses_in(obj, depth: int = 0):
-    """obj and the dataclass instances nested in its fields (tuples of them too)."""
-    if depth > 4 or not dataclasses.is_dataclass(obj) or isinstance(obj, type):
-        return
-    yield obj
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name, None)
-        items = value if isinstance(value, (tuple, list)) else (value,)
-        for item in items:
-            yield from _dataclasses_in(item, depth + 1)
-
-
 def model_states(sim):
     """(name, state, arrays to keep finite) for each model state the simulation holds (None ones
     left out), each followed by its eddy field, if it has one ("smoke.eddies", "fire.eddies")."""
@@ -156,9 +106,11 @@ def lost_paths(sim) -> int:
     return int(getattr(getattr(sim, "obstacles", None), "lost", 0))
 
 
-def check_state(sim, speed_limit: float, lost_before: int | None = None) -> tuple[str, str] | None:
+def check_state(sim, speed_limit: float, lost_before: int | None = None,
+                energy_factor: float = ENERGY_FACTOR) -> tuple[str, str] | None:
     """(reason, detail) for the first problem in the simulation's state, or None if it is sound.
-    `lost_before`: lost_paths(sim) before the step (None: not checked)."""
+    `lost_before`: lost_paths(sim) before the step (None: not checked); `energy_factor`: the water's
+    mean kinetic energy may reach this many times stability.specific_energy_bound (inf: not checked)."""
     if lost_before is not None and lost_paths(sim) > lost_before:
         return "runaway", f"{lost_paths(sim) - lost_before} particles moved too far to trace against the obstacles"
     for name, state, arrays in model_states(sim):
@@ -179,6 +131,33 @@ def check_state(sim, speed_limit: float, lost_before: int | None = None) -> tupl
                 top = float(np.sqrt(sq.max())) if len(sq) else 0.0
                 if top > speed_limit:
                     return "runaway", f"{name} speed {top:.3g} m/s is over the limit {speed_limit:.3g} m/s"
+    return _overheated(sim, energy_factor)
+
+
+def energy_ratio(sim) -> float:
+    """The water's mean kinetic energy per unit mass, sum |v|^2 / (2 N), over the most its scene can
+    free (stability.specific_energy_bound); 0 without water, inf if it overflows."""
+    water, bound = sim.water, specific_energy_bound(sim.scene)
+    if water is None or not len(water.velocities) or not bound > 0:
+        return 0.0
+    v = water.velocities
+    with np.errstate(over="ignore", invalid="ignore"):
+        mean = 0.5 * float(np.einsum("ij,ij->", v, v)) / len(v)
+    return mean / bound if np.isfinite(mean) else float("inf")
+
+
+def _overheated(sim, energy_factor: float) -> tuple[str, str] | None:
+    # ENERGY_FACTOR = 2: the bound is all the energy the scene could ever give its water, so a sound
+    # run stays under 1 (the stability maps' safe region: under 0.7; a stable run's O(dt) energy
+    # error adds little), while a blow-up grows geometrically past it; the maps call a run past 2x
+    # blown up, and the guard rolls back at the same line
+    if not energy_factor < float("inf"):
+        return None
+    ratio = energy_ratio(sim)
+    if ratio > energy_factor:
+        bound = specific_energy_bound(sim.scene)
+        return "runaway", (f"water's mean kinetic energy {ratio * bound:.3g} J/kg is {ratio:.3g}x the most the scene "
+                           f"can free ({bound:.3g} J/kg), over the limit of {energy_factor:g}x")
     return None
 
 
@@ -190,13 +169,14 @@ class Guard:
     the guard knows what to blame.
     """
 
-    def __init__(self, sim, factor: float = RUNAWAY_FACTOR, every: int = 1):
-        if not factor > 0:
-            raise ValueError(f"factor must be positive, got {factor}")
+    def __init__(self, sim, factor: float = RUNAWAY_FACTOR, every: int = 1, energy_factor: float = ENERGY_FACTOR):
+        if not (factor > 0 and energy_factor > 0):
+            raise ValueError(f"factor and energy_factor must be positive, got {factor} and {energy_factor}")
         if every < 1:
             raise ValueError(f"every must be >= 1, got {every}")
         self.sim = sim
         self.factor = float(factor)
+        self.energy_factor = float(energy_factor)
         self.every = int(every)
         self.last_change: Change | None = None
         self.events: list[GuardEvent] = []
@@ -231,7 +211,7 @@ class Guard:
         lost = lost_paths(sim)
         try:
             sim.step()
-            problem = check_state(sim, self.speed_limit, lost)
+            problem = check_state(sim, self.speed_limit, lost, self.energy_factor)
         except (KeyboardInterrupt, SystemExit):
             raise
         except Exception as exc:  # a model that raises mid-step leaves its state half-done

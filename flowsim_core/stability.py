@@ -69,23 +69,74 @@ Euler keeps a modified energy within O(dt)) while a blow-up passes it within ten
 growing geometrically. Inside the safe region (`safe_bounds`) no run of the full maps passed 0.7
 of the bound; near the boundary runs heat up, and those under 2x count as stable.
 
-|v|max is the scene's characteristic speed (guard.characteristic_speed) unless the caller passes
-the speed it measures now (the viewer's auto dt).
+|v|max is the scene's characteristic speed (`characteristic_speed`, the scale the guard judges speeds
+against too) unless the caller passes the speed it measures now (the viewer's auto dt).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .guard import characteristic_speed
-
 CFL = 0.4  # C of the advection bound
 TURN_DRIFT = 0.01  # outward drift per turn round an eddy's core that the smoke's dt may cost
 ENERGY_FACTOR = 2.0  # mean kinetic energy past this many times specific_energy_bound has blown up
+
+
+def characteristic_speed(scene) -> float:
+    """U, m/s: the scale speeds are judged against, here and by the guard (guard's docstring: the
+    fastest speed the scene sets, or the free fall over its height)."""
+    lower = np.asarray(scene.domain.lower, dtype=float)
+    upper = np.asarray(scene.domain.upper, dtype=float)
+    extent = upper - lower
+    speeds = [0.0]
+
+    def height_along(direction) -> float:
+        d = np.zeros(len(extent))
+        v = np.asarray(direction, dtype=float)[: len(extent)]
+        d[: len(v)] = v
+        n = float(np.linalg.norm(d))
+        return float(np.abs(extent @ d) / n) if n > 0 else float(extent.max())
+
+    water = scene.water
+    if water is not None:
+        for box in (*water.blocks, *water.emitters):
+            speeds.append(float(np.linalg.norm(box.velocity)))
+        g = float(np.linalg.norm(water.gravity))
+        if g > 0:
+            speeds.append(math.sqrt(g * height_along(water.gravity)))
+    up = np.zeros(len(extent))
+    up[1] = 1.0  # buoyancy pushes up +y in the 2D plane
+    for params in scene.models_params.values():
+        for obj in _dataclasses_in(params):
+            for name in ("wind", "velocity", "emit_velocity"):
+                value = getattr(obj, name, None)
+                if isinstance(value, (tuple, list, np.ndarray)) and len(value):
+                    speeds.append(float(np.linalg.norm(np.asarray(value, dtype=float))))
+            omega, radius = getattr(obj, "omega_max", None), getattr(obj, "radius_max", None)
+            if isinstance(omega, (int, float)) and isinstance(radius, (int, float)):
+                speeds.append(abs(float(omega)) * float(radius))
+            buoyancy = getattr(obj, "buoyancy", None)
+            if isinstance(buoyancy, (int, float)) and buoyancy > 0:
+                speeds.append(math.sqrt(float(buoyancy) * height_along(up)))
+    u = max(s for s in speeds if math.isfinite(s))
+    return u if u > 0 else float(extent.min())  # nothing sets a speed: an extent per second
+
+
+def _dataclasses_in(obj, depth: int = 0):
+    """obj and the dataclass instances nested in its fields (tuples of them too)."""
+    if depth > 4 or not dataclasses.is_dataclass(obj) or isinstance(obj, type):
+        return
+    yield obj
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name, None)
+        items = value if isinstance(value, (tuple, list)) else (value,)
+        for item in items:
+            yield from _dataclasses_in(item, depth + 1)
 
 
 @dataclass(frozen=True)
@@ -211,12 +262,22 @@ def specific_energy_bound(scene) -> float:
     g = np.asarray(water.gravity, dtype=float)
     if np.any(g):
         extent = np.subtract(scene.domain.upper, scene.domain.lower)
-        e += float(abs(extent @ g))  # |g| times the height along g
+        # the most potential any two points of the box differ by, max g.(x - y): corner to corner,
+        # sum_i |g_i| extent_i (|g| times the height when g lies along an axis; with a tilted g,
+        # |g . extent| would let the components cancel)
+        e += float(np.abs(g) @ extent)
     if getattr(water, "method", "paper") == "paper" and pressure_form(water) != "density":  # density: none at rest
-        r = np.linalg.norm(_lattice(water.pressure_reach, water.spacing, water.dimension), axis=1)
-        e += 0.5 * water.alpha * float(np.sum(pair_potential(r, water.pressure_reach, water.softening * water.spacing,
-                                                             water.pressure_shift)))
+        e += 0.5 * water.alpha * _lattice_potential(water.pressure_reach, water.spacing, water.dimension,
+                                                    water.softening * water.spacing, water.pressure_shift)
     return e
+
+
+@functools.lru_cache(maxsize=256)
+def _lattice_potential(reach: float, spacing: float, dimension: int, r_min: float, shift: float) -> float:
+    """sum_j phi(|k_j| h) / alpha over a rest-lattice particle's neighbours (cached: the guard asks
+    every step)."""
+    r = np.linalg.norm(_lattice(reach, spacing, dimension), axis=1)
+    return float(np.sum(pair_potential(r, reach, r_min, shift)))
 
 
 def cfl_dt_bound(length: float, speed: float, courant: float = CFL) -> float:

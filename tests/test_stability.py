@@ -12,7 +12,7 @@ from flowsim_app.cli import main
 from flowsim_app.stability.maps import smoke_maps
 from flowsim_core import stability as st
 from flowsim_core import stability_cases as sc
-from flowsim_core.guard import Guard, model_states
+from flowsim_core.guard import RUNAWAY_FACTOR, Guard, characteristic_speed, energy_ratio, model_states
 from flowsim_core.obstacles import ObstacleSet
 from flowsim_core.scenes import load_scene, scene_from_tables
 from flowsim_core.simulation import Simulation
@@ -93,15 +93,21 @@ def test_the_guard_rolls_back_every_blow_up_and_no_value_it_leaves_is_non_finite
     assert not np.isfinite(v).all() or np.abs(v).max() > guard.speed_limit
 
 
-@pytest.mark.xfail(strict=True, reason="the guard checks speeds against 50 x U only: a box that 'boils' at "
-                   "1.6 x CFL holds 9x all the energy it could ever free, at speeds up to 19 m/s, under the 50 m/s "
-                   "limit (the maps: 29-51 such runs per map of the paper's and the contact form). Proposed for "
-                   "guard.py: also roll back when the mean kinetic energy passes stability.ENERGY_FACTOR x "
-                   "stability.specific_energy_bound(scene)")
 def test_the_guard_sees_a_box_that_boils_past_the_cfl_bound():
-    run = sc.water_box(1.6 * box_bounds(pressure="contact")["water CFL"], pressure="contact")
-    assert run["class"] == sc.BLOWN_UP and run["energy_ratio"] > 5  # the failure is real and large
-    assert run["guard_step"] > 0
+    # at 1.6x CFL the box "boils": unguarded, it reaches 5x and more all the energy it could ever
+    # free, while every particle stays under the 50 x U speed limit, so only the energy check sees it
+    dt = 1.6 * box_bounds(pressure="contact")["water CFL"]
+    sim = Simulation(sc.box_scene(dt, pressure="contact"))
+    limit = RUNAWAY_FACTOR * characteristic_speed(sim.scene)
+    ratios, speeds = [], []
+    for _ in range(sc.MIN_STEPS):
+        sim.step()
+        ratios.append(energy_ratio(sim))
+        speeds.append(float(np.linalg.norm(sim.water.velocities, axis=1).max()))
+    assert max(ratios) > 5 and max(speeds) < limit  # the failure is real and large, and no speed shows it
+    run = sc.water_box(dt, pressure="contact")
+    assert run["class"] == sc.BLOWN_UP and run["energy_ratio"] > st.ENERGY_FACTOR
+    assert run["guard_step"] == run["failed_step"] > 0  # the guard's line is the maps': the same step
 
 
 def test_rule_c_past_beta_s_1_takes_no_power_of_a_negative():

@@ -1,4 +1,5 @@
-"""Rule (d) for every model: the domain's walls, then the obstacles.
+"""Rule (d) for every model: the domain's walls, then the obstacles, then the walls again for the few
+an obstacle bounced out of the box.
 
 Water, smoke, fire and the free eddies' centres all collide the same way, after their move:
 
@@ -8,6 +9,12 @@ Water, smoke, fire and the free eddies' centres all collide the same way, after 
   obstacles  ObstacleSet.collide traces each particle's whole path, from its old position to the
              new one, so that none is tunnelled through a thin wall and none ends inside; that is
              the obstacles' guarantee, which is why they go last
+  strays     a particle bounced off an obstacle near a wall (a corner) can end beyond that wall:
+             for those alone, walls and then obstacles again (the path traced afresh from the old
+             position, so the obstacles' guarantee holds), at most STRAY_PASSES times; one still
+             beyond a wall after that goes back to where its step began (inside the box and clear
+             of every obstacle, as the last step left it), keeping its reflected velocity. Where no
+             particle strays, nothing changes: the extra cost is one check of the positions
 """
 
 from __future__ import annotations
@@ -16,14 +23,17 @@ import numpy as np
 
 from .domain import Domain, collide_walls
 
+STRAY_PASSES = 4  # walls-then-obstacles passes for a stray; a corner's bounces settle in one or two
+
 
 def collide(domain: Domain, obstacles, x_old: np.ndarray, x_new: np.ndarray, v: np.ndarray, skin: float,
             restitution: float) -> tuple[np.ndarray, int]:
-    """Walls, then obstacles, in place on x_new and v ((N, D) float64, m and m/s).
+    """Walls, then obstacles, then the strays (module docstring), in place on x_new and v ((N, D)
+    float64, m and m/s).
 
     x_old: (N, D) the positions before the move (the start of each path). skin: m kept between a
     particle and any surface. Returns (left: (N,) bool, beyond an open face; hits: the obstacle
-    collisions). `obstacles` may be None or empty.
+    collisions, counted in the first pass). `obstacles` may be None or empty.
     """
     lower, upper, open_mask = domain.arrays()
     left = np.zeros(len(x_new), dtype=np.bool_)
@@ -31,4 +41,34 @@ def collide(domain: Domain, obstacles, x_old: np.ndarray, x_new: np.ndarray, v: 
     hits = 0
     if obstacles is not None and len(obstacles):
         hits = int(obstacles.collide(x_old, x_new, v, skin, restitution))
+        if hits:  # only an obstacle's bounce can leave a particle beyond a wall the walls put it inside
+            _settle_strays(obstacles, x_old, x_new, v, skin, restitution, lower, upper, open_mask, left)
     return left, hits
+
+
+def strays(x: np.ndarray, lower: np.ndarray, upper: np.ndarray, open_mask: np.ndarray, skin: float,
+           left: np.ndarray) -> np.ndarray:
+    """Indices of the particles not `left` that collide_walls would move: nearer than `skin` to a
+    wall face, or beyond it (a particle beyond an open face has left instead, and is flagged)."""
+    lo, hi = lower + skin, upper - skin
+    beyond_open = ((x < lower) & open_mask[:, 0]) | ((x > upper) & open_mask[:, 1])
+    left |= beyond_open.any(axis=1)
+    near_wall = ((x < lo) & ~open_mask[:, 0]) | ((x > hi) & ~open_mask[:, 1])
+    return np.flatnonzero(near_wall.any(axis=1) & ~left)
+
+
+def _settle_strays(obstacles, x_old, x_new, v, skin, restitution, lower, upper, open_mask, left) -> None:
+    """The strays' walls-then-obstacles passes, on gathered copies of their rows (they are few)."""
+    idx = strays(x_new, lower, upper, open_mask, skin, left)
+    for _ in range(STRAY_PASSES):
+        if not len(idx):
+            return
+        xo, xn, vs = x_old[idx].copy(), x_new[idx].copy(), v[idx].copy()
+        gone = np.zeros(len(idx), dtype=np.bool_)
+        collide_walls(xn, vs, lower, upper, open_mask, restitution, skin, gone)
+        obstacles.collide(xo, xn, vs, skin, restitution)
+        x_new[idx], v[idx] = xn, vs
+        still = strays(xn, lower, upper, open_mask, skin, gone)  # flags in `gone` those an obstacle sent out
+        left[idx] |= gone
+        idx = idx[still]
+    x_new[idx] = x_old[idx]  # still beyond a wall: back to where the step began, clear of everything

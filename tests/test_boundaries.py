@@ -44,3 +44,40 @@ def test_walls_then_obstacles_leave_no_particle_inside_and_none_tunnels():
     assert not obstacles.exact_inside(x_new).any()
     assert obstacles.signed_distance(x_new).min() > 0
     assert (x_new[across, 0] < 0.6).all()  # turned back at the cylinder, not through it
+
+
+def corner_plate():
+    """A plate at 45 degrees near the floor of a closed 0.1 m x 0.05 m box: its face x + y = 0.07
+    (less half its thickness) turns a particle moving +x straight down, towards the floor."""
+    from flowsim_core.stability_cases import plate_obstacle
+
+    return ObstacleSet([plate_obstacle(0.00125, 0.0025, centre=(0.06, 0.01), angle_deg=45.0)])
+
+
+def test_a_particle_bounced_off_an_obstacle_towards_a_wall_ends_inside_the_box_and_clear_of_the_obstacle():
+    obstacles = corner_plate()
+    closed = Domain((0.0, 0.0), (0.1, 0.05), ())
+    x_old = np.array([[0.040, 0.006], [0.040, 0.030], [0.020, 0.020]])
+    v = np.array([[300.0, 0.0], [300.0, 0.0], [1.0, 1.0]])
+    x_new = x_old + 1e-4 * v  # the first: 3 cm towards the plate, 1 cm above the floor
+    untouched = x_new[2].copy()
+    skin = 1e-3
+    left, hits = collide(closed, obstacles, x_old, x_new, v, skin, 1.0)
+    assert not left.any() and hits == 2
+    # the box, skin included (the walls' own guarantee), and clear of the plate (the obstacles')
+    assert (x_new >= skin).all() and (x_new <= np.array([0.1, 0.05]) - skin).all()
+    assert obstacles.signed_distance(x_new).min() > 0 and not obstacles.exact_inside(x_new).any()
+    # the plate's reflection: +x becomes -y (v - 2 (v.n) n, n = -(1, 1)/sqrt 2); the floor then
+    # turns it up again, elastic, so the speed is kept
+    assert v[0, 1] > 0 and np.hypot(*v[0]) == pytest.approx(300.0, rel=1e-9)
+    np.testing.assert_array_equal(x_new[2], untouched)  # no wall, no obstacle: not moved
+
+
+def test_strays_are_the_particles_the_walls_would_move():
+    from flowsim_core.boundaries import strays
+
+    lower, upper, open_mask = BOX.arrays()
+    x = np.array([[0.5, 0.5], [0.0005, 0.5], [0.5, 1.2], [1.3, 0.5], [0.5, -0.1]])
+    left = np.zeros(len(x), dtype=bool)
+    np.testing.assert_array_equal(strays(x, lower, upper, open_mask, 1e-3, left), [1, 2, 4])  # x+ is open
+    np.testing.assert_array_equal(left, [False, False, False, True, False])

@@ -245,11 +245,9 @@ def test_slow_particles_against_a_plate_stay_in_the_box():
     assert sc.plate_impact(0.5 * h / dt, 0.5)["class"] == sc.STABLE
 
 
-@pytest.mark.xfail(strict=True, reason="boundaries.collide reflects off the walls, then off the obstacles: a "
-                   "particle bounced off the plate near the floor can end the step beyond the floor (the next "
-                   "step's walls put it back; through an open face it would be removed). Seen from about "
-                   "2 spacings a step in the obstacle map")
 def test_fast_particles_against_a_plate_stay_in_the_box():
+    # 16 spacings a step: a particle bounced off the plate near the floor used to end beyond it
+    # (boundaries.collide now walls its strays again)
     h, dt = step_scale()
     assert sc.plate_impact(16 * h / dt, 0.5)["outside"] == 0
 

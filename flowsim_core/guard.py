@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .domain import in_boxes
 from .params import ParamError
 from .stability import ENERGY_FACTOR, characteristic_speed, specific_energy_bound
 
@@ -136,11 +137,23 @@ def check_state(sim, speed_limit: float, lost_before: int | None = None,
 
 def energy_ratio(sim) -> float:
     """The water's mean kinetic energy per unit mass, sum |v|^2 / (2 N), over the most its scene can
-    free (stability.specific_energy_bound); 0 without water, inf if it overflows."""
-    water, bound = sim.water, specific_energy_bound(sim.scene)
+    free (stability.specific_energy_bound, with the obstacles as they stand); 0 without water, inf
+    if it overflows. Particles inside an emitter's zone are left out: the emitter sets their
+    velocity (its inflow's energy is in the bound), and PBF, which reads velocity off the move,
+    shows the wall's push on a fresh layer within the skin as a one-step kick (9 m/s for a 1 m/s
+    inflow at dt = 2 ms in inflow-both-sides) that is no energy of the flow's."""
+    water, bound = sim.water, specific_energy_bound(sim.scene, getattr(sim, "obstacles", None))
     if water is None or not len(water.velocities) or not bound > 0:
         return 0.0
     v = water.velocities
+    emitters = sim.scene.water.emitters
+    if emitters:
+        held = np.zeros(len(v), dtype=np.bool_)
+        in_boxes(water.positions, np.array([e.lower for e in emitters], dtype=np.float64),
+                 np.array([e.upper for e in emitters], dtype=np.float64), held)
+        v = v[~held]
+        if not len(v):
+            return 0.0
     with np.errstate(over="ignore", invalid="ignore"):
         mean = 0.5 * float(np.einsum("ij,ij->", v, v)) / len(v)
     return mean / bound if np.isfinite(mean) else float("inf")
@@ -155,7 +168,7 @@ def _overheated(sim, energy_factor: float) -> tuple[str, str] | None:
         return None
     ratio = energy_ratio(sim)
     if ratio > energy_factor:
-        bound = specific_energy_bound(sim.scene)
+        bound = specific_energy_bound(sim.scene, getattr(sim, "obstacles", None))
         return "runaway", (f"water's mean kinetic energy {ratio * bound:.3g} J/kg is {ratio:.3g}x the most the scene "
                            f"can free ({bound:.3g} J/kg), over the limit of {energy_factor:g}x")
     return None

@@ -82,6 +82,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .simulation import build_obstacles, obstacle_spacing
+
 CFL = 0.4  # C of the advection bound
 TURN_DRIFT = 0.01  # outward drift per turn round an eddy's core that the smoke's dt may cost
 ENERGY_FACTOR = 2.0  # mean kinetic energy past this many times specific_energy_bound has blown up
@@ -250,14 +252,20 @@ def pair_potential(r: np.ndarray, reach: float, r_min: float, shift: float) -> n
     return np.where(r < reach, phi, 0.0)
 
 
-def specific_energy_bound(scene) -> float:
+def specific_energy_bound(scene, obstacles=None) -> float:
     """J/kg: the most kinetic energy a particle of the scene's water can have on average (module
-    docstring): the fastest block's or inflow's, plus the fall through the domain's height along
-    gravity, plus (the paper's method) rule (a)'s potential per particle of the rest lattice."""
+    docstring): the fastest block's or inflow's (`inflow_speed`: squeezed past the obstacles), plus
+    the fall through the domain's height along gravity, plus (the paper's method) rule (a)'s
+    potential per particle of the rest lattice. `obstacles`: the ObstacleSet in use (None: the
+    scene's [[obstacle]] tables, built once)."""
     water = scene.water
     if water is None:
         return 0.0
-    speeds = [float(np.linalg.norm(b.velocity)) for b in (*water.blocks, *water.emitters)]
+    speeds = [float(np.linalg.norm(b.velocity)) for b in water.blocks]
+    if water.emitters:
+        if obstacles is None and scene.obstacles:
+            obstacles = table_obstacles(scene)
+        speeds += [inflow_speed(scene.domain, em, obstacles, water.spacing) for em in water.emitters]
     e = 0.5 * max(speeds, default=0.0) ** 2
     g = np.asarray(water.gravity, dtype=float)
     if np.any(g):
@@ -270,6 +278,99 @@ def specific_energy_bound(scene) -> float:
         e += 0.5 * water.alpha * _lattice_potential(water.pressure_reach, water.spacing, water.dimension,
                                                     water.softening * water.spacing, water.pressure_shift)
     return e
+
+
+def inflow_speed(domain, emitter, obstacles, spacing: float) -> float:
+    """m/s: the fastest an emitter's inflow can be on average across the flow, by continuity.
+
+    An emitter holds its particles at its velocity v whatever pushes back, so it does work on the
+    water (a piston), and the water it drives speeds up where the flow narrows: the same flux
+    through a smaller cross-section. The inflow's own cross-section A_in (its zone's, within the
+    domain) through the narrowest cross-section the obstacles leave open across v's main axis,
+    A_open (`open_section`), reaches at most |v| max(1, A_in / A_open). A_open is at least one
+    spacing's gap (spacing^(D-1)): obstacles that seem to close the channel leave a loose bound,
+    not a false alarm. Two emitters never add up: each is its own zone, and their fluxes leave
+    through the open faces."""
+    v = np.asarray(emitter.velocity, dtype=float)
+    axis = int(np.argmax(np.abs(v)))
+    lower, upper = np.asarray(domain.lower, dtype=float), np.asarray(domain.upper, dtype=float)
+    width = np.clip(np.minimum(emitter.upper, upper) - np.maximum(emitter.lower, lower), 0.0, None)
+    inflow = float(np.prod(np.delete(width, axis)))
+    open_area = max(open_section(domain, axis, obstacles, spacing), spacing ** (len(lower) - 1))
+    return float(np.linalg.norm(v)) * max(1.0, inflow / open_area)
+
+
+SECTION_SAMPLES = 1_000_000  # most points open_section samples (its step grows past it)
+_SECTIONS: dict = {}  # open_section's results by the obstacles' poses (the guard asks every step)
+
+
+def open_section(domain, axis: int, obstacles, spacing: float) -> float:
+    """m^(D-1): the narrowest cross-section across `axis` that the obstacles leave open.
+
+    Sampled on a grid of step spacing / 2 (coarser past SECTION_SAMPLES points), over the
+    positions along the axis that some obstacle's bounding box reaches (elsewhere the whole
+    section is open); a sample counts as blocked within half a grid cell's diagonal of an
+    obstacle, so no obstacle between samples is missed, and the narrowing is overstated by at most
+    that much, never understated. `obstacles`: an ObstacleSet (None or empty: the domain's section)."""
+    lower, upper = np.asarray(domain.lower, dtype=float), np.asarray(domain.upper, dtype=float)
+    extent = upper - lower
+    full = float(np.prod(np.delete(extent, axis)))
+    if obstacles is None or not len(obstacles):
+        return full
+    key = (id(obstacles), tuple((id(ob), ob.pose_version) for ob in obstacles), axis, tuple(lower), tuple(upper), spacing)
+    if key not in _SECTIONS:
+        if len(_SECTIONS) > 64:
+            _SECTIONS.clear()
+        _SECTIONS[key] = _sample_open_section(lower, upper, axis, obstacles, spacing)
+    return _SECTIONS[key]
+
+
+def _sample_open_section(lower, upper, axis, obstacles, spacing) -> float:
+    d = len(lower)
+    boxes = obstacle_boxes(obstacles, d)
+    lo = max(min(b[0][axis] for b in boxes), lower[axis])
+    hi = min(max(b[1][axis] for b in boxes), upper[axis])
+    full = float(np.prod(np.delete(upper - lower, axis)))
+    if hi < lo:
+        return full  # every obstacle lies outside the domain
+    step = 0.5 * spacing
+    while np.prod(np.maximum(np.ceil((upper - lower) / step), 1)) > SECTION_SAMPLES:
+        step *= 1.5
+    axes = []
+    for b in range(d):  # cell centres, each axis split evenly
+        a, z = (lo, hi) if b == axis else (lower[b], upper[b])
+        n = max(int(np.ceil((z - a) / step)), 1)
+        axes.append(a + (np.arange(n) + 0.5) * (z - a) / n)
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, d)
+    blocked = obstacles.signed_distance(points) < 0.5 * step * math.sqrt(d)
+    blocked = np.moveaxis(blocked.reshape([len(a) for a in axes]), axis, 0).reshape(len(axes[axis]), -1)
+    open_fraction = 1.0 - blocked.mean(axis=1).max()  # the narrowest section along the axis
+    return full * float(open_fraction)
+
+
+def obstacle_boxes(obstacles, dimension: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The world bounding boxes (lower (D,), upper (D,)) of an ObstacleSet's obstacles at their
+    poses now: each mesh's local box, its 8 corners moved by the pose."""
+    boxes = []
+    for ob in obstacles:
+        corners = np.array(np.meshgrid(*np.asarray(ob.mesh.bounds, dtype=float).T, indexing="ij")).reshape(3, -1)
+        world = ob.matrix[:3, :3] @ corners + ob.matrix[:3, 3:4]
+        boxes.append((world.min(axis=1)[:dimension], world.max(axis=1)[:dimension]))
+    return boxes
+
+
+_TABLE_OBSTACLES: dict = {}  # a scene's [[obstacle]] tables, built once (their distance grids take seconds)
+
+
+def table_obstacles(scene):
+    """The ObstacleSet a Simulation of `scene` starts with (simulation.build_obstacles), cached by
+    the tables."""
+    key = (scene.obstacles, scene.dimension, obstacle_spacing(scene))
+    if key not in _TABLE_OBSTACLES:
+        if len(_TABLE_OBSTACLES) > 8:
+            _TABLE_OBSTACLES.clear()
+        _TABLE_OBSTACLES[key] = build_obstacles(scene)
+    return _TABLE_OBSTACLES[key]
 
 
 @functools.lru_cache(maxsize=256)

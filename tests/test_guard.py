@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from flowsim_core import guard as gd
+from flowsim_core import stability as st
 from flowsim_core.params import ParamError
 from flowsim_core.scenes import load_scene
 from flowsim_core.simulation import Simulation
@@ -195,3 +196,49 @@ def test_every_eddy_field_is_checked(model, monkeypatch):
     assert f"{model}.eddies.omega has 1 non-finite values" in event.detail
     assert sim.step_count == 1  # rolled back
     np.testing.assert_array_equal(getattr(sim, model).eddies.omega, good)
+
+
+# ----------------------------------------------------------------------------------------------
+# The energy check: water that heats past all the energy its scene could free (stability's bound)
+
+
+def test_water_heated_past_the_energy_bound_but_under_the_speed_limit_is_rolled_back(tiny):
+    sim = Simulation(tiny)
+    guard = gd.Guard(sim)
+    assert guard.step() is None
+    bound = st.specific_energy_bound(tiny)
+
+    def boil():  # every particle at the speed whose KE is 3x the bound: 2.4x U, far under 50 U
+        sim.water.velocities[:] = 0.0
+        sim.water.velocities[:, 1] = math.sqrt(2 * 3.0 * bound)
+        sim.step_count += 1
+    sim.step = boil
+    event = guard.step()
+    assert event is not None and event.reason == "runaway" and "3x the most the scene can free" in event.message
+    assert math.sqrt(2 * 3.0 * bound) < guard.speed_limit  # the speed check alone would have let it pass
+    assert gd.energy_ratio(sim) < 1.0  # rolled back to the sound state
+
+
+def test_the_emitters_zone_is_left_out_of_the_mean(tiny):
+    sim = Simulation(tiny)
+    sim.step()
+    ratio = gd.energy_ratio(sim)
+    zone = np.all((sim.water.positions >= [0.0, -0.1]) & (sim.water.positions <= [0.04, 0.1]), axis=1)
+    assert zone.any() and not zone.all()
+    sim.water.velocities[zone] *= 100.0  # what PBF's wall push on a fresh layer reads as (the docstring)
+    assert gd.energy_ratio(sim) == ratio  # the emitter sets their velocity: not the flow's energy
+
+
+def test_pbf_inflows_first_layers_do_not_trip_the_guard():
+    # inflow-both-sides under PBF: the step after each of the first layers, the wall's push within
+    # the skin reads as 9 m/s on the whole new layer (81x the inflow's energy: the mean over all
+    # particles tripped the check); leaving the emitters' zones out, the free water stays under 1x
+    scene = load_scene("inflow-both-sides", ['water.method="pbf"'])
+    sim = Simulation(scene)
+    guard = gd.Guard(sim)
+    kicked = 0.0
+    for _ in range(40):
+        assert guard.step() is None
+        kicked = max(kicked, float(np.abs(sim.water.velocities).max(initial=0.0)))
+        assert gd.energy_ratio(sim) <= 1.0 + 1e-9  # the free particles move at the inflow's speed at most
+    assert kicked > 5.0  # the kick is there (9 m/s), only not counted

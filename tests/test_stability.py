@@ -183,8 +183,37 @@ def test_specific_energy_bound_counts_the_fall_the_inflow_and_the_lattice():
     assert st.specific_energy_bound(scene) == pytest.approx(fall + lattice, rel=1e-9)
     moving = scene.with_overrides(["water.block.0.velocity=[3.0, 4.0]"])
     assert st.specific_energy_bound(moving) == pytest.approx(fall + lattice + 12.5, rel=1e-9)
+    # a tilted g: the most a particle can fall is corner to corner, max g.(x - y) = sum |g_i| extent_i
+    # (3 x 0.15 + 4 x 0.10), not |g . extent| (0.05, the components cancelling)
+    tilted = scene.with_overrides(["water.gravity=[3.0, -4.0]"])
+    assert st.specific_energy_bound(tilted) == pytest.approx(3.0 * 0.15 + 4.0 * 0.10 + lattice, rel=1e-9)
     if sc.available(pressure="density"):  # the density form holds no energy at rest: S = 1 pushes nothing
         assert st.specific_energy_bound(sc.box_scene(1e-4, pressure="density")) == pytest.approx(fall, rel=1e-9)
+
+
+@pytest.mark.parametrize("scene, gap", [("channel-u", 0.6), ("narrows", 0.2)])
+def test_an_inflow_squeezed_past_the_obstacles_speeds_up_by_continuity(scene, gap):
+    # channel-u: the U (0.4 m across) leaves 0.6 of the 1 m channel; narrows: a gap of a fifth.
+    # The same flux through the narrowest section: |v| times the emitter's section (the whole
+    # channel) over the open one
+    s = load_scene(scene)
+    w = s.water
+    open_area = st.open_section(s.domain, 0, st.table_obstacles(s), w.spacing)
+    # sampled at h/2, blocked within half a cell's diagonal of the obstacle (on each side of a gap,
+    # and one sample's rounding): the narrowing is overstated by at most 2 (0.71 + 0.5) h/2, never understated
+    assert gap - 1.21 * w.spacing <= open_area <= gap
+    speed = st.inflow_speed(s.domain, w.emitters[0], st.table_obstacles(s), w.spacing)
+    assert speed == pytest.approx(np.linalg.norm(w.emitters[0].velocity) / open_area, rel=1e-12)
+    # the bound takes the squeezed inflow's energy, with the tables' obstacles as with the built ones
+    sim = Simulation(s)
+    assert st.specific_energy_bound(s) == st.specific_energy_bound(s, sim.obstacles) > 0.5 * speed**2
+    assert st.open_section(s.domain, 0, None, w.spacing) == pytest.approx(1.0)  # no obstacle: the channel
+
+
+def test_an_inflow_into_a_wider_domain_keeps_its_speed():
+    # inflow-both-sides: two 0.3 m jets into a 1.2 m box; spreading out, they never speed up
+    s = load_scene("inflow-both-sides")
+    assert [st.inflow_speed(s.domain, e, None, s.water.spacing) for e in s.water.emitters] == [1.0, 1.0]
 
 
 # --------------------------------------------------------------------------------------------------

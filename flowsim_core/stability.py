@@ -59,15 +59,19 @@ Each bound is a largest safe dt, derived from the scene's own parameters and a s
 
 The physical bound on kinetic energy (`specific_energy_bound`, J/kg): water in a box with elastic
 walls keeps KE + gravity's potential + rule (a)'s potential (viscosity only removes energy), so
-its mean KE per particle can never pass the fastest block's or inflow's |v|^2 / 2, plus |g| times
-the domain's height along g (everything falling from the top to the floor), plus rule (a)'s
+its mean KE per particle can never pass the fastest block's |v|^2 / 2 or inflow's head (an
+emitter is a piston: its |v|^2 / 2 at the speed continuity squeezes it to past the obstacles,
+`inflow_speed`, plus the work of pushing against at most its stagnation pressure, as much again),
+plus the most potential gravity holds across the box (sum_i |g_i| extent_i: everything falling
+from the top to the floor), plus rule (a)'s
 potential per particle of the rest lattice, (alpha / 2) sum_j phi(|k_j| h) (`pair_potential`: what
 the water's expansion can give back; compression beyond rest is paid for by the fall). The density
 form holds none at rest (S = 1 pushes nothing), and PBF has no such potential. Past ENERGY_FACTOR
 = 2 times it a run has blown up: that leaves room for a stable run's energy error (symplectic
 Euler keeps a modified energy within O(dt)) while a blow-up passes it within tens of steps,
 growing geometrically. Inside the safe region (`safe_bounds`) no run of the full maps passed 0.7
-of the bound; near the boundary runs heat up, and those under 2x count as stable.
+of the bound; near the boundary runs heat up, and those under 2x count as stable. The guard rolls
+back at the same line (guard.energy_ratio: the mean over the water outside the emitters' zones).
 
 |v|max is the scene's characteristic speed (`characteristic_speed`, the scale the guard judges speeds
 against too) unless the caller passes the speed it measures now (the viewer's auto dt).
@@ -254,19 +258,22 @@ def pair_potential(r: np.ndarray, reach: float, r_min: float, shift: float) -> n
 
 def specific_energy_bound(scene, obstacles=None) -> float:
     """J/kg: the most kinetic energy a particle of the scene's water can have on average (module
-    docstring): the fastest block's or inflow's (`inflow_speed`: squeezed past the obstacles), plus
+    docstring): the fastest block's |v|^2 / 2 or inflow's head v^2 (v = `inflow_speed`, squeezed
+    past the obstacles: its kinetic energy plus the work of its push, at most v^2 / 2), plus
     the fall through the domain's height along gravity, plus (the paper's method) rule (a)'s
     potential per particle of the rest lattice. `obstacles`: the ObstacleSet in use (None: the
     scene's [[obstacle]] tables, built once)."""
     water = scene.water
     if water is None:
         return 0.0
-    speeds = [float(np.linalg.norm(b.velocity)) for b in water.blocks]
+    e = 0.5 * max((float(np.linalg.norm(b.velocity)) for b in water.blocks), default=0.0) ** 2
     if water.emitters:
         if obstacles is None and scene.obstacles:
             obstacles = table_obstacles(scene)
-        speeds += [inflow_speed(scene.domain, em, obstacles, water.spacing) for em in water.emitters]
-    e = 0.5 * max(speeds, default=0.0) ** 2
+        # an inflow's head: its kinetic energy (squeezed past the obstacles), plus the work of its
+        # push against the water in its way, at most its stagnation pressure rho v^2 / 2 (a jet
+        # against a still pool, two jets head-on): v^2 per unit mass
+        e = max([e] + [inflow_speed(scene.domain, em, obstacles, water.spacing) ** 2 for em in water.emitters])
     g = np.asarray(water.gravity, dtype=float)
     if np.any(g):
         extent = np.subtract(scene.domain.upper, scene.domain.lower)

@@ -204,9 +204,10 @@ def test_an_inflow_squeezed_past_the_obstacles_speeds_up_by_continuity(scene, ga
     assert gap - 1.21 * w.spacing <= open_area <= gap
     speed = st.inflow_speed(s.domain, w.emitters[0], st.table_obstacles(s), w.spacing)
     assert speed == pytest.approx(np.linalg.norm(w.emitters[0].velocity) / open_area, rel=1e-12)
-    # the bound takes the squeezed inflow's energy, with the tables' obstacles as with the built ones
+    # the bound takes the squeezed inflow's head (its v^2 / 2, plus its push: as much again), with the
+    # tables' obstacles as with the built ones
     sim = Simulation(s)
-    assert st.specific_energy_bound(s) == st.specific_energy_bound(s, sim.obstacles) > 0.5 * speed**2
+    assert st.specific_energy_bound(s) == st.specific_energy_bound(s, sim.obstacles) >= speed**2  # the head v^2
     assert st.open_section(s.domain, 0, None, w.spacing) == pytest.approx(1.0)  # no obstacle: the channel
 
 

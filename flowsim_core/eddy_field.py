@@ -16,7 +16,20 @@ that. The profile is the paper's exactly for r <= c a / 2.
 
 Binning. The eddies are few (tens to hundreds) and the query points many (1e5 smoke particles), so
 each eddy is registered in every cell of a square grid that its cut-off disc overlaps; a point
-reads only the eddies of its own cell (`EddyField`, built once per clock by `build_field`).
+reads only the eddies of its own cell (`EddyField`, built once per clock by `build_field`). So a
+point far from every eddy pays only for the wind: outside the grid it reads nothing, and in a cell
+that no disc meets it reads an empty run (`EddyField.reads`); "far" is beyond c a_k plus a cell's
+diagonal from every centre.
+
+What the cut-off costs in accuracy, against the paper's uncut Rankine sum: it changes only the tails
+beyond r_k = c a_k / 2, each by |w_k| a_k^2 / r_k (1 - T(r_k)), so at any point
+    |u_cut - u_Rankine| <= sum over k with r_k > c a_k / 2 of |w_k| a_k^2 / r_k  <=  (2 / c) sum_k |w_k| a_k
+(w_k = s_k omega_k; a dropped tail is never stronger than its eddy at c a / 2, where it turns at
+2 / c of its rim speed): `cutoff_error_bound`, tested against the dense uncut numpy sum. At the
+default c = 4 that is half a rim speed where the taper begins, falling as a^2 / r; a point's cost
+grows as c^2 (the eddies whose disc reaches it), so a bound of 1% of the rim speed everywhere would
+need c = 200, at which a point reads nearly every eddy (the all-eddies sum): the cut-off is part of
+the model (MODEL.md §2), not a numerical tolerance.
 
 The field is a snapshot of the eddies (`EddyField`, built by `build_field`); the eddies' own life
 (birth, motion, decay) is `eddies.py`.
@@ -89,6 +102,17 @@ class EddyField:
     @property
     def registrations(self) -> int:
         return int(self.items.shape[1])
+
+    def reads(self, points: np.ndarray) -> np.ndarray:
+        """(N,) int64: how many eddy terms the lookup of each point evaluates (field_at's run of its
+        cell; 0 outside the grid): the field's cost per point, beyond the wind."""
+        points = np.asarray(points, dtype=np.float64)
+        cell = np.floor((points - self.origin) * self.inv_cell).astype(np.int64)
+        inside = np.all((cell >= 0) & (cell < self.dims), axis=1)
+        c = cell[inside, 1] * self.dims[0] + cell[inside, 0]
+        out = np.zeros(len(points), dtype=np.int64)
+        out[inside] = self.cell_start[c + 1] - self.cell_start[c]
+        return out
 
 
 def build_field(state: EddyState, params: EddyParams, max_cells_per_axis: int = 256) -> EddyField:
@@ -296,8 +320,20 @@ def rankine_profile(r: np.ndarray, a: float, omega: float, cutoff: float | None 
     return v
 
 
+def cutoff_error_bound(points, centres, radius, omega_eff, cutoff) -> np.ndarray:
+    """(N,) m/s: the most the cut-off can change the field at each point against the uncut Rankine
+    sum (module docstring): sum over the eddies whose taper the point lies in or beyond,
+    r_k > c a_k / 2, of |w_k| a_k^2 / r_k."""
+    points = np.asarray(points, dtype=np.float64)
+    r = np.hypot(points[:, None, 0] - centres[None, :, 0], points[:, None, 1] - centres[None, :, 1])
+    a = np.asarray(radius, dtype=np.float64)[None, :]
+    tail = r > 0.5 * cutoff * a
+    return np.sum(np.where(tail, np.abs(omega_eff)[None, :] * a * a / np.where(tail, r, 1.0), 0.0), axis=1)
+
+
 def field_velocity_reference(points, centres, radius, omega_eff, cutoff, wind, skip=None) -> np.ndarray:
-    """The field by the dense sum over all eddies (numpy reference of field_velocity)."""
+    """The field by the dense sum over all eddies (numpy reference of field_velocity); cutoff None:
+    the paper's uncut Rankine eddies."""
     points = np.asarray(points, dtype=np.float64)
     u = np.broadcast_to(np.asarray(wind, dtype=np.float64), points.shape).copy()
     for k in range(len(centres)):

@@ -242,3 +242,28 @@ def test_pbf_inflows_first_layers_do_not_trip_the_guard():
         kicked = max(kicked, float(np.abs(sim.water.velocities).max(initial=0.0)))
         assert gd.energy_ratio(sim) <= 1.0 + 1e-9  # the free particles move at the inflow's speed at most
     assert kicked > 5.0  # the kick is there (9 m/s), only not counted
+
+
+@pytest.mark.parametrize("name, quality, method, steps, closed", [
+    ("dam-break-2d", "balanced", "paper", 200, True),  # a closed box under gravity: the bound holds as it is
+    ("inflow-both-sides", "draft", "paper", 150, False),  # its peak, 1.09x, at step 109 (the full run's too)
+    ("inflow-both-sides", "draft", "pbf", 60, False),  # PBF's emission kick, then free water at 1.41x the inflow
+    ("channel-circle", "draft", "pbf", 60, False),  # an inflow squeezed past an obstacle
+])
+def test_shipped_scenes_never_trip_the_energy_check(name, quality, method, steps, closed):
+    # as `flowsim run` steps them (cli.check_run: check_state at the run's speed limit after each
+    # step). Every shipped scene's full run (min(its steps, 2000), draft and balanced, both methods)
+    # was checked the same way by hand; these are the short runs that meet each source of heat
+    from flowsim_core.scenes import speed_limit
+
+    scene = load_scene(name, [f'water.method="{method}"'], quality=quality)
+    sim = Simulation(scene)
+    peak = 0.0
+    for _ in range(steps):
+        lost = gd.lost_paths(sim)
+        sim.step()
+        assert gd.check_state(sim, speed_limit(scene.domain, sim.dt), lost) is None
+        peak = max(peak, gd.energy_ratio(sim))
+    assert 0.0 < peak < st.ENERGY_FACTOR
+    if closed:  # energy conservation (viscosity only removes energy): no factor needed
+        assert peak < 1.0

@@ -6,10 +6,10 @@ water's mean kinetic energy per unit mass exceeds ENERGY_FACTOR times the most i
 (stability.specific_energy_bound: water that "boils" at a few times its bound while each particle
 stays under the speed limit), or some particle moved too far for the obstacles to trace its path
 (`ObstacleSet.lost`; the collision put it back at rest, so its own state reads sound). U
-(stability.characteristic_speed) is the largest of the speeds the scene itself sets (emitter and block velocities, wind, fire
-particles' emit velocity, eddies' rim speed omega_max * radius_max) and the free-fall speed
-sqrt(|g| H) over the domain's height H along gravity (likewise sqrt(b H) for a buoyancy b); a scene
-with none of them falls back to its smallest extent per second. Behavioural models have no CFL
+(stability.characteristic_speed) is the largest of the speeds the scene itself sets (emitter and
+block velocities, wind, fire particles' emit velocity, eddies' rim speed omega_max * radius_max)
+and the free-fall speed sqrt(|g| H) over the domain's height H along gravity (likewise sqrt(b H)
+for a buoyancy b); a scene with none of them falls back to its smallest extent per second. Behavioural models have no CFL
 condition to check beforehand, so the guard checks the outcome instead.
 
 On a bad step the simulation is restored to the last good snapshot (`Simulation.snapshot`), and

@@ -232,16 +232,15 @@ def test_the_emitters_zone_is_left_out_of_the_mean(tiny):
 def test_pbf_inflows_first_layers_do_not_trip_the_guard():
     # inflow-both-sides under PBF: the step after each of the first layers, the wall's push within
     # the skin reads as 9 m/s on the whole new layer (81x the inflow's energy: the mean over all
-    # particles tripped the check); leaving the emitters' zones out, the free water stays under 1x
+    # particles tripped the check); leaving the emitters' zones out, the free water moves at the
+    # inflow's speed
     scene = load_scene("inflow-both-sides", ['water.method="pbf"'])
     sim = Simulation(scene)
     guard = gd.Guard(sim)
-    kicked = 0.0
-    for _ in range(40):
+    for _ in range(40):  # (test_the_emitters_zone_is_left_out_of_the_mean holds the rule without PBF)
         assert guard.step() is None
-        kicked = max(kicked, float(np.abs(sim.water.velocities).max(initial=0.0)))
-        assert gd.energy_ratio(sim) <= 1.0 + 1e-9  # the free particles move at the inflow's speed at most
-    assert kicked > 5.0  # the kick is there (9 m/s), only not counted
+        # the bound is the inflow's head v^2, so free water at the inflow's speed reads 0.5
+        assert gd.energy_ratio(sim) <= 0.5 + 1e-9
 
 
 @pytest.mark.parametrize("name, quality, method, steps, closed", [

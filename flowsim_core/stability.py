@@ -59,33 +59,90 @@ Each bound is a largest safe dt, derived from the scene's own parameters and a s
 
 The physical bound on kinetic energy (`specific_energy_bound`, J/kg): water in a box with elastic
 walls keeps KE + gravity's potential + rule (a)'s potential (viscosity only removes energy), so
-its mean KE per particle can never pass the fastest block's or inflow's |v|^2 / 2, plus |g| times
-the domain's height along g (everything falling from the top to the floor), plus rule (a)'s
+its mean KE per particle can never pass the fastest block's |v|^2 / 2 or inflow's head (an
+emitter is a piston: its |v|^2 / 2 at the speed continuity squeezes it to past the obstacles,
+`inflow_speed`, plus the work of pushing against at most its stagnation pressure, as much again),
+plus the most potential gravity holds across the box (sum_i |g_i| extent_i: everything falling
+from the top to the floor), plus rule (a)'s
 potential per particle of the rest lattice, (alpha / 2) sum_j phi(|k_j| h) (`pair_potential`: what
 the water's expansion can give back; compression beyond rest is paid for by the fall). The density
 form holds none at rest (S = 1 pushes nothing), and PBF has no such potential. Past ENERGY_FACTOR
 = 2 times it a run has blown up: that leaves room for a stable run's energy error (symplectic
 Euler keeps a modified energy within O(dt)) while a blow-up passes it within tens of steps,
 growing geometrically. Inside the safe region (`safe_bounds`) no run of the full maps passed 0.7
-of the bound; near the boundary runs heat up, and those under 2x count as stable.
+of the bound; near the boundary runs heat up, and those under 2x count as stable. The guard rolls
+back at the same line (guard.energy_ratio: the mean over the water outside the emitters' zones).
 
-|v|max is the scene's characteristic speed (guard.characteristic_speed) unless the caller passes
-the speed it measures now (the viewer's auto dt).
+|v|max is the scene's characteristic speed (`characteristic_speed`, the scale the guard judges speeds
+against too) unless the caller passes the speed it measures now (the viewer's auto dt).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .guard import characteristic_speed
+from .simulation import build_obstacles, obstacle_spacing
 
 CFL = 0.4  # C of the advection bound
 TURN_DRIFT = 0.01  # outward drift per turn round an eddy's core that the smoke's dt may cost
 ENERGY_FACTOR = 2.0  # mean kinetic energy past this many times specific_energy_bound has blown up
+
+
+def characteristic_speed(scene) -> float:
+    """U, m/s: the scale speeds are judged against, here and by the guard (guard's docstring: the
+    fastest speed the scene sets, or the free fall over its height)."""
+    lower = np.asarray(scene.domain.lower, dtype=float)
+    upper = np.asarray(scene.domain.upper, dtype=float)
+    extent = upper - lower
+    speeds = [0.0]
+
+    def height_along(direction) -> float:
+        d = np.zeros(len(extent))
+        v = np.asarray(direction, dtype=float)[: len(extent)]
+        d[: len(v)] = v
+        n = float(np.linalg.norm(d))
+        return float(np.abs(extent @ d) / n) if n > 0 else float(extent.max())
+
+    water = scene.water
+    if water is not None:
+        for box in (*water.blocks, *water.emitters):
+            speeds.append(float(np.linalg.norm(box.velocity)))
+        g = float(np.linalg.norm(water.gravity))
+        if g > 0:
+            speeds.append(math.sqrt(g * height_along(water.gravity)))
+    up = np.zeros(len(extent))
+    up[1] = 1.0  # buoyancy pushes up +y in the 2D plane
+    for params in scene.models_params.values():
+        for obj in _dataclasses_in(params):
+            for name in ("wind", "velocity", "emit_velocity"):
+                value = getattr(obj, name, None)
+                if isinstance(value, (tuple, list, np.ndarray)) and len(value):
+                    speeds.append(float(np.linalg.norm(np.asarray(value, dtype=float))))
+            omega, radius = getattr(obj, "omega_max", None), getattr(obj, "radius_max", None)
+            if isinstance(omega, (int, float)) and isinstance(radius, (int, float)):
+                speeds.append(abs(float(omega)) * float(radius))
+            buoyancy = getattr(obj, "buoyancy", None)
+            if isinstance(buoyancy, (int, float)) and buoyancy > 0:
+                speeds.append(math.sqrt(float(buoyancy) * height_along(up)))
+    u = max(s for s in speeds if math.isfinite(s))
+    return u if u > 0 else float(extent.min())  # nothing sets a speed: an extent per second
+
+
+def _dataclasses_in(obj, depth: int = 0):
+    """obj and the dataclass instances nested in its fields (tuples of them too)."""
+    if depth > 4 or not dataclasses.is_dataclass(obj) or isinstance(obj, type):
+        return
+    yield obj
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name, None)
+        items = value if isinstance(value, (tuple, list)) else (value,)
+        for item in items:
+            yield from _dataclasses_in(item, depth + 1)
 
 
 @dataclass(frozen=True)
@@ -199,24 +256,136 @@ def pair_potential(r: np.ndarray, reach: float, r_min: float, shift: float) -> n
     return np.where(r < reach, phi, 0.0)
 
 
-def specific_energy_bound(scene) -> float:
+def specific_energy_bound(scene, obstacles=None) -> float:
     """J/kg: the most kinetic energy a particle of the scene's water can have on average (module
-    docstring): the fastest block's or inflow's, plus the fall through the domain's height along
-    gravity, plus (the paper's method) rule (a)'s potential per particle of the rest lattice."""
+    docstring): the fastest block's |v|^2 / 2 or inflow's head v^2 (v = `inflow_speed`, squeezed
+    past the obstacles: its kinetic energy plus the work of its push, at most v^2 / 2), plus
+    the fall through the domain's height along gravity, plus (the paper's method) rule (a)'s
+    potential per particle of the rest lattice. `obstacles`: the ObstacleSet in use (None: the
+    scene's [[obstacle]] tables, built once)."""
     water = scene.water
     if water is None:
         return 0.0
-    speeds = [float(np.linalg.norm(b.velocity)) for b in (*water.blocks, *water.emitters)]
-    e = 0.5 * max(speeds, default=0.0) ** 2
+    e = 0.5 * max((float(np.linalg.norm(b.velocity)) for b in water.blocks), default=0.0) ** 2
+    if water.emitters:
+        if obstacles is None and scene.obstacles:
+            obstacles = table_obstacles(scene)
+        # an inflow's head: its kinetic energy (squeezed past the obstacles), plus the work of its
+        # push against the water in its way, at most its stagnation pressure rho v^2 / 2 (a jet
+        # against a still pool, two jets head-on): v^2 per unit mass
+        e = max([e] + [inflow_speed(scene.domain, em, obstacles, water.spacing) ** 2 for em in water.emitters])
     g = np.asarray(water.gravity, dtype=float)
     if np.any(g):
         extent = np.subtract(scene.domain.upper, scene.domain.lower)
-        e += float(abs(extent @ g))  # |g| times the height along g
+        # the most potential any two points of the box differ by, max g.(x - y): corner to corner,
+        # sum_i |g_i| extent_i (|g| times the height when g lies along an axis; with a tilted g,
+        # |g . extent| would let the components cancel)
+        e += float(np.abs(g) @ extent)
     if getattr(water, "method", "paper") == "paper" and pressure_form(water) != "density":  # density: none at rest
-        r = np.linalg.norm(_lattice(water.pressure_reach, water.spacing, water.dimension), axis=1)
-        e += 0.5 * water.alpha * float(np.sum(pair_potential(r, water.pressure_reach, water.softening * water.spacing,
-                                                             water.pressure_shift)))
+        e += 0.5 * water.alpha * _lattice_potential(water.pressure_reach, water.spacing, water.dimension,
+                                                    water.softening * water.spacing, water.pressure_shift)
     return e
+
+
+def inflow_speed(domain, emitter, obstacles, spacing: float) -> float:
+    """m/s: the fastest an emitter's inflow can be on average across the flow, by continuity.
+
+    An emitter holds its particles at its velocity v whatever pushes back, so it does work on the
+    water (a piston), and the water it drives speeds up where the flow narrows: the same flux
+    through a smaller cross-section. The inflow's own cross-section A_in (its zone's, within the
+    domain) through the narrowest cross-section the obstacles leave open across v's main axis,
+    A_open (`open_section`), reaches at most |v| max(1, A_in / A_open). A_open is at least one
+    spacing's gap (spacing^(D-1)): obstacles that seem to close the channel leave a loose bound,
+    not a false alarm. Two emitters never add up: each is its own zone, and their fluxes leave
+    through the open faces."""
+    v = np.asarray(emitter.velocity, dtype=float)
+    axis = int(np.argmax(np.abs(v)))
+    lower, upper = np.asarray(domain.lower, dtype=float), np.asarray(domain.upper, dtype=float)
+    width = np.clip(np.minimum(emitter.upper, upper) - np.maximum(emitter.lower, lower), 0.0, None)
+    inflow = float(np.prod(np.delete(width, axis)))
+    open_area = max(open_section(domain, axis, obstacles, spacing), spacing ** (len(lower) - 1))
+    return float(np.linalg.norm(v)) * max(1.0, inflow / open_area)
+
+
+SECTION_SAMPLES = 1_000_000  # most points open_section samples (its step grows past it)
+_SECTIONS: dict = {}  # open_section's results by the obstacles' poses (the guard asks every step)
+
+
+def open_section(domain, axis: int, obstacles, spacing: float) -> float:
+    """m^(D-1): the narrowest cross-section across `axis` that the obstacles leave open.
+
+    Sampled on a grid of step spacing / 2 (coarser past SECTION_SAMPLES points), over the
+    positions along the axis that some obstacle's bounding box reaches (elsewhere the whole
+    section is open); a sample counts as blocked within half a grid cell's diagonal of an
+    obstacle, so no obstacle between samples is missed, and the narrowing is overstated by at most
+    that much, never understated. `obstacles`: an ObstacleSet (None or empty: the domain's section)."""
+    lower, upper = np.asarray(domain.lower, dtype=float), np.asarray(domain.upper, dtype=float)
+    extent = upper - lower
+    full = float(np.prod(np.delete(extent, axis)))
+    if obstacles is None or not len(obstacles):
+        return full
+    key = (id(obstacles), tuple((id(ob), ob.pose_version) for ob in obstacles), axis, tuple(lower), tuple(upper), spacing)
+    if key not in _SECTIONS:
+        if len(_SECTIONS) > 64:
+            _SECTIONS.clear()
+        _SECTIONS[key] = _sample_open_section(lower, upper, axis, obstacles, spacing)
+    return _SECTIONS[key]
+
+
+def _sample_open_section(lower, upper, axis, obstacles, spacing) -> float:
+    d = len(lower)
+    boxes = obstacle_boxes(obstacles, d)
+    lo = max(min(b[0][axis] for b in boxes), lower[axis])
+    hi = min(max(b[1][axis] for b in boxes), upper[axis])
+    full = float(np.prod(np.delete(upper - lower, axis)))
+    if hi < lo:
+        return full  # every obstacle lies outside the domain
+    step = 0.5 * spacing
+    while np.prod(np.maximum(np.ceil((upper - lower) / step), 1)) > SECTION_SAMPLES:
+        step *= 1.5
+    axes = []
+    for b in range(d):  # cell centres, each axis split evenly
+        a, z = (lo, hi) if b == axis else (lower[b], upper[b])
+        n = max(int(np.ceil((z - a) / step)), 1)
+        axes.append(a + (np.arange(n) + 0.5) * (z - a) / n)
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, d)
+    blocked = obstacles.signed_distance(points) < 0.5 * step * math.sqrt(d)
+    blocked = np.moveaxis(blocked.reshape([len(a) for a in axes]), axis, 0).reshape(len(axes[axis]), -1)
+    open_fraction = 1.0 - blocked.mean(axis=1).max()  # the narrowest section along the axis
+    return full * float(open_fraction)
+
+
+def obstacle_boxes(obstacles, dimension: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The world bounding boxes (lower (D,), upper (D,)) of an ObstacleSet's obstacles at their
+    poses now: each mesh's local box, its 8 corners moved by the pose."""
+    boxes = []
+    for ob in obstacles:
+        corners = np.array(np.meshgrid(*np.asarray(ob.mesh.bounds, dtype=float).T, indexing="ij")).reshape(3, -1)
+        world = ob.matrix[:3, :3] @ corners + ob.matrix[:3, 3:4]
+        boxes.append((world.min(axis=1)[:dimension], world.max(axis=1)[:dimension]))
+    return boxes
+
+
+_TABLE_OBSTACLES: dict = {}  # a scene's [[obstacle]] tables, built once (their distance grids take seconds)
+
+
+def table_obstacles(scene):
+    """The ObstacleSet a Simulation of `scene` starts with (simulation.build_obstacles), cached by
+    the tables."""
+    key = (scene.obstacles, scene.dimension, obstacle_spacing(scene))
+    if key not in _TABLE_OBSTACLES:
+        if len(_TABLE_OBSTACLES) > 8:
+            _TABLE_OBSTACLES.clear()
+        _TABLE_OBSTACLES[key] = build_obstacles(scene)
+    return _TABLE_OBSTACLES[key]
+
+
+@functools.lru_cache(maxsize=256)
+def _lattice_potential(reach: float, spacing: float, dimension: int, r_min: float, shift: float) -> float:
+    """sum_j phi(|k_j| h) / alpha over a rest-lattice particle's neighbours (cached: the guard asks
+    every step)."""
+    r = np.linalg.norm(_lattice(reach, spacing, dimension), axis=1)
+    return float(np.sum(pair_potential(r, reach, r_min, shift)))
 
 
 def cfl_dt_bound(length: float, speed: float, courant: float = CFL) -> float:

@@ -12,7 +12,7 @@ from flowsim_app.cli import main
 from flowsim_app.stability.maps import smoke_maps
 from flowsim_core import stability as st
 from flowsim_core import stability_cases as sc
-from flowsim_core.guard import Guard, model_states
+from flowsim_core.guard import RUNAWAY_FACTOR, Guard, characteristic_speed, energy_ratio, model_states
 from flowsim_core.obstacles import ObstacleSet
 from flowsim_core.scenes import load_scene, scene_from_tables
 from flowsim_core.simulation import Simulation
@@ -93,15 +93,21 @@ def test_the_guard_rolls_back_every_blow_up_and_no_value_it_leaves_is_non_finite
     assert not np.isfinite(v).all() or np.abs(v).max() > guard.speed_limit
 
 
-@pytest.mark.xfail(strict=True, reason="the guard checks speeds against 50 x U only: a box that 'boils' at "
-                   "1.6 x CFL holds 9x all the energy it could ever free, at speeds up to 19 m/s, under the 50 m/s "
-                   "limit (the maps: 29-51 such runs per map of the paper's and the contact form). Proposed for "
-                   "guard.py: also roll back when the mean kinetic energy passes stability.ENERGY_FACTOR x "
-                   "stability.specific_energy_bound(scene)")
 def test_the_guard_sees_a_box_that_boils_past_the_cfl_bound():
-    run = sc.water_box(1.6 * box_bounds(pressure="contact")["water CFL"], pressure="contact")
-    assert run["class"] == sc.BLOWN_UP and run["energy_ratio"] > 5  # the failure is real and large
-    assert run["guard_step"] > 0
+    # at 1.6x CFL the box "boils": unguarded, it reaches 5x and more all the energy it could ever
+    # free, while every particle stays under the 50 x U speed limit, so only the energy check sees it
+    dt = 1.6 * box_bounds(pressure="contact")["water CFL"]
+    sim = Simulation(sc.box_scene(dt, pressure="contact"))
+    limit = RUNAWAY_FACTOR * characteristic_speed(sim.scene)
+    ratios, speeds = [], []
+    for _ in range(sc.MIN_STEPS):
+        sim.step()
+        ratios.append(energy_ratio(sim))
+        speeds.append(float(np.linalg.norm(sim.water.velocities, axis=1).max()))
+    assert max(ratios) > 5 and max(speeds) < limit  # the failure is real and large, and no speed shows it
+    run = sc.water_box(dt, pressure="contact")
+    assert run["class"] == sc.BLOWN_UP and run["energy_ratio"] > st.ENERGY_FACTOR
+    assert run["guard_step"] == run["failed_step"] > 0  # the guard's line is the maps': the same step
 
 
 def test_rule_c_past_beta_s_1_takes_no_power_of_a_negative():
@@ -177,8 +183,38 @@ def test_specific_energy_bound_counts_the_fall_the_inflow_and_the_lattice():
     assert st.specific_energy_bound(scene) == pytest.approx(fall + lattice, rel=1e-9)
     moving = scene.with_overrides(["water.block.0.velocity=[3.0, 4.0]"])
     assert st.specific_energy_bound(moving) == pytest.approx(fall + lattice + 12.5, rel=1e-9)
+    # a tilted g: the most a particle can fall is corner to corner, max g.(x - y) = sum |g_i| extent_i
+    # (3 x 0.15 + 4 x 0.10), not |g . extent| (0.05, the components cancelling)
+    tilted = scene.with_overrides(["water.gravity=[3.0, -4.0]"])
+    assert st.specific_energy_bound(tilted) == pytest.approx(3.0 * 0.15 + 4.0 * 0.10 + lattice, rel=1e-9)
     if sc.available(pressure="density"):  # the density form holds no energy at rest: S = 1 pushes nothing
         assert st.specific_energy_bound(sc.box_scene(1e-4, pressure="density")) == pytest.approx(fall, rel=1e-9)
+
+
+@pytest.mark.parametrize("scene, gap", [("channel-u", 0.6), ("narrows", 0.2)])
+def test_an_inflow_squeezed_past_the_obstacles_speeds_up_by_continuity(scene, gap):
+    # channel-u: the U (0.4 m across) leaves 0.6 of the 1 m channel; narrows: a gap of a fifth.
+    # The same flux through the narrowest section: |v| times the emitter's section (the whole
+    # channel) over the open one
+    s = load_scene(scene)
+    w = s.water
+    open_area = st.open_section(s.domain, 0, st.table_obstacles(s), w.spacing)
+    # sampled at h/2, blocked within half a cell's diagonal of the obstacle (on each side of a gap,
+    # and one sample's rounding): the narrowing is overstated by at most 2 (0.71 + 0.5) h/2, never understated
+    assert gap - 1.21 * w.spacing <= open_area <= gap
+    speed = st.inflow_speed(s.domain, w.emitters[0], st.table_obstacles(s), w.spacing)
+    assert speed == pytest.approx(np.linalg.norm(w.emitters[0].velocity) / open_area, rel=1e-12)
+    # the bound takes the squeezed inflow's head (its v^2 / 2, plus its push: as much again), with the
+    # tables' obstacles as with the built ones
+    sim = Simulation(s)
+    assert st.specific_energy_bound(s) == st.specific_energy_bound(s, sim.obstacles) >= speed**2  # the head v^2
+    assert st.open_section(s.domain, 0, None, w.spacing) == pytest.approx(1.0)  # no obstacle: the channel
+
+
+def test_an_inflow_into_a_wider_domain_keeps_its_speed():
+    # inflow-both-sides: two 0.3 m jets into a 1.2 m box; spreading out, they never speed up
+    s = load_scene("inflow-both-sides")
+    assert [st.inflow_speed(s.domain, e, None, s.water.spacing) for e in s.water.emitters] == [1.0, 1.0]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -239,11 +275,9 @@ def test_slow_particles_against_a_plate_stay_in_the_box():
     assert sc.plate_impact(0.5 * h / dt, 0.5)["class"] == sc.STABLE
 
 
-@pytest.mark.xfail(strict=True, reason="boundaries.collide reflects off the walls, then off the obstacles: a "
-                   "particle bounced off the plate near the floor can end the step beyond the floor (the next "
-                   "step's walls put it back; through an open face it would be removed). Seen from about "
-                   "2 spacings a step in the obstacle map")
 def test_fast_particles_against_a_plate_stay_in_the_box():
+    # 16 spacings a step: a particle bounced off the plate near the floor used to end beyond it
+    # (boundaries.collide now walls its strays again)
     h, dt = step_scale()
     assert sc.plate_impact(16 * h / dt, 0.5)["outside"] == 0
 

@@ -480,11 +480,21 @@ def rule_a_safe_fraction(water) -> float:
     return RULE_A_SAFE[form]
 
 
+# PBF's step is not bounded by its CFL dt: the neighbour list is built on the predicted positions
+# and the constraint projection is unconditionally stable. All 200 PBF runs of the full maps were
+# stable up to 13x the CFL dt (docs/stability/summary-full.txt); 4x keeps a factor of 3 from the
+# largest tried. Past it the front's accuracy falls, not the step (tools/dam_break.py).
+PBF_CFL_SAFE = 4.0
+
+
 def safe_bounds(scene, speed: float | None = None, dt: float | None = None, fill: float | None = None) -> Bounds:
-    """scene_bounds with rule (a)'s limit cut to its measured safe share: the region the viewer
-    should warn outside of (`margin` < 1). The other limits are their own safe region."""
+    """scene_bounds with rule (a)'s limit cut to its measured safe share, and PBF's CFL limit
+    raised to its measured safe multiple: the region the viewer should warn outside of (`margin`
+    < 1). The other limits are their own safe region."""
     bounds = scene_bounds(scene, speed, dt, fill)
     limits = dict(bounds.limits)
     if "rule (a)" in limits:
         limits["rule (a)"] *= rule_a_safe_fraction(scene.water)
+    if scene.water is not None and getattr(scene.water, "method", "paper") == "pbf" and "water CFL" in limits:
+        limits["water CFL"] *= PBF_CFL_SAFE
     return Bounds(dt=bounds.dt, limits=limits, beta_fill=bounds.beta_fill)

@@ -95,3 +95,29 @@ def test_a_tiny_chart_runs_end_to_end_on_a_cluster_and_a_rerun_comes_from_the_ca
 def test_an_unknown_scene_is_bad_input(tmp_path, capsys):
     assert main(["chart", "--scene", "no-such-scene", "--out", str(tmp_path)]) == 2
     assert "unknown scene" in capsys.readouterr().err
+
+
+def _row(study, dt, error, cost, default=False):
+    return {"scene": "dam-break-2d", "measure": "dam-break front", "method": "paper", "integrator": "", "study": study,
+            "default": default, "dt": dt, "error": error, "cost": cost, "status": "", "overrides": f"water.dt={dt}"}
+
+
+def test_the_cheapest_point_meeting_a_target_must_lie_inside_the_safe_region():
+    from flowsim_app.chart.targets import defaults_against_targets
+
+    # dam-break-2d's density form is safe to 0.35 of rule (a)'s bound (stability.RULE_A_SAFE):
+    # dt = 2.5e-4 (0.5 of it) meets the 10 % target more cheaply, but is no default
+    rows = [_row("default", 1.25e-4, 0.058, 15.6, default=True), _row("dt", 2.5e-4, 0.057, 5.7),
+            _row("spacing", 1.25e-4, 0.171, 1.8)]
+    (t,) = defaults_against_targets(rows)
+    assert t["tolerance"] == 0.10 and t["default_is_cheapest"] and t["cheapest_cost"] == 15.6
+    # a safe point that meets it and costs less is the cheapest, and the default is not
+    rows.append(_row("dt", 1.5e-4, 0.06, 11.0))
+    (t,) = defaults_against_targets(rows)
+    assert not t["default_is_cheapest"] and t["cheapest_meeting"] == "dt paper dt=0.00015"
+    # another method is no candidate (the paper's model stays the default), nor is a point cheaper
+    # only within the costs' noise
+    rows[-1] = _row("dt", 1.5e-4, 0.06, 14.0)
+    rows.append({**_row("dt", 5e-4, 0.08, 11.0), "method": "pbf"})
+    (t,) = defaults_against_targets(rows)
+    assert t["default_is_cheapest"]

@@ -27,6 +27,7 @@ from flowsim_core.pbf import (
 )
 from flowsim_core.scenes import load_scene, scene_names
 from flowsim_core.simulation import Simulation
+from flowsim_core.stability import safe_bounds
 from flowsim_core.validation.dam_break import dam_break_errors, dam_break_front
 from flowsim_core.water import Box, WaterParams, init_water, lattice_points, settle_water, step_water
 
@@ -297,16 +298,22 @@ def test_pbf_dam_break_3d_front_tracks_the_experiment():
     assert abs(rel.mean()) < 0.02
 
 
-def test_the_3d_dam_breaks_draft_level_is_pbf_and_stays_within_10_percent():
-    """dam-break-3d's draft (its [quality] table: PBF at 3x its CFL dt, K = 3, R = 1.5 h, a tank
-    13 layers across) is what the viewer's Quality control runs for speed; it must still be a dam
-    break."""
-    scene = load_scene("dam-break-3d", quality="draft")
-    assert scene.water.method == "pbf"
-    T, Z, _ = dam_break_front("dam-break-3d", [], quality="draft")
+# measured with tools/dam_break.py --quality draft: 5.4 % (2D), 7.0 % (3D); each draft's XSPH c
+# was chosen on that run, so these pin the calibration rather than predict it
+DRAFT_FRONT = {"dam-break-2d": 0.054, "dam-break-3d": 0.070}
+
+
+@pytest.mark.parametrize("name", sorted(DRAFT_FRONT))
+def test_the_dam_breaks_draft_level_is_pbf_and_stays_within_10_percent(name):
+    """Each dam break's draft (its [quality] table: PBF at about 3x its CFL dt, K = 3) is what the
+    viewer's Quality control runs for speed; it must still be a dam break, and inside the safe
+    region the viewer warns outside of."""
+    scene = load_scene(name, quality="draft")
+    assert scene.water.method == "pbf" and safe_bounds(scene).margin >= 1.0
+    T, Z, _ = dam_break_front(name, [], quality="draft")
     rel = np.array([(zm - z) / z for _, _, z, zm in dam_break_errors(T, Z)])
-    # 10 % is the paper model's own target (issue #9); measured 7.0 % (c = 0.2 was chosen on this
-    # run, so this pins the calibration rather than predicting it)
+    # 10 % is the paper model's own target (issue #9), about 3 points above each measured figure:
+    # the flow is chaotic, and neighbouring dt moved the 2D front between 5.4 and 7.3 %
     assert np.abs(rel).max() < 0.10
 
 

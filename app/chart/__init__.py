@@ -21,6 +21,7 @@ from ..sweep import executor_for, run_points
 from . import plan as planning
 from .plot import draw
 from .table import build_rows, write_csv
+from .targets import write_targets
 
 COST_NOTE = ("cost: seconds per simulated second of the steps alone (1 / real-time factor) on one core: one numba thread "
              "per point, timed by its CPU clock (its wall time on a free core; the wall clock, swung by other work on "
@@ -50,11 +51,17 @@ def cmd_chart(args) -> int:
         results = run_points(points, executor, out / "cache", progress)
     rows, orders = build_rows(results)
     write_csv(rows, out / "chart.csv")
+    targets = write_targets(rows, out / "targets.csv")
     note = COST_NOTE.format(warmup=WARMUP_STEPS, workers=args.workers or 1, cores=os.cpu_count())
     draw(rows, orders, out / "chart.png", note)
     wall = time.perf_counter() - start
     print(f"wrote {out / 'chart.csv'} ({len(rows)} rows) and {out / 'chart.png'}: {len(computed)} points computed, "
           f"{len(points) - len(computed)} from the cache, in {wall:.0f} s", file=sys.stderr)
+    for t in targets:
+        verdict = "the default is the cheapest" if t["default_is_cheapest"] else f"cheapest: {t['cheapest_meeting']}"
+        print(f"  target {t['scene']}: {t['measure']} <= {t['tolerance']:.3g}; default {t['default_error']:.3g} at "
+              f"{t['default_cost']:.3g} core-s per s; {verdict} ({t['cheapest_error']:.3g} at {t['cheapest_cost']:.3g})",
+              file=sys.stderr)
     for (scene, method), o in sorted(orders.items()):
         print(f"  self-convergence {scene} {method}: order {o.get('dt', math.nan):.2f} in dt, "
               f"{o.get('h', math.nan):.2f} in h", file=sys.stderr)

@@ -1,0 +1,106 @@
+"""Each scene's accuracy target, and the cheapest point of the chart that meets it (issue 9 §4: a
+scene defaults to that point). `targets.csv` lists, per scene, its target, its shipped default's
+error and cost, and the cheapest charted point of the default's own water method (the paper's
+model stays water's default) that meets the target inside the safe region (the measured safe share
+of every stability bound, flowsim_core.stability.safe_bounds: a default the viewer would warn
+about is no default).
+
+The tolerances, with their reasons:
+  dam-break front     10 %: the issue's target for the paper's model against Martin & Moyce.
+  self-convergence    10 %: the flow's binned velocity field against its fine run (dt / 8, h / 2),
+                      held to the dam break's tolerance against experiment.
+  smoke image         twice the scene's noise floor: the image may differ from a fine-dt run by no
+                      more than twice what another random seed alone changes (the eye cannot tell
+                      the rest from chance).
+  flame height        20 %: a chosen tolerance, not a derived one (the flame is the least converged
+                      model: its height moves by 17 % from dt to dt / 8 at the default).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+
+from flowsim_core.scenes import load_scene
+from flowsim_core.stability import safe_bounds
+
+
+@dataclass(frozen=True)
+class Target:
+    measure: str  # a chart measure (table.MEASURES' names)
+    tolerance: float  # the error it may reach; with `of_noise`, a multiple of the noise floor
+    of_noise: bool = False
+
+
+DAM_BREAK = Target("dam-break front", 0.10)
+FLOW = Target("self-convergence", 0.10)
+SMOKE = Target("smoke image", 2.0, of_noise=True)
+TARGETS = {
+    "dam-break-2d": DAM_BREAK, "dam-break-3d": DAM_BREAK,
+    "channel-circle": FLOW, "channel-u": FLOW, "narrows": FLOW, "inflow-both-sides": FLOW, "stream-3d": FLOW,
+    "chimney": SMOKE, "cigarette": SMOKE, "smoke-obstacle": SMOKE,
+    "flame": Target("flame height", 0.20),
+}
+COST_NOISE = 0.8  # a point is cheaper than the default only below 0.8 x its cost: costs (CPU seconds on
+# a shared host) of the same work moved by up to 20 % between points of one chart
+CANDIDATES = {"default", "draft", "dt", "spacing", "radius", "count"}  # not the fine runs nor their twins
+
+
+def inside_safe_region(row: dict) -> bool:
+    scene = load_scene(row["scene"], row["overrides"].split())
+    return safe_bounds(scene).margin >= 1.0
+
+
+def tolerance(target: Target, rows: list[dict], scene: str) -> float:
+    if not target.of_noise:
+        return target.tolerance
+    floors = [r["error"] for r in rows if r["scene"] == scene and r["measure"] == target.measure
+              and r["study"] == "noise" and _finite(r["error"])]
+    return target.tolerance * min(floors) if floors else math.nan
+
+
+def defaults_against_targets(rows: list[dict]) -> list[dict]:
+    """One row per charted scene with a target: the default's error and cost, and the cheapest
+    point that meets the target inside the safe region."""
+    out = []
+    for scene in sorted({r["scene"] for r in rows} & set(TARGETS)):
+        target = TARGETS[scene]
+        tol = tolerance(target, rows, scene)
+        mine = [r for r in rows if r["scene"] == scene and r["measure"] == target.measure and not r["status"]
+                and r["study"] in CANDIDATES and _finite(r["error"]) and _finite(r["cost"])]
+        default = next((r for r in mine if r["default"]), None)
+        if default is not None:  # the paper's model stays water's default method (issue 9 §2)
+            mine = [r for r in mine if r["method"] == default["method"]]
+        meeting = [r for r in mine if r["error"] <= tol and inside_safe_region(r)]
+        best = min(meeting, key=lambda r: r["cost"], default=None)
+        if default in meeting and best["cost"] > COST_NOISE * default["cost"]:
+            best = default  # cheaper only within the costs' noise
+        out.append({
+            "scene": scene, "measure": target.measure, "tolerance": tol,
+            "default_error": default["error"] if default else math.nan,
+            "default_cost": default["cost"] if default else math.nan,
+            "cheapest_meeting": _label(best), "cheapest_error": best["error"] if best else math.nan,
+            "cheapest_cost": best["cost"] if best else math.nan,
+            "default_is_cheapest": best is not None and best is default,
+        })
+    return out
+
+
+def _label(row: dict | None) -> str:
+    if row is None:
+        return "none"
+    return f"{row['study']} {row['method'] or row['integrator']} dt={row['dt']:.3g}"
+
+
+def write_targets(rows: list[dict], path) -> None:
+    table = defaults_against_targets(rows)
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(table[0]) if table else ["scene"])
+        writer.writeheader()
+        writer.writerows(table)
+    return table
+
+
+def _finite(x) -> bool:
+    return isinstance(x, float | int) and math.isfinite(x)

@@ -6,7 +6,10 @@ private API but viser_guard.py):
   drawing.py       what is drawn, as plain numpy: colours, trails, eddy circles, cameras;
   sliders.py       which parameters get a slider, their ranges, slider values <-> parameters;
   bounds.py        the margin to the stability bounds, the warnings, auto dt, the real-time factor;
-  controls.py      the control panels (Controls), their `Commands` protocol, the set of them (Panels);
+  commands.py      `Commands`, the protocol a panel sends by (the Viewer implements it);
+  control_checks.py  each control's check of what a browser sends, the refusals (a panel's base);
+  panels.py        the set of panels on show (Panels), kept in sync, asked for a control's check;
+  controls.py      a control panel (Controls): its folders and widgets, its obstacle gizmos;
   obstacle_map.py  the viewer's uids and labels for the core's obstacles; placing a new mesh;
   frame.py         a frame copied out of the simulation, its statistics and measures; the stream thread;
   panel.py         the live panel and the charts;
@@ -22,7 +25,7 @@ private API but viser_guard.py):
 from .capture import on_white as on_white
 from .capture import recording_html as recording_html
 from .classroom import PRESENTER_PATH as PRESENTER_PATH
-from .controls import Commands as Commands
+from .commands import Commands as Commands
 from .controls import Controls as Controls
 from .data import DisplaySettings as DisplaySettings
 from .data import Frame as Frame

@@ -1,18 +1,13 @@
 """The viewer's control panels: one `Controls` per panel (on `server.gui` for everyone, or on one
 presenter's `client.gui`), and `Panels`, the set of them that the simulation thread keeps in sync.
 
-Callbacks only ask for something (a parameter, a flag, a command) through `Commands`, the small
-protocol the Viewer implements; the Viewer's simulation thread does it. Values set by code (client
-None) are ignored, so syncing one panel from another cannot loop.
+Callbacks only ask for something (a parameter, a flag, a command) through `Commands` (commands.py),
+the small protocol the Viewer implements; the Viewer's simulation thread does it. Values set by code
+(client None) are ignored, so syncing one panel from another cannot loop. Each control's check of
+what a browser sends, and the refusals, are control_checks.py's.
 """
 
 from __future__ import annotations
-
-import math
-import threading
-from collections.abc import Callable, Sequence
-from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 
@@ -21,7 +16,10 @@ from flowsim_core.scenes import QUALITY_LEVELS
 from flowsim_core.water import WATER_SPECS
 
 from .bounds import AUTO_FRACTION, AUTO_RANGE
-from .data import DISPLAY_RANGES, DisplaySettings, ObstacleView, Origin, SceneInfo
+from .commands import Commands
+from .control_checks import CheckedPanel, shown
+from .data import DISPLAY_RANGES, DisplaySettings, Origin, SceneInfo
+from .panels import Panels as Panels  # where the other modules have always found it
 from .sliders import (
     OBSTACLE_SCALE,
     SEED_MAX,
@@ -43,62 +41,7 @@ DT_KEYS = ("water.dt", "scene.dt")  # the dt sliders: auto dt sets dt instead
 DEFAULT_DISPLAY = DisplaySettings()  # what a panel shows for a stored setting it cannot
 
 
-class Commands(Protocol):
-    """What a panel sends (and the little it reads back): the Viewer is one."""
-
-    scene_names: Sequence[str]  # the scene dropdown's choices
-    display: DisplaySettings  # read to set the Display checkboxes
-
-    @property
-    def playing(self) -> bool: ...
-
-    @property
-    def recording(self) -> bool: ...
-
-    @property
-    def auto_dt(self) -> bool: ...
-
-    @property
-    def scene(self): ...  # the running Scene, with the parameters set so far
-
-    def obstacle_list(self) -> tuple[ObstacleView, ...]: ...
-
-    def mesh_choices(self) -> list[str]: ...
-
-    def request_switch(self, name: str, origin: Origin | None = None, wait: bool = False) -> None: ...
-
-    def request_play(self, playing: bool) -> None: ...
-
-    def request_step(self) -> None: ...
-
-    def request_reset(self, seed: int | None = None, origin: Origin | None = None) -> None: ...
-
-    def request_param(self, key: str, value, origin: Origin | None = None, reset: bool = False) -> None: ...
-
-    def request_auto_dt(self, on: bool) -> None: ...
-
-    def request_quality(self, quality: str, origin: Origin | None = None) -> None: ...
-
-    def request_pose(self, uid: int, position, wxyz, origin: Origin | None = None) -> None: ...
-
-    def request_scale(self, uid: int, factor: float, origin: Origin | None = None) -> None: ...
-
-    def request_remove(self, uid: int, origin: Origin | None = None) -> None: ...
-
-    def request_add_asset(self, filename: str, client=None) -> int | None: ...
-
-    def request_add_upload(self, name: str, content: bytes, client=None) -> int | None: ...
-
-    def set_display(self, attr: str, value) -> None: ...
-
-    def toggle_record(self, client=None) -> Path | None: ...
-
-    def snapshot(self, client=None) -> Path | None: ...
-
-    def notify(self, client, title: str, body: str, color, **kw): ...  # to one client (None: all)
-
-
-class Controls:
+class Controls(CheckedPanel):
     """One control panel and its obstacle gizmos. `gui` and `scene_api` are server-wide (open
     classroom) or one presenter client's (`client` then set).
 
@@ -110,11 +53,10 @@ class Controls:
     every other browser and close each of them with it."""
 
     def __init__(self, viewer: Commands, gui, scene_api, client=None):
-        self.viewer = viewer
+        super().__init__(viewer)
         self.gui = gui
         self.scene_api = scene_api
         self.client = client
-        self.lock = threading.RLock()
         self._folders: list = []
         self._sliders: dict[int, tuple[SliderSpec, object]] = {}
         self._bounds: dict[int, tuple[float, float]] = {}  # id(slider) -> its (min, max)
@@ -129,33 +71,6 @@ class Controls:
         self.obstacle_select = None
         self.auto_box = None
         self.method_select = None
-
-    # -- what a browser sends --------------------------------------------------------------------
-
-    def _on_value(self, handle, check: Callable, act: Callable, in_force: Callable) -> None:
-        """When a browser changes `handle`: `act(check(value), client)`. A value `check` refuses
-        (ValueError) is not acted on: its sender is told why, and `handle` shows `in_force()`."""
-
-        def update(event):
-            if event.client is None:  # set by code
-                return
-            try:
-                value = check(event.target.value)
-            except (ValueError, TypeError) as exc:
-                self._refuse(event.client, handle, str(exc), in_force)
-                return
-            act(value, event.client)
-
-        handle.on_update(update)
-
-    def _refuse(self, client, handle, why: str, in_force: Callable) -> None:
-        label = getattr(handle, "label", "")
-        self.viewer.notify(client, "Refused", f"{label}: {why}" if label else why, "red", auto_close=10)
-        with self.lock:
-            try:
-                handle.value = in_force()
-            except Exception:  # a removed handle (a rebuild meanwhile): the rebuild shows the value
-                pass
 
     # -- building --------------------------------------------------------------------------------
 
@@ -419,7 +334,9 @@ class Controls:
             want = {o.uid: o for o in obstacles}
             for uid in list(self._gizmos):
                 if uid not in want:
-                    self._gizmos.pop(uid).remove()
+                    gizmo = self._gizmos.pop(uid)
+                    self._forget_checks(gizmo)
+                    gizmo.remove()
             for uid, o in want.items():
                 if uid not in self._gizmos:
                     self._gizmos[uid] = self._make_gizmo(o, info)
@@ -444,13 +361,20 @@ class Controls:
             position=tuple(o.position), wxyz=tuple(o.wxyz), visible=v.display.gizmos,
         )
 
+        def check(pose, uid=o.uid):
+            """(position, wxyz) as a browser sends them -> (position, unit wxyz), or ValueError."""
+            try:
+                return checked_pose(pose[0], pose[1], info.lower, info.upper)
+            except (ValueError, TypeError) as exc:
+                raise ValueError(f"obstacle {uid}: {exc}") from None
+
         def moved(event, uid=o.uid):
             if event.client is None:
                 return
             try:
-                position, wxyz = checked_pose(event.target.position, event.target.wxyz, info.lower, info.upper)
-            except (ValueError, TypeError) as exc:
-                v.notify(event.client, "Refused", f"obstacle {uid}: {exc}", "red", auto_close=10)
+                position, wxyz = check((event.target.position, event.target.wxyz))
+            except ValueError as exc:
+                v.notify(event.client, "Refused", str(exc), "red", auto_close=10)
                 view = next((ob for ob in v.obstacle_list() if ob.uid == uid), None)
                 if view is not None:
                     self.move_gizmo(uid, view.position, view.wxyz)
@@ -458,6 +382,7 @@ class Controls:
             v.request_pose(uid, position, wxyz, Origin(self, event.client))
 
         gizmo.on_update(moved)
+        self._register_check(gizmo, check)
         return gizmo
 
     def show_gizmos(self, visible: bool) -> None:
@@ -492,6 +417,7 @@ class Controls:
                 except Exception:
                     pass
             self._gizmos = {}
+            self._forget_checks()
             self._sliders = {}
             self._bounds = {}
             self.play_button = None
@@ -501,16 +427,6 @@ class Controls:
             self.method_select = None
 
 
-def shown(value, lo: float, hi: float, default: float) -> float:
-    """A stored setting as a slider of [lo, hi] can show it: clamped, `default` if not a number
-    (a panel is built whole whatever was stored)."""
-    try:
-        x = float(value)
-    except (TypeError, ValueError, OverflowError):
-        return float(default)
-    return min(max(x, lo), hi) if math.isfinite(x) else float(default)
-
-
 def quality_hint(scene) -> str:
     """The Quality control's hint: what each level changes in this scene."""
     if not scene.quality:
@@ -518,73 +434,3 @@ def quality_hint(scene) -> str:
     levels = [f"{q}: {', '.join(scene.quality[q]) or 'as written'}" for q in QUALITY_LEVELS
               if q in scene.quality]
     return "Reloads the scene. balanced: the scene as written; " + "; ".join(levels)
-
-
-class Panels:
-    """Every control panel on show. The GUI's threads add and drop panels (a presenter unlocks, a
-    browser leaves) while the simulation thread syncs them: all under one lock."""
-
-    def __init__(self):
-        self.lock = threading.RLock()
-        self._items: list[Controls] = []
-
-    def __len__(self) -> int:
-        return len(self._items)
-
-    def items(self) -> list[Controls]:
-        with self.lock:
-            return list(self._items)
-
-    def add(self, controls: Controls, info: SceneInfo | None) -> None:
-        """Show `controls`, built for the running scene (if one runs yet)."""
-        with self.lock:
-            self._items.append(controls)
-            if info is not None:
-                controls.build(info)
-
-    def drop_client(self, client_id: int) -> None:
-        with self.lock:
-            self._items = [c for c in self._items if c.client is None or c.client.client_id != client_id]
-
-    def build(self, info: SceneInfo) -> None:
-        with self.lock:
-            for c in self._items:
-                c.build(info)
-
-    def show_param(self, key: str, scene, skip: Controls | None = None) -> None:
-        """The scene's value of `key` on every panel but `skip` (the one that set it)."""
-        with self.lock:
-            for c in self._items:
-                if c is not skip:
-                    c.show_param(key, scene)
-
-    def show_playing(self, playing: bool) -> None:
-        with self.lock:
-            for c in self._items:
-                c.show_playing(playing)
-
-    def show_recording(self, recording: bool) -> None:
-        with self.lock:
-            for c in self._items:
-                c.show_recording(recording)
-
-    def show_gizmos(self, visible: bool) -> None:
-        with self.lock:
-            for c in self._items:
-                c.show_gizmos(visible)
-
-    def show_auto_dt(self, on: bool) -> None:
-        with self.lock:
-            for c in self._items:
-                c.show_auto_dt(on)
-
-    def sync_gizmos(self, obstacles: tuple[ObstacleView, ...]) -> None:
-        with self.lock:
-            for c in self._items:
-                c.sync_gizmos(obstacles)
-
-    def move_gizmo(self, view: ObstacleView, skip: Controls | None = None) -> None:
-        with self.lock:
-            for c in self._items:
-                if c is not skip:
-                    c.move_gizmo(view.uid, view.position, view.wxyz)

@@ -97,7 +97,7 @@ class Viewer:
         self.port = self.server.get_port()
         self.guard = ViserGuard(self.server, origins=allowed_origins(self.host, self.port, self.allow_origins),
                                 upload_bytes=obstacle_mesh.MAX_BYTES, render_pixels=MAX_SNAPSHOT_PIXELS,
-                                notify=self.notify, log=self.log)
+                                notify=self.notify, log=self.log, value_check=self.panels.check_for)
         for note in self.guard.install():
             self.log(note)
         self.server.gui.configure_theme(control_width="medium", show_share_button=False,

@@ -15,7 +15,12 @@ The guard (`ViserGuard(server, ...).install()`), a firewall for every message a 
   * a share-URL request is refused (viser would open a public tunnel for any browser);
   * a GUI update may carry a value only, of the control's own kind, for a control of the shared
     panel or of that browser's own panel (viser would set any field of the handle: its callbacks,
-    `removed`, its props);
+    `removed`, its props), and a value that control's own check refuses (`value_check`, the
+    panel's ranges and options) never reaches viser: viser echoes a value to every other browser
+    before any callback of the server's runs, so a refusal there would come after the others saw it;
+  * a gizmo's pose is checked the same way (`value_check` of the gizmo), before viser echoes it
+    to the others (and before viser's own reading of it, which closes the sender's connection when
+    a pose is not numbers);
   * an upload is capped in size and checked as it streams in, at most one in flight per browser
     (viser believes the declared size and holds every part until the last);
   * a render (Snapshot) must be a PNG whose header asks for at most `render_pixels` pixels, and
@@ -61,6 +66,7 @@ PASSED = ("ViewerCameraMessage", "GuiButtonHoldMessage", "ScenePointerMessage", 
           "SceneNodeClickMessage", "LocalStorageGetItemResponseMessage", "CommandTriggerMessage",
           "GuiFormSubmitMessage")
 # everything else is dropped, e.g. GuiFormDirtyMessage (viser rebroadcasts it as sent; flowsim has no forms)
+SENT = ("SetPositionMessage", "SetOrientationMessage")  # what the guard sends back: a gizmo put back
 
 
 def viser_unchecked() -> str | None:
@@ -205,6 +211,20 @@ def value_fits(current, value) -> bool:
     return _scalar_fits(current, value)
 
 
+def viser_cast(current, value):
+    """`value` as viser casts it for a control whose value is `current` (GuiApi._handle_gui_updates):
+    to the type of the value, or of a tuple's first item. Only for a value that `value_fits`."""
+    if isinstance(current, tuple):
+        return tuple(type(current[0])(v) for v in value)
+    return type(current)(value)
+
+
+def _numbers(value, most: int = 8) -> bool:
+    """A list of at most `most` plain numbers (what viser reads a pose from)."""
+    return (isinstance(value, (list, tuple)) and len(value) <= most
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value))
+
+
 def _scalar_fits(current, value) -> bool:
     if isinstance(current, bool):
         return isinstance(value, bool)
@@ -245,10 +265,13 @@ class ViserGuard:
     """Checks every message browsers send to `server` (see the module's docstring). `origins`: the
     Origin headers accepted (None: any); `upload_bytes`: the largest upload, and `upload_total`
     the most held at once by all browsers; `render_pixels`: the largest render accepted;
-    `notify(client, title, body, color)` tells a browser; `log(text)` the server's log."""
+    `notify(client, title, body, color)` tells a browser; `log(text)` the server's log;
+    `value_check(handle)`: the check the viewer applies to a control's (or a gizmo's) values, a
+    function that raises ValueError or TypeError with the reason, or None for none."""
 
     def __init__(self, server, *, origins: frozenset[str] | None, upload_bytes: int, render_pixels: int,
-                 notify: Callable, log: Callable[[str], None], upload_total: int | None = None):
+                 notify: Callable, log: Callable[[str], None], upload_total: int | None = None,
+                 value_check: Callable[[object], Callable | None] | None = None):
         self.server = server
         self.origins = origins
         self.upload_bytes = int(upload_bytes)
@@ -256,9 +279,12 @@ class ViserGuard:
         self.render_pixels = int(render_pixels)
         self._notify = notify
         self._log = log
+        self._value_check = value_check
         self._uploads: dict[str, _Upload] = {}
         self._note_budget: dict[int, tuple[float, float]] = {}  # per browser: (notes it may get, when)
         self._quiet: dict[int, int] = {}  # refusals not told, per browser
+        self._latest: dict[int, tuple] = {}  # per browser: the latest refusal not told yet
+        self._later: set[int] = set()  # browsers whose latest refusal is to be told soon
         self.refused: list[tuple[int, str]] = []  # (client id, what), the latest few, for tests and logs
         self._lock = threading.Lock()
         self._loop = None
@@ -270,9 +296,9 @@ class ViserGuard:
         notes = []
         try:
             ws = self.server._websock_server
-            self._ws = ws
             self._loop = ws._broadcast_buffer.event_loop
             self._messages = _message_classes()
+            self._ws = ws
         except AttributeError as exc:
             return [f"the viser guard is not installed ({exc}): browsers are not checked"]
         self._own_event(ws._broadcast_buffer)
@@ -337,8 +363,10 @@ class ViserGuard:
             await self.server.scene._drop_active_drags_for_client(client_id)
         except Exception:  # viser changed: its own disconnect still frees counted clients
             pass
-        self._note_budget.pop(client_id, None)
-        self._quiet.pop(client_id, None)
+        with self._lock:
+            self._note_budget.pop(client_id, None)
+            self._quiet.pop(client_id, None)
+            self._latest.pop(client_id, None)
 
     # -- the firewall ----------------------------------------------------------------------------
 
@@ -381,6 +409,8 @@ class ViserGuard:
             return self._upload_part(client_id, message)
         if kind == "GetRenderResponseMessage":
             return self._render(client_id, message)
+        if kind == "TransformControlsUpdateMessage":
+            return self._pose(client_id, message)
         return kind in PASSED
 
     def _gui_update(self, client_id: int, message) -> bool:
@@ -398,7 +428,66 @@ class ViserGuard:
         if type(handle).__name__ == "GuiUploadButtonHandle" or not value_fits(current, value):
             self._revert(client_id, message.uuid, handle)
             raise _Refused("Refused", f"{label}: {_short(value)} is not a value for this control")
+        why = self._checked(handle, viser_cast(current, value))
+        if why is not None:
+            self._revert(client_id, message.uuid, handle)
+            raise _Refused("Refused", f"{label}: {why}")
         return True
+
+    def _checked(self, handle, value) -> str | None:
+        """Why the viewer's own check of `handle` refuses `value` (None: it takes it, or has none)."""
+        check = self._value_check(handle) if self._value_check is not None else None
+        if check is None:
+            return None
+        try:
+            check(value)
+        except (ValueError, TypeError) as exc:
+            return str(exc) or type(exc).__name__
+        return None
+
+    def _pose(self, client_id: int, message) -> bool:
+        """A gizmo dragged: its pose checked before viser reads it or echoes it to the others."""
+        name, position, wxyz = message.name, message.position, message.wxyz
+        if not isinstance(name, str):
+            raise TypeError("name")
+        handle = self._gizmo(client_id, name)
+        if handle is None:
+            return True  # not a gizmo of this browser's: viser ignores it
+        check = self._value_check(handle) if self._value_check is not None else None
+        if check is None:
+            if not (_numbers(position, 3) and len(position) == 3 and _numbers(wxyz, 4) and len(wxyz) == 4):
+                raise TypeError("position or wxyz")
+            return True
+        why = self._checked(handle, (position, wxyz))
+        if why is not None:
+            self._put_back(client_id, name, handle)
+            raise _Refused("Refused", why)
+        return True
+
+    def _gizmo(self, client_id: int, name: str):
+        """The transform gizmo `name` of the shared scene or of this browser's own, None if neither."""
+        apis = [self.server.scene]
+        client = self.server.get_clients().get(client_id)
+        if client is not None:
+            apis.append(client.scene)
+        for api in apis:
+            handle = getattr(api, "_handle_from_transform_controls_name", {}).get(name)
+            if handle is not None and not handle._impl.removed:
+                return handle
+        return None
+
+    def _put_back(self, client_id: int, name: str, handle) -> None:
+        """Show the refused browser the gizmo where the server has it."""
+        client = self.server.get_clients().get(client_id)
+        if client is None:
+            return
+        try:
+            wxyz, position = tuple(map(float, handle._impl.wxyz)), tuple(map(float, handle._impl.position))
+            connection = client._websock_connection
+            connection.queue_message(self._messages["SetOrientationMessage"](name=name, wxyz=wxyz))
+            connection.queue_message(self._messages["SetPositionMessage"](name=name, position=position))
+        except Exception:
+            pass
 
     def _input_handle(self, client_id: int, uuid: str):
         """The control `uuid` of the shared panel or of this browser's own, None if neither."""
@@ -504,7 +593,9 @@ class ViserGuard:
 
     def _note(self, client_id: int, what: str, *, tell: bool = True, title: str = "", body: str = "") -> None:
         """Log a refusal and tell the browser (NOTES_BURST at once, then one each NOTE_EVERY_S: a
-        flood of bad messages is not a flood of notifications)."""
+        flood of bad messages is not a flood of notifications). A refusal not told at once is told
+        when the browser may be told again, the latest one with a count of the others: a browser
+        learns of every refusal, soon, however many it caused."""
         with self._lock:
             self.refused = [*self.refused[-99:], (client_id, what)]
             now = time.monotonic()
@@ -514,11 +605,37 @@ class ViserGuard:
             self._note_budget[client_id] = (budget - 1.0 if due else budget, now)
             if due:
                 quiet, self._quiet[client_id] = self._quiet.get(client_id, 0), 0
+                self._latest.pop(client_id, None)
             else:
                 self._quiet[client_id] = self._quiet.get(client_id, 0) + 1
-        if not due:
-            return
-        more = f" ({quiet} more since)" if quiet else ""
+                self._latest[client_id] = (what, tell, title, body)
+                later = client_id not in self._later
+                self._later.add(client_id)
+        if due:
+            self._tell(client_id, what, tell, title, body, quiet)
+        elif later:
+            delay = (1.0 - budget) * NOTE_EVERY_S
+            try:
+                self._loop.call_soon_threadsafe(self._loop.call_later, delay, self._tell_latest, client_id)
+            except (AttributeError, RuntimeError):  # no loop (not installed), or it is closed
+                with self._lock:
+                    self._later.discard(client_id)
+
+    def _tell_latest(self, client_id: int) -> None:
+        """On the loop, when a browser may be told again: its latest refusal not told yet."""
+        with self._lock:
+            self._later.discard(client_id)
+            latest = self._latest.pop(client_id, None)
+            quiet, self._quiet[client_id] = self._quiet.get(client_id, 0), 0
+            if latest is None or client_id not in self._note_budget:
+                return
+            budget, _ = self._note_budget[client_id]
+            self._note_budget[client_id] = (max(0.0, budget - 1.0), time.monotonic())
+        what, tell, title, body = latest
+        self._tell(client_id, what, tell, title, body, quiet - 1)
+
+    def _tell(self, client_id: int, what: str, tell: bool, title: str, body: str, quiet: int) -> None:
+        more = f" ({quiet} more since)" if quiet > 0 else ""
         self._log(f"browser {client_id}: {what}{more}")
         if tell:
             client = self.server.get_clients().get(client_id)
@@ -551,7 +668,7 @@ class ViserGuard:
 def _message_classes() -> dict[str, type]:
     from viser import _messages
 
-    return {name: getattr(_messages, name) for name in (*CHECKED, *REFUSED, *PASSED) if hasattr(_messages, name)}
+    return {name: getattr(_messages, name) for name in (*CHECKED, *REFUSED, *PASSED, *SENT) if hasattr(_messages, name)}
 
 
 def _short(value) -> str:

@@ -14,6 +14,7 @@ each value means, are the panel's and the simulation loop's (controls.py, loop.p
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import re
@@ -251,6 +252,84 @@ def test_every_dropdown_refuses_a_value_not_among_its_options(viewer, hostile, w
     hostile.set_value(label, bad)
     assert "not one of the choices" in wait_refused(hostile, since)[0]["body"]
     watcher.wait_for(lambda: value_of(watcher, label) == shown, 10, f"{label} shown back")
+    assert_unharmed(viewer, before, hostile, watcher)
+
+
+def refused_after(viewer, client: HostileClient, send) -> None:
+    """`send()`, then until it was refused: by viser's layer (its log of refusals grew; it tells the
+    sender at most a few times a second) or by the panel (the sender was told)."""
+    count, since = len(viewer.guard.refused), mark(client)
+    send()
+    wait_until(lambda: len(viewer.guard.refused) > count or notes_since(client, since), 20, "a refusal")
+
+
+@contextlib.contextmanager
+def echoes(holders):
+    """What viser echoes to the other browsers for each of `holders` (viser's state of a control or
+    of a gizmo, whose `sync_cb` is that echo): a list per holder, of the values it was called with.
+    Internal on purpose: the echo and its put-back may leave in one window, so that a browser never
+    shows the difference; this is what reaches the wire when they do not."""
+    seen, old = [[] for _ in holders], [h.sync_cb for h in holders]
+    for h, log, cb in zip(holders, seen, old):
+        def spy(client_id, state, log=log, cb=cb):
+            log.append(copy.deepcopy(state) if isinstance(state, dict) else
+                       (list(map(float, state._impl.position)), list(map(float, state._impl.wxyz))))
+            return cb(client_id, state)
+        h.sync_cb = spy
+    try:
+        yield seen
+    finally:
+        for h, cb in zip(holders, old):
+            h.sync_cb = cb
+
+
+def test_a_refused_value_never_reaches_another_browser(viewer, hostile, watcher):
+    """Before: viser set the value and echoed it to every other browser before the panel's
+    callback refused it and put it back, so the watcher saw Seed -5, |g| 1e6, Point size 50 or an
+    unknown scene for a moment (and a browser arriving then kept it). Now viser's layer applies the
+    control's own check first: the value never leaves the server, and only its sender is told."""
+    before = state(viewer)
+    bad = {"Seed": -5.0, "Point size (× spacing)": 50.0, "Trail length (frames)": 500.0,
+           "Scene": "no-such-scene", "Quality": "ultra"}
+    for label in SLIDERS:
+        uuid = hostile.wait_uuid(label)
+        with hostile.lock:
+            props = hostile.elements[uuid]["props"]
+        bad[label] = float(props["max"]) + 2 * (float(props["max"]) - float(props["min"])) + 1.0
+    watched = {label: watcher.wait_uuid(label) for label in bad}
+    states = [viewer.server.gui._gui_input_handle_from_uuid[uuid]._impl for uuid in watched.values()]
+    with echoes(states) as echoed:
+        for label, value in bad.items():
+            refused_after(viewer, hostile, lambda: hostile.set_value(label, value))  # noqa: B023 (called at once)
+            time.sleep(0.5)  # longer than an echo takes to arrive
+        watcher.wait_frames(2)
+    assert echoed == [[] for _ in bad], dict(zip(bad, echoed))  # before: each bad value, echoed
+    with watcher.lock:
+        seen = {label: list(watcher.seen.get(uuid, [])) for label, uuid in watched.items()}
+    assert all(bad[label] not in values for label, values in seen.items()), seen
+    assert hostile.told("Refused") and not watcher.told("Refused")
+    assert_unharmed(viewer, before, hostile, watcher)
+
+
+@pytest.mark.parametrize("position, wxyz, unseen", [([math.nan, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], None),
+                                                    ([1e300, 1e300, 0.0], [1.0, 0.0, 0.0, 0.0], [1e300, 1e300, 0.0]),
+                                                    ([0.2, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0])])
+def test_a_refused_pose_never_reaches_another_browser(viewer, hostile, watcher, position, wxyz, unseen):
+    """Before: viser echoed a dragged gizmo's pose to every other browser as it came (a NaN, a
+    position 1e300 away), and the put-back followed."""
+    before = state(viewer)
+    uid = before["obstacles"][0][0]
+    name = f"/gizmos/{uid}"
+    gizmo = viewer.server.scene._handle_from_transform_controls_name[name]
+    with echoes([gizmo._impl_aux]) as echoed:
+        refused_after(viewer, hostile,
+                      lambda: hostile.send("TransformControlsUpdateMessage", name=name, wxyz=wxyz, position=position))
+        time.sleep(0.5)
+        watcher.wait_frames(2)
+    assert echoed == [[]]  # before: the pose, echoed to the others
+    with watcher.lock:
+        sent = [list(p) for p in watcher.poses.get(name, [])]
+    assert not any(p == unseen or any(isinstance(x, float) and math.isnan(x) for x in p) for p in sent), sent
     assert_unharmed(viewer, before, hostile, watcher)
 
 

@@ -27,7 +27,14 @@ import pytest
 from flowsim_app.viewer import Viewer, capture
 from flowsim_app.viewer import classroom as token_rules
 from flowsim_app.viewer.cli import main as viewer_main
-from flowsim_app.viewer.viser_guard import allowed_origins, png_size, same_address_origin, value_fits
+from flowsim_app.viewer.viser_guard import (
+    NOTE_EVERY_S,
+    NOTES_BURST,
+    allowed_origins,
+    png_size,
+    same_address_origin,
+    value_fits,
+)
 from flowsim_core import lookup_param
 from tests.hostile.viser_client import PART_BYTES, HostileClient, png_header
 
@@ -189,6 +196,26 @@ def test_an_integer_too_big_for_a_browser_is_refused(viewer, client, watcher):
     time.sleep(0.5)
     assert watcher.value_of(uuid) == before and probe.value == 7
     probe.remove()
+    still_served(viewer, client, watcher)
+
+
+def test_a_flood_of_refusals_is_a_few_notifications_and_the_last_is_told(viewer, client, watcher):
+    """200 bad values at once: the sender gets NOTES_BURST notifications, then one a NOTE_EVERY_S
+    at most, not 200. Before: a refusal past the burst was told only with the sender's next one,
+    so the last of a flood (or a sixth bad value in a second) was never told at all."""
+    uuid = client.uuid_starting("γ")
+    since = len(client.notifications)
+    t0 = time.monotonic()
+    for k in range(200):
+        client.update(uuid, value=f"abc{k}")
+    client.wait_told("abc199", timeout=10)
+    with client.lock:
+        notes = client.notifications[since:]
+    elapsed = time.monotonic() - t0
+    assert len(notes) <= NOTES_BURST + elapsed / NOTE_EVERY_S + 1, len(notes)
+    last = notes[-1]
+    assert "abc199" in last["body"] and "more since" in last["body"], last  # the latest, and the count
+    assert not watcher.told("abc")
     still_served(viewer, client, watcher)
 
 

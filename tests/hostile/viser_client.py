@@ -81,6 +81,8 @@ class HostileClient:
         self.elements: dict[str, dict] = {}  # uuid -> {"type", "label", "value", "props"}
         self.nodes: dict[str, dict] = {}  # scene node name -> the message that made it
         self.removed: set[str] = set()
+        self.seen: dict[str, list] = {}  # uuid -> every value an update brought, in order
+        self.poses: dict[str, list] = {}  # scene node name -> every position and wxyz it was sent
         self.notifications: list[dict] = []  # props of each NotificationShowMessage: title, body, color
         self.frames = 0
         self.windows = 0
@@ -136,10 +138,13 @@ class HostileClient:
                     for key, value in (m.get("updates") or {}).items():
                         if key == "value":
                             element["value"] = value
+                            self.seen.setdefault(m["uuid"], []).append(value)
                         else:
                             element["props"][key] = value
                             if key == "label":
                                 element["label"] = value
+                elif kind in ("SetPositionMessage", "SetOrientationMessage") and "name" in m:
+                    self.poses.setdefault(m["name"], []).append(m.get("position", m.get("wxyz")))
                 elif kind == "GuiRemoveMessage":
                     self.elements.pop(m.get("uuid"), None)
                     self.removed.add(m.get("uuid"))

@@ -93,11 +93,13 @@ class Viewer:
         note = viser_unchecked()
         if note is not None:
             self.log(note)
-        self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        self.guard = ViserGuard(None, origins=frozenset(), upload_bytes=obstacle_mesh.MAX_BYTES,
+                                render_pixels=MAX_SNAPSHOT_PIXELS, notify=self.notify, log=self.log,
+                                value_check=self.panels.check_for)
+        # the guard's hook is on before the server accepts a websocket (those before install() wait for it)
+        self.server = self.guard.serve(host=self.host, port=self.port, verbose=False)
         self.port = self.server.get_port()
-        self.guard = ViserGuard(self.server, origins=allowed_origins(self.host, self.port, self.allow_origins),
-                                upload_bytes=obstacle_mesh.MAX_BYTES, render_pixels=MAX_SNAPSHOT_PIXELS,
-                                notify=self.notify, log=self.log, value_check=self.panels.check_for)
+        self.guard.origins = allowed_origins(self.host, self.port, self.allow_origins)  # the port, now known
         for note in self.guard.install():
             self.log(note)
         self.server.gui.configure_theme(control_width="medium", show_share_button=False,

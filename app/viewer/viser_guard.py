@@ -57,6 +57,8 @@ SAFE_INT = 2**53  # integers beyond this cannot reach a browser exactly (JavaScr
 MIN_PART = 64 * 1024  # bytes: an upload in smaller parts is refused (viser's client sends 512 KiB)
 UPLOAD_STALL_S = 60.0  # an upload with no part for this long is dropped
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+GATE_S = 10.0  # a websocket accepted before the guard is installed waits this long for it at most
+_SERVE_LOCK = threading.Lock()  # one guarded ViserServer constructed at a time (serve() patches a class)
 
 # The message types viser's client sends (viser/client/src), by what the guard does with them.
 CHECKED = ("GuiUpdateMessage", "FileTransferStartUpload", "FileTransferPart", "GetRenderResponseMessage")
@@ -288,11 +290,56 @@ class ViserGuard:
         self.refused: list[tuple[int, str]] = []  # (client id, what), the latest few, for tests and logs
         self._lock = threading.Lock()
         self._loop = None
+        self._ws = None  # viser's websocket server, once installed
+        self._early = None  # the websocket server whose connect hook serve() set before its start
+        self._installed = threading.Event()
 
     # -- installing ------------------------------------------------------------------------------
 
+    def serve(self, **kwargs):
+        """`viser.ViserServer(**kwargs)`, with this guard's hook on new websockets in place before
+        the server accepts its first one (viser starts serving inside its constructor, and a browser
+        tab of another origin that keeps retrying, as viser's own client does, could otherwise get
+        in before `install`): a websocket accepted before `install` has finished waits for it (up
+        to GATE_S), and is then checked like any other. Sets and returns `self.server`."""
+        try:
+            from viser import infra
+            original = infra.WebsockServer.start
+        except (ImportError, AttributeError):  # viser changed: install() hooks in after the start
+            self.server = viser.ViserServer(**kwargs)
+            return self.server
+        me, guard = threading.get_ident(), self
+
+        def start(ws):
+            if threading.get_ident() == me and guard._early is None:  # this constructor's server only
+                guard._early = ws
+                ws.on_client_connect(guard._gate)
+            original(ws)
+
+        with _SERVE_LOCK:
+            infra.WebsockServer.start = start
+            try:
+                self.server = viser.ViserServer(**kwargs)
+            finally:
+                infra.WebsockServer.start = original
+        return self.server
+
+    async def _gate(self, conn) -> None:
+        """A new websocket: once the guard is installed, its checks (`_on_connect`)."""
+        deadline = time.monotonic() + GATE_S
+        while not self._installed.is_set() and time.monotonic() < deadline:
+            await asyncio.sleep(0.01)
+        if self._ws is not None:
+            await self._on_connect(conn)
+
     def install(self) -> list[str]:
         """Wrap viser's dispatch and hooks; returns notes of what could not be installed."""
+        try:
+            return self._install()
+        finally:
+            self._installed.set()  # websockets waiting at the gate go on (checked, if installed)
+
+    def _install(self) -> list[str]:
         notes = []
         try:
             ws = self.server._websock_server
@@ -307,7 +354,10 @@ class ViserGuard:
             cls = self._messages.get(name)
             if cls is not None and cls in getattr(ws, "_incoming_handlers", {}):
                 ws.unregister_handler(cls)
-        ws.on_client_connect(self._on_connect)
+        if self._early is not ws:  # not started by serve(): from now on (a websocket before is not checked)
+            ws.on_client_connect(self._on_connect)
+            notes.append("the viser guard was installed after the server started: a browser that connected "
+                         "before it is not checked")
         ws.on_client_disconnect(self._on_disconnect)
         if "GuiUpdateMessage" not in self._messages:
             notes.append("viser's GUI messages were not found: GUI updates are not checked")

@@ -423,6 +423,36 @@ def test_a_page_of_another_origin_cannot_connect(viewer, watcher):
     still_served(viewer, watcher)
 
 
+def test_the_origin_check_holds_from_the_server_s_first_connection(tmp_path, monkeypatch):
+    """viser starts serving inside ViserServer(), before flowsim's guard is installed. Before: a
+    page of another origin that connected in that window (a tab retrying, as viser's client does)
+    was never checked, and stayed. Now it waits at the guard's gate, then is closed like any other.
+    The window is held open here: the page connects from inside install(), before it runs."""
+    from flowsim_app.viewer.viser_guard import ViserGuard
+
+    pages = []
+    install = ViserGuard.install
+
+    def late_install(self):
+        pages.append(HostileClient(self.server.get_port(), origin="http://evil.example", camera=False))
+        time.sleep(0.5)
+        return install(self)
+
+    monkeypatch.setattr(ViserGuard, "install", late_install)
+    v = start_viewer(tmp_path, playing=False)
+    try:
+        (page,) = pages
+        page.wait_for(lambda: page.closed, 15, "the early page closed")
+        assert page.close_code == 1008 and page.frames == 0
+        assert not any("installed after the server started" in line for line in v.log)
+        with HostileClient(v.port, origin=f"http://127.0.0.1:{v.port}") as own:  # the server's own page still is
+            own.wait_uuid("Reset")
+    finally:
+        for page in pages:
+            page.close()
+        v.stop()
+
+
 def test_allow_origin_lets_a_named_page_in(tmp_path):
     v = start_viewer(tmp_path, allow_origins=("https://classroom.example",), playing=False)
     try:

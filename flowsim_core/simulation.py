@@ -16,10 +16,13 @@ from .density import render
 from .fire import fire_colours, init_fire, step_fire, take_extinguished
 from .jit import serial_if_small
 from .obstacles import Obstacle, ObstacleSet
-from .params import ParamError
+from .params import ParamError, brief
 from .scenes import Scene
 from .smoke import add_smoke, init_smoke, step_smoke
-from .water import WaterState, init_water, settle_water, step_water
+from .water import WATER_SPECS, WaterState, init_water, settle_water, step_water
+
+DT_SPEC = WATER_SPECS["dt"]  # water.dt's bounds, the same as scene.dt's (scenes.SCENE_SPECS)
+DT_RANGE = (DT_SPEC.lo, DT_SPEC.hi)  # s: the shortest and longest time step set_dt takes
 
 
 class Simulation:
@@ -110,10 +113,12 @@ class Simulation:
         table is checked again. The clocks that per-clock rates count in keep their values (the
         water's reference_dt, pinned in the scene's tables; the smoke's and the fire's never
         follow dt), so beta, the dissipation and the decays keep their meaning per the scene's own
-        clock."""
-        dt = float(dt)
-        if not 0.0 < dt <= 1.0:
-            raise ParamError(f"dt: {dt} s is outside (0, 1]")
+        clock. A dt that the scene's tables would refuse (not a number, not finite, outside
+        DT_RANGE) raises ParamError, naming the key, and changes nothing."""
+        key = "water.dt" if self.scene.water is not None else "scene.dt"
+        if isinstance(dt, (bool, np.bool_)) or not isinstance(dt, (int, float, np.integer, np.floating)):
+            raise ParamError(f"{key}: expected a number (s), got {brief(dt)}")
+        dt = DT_SPEC.coerce(key, dt if isinstance(dt, (int, float)) else float(dt))
         scene, raw = self.scene, dict(self.scene.raw)
         if scene.water is not None:
             raw["water"] = {"reference_dt": scene.water.reference_dt, **raw.get("water", {}), "dt": dt}

@@ -20,6 +20,7 @@ from dataclasses import replace
 import numpy as np
 
 from flowsim_core import Bounds, characteristic_speed, safe_bounds
+from flowsim_core.simulation import DT_RANGE
 
 SAFE_MARGIN = 1.5  # a margin above this is safe; from 1 to this, near the bound
 LEVEL_COLOURS = {"safe": "#2b8a3e", "near": "#e67700", "outside": "#e03131"}  # green, amber, red
@@ -133,8 +134,13 @@ class AutoDt:
         self.fraction = AUTO_FRACTION
 
     def pick(self, bounds: Bounds) -> float:
+        """Within AUTO_RANGE of the scene's dt, and within the dt any scene may have (DT_RANGE,
+        which Simulation.set_dt holds to); the scene's dt when the bound is not a number."""
         dt = self.fraction * bounds.dt_bound
-        return min(max(dt, self.base_dt / AUTO_RANGE), self.base_dt * AUTO_RANGE)
+        if math.isnan(dt):
+            dt = self.base_dt
+        dt = min(max(dt, self.base_dt / AUTO_RANGE), self.base_dt * AUTO_RANGE)
+        return min(max(dt, DT_RANGE[0]), DT_RANGE[1])
 
     def back_off(self) -> bool:
         if self.fraction <= AUTO_FLOOR:

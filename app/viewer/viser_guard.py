@@ -19,8 +19,9 @@ The guard (`ViserGuard(server, ...).install()`), a firewall for every message a 
     panel's ranges and options) never reaches viser: viser echoes a value to every other browser
     before any callback of the server's runs, so a refusal there would come after the others saw it;
   * a gizmo's pose is checked the same way (`value_check` of the gizmo), before viser echoes it
-    to the others (and before viser's own reading of it, which closes the sender's connection when
-    a pose is not numbers);
+    to the others;
+  * a message viser cannot decode (a pose of "abc", an unknown type) reaches the guard as an
+    `Undecodable`, refused or dropped, instead of closing the sender's connection (1011);
   * an upload is capped in size and checked as it streams in, at most one in flight per browser
     (viser believes the declared size and holds every part until the last);
   * a render (Snapshot) must be a PNG whose header asks for at most `render_pixels` pixels, and
@@ -46,6 +47,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgspec
 import viser
 
 VISER_CHECKED = "1.1.1"  # the viser version these functions were read against
@@ -57,6 +59,7 @@ SAFE_INT = 2**53  # integers beyond this cannot reach a browser exactly (JavaScr
 MIN_PART = 64 * 1024  # bytes: an upload in smaller parts is refused (viser's client sends 512 KiB)
 UPLOAD_STALL_S = 60.0  # an upload with no part for this long is dropped
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+MAX_UNDECODABLE = 64 * 1024  # bytes: a message viser cannot decode is read again for the guard up to this size
 GATE_S = 10.0  # a websocket accepted before the guard is installed waits this long for it at most
 _SERVE_LOCK = threading.Lock()  # one guarded ViserServer constructed at a time (serve() patches a class)
 
@@ -255,6 +258,43 @@ class _Upload:
     last: float = 0.0
 
 
+@dataclass
+class Undecodable:
+    """A browser's message that viser's decoder refused (a field of the wrong type, an unknown
+    type): viser would raise in that browser's reading loop and close its connection (1011). The
+    guard sees it instead (its `type` and, for a small message, its fields), and viser ignores it
+    (it has no handler for this class)."""
+
+    kind: str
+    fields: dict
+    error: str
+
+
+class _Decoder:
+    """viser's message class as the websocket server's reading loop uses it (`deserialize` only),
+    turning a message it cannot decode into an Undecodable instead of an exception."""
+
+    def __init__(self, message_class):
+        self._message_class = message_class
+
+    def deserialize(self, raw: bytes):
+        try:
+            return self._message_class.deserialize(raw)
+        except Exception as exc:
+            fields = {}
+            if len(raw) <= MAX_UNDECODABLE:
+                try:
+                    decoded = msgspec.msgpack.decode(raw)
+                    fields = decoded if isinstance(decoded, dict) else {}
+                except Exception:
+                    pass
+            kind = fields.get("type") if isinstance(fields.get("type"), str) else "?"
+            return Undecodable(kind[:100], fields, f"{type(exc).__name__} decoding a {kind[:100]}")
+
+    def __getattr__(self, name):  # anything else viser asks of its message class
+        return getattr(self._message_class, name)
+
+
 class _Refused(Exception):
     """A browser's request refused: `title` and `body` are what its user is told."""
 
@@ -314,6 +354,8 @@ class ViserGuard:
             if threading.get_ident() == me and guard._early is None:  # this constructor's server only
                 guard._early = ws
                 ws.on_client_connect(guard._gate)
+                if hasattr(ws, "_message_class"):  # read once, as the server's thread starts
+                    ws._message_class = _Decoder(ws._message_class)
             original(ws)
 
         with _SERVE_LOCK:
@@ -461,6 +503,8 @@ class ViserGuard:
             return self._render(client_id, message)
         if kind == "TransformControlsUpdateMessage":
             return self._pose(client_id, message)
+        if isinstance(message, Undecodable):
+            return self._undecodable(client_id, message)
         return kind in PASSED
 
     def _gui_update(self, client_id: int, message) -> bool:
@@ -497,7 +541,18 @@ class ViserGuard:
 
     def _pose(self, client_id: int, message) -> bool:
         """A gizmo dragged: its pose checked before viser reads it or echoes it to the others."""
-        name, position, wxyz = message.name, message.position, message.wxyz
+        return self._check_pose(client_id, message.name, message.position, message.wxyz)
+
+    def _undecodable(self, client_id: int, message: Undecodable) -> bool:
+        """A message viser's decoder refused: a pose that is not numbers is refused as a pose (the
+        sender told, its gizmo put back); any other is dropped as malformed."""
+        fields = message.fields
+        if message.kind == "TransformControlsUpdateMessage" and isinstance(fields.get("name"), str):
+            if not self._check_pose(client_id, fields["name"], fields.get("position"), fields.get("wxyz")):
+                return False
+        raise TypeError(message.error)
+
+    def _check_pose(self, client_id: int, name, position, wxyz) -> bool:
         if not isinstance(name, str):
             raise TypeError("name")
         handle = self._gizmo(client_id, name)

@@ -408,16 +408,21 @@ def test_a_bad_gizmo_pose_is_refused_and_the_gizmo_put_back(viewer, hostile, wat
 @pytest.mark.parametrize("position, wxyz", [("abc", [1.0, 0.0, 0.0, 0.0]), ([0.2, 0.0, 0.0], "wxyz"),
                                             (None, None), ([[0.2], [0.0], [0.0]], [1.0, 0.0, 0.0, 0.0])])
 def test_a_pose_that_is_not_numbers_harms_only_its_sender(viewer, hostile, watcher, position, wxyz):
-    """viser itself cannot read some of these (it closes that one browser's connection, 1011);
-    whatever it passes on is refused. The others and the scene are untouched."""
+    """Before: viser itself could not read some of these ("abc": it closed that one browser's
+    connection, 1011). viser's layer now refuses them before viser reads them: the sender is told
+    and stays connected, the others and the scene are untouched."""
     before = state(viewer)
     uid = before["obstacles"][0][0]
     with HostileClient(viewer.port) as rogue:
         rogue.wait_uuid("Remove obstacle")
         rogue.send("TransformControlsUpdateMessage", name=f"/gizmos/{uid}", wxyz=wxyz, position=position)
-        rogue.wait_for(lambda: rogue.closed or rogue.told("Refused"), 20, "refused, or cut off by viser")
+        rogue.wait_told("Refused")
+        time.sleep(0.3)
+        assert not rogue.closed and rogue.error is None, (rogue.close_code, rogue.error)
+        rogue.wait_frames(2)
+        assert_unharmed(viewer, before, hostile, watcher, rogue)
     since = mark(hostile)
-    viewer.request_pose(uid, position, wxyz, Origin(None, sender(viewer)))
+    viewer.request_pose(uid, position, wxyz, Origin(None, sender(viewer)))  # past viser's layer: the loop refuses
     wait_refused(hostile, since)
     assert_unharmed(viewer, before, hostile, watcher)
 

@@ -223,8 +223,12 @@ def test_unknown_controls_malformed_and_unused_messages_are_dropped(viewer, clie
     client.update("0" * 36, value=1.0)  # no such control
     client.send("GuiUpdateMessage", uuid=["not", "a", "uuid"], updates=[1, 2])  # fields of the wrong type
     client.send("GuiFormDirtyMessage", uuid=client.uuid_of("Reset"))  # viser rebroadcasts it as sent
-    client.send("NoSuchMessage")  # viser's decoder fails: only this browser's connection may end
-    still_served(viewer, watcher)
+    client.send("NoSuchMessage")  # viser's decoder fails (before: it closed this browser's connection, 1011)
+    client.send("ViewerCameraMessage", wxyz="abcd", position=None)  # fields it cannot cast: the same
+    client.send_raw(b"\xc1 not msgpack")
+    time.sleep(0.5)
+    still_served(viewer, client, watcher)  # the sender too: its bad messages are dropped, logged
+    assert sum("malformed" in what for _, what in viewer.guard.refused[-5:]) >= 3
 
 
 # -- 8: memory a browser can fill --------------------------------------------------------------------

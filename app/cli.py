@@ -185,15 +185,23 @@ def check_out_folder(flag: str, out: str) -> None:
 
 def check_out(flag: str, out: str) -> Path:
     """`out` names a file that can be written: its folder exists and is writable, and it is not a
-    folder, a device or a pipe itself. ParamError otherwise, before anything runs."""
+    folder, a device or a pipe itself, nor an existing file other than an .npz (replaced whole),
+    and nothing is at its .part. ParamError otherwise, before anything runs."""
     path = Path(out)
     where = short(out)
     try:
+        if "\x00" in out:
+            raise ParamError(f"{flag}: {where} cannot be a file name (it holds a NUL byte)")
         if path.is_dir():
             raise ParamError(f"{flag}: {where} is a folder; name the .npz file to write")
-        for name in (path, path.with_name(path.name + ".part")):  # write_npz writes the .part, then renames
-            if name.exists() and not name.is_file():
-                raise ParamError(f"{flag}: {short(str(name))} exists and is not a regular file")
+        part = path.with_name(path.name + ".part")  # write_npz writes the .part (created anew), then renames
+        if path.exists() and not path.is_file():
+            raise ParamError(f"{flag}: {where} exists and is not a regular file")
+        if path.is_file() and path.suffix.lower() != ".npz":
+            raise ParamError(f"{flag}: {where} exists and is not an .npz; flowsim run replaces only an .npz")
+        if os.path.lexists(part):  # a link there would be written through, a hard link's file overwritten
+            kind = "is a link" if part.is_symlink() else "exists"
+            raise ParamError(f"{flag}: {short(str(part))} {kind} (left by a run that was killed?); remove it first")
         folder = path.parent
         if not folder.is_dir():
             raise ParamError(f"{flag}: the folder {short(str(folder))} does not exist")

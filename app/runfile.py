@@ -80,8 +80,9 @@ class FrameRecorder:
 def write_npz(path: str | Path, arrays: dict[str, np.ndarray]) -> None:
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
+    fp = open(tmp, "xb")  # created here: never written through a link, or into a file left there
     try:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        with fp, zipfile.ZipFile(fp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for name, array in arrays.items():
                 buf = io.BytesIO()
                 np.lib.format.write_array(buf, np.asanyarray(array), allow_pickle=False)

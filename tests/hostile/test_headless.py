@@ -173,6 +173,45 @@ def test_steps_beyond_the_scene_bound_are_refused():
 # the broad matrix, through one child
 
 
+def test_out_never_writes_through_what_lies_at_its_part_file(tmp_path):
+    """flowsim run writes X.part, then renames it to X. Before: a link at X.part (to a file outside
+    the output folder) was written through, and a hard link's other file overwritten."""
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    victim = outside / "victim.txt"
+    victim.write_text("keep me\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "a.npz.part").symlink_to(victim)
+    os.link(victim, out / "b.npz.part")
+    for name, kind in (("a.npz", "is a link"), ("b.npz", "exists")):
+        result = flowsim("run", "narrows", "--steps", "1", "--quiet", "--out", str(out / name))
+        assert_refused(result.returncode, result.stderr, f"{name}.part {kind}", "remove it first")
+    assert victim.read_text() == "keep me\n" and sorted(p.name for p in outside.iterdir()) == ["victim.txt"]
+    assert sorted(p.name for p in out.iterdir()) == ["a.npz.part", "b.npz.part"]
+
+
+def test_a_part_file_made_during_the_run_is_not_written_through(tmp_path):
+    """The check before the run cannot see a link made while it runs: the .part is created
+    exclusively when it is written (app/runfile.py), and the run refused then, in one line."""
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me\n")
+    code = (
+        "import os, sys\n"
+        "from flowsim_app import cli\n"
+        "real = cli.check_out\n"
+        "def check_then_plant(flag, out):\n"
+        "    path = real(flag, out)\n"
+        f"    os.symlink({str(victim)!r}, out + '.part')\n"
+        "    return path\n"
+        "cli.check_out = check_then_plant\n"
+        f"sys.exit(cli.main(['run', 'narrows', '--steps', '1', '--quiet', '--out', {str(tmp_path / 'x.npz')!r}]))\n"
+    )
+    result = child([sys.executable, "-c", code])
+    assert_refused(result.returncode, result.stderr, "--out: cannot write", "x.npz.part")
+    assert victim.read_text() == "keep me\n" and not (tmp_path / "x.npz").exists()
+
+
 def _make_files(tmp: Path) -> None:
     """The hostile files the matrix names."""
     (tmp / "folder.toml").mkdir()
@@ -182,6 +221,7 @@ def _make_files(tmp: Path) -> None:
     os.mkfifo(tmp / "pipe.stl")
     os.mkfifo(tmp / "pipe.npz")
     (tmp / "folder.stl").mkdir()
+    (tmp / "notes.txt").write_text("not a run's output\n")
 
 
 def _matrix(tmp: Path) -> list[tuple[list[str], str]]:
@@ -208,6 +248,11 @@ def _matrix(tmp: Path) -> list[tuple[list[str], str]]:
         (run("narrows", "--seed", str(2**64)), "--seed: must be in"),
         (run("narrows", "--seed", DIGITS), "--seed: invalid int value"),
         (run("narrows", "--quality", "x" * 5000), "--quality: invalid choice"),
+        (run("narrows", "--steps", str(10**11)), "--steps: must be at most 10000000"),
+        (run("narrows", "--steps", "inf"), "--steps: invalid int value: 'inf'"),
+        (run("narrows", "--every", "-3"), "--every: must be at least 1"),
+        (run("narrows", "--every", "nan"), "--every: invalid int value: 'nan'"),
+        (run("narrows", "--every", DIGITS), "--every: invalid int value"),
         # --out
         (["run", "narrows", "--out", ""], "--out: "),
         # a pipe, not /dev/null: a regression must not replace a system file (the old code, as root,
@@ -215,6 +260,8 @@ def _matrix(tmp: Path) -> list[tuple[list[str], str]]:
         (["run", "narrows", "--out", str(tmp / "pipe.npz")], "pipe.npz exists and is not a regular file"),
         (["run", "narrows", "--out", str(tmp / ("a" * 300))], "--out: "),
         (["run", "narrows", "--out", str(tmp / "binary.toml" / "x.npz")], "--out: the folder"),
+        (["run", "narrows", "--out", str(tmp / "bad\x00name.npz")], "holds a NUL byte"),  # before: a traceback
+        (["run", "narrows", "--out", str(tmp / "notes.txt")], "notes.txt exists and is not an .npz"),  # before: replaced
         # scene paths
         (run(str(tmp / "folder.toml")), "folder.toml: not a scene file"),
         (run(str(tmp / "binary.toml")), "binary.toml: cannot read the scene"),
@@ -222,7 +269,26 @@ def _matrix(tmp: Path) -> list[tuple[list[str], str]]:
         (run(str(tmp / "deep.toml")), "deep.toml: cannot read the scene (arrays or tables nested too deep)"),
         (run("x" * 100_000), "unknown scene 'xxx"),
         (run(""), "unknown scene ''"),
+        (run("/etc/passwd"), "unknown scene '/etc/passwd'"),
+        (run("../../../../etc/passwd"), "unknown scene '../../../../etc/passwd'"),
+        (run("/dev/zero"), "unknown scene '/dev/zero'"),
+        (run("/proc/self/environ"), "unknown scene '/proc/self/environ'"),
+        (run(str(tmp / "missing.toml")), "unknown scene"),
         # --set values: NaN, inf, huge, negative, wrong types and lengths, long strings
+        (set_("water.alpha"), "--set 'water.alpha': expected key=value"),
+        (set_("=5"), "the key '' is malformed"),
+        (set_("water..alpha=1"), "the key 'water..alpha' is malformed"),
+        (set_("nosuch.key=1"), "unknown parameter 'nosuch'"),
+        (set_("scene.nosuch=1"), "scene.nosuch: unknown parameter"),
+        (set_("water.alpha="), "water.alpha: expected a number"),
+        (set_('water.alpha="0.01"'), "water.alpha: expected a number"),
+        (set_("water.alpha=1979-05-27"), "water.alpha: expected a number"),  # a TOML date
+        (set_("water.budget=1.5"), "water.budget: expected a whole number"),
+        (set_("water.budget=true"), "water.budget: expected a number"),
+        (set_("scene.steps=0"), "scene.steps: 0 is out of range"),
+        (set_("scene.seed=-1"), "scene.seed: -1 is out of range"),
+        (set_("quality.draft=5"), "quality.draft: expected a list"),
+        (set_("water.block.0=5"), "name a key of one item"),
         (set_("water.alpha=nan"), "water.alpha: must be finite"),
         (set_("water.alpha=1e309"), "water.alpha: must be finite"),
         (set_("water.alpha=-inf"), "water.alpha: must be finite"),

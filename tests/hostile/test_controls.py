@@ -183,6 +183,34 @@ def outside_files(root: Path, out: Path, scene: Path) -> list[Path]:
 
 
 # ------------------------------------------------------------------------------------------------
+# item 1, in the viewer: a step that never ends
+
+
+@pytest.mark.parametrize("key, value, why", [
+    ("water.gravity", [0.0, -1e300], "1e+300 is outside"), ("water.gravity", [1e308, 1e308], "1e+308 is outside"),
+    ("water.emitter.0.velocity", [1e300, 0.0], "1e+300 is outside"),
+    ("water.gravity", [0.0, -1e6], "water.gravity: |gravity|"),  # within what any setting may be: the Spec's bound
+    ("water.emitter.0.velocity", [1e4, 0.0], "speed limit"),  # in range, but it would cross the domain in a step
+])
+def test_a_setting_that_hung_the_step_is_refused_and_reset_still_works(viewer, hostile, watcher, key, value, why):
+    """Before: gravity 1e300 or an emitter at 1e300 m/s (sent past the sliders) made the collision
+    tracing loop for ever: the simulation thread froze, and Reset and scene switches were ignored.
+    Each is refused, to its sender only: a value past any setting's by the loop's first check, the
+    rest by the scene's own bounds (by name), as a TOML file's would be."""
+    before, since = state(viewer), mark(hostile)
+    viewer.request_param(key, value, Origin(None, sender(viewer)))
+    def told():
+        return [n for n in notes_since(hostile, since) if why in n.get("body", "") and "refused" in n.get("title", "").lower()]
+
+    hostile.wait_for(lambda: told(), 20, f"a refusal saying {why!r}")
+    assert_unharmed(viewer, before, hostile, watcher)
+    gen, t = viewer.info.gen, viewer.sim.time
+    hostile.click("Reset")
+    wait_until(lambda: viewer.sim.time < t, 20, "Reset to work")
+    assert viewer.info.gen == gen and not watcher.told(why)
+
+
+# ------------------------------------------------------------------------------------------------
 # item 2: one browser cuts off everyone
 
 

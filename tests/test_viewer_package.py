@@ -10,7 +10,8 @@ from flowsim_app.viewer import Commands, Viewer
 
 FOLDER = Path(package.__file__).parent
 ORDER = ("data", "drawing", "sliders", "bounds", "commands", "control_checks", "panels", "controls", "obstacle_map",
-         "frame", "panel", "nodes", "viser_guard", "classroom", "capture", "loop", "server", "cli", "__main__", "__init__")
+         "frame", "panel", "nodes", "message_checks", "refusal_notes", "viser_guard", "classroom", "capture", "loop",
+         "server", "cli", "__main__", "__init__")
 PRIVATE_API = "viser_guard"  # flowsim's layer around viser's internals
 
 

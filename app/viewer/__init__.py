@@ -14,6 +14,8 @@ private API but viser_guard.py):
   frame.py         a frame copied out of the simulation, its statistics and measures; the stream thread;
   panel.py         the live panel and the charts;
   nodes.py         the scene nodes, updated each frame;
+  message_checks.py  what a browser may send, as plain checks: an Origin, a PNG's header, a value's kind;
+  refusal_notes.py telling a browser of its refusals, a few at once, the rest told later;
   viser_guard.py   viser's internals: the checks on what browsers send, the few reads viser has no API for;
   classroom.py     who gets the controls (the presenter's link and token, its tries limited);
   capture.py       recording and snapshots;

@@ -35,9 +35,10 @@ from .controls import Controls, Panels
 from .data import DisplaySettings, Frame, ObstacleView, SceneInfo
 from .frame import FrameStream
 from .loop import SimLoop
+from .message_checks import allowed_origins
 from .nodes import SceneNodes
 from .obstacle_map import mesh_choices
-from .viser_guard import ViserGuard, allowed_origins, viser_unchecked
+from .viser_guard import ViserGuard, viser_unchecked
 
 FPS = 30.0  # frames streamed per second, at most
 PREFERRED_DEFAULT = ("stream-3d", "channel-circle")

@@ -38,27 +38,22 @@ from __future__ import annotations
 
 import asyncio
 import base64
-import ipaddress
-import math
-import socket
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import msgspec
 import viser
 
+from .message_checks import normal_origin, plain_numbers, png_size, same_address_origin, value_fits, viser_cast
+from .refusal_notes import RefusalNotes
+
 VISER_CHECKED = "1.1.1"  # the viser version these functions were read against
 
-NOTES_BURST = 5  # a browser is told of this many refusals at once at most ...
-NOTE_EVERY_S = 1.0  # ... and of one more each this long (the rest are counted, and told with the next)
-MAX_TEXT = 4096  # characters in a text or dropdown value
-SAFE_INT = 2**53  # integers beyond this cannot reach a browser exactly (JavaScript's doubles)
 MIN_PART = 64 * 1024  # bytes: an upload in smaller parts is refused (viser's client sends 512 KiB)
 UPLOAD_STALL_S = 60.0  # an upload with no part for this long is dropped
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 MAX_UNDECODABLE = 64 * 1024  # bytes: a message viser cannot decode is read again for the guard up to this size
 GATE_S = 10.0  # a websocket accepted before the guard is installed waits this long for it at most
 _SERVE_LOCK = threading.Lock()  # one guarded ViserServer constructed at a time (serve() patches a class)
@@ -148,103 +143,6 @@ def _inline_bytes(obj, depth: int = 0) -> int:
 
 
 # ------------------------------------------------------------------------------------------------
-# what a browser may ask for
-
-
-def allowed_origins(host: str, port: int, extra: Iterable[str] = ()) -> frozenset[str]:
-    """The Origin headers accepted on the websocket: this server's own pages (loopback names, the
-    host it was bound to and, bound to every interface, this machine's names and addresses), and
-    `extra` (flowsim-viewer --allow-origin). Besides these, a page served at any of this machine's
-    addresses is let in (same_address_origin)."""
-    hosts = {"127.0.0.1", "localhost", "[::1]"}
-    if host in ("0.0.0.0", "::", ""):
-        try:
-            name = socket.gethostname()
-            hosts |= {name, socket.getfqdn()}
-            hosts |= set(socket.gethostbyname_ex(name)[2])
-        except OSError:
-            pass
-    else:
-        hosts.add(f"[{host}]" if ":" in host and not host.startswith("[") else host)
-    own = {f"http://{h.lower()}:{port}" for h in hosts if h}
-    return frozenset(own | {normal_origin(o) for o in extra})
-
-
-def normal_origin(origin: str) -> str:
-    return origin.strip().rstrip("/").lower()
-
-
-def same_address_origin(origin: str, host: str | None, port: int) -> bool:
-    """A page this server served at an IP address (a browser on the network opening
-    http://192.168.1.20:PORT/ of a server bound to every interface): the Origin is the Host the
-    browser asked for, and that is an address, not a name (a name could be another site's,
-    re-pointed at this machine: DNS rebinding)."""
-    if not host or normal_origin(origin) != f"http://{host.strip().lower()}":
-        return False
-    name, _, given_port = host.strip().rpartition(":")
-    try:
-        ipaddress.ip_address(name.strip("[]"))
-    except ValueError:
-        return False
-    return given_port == str(port)
-
-
-def png_size(payload: bytes) -> tuple[int, int] | None:
-    """(width, height) from a PNG's header, or None when `payload` is not a still PNG (no
-    signature, no header first, or an animation: viser's decoder reads every frame of an APNG)."""
-    if len(payload) < 33 or payload[:8] != PNG_SIGNATURE or payload[12:16] != b"IHDR":
-        return None
-    width, height = int.from_bytes(payload[16:20], "big"), int.from_bytes(payload[20:24], "big")
-    at = 8
-    while at + 8 <= len(payload):  # the chunks before the image data: an acTL there makes an APNG
-        length, kind = int.from_bytes(payload[at:at + 4], "big"), payload[at + 4:at + 8]
-        if kind == b"acTL":
-            return None
-        if kind == b"IDAT":
-            break
-        at += 12 + length
-    return width, height
-
-
-def value_fits(current, value) -> bool:
-    """Whether `value`, from a browser, is of the kind of a control whose value is `current`, and
-    survives viser's cast and its echo to every browser (a 1e30 seed would be a Python int that
-    viser cannot encode). Ranges are the controls' business (controls.py)."""
-    if isinstance(current, tuple):
-        return (isinstance(value, (list, tuple)) and len(value) == len(current) and len(current) > 0
-                and all(_scalar_fits(current[0], v) for v in value))
-    return _scalar_fits(current, value)
-
-
-def viser_cast(current, value):
-    """`value` as viser casts it for a control whose value is `current` (GuiApi._handle_gui_updates):
-    to the type of the value, or of a tuple's first item. Only for a value that `value_fits`."""
-    if isinstance(current, tuple):
-        return tuple(type(current[0])(v) for v in value)
-    return type(current)(value)
-
-
-def _numbers(value, most: int = 8) -> bool:
-    """A list of at most `most` plain numbers (what viser reads a pose from)."""
-    return (isinstance(value, (list, tuple)) and len(value) <= most
-            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value))
-
-
-def _scalar_fits(current, value) -> bool:
-    if isinstance(current, bool):
-        return isinstance(value, bool)
-    if isinstance(current, int):
-        return (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-                and abs(value) <= SAFE_INT)
-    if isinstance(current, float):
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and (
-            isinstance(value, float) or abs(value) <= SAFE_INT)
-    if isinstance(current, str):
-        return isinstance(value, str) and len(value) <= MAX_TEXT
-    return False  # an upload's value, or None: never from a GUI update
-
-
-# ------------------------------------------------------------------------------------------------
 # the guard
 
 
@@ -323,12 +221,8 @@ class ViserGuard:
         self._log = log
         self._value_check = value_check
         self._uploads: dict[str, _Upload] = {}
-        self._note_budget: dict[int, tuple[float, float]] = {}  # per browser: (notes it may get, when)
-        self._quiet: dict[int, int] = {}  # refusals not told, per browser
-        self._latest: dict[int, tuple] = {}  # per browser: the latest refusal not told yet
-        self._later: set[int] = set()  # browsers whose latest refusal is to be told soon
-        self.refused: list[tuple[int, str]] = []  # (client id, what), the latest few, for tests and logs
-        self._lock = threading.Lock()
+        self.notes = RefusalNotes(self._tell, log)
+        self._note = self.notes.note
         self._loop = None
         self._ws = None  # viser's websocket server, once installed
         self._early = None  # the websocket server whose connect hook serve() set before its start
@@ -386,6 +280,7 @@ class ViserGuard:
         try:
             ws = self.server._websock_server
             self._loop = ws._broadcast_buffer.event_loop
+            self.notes.loop = self._loop
             self._messages = _message_classes()
             self._ws = ws
         except AttributeError as exc:
@@ -455,10 +350,7 @@ class ViserGuard:
             await self.server.scene._drop_active_drags_for_client(client_id)
         except Exception:  # viser changed: its own disconnect still frees counted clients
             pass
-        with self._lock:
-            self._note_budget.pop(client_id, None)
-            self._quiet.pop(client_id, None)
-            self._latest.pop(client_id, None)
+        self.notes.forget(client_id)
 
     # -- the firewall ----------------------------------------------------------------------------
 
@@ -560,7 +452,7 @@ class ViserGuard:
             return True  # not a gizmo of this browser's: viser ignores it
         check = self._value_check(handle) if self._value_check is not None else None
         if check is None:
-            if not (_numbers(position, 3) and len(position) == 3 and _numbers(wxyz, 4) and len(wxyz) == 4):
+            if not (plain_numbers(position, 3) and len(position) == 3 and plain_numbers(wxyz, 4) and len(wxyz) == 4):
                 raise TypeError("position or wxyz")
             return True
         why = self._checked(handle, (position, wxyz))
@@ -694,58 +586,15 @@ class ViserGuard:
                        body=f"the browser sent {what}; at most {self.render_pixels:,} pixels are taken")
         return True
 
-    # -- telling ---------------------------------------------------------------------------------
+    def _tell(self, client_id: int, title: str, body: str) -> None:
+        client = self.server.get_clients().get(client_id)
+        if client is not None:
+            self._notify(client, title, body, "red")
 
-    def _note(self, client_id: int, what: str, *, tell: bool = True, title: str = "", body: str = "") -> None:
-        """Log a refusal and tell the browser (NOTES_BURST at once, then one each NOTE_EVERY_S: a
-        flood of bad messages is not a flood of notifications). A refusal not told at once is told
-        when the browser may be told again, the latest one with a count of the others: a browser
-        learns of every refusal, soon, however many it caused."""
-        with self._lock:
-            self.refused = [*self.refused[-99:], (client_id, what)]
-            now = time.monotonic()
-            budget, then = self._note_budget.get(client_id, (NOTES_BURST, now))
-            budget = min(NOTES_BURST, budget + (now - then) / NOTE_EVERY_S)
-            due = budget >= 1.0
-            self._note_budget[client_id] = (budget - 1.0 if due else budget, now)
-            if due:
-                quiet, self._quiet[client_id] = self._quiet.get(client_id, 0), 0
-                self._latest.pop(client_id, None)
-            else:
-                self._quiet[client_id] = self._quiet.get(client_id, 0) + 1
-                self._latest[client_id] = (what, tell, title, body)
-                later = client_id not in self._later
-                self._later.add(client_id)
-        if due:
-            self._tell(client_id, what, tell, title, body, quiet)
-        elif later:
-            delay = (1.0 - budget) * NOTE_EVERY_S
-            try:
-                self._loop.call_soon_threadsafe(self._loop.call_later, delay, self._tell_latest, client_id)
-            except (AttributeError, RuntimeError):  # no loop (not installed), or it is closed
-                with self._lock:
-                    self._later.discard(client_id)
-
-    def _tell_latest(self, client_id: int) -> None:
-        """On the loop, when a browser may be told again: its latest refusal not told yet."""
-        with self._lock:
-            self._later.discard(client_id)
-            latest = self._latest.pop(client_id, None)
-            quiet, self._quiet[client_id] = self._quiet.get(client_id, 0), 0
-            if latest is None or client_id not in self._note_budget:
-                return
-            budget, _ = self._note_budget[client_id]
-            self._note_budget[client_id] = (max(0.0, budget - 1.0), time.monotonic())
-        what, tell, title, body = latest
-        self._tell(client_id, what, tell, title, body, quiet - 1)
-
-    def _tell(self, client_id: int, what: str, tell: bool, title: str, body: str, quiet: int) -> None:
-        more = f" ({quiet} more since)" if quiet > 0 else ""
-        self._log(f"browser {client_id}: {what}{more}")
-        if tell:
-            client = self.server.get_clients().get(client_id)
-            if client is not None:
-                self._notify(client, title, body + more, "red")
+    @property
+    def refused(self) -> list[tuple[int, str]]:
+        """(client id, what) of the latest refusals, for tests and logs."""
+        return self.notes.refused
 
     # -- for tests -------------------------------------------------------------------------------
 

@@ -27,14 +27,8 @@ import pytest
 from flowsim_app.viewer import Viewer, capture
 from flowsim_app.viewer import classroom as token_rules
 from flowsim_app.viewer.cli import main as viewer_main
-from flowsim_app.viewer.viser_guard import (
-    NOTE_EVERY_S,
-    NOTES_BURST,
-    allowed_origins,
-    png_size,
-    same_address_origin,
-    value_fits,
-)
+from flowsim_app.viewer.message_checks import allowed_origins, png_size, same_address_origin, value_fits
+from flowsim_app.viewer.refusal_notes import NOTE_EVERY_S, NOTES_BURST
 from flowsim_core import lookup_param
 from tests.hostile.viser_client import PART_BYTES, HostileClient, png_header
 

@@ -19,6 +19,7 @@ import threading
 import time
 import uuid as uuidlib
 import zlib
+from collections import deque
 from collections.abc import Callable
 
 import msgspec
@@ -29,6 +30,7 @@ from websockets.sync.client import connect
 
 from flowsim_app.bench.viewer import decode_window, is_frame
 
+HISTORY = 256  # values kept per element (seen, poses)
 PART_BYTES = 512 * 1024  # viser's client sends uploads in parts of this size (UploadButton.tsx)
 
 CAMERA = {
@@ -81,8 +83,10 @@ class HostileClient:
         self.elements: dict[str, dict] = {}  # uuid -> {"type", "label", "value", "props"}
         self.nodes: dict[str, dict] = {}  # scene node name -> the message that made it
         self.removed: set[str] = set()
-        self.seen: dict[str, list] = {}  # uuid -> every value an update brought, in order
-        self.poses: dict[str, list] = {}  # scene node name -> every position and wxyz it was sent
+        # the values updates brought, per uuid, and the positions and wxyz per scene node: the latest
+        # HISTORY of each (the live panel's text changes every frame: a soak must not grow with it)
+        self.seen: dict[str, deque] = {}
+        self.poses: dict[str, deque] = {}
         self.notifications: list[dict] = []  # props of each NotificationShowMessage: title, body, color
         self.frames = 0
         self.windows = 0
@@ -138,13 +142,13 @@ class HostileClient:
                     for key, value in (m.get("updates") or {}).items():
                         if key == "value":
                             element["value"] = value
-                            self.seen.setdefault(m["uuid"], []).append(value)
+                            self.seen.setdefault(m["uuid"], deque(maxlen=HISTORY)).append(value)
                         else:
                             element["props"][key] = value
                             if key == "label":
                                 element["label"] = value
                 elif kind in ("SetPositionMessage", "SetOrientationMessage") and "name" in m:
-                    self.poses.setdefault(m["name"], []).append(m.get("position", m.get("wxyz")))
+                    self.poses.setdefault(m["name"], deque(maxlen=HISTORY)).append(m.get("position", m.get("wxyz")))
                 elif kind == "GuiRemoveMessage":
                     self.elements.pop(m.get("uuid"), None)
                     self.removed.add(m.get("uuid"))

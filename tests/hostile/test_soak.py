@@ -11,7 +11,9 @@ last panel.HISTORY samples (5 minutes), and the allocator's noise from one sampl
 MB or two (numpy arrays and websocket buffers freed and reused). Measured: +1 to +2.5 MB a minute
 over the first 5 minutes, flat after. A fitted slope of at most MAX_SLOPE_MB_PER_MIN lies above
 that and far below each of those leaks. The viewer runs in this process, with its client: what is
-measured is all of it.
+measured is all of it. Sampling starts after WARM_UP_S of watching: run after tests that start no
+viewer in this process (the headless ones), the first 30 s grew 6 MB (numba's compilations, the
+first frames' buffers) and then stayed flat, which a 60-second fit read as 6.7 MB a minute.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from flowsim_app.viewer import Viewer
 from tests.hostile.viser_client import HostileClient
 
 SAMPLE_S = 10.0
+WARM_UP_S = 20.0  # watched before the first sample: the first viewer of a process compiles and fills its caches
 MAX_SLOPE_MB_PER_MIN = 6.0  # 0.1 MB/s: see the docstring
 
 
@@ -57,6 +60,7 @@ def test_one_watcher_keeps_memory_flat_and_energy_finite(tmp_path):
         v.wait_ready(120)
         with HostileClient(v.port) as watcher:
             watcher.wait_frames(1)
+            time.sleep(WARM_UP_S)
             start = time.monotonic()
             times, rss, energy, frames = [], [], [], []
             for i in range(1, samples + 1):

@@ -35,9 +35,10 @@ from .controls import Controls, Panels
 from .data import DisplaySettings, Frame, ObstacleView, SceneInfo
 from .frame import FrameStream
 from .loop import SimLoop
+from .message_checks import allowed_origins
 from .nodes import SceneNodes
 from .obstacle_map import mesh_choices
-from .viser_guard import ViserGuard, allowed_origins, viser_unchecked
+from .viser_guard import ViserGuard, viser_unchecked
 
 FPS = 30.0  # frames streamed per second, at most
 PREFERRED_DEFAULT = ("stream-3d", "channel-circle")
@@ -93,11 +94,13 @@ class Viewer:
         note = viser_unchecked()
         if note is not None:
             self.log(note)
-        self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        self.guard = ViserGuard(None, origins=frozenset(), upload_bytes=obstacle_mesh.MAX_BYTES,
+                                render_pixels=MAX_SNAPSHOT_PIXELS, notify=self.notify, log=self.log,
+                                value_check=self.panels.check_for)
+        # the guard's hook is on before the server accepts a websocket (those before install() wait for it)
+        self.server = self.guard.serve(host=self.host, port=self.port, verbose=False)
         self.port = self.server.get_port()
-        self.guard = ViserGuard(self.server, origins=allowed_origins(self.host, self.port, self.allow_origins),
-                                upload_bytes=obstacle_mesh.MAX_BYTES, render_pixels=MAX_SNAPSHOT_PIXELS,
-                                notify=self.notify, log=self.log)
+        self.guard.origins = allowed_origins(self.host, self.port, self.allow_origins)  # the port, now known
         for note in self.guard.install():
             self.log(note)
         self.server.gui.configure_theme(control_width="medium", show_share_button=False,

@@ -15,7 +15,13 @@ The guard (`ViserGuard(server, ...).install()`), a firewall for every message a 
   * a share-URL request is refused (viser would open a public tunnel for any browser);
   * a GUI update may carry a value only, of the control's own kind, for a control of the shared
     panel or of that browser's own panel (viser would set any field of the handle: its callbacks,
-    `removed`, its props);
+    `removed`, its props), and a value that control's own check refuses (`value_check`, the
+    panel's ranges and options) never reaches viser: viser echoes a value to every other browser
+    before any callback of the server's runs, so a refusal there would come after the others saw it;
+  * a gizmo's pose is checked the same way (`value_check` of the gizmo), before viser echoes it
+    to the others;
+  * a message viser cannot decode (a pose of "abc", an unknown type) reaches the guard as an
+    `Undecodable`, refused or dropped, instead of closing the sender's connection (1011);
   * an upload is capped in size and checked as it streams in, at most one in flight per browser
     (viser believes the declared size and holds every part until the last);
   * a render (Snapshot) must be a PNG whose header asks for at most `render_pixels` pixels, and
@@ -32,26 +38,25 @@ from __future__ import annotations
 
 import asyncio
 import base64
-import ipaddress
-import math
-import socket
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgspec
 import viser
+
+from .message_checks import normal_origin, plain_numbers, png_size, same_address_origin, value_fits, viser_cast
+from .refusal_notes import RefusalNotes
 
 VISER_CHECKED = "1.1.1"  # the viser version these functions were read against
 
-NOTES_BURST = 5  # a browser is told of this many refusals at once at most ...
-NOTE_EVERY_S = 1.0  # ... and of one more each this long (the rest are counted, and told with the next)
-MAX_TEXT = 4096  # characters in a text or dropdown value
-SAFE_INT = 2**53  # integers beyond this cannot reach a browser exactly (JavaScript's doubles)
 MIN_PART = 64 * 1024  # bytes: an upload in smaller parts is refused (viser's client sends 512 KiB)
 UPLOAD_STALL_S = 60.0  # an upload with no part for this long is dropped
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+MAX_UNDECODABLE = 64 * 1024  # bytes: a message viser cannot decode is read again for the guard up to this size
+GATE_S = 10.0  # a websocket accepted before the guard is installed waits this long for it at most
+_SERVE_LOCK = threading.Lock()  # one guarded ViserServer constructed at a time (serve() patches a class)
 
 # The message types viser's client sends (viser/client/src), by what the guard does with them.
 CHECKED = ("GuiUpdateMessage", "FileTransferStartUpload", "FileTransferPart", "GetRenderResponseMessage")
@@ -61,6 +66,7 @@ PASSED = ("ViewerCameraMessage", "GuiButtonHoldMessage", "ScenePointerMessage", 
           "SceneNodeClickMessage", "LocalStorageGetItemResponseMessage", "CommandTriggerMessage",
           "GuiFormSubmitMessage")
 # everything else is dropped, e.g. GuiFormDirtyMessage (viser rebroadcasts it as sent; flowsim has no forms)
+SENT = ("SetPositionMessage", "SetOrientationMessage")  # what the guard sends back: a gizmo put back
 
 
 def viser_unchecked() -> str | None:
@@ -137,89 +143,6 @@ def _inline_bytes(obj, depth: int = 0) -> int:
 
 
 # ------------------------------------------------------------------------------------------------
-# what a browser may ask for
-
-
-def allowed_origins(host: str, port: int, extra: Iterable[str] = ()) -> frozenset[str]:
-    """The Origin headers accepted on the websocket: this server's own pages (loopback names, the
-    host it was bound to and, bound to every interface, this machine's names and addresses), and
-    `extra` (flowsim-viewer --allow-origin). Besides these, a page served at any of this machine's
-    addresses is let in (same_address_origin)."""
-    hosts = {"127.0.0.1", "localhost", "[::1]"}
-    if host in ("0.0.0.0", "::", ""):
-        try:
-            name = socket.gethostname()
-            hosts |= {name, socket.getfqdn()}
-            hosts |= set(socket.gethostbyname_ex(name)[2])
-        except OSError:
-            pass
-    else:
-        hosts.add(f"[{host}]" if ":" in host and not host.startswith("[") else host)
-    own = {f"http://{h.lower()}:{port}" for h in hosts if h}
-    return frozenset(own | {normal_origin(o) for o in extra})
-
-
-def normal_origin(origin: str) -> str:
-    return origin.strip().rstrip("/").lower()
-
-
-def same_address_origin(origin: str, host: str | None, port: int) -> bool:
-    """A page this server served at an IP address (a browser on the network opening
-    http://192.168.1.20:PORT/ of a server bound to every interface): the Origin is the Host the
-    browser asked for, and that is an address, not a name (a name could be another site's,
-    re-pointed at this machine: DNS rebinding)."""
-    if not host or normal_origin(origin) != f"http://{host.strip().lower()}":
-        return False
-    name, _, given_port = host.strip().rpartition(":")
-    try:
-        ipaddress.ip_address(name.strip("[]"))
-    except ValueError:
-        return False
-    return given_port == str(port)
-
-
-def png_size(payload: bytes) -> tuple[int, int] | None:
-    """(width, height) from a PNG's header, or None when `payload` is not a still PNG (no
-    signature, no header first, or an animation: viser's decoder reads every frame of an APNG)."""
-    if len(payload) < 33 or payload[:8] != PNG_SIGNATURE or payload[12:16] != b"IHDR":
-        return None
-    width, height = int.from_bytes(payload[16:20], "big"), int.from_bytes(payload[20:24], "big")
-    at = 8
-    while at + 8 <= len(payload):  # the chunks before the image data: an acTL there makes an APNG
-        length, kind = int.from_bytes(payload[at:at + 4], "big"), payload[at + 4:at + 8]
-        if kind == b"acTL":
-            return None
-        if kind == b"IDAT":
-            break
-        at += 12 + length
-    return width, height
-
-
-def value_fits(current, value) -> bool:
-    """Whether `value`, from a browser, is of the kind of a control whose value is `current`, and
-    survives viser's cast and its echo to every browser (a 1e30 seed would be a Python int that
-    viser cannot encode). Ranges are the controls' business (controls.py)."""
-    if isinstance(current, tuple):
-        return (isinstance(value, (list, tuple)) and len(value) == len(current) and len(current) > 0
-                and all(_scalar_fits(current[0], v) for v in value))
-    return _scalar_fits(current, value)
-
-
-def _scalar_fits(current, value) -> bool:
-    if isinstance(current, bool):
-        return isinstance(value, bool)
-    if isinstance(current, int):
-        return (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-                and abs(value) <= SAFE_INT)
-    if isinstance(current, float):
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and (
-            isinstance(value, float) or abs(value) <= SAFE_INT)
-    if isinstance(current, str):
-        return isinstance(value, str) and len(value) <= MAX_TEXT
-    return False  # an upload's value, or None: never from a GUI update
-
-
-# ------------------------------------------------------------------------------------------------
 # the guard
 
 
@@ -231,6 +154,43 @@ class _Upload:
     parts: int
     received: int = 0
     last: float = 0.0
+
+
+@dataclass
+class Undecodable:
+    """A browser's message that viser's decoder refused (a field of the wrong type, an unknown
+    type): viser would raise in that browser's reading loop and close its connection (1011). The
+    guard sees it instead (its `type` and, for a small message, its fields), and viser ignores it
+    (it has no handler for this class)."""
+
+    kind: str
+    fields: dict
+    error: str
+
+
+class _Decoder:
+    """viser's message class as the websocket server's reading loop uses it (`deserialize` only),
+    turning a message it cannot decode into an Undecodable instead of an exception."""
+
+    def __init__(self, message_class):
+        self._message_class = message_class
+
+    def deserialize(self, raw: bytes):
+        try:
+            return self._message_class.deserialize(raw)
+        except Exception as exc:
+            fields = {}
+            if len(raw) <= MAX_UNDECODABLE:
+                try:
+                    decoded = msgspec.msgpack.decode(raw)
+                    fields = decoded if isinstance(decoded, dict) else {}
+                except Exception:
+                    pass
+            kind = fields.get("type") if isinstance(fields.get("type"), str) else "?"
+            return Undecodable(kind[:100], fields, f"{type(exc).__name__} decoding a {kind[:100]}")
+
+    def __getattr__(self, name):  # anything else viser asks of its message class
+        return getattr(self._message_class, name)
 
 
 class _Refused(Exception):
@@ -245,10 +205,13 @@ class ViserGuard:
     """Checks every message browsers send to `server` (see the module's docstring). `origins`: the
     Origin headers accepted (None: any); `upload_bytes`: the largest upload, and `upload_total`
     the most held at once by all browsers; `render_pixels`: the largest render accepted;
-    `notify(client, title, body, color)` tells a browser; `log(text)` the server's log."""
+    `notify(client, title, body, color)` tells a browser; `log(text)` the server's log;
+    `value_check(handle)`: the check the viewer applies to a control's (or a gizmo's) values, a
+    function that raises ValueError or TypeError with the reason, or None for none."""
 
     def __init__(self, server, *, origins: frozenset[str] | None, upload_bytes: int, render_pixels: int,
-                 notify: Callable, log: Callable[[str], None], upload_total: int | None = None):
+                 notify: Callable, log: Callable[[str], None], upload_total: int | None = None,
+                 value_check: Callable[[object], Callable | None] | None = None):
         self.server = server
         self.origins = origins
         self.upload_bytes = int(upload_bytes)
@@ -256,23 +219,70 @@ class ViserGuard:
         self.render_pixels = int(render_pixels)
         self._notify = notify
         self._log = log
+        self._value_check = value_check
         self._uploads: dict[str, _Upload] = {}
-        self._note_budget: dict[int, tuple[float, float]] = {}  # per browser: (notes it may get, when)
-        self._quiet: dict[int, int] = {}  # refusals not told, per browser
-        self.refused: list[tuple[int, str]] = []  # (client id, what), the latest few, for tests and logs
-        self._lock = threading.Lock()
+        self.notes = RefusalNotes(self._tell, log)
+        self._note = self.notes.note
         self._loop = None
+        self._ws = None  # viser's websocket server, once installed
+        self._early = None  # the websocket server whose connect hook serve() set before its start
+        self._installed = threading.Event()
 
     # -- installing ------------------------------------------------------------------------------
 
+    def serve(self, **kwargs):
+        """`viser.ViserServer(**kwargs)`, with this guard's hook on new websockets in place before
+        the server accepts its first one (viser starts serving inside its constructor, and a browser
+        tab of another origin that keeps retrying, as viser's own client does, could otherwise get
+        in before `install`): a websocket accepted before `install` has finished waits for it (up
+        to GATE_S), and is then checked like any other. Sets and returns `self.server`."""
+        try:
+            from viser import infra
+            original = infra.WebsockServer.start
+        except (ImportError, AttributeError):  # viser changed: install() hooks in after the start
+            self.server = viser.ViserServer(**kwargs)
+            return self.server
+        me, guard = threading.get_ident(), self
+
+        def start(ws):
+            if threading.get_ident() == me and guard._early is None:  # this constructor's server only
+                guard._early = ws
+                ws.on_client_connect(guard._gate)
+                if hasattr(ws, "_message_class"):  # read once, as the server's thread starts
+                    ws._message_class = _Decoder(ws._message_class)
+            original(ws)
+
+        with _SERVE_LOCK:
+            infra.WebsockServer.start = start
+            try:
+                self.server = viser.ViserServer(**kwargs)
+            finally:
+                infra.WebsockServer.start = original
+        return self.server
+
+    async def _gate(self, conn) -> None:
+        """A new websocket: once the guard is installed, its checks (`_on_connect`)."""
+        deadline = time.monotonic() + GATE_S
+        while not self._installed.is_set() and time.monotonic() < deadline:
+            await asyncio.sleep(0.01)
+        if self._ws is not None:
+            await self._on_connect(conn)
+
     def install(self) -> list[str]:
         """Wrap viser's dispatch and hooks; returns notes of what could not be installed."""
+        try:
+            return self._install()
+        finally:
+            self._installed.set()  # websockets waiting at the gate go on (checked, if installed)
+
+    def _install(self) -> list[str]:
         notes = []
         try:
             ws = self.server._websock_server
-            self._ws = ws
             self._loop = ws._broadcast_buffer.event_loop
+            self.notes.loop = self._loop
             self._messages = _message_classes()
+            self._ws = ws
         except AttributeError as exc:
             return [f"the viser guard is not installed ({exc}): browsers are not checked"]
         self._own_event(ws._broadcast_buffer)
@@ -281,7 +291,10 @@ class ViserGuard:
             cls = self._messages.get(name)
             if cls is not None and cls in getattr(ws, "_incoming_handlers", {}):
                 ws.unregister_handler(cls)
-        ws.on_client_connect(self._on_connect)
+        if self._early is not ws:  # not started by serve(): from now on (a websocket before is not checked)
+            ws.on_client_connect(self._on_connect)
+            notes.append("the viser guard was installed after the server started: a browser that connected "
+                         "before it is not checked")
         ws.on_client_disconnect(self._on_disconnect)
         if "GuiUpdateMessage" not in self._messages:
             notes.append("viser's GUI messages were not found: GUI updates are not checked")
@@ -337,8 +350,7 @@ class ViserGuard:
             await self.server.scene._drop_active_drags_for_client(client_id)
         except Exception:  # viser changed: its own disconnect still frees counted clients
             pass
-        self._note_budget.pop(client_id, None)
-        self._quiet.pop(client_id, None)
+        self.notes.forget(client_id)
 
     # -- the firewall ----------------------------------------------------------------------------
 
@@ -381,6 +393,10 @@ class ViserGuard:
             return self._upload_part(client_id, message)
         if kind == "GetRenderResponseMessage":
             return self._render(client_id, message)
+        if kind == "TransformControlsUpdateMessage":
+            return self._pose(client_id, message)
+        if isinstance(message, Undecodable):
+            return self._undecodable(client_id, message)
         return kind in PASSED
 
     def _gui_update(self, client_id: int, message) -> bool:
@@ -398,7 +414,77 @@ class ViserGuard:
         if type(handle).__name__ == "GuiUploadButtonHandle" or not value_fits(current, value):
             self._revert(client_id, message.uuid, handle)
             raise _Refused("Refused", f"{label}: {_short(value)} is not a value for this control")
+        why = self._checked(handle, viser_cast(current, value))
+        if why is not None:
+            self._revert(client_id, message.uuid, handle)
+            raise _Refused("Refused", f"{label}: {why}")
         return True
+
+    def _checked(self, handle, value) -> str | None:
+        """Why the viewer's own check of `handle` refuses `value` (None: it takes it, or has none)."""
+        check = self._value_check(handle) if self._value_check is not None else None
+        if check is None:
+            return None
+        try:
+            check(value)
+        except (ValueError, TypeError) as exc:
+            return str(exc) or type(exc).__name__
+        return None
+
+    def _pose(self, client_id: int, message) -> bool:
+        """A gizmo dragged: its pose checked before viser reads it or echoes it to the others."""
+        return self._check_pose(client_id, message.name, message.position, message.wxyz)
+
+    def _undecodable(self, client_id: int, message: Undecodable) -> bool:
+        """A message viser's decoder refused: a pose that is not numbers is refused as a pose (the
+        sender told, its gizmo put back); any other is dropped as malformed."""
+        fields = message.fields
+        if message.kind == "TransformControlsUpdateMessage" and isinstance(fields.get("name"), str):
+            if not self._check_pose(client_id, fields["name"], fields.get("position"), fields.get("wxyz")):
+                return False
+        raise TypeError(message.error)
+
+    def _check_pose(self, client_id: int, name, position, wxyz) -> bool:
+        if not isinstance(name, str):
+            raise TypeError("name")
+        handle = self._gizmo(client_id, name)
+        if handle is None:
+            return True  # not a gizmo of this browser's: viser ignores it
+        check = self._value_check(handle) if self._value_check is not None else None
+        if check is None:
+            if not (plain_numbers(position, 3) and len(position) == 3 and plain_numbers(wxyz, 4) and len(wxyz) == 4):
+                raise TypeError("position or wxyz")
+            return True
+        why = self._checked(handle, (position, wxyz))
+        if why is not None:
+            self._put_back(client_id, name, handle)
+            raise _Refused("Refused", why)
+        return True
+
+    def _gizmo(self, client_id: int, name: str):
+        """The transform gizmo `name` of the shared scene or of this browser's own, None if neither."""
+        apis = [self.server.scene]
+        client = self.server.get_clients().get(client_id)
+        if client is not None:
+            apis.append(client.scene)
+        for api in apis:
+            handle = getattr(api, "_handle_from_transform_controls_name", {}).get(name)
+            if handle is not None and not handle._impl.removed:
+                return handle
+        return None
+
+    def _put_back(self, client_id: int, name: str, handle) -> None:
+        """Show the refused browser the gizmo where the server has it."""
+        client = self.server.get_clients().get(client_id)
+        if client is None:
+            return
+        try:
+            wxyz, position = tuple(map(float, handle._impl.wxyz)), tuple(map(float, handle._impl.position))
+            connection = client._websock_connection
+            connection.queue_message(self._messages["SetOrientationMessage"](name=name, wxyz=wxyz))
+            connection.queue_message(self._messages["SetPositionMessage"](name=name, position=position))
+        except Exception:
+            pass
 
     def _input_handle(self, client_id: int, uuid: str):
         """The control `uuid` of the shared panel or of this browser's own, None if neither."""
@@ -500,30 +586,15 @@ class ViserGuard:
                        body=f"the browser sent {what}; at most {self.render_pixels:,} pixels are taken")
         return True
 
-    # -- telling ---------------------------------------------------------------------------------
+    def _tell(self, client_id: int, title: str, body: str) -> None:
+        client = self.server.get_clients().get(client_id)
+        if client is not None:
+            self._notify(client, title, body, "red")
 
-    def _note(self, client_id: int, what: str, *, tell: bool = True, title: str = "", body: str = "") -> None:
-        """Log a refusal and tell the browser (NOTES_BURST at once, then one each NOTE_EVERY_S: a
-        flood of bad messages is not a flood of notifications)."""
-        with self._lock:
-            self.refused = [*self.refused[-99:], (client_id, what)]
-            now = time.monotonic()
-            budget, then = self._note_budget.get(client_id, (NOTES_BURST, now))
-            budget = min(NOTES_BURST, budget + (now - then) / NOTE_EVERY_S)
-            due = budget >= 1.0
-            self._note_budget[client_id] = (budget - 1.0 if due else budget, now)
-            if due:
-                quiet, self._quiet[client_id] = self._quiet.get(client_id, 0), 0
-            else:
-                self._quiet[client_id] = self._quiet.get(client_id, 0) + 1
-        if not due:
-            return
-        more = f" ({quiet} more since)" if quiet else ""
-        self._log(f"browser {client_id}: {what}{more}")
-        if tell:
-            client = self.server.get_clients().get(client_id)
-            if client is not None:
-                self._notify(client, title, body + more, "red")
+    @property
+    def refused(self) -> list[tuple[int, str]]:
+        """(client id, what) of the latest refusals, for tests and logs."""
+        return self.notes.refused
 
     # -- for tests -------------------------------------------------------------------------------
 
@@ -551,7 +622,7 @@ class ViserGuard:
 def _message_classes() -> dict[str, type]:
     from viser import _messages
 
-    return {name: getattr(_messages, name) for name in (*CHECKED, *REFUSED, *PASSED) if hasattr(_messages, name)}
+    return {name: getattr(_messages, name) for name in (*CHECKED, *REFUSED, *PASSED, *SENT) if hasattr(_messages, name)}
 
 
 def _short(value) -> str:

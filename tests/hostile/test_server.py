@@ -27,7 +27,8 @@ import pytest
 from flowsim_app.viewer import Viewer, capture
 from flowsim_app.viewer import classroom as token_rules
 from flowsim_app.viewer.cli import main as viewer_main
-from flowsim_app.viewer.viser_guard import allowed_origins, png_size, same_address_origin, value_fits
+from flowsim_app.viewer.message_checks import allowed_origins, png_size, same_address_origin, value_fits
+from flowsim_app.viewer.refusal_notes import NOTE_EVERY_S, NOTES_BURST
 from flowsim_core import lookup_param
 from tests.hostile.viser_client import PART_BYTES, HostileClient, png_header
 
@@ -192,12 +193,36 @@ def test_an_integer_too_big_for_a_browser_is_refused(viewer, client, watcher):
     still_served(viewer, client, watcher)
 
 
+def test_a_flood_of_refusals_is_a_few_notifications_and_the_last_is_told(viewer, client, watcher):
+    """200 bad values at once: the sender gets NOTES_BURST notifications, then one a NOTE_EVERY_S
+    at most, not 200. Before: a refusal past the burst was told only with the sender's next one,
+    so the last of a flood (or a sixth bad value in a second) was never told at all."""
+    uuid = client.uuid_starting("γ")
+    since = len(client.notifications)
+    t0 = time.monotonic()
+    for k in range(200):
+        client.update(uuid, value=f"abc{k}")
+    client.wait_told("abc199", timeout=10)
+    with client.lock:
+        notes = client.notifications[since:]
+    elapsed = time.monotonic() - t0
+    assert len(notes) <= NOTES_BURST + elapsed / NOTE_EVERY_S + 1, len(notes)
+    last = notes[-1]
+    assert "abc199" in last["body"] and "more since" in last["body"], last  # the latest, and the count
+    assert not watcher.told("abc")
+    still_served(viewer, client, watcher)
+
+
 def test_unknown_controls_malformed_and_unused_messages_are_dropped(viewer, client, watcher):
     client.update("0" * 36, value=1.0)  # no such control
     client.send("GuiUpdateMessage", uuid=["not", "a", "uuid"], updates=[1, 2])  # fields of the wrong type
     client.send("GuiFormDirtyMessage", uuid=client.uuid_of("Reset"))  # viser rebroadcasts it as sent
-    client.send("NoSuchMessage")  # viser's decoder fails: only this browser's connection may end
-    still_served(viewer, watcher)
+    client.send("NoSuchMessage")  # viser's decoder fails (before: it closed this browser's connection, 1011)
+    client.send("ViewerCameraMessage", wxyz="abcd", position=None)  # fields it cannot cast: the same
+    client.send_raw(b"\xc1 not msgpack")
+    time.sleep(0.5)
+    still_served(viewer, client, watcher)  # the sender too: its bad messages are dropped, logged
+    assert sum("malformed" in what for _, what in viewer.guard.refused[-5:]) >= 3
 
 
 # -- 8: memory a browser can fill --------------------------------------------------------------------
@@ -394,6 +419,36 @@ def test_a_page_of_another_origin_cannot_connect(viewer, watcher):
             c.wait_frames(1)
             assert not c.closed
     still_served(viewer, watcher)
+
+
+def test_the_origin_check_holds_from_the_server_s_first_connection(tmp_path, monkeypatch):
+    """viser starts serving inside ViserServer(), before flowsim's guard is installed. Before: a
+    page of another origin that connected in that window (a tab retrying, as viser's client does)
+    was never checked, and stayed. Now it waits at the guard's gate, then is closed like any other.
+    The window is held open here: the page connects from inside install(), before it runs."""
+    from flowsim_app.viewer.viser_guard import ViserGuard
+
+    pages = []
+    install = ViserGuard.install
+
+    def late_install(self):
+        pages.append(HostileClient(self.server.get_port(), origin="http://evil.example", camera=False))
+        time.sleep(0.5)
+        return install(self)
+
+    monkeypatch.setattr(ViserGuard, "install", late_install)
+    v = start_viewer(tmp_path, playing=False)
+    try:
+        (page,) = pages
+        page.wait_for(lambda: page.closed, 15, "the early page closed")
+        assert page.close_code == 1008 and page.frames == 0
+        assert not any("installed after the server started" in line for line in v.log)
+        with HostileClient(v.port, origin=f"http://127.0.0.1:{v.port}") as own:  # the server's own page still is
+            own.wait_uuid("Reset")
+    finally:
+        for page in pages:
+            page.close()
+        v.stop()
 
 
 def test_allow_origin_lets_a_named_page_in(tmp_path):

@@ -73,8 +73,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--quiet", action="store_true", help="no progress bar")
 
     bench = sub.add_parser("bench", help="benchmarks: ms per step, particle-steps per second, real-time factors")
-    bench.add_argument("model", choices=["water", "smoke", "fire", "viewer", "scenes"],
-                       help="a model's kernel workload, the viewer's stream, or every shipped scene's real-time factor")
+    bench.add_argument("model", choices=["water", "pbf", "smoke", "fire", "viewer", "scenes"],
+                       help="a model's kernel workload (pbf: an iteration against a paper step), the viewer's stream, "
+                            "or every shipped scene's real-time factor")
     bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
     bench.add_argument("--dimension", type=whole, choices=[2, 3], default=3, help="water: 2 or 3")
     bench.add_argument("--sizes", default="10000,50000,100000,400000", help="water: particle counts")

@@ -1,6 +1,7 @@
 """Position Based Fluids (flowsim_core.pbf): kernels against their numpy twins, the rest lattice,
 convergence and conservation, and the method wired into scenes, the simulation and the CLI."""
 
+import json
 import math
 
 import numpy as np
@@ -362,3 +363,11 @@ def test_bench_pbf_times_an_iteration_against_a_paper_step():
     (row,) = bench_pbf([400], dimension=2, repeats=1, steps=1, iterations=2)
     assert row["particles"] == 400 and row["iterations"] == 2
     assert row["iteration_vs_paper_step"] == pytest.approx(row["ms_per_iteration"] / row["ms_per_paper_step"], rel=0.02)
+
+
+def test_flowsim_bench_pbf_prints_its_rows_as_json(capsys):
+    from flowsim_app.cli import main
+
+    assert main(["bench", "pbf", "--dimension", "2", "--sizes", "400", "--repeats", "1", "--steps", "1", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)["rows"]
+    assert row["model"] == "pbf" and row["particles"] == 400 and row["ms_per_iteration"] > 0

@@ -89,8 +89,8 @@ def test_a_setting_past_its_physical_bound_is_refused(scene, override, message):
     [
         ("channel-circle", "water.emitter.0.velocity=[1600, 0]", "water.emitter[0].velocity"),
         ("channel-circle", "water.block.0.velocity=[0, 1501]", "water.block[0].velocity"),
-        ("smoke-obstacle", "smoke.eddies.wind=[121, 0]", "smoke.eddies.wind"),
-        ("smoke-obstacle", "smoke.eddies.omega_max=1000", "smoke.eddies.omega_max"),  # rim speed 250 m/s
+        ("smoke-obstacle", "smoke.eddies.wind=[251, 0]", "smoke.eddies.wind"),  # the limit: 4 m in a 16 ms step
+        ("smoke-obstacle", "smoke.eddies.omega_max=1100", "smoke.eddies.omega_max"),  # rim speed 275 m/s
         ("flame", "fire.emit_velocity=[0, 100]", "fire.emit_velocity"),
     ],
 )

@@ -315,7 +315,7 @@ def _matrix(tmp: Path) -> list[tuple[list[str], str]]:
         (set_("water.block.99.velocity=[0, 0]"), "water.block.99 has no item 99"),
         (set_("water.block.\u00b2.velocity=[0, 0]"), "has no item \u00b2"),  # isdigit() but not int()
         (set_("water.block.-1.velocity=[0, 0]"), "has no item -1"),
-        (set_("water.emitter.0.upper=[1e6, 1e6]"), "water.emitter[0]: one inflow layer holds 5e+07 points"),
+        (set_("water.emitter.0.upper=[1e6, 1e6]"), "water.emitter[0]: one inflow layer holds 1e+08 points"),  # 1e6 m at h = 1 cm
         (set_("domain.upper=[1e300, 1]"), "domain.upper[0]: 1e+300 is out of range"),
         (set_("domain.upper=[1e-300, 1]"), "domain: upper"),
         (set_("domain.open=[\"w+\"]"), "domain.open: 'w+' is not one of"),
@@ -334,7 +334,7 @@ def _matrix(tmp: Path) -> list[tuple[list[str], str]]:
         (set_('obstacle.0.mesh="../../../../../../etc/hostname"'), "etc/hostname: "),
         # smoke, fire, eddies
         (set_("smoke.eddies.omega_max=1e300", "smoke-obstacle"), "smoke.eddies.omega_max: 1e+300 is out of range"),
-        (set_("smoke.eddies.omega_max=1000", "smoke-obstacle"), "smoke.eddies.omega_max: the rim speed"),
+        (set_("smoke.eddies.omega_max=1100", "smoke-obstacle"), "smoke.eddies.omega_max: the rim speed"),
         (set_("smoke.eddies.radius_max=1e300", "smoke-obstacle"), "smoke.eddies.radius_max: 1e+300 is out of range"),
         (set_("smoke.eddies.fixed=[{centre = [1, 1], radius = 1e-300, omega = 1}]", "smoke-obstacle"),
          "smoke.eddies.fixed[0].radius: 1e-300 is out of range"),

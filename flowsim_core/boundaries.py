@@ -19,9 +19,11 @@ Water, smoke, fire and the free eddies' centres all collide the same way, after 
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .domain import Domain, collide_walls
+from .jit import JIT
 
 STRAY_PASSES = 4  # walls-then-obstacles passes for a stray; a corner's bounces settle in one or two
 
@@ -50,11 +52,26 @@ def strays(x: np.ndarray, lower: np.ndarray, upper: np.ndarray, open_mask: np.nd
            left: np.ndarray) -> np.ndarray:
     """Indices of the particles not `left` that collide_walls would move: nearer than `skin` to a
     wall face, or beyond it (a particle beyond an open face has left instead, and is flagged)."""
-    lo, hi = lower + skin, upper - skin
-    beyond_open = ((x < lower) & open_mask[:, 0]) | ((x > upper) & open_mask[:, 1])
-    left |= beyond_open.any(axis=1)
-    near_wall = ((x < lo) & ~open_mask[:, 0]) | ((x > hi) & ~open_mask[:, 1])
-    return np.flatnonzero(near_wall.any(axis=1) & ~left)
+    out = np.empty(len(x), dtype=np.int64)
+    return out[:_strays(x, lower, upper, open_mask, skin, left, out)]
+
+
+@numba.njit(**JIT)
+def _strays(x, lower, upper, open_mask, skin, left, out):
+    """strays' one pass (it runs after every step with an obstacle hit): flags in `left`, the
+    indices into out[:k]; returns k."""
+    k = 0
+    for i in range(x.shape[0]):
+        near = False
+        for d in range(x.shape[1]):
+            if (x[i, d] < lower[d] and open_mask[d, 0]) or (x[i, d] > upper[d] and open_mask[d, 1]):
+                left[i] = True
+            if (x[i, d] < lower[d] + skin and not open_mask[d, 0]) or (x[i, d] > upper[d] - skin and not open_mask[d, 1]):
+                near = True
+        if near and not left[i]:
+            out[k] = i
+            k += 1
+    return k
 
 
 def _settle_strays(obstacles, x_old, x_new, v, skin, restitution, lower, upper, open_mask, left) -> None:

@@ -26,9 +26,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
-from .domain import in_boxes
+from .domain import in_box
+from .jit import JIT
 from .params import ParamError
 from .stability import ENERGY_FACTOR, characteristic_speed, specific_energy_bound
 
@@ -119,17 +121,13 @@ def check_state(sim, speed_limit: float, lost_before: int | None = None,
             arr = getattr(state, field, None)
             if not isinstance(arr, np.ndarray) or arr.size == 0 or arr.dtype.kind not in "fc":
                 continue
-            finite = np.isfinite(arr)
-            if not finite.all():
-                bad = int(arr.size - np.count_nonzero(finite))
+            if not _all_finite(np.ascontiguousarray(arr).reshape(-1)):
+                bad = int(arr.size - np.count_nonzero(np.isfinite(arr)))
                 return "non-finite", f"{name}.{field} has {bad} non-finite values"
         for field in VELOCITY_ARRAYS:
             v = getattr(state, field, None)
-            if isinstance(v, np.ndarray) and v.ndim == 2 and len(v):
-                with np.errstate(over="ignore", invalid="ignore"):  # too big to square: a runaway too
-                    sq = np.einsum("ij,ij->i", v, v)
-                sq = sq[~np.isnan(sq)]  # NaN: not moved yet (smoke)
-                top = float(np.sqrt(sq.max())) if len(sq) else 0.0
+            if isinstance(v, np.ndarray) and v.ndim == 2 and len(v) and v.dtype.kind == "f":
+                top = float(np.sqrt(_max_square(v)))  # inf when too big to square: a runaway too
                 if top > speed_limit:
                     return "runaway", f"{name} speed {top:.3g} m/s is over the limit {speed_limit:.3g} m/s"
     return _overheated(sim, energy_factor)
@@ -145,18 +143,58 @@ def energy_ratio(sim) -> float:
     water, bound = sim.water, specific_energy_bound(sim.scene, getattr(sim, "obstacles", None))
     if water is None or not len(water.velocities) or not bound > 0:
         return 0.0
-    v = water.velocities
     emitters = sim.scene.water.emitters
-    if emitters:
-        held = np.zeros(len(v), dtype=np.bool_)
-        in_boxes(water.positions, np.array([e.lower for e in emitters], dtype=np.float64),
-                 np.array([e.upper for e in emitters], dtype=np.float64), held)
-        v = v[~held]
-        if not len(v):
-            return 0.0
-    with np.errstate(over="ignore", invalid="ignore"):
-        mean = 0.5 * float(np.einsum("ij,ij->", v, v)) / len(v)
+    dim = water.positions.shape[1]
+    lower = np.array([e.lower for e in emitters], dtype=np.float64).reshape(-1, dim)
+    upper = np.array([e.upper for e in emitters], dtype=np.float64).reshape(-1, dim)
+    total, n = _square_sum_outside(water.velocities, water.positions, lower, upper)
+    if not n:
+        return 0.0
+    mean = 0.5 * total / n
     return mean / bound if np.isfinite(mean) else float("inf")
+
+
+# One pass each over the state, without temporaries: the guard runs after every step the viewer
+# takes, and numpy's isfinite / einsum / masks cost a third of a small 2D step
+
+
+@numba.njit(**JIT)
+def _all_finite(a):
+    for k in range(a.shape[0]):
+        if not np.isfinite(a[k]):
+            return False
+    return True
+
+
+@numba.njit(**JIT)
+def _max_square(v):
+    """max_i |v_i|^2 over the rows that are not NaN (smoke not moved yet); inf past float64."""
+    top = 0.0
+    for i in range(v.shape[0]):
+        sq = 0.0
+        for d in range(v.shape[1]):
+            sq += v[i, d] * v[i, d]
+        if sq > top:  # False for NaN
+            top = sq
+    return top
+
+
+@numba.njit(**JIT)
+def _square_sum_outside(v, x, lower, upper):
+    """(sum |v_i|^2, count) over the particles in none of the boxes (faces included)."""
+    total = 0.0
+    n = 0
+    for i in range(v.shape[0]):
+        held = False
+        for b in range(lower.shape[0]):
+            if in_box(x, i, lower[b], upper[b]):
+                held = True
+                break
+        if not held:
+            for d in range(v.shape[1]):
+                total += v[i, d] * v[i, d]
+            n += 1
+    return total, n
 
 
 def _overheated(sim, energy_factor: float) -> tuple[str, str] | None:

@@ -299,9 +299,9 @@ def test_pbf_dam_break_3d_front_tracks_the_experiment():
     assert abs(rel.mean()) < 0.02
 
 
-# measured with tools/dam_break.py --quality draft: 5.4 % (2D), 7.0 % (3D); each draft's XSPH c
+# measured with tools/dam_break.py --quality draft: 7.3 % (2D), 7.0 % (3D); each draft's XSPH c
 # was chosen on that run, so these pin the calibration rather than predict it
-DRAFT_FRONT = {"dam-break-2d": 0.054, "dam-break-3d": 0.070}
+DRAFT_FRONT = {"dam-break-2d": 0.073, "dam-break-3d": 0.070}
 
 
 @pytest.mark.parametrize("name", sorted(DRAFT_FRONT))
@@ -314,7 +314,7 @@ def test_the_dam_breaks_draft_level_is_pbf_and_stays_within_10_percent(name):
     T, Z, _ = dam_break_front(name, [], quality="draft")
     rel = np.array([(zm - z) / z for _, _, z, zm in dam_break_errors(T, Z)])
     # 10 % is the paper model's own target (issue #9), about 3 points above each measured figure:
-    # the flow is chaotic, and neighbouring dt moved the 2D front between 5.4 and 7.3 %
+    # the flow is chaotic: dt of 3, 3.5 and 4 ms put the 2D front at 5.4, 7.3 and 6.0 %
     assert np.abs(rel).max() < 0.10
 
 

@@ -11,18 +11,15 @@ from flowsim_app.cli import main
 from flowsim_core.domain import Domain
 from flowsim_core.neighbours import CellGrid, brute_force_neighbour_sets
 from flowsim_core.params import ParamError
-from flowsim_core.pbf import (
+from flowsim_core.pbf import DensityConstraint, neighbour_list, rest_lattice, wall_box
+from flowsim_core.pbf_kernels import (
     SCORR_DQ,
-    DensityConstraint,
     kernel_constants,
-    neighbour_list,
     pair_matrix,
     pbf_delta_kernel,
     pbf_delta_reference,
     pbf_lambda_kernel,
     pbf_lambda_reference,
-    rest_lattice,
-    wall_box,
     xsph_kernel,
     xsph_reference,
 )

@@ -1,0 +1,386 @@
+"""Position Based Fluids' numba kernels and their numpy twins (MODEL.md §4; the step and its
+settings are flowsim_core.pbf). The kernels run over the particles in cell order and the
+neighbour list of the step's predicted positions; each has a numpy twin on dense pairs (for small
+N) below it, and tests/test_pbf.py holds each pair equal.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .domain import in_box
+from .jit import JIT
+
+SCORR_N = 4  # the paper's exponent of s_corr
+SCORR_DQ = 0.2  # the paper's dq, as a fraction of h_k
+
+
+def kernel_constants(h: float, dimension: int) -> tuple[float, float]:
+    """(poly6 W(r) / (h^2 - r^2)^3, spiky |gradW(r)| / (h - r)^2): each kernel integrates to 1
+    over the ball (3D) or disc (2D) of radius h (Müller et al. 2003)."""
+    if dimension == 3:
+        return 315.0 / (64.0 * math.pi * h**9), 45.0 / (math.pi * h**6)
+    return 4.0 / (math.pi * h**8), 30.0 / (math.pi * h**5)
+
+
+# --------------------------------------------------------------------------------------------------
+# Kernels (particles in cell order; each has a numpy twin below, tests/test_pbf.py holds them equal)
+
+
+@numba.njit(parallel=True, **JIT)
+def hold_kernel(x, v, v_pred, lo, hi, vel, coast, held):
+    """A particle in a zone is held: v_pred = the zone's velocity (an emitter) or v (a sink, which
+    wins where zones overlap, as in water_kernels.hold_zones_kernel); faces count as inside."""
+    n, dim = x.shape
+    for i in numba.prange(n):
+        for z in range(lo.shape[0]):
+            if in_box(x, i, lo[z], hi[z]):
+                held[i] = True
+                for d in range(dim):
+                    v_pred[i, d] = v[i, d] if coast[z] else vel[z, d]
+
+
+@numba.njit(parallel=True, fastmath=True, **JIT)
+def neighbour_list_kernel(x, cell_start, origin, cell_size, dims, chunks, block, radius, nbr, count):
+    """count[i] = the number of j != i closer than `radius`, and the first nbr.shape[1] of them
+    (in cell order) into nbr[i]. Chunks of whole cells: the 3^D block around a cell is gathered once
+    (`block` = the most any holds; candidates farther than `radius` from the cell's box dropped),
+    then each particle of the cell runs over it, as in water_kernels.water_velocity_kernel."""
+    dim = x.shape[1]
+    capacity = nbr.shape[1]
+    r2max = radius * radius
+    for chunk in numba.prange(chunks.shape[0] - 1):
+        bx = np.zeros(block)
+        by = np.zeros(block)
+        bz = np.zeros(block)
+        bj = np.zeros(block, dtype=np.int32)
+        row_buffer = np.zeros(block + 1, dtype=np.int32)
+        for c in range(chunks[chunk], chunks[chunk + 1]):
+            if cell_start[c] == cell_start[c + 1]:
+                continue
+            cx = c % dims[0]
+            cy = (c // dims[0]) % dims[1]
+            cz = c // (dims[0] * dims[1])
+            lox = origin[0] + cx * cell_size
+            loy = origin[1] + cy * cell_size
+            loz = origin[2] + cz * cell_size
+            m = 0
+            base = 0  # where the cell's own particles start in the buffers
+            for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                    row = (zz * dims[1] + yy) * dims[0]
+                    for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
+                        ex = max(lox - x[j, 0], 0.0, x[j, 0] - lox - cell_size)
+                        ey = max(loy - x[j, 1], 0.0, x[j, 1] - loy - cell_size)
+                        ez = max(loz - x[j, 2], 0.0, x[j, 2] - loz - cell_size) if dim == 3 else 0.0
+                        if j == cell_start[c]:
+                            base = m
+                        elif ex * ex + ey * ey + ez * ez >= r2max:
+                            continue
+                        bx[m] = x[j, 0]
+                        by[m] = x[j, 1]
+                        bz[m] = x[j, 2] if dim == 3 else 0.0
+                        bj[m] = j
+                        m += 1
+            for i in range(cell_start[c], cell_start[c + 1]):
+                k_self = base + i - cell_start[c]
+                px = x[i, 0]
+                py = x[i, 1]
+                pz = x[i, 2] if dim == 3 else 0.0
+                out = 0
+                for k in range(m):  # branch-free: write every candidate, keep it by moving on
+                    dx = px - bx[k]
+                    dy = py - by[k]
+                    dz = pz - bz[k]
+                    row_buffer[out] = bj[k]
+                    out += dx * dx + dy * dy + dz * dz < r2max and k != k_self
+                count[i] = out
+                for k in range(min(out, capacity)):
+                    nbr[i, k] = row_buffer[k]
+
+
+@numba.njit(inline="always", fastmath=True, **JIT)
+def _near_plane(x, i, box, h, d):
+    """(1, plane) if a wall of axis d is within h of particle i (the nearer where two are), else (0, 0)."""
+    walls = int(box[2, d])
+    lo = x[i, d] - box[0, d]
+    hi = box[1, d] - x[i, d]
+    if (walls & 1) and lo < h and not ((walls & 2) and hi < lo):
+        return 1, box[0, d]
+    if (walls & 2) and hi < h:
+        return 1, box[1, d]
+    return 0, 0.0
+
+
+@numba.njit(inline="always", fastmath=True, **JIT)
+def mirror_planes(x, i, box, h):
+    """(near, p0, p1, p2): bit d of `near` set where a wall is within h of particle i on axis d,
+    p_d that wall's plane. No NaN flags: the kernels run fastmath."""
+    n0, p0 = _near_plane(x, i, box, h, 0)
+    n1, p1 = _near_plane(x, i, box, h, 1)
+    n2, p2 = _near_plane(x, i, box, h, 2) if x.shape[1] == 3 else (0, 0.0)
+    return n0 | (n1 << 1) | (n2 << 2), p0, p1, p2
+
+
+@numba.njit(inline="always", fastmath=True, **JIT)
+def _image(xj, plane, mirrored):
+    """A coordinate of a neighbour's image: reflected in the plane on a mirrored axis."""
+    return 2.0 * plane - xj if mirrored else xj
+
+
+# The kernels below run over particle i's neighbours j, then over their images in the walls near i
+# (mirror_planes): `mask` picks the axes an image is mirrored on; the images include i's own
+# (k = -1 stands for j = i). The walls are
+# mirrors (free slip): on the rest lattice the images continue it exactly, so rho = rho0 up to the
+# walls, edges and corners; beside a thin sheet they are a thin sheet, so a wall adds no density the
+# water lacks. An image moves with its particle, so it enters every sum as a neighbour does,
+# lambda_j included (for i's own image, d(x_i - M x_i)/dx_i = 2: lambda_i + lambda_i), and the
+# projection stays a sum of constraint gradients (without that, a resting column gains energy).
+
+
+@numba.njit(inline="always", fastmath=True, **JIT)
+def _pair(dx, dy, dz, h, poly6, spiky):
+    """(W, s, r^2) of a pair at separation (dx, dy, dz): gradW = s (dx, dy, dz), toward the
+    other particle; W = s = 0 from h on, s = 0 at r = 0."""
+    r2 = dx * dx + dy * dy + dz * dz
+    t = max(h * h - r2, 0.0)
+    r = math.sqrt(r2)
+    q = max(h - r, 0.0)
+    return poly6 * t * t * t, -spiky * q * q / max(r, 1e-300), r2
+
+
+@numba.njit(inline="always", fastmath=True, **JIT)
+def _image_offset(x, i, j, p0, p1, p2, m0, m1, m2):
+    """x_i - (the image of x_j mirrored on the axes m0, m1, m2 in the planes p0, p1, p2)."""
+    dim = x.shape[1]
+    dx = x[i, 0] - _image(x[j, 0], p0, m0)
+    dy = x[i, 1] - _image(x[j, 1], p1, m1)
+    dz = x[i, 2] - _image(x[j, 2], p2, m2) if dim == 3 else 0.0
+    return dx, dy, dz
+
+
+@numba.njit(parallel=True, fastmath=True, **JIT)
+def pbf_lambda_kernel(x, nbr, count, box, h, poly6, spiky, rho0, eps, c_floor, lam_out, density_out):
+    """Eq. (1), (11): lam_out[i] = lambda_i and density_out[i] = rho_i / rho0, for every i from the
+    same positions x, with C_i floored at c_floor (0: unilateral; -1: the paper's C). Pairs of the
+    list farther than h apart (they moved) add nothing."""
+    n, dim = x.shape
+    for i in numba.prange(n):
+        rho = poly6 * h**6  # self: W(0)
+        gx = 0.0  # rho0 grad_i C_i
+        gy = 0.0
+        gz = 0.0
+        g2 = 0.0  # rho0^2 sum_{j != i} |grad_j C_i|^2 (an image's own share, cross terms left out)
+        for k in range(count[i]):
+            j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
+            w, s, r2 = _pair(dx, dy, dz, h, poly6, spiky)
+            rho += w
+            gx += s * dx
+            gy += s * dy
+            gz += s * dz
+            g2 += s * s * r2
+        near, p0, p1, p2 = mirror_planes(x, i, box, h)
+        for mask in range(1, 1 << dim):
+            if mask & near != mask:
+                continue
+            for k in range(-1, count[i]):
+                j = np.int64(i) if k < 0 else np.int64(nbr[i, k])
+                dx, dy, dz = _image_offset(x, i, j, p0, p1, p2, mask & 1, mask & 2, mask & 4)
+                if dx * dx + dy * dy + dz * dz >= h * h:
+                    continue  # most images lie beyond h: they add nothing, so skip the sqrt
+                w, s, r2 = _pair(dx, dy, dz, h, poly6, spiky)
+                rho += w
+                if j == i:
+                    s *= 2.0
+                else:
+                    g2 += s * s * r2
+                gx += s * dx
+                gy += s * dy
+                gz += s * dz
+        density_out[i] = rho / rho0
+        c = max(rho / rho0 - 1.0, c_floor)
+        lam_out[i] = -c / ((gx * gx + gy * gy + gz * gz + g2) / (rho0 * rho0) + eps)
+
+
+@numba.njit(inline="always", fastmath=True, **JIT)
+def _scorr(w, scorr_scale, inv_w_dq, scorr_shift):
+    """Eq. (13), less its value at the rest spacing: -scorr_scale max((W / W(dq))^4 - shift, 0)."""
+    ratio = w * inv_w_dq
+    ratio *= ratio
+    return -scorr_scale * max(ratio * ratio - scorr_shift, 0.0)  # n = SCORR_N = 4
+
+
+@numba.njit(parallel=True, fastmath=True, **JIT)
+def pbf_delta_kernel(x, nbr, count, box, lam, held, h, poly6, spiky, rho0, scorr_scale, inv_w_dq, scorr_shift, x_out):
+    """Eq. (12)-(14): x_out[i] = x_i + dx_i, with s_corr = -scorr_scale max((W(r) / W(dq))^4 -
+    scorr_shift, 0) (scorr_scale = k / D_rest, m^2: module docstring); a held particle stays."""
+    n, dim = x.shape
+    for i in numba.prange(n):
+        mx = 0.0
+        my = 0.0
+        mz = 0.0
+        if not held[i]:
+            li = lam[i]
+            for k in range(count[i]):
+                j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
+                dx = x[i, 0] - x[j, 0]
+                dy = x[i, 1] - x[j, 1]
+                dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
+                w, s, _ = _pair(dx, dy, dz, h, poly6, spiky)
+                s *= li + lam[j] + _scorr(w, scorr_scale, inv_w_dq, scorr_shift)
+                mx += s * dx
+                my += s * dy
+                mz += s * dz
+            near, p0, p1, p2 = mirror_planes(x, i, box, h)
+            for mask in range(1, 1 << dim):
+                if mask & near != mask:
+                    continue
+                for k in range(-1, count[i]):
+                    j = np.int64(i) if k < 0 else np.int64(nbr[i, k])
+                    dx, dy, dz = _image_offset(x, i, j, p0, p1, p2, mask & 1, mask & 2, mask & 4)
+                    if dx * dx + dy * dy + dz * dz >= h * h:
+                        continue  # beyond h: nothing to add (as in pbf_lambda_kernel)
+                    w, s, _ = _pair(dx, dy, dz, h, poly6, spiky)
+                    s *= li + lam[j] + _scorr(w, scorr_scale, inv_w_dq, scorr_shift)
+                    mx += s * dx
+                    my += s * dy
+                    mz += s * dz
+        x_out[i, 0] = x[i, 0] + mx / rho0
+        x_out[i, 1] = x[i, 1] + my / rho0
+        if dim == 3:
+            x_out[i, 2] = x[i, 2] + mz / rho0
+
+
+@numba.njit(parallel=True, fastmath=True, **JIT)
+def xsph_kernel(x, v, nbr, count, box, held, h, poly6, c_over_rho0, v_out):
+    """Eq. (17): v_out[i] = v_i + (c / rho0) sum_j (v_j - v_i) W_ij over the neighbours and their
+    images (an image's velocity mirrored), from one snapshot of v; a held particle keeps v_i."""
+    n, dim = x.shape
+    for i in numba.prange(n):
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        if not held[i]:
+            for k in range(count[i]):
+                j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
+                dx = x[i, 0] - x[j, 0]
+                dy = x[i, 1] - x[j, 1]
+                dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
+                w, _, _ = _pair(dx, dy, dz, h, poly6, 0.0)
+                ax += w * (v[j, 0] - v[i, 0])
+                ay += w * (v[j, 1] - v[i, 1])
+                if dim == 3:
+                    az += w * (v[j, 2] - v[i, 2])
+            near, p0, p1, p2 = mirror_planes(x, i, box, h)
+            for mask in range(1, 1 << dim):
+                if mask & near != mask:
+                    continue
+                for k in range(-1, count[i]):
+                    j = np.int64(i) if k < 0 else np.int64(nbr[i, k])
+                    dx, dy, dz = _image_offset(x, i, j, p0, p1, p2, mask & 1, mask & 2, mask & 4)
+                    if dx * dx + dy * dy + dz * dz >= h * h:
+                        continue  # beyond h: nothing to add (as in pbf_lambda_kernel)
+                    w, _, _ = _pair(dx, dy, dz, h, poly6, 0.0)
+                    ax += w * ((-v[j, 0] if mask & 1 else v[j, 0]) - v[i, 0])
+                    ay += w * ((-v[j, 1] if mask & 2 else v[j, 1]) - v[i, 1])
+                    if dim == 3:
+                        az += w * ((-v[j, 2] if mask & 4 else v[j, 2]) - v[i, 2])
+        v_out[i, 0] = v[i, 0] + c_over_rho0 * ax
+        v_out[i, 1] = v[i, 1] + c_over_rho0 * ay
+        if dim == 3:
+            v_out[i, 2] = v[i, 2] + c_over_rho0 * az
+
+
+# --------------------------------------------------------------------------------------------------
+# numpy twins: dense pairs, for small N. `pairs` (N, N) bool is the neighbour list as a matrix.
+
+
+def pair_matrix(x: np.ndarray, radius: float) -> np.ndarray:
+    """The neighbour list by brute force: |x_i - x_j| < radius, i != j."""
+    r2 = np.sum((x[:, None, :] - x[None, :, :]) ** 2, axis=-1)
+    return (r2 < radius * radius) & ~np.eye(len(x), dtype=bool)
+
+
+def image_pairs(x, v, pairs, box, h):
+    """Every (neighbour or image) pair of the kernels, particle by particle: for each i, the list
+    of (j (M,), x_i - image of x_j (M, D), image velocities (M, D)) over its neighbours (mask 0) and
+    the images of itself and its neighbours in the walls near it."""
+    n, dim = x.shape
+    out = []
+    for i in range(n):
+        lo, hi = x[i] - box[0, :dim], box[1, :dim] - x[i]
+        walls = box[2, :dim].astype(int)
+        use_lo = (walls & 1 > 0) & (lo < h) & ~((walls & 2 > 0) & (hi < lo))
+        use_hi = ~use_lo & (walls & 2 > 0) & (hi < h)
+        plane = np.where(use_lo, box[0, :dim], box[1, :dim])
+        js, diffs, vels = [], [], []
+        for mask in range(1 << dim):
+            axes = np.array([(mask >> d) & 1 for d in range(dim)], dtype=bool)
+            if (axes & ~(use_lo | use_hi)).any():
+                continue
+            j = np.nonzero(pairs[i])[0]
+            if mask:
+                j = np.concatenate([[i], j])
+            js.append(j)
+            diffs.append(x[i] - np.where(axes, 2.0 * plane - x[j], x[j]))
+            vels.append(np.where(axes, -v[j], v[j]))
+        out.append((np.concatenate(js), np.concatenate(diffs), np.concatenate(vels)))
+    return out
+
+
+def _weights(diff, h, dim):
+    """(W, gradW (M, D)) of pair separations, zero at or beyond h (and gradW at r = 0)."""
+    poly6, spiky = kernel_constants(h, dim)
+    r2 = np.sum(diff**2, axis=-1)
+    inside = r2 < h * h
+    w = np.where(inside, poly6 * np.clip(h * h - r2, 0.0, None) ** 3, 0.0)
+    r = np.sqrt(r2)
+    moving = inside & (r > 0)
+    s = np.where(moving, -spiky * (h - r) ** 2 / np.where(moving, r, 1.0), 0.0)
+    return w, s[:, None] * diff
+
+
+def pbf_lambda_reference(x, pairs, box, h, rho0, eps, c_floor):
+    """Eq. (1), (11) by numpy: (lambda (N,), rho / rho0 (N,))."""
+    n, dim = x.shape
+    poly6, _ = kernel_constants(h, dim)
+    lam, density = np.zeros(n), np.zeros(n)
+    for i, (j, diff, _) in enumerate(image_pairs(x, x, pairs, box, h)):
+        w, grad = _weights(diff, h, dim)
+        own = np.where((j == i)[:, None], 2.0, 1.0) * grad
+        rho = poly6 * h**6 + w.sum()
+        denom = (np.sum(own.sum(axis=0) ** 2) + np.sum(grad[j != i] ** 2)) / rho0**2 + eps
+        density[i] = rho / rho0
+        lam[i] = -max(rho / rho0 - 1.0, c_floor) / denom
+    return lam, density
+
+
+def pbf_delta_reference(x, pairs, box, lam, held, h, rho0, scorr_scale, scorr_shift):
+    """Eq. (12)-(14) by numpy: the new positions."""
+    n, dim = x.shape
+    poly6, _ = kernel_constants(h, dim)
+    w_dq = poly6 * (h * h * (1.0 - SCORR_DQ**2)) ** 3
+    x_out = x.copy()
+    for i, (j, diff, _) in enumerate(image_pairs(x, x, pairs, box, h)):
+        if held[i]:
+            continue
+        w, grad = _weights(diff, h, dim)
+        scorr = -scorr_scale * np.maximum((w / w_dq) ** SCORR_N - scorr_shift, 0.0)
+        x_out[i] += np.sum((lam[i] + lam[j] + scorr)[:, None] * grad, axis=0) / rho0
+    return x_out
+
+
+def xsph_reference(x, v, pairs, box, held, h, c, rho0):
+    """Eq. (17) by numpy: the new velocities."""
+    v_out = v.copy()
+    for i, (_, diff, v_img) in enumerate(image_pairs(x, v, pairs, box, h)):
+        if not held[i]:
+            w, _ = _weights(diff, h, x.shape[1])
+            v_out[i] += (c / rho0) * (w @ (v_img - v[i]))
+    return v_out

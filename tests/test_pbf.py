@@ -297,11 +297,10 @@ def test_pbf_dam_break_3d_front_tracks_the_experiment():
 
 
 # measured with tools/dam_break.py --quality draft: 7.3 % (2D), 7.0 % (3D); each draft's XSPH c
-# was chosen on that run, so these pin the calibration rather than predict it
-DRAFT_FRONT = {"dam-break-2d": 0.073, "dam-break-3d": 0.070}
+# was chosen on that run, so the test pins the calibration rather than predicts it
 
 
-@pytest.mark.parametrize("name", sorted(DRAFT_FRONT))
+@pytest.mark.parametrize("name", ["dam-break-2d", "dam-break-3d"])
 def test_the_dam_breaks_draft_level_is_pbf_and_stays_within_10_percent(name):
     """Each dam break's draft (its [quality] table: PBF at about 3x its CFL dt, K = 3) is what the
     viewer's Quality control runs for speed; it must still be a dam break, and inside the safe

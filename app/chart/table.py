@@ -148,7 +148,7 @@ def mark_pareto(rows: list[dict]) -> None:
     """Per measure and scene: the points no other point beats on both cost and error."""
     by = {}
     for row in rows:
-        if _finite(row["error"]) and _finite(row["cost"]) and row["study"] != "noise":
+        if finite(row["error"]) and finite(row["cost"]) and row["study"] != "noise":
             by.setdefault((row["measure"], row["scene"]), []).append(row)
     for members in by.values():
         for row in members:
@@ -159,10 +159,11 @@ def mark_pareto(rows: list[dict]) -> None:
 def noise_floors(rows: list[dict]) -> list[dict]:
     """The rows of the references' twins: each one's error is the floor of what its measure resolves
     for its scene and series."""
-    return [row for row in rows if row["study"] == "noise" and _finite(row["error"])]
+    return [row for row in rows if row["study"] == "noise" and finite(row["error"])]
 
 
-def _finite(x) -> bool:
+def finite(x) -> bool:
+    """x is a finite number (a measure's error or cost; NaN marks none)."""
     return isinstance(x, (int, float)) and math.isfinite(x)
 
 

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from flowsim_core.scenes import load_scene
 from flowsim_core.stability import safe_bounds
 
+from .table import finite
+
 
 @dataclass(frozen=True)
 class Target:
@@ -56,7 +58,7 @@ def tolerance(target: Target, rows: list[dict], scene: str) -> float:
     if not target.of_noise:
         return target.tolerance
     floors = [r["error"] for r in rows if r["scene"] == scene and r["measure"] == target.measure
-              and r["study"] == "noise" and _finite(r["error"])]
+              and r["study"] == "noise" and finite(r["error"])]
     return target.tolerance * min(floors) if floors else math.nan
 
 
@@ -68,7 +70,7 @@ def defaults_against_targets(rows: list[dict]) -> list[dict]:
         target = TARGETS[scene]
         tol = tolerance(target, rows, scene)
         mine = [r for r in rows if r["scene"] == scene and r["measure"] == target.measure and not r["status"]
-                and r["study"] in CANDIDATES and _finite(r["error"]) and _finite(r["cost"])]
+                and r["study"] in CANDIDATES and finite(r["error"]) and finite(r["cost"])]
         default = next((r for r in mine if r["default"]), None)
         if default is not None:  # the paper's model stays water's default method (issue 9 §2)
             mine = [r for r in mine if r["method"] == default["method"]]
@@ -93,14 +95,11 @@ def _label(row: dict | None) -> str:
     return f"{row['study']} {row['method'] or row['integrator']} dt={row['dt']:.3g}"
 
 
-def write_targets(rows: list[dict], path) -> None:
+def write_targets(rows: list[dict], path) -> list[dict]:
+    """targets.csv at `path`; returns its rows (defaults_against_targets)."""
     table = defaults_against_targets(rows)
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(table[0]) if table else ["scene"])
         writer.writeheader()
         writer.writerows(table)
     return table
-
-
-def _finite(x) -> bool:
-    return isinstance(x, float | int) and math.isfinite(x)

@@ -46,12 +46,16 @@ def append_rows(state, **new: np.ndarray) -> int:
 
 def keep_rows(state, keep: np.ndarray | slice) -> None:
     """Keep the particles `keep` selects ((N,) bool, or a slice such as [:n]) in every row array."""
-    for name in state.ROWS:
-        setattr(state, name, np.ascontiguousarray(getattr(state, name)[keep]))
+    if isinstance(keep, slice):
+        for name in state.ROWS:
+            setattr(state, name, np.ascontiguousarray(getattr(state, name)[keep]))
+        return
+    # a mask as row indices, gathered: numpy's masked copy of an (N, 3) array costs 6x as much
+    reorder_rows(state, np.flatnonzero(keep))
 
 
 def reorder_rows(state, order: np.ndarray) -> None:
-    """Row k of every row array becomes row order[k] (order: (N,) int64, a permutation)."""
+    """Row k of every row array becomes row order[k] (order: (M,) int64, a permutation or rows to keep)."""
     for name in state.ROWS:
         setattr(state, name, gather(getattr(state, name), order))
 

@@ -121,3 +121,20 @@ def test_the_cheapest_point_meeting_a_target_must_lie_inside_the_safe_region():
     rows.append({**_row("dt", 5e-4, 0.08, 11.0), "method": "pbf"})
     (t,) = defaults_against_targets(rows)
     assert t["default_is_cheapest"]
+
+
+def test_a_point_meets_a_fixed_target_only_with_room_for_the_noise_floor():
+    from flowsim_app.chart.targets import defaults_against_targets
+
+    def flow(study, dt, error, cost, default=False):
+        return {**_row(study, dt, error, cost, default), "scene": "channel-circle", "measure": "self-convergence",
+                "overrides": f"water.dt={dt}"}
+
+    # channel-circle's chart: its h = 0.04 point read 9.98 % against a twin of another seed 1.9 % away
+    rows = [flow("default", 4.5e-3, 0.045, 0.78, default=True), flow("spacing", 4.5e-3, 0.0998, 0.11),
+            flow("noise", 5.6e-4, 0.019, 21.0)]
+    (t,) = defaults_against_targets(rows)
+    assert t["tolerance"] == pytest.approx(0.10 - 0.019) and t["default_is_cheapest"]
+    rows[1] = flow("spacing", 4.5e-3, 0.07, 0.11)  # 7 % + 1.9 % is within 10 %
+    (t,) = defaults_against_targets(rows)
+    assert not t["default_is_cheapest"] and t["cheapest_cost"] == 0.11

@@ -34,10 +34,10 @@ def test_run_writes_the_documented_npz(tmp_path):
     assert main(["run", "channel-circle", "--steps", "20", "--every", "5", "--out", str(out), "--quiet"]) == 0
     d = np.load(out)
     assert d["t"].shape == (5,) and d["counts"].shape == (5,)
-    np.testing.assert_allclose(d["t"], np.arange(5) * 5 * 0.002, rtol=1e-12)
+    np.testing.assert_allclose(d["t"], np.arange(5) * 5 * load_scene("channel-circle").water.dt, rtol=1e-12)
     assert d["positions"].shape == (d["counts"].sum(), 2) == d["velocities"].shape
     params = json.loads(str(d["params"]))
-    assert params["gravity"] == [0.0, 0.0] and params["spacing"] == 0.02
+    assert params["gravity"] == [0.0, 0.0] and params["spacing"] == load_scene("channel-circle").water.spacing
     obstacles = json.loads(str(d["obstacles"]))
     assert obstacles[0]["mesh"] == "meshes/cylinder.stl"
     m = np.array(obstacles[0]["matrix"])

@@ -118,19 +118,20 @@ def test_lattice_count_is_the_lattice_points_length():
 
 
 def test_a_block_far_over_the_budget_is_refused_before_it_is_built():
-    # 1000x the channel: 3.75e9 lattice points, 90 GB as the old list of tuples
+    # 1000x the channel: 3000 m x 500.5 m / (0.025 m)^2 = 2.40e9 lattice points, 60 GB as the old list of tuples
     message = refused("channel-circle", "water.block.0.upper=[3000, 500]")
-    assert message == ("water.block: the initial blocks' lattice holds 3.754e+09 points at spacing 0.02 m, "
-                       "over water.budget = 12000")
+    assert message == ("water.block: the initial blocks' lattice holds 2.402e+09 points at spacing 0.025 m, "
+                       "over water.budget = 7700")
 
 
 def test_an_emitter_layer_over_the_budget_and_a_flood_of_layers_are_refused():
-    assert "water.emitter[0]: one inflow layer holds 5e+07 points" in refused(
+    # a layer across 1e6 m at h = 0.025 m: 4e7 points
+    assert "water.emitter[0]: one inflow layer holds 4e+07 points" in refused(
         "channel-circle", "water.emitter.0.upper=[1e6, 1e6]")
-    # within the speed limit (1500 m/s) but 1400 m/s x 0.002 s / 0.002 m = 1400 layers a step
+    # within the speed limit (1500 m/s) but 1400 m/s x 0.0056 s / 0.002 m = 3920 layers a step
     message = refused("channel-circle", "water.spacing=0.002", "water.radius=0.005", "water.budget=5000000",
                       "water.emitter.0.velocity=[1400, 0]")
-    assert message.startswith("water.emitter[0].velocity: |v| dt = 1400 spacings a step, over "
+    assert message.startswith("water.emitter[0].velocity: |v| dt = 3920 spacings a step, over "
                               f"{MAX_LAYERS_PER_STEP}")
 
 

@@ -33,6 +33,9 @@ REFERENCE_DT = 1 / 8  # the fine run: dt / 8 ...
 REFERENCE_SPACING = 1 / 2  # ... and h / 2 (water)
 CONVERGENCE_DT = (1.0, 0.5, 0.25)  # dt0 times these, at the reference's spacing
 CONVERGENCE_SPACING = (2.0, SQRT2, 1.0)  # h0 times these, at the reference's dt
+# what a draft quality level may set and still be one of the chart's refinements (_draft_refinement)
+DRAFT_REFINEMENT_KEYS = {"water.dt", "water.reference_dt", "water.spacing", "water.radius", "water.alpha",
+                         "water.budget", "water.pressure_radius"}
 TWIN_DT = 1.0 + 1e-6  # the water reference's twin: a perturbation a chaotic flow amplifies
 HYDROSTATIC = {"settle": 1.0, "duration": 0.1}  # s: the column settles for a second, then is watched for 0.1 s
 
@@ -219,9 +222,9 @@ def _water_points(scene, method: str, axes: Axes, run: WaterRun) -> list[Point]:
     dt0 = scene.water.dt
     base_fraction = dt0 / step_bound(scene.name, refined_overrides(scene, **series))
     flow.add("default" if own else "dt", dt=dt0, default=own)
-    draft_dt = _draft_dt(scene)
-    if own and draft_dt is not None:
-        flow.add("draft", dt=draft_dt)  # the viewer's Quality draft: what its speed costs in accuracy
+    draft = _draft_refinement(scene) if own else None
+    if draft is not None:  # the viewer's Quality draft: what its speed costs in accuracy
+        flow.add("draft", dt=draft[1], spacing=draft[0])
     for fraction in axes.dt:
         flow.add("dt", dt_fraction=fraction)
     for f in axes.spacing:
@@ -248,15 +251,24 @@ def _water_points(scene, method: str, axes: Axes, run: WaterRun) -> list[Point]:
     return points
 
 
-def _draft_dt(scene) -> float | None:
-    """The dt of the scene's draft quality level where that level changes dt alone (its
-    reference_dt kept): such a draft is a point of the dt axis. None for any other draft (a
-    method or a spacing of its own: dam-break-3d's and stream-3d's are measured by their own runs)."""
+def _draft_refinement(scene) -> tuple[float, float] | None:
+    """(spacing factor, dt) of the scene's draft quality level where that level is one of the
+    chart's refinements (refine.py: a spacing with R, alpha, the reach and the budget scaled as
+    the chart scales them, and a dt with reference_dt kept): such a draft is a point of the chart,
+    measured like the others. None for any other draft (a method or an R of its own: dam-break's
+    are measured by their own runs)."""
     draft = scene.quality.get("draft", ())
     keys = {item.split("=", 1)[0].strip() for item in draft}
-    if not draft or not keys <= {"water.dt", "water.reference_dt"}:
+    if not draft or not keys <= DRAFT_REFINEMENT_KEYS:
         return None
-    return load_scene(scene.name, quality="draft").water.dt
+    level = load_scene(scene.name, quality="draft").water
+    factor = level.spacing / scene.water.spacing
+    refined = load_scene(scene.name, refined_overrides(scene, spacing=factor, dt=level.dt)).water
+    same = all(math.isclose(getattr(level, k), getattr(refined, k), rel_tol=1e-6)
+               for k in ("spacing", "radius", "alpha", "reference_dt", "dt"))
+    reach = (level.pressure_radius is None) == (refined.pressure_radius is None) and (
+        level.pressure_radius is None or math.isclose(level.pressure_radius, refined.pressure_radius, rel_tol=1e-6))
+    return (factor, level.dt) if same and reach else None
 
 
 def _lattice_count(scene) -> int:

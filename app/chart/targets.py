@@ -14,6 +14,10 @@ The tolerances, with their reasons:
                       the rest from chance).
   flame height        20 %: a chosen tolerance, not a derived one (the flame is the least converged
                       model: its height moves by 17 % from dt to dt / 8 at the default).
+
+A point compared with a fine run meets a fixed tolerance only with room for the scene's noise floor
+(its fine run's twin of another seed): error + floor <= tolerance. Closer than that, the point's
+error is as much chance as accuracy (channel-circle's h = 0.04 read 9.98 % against a floor of 1.9 %).
 """
 
 from __future__ import annotations
@@ -54,12 +58,17 @@ def inside_safe_region(row: dict) -> bool:
     return safe_bounds(scene).margin >= 1.0
 
 
-def tolerance(target: Target, rows: list[dict], scene: str) -> float:
-    if not target.of_noise:
-        return target.tolerance
+def noise_floor(target: Target, rows: list[dict], scene: str) -> float:
+    """The scene's smallest twin error on the target's measure (0 where it has no twin)."""
     floors = [r["error"] for r in rows if r["scene"] == scene and r["measure"] == target.measure
               and r["study"] == "noise" and finite(r["error"])]
-    return target.tolerance * min(floors) if floors else math.nan
+    return min(floors) if floors else (math.nan if target.of_noise else 0.0)
+
+
+def tolerance(target: Target, rows: list[dict], scene: str) -> float:
+    """The error a point may reach (module docstring: a fixed tolerance less the noise floor)."""
+    floor = noise_floor(target, rows, scene)
+    return target.tolerance * floor if target.of_noise else target.tolerance - floor
 
 
 def defaults_against_targets(rows: list[dict]) -> list[dict]:

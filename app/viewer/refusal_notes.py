@@ -28,6 +28,7 @@ class RefusalNotes:
         self._latest: dict[int, tuple] = {}  # per browser: the latest refusal not told yet
         self._later: set[int] = set()  # browsers whose latest refusal is to be told soon
         self.refused: list[tuple[int, str]] = []  # (client id, what), the latest few, for tests and logs
+        self.count = 0  # refusals since the start: the latest `count - k` are refused[k - count:]
 
     def forget(self, client_id: int) -> None:
         """A browser left: nothing more is told to it."""
@@ -43,6 +44,7 @@ class RefusalNotes:
         learns of every refusal, soon, however many it caused."""
         with self._lock:
             self.refused = [*self.refused[-99:], (client_id, what)]
+            self.count += 1
             now = time.monotonic()
             budget, then = self._budget.get(client_id, (NOTES_BURST, now))
             budget = min(NOTES_BURST, budget + (now - then) / NOTE_EVERY_S)

@@ -596,6 +596,11 @@ class ViserGuard:
         """(client id, what) of the latest refusals, for tests and logs."""
         return self.notes.refused
 
+    @property
+    def refusal_count(self) -> int:
+        """Refusals since the start (`refused` keeps the latest hundred)."""
+        return self.notes.count
+
     # -- for tests -------------------------------------------------------------------------------
 
     def uploads_held(self) -> int:

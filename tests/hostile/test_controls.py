@@ -231,12 +231,19 @@ def test_a_huge_seed_cuts_off_no_one(viewer, hostile, watcher):
 
 @pytest.mark.parametrize("label", NUMBERS)
 def test_every_number_refuses_what_it_cannot_take(viewer, hostile, watcher, label):
-    before, since = state(viewer), mark(hostile)
+    before, since, count = state(viewer), mark(hostile), viewer.guard.refusal_count
     shown = value_of(watcher, label)
     for bad in BAD_NUMBERS:
         hostile.set_value(label, bad)
-        wait_refused(hostile, since, 1)
-        since = mark(hostile)
+
+    def refused_here():  # the guard's log of refusals since `count`, for this control
+        new = viewer.guard.refusal_count - count
+        return [what for _, what in (viewer.guard.refused[-new:] if new else []) if what.startswith(f"Refused: {label}:")]
+
+    wait_until(lambda: len(refused_here()) >= len(BAD_NUMBERS), 20, f"{len(BAD_NUMBERS)} refusals of {label}")
+    # and its sender is told: at once, or (past the notes' burst) a second later with a count of the rest
+    hostile.wait_for(lambda: any(n.get("title") == "Refused" and str(n.get("body")).startswith(f"{label}:")
+                                 for n in notes_since(hostile, since)), 20, f"a note of {label}'s refusal")
     for bad in WRONG_TYPES:
         hostile.set_value(label, bad)
     time.sleep(0.3)

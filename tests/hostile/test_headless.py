@@ -86,6 +86,7 @@ from flowsim_core.scenes import load_scene
 from flowsim_core.simulation import Simulation
 
 sim = Simulation(load_scene("channel-circle", ["water.budget=9000"]), seed=1)
+alpha = sim.scene.water.alpha
 guard = Guard(sim)
 assert guard.step() is None
 good = sim.water.positions.copy(), sim.water.velocities.copy()
@@ -100,7 +101,7 @@ np.testing.assert_array_equal(sim.water.velocities, good[1])
 # a legal but violent setting: rolled back, and the setting put back
 event = (guard.set_param("water.alpha", 1e6), guard.step())[1]
 assert event is not None and event.reason in ("non-finite", "runaway") and event.reverted, event
-assert sim.scene.water.alpha == 0.02 and guard.step() is None
+assert sim.scene.water.alpha == alpha and guard.step() is None
 print("ok")
 """
 
@@ -128,9 +129,10 @@ def test_a_ten_thousand_digit_integer_is_refused():
 
 
 def test_a_block_a_thousand_times_the_domain_is_refused_before_it_is_built():
-    # before: the lattice was a Python list of 3.75e9 tuples; under the 3 GiB cap, a MemoryError
+    # before: the lattice was a Python list of 2.4e9 tuples (3000 m x 500.5 m at h = 0.025 m); under the
+    # 3 GiB cap, a MemoryError
     result = flowsim("run", "channel-circle", "--set", "water.block.0.upper=[3000, 500]", "--out", "x.npz")
-    assert_refused(result.returncode, result.stderr, "water.block: ", "3.754e+09 points", "water.budget = 12000")
+    assert_refused(result.returncode, result.stderr, "water.block: ", "2.402e+09 points", "water.budget = 7700")
 
 
 def test_a_scene_that_is_a_pipe_is_refused_not_read(tmp_path):

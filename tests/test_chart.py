@@ -37,6 +37,23 @@ def test_the_plan_has_the_default_the_reference_its_twin_and_both_convergence_st
     assert len(planning.plan(["dam-break-2d"], quick=True)) < len(points) / 2
 
 
+@pytest.mark.parametrize("name", ["narrows", "channel-circle", "channel-u"])
+def test_a_draft_that_is_one_of_the_charts_refinements_is_a_point_measured_as_the_viewer_runs_it(name):
+    from flowsim_core.scenes import load_scene
+
+    (draft,) = [p for p in planning.plan([name], quick=True) if p.labels["study"] == "draft"]
+    charted = load_scene(name, draft.args["overrides"]).water
+    shipped = load_scene(name, quality="draft").water  # what the viewer's Quality control loads
+    assert charted.pressure_radius == shipped.pressure_radius  # None: these scenes' reach is R
+    for key in ("spacing", "radius", "alpha", "dt", "reference_dt"):
+        assert getattr(charted, key) == pytest.approx(getattr(shipped, key), rel=1e-9), key
+
+
+def test_a_draft_of_another_method_is_measured_by_its_own_runs_not_charted_as_a_refinement():
+    # dam-break-3d's draft is PBF in a narrower tank: no spacing and dt of the paper's model
+    assert not [p for p in planning.plan(["dam-break-3d"], quick=True) if p.labels["study"] == "draft"]
+
+
 def _result(study, dt, spacing, field, **extra):
     return {"scene": "s", "fn": "water_flow", "method": "paper", "integrator": "", "study": study, "default": study == "default",
             "dt": dt, "spacing_m": spacing, "dt_over_bound": 0.5, "R_over_h": 2.5, "cost": 1.0 / dt, "particles": 1.0 / spacing,
@@ -123,7 +140,7 @@ def test_the_cheapest_point_meeting_a_target_must_lie_inside_the_safe_region():
     assert t["default_is_cheapest"]
 
 
-def test_a_point_meets_a_fixed_target_only_with_room_for_the_noise_floor():
+def test_a_point_replaces_the_default_only_with_room_for_the_noise_floor():
     from flowsim_app.chart.targets import defaults_against_targets
 
     def flow(study, dt, error, cost, default=False):
@@ -134,7 +151,11 @@ def test_a_point_meets_a_fixed_target_only_with_room_for_the_noise_floor():
     rows = [flow("default", 4.5e-3, 0.045, 0.78, default=True), flow("spacing", 4.5e-3, 0.0998, 0.11),
             flow("noise", 5.6e-4, 0.019, 21.0)]
     (t,) = defaults_against_targets(rows)
-    assert t["tolerance"] == pytest.approx(0.10 - 0.019) and t["default_is_cheapest"]
+    assert t["tolerance"] == 0.10 and t["default_is_cheapest"]
     rows[1] = flow("spacing", 4.5e-3, 0.07, 0.11)  # 7 % + 1.9 % is within 10 %
     (t,) = defaults_against_targets(rows)
     assert not t["default_is_cheapest"] and t["cheapest_cost"] == 0.11
+    # a default within the target meets it, however near the floor: inflow-both-sides' twin is 5.3 % away
+    rows = [flow("default", 4.5e-3, 0.071, 0.5, default=True), flow("noise", 5.6e-4, 0.053, 17.0)]
+    (t,) = defaults_against_targets(rows)
+    assert t["default_is_cheapest"] and t["cheapest_error"] == 0.071

@@ -15,9 +15,10 @@ The tolerances, with their reasons:
   flame height        20 %: a chosen tolerance, not a derived one (the flame is the least converged
                       model: its height moves by 17 % from dt to dt / 8 at the default).
 
-A point compared with a fine run meets a fixed tolerance only with room for the scene's noise floor
-(its fine run's twin of another seed): error + floor <= tolerance. Closer than that, the point's
-error is as much chance as accuracy (channel-circle's h = 0.04 read 9.98 % against a floor of 1.9 %).
+A point replaces the default only when it is clearly cheaper (COST_NOISE) and clearly meets the
+target: with room for the scene's noise floor (its fine run's twin of another seed), error + floor
+<= tolerance. Closer than that, its error is as much chance as accuracy (channel-circle's h = 0.04
+read 9.98 % against a floor of 1.9 %). The default itself meets a target at error <= tolerance.
 """
 
 from __future__ import annotations
@@ -66,9 +67,14 @@ def noise_floor(target: Target, rows: list[dict], scene: str) -> float:
 
 
 def tolerance(target: Target, rows: list[dict], scene: str) -> float:
-    """The error a point may reach (module docstring: a fixed tolerance less the noise floor)."""
     floor = noise_floor(target, rows, scene)
-    return target.tolerance * floor if target.of_noise else target.tolerance - floor
+    return target.tolerance * floor if target.of_noise else target.tolerance
+
+
+def clear_tolerance(target: Target, rows: list[dict], scene: str) -> float:
+    """The error a point may reach to replace the default (module docstring)."""
+    tol = tolerance(target, rows, scene)
+    return tol if target.of_noise else tol - noise_floor(target, rows, scene)
 
 
 def defaults_against_targets(rows: list[dict]) -> list[dict]:
@@ -83,7 +89,9 @@ def defaults_against_targets(rows: list[dict]) -> list[dict]:
         default = next((r for r in mine if r["default"]), None)
         if default is not None:  # the paper's model stays water's default method (issue 9 §2)
             mine = [r for r in mine if r["method"] == default["method"]]
-        meeting = [r for r in mine if r["error"] <= tol and inside_safe_region(r)]
+        clear = clear_tolerance(target, rows, scene)
+        meeting = [r for r in mine if (r["error"] <= tol if r is default else r["error"] <= clear)
+                   and inside_safe_region(r)]
         best = min(meeting, key=lambda r: r["cost"], default=None)
         if default in meeting and best["cost"] > COST_NOISE * default["cost"]:
             best = default  # cheaper only within the costs' noise

@@ -264,11 +264,11 @@ def _draft_refinement(scene) -> tuple[float, float] | None:
     level = load_scene(scene.name, quality="draft").water
     factor = level.spacing / scene.water.spacing
     refined = load_scene(scene.name, refined_overrides(scene, spacing=factor, dt=level.dt)).water
-    same = all(math.isclose(getattr(level, k), getattr(refined, k), rel_tol=1e-6)
-               for k in ("spacing", "radius", "alpha", "reference_dt", "dt"))
-    reach = (level.pressure_radius is None) == (refined.pressure_radius is None) and (
-        level.pressure_radius is None or math.isclose(level.pressure_radius, refined.pressure_radius, rel_tol=1e-6))
-    return (factor, level.dt) if same and reach else None
+    def same(a, b):  # pressure_radius may be None (the reach is R)
+        return a == b if a is None or b is None else math.isclose(a, b, rel_tol=1e-6)
+
+    keys = ("spacing", "radius", "alpha", "reference_dt", "dt", "pressure_radius")
+    return (factor, level.dt) if all(same(getattr(level, k), getattr(refined, k)) for k in keys) else None
 
 
 def _lattice_count(scene) -> int:

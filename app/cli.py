@@ -19,6 +19,7 @@ from pathlib import Path
 from flowsim_core.obstacles import MeshError
 from flowsim_core.params import ParamError, brief, short
 from flowsim_core.scenes import QUALITY_LEVELS, SCENE_SPECS
+from flowsim_core.water import SettleBlowup
 
 EXIT_BAD_INPUT = 2
 MAX_FRAMES = 100_000  # frames a run may save (--steps / --every)
@@ -128,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
             from .chart import cmd_chart
 
             return cmd_chart(args)
-    except (ParamError, MeshError, RunFailed) as exc:
+    except (ParamError, MeshError, RunFailed, SettleBlowup) as exc:
         print(f"flowsim: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except OSError as exc:  # a file that cannot be written after all (a full disk, /proc, a race)

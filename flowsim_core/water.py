@@ -331,6 +331,10 @@ def init_water(params: WaterParams, obstacles=None) -> WaterState:
     )
 
 
+class SettleBlowup(RuntimeError):
+    """The water left finite values while it settled (settle_water), before t = 0."""
+
+
 def settle_water(state: WaterState, params: WaterParams, domain: Domain, obstacles=None) -> WaterState:
     """Let the initial water come to rest before t = 0, as in an experiment's tank behind a gate.
 
@@ -344,9 +348,14 @@ def settle_water(state: WaterState, params: WaterParams, domain: Domain, obstacl
     if params.settle_upper is not None:
         gate = replace(domain, upper=params.settle_upper, open=())
     keep = 1.0 - params.settle_damping
-    for _ in range(int(math.ceil(params.settle_time / params.dt))):
+    steps = int(math.ceil(params.settle_time / params.dt))
+    for k in range(steps):
         step_water(state, params, gate, obstacles)
         state.velocities *= keep
+        if not (np.isfinite(state.positions).all() and np.isfinite(state.velocities).all()):
+            # said here, in the settle's terms: the next step would only find positions it cannot bin
+            raise SettleBlowup(f"the water blew up while settling: non-finite after settle step {k + 1} of {steps} "
+                               f"(dt = {params.dt:.3g} s)")
     state.velocities[:] = 0.0
     state.time = 0.0
     return state

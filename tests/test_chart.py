@@ -54,6 +54,14 @@ def test_a_draft_of_another_method_is_measured_by_its_own_runs_not_charted_as_a_
     assert not [p for p in planning.plan(["dam-break-3d"], quick=True) if p.labels["study"] == "draft"]
 
 
+def test_a_point_whose_water_blows_up_while_settling_is_a_failed_point_not_an_error():
+    from flowsim_app.chart.worker import measure
+
+    # the quick chart's dam-break-3d point at its rule (a) bound: it blows up behind the gate
+    r = measure("water_flow", "dam-break-3d", overrides=["water.dt=0.000888"], front=True)
+    assert "blew up while settling" in r["failed"] and "error" not in r and r["timed_steps"] == 0
+
+
 def _result(study, dt, spacing, field, **extra):
     return {"scene": "s", "fn": "water_flow", "method": "paper", "integrator": "", "study": study, "default": study == "default",
             "dt": dt, "spacing_m": spacing, "dt_over_bound": 0.5, "R_over_h": 2.5, "cost": 1.0 / dt, "particles": 1.0 / spacing,

@@ -35,6 +35,7 @@ from ..eddies import _birth
 from ..guard import RUNAWAY_FACTOR, characteristic_speed, check_state
 from ..scenes import Scene, load_scene
 from ..simulation import Simulation
+from ..water import SettleBlowup
 
 WARMUP_STEPS = 3
 WINDOWS = 5
@@ -52,6 +53,16 @@ class Blowup(RuntimeError):
 
 def particle_count(sim: Simulation) -> int:
     return sum(len(m.positions) for m in (sim.water, sim.smoke, sim.fire) if m is not None)
+
+
+def settled(scene: Scene, seed: int | None = None) -> Simulation:
+    """Simulation(scene, seed), its water settled; water that blows up while settling is a Blowup
+    (a result of the run: the chart's point failed), at no timed cost."""
+    try:
+        return Simulation(scene, seed)
+    except SettleBlowup as exc:
+        raise Blowup(str(exc), {"cost": math.nan, "wall_cost": math.nan, "particles": math.nan,
+                                "timed_steps": 0}) from exc
 
 
 class TimedRun:

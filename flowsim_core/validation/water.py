@@ -37,7 +37,7 @@ from ..guard import characteristic_speed
 from ..scenes import load_scene
 from ..simulation import Simulation
 from .dam_break import FrontRecorder, front_summary
-from .runs import TimedRun
+from .runs import TimedRun, settled
 
 KERNEL_BINS = 2.0  # support radius of the binning kernel, in bins
 LATTICE_FORMS = ("paper", "contact")  # rule (a)'s forms whose push between two particles depends on them alone
@@ -70,7 +70,7 @@ def water_flow(scene_name: str, overrides=(), seed: int = 0, duration: float | N
     """Run a water scene for `duration` s (a dam break with `front`: to T = T_MAX + 0.2) and measure
     it: cost, count, the front's errors against Martin & Moyce, and the flow's fields at `observe`
     s (`field`: flat list, `field_shape`)."""
-    sim = Simulation(load_scene(scene_name, list(overrides)), seed)
+    sim = settled(load_scene(scene_name, list(overrides)), seed)
     run = TimedRun(sim)
     count_start = sim.water.count
     recorder = FrontRecorder(sim) if front else None
@@ -165,7 +165,7 @@ def hydrostatic_column(scene_name: str, overrides=(), seed: int = 0, settle: flo
     block = water.blocks[0]
     layers = lattice_layers(block, water.spacing, up)
     rest = layers * water.spacing
-    sim = Simulation(scene, seed)
+    sim = settled(scene, seed)
     run = TimedRun(sim)
     count_start = sim.water.count
     per_layer = max(count_start // layers, 1)

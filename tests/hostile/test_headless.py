@@ -79,6 +79,15 @@ def test_a_legal_but_violent_setting_stops_the_run_in_one_line(tmp_path):
     assert not out.exists() and not list(tmp_path.iterdir())
 
 
+def test_water_that_blows_up_while_settling_stops_the_run_in_one_line(tmp_path):
+    # dt at 3.6x the 3D dam break's, past rule (a)'s bound: the settling behind the gate blows up
+    # before t = 0 (before: a traceback from the cell grid, "particle positions are not finite")
+    out = tmp_path / "x.npz"
+    result = flowsim("run", "dam-break-3d", "--set", "water.dt=0.000888", "--out", str(out), "--quiet", timeout=300)
+    assert_refused(result.returncode, result.stderr, "blew up while settling", "dt = 0.000888 s")
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
 GUARD = """
 import numpy as np
 from flowsim_core.guard import Guard

@@ -13,6 +13,7 @@ import numpy as np
 
 from .domain import in_box
 from .jit import JIT
+from .neighbours import gather_block
 
 SCORR_N = 4  # the paper's exponent of s_corr
 SCORR_DQ = 0.2  # the paper's dq, as a fraction of h_k
@@ -47,8 +48,8 @@ def hold_kernel(x, v, v_pred, lo, hi, vel, coast, held):
 def neighbour_list_kernel(x, cell_start, origin, cell_size, dims, chunks, block, radius, nbr, count):
     """count[i] = the number of j != i closer than `radius`, and the first nbr.shape[1] of them
     (in cell order) into nbr[i]. Chunks of whole cells: the 3^D block around a cell is gathered once
-    (`block` = the most any holds; candidates farther than `radius` from the cell's box dropped),
-    then each particle of the cell runs over it, as in water_kernels.water_velocity_kernel."""
+    (neighbours.gather_block; `block` = the most any holds), then each particle of the cell runs
+    over it, as in water_kernels.water_velocity_kernel."""
     dim = x.shape[1]
     capacity = nbr.shape[1]
     r2max = radius * radius
@@ -61,30 +62,7 @@ def neighbour_list_kernel(x, cell_start, origin, cell_size, dims, chunks, block,
         for c in range(chunks[chunk], chunks[chunk + 1]):
             if cell_start[c] == cell_start[c + 1]:
                 continue
-            cx = c % dims[0]
-            cy = (c // dims[0]) % dims[1]
-            cz = c // (dims[0] * dims[1])
-            lox = origin[0] + cx * cell_size
-            loy = origin[1] + cy * cell_size
-            loz = origin[2] + cz * cell_size
-            m = 0
-            base = 0  # where the cell's own particles start in the buffers
-            for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
-                for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-                    row = (zz * dims[1] + yy) * dims[0]
-                    for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
-                        ex = max(lox - x[j, 0], 0.0, x[j, 0] - lox - cell_size)
-                        ey = max(loy - x[j, 1], 0.0, x[j, 1] - loy - cell_size)
-                        ez = max(loz - x[j, 2], 0.0, x[j, 2] - loz - cell_size) if dim == 3 else 0.0
-                        if j == cell_start[c]:
-                            base = m
-                        elif ex * ex + ey * ey + ez * ez >= r2max:
-                            continue
-                        bx[m] = x[j, 0]
-                        by[m] = x[j, 1]
-                        bz[m] = x[j, 2] if dim == 3 else 0.0
-                        bj[m] = j
-                        m += 1
+            m, base = gather_block(c, x, cell_start, origin, cell_size, dims, r2max, bx, by, bz, bj)
             for i in range(cell_start[c], cell_start[c + 1]):
                 k_self = base + i - cell_start[c]
                 px = x[i, 0]

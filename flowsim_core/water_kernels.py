@@ -16,6 +16,7 @@ import numpy as np
 
 from .domain import in_box
 from .jit import JIT
+from .neighbours import gather_block
 
 if TYPE_CHECKING:
     from .water import WaterParams
@@ -52,42 +53,6 @@ def exp_nonpositive(t):
     e = e * e
     e = e * e
     return e * e
-
-
-@numba.njit(inline="always", **JIT)
-def gather_block(c, x, cell_start, origin, cell_size, dims, r2max, bx, by, bz, rows):
-    """The particles of the 3^D block of cells around cell c that can be within R of any point of
-    it: their positions into bx, by, bz and their rows into `rows`, in row order. Returns (m, base):
-    how many, and where the cell's own particles start in the buffers."""
-    dim = x.shape[1]
-    cx = c % dims[0]
-    cy = (c // dims[0]) % dims[1]
-    cz = c // (dims[0] * dims[1])
-    # the cell's box: a candidate farther than R from all of it cannot be anyone's neighbour
-    lox = origin[0] + cx * cell_size
-    loy = origin[1] + cy * cell_size
-    loz = origin[2] + cz * cell_size
-    m = 0
-    base = 0
-    for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
-        for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-            row = (zz * dims[1] + yy) * dims[0]
-            # the cells of a row are consecutive, so their particles are one run of indices
-            for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
-                ex = max(lox - x[j, 0], 0.0, x[j, 0] - lox - cell_size)
-                ey = max(loy - x[j, 1], 0.0, x[j, 1] - loy - cell_size)
-                ez = max(loz - x[j, 2], 0.0, x[j, 2] - loz - cell_size) if dim == 3 else 0.0
-                if j == cell_start[c]:
-                    base = m
-                elif ex * ex + ey * ey + ez * ez >= r2max:
-                    continue
-                bx[m] = x[j, 0]
-                by[m] = x[j, 1]
-                if dim == 3:
-                    bz[m] = x[j, 2]
-                rows[m] = j
-                m += 1
-    return m, base
 
 
 @numba.njit(parallel=True, fastmath=True, **JIT)

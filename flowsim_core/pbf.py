@@ -5,7 +5,8 @@ that keep each particle's density at the rest density rho0, by K Jacobi iteratio
 
   1. predict  v* = v + dt g,  x* = x + dt v*;  walls and obstacles along x -> x*
   2. bin      the cell grid of x* and the neighbour list: the pairs closer than h_k at x*, kept for
-              the whole step (the paper's Algorithm 1 finds neighbours once per step)
+              the whole step (the paper's Algorithm 1 finds neighbours once per step); so is the
+              list of the walls' mirror images (below) closer than h_k plus a skin
   3. K times, every lambda from one snapshot, then every dx:
               rho_i = sum_j W(x*_i - x*_j) (self included),  C_i = max(rho_i / rho0 - 1, 0)   Eq. (1)
               lambda_i = -C_i / (sum_k |grad_k C_i|^2 + eps)                                Eq. (11)
@@ -76,12 +77,20 @@ from .pbf_kernels import (
     SCORR_DQ,
     SCORR_N,
     hold_kernel,
+    image_list_kernel,
     kernel_constants,
     neighbour_list_kernel,
     pbf_delta_kernel,
     pbf_lambda_kernel,
     xsph_kernel,
 )
+
+# The image list's skin: this many times the largest move the last step's iterations made. Two
+# particles of a pair both move, and the moves change from step to step: on the 2D dam break's draft
+# (PBF at 3x its CFL dt, where the iterations move a particle by up to half of h_k) 8 gave the same
+# runs as 4, and no skin a front 1.5 points further off on average over 12 twin runs. Where the
+# steps are calm (the calibrated 3D dam break: moves of 0.5 % of h_k) the list is as short as it can be.
+IMAGE_SKIN_MOVES = 4.0
 
 PBF_SPECS = {
     "pbf_iterations": Spec("int", "1", "PBF: constraint iterations K per step", default=4, lo=1, hi=100),
@@ -155,7 +164,9 @@ def step_pbf(state, params, domain, obstacles, dt: float) -> np.ndarray:
     # 2. bin by x* so that each particle's neighbours lie close in memory; the list for the step
     grid = CellGrid.build(x_pred, params.radius)
     x0, x_pred, state.ids, held = (gather(a, grid.order) for a in (x0, x_pred, state.ids, held))
-    constraint = DensityConstraint(x_pred, grid, held, params, domain)
+    image_skin = params.radius if state.image_skin is None else state.image_skin
+    constraint = DensityConstraint(x_pred, grid, held, params, domain, image_skin)
+    x_listed = x_pred.copy()
 
     # 3. K Jacobi iterations of the density constraint, each followed by rule (d)
     x_next = np.empty_like(x_pred)
@@ -164,6 +175,7 @@ def step_pbf(state, params, domain, obstacles, dt: float) -> np.ndarray:
         left, hits = collide(domain, obstacles, x_pred, x_next, scratch, skin, e)
         collisions += hits
         x_pred, x_next = x_next, x_pred
+    state.image_skin = IMAGE_SKIN_MOVES * largest_move(x_listed, x_pred)
 
     # 4. velocities from the move, then XSPH viscosity
     c = 1.0 - (1.0 - params.pbf_xsph) ** (dt / params.reference_dt)  # c per reference clock (docstring)
@@ -174,10 +186,10 @@ def step_pbf(state, params, domain, obstacles, dt: float) -> np.ndarray:
 
 
 class DensityConstraint:
-    """What one step's iterations share: the neighbour list of x*, the held mask, the walls and
-    the kernels' constants. `project` is one Jacobi iteration, `xsph` the viscosity."""
+    """What one step's iterations share: the neighbour and image lists of x*, the held mask, the
+    walls and the kernels' constants. `project` is one Jacobi iteration, `xsph` the viscosity."""
 
-    def __init__(self, x: np.ndarray, grid: CellGrid, held: np.ndarray, params, domain):
+    def __init__(self, x: np.ndarray, grid: CellGrid, held: np.ndarray, params, domain, image_skin: float = 0.0):
         n, dim = x.shape
         self.h = h = params.radius
         self.rho0, grad2_rest = rest_lattice(h, params.spacing, dim)
@@ -189,20 +201,22 @@ class DensityConstraint:
         self.scorr_shift = (((h * h - params.spacing**2) / (h * h * (1.0 - SCORR_DQ**2))) ** 3) ** SCORR_N
         self.box = wall_box(domain)
         self.held = held
-        self.nbr, self.count = neighbour_list(x, grid, h, 2 * lattice_neighbours(h, params.spacing, dim) + 8)
+        capacity = 2 * lattice_neighbours(h, params.spacing, dim) + 8
+        self.nbr, self.count = neighbour_list(x, grid, h, capacity)
+        self.images = image_list(x, self.nbr, self.count, self.box, h + image_skin, capacity)
         self.lam = np.empty(n)
         self.density = np.empty(n)
 
     def project(self, x: np.ndarray, x_out: np.ndarray) -> None:
         """Every lambda from x, then x_out = x + dx."""
-        pbf_lambda_kernel(x, self.nbr, self.count, self.box, self.h, self.poly6, self.spiky, self.rho0, self.eps,
+        pbf_lambda_kernel(x, self.nbr, self.count, *self.images, self.h, self.poly6, self.spiky, self.rho0, self.eps,
                           self.c_floor, self.lam, self.density)
-        pbf_delta_kernel(x, self.nbr, self.count, self.box, self.lam, self.held, self.h, self.poly6, self.spiky,
+        pbf_delta_kernel(x, self.nbr, self.count, *self.images, self.lam, self.held, self.h, self.poly6, self.spiky,
                          self.rho0, self.scorr_scale, self.inv_w_dq, self.scorr_shift, x_out)
 
     def xsph(self, x: np.ndarray, v: np.ndarray, c: float) -> np.ndarray:
         v_out = np.empty_like(v)
-        xsph_kernel(x, v, self.nbr, self.count, self.box, self.held, self.h, self.poly6, c / self.rho0, v_out)
+        xsph_kernel(x, v, self.nbr, self.count, *self.images, self.held, self.h, self.poly6, c / self.rho0, v_out)
         return v_out
 
 
@@ -218,17 +232,37 @@ def _zone_arrays(params, dim: int):
 
 def neighbour_list(x: np.ndarray, grid: CellGrid, radius: float, capacity: int) -> tuple[np.ndarray, np.ndarray]:
     """The pairs closer than `radius`, for particles in the grid's cell order: particle i's
-    neighbours (itself excluded, in cell order) are nbr[i, :count[i]] (nbr (N, C) int32). C starts
-    at `capacity`; a particle with more neighbours (the overflow the kernel reports in count) makes
-    the list be built again with room for the most any has, so none is ever dropped."""
-    n = len(x)
+    neighbours (itself excluded, in cell order) are nbr[i, :count[i]] (nbr (N, C) int32)."""
     chunks, block = grid.chunks(N_CHUNKS), grid.max_block_count()
-    count = np.zeros(n, dtype=np.int64)
+    return _with_room(lambda rows, count: neighbour_list_kernel(
+        x, grid.cell_start, grid.origin, grid.cell_size, grid.dims, chunks, block, radius, rows, count), len(x), capacity)
+
+
+def image_list(x, nbr, count, box, reach: float, capacity: int):
+    """(images (N, C) int32, image_count (N,), planes (N, 3)): the mirror images within `reach`
+    of each particle, of itself and of its neighbours nbr[i, :count[i]], in the walls within
+    `reach` of it (pbf_kernels.image_list_kernel: an entry is 8 j + the mask of mirrored axes)."""
+    planes = np.zeros((len(x), 3))
+    images, image_count = _with_room(lambda rows, n_rows: image_list_kernel(
+        x, nbr, count, box, reach, rows, n_rows, planes), len(x), capacity)
+    return images, image_count, planes
+
+
+def largest_move(a: np.ndarray, b: np.ndarray) -> float:
+    """max_i |a_i - b_i| (m)."""
+    return float(np.sqrt(np.max(np.sum((a - b) ** 2, axis=1)))) if len(a) else 0.0
+
+
+def _with_room(fill, n: int, capacity: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rows (n, C) int32, counts (n,)) from `fill(rows, counts)`, which writes each row's first C
+    entries and its full count. C starts at `capacity`; a row with more (the overflow `fill`
+    reports in counts) makes the rows be filled again with room for the most any has, so none is
+    ever dropped."""
+    counts = np.zeros(n, dtype=np.int64)
     while True:
-        nbr = np.empty((n, capacity), dtype=np.int32)
-        neighbour_list_kernel(x, grid.cell_start, grid.origin, grid.cell_size, grid.dims, chunks, block, radius, nbr,
-                              count)
-        most = int(count.max()) if n else 0
+        rows = np.empty((n, capacity), dtype=np.int32)
+        fill(rows, counts)
+        most = int(counts.max()) if n else 0
         if most <= capacity:
-            return nbr, count
+            return rows, counts
         capacity = most

@@ -264,6 +264,7 @@ class WaterState:
     removed: int = 0
     collisions: int = 0
     budget_hits: int = 0
+    image_skin: float | None = None  # m, PBF: how far the image list reaches past h_k (pbf.step_pbf; None: h_k)
 
     @property
     def count(self) -> int:

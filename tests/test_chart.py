@@ -49,9 +49,19 @@ def test_a_draft_that_is_one_of_the_charts_refinements_is_a_point_measured_as_th
         assert getattr(charted, key) == pytest.approx(getattr(shipped, key), rel=1e-9), key
 
 
-def test_a_draft_of_another_method_is_measured_by_its_own_runs_not_charted_as_a_refinement():
-    # dam-break-3d's draft is PBF in a narrower tank: no spacing and dt of the paper's model
-    assert not [p for p in planning.plan(["dam-break-3d"], quick=True) if p.labels["study"] == "draft"]
+def test_a_level_of_another_method_is_a_point_of_that_methods_series_as_the_viewer_runs_it():
+    from flowsim_core.scenes import load_scene
+
+    # dam-break-3d's draft and accurate levels are PBF (a kernel, a dt, a tank of their own): no
+    # refinement of the paper's model reaches them, so each is charted with its own overrides
+    levels = {p.labels["study"]: p for p in planning.plan(["dam-break-3d"], quick=True)
+              if p.labels["study"] in ("draft", "accurate")}
+    assert set(levels) == {"draft", "accurate"}
+    for level, point in levels.items():
+        shipped = load_scene("dam-break-3d", quality=level)  # what the viewer's Quality control loads
+        charted = load_scene("dam-break-3d", point.args["overrides"])
+        assert point.labels["method"] == "pbf" and charted.water == shipped.water and charted.domain == shipped.domain
+        assert point.labels["dt"] == shipped.water.dt and not point.labels["default"]
 
 
 def test_a_point_whose_water_blows_up_while_settling_is_a_failed_point_not_an_error():

@@ -4,6 +4,13 @@
     python tools/dam_break.py --scene dam-break-2d --set water.beta=0.1 --no-plot
     python tools/dam_break.py --sweep water.beta=0.1,0.2,0.3 --scene dam-break-2d
     python tools/dam_break.py --quality draft --no-plot   # the scenes' draft levels
+    python tools/dam_break.py --scene dam-break-3d --twins 5 --no-plot   # the spread of a chaotic flow
+
+The flow is chaotic: a dt larger by one part in a million moves the worst error by up to a point.
+`--twins N` runs each setting N times at dt (1 + k 1e-6), k < N, and reports the median and the
+range of the worst error and of the cost. Cost is wall seconds per simulated second (settling behind
+the gate counted as simulated time), on all cores, with numba's kernels loaded before the clock
+starts (a short untimed run of the same scene).
 
 The measure itself is `flowsim_core.validation` (the front, the errors); this script runs it over
 scenes and settings, prints the table and draws the figure.
@@ -21,6 +28,7 @@ import numpy as np
 
 from flowsim_core.metrics import martin_moyce
 from flowsim_core.scenes import QUALITY_LEVELS, load_scene
+from flowsim_core.simulation import Simulation
 from flowsim_core.validation import T_MAX, dam_break_errors, dam_break_front
 
 
@@ -32,6 +40,7 @@ def main() -> None:
     ap.add_argument("--sweep", action="append", default=[], help="key=v1,v2,... (grid over all)")
     ap.add_argument("--no-plot", action="store_true", help="no docs/dam_break.png nor docs/dam_break.txt")
     ap.add_argument("--json", default=None, help="write the curves and errors here")
+    ap.add_argument("--twins", type=int, default=1, help="runs per setting, at dt (1 + k 1e-6)")
     args = ap.parse_args()
     scenes = args.scene or ["dam-break-2d", "dam-break-3d"]
     grid = [[f"{k}={v}" for v in vals.split(",")] for k, vals in (s.split("=", 1) for s in args.sweep)]
@@ -39,28 +48,45 @@ def main() -> None:
     for name in scenes:
         for combo in itertools.product(*grid) if grid else [()]:
             overrides = args.overrides + list(combo)
-            start = time.perf_counter()
-            T, Z, L = dam_break_front(name, overrides, args.quality)
-            wall = time.perf_counter() - start
-            errs = dam_break_errors(T, Z)
-            rel = [(zm - z) / z for _, _, z, zm in errs]
             label = " ".join([name, *([args.quality] if args.quality != "balanced" else []), *overrides])
-            lines = [f"{label}: max |error| {max(map(abs, rel)):.1%}, mean error {np.mean(rel):+.1%}"]
-            lines += [f"   {series:10s} T={t:5.2f}  experiment Z={z:5.2f}  model Z={zm:5.2f}  error {r:+6.1%}"
-                      for (series, t, z, zm), r in zip(errs, rel)]
+            water = load_scene(name, overrides, quality=args.quality).water
+            load_kernels(name, overrides, args.quality)
+            worst, costs = [], []
+            for k in range(args.twins):
+                twin = overrides + ([f"water.dt={water.dt * (1 + k * 1e-6)!r}"] if k else [])
+                start = time.perf_counter()
+                T, Z, L = dam_break_front(name, twin, args.quality)
+                wall = time.perf_counter() - start
+                errs = dam_break_errors(T, Z)
+                rel = [(zm - z) / z for _, _, z, zm in errs]
+                released = T[-1] * np.sqrt(L / (2 * np.linalg.norm(water.gravity)))
+                worst.append(max(map(abs, rel)))
+                costs.append(wall / (released + water.settle_time))
+                if k == 0:
+                    lines = [f"{label}: max |error| {worst[0]:.1%}, mean error {np.mean(rel):+.1%}"]
+                    lines += [f"   {series:10s} T={t:5.2f}  experiment Z={z:5.2f}  model Z={zm:5.2f}  error {r:+6.1%}"
+                              for (series, t, z, zm), r in zip(errs, rel)]
+                    results[label] = {"T": T.tolist(), "Z": Z.tolist(), "errors": errs}
+            lines.append(f"   wall {costs[0]:.1f} s per simulated second (settling {water.settle_time} s counted)")
+            if args.twins > 1:
+                lines.append(f"   {args.twins} twins: max |error| median {np.median(worst):.1%} "
+                             f"({min(worst):.1%}-{max(worst):.1%}), cost median {np.median(costs):.1f} s "
+                             f"({min(costs):.1f}-{max(costs):.1f}) per simulated second")
+                results[label]["twins"] = {"worst": worst, "cost": costs}
             print("\n".join(lines))
             table += lines
-            # cost: the run covers the settling behind the gate and then t = T sqrt(L / 2g) after release
-            water = load_scene(name, overrides, quality=args.quality).water
-            released = T[-1] * np.sqrt(L / (2 * np.linalg.norm(water.gravity)))
-            print(f"   wall {wall:.1f} s: {wall / (released + water.settle_time):.1f} s per simulated second, "
-                  f"{wall / released:.1f} s per second after release (settling {water.settle_time} s counted)")
-            results[label] = {"T": T.tolist(), "Z": Z.tolist(), "errors": errs}
     if args.json:
         Path(args.json).write_text(json.dumps(results))
     if not args.no_plot:
         Path("docs/dam_break.txt").write_text("\n".join(table) + "\n")
         plot(results, Path("docs/dam_break.png"))
+
+
+def load_kernels(name: str, overrides: list[str], quality: str) -> None:
+    """Load (or compile) numba's kernels for this setting, untimed: a few steps with no settling."""
+    sim = Simulation(load_scene(name, overrides + ["water.settle_time=0"], quality=quality))
+    for _ in range(3):
+        sim.step()
 
 
 def plot(results: dict, path: Path) -> None:

@@ -192,21 +192,29 @@ class _Builder:
 
     def add(self, study: str, dt_fraction: float | None = None, dt: float | None = None, seed: int = 0,
             default: bool = False, **change) -> None:
-        name = self.scene.name
-        base = refined_overrides(self.scene, **change, **self.series)
-        bound = step_bound(name, base)
+        bound = step_bound(self.scene.name, refined_overrides(self.scene, **change, **self.series))
         dt = dt if dt is not None else dt_fraction * bound
-        overrides = refined_overrides(self.scene, dt=dt, **change, **self.series)
-        loaded = load_scene(name, overrides)
-        water = loaded.water
+        self._append(study, refined_overrides(self.scene, dt=dt, **change, **self.series), dt, bound, seed, default,
+                     change.get("spacing", 1.0))
+
+    def add_level(self, level: str) -> None:
+        """The scene's quality level `level` as the viewer runs it: its own overrides."""
+        overrides = list(self.scene.quality[level])
+        water = load_scene(self.scene.name, overrides).water
+        self._append(level, overrides, water.dt, step_bound(self.scene.name, overrides), 0, False,
+                     water.spacing / self.scene.water.spacing)
+
+    def _append(self, study: str, overrides: list[str], dt: float, bound: float, seed: int, default: bool,
+                spacing: float) -> None:
+        name = self.scene.name
+        water = load_scene(name, overrides).water
         labels = {
             "scene": name, "study": study, "default": default, "seed": seed,
             "method": self.series.get("method", ""), "integrator": self.series.get("integrator", ""),
             "spacing_m": water.spacing if water is not None else math.nan,
             "R_over_h": water.radius / water.spacing if water is not None else math.nan,
             "dt": dt, "dt_bound": bound, "dt_over_bound": dt / bound,
-            "estimate": self.estimate_per_step * (change.get("spacing", 1.0) ** -self.scene.dimension)
-            * (self.duration / dt),
+            "estimate": self.estimate_per_step * spacing ** -self.scene.dimension * (self.duration / dt),
         }
         args = {"fn": self.fn, "scene": name, "overrides": overrides, "seed": seed, **self.run_args}
         self.points.append(Point(MEASURE, args, labels))
@@ -225,6 +233,8 @@ def _water_points(scene, method: str, axes: Axes, run: WaterRun) -> list[Point]:
     draft = _draft_refinement(scene) if own else None
     if draft is not None:  # the viewer's Quality draft: what its speed costs in accuracy
         flow.add("draft", dt=draft[1], spacing=draft[0])
+    for level in _levels_of_method(scene, method):
+        flow.add_level(level)
     for fraction in axes.dt:
         flow.add("dt", dt_fraction=fraction)
     for f in axes.spacing:
@@ -269,6 +279,15 @@ def _draft_refinement(scene) -> tuple[float, float] | None:
 
     keys = ("spacing", "radius", "alpha", "reference_dt", "dt", "pressure_radius")
     return (factor, level.dt) if all(same(getattr(level, k), getattr(refined, k)) for k in keys) else None
+
+
+def _levels_of_method(scene, method: str) -> list[str]:
+    """The scene's quality levels that run `method` where it is not the scene's own (the dam breaks'
+    PBF levels): no refinement of the scene reaches them (a method, a kernel, a tank of their own),
+    so each is a point of that method's series as the viewer's Quality control runs it."""
+    if method == water_method(scene):
+        return []
+    return [level for level in scene.quality if water_method(load_scene(scene.name, quality=level)) == method]
 
 
 def _lattice_count(scene) -> int:

@@ -1,7 +1,8 @@
 """chart.png: one panel per measure, error (log) against cost (log), one colour per water method or
-smoke integrator, one marker per scene, each scene's shipped default a large star (its draft level a ring), its Pareto
-front a dashed line, each series' noise floor (where a measure has one) a dotted line, failed
-points a red cross on the panel's top edge and a count in its corner. An error of exactly 0 (a
+smoke integrator, one marker per scene, each scene's shipped default a large star (its draft level a
+ring, its accurate level, where charted, a ringed square), its Pareto front a dashed line, each
+series' noise floor (where a measure has one) a dotted line, failed points a red cross on the
+panel's top edge and a count in its corner. An error of exactly 0 (a
 conserved count) is drawn on the floor."""
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from .table import MEASURES, noise_floors
 
 ZERO = 1e-17  # where an exact 0 is drawn on a log axis
 COLOURS = {"paper": "#1f77b4", "pbf": "#ff7f0e", "extrapolated": "#2ca02c", "midpoint": "#d62728", "fire": "#9467bd"}
+LEVEL_MARKERS = {"draft": "o", "accurate": "s"}  # the Quality levels charted as points of their own (plan.py)
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "h", "<", ">", "p")
 
 
@@ -51,9 +53,9 @@ def _panel(ax, m, rows, marker, floors, orders) -> None:
         y = max(r["error"], ZERO)
         if r["default"]:
             ax.scatter(r["cost"], y, marker="*", s=320, c=COLOURS[series(r)], edgecolors="black", linewidths=1.0, zorder=5)
-        elif r["study"] == "draft":  # the Quality control's draft level: a ringed point
-            ax.scatter(r["cost"], y, marker="o", s=110, facecolors="none", edgecolors=COLOURS[series(r)], linewidths=1.6,
-                       zorder=5)
+        elif r["study"] in LEVEL_MARKERS:  # the Quality control's draft and accurate levels: ringed points
+            ax.scatter(r["cost"], y, marker=LEVEL_MARKERS[r["study"]], s=110, facecolors="none",
+                       edgecolors=COLOURS[series(r)], linewidths=1.6, zorder=5)
         elif r["study"] == "noise":
             ax.scatter(r["cost"], y, marker=marker[r["scene"]], s=40, facecolors="none", edgecolors="grey", zorder=3)
         else:
@@ -122,8 +124,8 @@ def _legend(ax, rows, marker) -> None:
     handles += [
         Line2D([], [], linestyle="none", marker="*", markersize=15, markerfacecolor="white", markeredgecolor="black",
                label="the scene's shipped default"),
-        Line2D([], [], linestyle="none", marker="o", markersize=10, markerfacecolor="none", markeredgecolor="black",
-               markeredgewidth=1.6, label="its draft quality level"),
+        *(Line2D([], [], linestyle="none", marker=m, markersize=10, markerfacecolor="none", markeredgecolor="black",
+                 markeredgewidth=1.6, label=f"its {level} quality level") for level, m in LEVEL_MARKERS.items()),
         Line2D([], [], color="black", linestyle="--", label="Pareto front (per scene)"),
         Line2D([], [], linestyle="none", marker="o", markerfacecolor="none", markeredgecolor="grey",
                label="fine run's twin, other seed"),

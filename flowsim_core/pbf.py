@@ -82,6 +82,7 @@ from .pbf_kernels import (
     neighbour_list_kernel,
     pbf_delta_kernel,
     pbf_lambda_kernel,
+    three_columns,
     xsph_kernel,
 )
 
@@ -203,12 +204,13 @@ class DensityConstraint:
         self.held = held
         capacity = 2 * lattice_neighbours(h, params.spacing, dim) + 8
         self.nbr, self.count = neighbour_list(x, grid, h, capacity)
-        self.images = image_list(x, self.nbr, self.count, self.box, h + image_skin, capacity)
+        self.images = image_list(three_columns(x), self.nbr, self.count, self.box, h + image_skin, capacity)
         self.lam = np.empty(n)
         self.density = np.empty(n)
 
     def project(self, x: np.ndarray, x_out: np.ndarray) -> None:
         """Every lambda from x, then x_out = x + dx."""
+        x = three_columns(x)
         pbf_lambda_kernel(x, self.nbr, self.count, *self.images, self.h, self.poly6, self.spiky, self.rho0, self.eps,
                           self.c_floor, self.lam, self.density)
         pbf_delta_kernel(x, self.nbr, self.count, *self.images, self.lam, self.held, self.h, self.poly6, self.spiky,
@@ -216,7 +218,8 @@ class DensityConstraint:
 
     def xsph(self, x: np.ndarray, v: np.ndarray, c: float) -> np.ndarray:
         v_out = np.empty_like(v)
-        xsph_kernel(x, v, self.nbr, self.count, *self.images, self.held, self.h, self.poly6, c / self.rho0, v_out)
+        xsph_kernel(three_columns(x), three_columns(v), self.nbr, self.count, *self.images, self.held, self.h, self.poly6,
+                    c / self.rho0, v_out)
         return v_out
 
 

@@ -2,6 +2,10 @@
 settings are flowsim_core.pbf). The kernels run over the particles in cell order and the
 neighbour list of the step's predicted positions; each has a numpy twin on dense pairs (for small
 N) below it, and tests/test_pbf.py holds each pair equal.
+
+The pair kernels read positions (and XSPH velocities) in three columns, a 2D scene's with z = 0
+(`three_columns`): with a branch on the dimension inside them, their loops ran 2x slower (the
+delta pass's neighbour loop 0.89 against 0.46 ms at 8,000 particles).
 """
 
 from __future__ import annotations
@@ -17,6 +21,11 @@ from .neighbours import gather_block
 
 SCORR_N = 4  # the paper's exponent of s_corr
 SCORR_DQ = 0.2  # the paper's dq, as a fraction of h_k
+
+
+def three_columns(a: np.ndarray) -> np.ndarray:
+    """`a` (N, 3) itself, or a 2D scene's (N, 2) with a zero z column (the module docstring)."""
+    return a if a.shape[1] == 3 else np.hstack([a, np.zeros((len(a), 1))])
 
 
 def kernel_constants(h: float, dimension: int) -> tuple[float, float]:
@@ -137,10 +146,9 @@ def _pair(dx, dy, dz, h, poly6, spiky):
 @numba.njit(inline="always", fastmath=True, **JIT)
 def _image_offset(x, i, j, p0, p1, p2, m0, m1, m2):
     """x_i - (the image of x_j mirrored on the axes m0, m1, m2 in the planes p0, p1, p2)."""
-    dim = x.shape[1]
     dx = x[i, 0] - _image(x[j, 0], p0, m0)
     dy = x[i, 1] - _image(x[j, 1], p1, m1)
-    dz = x[i, 2] - _image(x[j, 2], p2, m2) if dim == 3 else 0.0
+    dz = x[i, 2] - _image(x[j, 2], p2, m2)
     return dx, dy, dz
 
 
@@ -190,13 +198,12 @@ def _image_at(x, i, entry, planes):
 def _density_sums(x, i, nbr, count, h, poly6, spiky):
     """(rho, rho0 grad_i C_i (3), rho0^2 sum_j |grad_j C_i|^2) over i's neighbours. Pairs of the
     list farther than h apart (they moved) add nothing."""
-    dim = x.shape[1]
     rho = gx = gy = gz = g2 = 0.0
     for k in range(count[i]):
         j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
         dx = x[i, 0] - x[j, 0]
         dy = x[i, 1] - x[j, 1]
-        dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
+        dz = x[i, 2] - x[j, 2]
         w, s, r2 = _pair(dx, dy, dz, h, poly6, spiky)
         rho += w
         gx += s * dx
@@ -255,14 +262,13 @@ def _scorr(w, scorr_scale, inv_w_dq, scorr_shift):
 def _move_sums(x, i, nbr, count, lam, h, poly6, spiky, scorr_scale, inv_w_dq, scorr_shift):
     """rho0 dx_i over i's neighbours (Eq. 12, 14). (The s_corr constants come as three numbers: as
     a tuple, the loop ran 1.9x slower.)"""
-    dim = x.shape[1]
     li = lam[i]
     mx = my = mz = 0.0
     for k in range(count[i]):
         j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
         dx = x[i, 0] - x[j, 0]
         dy = x[i, 1] - x[j, 1]
-        dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
+        dz = x[i, 2] - x[j, 2]
         w, s, _ = _pair(dx, dy, dz, h, poly6, spiky)
         s *= li + lam[j] + _scorr(w, scorr_scale, inv_w_dq, scorr_shift)
         mx += s * dx
@@ -293,7 +299,7 @@ def pbf_delta_kernel(x, nbr, count, images, image_count, planes, lam, held, h, p
                      scorr_shift, x_out):
     """Eq. (12)-(14): x_out[i] = x_i + dx_i, with s_corr = -scorr_scale max((W(r) / W(dq))^4 -
     scorr_shift, 0) (scorr_scale = k / D_rest, m^2: module docstring); a held particle stays."""
-    dim = x.shape[1]
+    dim = x_out.shape[1]
     for i in numba.prange(x.shape[0]):
         mx = my = mz = 0.0
         if not held[i]:
@@ -312,25 +318,22 @@ def pbf_delta_kernel(x, nbr, count, images, image_count, planes, lam, held, h, p
 @numba.njit(fastmath=True, **JIT)
 def _xsph_sums(x, v, i, nbr, count, h, poly6):
     """sum_j (v_j - v_i) W_ij over i's neighbours (Eq. 17)."""
-    dim = x.shape[1]
     ax = ay = az = 0.0
     for k in range(count[i]):
         j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
         dx = x[i, 0] - x[j, 0]
         dy = x[i, 1] - x[j, 1]
-        dz = x[i, 2] - x[j, 2] if dim == 3 else 0.0
+        dz = x[i, 2] - x[j, 2]
         w, _, _ = _pair(dx, dy, dz, h, poly6, 0.0)
         ax += w * (v[j, 0] - v[i, 0])
         ay += w * (v[j, 1] - v[i, 1])
-        if dim == 3:
-            az += w * (v[j, 2] - v[i, 2])
+        az += w * (v[j, 2] - v[i, 2])
     return ax, ay, az
 
 
 @numba.njit(fastmath=True, **JIT)
 def _image_xsph_sums(x, v, i, images, image_count, planes, h, poly6):
     """_xsph_sums over i's images, each image's velocity mirrored."""
-    dim = x.shape[1]
     ax = ay = az = 0.0
     for k in range(image_count[i]):
         j, mask, dx, dy, dz = _image_at(x, i, images[i, k], planes)
@@ -339,8 +342,7 @@ def _image_xsph_sums(x, v, i, images, image_count, planes, h, poly6):
         w, _, _ = _pair(dx, dy, dz, h, poly6, 0.0)
         ax += w * ((-v[j, 0] if mask & 1 else v[j, 0]) - v[i, 0])
         ay += w * ((-v[j, 1] if mask & 2 else v[j, 1]) - v[i, 1])
-        if dim == 3:
-            az += w * ((-v[j, 2] if mask & 4 else v[j, 2]) - v[i, 2])
+        az += w * ((-v[j, 2] if mask & 4 else v[j, 2]) - v[i, 2])
     return ax, ay, az
 
 
@@ -348,7 +350,7 @@ def _image_xsph_sums(x, v, i, images, image_count, planes, h, poly6):
 def xsph_kernel(x, v, nbr, count, images, image_count, planes, held, h, poly6, c_over_rho0, v_out):
     """Eq. (17): v_out[i] = v_i + (c / rho0) sum_j (v_j - v_i) W_ij over the neighbours and their
     images (an image's velocity mirrored), from one snapshot of v; a held particle keeps v_i."""
-    dim = x.shape[1]
+    dim = v_out.shape[1]
     for i in numba.prange(x.shape[0]):
         ax = ay = az = 0.0
         if not held[i]:

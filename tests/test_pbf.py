@@ -20,6 +20,7 @@ from flowsim_core.pbf_kernels import (
     pbf_delta_reference,
     pbf_lambda_kernel,
     pbf_lambda_reference,
+    three_columns,
     xsph_kernel,
     xsph_reference,
 )
@@ -90,7 +91,7 @@ def test_kernels_equal_their_numpy_twins(dim, unilateral, skin):
     x_list, grid = sorted_by_cell(rng.uniform(0.0, side, (n, dim)), h)
     box = wall_box(Domain((0.0,) * dim, (side,) * dim, ("x+",)))
     nbr, count = neighbour_list(x_list, grid, h, 64)
-    images = image_list(x_list, nbr, count, box, h * (1 + skin), 4)
+    images = image_list(three_columns(x_list), nbr, count, box, h * (1 + skin), 4)
     listed = (x_list, h * (1 + skin))
     assert images[1].max() > 4 and (images[1] == 0).any()  # overflowing rows, and rows without images
     pairs = pair_matrix(x_list, h)
@@ -99,7 +100,7 @@ def test_kernels_equal_their_numpy_twins(dim, unilateral, skin):
     poly6, spiky = kernel_constants(h, dim)
     eps, floor = 0.01 * grad2, 0.0 if unilateral else -1.0
     lam, density = np.empty(n), np.empty(n)
-    pbf_lambda_kernel(x, nbr, count, *images, h, poly6, spiky, rho0, eps, floor, lam, density)
+    pbf_lambda_kernel(three_columns(x), nbr, count, *images, h, poly6, spiky, rho0, eps, floor, lam, density)
     lam_ref, density_ref = pbf_lambda_reference(x, pairs, box, h, rho0, eps, floor, listed)
     # fastmath reassociates the sums: equal to round-off of the largest term
     np.testing.assert_allclose(density, density_ref, rtol=1e-12, atol=1e-12)
@@ -111,14 +112,15 @@ def test_kernels_equal_their_numpy_twins(dim, unilateral, skin):
     inv_w_dq = 1.0 / (poly6 * (h * h * (1 - SCORR_DQ**2)) ** 3)
     x_out = np.empty_like(x)
     shift = 0.3  # s_corr acts on pairs where (W(r) / W(dq))^4 > 0.3 only
-    pbf_delta_kernel(x, nbr, count, *images, lam, held, h, poly6, spiky, rho0, scorr_scale, inv_w_dq, shift, x_out)
+    pbf_delta_kernel(three_columns(x), nbr, count, *images, lam, held, h, poly6, spiky, rho0, scorr_scale, inv_w_dq, shift,
+                     x_out)
     x_ref = pbf_delta_reference(x, pairs, box, lam, held, h, rho0, scorr_scale, shift, listed)
     np.testing.assert_allclose(x_out, x_ref, rtol=0, atol=1e-12)
     assert np.array_equal(x_out[held], x[held]) and np.abs(x_out - x).max() > 1e-4
 
     v = rng.normal(size=x.shape)
     v_out = np.empty_like(v)
-    xsph_kernel(x, v, nbr, count, *images, held, h, poly6, 0.05 / rho0, v_out)
+    xsph_kernel(three_columns(x), three_columns(v), nbr, count, *images, held, h, poly6, 0.05 / rho0, v_out)
     v_ref = xsph_reference(x, v, pairs, box, held, h, 0.05, rho0, listed)
     np.testing.assert_allclose(v_out, v_ref, rtol=0, atol=1e-12)
 
@@ -288,11 +290,12 @@ def test_emitter_water_moves_at_its_velocity_and_sinks_keep_count_bounded():
     assert state.emitted - state.removed == state.count
 
 
-# The 3D dam break's accurate level (its [quality] table): PBF with h_k = 2 h, K = 4, dt 1.2 ms
-# (1.2x the CFL bound 0.4 h / 2 m/s), XSPH c = 0.4 a step. First calibrated at dt 1 ms, where c was
-# chosen on this very run (c = 0.01, 0.1, 0.2, 0.3, 0.5: worst 6.5, 6.5, 5.5, 4.8, 6.5 %; runs it
-# was not tuned on: h = L/16 5.2 %, L/25 5.05 %, dt / 2 6.3 %), then moved to 1.2 ms and c = 0.4
-# by `tools/dam_break.py --twins 5`: 4.5-5.2 %, median 4.8 % (dt 1 ms, c = 0.3: 4.2-5.2 %, median 4.9 %).
+# The 3D dam break's accurate level (its [quality] table): PBF with h_k = 2 h, K = 5, dt 1.2 ms
+# (1.2x the CFL bound 0.4 h / 2 m/s), XSPH c = 0.4 a step. First calibrated at dt 1 ms and K = 4,
+# where c was chosen on this very run (c = 0.01, 0.1, 0.2, 0.3, 0.5: worst 6.5, 6.5, 5.5, 4.8,
+# 6.5 %; runs it was not tuned on: h = L/16 5.2 %, L/25 5.05 %, dt / 2 6.3 %), then moved by
+# `tools/dam_break.py --twins 5` (five runs at dt (1 + k 1e-6)): 4.6-4.9 %, median 4.6 % (K = 4:
+# 4.2-5.3 %; dt 1 ms, K = 4, c = 0.3: 4.1-5.8 %).
 
 
 def test_pbf_dam_break_3d_front_tracks_the_experiment():
@@ -300,9 +303,10 @@ def test_pbf_dam_break_3d_front_tracks_the_experiment():
     assert scene.water.method == "pbf" and safe_bounds(scene).margin >= 1.0
     T, Z, _ = dam_break_front("dam-break-3d", [], quality="accurate")
     rel = np.array([(zm - z) / z for _, _, z, zm in dam_break_errors(T, Z)])
-    # the target is 5 % at every T <= 3 of both series; one run is one draw of a chaotic flow, whose
-    # five twins read 4.5-5.2 % (a fresh numba compile is another draw), so 5.5 % guards the median
-    # with the twins' spread as slack; the mean shows the curve is not merely shifted
+    # the target is 5 % at every T <= 3 of both series; one run is one draw of a chaotic flow (a
+    # fresh numba compile is another), whose five twins read 4.6-4.9 %: 5.5 % guards the target
+    # with half a point for the draws this spread has not sampled; the mean shows the curve is
+    # not merely shifted
     assert np.abs(rel).max() < 0.055
     assert abs(rel.mean()) < 0.02
 

@@ -8,9 +8,9 @@
 
 The flow is chaotic: a dt larger by one part in a million moves the worst error by up to a point.
 `--twins N` runs each setting N times at dt (1 + k 1e-6), k < N, and reports the median and the
-range of the worst error and of the cost. Cost is wall seconds per simulated second (settling behind
-the gate counted as simulated time), on all cores, with numba's kernels loaded before the clock
-starts (a short untimed run of the same scene).
+range of the worst error and of the cost. Cost is wall seconds of the simulation (settling behind the
+gate and the steps, counted as simulated time; not the front's measurement) per simulated second,
+on all cores, with numba's kernels loaded before the clock starts (a short untimed run).
 
 The measure itself is `flowsim_core.validation` (the front, the errors); this script runs it over
 scenes and settings, prints the table and draws the figure.
@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -54,9 +53,9 @@ def main() -> None:
             worst, costs = [], []
             for k in range(args.twins):
                 twin = overrides + ([f"water.dt={water.dt * (1 + k * 1e-6)!r}"] if k else [])
-                start = time.perf_counter()
-                T, Z, L = dam_break_front(name, twin, args.quality)
-                wall = time.perf_counter() - start
+                clock = []
+                T, Z, L = dam_break_front(name, twin, args.quality, clock)
+                wall = clock[0]
                 errs = dam_break_errors(T, Z)
                 rel = [(zm - z) / z for _, _, z, zm in errs]
                 released = T[-1] * np.sqrt(L / (2 * np.linalg.norm(water.gravity)))

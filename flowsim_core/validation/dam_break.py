@@ -8,6 +8,7 @@ linearly in T between steps.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -39,14 +40,24 @@ class FrontRecorder:
         return dam_break_errors(np.array(self.T), np.array(self.Z))
 
 
-def dam_break_front(scene_name: str, overrides: list[str], quality: str = "balanced") -> tuple[np.ndarray, np.ndarray, float]:
+def dam_break_front(scene_name: str, overrides: list[str], quality: str = "balanced",
+                    clock: list[float] | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """Run a dam-break scene (at its `quality` level) to T_MAX (+ 0.2): -> (T, Z, L), with
-    T = t sqrt(2 g / L) and Z = front / L."""
-    sim = Simulation(load_scene(scene_name, overrides, quality=quality))
+    T = t sqrt(2 g / L) and Z = front / L. With `clock`, the wall seconds of the simulation alone
+    (building it, which settles the water, and its steps; not the front's measurement) are
+    appended to it."""
+    scene = load_scene(scene_name, overrides, quality=quality)
+    start = time.perf_counter()
+    sim = Simulation(scene)
+    stepping = time.perf_counter() - start
     front = FrontRecorder(sim)
     while sim.time < front.t_end:
+        start = time.perf_counter()
         sim.step()
+        stepping += time.perf_counter() - start
         front.record(sim)
+    if clock is not None:
+        clock.append(stepping)
     return np.array(front.T), np.array(front.Z), front.L
 
 

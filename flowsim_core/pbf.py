@@ -86,12 +86,16 @@ from .pbf_kernels import (
     xsph_kernel,
 )
 
-# The image list's skin: this many times the largest move the last step's iterations made. Two
-# particles of a pair both move, and the moves change from step to step: on the 2D dam break's draft
-# (PBF at 3x its CFL dt, where the iterations move a particle by up to half of h_k) 8 gave the same
-# runs as 4, and no skin a front 1.5 points further off on average over 12 twin runs. Where the
-# steps are calm (the calibrated 3D dam break: moves of 0.5 % of h_k) the list is as short as it can be.
+# The image list's skin: this many times the largest move the last step's iterations made (two
+# particles of a pair both move, and the moves change from step to step), at most IMAGE_SKIN_CAP h_k.
+# Where the steps are calm (the 3D dam break's accurate level: moves of 0.5 % of h_k) the list is as
+# short as it can be. In the drafts (PBF at 3x its CFL dt) the iterations move some particle by up to
+# h_k a step, and an uncapped skin lists nearly every image (the 3D draft: 14 ms a step, against
+# 9.6 ms capped and 11 ms with the images searched among all neighbours every iteration). The 2D
+# draft's worst error over 12 dt twins, in the mean: 7.0 % searched every iteration, 7.4 % with the
+# uncapped skin, 7.6 % capped, 8.4 % with no skin.
 IMAGE_SKIN_MOVES = 4.0
+IMAGE_SKIN_CAP = 0.5
 
 PBF_SPECS = {
     "pbf_iterations": Spec("int", "1", "PBF: constraint iterations K per step", default=4, lo=1, hi=100),
@@ -176,7 +180,7 @@ def step_pbf(state, params, domain, obstacles, dt: float) -> np.ndarray:
         left, hits = collide(domain, obstacles, x_pred, x_next, scratch, skin, e)
         collisions += hits
         x_pred, x_next = x_next, x_pred
-    state.image_skin = IMAGE_SKIN_MOVES * largest_move(x_listed, x_pred)
+    state.image_skin = min(IMAGE_SKIN_MOVES * largest_move(x_listed, x_pred), IMAGE_SKIN_CAP * params.radius)
 
     # 4. velocities from the move, then XSPH viscosity
     c = 1.0 - (1.0 - params.pbf_xsph) ** (dt / params.reference_dt)  # c per reference clock (docstring)
@@ -204,7 +208,8 @@ class DensityConstraint:
         self.held = held
         capacity = 2 * lattice_neighbours(h, params.spacing, dim) + 8
         self.nbr, self.count = neighbour_list(x, grid, h, capacity)
-        self.images = image_list(three_columns(x), self.nbr, self.count, self.box, h + image_skin, capacity)
+        reach = h + image_skin  # room for the images of a ball of that radius: rows rarely overflow
+        self.images = image_list(three_columns(x), self.nbr, self.count, self.box, reach, int(capacity * (reach / h) ** dim))
         self.lam = np.empty(n)
         self.density = np.empty(n)
 

@@ -119,10 +119,10 @@ def _image(xj, plane, mirrored):
 
 
 # The kernels below run over particle i's neighbours j, then over its image list (image_list_kernel:
-# the images of i and its neighbours in the walls near i, mirror_planes, that lie within h of it;
-# `mask` picks the axes an image is mirrored on). Like the neighbour list, the image list is found
-# once a step, at x*, reaching past h by a skin (pbf.IMAGE_SKIN_MOVES) so that an image moving into
-# the support during the iterations counts; one beyond h adds nothing. (Found per iteration among all
+# the images of i and its neighbours in the walls near i, mirror_planes; `mask` picks the axes an
+# image is mirrored on). Like the neighbour list, the image list is found once a step, at x*; it
+# reaches past h by a skin (pbf.IMAGE_SKIN_MOVES) so that an image moving into the support during
+# the iterations counts, and one beyond h adds nothing. (Found per iteration among all
 # neighbours instead, the images cost 1.4x as much in the constraint passes of the calibrated 3D dam
 # break: 2.9 against 2.0 ms an iteration at 8,000 particles.) The walls are
 # mirrors (free slip): on the rest lattice the images continue it exactly, so rho = rho0 up to the

@@ -181,6 +181,13 @@ def image_list_kernel(x, nbr, count, box, reach, images, image_count, planes):
 
 
 @numba.njit(inline="always", fastmath=True, **JIT)
+def _neighbour_at(x, i, nbr, k):
+    """(j, x_i - x_j) for i's k-th neighbour, j unsigned: no wraparound check on the gathers."""
+    j = np.uint64(nbr[i, k])
+    return j, x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+
+
+@numba.njit(inline="always", fastmath=True, **JIT)
 def _image_at(x, i, entry, planes):
     """(j, mask, x_i - the image of x_j) for an entry 8 j + mask of i's image list."""
     j = np.int64(entry >> 3)
@@ -200,10 +207,7 @@ def _density_sums(x, i, nbr, count, h, poly6, spiky):
     list farther than h apart (they moved) add nothing."""
     rho = gx = gy = gz = g2 = 0.0
     for k in range(count[i]):
-        j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
-        dx = x[i, 0] - x[j, 0]
-        dy = x[i, 1] - x[j, 1]
-        dz = x[i, 2] - x[j, 2]
+        j, dx, dy, dz = _neighbour_at(x, i, nbr, k)
         w, s, r2 = _pair(dx, dy, dz, h, poly6, spiky)
         rho += w
         gx += s * dx
@@ -265,10 +269,7 @@ def _move_sums(x, i, nbr, count, lam, h, poly6, spiky, scorr_scale, inv_w_dq, sc
     li = lam[i]
     mx = my = mz = 0.0
     for k in range(count[i]):
-        j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
-        dx = x[i, 0] - x[j, 0]
-        dy = x[i, 1] - x[j, 1]
-        dz = x[i, 2] - x[j, 2]
+        j, dx, dy, dz = _neighbour_at(x, i, nbr, k)
         w, s, _ = _pair(dx, dy, dz, h, poly6, spiky)
         s *= li + lam[j] + _scorr(w, scorr_scale, inv_w_dq, scorr_shift)
         mx += s * dx
@@ -320,10 +321,7 @@ def _xsph_sums(x, v, i, nbr, count, h, poly6):
     """sum_j (v_j - v_i) W_ij over i's neighbours (Eq. 17)."""
     ax = ay = az = 0.0
     for k in range(count[i]):
-        j = np.uint64(nbr[i, k])  # unsigned: no wraparound check on the gathers
-        dx = x[i, 0] - x[j, 0]
-        dy = x[i, 1] - x[j, 1]
-        dz = x[i, 2] - x[j, 2]
+        j, dx, dy, dz = _neighbour_at(x, i, nbr, k)
         w, _, _ = _pair(dx, dy, dz, h, poly6, 0.0)
         ax += w * (v[j, 0] - v[i, 0])
         ay += w * (v[j, 1] - v[i, 1])

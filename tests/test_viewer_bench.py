@@ -22,3 +22,17 @@ def test_ctrl_c_stops_the_viewer_cleanly():
         assert viewer.url.startswith("http://127.0.0.1:")  # this machine only, unless told otherwise
     assert viewer.proc.returncode == 0
     assert any("stopping" in line for line in viewer.output)
+
+
+def test_against_headless_reports_both_real_time_factors_at_the_viewers_particle_count():
+    from flowsim_app.bench.viewer import bench_against_headless
+
+    result = bench_against_headless("channel-circle", seconds=1.5, repeats=1, quality="draft")
+    assert result["scene"] == "channel-circle" and result["quality"] == "draft"
+    assert result["real_time_factor_median"] > 0 and result["headless_real_time_factor"] > 0
+    assert result["ratio"] == result["real_time_factor_median"] / result["headless_real_time_factor"]
+    # headless is timed over the simulated stretch the viewer was timed over, so it holds the same
+    # water: channel-circle's inflow and outflow keep the count within a few per cent of steady
+    assert abs(result["headless_particles"] - result["particles"]) <= 0.05 * result["particles"]
+    start, end = result["runs"][0]["sim_time_window"]
+    assert end > start >= 0

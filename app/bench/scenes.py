@@ -44,5 +44,28 @@ def bench_scene(name: str, sim_seconds: float = 0.5, windows: int = 5, overrides
     }
 
 
+def headless_stretch(name: str, start: float, end: float, overrides=(), quality: str = "balanced",
+                     window_s: float = 1.0) -> dict:
+    """Run `name` headless from its start to simulated time `start`, then time it to `end`: the real-time
+    factor is the median over stretches of about `window_s` wall seconds (as the viewer's live panel
+    counts it), with the mean particle count over the timed steps."""
+    sim = Simulation(load_scene(name, list(overrides), quality=quality))
+    while sim.time < start:
+        sim.step()
+    rtfs, counts = [], []
+    t_sim, t_wall = sim.time, time.perf_counter()
+    while sim.time < end:
+        sim.step()
+        counts.append(particle_count(sim))
+        now = time.perf_counter()
+        if now - t_wall >= window_s:
+            rtfs.append((sim.time - t_sim) / (now - t_wall))
+            t_sim, t_wall = sim.time, now
+    if not rtfs:  # the whole stretch took less than one window
+        rtfs.append((sim.time - t_sim) / max(time.perf_counter() - t_wall, 1e-9))
+    return {"scene": name, "quality": quality, "real_time_factor": statistics.median(rtfs),
+            "particles": round(statistics.mean(counts)) if counts else particle_count(sim)}
+
+
 def bench_scenes(names=None, sim_seconds: float = 0.5, windows: int = 5, quality: str = "balanced") -> list[dict]:
     return [bench_scene(n, sim_seconds, windows, quality=quality) for n in (names or scene_names())]

@@ -36,7 +36,7 @@ FLOW_PREFIX = "/flow/"
 # stream-3d started full: the initial block spans the whole channel (2.0 x 0.15 x 0.6 m at h =
 # 1.5 cm: 133 x 10 x 40 = 53,200 lattice points, about 50k outside the rocks)
 FULL_STREAM = ("water.block.0.upper=[2.0, 0.15, 0.3]", "water.budget=60000")
-_STEP = re.compile(r"· step (\d+) · t =")
+_STEP = re.compile(r"· step (\d+) · t = ([\d.]+) s")
 _WATER = re.compile(r"water ([\d,]+) particles")
 _RTF = re.compile(r"([\d.]+)× real time")
 _URL = re.compile(r"at (http://\S+)")
@@ -64,8 +64,10 @@ class ClientCount:
     frames: list[float] = field(default_factory=list)  # arrival times of frames
     bytes: int = 0
     steps: list[tuple[float, int]] = field(default_factory=list)  # (time, step) from the panel
+    sim_times: list[tuple[float, float]] = field(default_factory=list)  # (time, simulated time) from the panel
     rtf: list[tuple[float, float]] = field(default_factory=list)  # (time, real-time factor) from the panel
     particles: int = 0
+    particle_counts: list[tuple[float, int]] = field(default_factory=list)  # (time, water particles) from the panel
     error: str | None = None
 
 
@@ -99,9 +101,11 @@ async def _client(url: str, until: float, count: ClientCount, started: asyncio.E
                             s = _STEP.search(content)
                             if s:
                                 count.steps.append((now, int(s.group(1))))
+                                count.sim_times.append((now, float(s.group(2))))
                             w = _WATER.search(content)
                             if w:
                                 count.particles = int(w.group(1).replace(",", ""))
+                                count.particle_counts.append((now, count.particles))
                             r = _RTF.search(content)
                             if r:
                                 count.rtf.append((now, float(r.group(1))))
@@ -210,6 +214,8 @@ def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int =
         steps = _steps_rate(counts[0].steps, start, end)
         rtf = [r for t, r in counts[0].rtf if start <= t <= end]
         errors = [c.error for c in counts if c.error]
+        shown = [t for now, t in counts[0].sim_times if start <= now <= end]
+        held = [n for now, n in counts[0].particle_counts if start <= now <= end]
         return {
             "scene": scene,
             "quality": quality or "balanced",
@@ -222,9 +228,45 @@ def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int =
             "real_time_factor_median": statistics.median(rtf) if rtf else 0.0,
             "megabytes_per_s": sum(c.bytes for c in counts) / (seconds + warmup) / 1e6,
             "particles": counts[0].particles,
+            "particles_timed_mean": round(statistics.mean(held)) if held else counts[0].particles,
+            "sim_time_window": [shown[0], shown[-1]] if shown else None,  # s, simulated, over the timed seconds
             "launch_to_first_frame_s": viewer.launch_s,
             "errors": errors,
         }
+
+
+def bench_against_headless(scene: str = "stream-3d", seconds: float = 10.0, clients: int = 1, repeats: int = 3,
+                           overrides: tuple[str, ...] = (), quality: str | None = None) -> dict:
+    """The viewer's real-time factor against the same scene, level and particle count headless,
+    alternated `repeats` times in one run (the host's speed drifts: a ratio is only fair between
+    runs taken close together). Headless, the scene runs from its start to the simulated time the
+    viewer's timed seconds began at (so a filling scene has the count the viewer had), then is
+    timed over the same simulated stretch (bench/scenes.py `headless_stretch`)."""
+    from .scenes import headless_stretch
+
+    rows = []
+    for _ in range(repeats):
+        shown = bench_stream(scene, seconds, clients, overrides=overrides, quality=quality)
+        window = shown["sim_time_window"]
+        if window is None or window[1] <= window[0]:
+            raise RuntimeError(f"the viewer did not advance {scene} while timed: {shown['errors']}")
+        alone = headless_stretch(scene, window[0], window[1], overrides=overrides, quality=quality or "balanced")
+        rows.append({"viewer": shown["real_time_factor_median"], "headless": alone["real_time_factor"],
+                     "particles": shown["particles_timed_mean"], "headless_particles": alone["particles"],
+                     "frames_per_s_min": shown["frames_per_s_min"], "sim_time_window": window})
+    viewer_rtf = statistics.median(r["viewer"] for r in rows)
+    headless_rtf = statistics.median(r["headless"] for r in rows)
+    return {
+        "scene": scene, "quality": quality or "balanced", "clients": clients, "seconds": seconds, "repeats": repeats,
+        "real_time_factor_median": viewer_rtf,
+        "headless_real_time_factor": headless_rtf,
+        "ratio": viewer_rtf / headless_rtf if headless_rtf > 0 else 0.0,
+        "ratio_per_repeat": [r["viewer"] / r["headless"] if r["headless"] > 0 else 0.0 for r in rows],
+        "particles": statistics.median(r["particles"] for r in rows),
+        "headless_particles": statistics.median(r["headless_particles"] for r in rows),
+        "frames_per_s_min": min(r["frames_per_s_min"] for r in rows),
+        "runs": rows,
+    }
 
 
 def bench_launch(scene: str = "stream-3d", repeats: int = 3, overrides: tuple[str, ...] = (),
@@ -247,6 +289,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--clients", type=int, default=1)
     p.add_argument("--launch", action="store_true", help="measure launch to first frame instead")
+    p.add_argument("--against-headless", action="store_true",
+                   help="also run the scene headless at the viewer's particle count, alternating, and report the ratio")
+    p.add_argument("--repeats", type=int, default=3, help="with --against-headless: viewer/headless pairs (medians)")
     p.add_argument("--full", action="store_true", help="stream-3d started with ~50k particles (FULL_STREAM)")
     p.add_argument("--quality", default=None, choices=QUALITY_LEVELS, help="the viewer's quality level")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -254,6 +299,9 @@ def main(argv: list[str] | None = None) -> int:
     overrides = tuple(args.overrides) + (FULL_STREAM if args.full else ())
     if args.launch:
         result = bench_launch(args.scene, overrides=overrides, quality=args.quality)
+    elif args.against_headless:
+        result = bench_against_headless(args.scene, args.seconds, args.clients, max(1, args.repeats),
+                                        overrides=overrides, quality=args.quality)
     else:
         result = bench_stream(args.scene, args.seconds, args.clients, overrides=overrides, quality=args.quality)
     print(json.dumps(result, indent=2))

@@ -42,7 +42,11 @@ from .particles import append_rows, keep_rows
 from .water import WaterParams, WaterState
 
 MIN_PARTICLES = 64  # fewer particles before or after are drops, not a volume: restart instead
-FILL_TRIES = 3  # the fill's ball radius grows by FILL_GROWTH this many times before the relay gives up
+# the fill's ball radius grows by FILL_GROWTH this many times (to 3x) before the relay gives up: water
+# that rests compressed (the density form's S up to 1.1) or fills a tank's width that is not a whole
+# number of new spacings (5 layers of 1 cm in the 5 cm dam-break tank, still 5 of 8.4 mm) needs room
+# beyond its old envelope to keep its volume
+FILL_TRIES = 5
 FILL_GROWTH = 1.25
 
 

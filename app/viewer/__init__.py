@@ -6,6 +6,7 @@ private API but viser_guard.py):
   drawing.py       what is drawn, as plain numpy: colours, trails, eddy circles, cameras;
   sliders.py       which parameters get a slider, their ranges, slider values <-> parameters;
   bounds.py        the margin to the stability bounds, the warnings, auto dt, the real-time factor;
+  auto_quality.py  the `auto` quality level: the ladder of settings from the chart, its controller;
   commands.py      `Commands`, the protocol a panel sends by (the Viewer implements it);
   control_checks.py  each control's check of what a browser sends, the refusals (a panel's base);
   panels.py        the set of panels on show (Panels), kept in sync, asked for a control's check;

@@ -55,6 +55,15 @@ def real(text: str) -> float:
     return value
 
 
+def headless_quality(text: str) -> str:
+    """argparse type of `flowsim run --quality`: the viewer's `auto` level is refused by name, in
+    one line (it follows the machine's speed, so the same command would not give the same file)."""
+    if text == "auto":
+        raise argparse.ArgumentTypeError("auto follows the machine's speed, and a headless run must be reproducible: "
+                                         f"choose {', '.join(QUALITY_LEVELS)}")
+    return text
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(prog="flowsim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -67,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--seed", type=whole, default=None, help="random seed (default: the scene's)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene parameter, e.g. water.alpha=0.05 (repeatable)")
-    run.add_argument("--quality", default="balanced", choices=QUALITY_LEVELS,
+    run.add_argument("--quality", default="balanced", type=headless_quality, choices=QUALITY_LEVELS,
                      help="move the scene along its speed-against-accuracy front (count, dt, method)")
     run.add_argument("--every", type=whole, default=None, help="save a frame every K steps")
     run.add_argument("--out", required=True, help="output .npz path")

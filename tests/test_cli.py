@@ -83,6 +83,16 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, message):
     assert not out.exists()
 
 
+def test_a_headless_run_refuses_the_viewers_auto_quality_by_name(tmp_path, capsys):
+    out = tmp_path / "x.npz"
+    code = main(["run", "narrows", "--quality", "auto", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and not out.exists()
+    # one line that says why, not argparse's generic "invalid choice"
+    assert len(err.splitlines()) == 1 and "a headless run must be reproducible" in err and "invalid choice" not in err
+    assert main(["run", "narrows", "--quality", "draft", "--steps", "2", "--out", str(out), "--quiet"]) == 0
+
+
 @pytest.mark.parametrize("content", [b"", b"solid garbage\nthis is not an stl\n", bytes(range(256)) * 10])
 def test_unreadable_mesh_exits_2_naming_the_file(tmp_path, content):
     bad = tmp_path / "broken.stl"

@@ -5,6 +5,10 @@ through the mesh checks and the BVH, a collision through a posed obstacle), so t
 the modules they hold to, rather than one test file per module.
 """
 
+import io
+import json
+import re
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +19,7 @@ from flowsim_core import obstacles as ob
 
 # internal on purpose: the fast winding number is checked on the hierarchy itself, before any grid
 from flowsim_core.obstacles.bvh import _BVH
+from flowsim_core.obstacles.face_count import count_faces
 
 MESHES = Path(__file__).resolve().parents[1] / "assets" / "meshes"
 
@@ -238,6 +243,154 @@ def test_file_errors_name_the_file(tmp_path, monkeypatch):
 def test_assets_load_watertight(name):
     m = ob.load_mesh(MESHES / name)
     assert m.is_watertight and m.volume > 0
+
+
+# ------------------------------------------------------------------------------------------------
+# faces counted from the file's bytes, before trimesh builds anything (face_count.py, mesh.py)
+
+
+@pytest.mark.parametrize("name", ["cylinder.stl", "u_block.obj", "narrows.stl", "rock.obj",
+                                  "rock2.ply", "boulder.glb", "plate.stl", "chimney.stl"])
+def test_the_counted_faces_are_the_faces_trimesh_builds(name):
+    path = MESHES / name
+    built = trimesh.load(path, force="mesh", process=False)
+    assert count_faces(path.read_bytes(), path.suffix[1:]) == len(built.faces)
+
+
+def exported(mesh, file_type: str) -> bytes:
+    data = mesh.export(file_type=file_type)
+    return data.encode() if isinstance(data, str) else data
+
+
+def ascii_stl(mesh) -> bytes:
+    """An ASCII STL with short numbers (trimesh's own takes ~300 bytes a triangle)."""
+    corners = np.round(mesh.vertices[mesh.faces], 3).reshape(-1, 3, 3)
+    facets = "".join("facet normal 0 0 0\nouter loop\n" + "".join(f"vertex {x:g} {y:g} {z:g}\n" for x, y, z in tri)
+                     + "endloop\nendfacet\n" for tri in corners)
+    return f"solid s\n{facets}endsolid s\n".encode()
+
+
+def test_the_counters_count_polygons_strips_and_instances():
+    box = trimesh.creation.box()
+    # OBJ and PLY polygons: k corners make k - 2 triangles, as trimesh triangulates them
+    obj = b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\r\nf 1 2 3 4\nf 1 2 5\n  # f 1 2 3\nf 1 2 3 4 5\n"
+    assert count_faces(obj, "obj") == 2 + 1 + 3
+    quads = (b"ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+             b"element face 2\nproperty list uchar int vertex_indices\nend_header\n"
+             b"0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n3 0 1 2\n")
+    assert count_faces(quads, "ply") == len(trimesh.load(io.BytesIO(quads), file_type="ply", force="mesh").faces) == 3
+    binary_quads = trimesh.Trimesh(box.vertices, [[0, 1, 3, 2], [4, 6, 7, 5]], process=False)
+    data = exported(binary_quads, "ply")
+    assert count_faces(data, "ply") == len(trimesh.load(io.BytesIO(data), file_type="ply", force="mesh").faces)
+    # a GLB mesh shown by two nodes is built twice by force="mesh"
+    def second_node(gltf):
+        mesh_node = next(i for i, n in enumerate(gltf["nodes"]) if "mesh" in n)
+        gltf["nodes"].append({"mesh": gltf["nodes"][mesh_node]["mesh"], "translation": [3.0, 0.0, 0.0]})
+        gltf["scenes"][0]["nodes"].append(len(gltf["nodes"]) - 1)
+
+    data = glb_with(exported(box, "glb"), second_node)
+    assert len(json.loads(glb_json(data))["meshes"]) == 1  # one mesh, two nodes
+    assert count_faces(data, "glb") == len(trimesh.load(io.BytesIO(data), file_type="glb", force="mesh").faces) == 24
+    # a triangle strip of n indices makes n - 2 triangles
+    strip = glb_with(exported(box, "glb"), lambda g: g["meshes"][0]["primitives"][0].update(mode=5))
+    assert count_faces(strip, "glb") == len(trimesh.load(io.BytesIO(strip), file_type="glb", force="mesh").faces)
+
+
+def glb_json(data: bytes) -> bytes:
+    (length,) = struct.unpack_from("<I", data, 12)
+    return data[20:20 + length]
+
+
+def glb_with(data: bytes, edit) -> bytes:
+    """The GLB with its JSON chunk edited by `edit(gltf)` (padded to 4 bytes, as the format asks)."""
+    gltf = json.loads(glb_json(data))
+    edit(gltf)
+    text = json.dumps(gltf).encode()
+    text += b" " * (-len(text) % 4)
+    rest = data[20 + len(glb_json(data)):]
+    body = struct.pack("<2I", len(text), 0x4E4F534A) + text + rest
+    return struct.pack("<3I", 0x46546C67, 2, 12 + len(body)) + body
+
+
+@pytest.fixture(scope="module")
+def big_sphere():
+    return trimesh.creation.icosphere(subdivisions=8)  # 1,310,720 faces, 6.6 x MAX_FACES
+
+
+@pytest.mark.parametrize("file_type", ["stl", "obj", "ply", "glb"])
+def test_a_mesh_past_max_faces_is_refused_before_trimesh_builds_it(big_sphere, file_type, tmp_path, monkeypatch):
+    calls = []
+
+    def no_load(*args, **kwargs):
+        calls.append(args)
+        raise AssertionError("trimesh.load called")
+
+    data = exported(big_sphere, file_type)
+    path = tmp_path / f"big.{file_type}"
+    path.write_bytes(data)
+    assert len(data) <= ob.MAX_BYTES  # so that it is the faces that refuse it, not the size
+    monkeypatch.setattr(trimesh, "load", no_load)
+    with pytest.raises(ob.MeshError, match=f"big.{file_type}: 1310720 faces, more than MAX_FACES = 200000"):
+        ob.load_mesh(path)
+    with pytest.raises(ob.MeshError, match=f"up.{file_type}: 1310720 faces, more than MAX_FACES"):
+        ob.load_mesh_bytes(data, file_type, f"up.{file_type}")
+    assert calls == []
+
+
+def test_an_ascii_stl_past_max_faces_is_refused_before_trimesh_builds_it(monkeypatch):
+    sphere = trimesh.creation.icosphere(subdivisions=4)  # 5,120 faces
+    data = ascii_stl(sphere)
+    assert count_faces(data, "stl") == len(trimesh.load(io.BytesIO(data), file_type="stl", force="mesh").faces) == 5120
+    monkeypatch.setattr("flowsim_core.obstacles.mesh.MAX_FACES", 5000)  # a full-size one is 60 MB
+    monkeypatch.setattr(trimesh, "load", lambda *a, **k: pytest.fail("trimesh.load called"))
+    with pytest.raises(ob.MeshError, match="up.stl: 5120 faces, more than MAX_FACES = 5000"):
+        ob.load_mesh_bytes(data, "stl", "up.stl")
+
+
+def lying_glb() -> bytes:
+    """boulder.glb whose index accessor says ten times the triangles its buffer view holds."""
+    def lie(gltf):
+        gltf["accessors"][gltf["meshes"][0]["primitives"][0]["indices"]]["count"] *= 10
+
+    return glb_with((MESHES / "boulder.glb").read_bytes(), lie)
+
+
+@pytest.mark.parametrize("name, data, says", [
+    ("lying.glb", lying_glb(), "accessor .* says 38400 items .* more than its buffer view"),
+    ("short.stl", (MESHES / "cylinder.stl").read_bytes()[:5000], "neither a binary STL of 256 triangles .*truncated"),
+    ("short.glb", (MESHES / "boulder.glb").read_bytes()[:4000], "GLB chunk of .* runs past the file"),
+    ("nohead.ply", b"ply\nformat ascii 1.0\nelement face many\n", "not a PLY file"),
+    ("bad.ply", b"ply\nformat ascii 1.0\nelement face many\nend_header\n", "PLY element count 'many'"),
+    ("mesh.3mf", b"PK\x03\x04", r"type '3mf'; one of stl, obj, ply, glb"),
+])
+def test_a_header_that_cannot_be_true_is_one_line(name, data, says, monkeypatch):
+    monkeypatch.setattr(trimesh, "load", lambda *a, **k: pytest.fail("trimesh.load called"))
+    with pytest.raises(ob.MeshError) as exc:
+        ob.load_mesh_bytes(data, name.rsplit(".", 1)[1], name)
+    assert re.match(f"{re.escape(name)}: not a mesh \\(.*{says}", str(exc.value)) and "\n" not in str(exc.value)
+
+
+def test_a_mesh_refused_after_its_build_is_freed_while_its_error_is_held(monkeypatch):
+    """A mesh refused after trimesh built it (its count under MAX_FACES, a later check failing)
+    is freed while its refusal is still held (a caller keeps it to log and show): the error's
+    traceback does not reach the frames that held the built mesh."""
+    import gc
+    import weakref
+
+    built = []
+    real = trimesh.load
+
+    def load(*args, **kwargs):
+        mesh = real(*args, **kwargs)
+        built.append(weakref.ref(mesh))
+        mesh.vertices[0, 0] = np.nan  # refused by _validate: non-finite vertex coordinates
+        return mesh
+
+    monkeypatch.setattr(trimesh, "load", load)
+    with pytest.raises(ob.MeshError, match="rock.obj: non-finite") as refusal:
+        ob.load_mesh(MESHES / "rock.obj")
+    gc.collect()
+    assert refusal.value is not None and built and built[0]() is None
 
 
 # ------------------------------------------------------------------------------------------------

@@ -7,6 +7,7 @@ and 2D (the z = 0 cross-section of the mesh: a 2D grid whose distance is measure
 Positions are float64 (N, D), D = 2 or 3; 2D is the plane z = 0; signed distance is negative inside.
 
 One module per step, each stating its own rules:
+  face_count.py  the triangles a mesh file declares, read from its bytes before anything is built;
   mesh.py      loading and checking a mesh file (MeshError, the MAX_FACES / MAX_BYTES limits);
   geometry.py  exact triangle geometry: solid angle, point-triangle distance, winding number;
   bvh.py       the bounding-volume hierarchy: nearest distance, fast winding number, and the

@@ -333,6 +333,47 @@ def test_a_2_million_triangle_upload_is_refused_while_frames_flow(viewer, client
 
 
 @pytest.fixture(scope="module")
+def huge_glb() -> bytes:
+    """A GLB of 2 million triangles (36 MB): under the upload cap, ten times MAX_FACES."""
+    import trimesh
+
+    faces = 2_000_000
+    n = faces // 2 + 2
+    vertices = np.random.default_rng(0).random((n, 3)).astype(np.float32)
+    idx = np.arange(faces, dtype=np.int64)
+    tri = np.stack([idx % n, (idx + 1) % n, (idx + 2) % n], axis=1)
+    return trimesh.Trimesh(vertices, tri, process=False).export(file_type="glb")
+
+
+def mesh_refusals(v: Viewer) -> int:
+    return sum(1 for line in list(v.log) if line.startswith("mesh rejected") and "MAX_FACES" in line)
+
+
+def test_ten_refused_2_million_triangle_glbs_leave_memory_where_it_was(viewer, client, watcher, huge_glb):
+    """trimesh builds the whole mesh before its faces can be counted: ten such uploads, built,
+    take the server from ~230 MB to 1.5 GB for good. The faces are counted from the GLB's JSON,
+    before anything is built, and the frames keep coming meanwhile."""
+    viewer.request_play(True)
+    watcher.wait_frames(5)
+    frames, t0 = watcher.frames, time.monotonic()
+    time.sleep(3.0)
+    idle_rate = (watcher.frames - frames) / (time.monotonic() - t0)
+    start, refused = rss_mb(), mesh_refusals(viewer)
+    frames, t0 = watcher.frames, time.monotonic()
+    for i in range(10):
+        client.upload(UPLOAD, "huge.glb", huge_glb)
+        client.wait_for(lambda n=refused + i + 1: mesh_refusals(viewer) >= n, 120, f"upload {i + 1} refused")
+    rate = (watcher.frames - frames) / (time.monotonic() - t0)
+    grown = rss_mb() - start
+    assert grown < 150, (start, grown)  # 36 MB arrives and leaves ten times; building one keeps ~270 MB
+    # the watcher's frames keep coming at the rate they came at before the uploads (half of it: the
+    # uploads' own decoding shares the two cores with the simulation)
+    assert rate > 0.5 * idle_rate, (rate, idle_rate)
+    assert held(viewer) == 0 and all(o.label != "huge.glb" for o in viewer.obstacle_list())
+    still_served(viewer, client, watcher)
+
+
+@pytest.fixture(scope="module")
 def huge_png():
     return png_header(6000, 6000)  # 140 kB on the wire, 144 MB decoded
 

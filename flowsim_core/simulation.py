@@ -2,7 +2,7 @@
 
 Only what the scene uses is built and stepped (a smoke scene builds no water, and so on). The
 viewer and the command line drive this class; it holds no threads and does no I/O beyond loading
-the scene's meshes.
+the scene's meshes and reading and writing the cache of settled water (settle_cache).
 """
 
 from __future__ import annotations
@@ -18,22 +18,26 @@ from .jit import serial_if_small
 from .obstacles import Obstacle, ObstacleSet
 from .params import ParamError, brief
 from .scenes import Scene
+from .settle_cache import settled_water
 from .smoke import add_smoke, init_smoke, step_smoke
-from .water import WATER_SPECS, WaterState, init_water, settle_water, step_water
+from .water import WATER_SPECS, WaterState, step_water
 
 DT_SPEC = WATER_SPECS["dt"]  # water.dt's bounds, the same as scene.dt's (scenes.SCENE_SPECS)
 DT_RANGE = (DT_SPEC.lo, DT_SPEC.hi)  # s: the shortest and longest time step set_dt takes
 
 
 class Simulation:
-    def __init__(self, scene: Scene, seed: int | None = None):
+    def __init__(self, scene: Scene, seed: int | None = None, *, progress=None):
+        """`progress(fraction done)`: called while the water settles (water.settle_water), when it
+        is not read from the cache of settled states (settle_cache)."""
         self.scene = scene
         self.seed = scene.seed if seed is None else seed
         self._obstacles_of = None  # the scene's obstacle specs that self.obstacles was built from
-        self.reset()
+        self.reset(progress=progress)
 
-    def reset(self) -> None:
+    def reset(self, progress=None) -> None:
         """Back to t = 0 with the scene's current parameters, as a new Simulation(scene, seed).
+        `progress`: as Simulation's.
 
         The obstacles are rebuilt only when the scene's [[obstacle]] tables have changed (a
         set_param("obstacle.*")): otherwise the ObstacleSet is kept as it is, with any poses set
@@ -50,8 +54,7 @@ class Simulation:
         self.fire = None
         scene, domain = self.scene, self.scene.domain
         if scene.water is not None:
-            self.water = init_water(scene.water, self.obstacles)
-            settle_water(self.water, scene.water, domain, self.obstacles)
+            self.water = settled_water(scene.water, domain, self.obstacles, progress=progress)
         if "smoke" in scene.models_params:
             self.smoke = init_smoke(scene.models_params["smoke"], domain, self.rng, self.obstacles)
         if "fire" in scene.models_params:

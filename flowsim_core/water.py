@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import functools
 import math
+import time
 from dataclasses import dataclass, replace
 from typing import ClassVar
 
@@ -114,6 +115,7 @@ BOX_SPECS = {
 }
 
 MAX_SETTLE_STEPS = 1_000_000  # settle_time / dt: the settling runs at every reset, before t = 0
+SETTLE_PROGRESS_EVERY = 0.1  # s between calls of settle_water's progress callback, at least
 MAX_LAYERS_PER_STEP = 1000  # an emitter's |v| dt / h: the layers _emit releases in one step
 
 
@@ -336,12 +338,15 @@ class SettleBlowup(RuntimeError):
     """The water left finite values while it settled (settle_water), before t = 0."""
 
 
-def settle_water(state: WaterState, params: WaterParams, domain: Domain, obstacles=None) -> WaterState:
+def settle_water(state: WaterState, params: WaterParams, domain: Domain, obstacles=None,
+                 progress=None) -> WaterState:
     """Let the initial water come to rest before t = 0, as in an experiment's tank behind a gate.
 
     A lattice block is not at rest under rule (a) and gravity: released at once, its free surface
     would spring up. Settling runs the same steps inside the gate's box (`settle_upper`) with a
-    little damping, then stops every particle; the clock stays at 0.
+    little damping, then stops every particle; the clock stays at 0. `progress(fraction done)`,
+    if given, is called as the steps go, at most once per SETTLE_PROGRESS_EVERY, and with 1.0 at
+    the end (a viewer shows it: a 3D settle takes seconds). settle_cache keeps the outcome on disk.
     """
     if params.settle_time <= 0 or not state.count:
         return state
@@ -350,7 +355,11 @@ def settle_water(state: WaterState, params: WaterParams, domain: Domain, obstacl
         gate = replace(domain, upper=params.settle_upper, open=())
     keep = 1.0 - params.settle_damping
     steps = int(math.ceil(params.settle_time / params.dt))
+    told = -math.inf
     for k in range(steps):
+        if progress is not None and time.monotonic() - told >= SETTLE_PROGRESS_EVERY:
+            told = time.monotonic()
+            progress(k / steps)
         step_water(state, params, gate, obstacles)
         state.velocities *= keep
         if not (np.isfinite(state.positions).all() and np.isfinite(state.velocities).all()):
@@ -359,6 +368,8 @@ def settle_water(state: WaterState, params: WaterParams, domain: Domain, obstacl
                                f"(dt = {params.dt:.3g} s)")
     state.velocities[:] = 0.0
     state.time = 0.0
+    if progress is not None:
+        progress(1.0)
     return state
 
 

@@ -84,8 +84,14 @@ class SimLoop(RequestQueue, RequestHandlers):
 
     def make_session(self, name: str, seed: int | None, overrides: tuple[str, ...] = (),
                      quality: str = "balanced") -> Session:
+        from .panel import BUILD_NOTE
+
         scene = load_scene(name, overrides, quality=quality)
-        sim = Simulation(scene, seed=seed)
+        try:  # the live panel tells how far the settle is: a dam break's takes seconds, uncached
+            sim = Simulation(scene, seed=seed,
+                             progress=lambda done: BUILD_NOTE.set(f"settling the water: {100 * done:.0f} %"))
+        finally:
+            BUILD_NOTE.clear()
         with self._input_lock:
             self._gen += 1
             gen = self._gen

@@ -3,7 +3,8 @@ watchers included.
 
 The live panel is one HTML element: state; speed (step time, steps/s, the real-time factor,
 frames/s); the margin to the stability bound at the fastest particle's speed and the dt in use, in
-the margin's colour (bounds.py); a warning while the settings are outside the safe region; counts.
+the margin's colour (bounds.py); a warning while the settings are outside the safe region; counts;
+while a new session is built, what the build is doing (BUILD_NOTE: "settling the water: 40 %").
 
 The charts are uPlot plots of the measures the frames carry (frame.py's `measures`), HISTORY
 samples each; which charts a scene gets depends on its models.
@@ -13,6 +14,8 @@ from __future__ import annotations
 
 import html
 import math
+import threading
+import weakref
 
 import numpy as np
 
@@ -41,6 +44,44 @@ def chart_specs(info: SceneInfo) -> list[tuple[str, list[tuple[str, str, str]]]]
     return specs
 
 
+class BuildNote:
+    """One line for the live panel while a session is built ("settling the water: 40 %"): `set` by
+    the thread that builds it (loop.py's make_session), read by the stream thread at each refresh
+    of a panel. A panel the stream thread does not refresh yet (no frame shown: the first scene is
+    still being built) is written by `set` itself. Shared by the viewers of a process."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._text: str | None = None
+        self._unshown: weakref.WeakSet = weakref.WeakSet()  # panels that have shown no frame yet
+
+    @property
+    def text(self) -> str | None:
+        return self._text
+
+    def set(self, text: str) -> None:
+        with self._lock:
+            self._text = text
+            unshown = list(self._unshown)
+        for panel in unshown:
+            panel.stats.content = _panel_html([html.escape(text)])
+
+    def clear(self) -> None:
+        with self._lock:
+            self._text = None
+
+    def waiting(self, panel: LivePanel) -> None:
+        with self._lock:
+            self._unshown.add(panel)
+
+    def shown(self, panel: LivePanel) -> None:
+        with self._lock:
+            self._unshown.discard(panel)
+
+
+BUILD_NOTE = BuildNote()
+
+
 class LivePanel:
     """The "Live" folder (state, rates, counts, browsers) and the "Charts" folder."""
 
@@ -53,6 +94,7 @@ class LivePanel:
         with self.live:
             self.stats = gui.add_html("starting...")
         self.chart_folder = None
+        BUILD_NOTE.waiting(self)
 
     def build_charts(self, info: SceneInfo) -> None:
         gui = self.server.gui
@@ -90,6 +132,7 @@ class LivePanel:
             handle.data = tuple(cols)
 
     def show(self, info: SceneInfo, playing: bool, stats: dict, stream_rate: float) -> None:
+        BUILD_NOTE.shown(self)
         lines = [
             f"<b>{html.escape(info.name)}</b> · {'running' if playing else 'paused'} · step {stats.get('step', 0)} · "
             f"t = {stats.get('time', 0.0):.3f} s",
@@ -113,7 +156,14 @@ class LivePanel:
             counts.append(f"fire {stats['fire']:,}")
         lines.append(" · ".join(counts))
         lines.append(f"{len(self.server.get_clients())} browsers")
-        self.stats.content = f'<div style="{PANEL_STYLE}">' + "<br>".join(lines) + "</div>"
+        building = BUILD_NOTE.text
+        if building is not None:
+            lines.append(f"<b>{html.escape(building)}</b>")
+        self.stats.content = _panel_html(lines)
+
+
+def _panel_html(lines: list[str]) -> str:
+    return f'<div style="{PANEL_STYLE}">' + "<br>".join(lines) + "</div>"
 
 
 def _coloured(name: str, text: str) -> str:

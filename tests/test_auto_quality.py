@@ -2,6 +2,7 @@
 ladders built from the chart, and a rung change applied to a running simulation."""
 
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -158,3 +159,35 @@ def test_a_finer_rung_is_applied_live_by_relaying_the_water_and_a_method_change_
     assert change is not None and not change.live and change.index == 2  # paper -> PBF
     assert "method" in change.message
     assert math.isclose(s.sim.scene.water.spacing, h1)  # left as it was, for the caller's restart
+
+
+def test_the_viewer_loop_runs_auto_and_applies_a_rung_live_then_restarts_for_a_method_change():
+    from flowsim_app.viewer.controls import Panels
+    from flowsim_app.viewer.loop import SimLoop
+    from tests.browser import wait_until
+    from tests.test_viewer_loop import Notes, Stream
+
+    notes = Notes()
+    lp = SimLoop(panels=Panels(), stream=Stream(), stop=threading.Event(), ready=threading.Event(), log=lambda m: None,
+                 notify=notes, show_scene=lambda info: None, fps=30, playing=True, sim_threads=None, quality=aq.AUTO)
+    lp._do_swap(lp.make_session("dam-break-3d", 3, (), lp.quality))
+    s = lp.session
+    ladder_ = s.auto_quality.controller.ladder
+    assert lp.quality == s.info.quality == aq.AUTO
+    assert s.sim.scene.water.spacing == pytest.approx(ladder_[0].spacing)  # the chart puts no rung at 1.15x
+    assert aq.panel_text(s).startswith("auto: paper, h = 1 cm")
+    t = 0.0
+    while s.sim.scene.water.spacing == pytest.approx(ladder_[0].spacing) and t < 30.0:
+        t += SAMPLE_EVERY
+        s.sim.time += 10 * SAMPLE_EVERY  # 10x real time on a fake clock
+        lp._auto_quality_turn(s, t)
+    assert s.sim.scene.water.spacing == pytest.approx(ladder_[1].spacing) and lp.session is s  # live: no restart
+    while s.auto_quality.restart is None and t < 60.0:
+        t += SAMPLE_EVERY
+        s.sim.time += 10 * SAMPLE_EVERY
+        lp._auto_quality_turn(s, t)
+    assert any("a change of method" in body for body in notes.to(None, "Auto quality"))
+    wait_until(lambda: not lp._commands.empty(), what="the restarted session", timeout=60)
+    lp._run_commands()
+    assert lp.session is not s and lp.session.sim.scene.water.method == "pbf"
+    assert lp.session.auto_quality.controller.index == 2 and lp.session.info.quality == aq.AUTO

@@ -8,10 +8,10 @@ from types import SimpleNamespace
 
 import pytest
 
+from flowsim_app.viewer.auto_quality import VIEWER_QUALITY_LEVELS
 from flowsim_app.viewer.controls import Controls
 from flowsim_app.viewer.data import DisplaySettings, ObstacleView
 from flowsim_app.viewer.loop import SimLoop
-from flowsim_core.scenes import QUALITY_LEVELS
 from flowsim_core.water import WATER_SPECS
 from tests.test_viewer import QUALITY, TINY
 
@@ -107,13 +107,17 @@ def build(tmp_path, text: str, named: bool = False):
 def test_the_quality_control_offers_every_level_and_says_what_each_changes(tmp_path):
     controls, viewer, gui = build(tmp_path, TINY + QUALITY)
     quality = gui.find("Quality")
-    assert tuple(quality.options) == QUALITY_LEVELS and quality.value == "balanced"
+    assert tuple(quality.options) == VIEWER_QUALITY_LEVELS == ("auto", "draft", "balanced", "accurate")
+    assert quality.value == "balanced"
     assert "draft: water.spacing=0.04, water.radius=0.1" in quality.kw["hint"]
     quality.fire("draft")
     name, (level, origin), _ = viewer.sent[-1]
     assert (name, level, origin.panel) == ("request_quality", "draft", controls)
+    quality.fire("auto")
+    name, (level, origin), _ = viewer.sent[-1]
+    assert (name, level, origin.panel) == ("request_quality", "auto", controls)
     _, _, plain = build(tmp_path, TINY)
-    assert tuple(plain.find("Quality").options) == QUALITY_LEVELS
+    assert tuple(plain.find("Quality").options) == VIEWER_QUALITY_LEVELS
     assert "draft and accurate are balanced" in plain.find("Quality").kw["hint"]
 
 

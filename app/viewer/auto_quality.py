@@ -72,6 +72,7 @@ DOWN_WITHIN = 3.0  # s: the longest a slowdown may go unanswered once the hold i
 UP_WINDOW = 5.0  # s of samples a step up is judged on
 SETTLE = 1.0  # s after a change whose samples are not counted
 SAMPLE_EVERY = 0.25  # s between the loop's real-time factor samples
+RESTART_WAIT = 30.0  # s: a restart asked for that has not come by then is given up
 CHART_FILES = ("chart/chart.csv", "chart-scenes/chart.csv", "chart-smoke/chart.csv")  # under docs/
 CHARTED_STUDIES = {"default", "draft", "accurate", "dt", "spacing", "radius", "count"}  # not the fine runs
 
@@ -432,6 +433,7 @@ class AutoSession:
     source: str
     overrides: tuple[str, ...]
     mark: tuple[float, float] | None = None  # (wall s, simulated s) of the last sample
+    restart: tuple[float, int] | None = None  # (wall s, the rung this session runs) while a restart is asked for
 
     def sample(self, now: float, sim_time: float, playing: bool) -> float | None:
         """The real-time factor since the last sample, every SAMPLE_EVERY s while playing; None
@@ -448,11 +450,13 @@ class AutoSession:
 
 @dataclass(frozen=True)
 class RungChange:
-    """What `tick` did: the rung `index`, applied `live`, or to be applied by a restart (`message` why)."""
+    """What `tick` did: the rung `index`, applied `live`, or to be applied by a restart (`message` why);
+    `keys`: the parameters the rung sets (for the panels' sliders)."""
 
     index: int
     live: bool
     message: str
+    keys: tuple[str, ...] = ()
 
 
 @functools.lru_cache(maxsize=32)
@@ -498,10 +502,17 @@ def tick(session, now: float, playing: bool) -> RungChange | None:
     auto: AutoSession | None = getattr(session, "auto_quality", None)
     if auto is None:
         return None
+    if auto.restart is not None:  # this session is about to be replaced: nothing it runs now is the rung's
+        asked, running = auto.restart
+        if now - asked < RESTART_WAIT:
+            return None
+        auto.restart = None  # the restart did not come (the caller was told why): go on from the rung it runs
+        auto.controller.restarted(running, "the restart at another rung did not happen: staying")
     rtf = auto.sample(now, session.sim.time, playing)
     if rtf is None:
         return None
     controller = auto.controller
+    running = controller.index
     index = controller.observe(now, rtf)
     if index is None:
         return None
@@ -509,8 +520,9 @@ def tick(session, now: float, playing: bool) -> RungChange | None:
     sim = session.sim
     try:
         new = load_scene(auto.source, [*auto.overrides, *rung.overrides])
-    except ParamError as exc:
-        return RungChange(index, False, f"{rung.label()}: {exc}")
+    except ParamError as exc:  # the scene file changed since the ladder was built: stay
+        controller.restarted(running, f"{rung.label()} no longer loads: {exc}")
+        return None
     blocker = live_blocker(sim.scene, new)
     if blocker is None and sim.water is not None and new.water.spacing != sim.scene.water.spacing:
         try:
@@ -521,11 +533,14 @@ def tick(session, now: float, playing: bool) -> RungChange | None:
         else:
             sim.water = water
     if blocker is not None:
+        auto.restart = (now, running)
+        controller.reason = f"restarting: {blocker}"
         return RungChange(index, False, f"restarting at {rung.label()}: {blocker}")
     sim.scene = new
     session.guard.mark_good()  # a rollback must not bring back the water of the old spacing
     session.guard.last_change = None
-    return RungChange(index, True, f"{rung.label()}: {controller.reason}")
+    keys = tuple(dict.fromkeys(item.partition("=")[0] for item in rung.overrides))
+    return RungChange(index, True, f"{rung.label()}: {controller.reason}", keys)
 
 
 def panel_text(session) -> str | None:

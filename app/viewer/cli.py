@@ -12,8 +12,8 @@ import sys
 import time
 
 from flowsim_core import MeshError, ParamError
-from flowsim_core.scenes import QUALITY_LEVELS
 
+from .auto_quality import AUTO, VIEWER_QUALITY_LEVELS
 from .server import FPS, Viewer
 
 EXIT_BAD_INPUT = 2
@@ -41,8 +41,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps", type=float, default=FPS, help="most frames streamed per second")
     parser.add_argument("--threads", type=int, default=None, help="threads for the simulation's kernels (default: all cores)")
     parser.add_argument("--paused", action="store_true", help="start paused")
-    parser.add_argument("--quality", default="balanced", choices=QUALITY_LEVELS,
-                        help="the scenes' quality level (their [quality] tables; default balanced, the scene as written)")
+    parser.add_argument("--quality", default=AUTO, choices=VIEWER_QUALITY_LEVELS,
+                        help="the scenes' quality level: auto (the default: the chart's ladder of settings, moved "
+                             "along to keep up with real time) or one of their [quality] tables (balanced: the scene "
+                             "as written)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a parameter of the first scene, e.g. water.budget=80000 (repeatable)")
     args = parser.parse_args(argv)

@@ -15,6 +15,7 @@ from flowsim_core import lookup_param
 from flowsim_core.scenes import QUALITY_LEVELS
 from flowsim_core.water import WATER_SPECS
 
+from .auto_quality import VIEWER_QUALITY_LEVELS
 from .bounds import AUTO_FRACTION, AUTO_RANGE
 from .commands import Commands
 from .control_checks import CheckedPanel, shown
@@ -88,9 +89,9 @@ class Controls(CheckedPanel):
                 scene = gui.add_dropdown("Scene", names, initial_value=current)
                 self._on_value(scene, lambda x: checked_choice(x, names),
                                lambda x, client: v.request_switch(x, Origin(self, client)), lambda: current)
-                quality = gui.add_dropdown("Quality", QUALITY_LEVELS, initial_value=info.quality,
+                quality = gui.add_dropdown("Quality", VIEWER_QUALITY_LEVELS, initial_value=info.quality,
                                            hint=quality_hint(info.scene))
-                self._on_value(quality, lambda x: checked_choice(x, QUALITY_LEVELS),
+                self._on_value(quality, lambda x: checked_choice(x, VIEWER_QUALITY_LEVELS),
                                lambda x, client: v.request_quality(x, Origin(self, client)), lambda: info.quality)
                 self.play_button = gui.add_button("Pause" if v.playing else "Play", icon=None)
                 self.play_button.on_click(lambda e: v.request_play(not v.playing))
@@ -433,4 +434,5 @@ def quality_hint(scene) -> str:
         return "this scene names no quality levels: draft and accurate are balanced, the scene as written"
     levels = [f"{q}: {', '.join(scene.quality[q]) or 'as written'}" for q in QUALITY_LEVELS
               if q in scene.quality]
-    return "Reloads the scene. balanced: the scene as written; " + "; ".join(levels)
+    return ("Reloads the scene. auto: the ladder of settings from the chart, the most accurate that keeps up "
+            "with real time (the Live panel says which and why); balanced: the scene as written; " + "; ".join(levels))

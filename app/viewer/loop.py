@@ -24,8 +24,9 @@ import time
 import traceback
 from collections.abc import Callable
 
-from flowsim_core import Simulation, characteristic_speed, load_scene, obstacle_spacing
+from flowsim_core import Simulation, characteristic_speed, obstacle_spacing
 
+from . import auto_quality
 from . import drawing as dr
 from .bounds import AutoDt, BoundsWatch, max_speed
 from .controls import Panels
@@ -83,10 +84,10 @@ class SimLoop(RequestQueue, RequestHandlers):
     # -- sessions ----------------------------------------------------------------------------------
 
     def make_session(self, name: str, seed: int | None, overrides: tuple[str, ...] = (),
-                     quality: str = "balanced") -> Session:
+                     quality: str = "balanced", rung: int | None = None) -> Session:
         from .panel import BUILD_NOTE
 
-        scene = load_scene(name, overrides, quality=quality)
+        scene, auto = auto_quality.scene_for(name, tuple(overrides), quality, rung)  # auto: at its rung
         try:  # the live panel tells how far the settle is: a dam break's takes seconds, uncached
             sim = Simulation(scene, seed=seed,
                              progress=lambda done: BUILD_NOTE.set(f"settling the water: {100 * done:.0f} %"))
@@ -105,7 +106,9 @@ class SimLoop(RequestQueue, RequestHandlers):
             speed_scale=dr.SPEED_SCALE * characteristic_speed(scene), view=view,
             has_eddies=sim.eddies is not None,
         )
-        return Session(info, sim, ObstacleMap(sim, self._next_uid))
+        session = Session(info, sim, ObstacleMap(sim, self._next_uid))
+        session.auto_quality = auto  # the auto level's controller (None at a fixed level)
+        return session
 
     # -- the thread ---------------------------------------------------------------------------------
 
@@ -134,6 +137,7 @@ class SimLoop(RequestQueue, RequestHandlers):
                 # with steps of 30 ms and frames every 33 ms, every step is shown, not every other
                 if self._dirty and now + 0.5e-3 * self.clock.step_ms >= next_frame:
                     self._publish(s, now)
+                    self._auto_quality_turn(s, now)
                     # a frame late by a slow step is made up at the next step; more than one
                     # frame's worth of lateness is let go
                     next_frame = max(next_frame + self.frame_interval, now - self.frame_interval)
@@ -186,6 +190,26 @@ class SimLoop(RequestQueue, RequestHandlers):
         self._stream.publish(make_frame(s.sim, s.info.gen, self._serial, self.obstacle_views, self.clock, now, live,
                                         smoke_image=self.display.smoke))
         self._dirty = False
+
+    def _auto_quality_turn(self, s: Session, now: float) -> None:
+        """The auto quality level's turn, between steps (auto_quality.tick): a rung it applied live
+        is shown on the panels; one that needs a restart reloads the scene at that rung."""
+        change = auto_quality.tick(s, now, self.playing)
+        if change is None:
+            return
+        self._log(f"auto quality: {change.message}")
+        if change.live:
+            self._serial += 1
+            if self.auto is not None:  # auto dt starts again from the rung's dt
+                self.auto = AutoDt(s.sim.dt)
+            for key in change.keys:
+                self._panels.show_param(key, s.sim.scene)
+            self._check_settings(s.sim.scene)
+            return
+        info, seed = s.info, s.sim.seed
+        self._notify(None, "Auto quality", change.message, "yellow", auto_close=8)
+        self._load(f"{info.name} (auto)",
+                   lambda: self.make_session(info.source, seed, info.overrides, info.quality, change.index), None, False)
 
     def _run_commands(self) -> None:
         self._wake.clear()

@@ -145,6 +145,8 @@ class LivePanel:
             lines.append(_coloured(level(bounds), f"● {dt} · {margin_text(bounds)}"))
         if stats.get("warning"):
             lines.append(_coloured("outside", f"⚠ {html.escape(stats['warning'], quote=False)}"))
+        if stats.get("auto_quality"):
+            lines.append(html.escape(stats["auto_quality"], quote=False))
         counts = []
         if "water" in info.models:
             counts.append(f"water {stats.get('water', 0):,} particles")

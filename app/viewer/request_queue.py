@@ -15,8 +15,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from flowsim_core import MeshError, ParamError, assets_root, load_mesh, load_mesh_bytes, scene_names
-from flowsim_core.scenes import QUALITY_LEVELS
 
+from .auto_quality import VIEWER_QUALITY_LEVELS
 from .data import Origin
 from .obstacle_map import mesh_choices, place_mesh
 from .request_handlers import Session, client_of, panel_of
@@ -154,9 +154,9 @@ class RequestQueue:
 
     def request_quality(self, quality: str, origin: Origin | None = None, wait: bool = False) -> None:
         """Reload the running scene at another quality level (its seed and first overrides kept),
-        as a scene switch does."""
+        as a scene switch does; `auto` is the viewer's own (auto_quality.py)."""
         try:
-            quality = checked_choice(quality, QUALITY_LEVELS)
+            quality = checked_choice(quality, VIEWER_QUALITY_LEVELS)
         except ValueError as exc:
             self._refuse(origin, "Quality", str(exc))
             return

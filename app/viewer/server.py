@@ -29,6 +29,7 @@ import viser
 from flowsim_core import load_scene, scene_names
 from flowsim_core.obstacles import mesh as obstacle_mesh
 
+from . import auto_quality
 from .capture import MAX_SNAPSHOT_PIXELS, Capture
 from .classroom import Classroom, presenter_url, url_host
 from .controls import Controls, Panels
@@ -64,7 +65,9 @@ class Viewer:
         self.initial_scene = scene or default_scene()
         self._overrides = tuple(overrides)  # `key=value` for the first scene only
         # an unknown or broken scene, or a bad quality level, fails here, before anything starts
-        load_scene(self.initial_scene, self._overrides, quality=quality)
+        if quality not in auto_quality.VIEWER_QUALITY_LEVELS:
+            load_scene(self.initial_scene, self._overrides, quality=quality)  # refused, naming the levels
+        load_scene(self.initial_scene, self._overrides, quality="balanced" if quality == auto_quality.AUTO else quality)
         self._initial_seed = seed
         self.host, self.port = host, port
         self.presenter_token = presenter_token or None
@@ -294,4 +297,6 @@ class Viewer:
         return True
 
     def _panel(self, stats: dict, stream_rate: float) -> None:
-        self._nodes.panel.show(self.info, self.playing, stats, stream_rate)
+        auto = auto_quality.panel_text(self._loop.session)  # the auto level's choice and its reason
+        self._nodes.panel.show(self.info, self.playing, stats if auto is None else {**stats, "auto_quality": auto},
+                               stream_rate)

@@ -13,6 +13,7 @@ private API but viser_guard.py):
   controls.py      a control panel (Controls): its folders and widgets, its obstacle gizmos;
   obstacle_map.py  the viewer's uids and labels for the core's obstacles; placing a new mesh;
   frame.py         a frame copied out of the simulation, its statistics and measures; the stream thread;
+  surface.py       3D water's surface: a mesh of the particles, built in a child process at a governed rate;
   panel.py         the live panel and the charts;
   nodes.py         the scene nodes, updated each frame;
   message_checks.py  what a browser may send, as plain checks: an Origin, a PNG's header, a value's kind;

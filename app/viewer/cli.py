@@ -14,6 +14,7 @@ import time
 from flowsim_core import MeshError, ParamError
 
 from .auto_quality import AUTO, VIEWER_QUALITY_LEVELS
+from .data import WATER_DISPLAYS, DisplaySettings
 from .server import FPS, Viewer
 
 EXIT_BAD_INPUT = 2
@@ -45,6 +46,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="the scenes' quality level: auto (the default: the chart's ladder of settings, moved "
                              "along to keep up with real time) or one of their [quality] tables (balanced: the scene "
                              "as written)")
+    parser.add_argument("--water-display", default=DisplaySettings.water_display, choices=WATER_DISPLAYS,
+                        help="3D water as a surface built from the particles, as the particles (points), or both "
+                             f"(default {DisplaySettings.water_display}; 2D water is always its particles)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a parameter of the first scene, e.g. water.budget=80000 (repeatable)")
     args = parser.parse_args(argv)
@@ -65,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         viewer = Viewer(args.scene, host=args.host, port=args.port, presenter_token=args.presenter_token,
                         seed=args.seed, fps=args.fps, out_dir=args.out,
                         sim_threads=args.threads, playing=not args.paused, overrides=args.overrides,
-                        quality=args.quality, allow_origins=tuple(args.allow_origins))
+                        quality=args.quality, allow_origins=tuple(args.allow_origins),
+                        water_display=args.water_display)
     except (ParamError, MeshError) as exc:
         print(f"flowsim-viewer: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

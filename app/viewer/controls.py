@@ -19,7 +19,7 @@ from .auto_quality import VIEWER_QUALITY_LEVELS
 from .bounds import AUTO_FRACTION, AUTO_RANGE
 from .commands import Commands
 from .control_checks import CheckedPanel, shown
-from .data import DISPLAY_RANGES, DisplaySettings, Origin, SceneInfo
+from .data import DISPLAY_RANGES, WATER_DISPLAYS, DisplaySettings, Origin, SceneInfo
 from .panels import Panels as Panels  # where the other modules have always found it
 from .sliders import (
     OBSTACLE_SCALE,
@@ -119,7 +119,8 @@ class Controls(CheckedPanel):
                         hint="paper: the behavioural rules (a)-(d); pbf: Position Based Fluids (Macklin & Müller "
                              "2013). The scene resets.")
                     self._on_value(self.method_select, lambda x: checked_choice(x, choices),
-                                   lambda x, client: v.request_param("water.method", x, Origin(self, client), reset=True),
+                                   lambda x, client: v.request_param("water.method", x, Origin(self, client, info.gen),
+                                                                     reset=True),
                                    lambda: lookup_param(v.scene, "water.method"))
                 for spec in sliders_for(info.scene):
                     self._add_slider(spec, info)
@@ -169,7 +170,8 @@ class Controls(CheckedPanel):
                 return checked_range(x, lo, hi)
             return checked_number(x, lo, hi, integer=spec.part == "int")
 
-        self._on_value(handle, check, lambda x, client: self._slider_moved(spec, handle, x, Origin(self, client)),
+        # the session this slider was built for: a value it sends once another scene runs is refused
+        self._on_value(handle, check, lambda x, client: self._slider_moved(spec, handle, x, Origin(self, client, info.gen)),
                        lambda: slider_value(spec, self.viewer.scene))
 
     def _slider_moved(self, spec: SliderSpec, handle, value, origin: Origin) -> None:
@@ -218,6 +220,12 @@ class Controls(CheckedPanel):
                            lambda x, client: v.set_display(attr, x), lambda: shown(getattr(d, attr), lo, hi, lo))
 
         if "water" in models:
+            if info.dimension == 3:
+                water = gui.add_dropdown("Water display", WATER_DISPLAYS, initial_value=d.water_display,
+                                         hint="surface: a mesh built from the particles (points where none can be "
+                                              "built: spray alone); points: the particles; both")
+                self._on_value(water, lambda x: checked_choice(x, WATER_DISPLAYS),
+                               lambda x, client: v.set_display("water_display", x), lambda: d.water_display)
             toggle("Particles", "particles")
             if info.dimension == 2:
                 toggle("Trails", "trails")

@@ -51,10 +51,13 @@ class SceneInfo:
 class Origin:
     """Who asked for something: the panel it came from (`panel`, a Controls: a refused setting is
     shown back on it, the other panels are synced) and the browser that sent it (`client`, a
-    viser ClientHandle: told of a refusal or a failure; None: the code, or nobody known)."""
+    viser ClientHandle: told of a refusal or a failure; None: the code, or nobody known); and
+    `gen`, the session (SceneInfo.gen) a setting was made for (None: not known), so that a
+    setting made for a scene that has since been swapped out is not applied to the next one."""
 
     panel: object
     client: object = None
+    gen: int | None = None
 
 
 @dataclass(frozen=True)
@@ -91,12 +94,15 @@ class Frame:
 
 
 DISPLAY_RANGES = {"trail_length": (1.0, 120.0), "point_scale": (0.2, 3.0)}  # frames; × the particle spacing
+# 3D water as its particles, as a surface (surface.py) or both; 2D water is always its points
+WATER_DISPLAYS = ("points", "surface", "both")
+DISPLAY_CHOICES = {"water_display": WATER_DISPLAYS}
 
 
 @dataclass
 class DisplaySettings:
-    """What is drawn, as every browser sees it. A setting out of its range (DISPLAY_RANGES) or of
-    the wrong type is refused (ValueError) and the setting kept, so the panels built later for
+    """What is drawn, as every browser sees it. A setting out of its range (DISPLAY_RANGES), not among
+    its choices (DISPLAY_CHOICES) or of the wrong type is refused (ValueError) and the setting kept, so the panels built later for
     any scene can show every setting."""
 
     particles: bool = True
@@ -109,13 +115,19 @@ class DisplaySettings:
     obstacles: bool = True
     gizmos: bool = True  # the obstacles' transform controls
     walls: bool = True
+    water_display: str = "surface"  # 3D: WATER_DISPLAYS
 
     def __setattr__(self, attr: str, value) -> None:
         object.__setattr__(self, attr, display_value(attr, value))
 
 
 def display_value(attr: str, value):
-    """`value` checked for the display setting `attr` (a bool, or a number within its range)."""
+    """`value` checked for the display setting `attr` (a bool, a number within its range, or
+    one of its choices)."""
+    if attr in DISPLAY_CHOICES:
+        if not isinstance(value, str) or value not in DISPLAY_CHOICES[attr]:
+            raise ValueError(f"{attr}: {str(value)[:40]!r} is not one of {', '.join(DISPLAY_CHOICES[attr])}")
+        return value
     if attr in DISPLAY_RANGES:
         lo, hi = DISPLAY_RANGES[attr]
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):

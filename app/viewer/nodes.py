@@ -3,6 +3,7 @@ then only updated, inside `server.atomic()` so a browser gets a frame whole.
 
   /walls             the domain's closed faces (line segments)
   /flow/water        the water particles, coloured by speed (point cloud)
+  /flow/surface      3D: the water's surface, a mesh built from them (surface.py), in their place or beside
   /flow/trails       2D: the trajectories, an image in the plane (drawing.TrailCanvas)
   /flow/eddies       every eddy as a circle (one line-segment node)
   /flow/smoke        the smoke's density image, in the plane
@@ -20,6 +21,7 @@ import trimesh
 from . import drawing as dr
 from .data import DisplaySettings, Frame, ObstacleView, SceneInfo
 from .panel import LivePanel
+from .surface import SURFACE_COLOUR, SURFACE_OPACITY
 
 TRAIL_EVERY = 3  # 2D: one particle in this many (by id) draws its trajectory
 
@@ -27,9 +29,11 @@ TRAIL_EVERY = 3  # 2D: one particle in this many (by id) draws its trajectory
 class SceneNodes:
     """The scene nodes of the running scene, and the live panel beside them."""
 
-    def __init__(self, server, display: DisplaySettings):
+    def __init__(self, server, display: DisplaySettings, surface=None):
         self.server = server
         self.display = display
+        self.surface = surface  # the SurfaceWorker (surface.py) that builds 3D water's surfaces; None: none
+        self.surface_shown: int | None = None  # the number of the surface the mesh node holds
         self.gen = None
         self.nodes: dict[str, object] = {}
         self.meshes: dict[int, tuple] = {}
@@ -46,6 +50,7 @@ class SceneNodes:
         for handle, _ in self.meshes.values():
             handle.remove()
         self.nodes, self.meshes = {}, {}
+        self.surface_shown = None
         self.gen = info.gen
         view = info.view
         scene.set_up_direction(view.up)
@@ -94,11 +99,14 @@ class SceneNodes:
 
     def _water(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
         if frame.water_pos is None:
-            for key in ("water", "trails"):
+            for key in ("water", "trails", "surface"):
                 if key in self.nodes:
                     self.nodes[key].visible = False
             return
         n, dim = frame.water_pos.shape
+        # the points stand in for a surface that is not there (yet, or cannot be built); hidden
+        # behind one, they are not sent
+        hidden = self._surface(frame, info, d, scene) and d.water_display == "surface"
         colours = dr.speed_colours(frame.water_speed, info.speed_scale)
         pts = np.zeros((n, 3), np.float32)
         pts[:, :dim] = frame.water_pos
@@ -111,7 +119,10 @@ class SceneNodes:
         if node is None:
             self.nodes["water"] = scene.add_point_cloud(
                 "/flow/water", pts, colours, point_size=size, point_shape="circle",
-                precision="float32" if dim == 2 else "float16", point_shading="flat" if dim == 2 else "gradient")
+                precision="float32" if dim == 2 else "float16", point_shading="flat" if dim == 2 else "gradient",
+                visible=d.particles and not hidden)
+        elif hidden:
+            node.visible = False
         else:
             node.points = pts
             node.colors = colours
@@ -119,6 +130,35 @@ class SceneNodes:
             node.visible = d.particles
         if dim == 2 and self.canvas is not None:
             self._trails(frame, info, d, scene, colours)
+
+    def _surface(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> bool:
+        """3D water's surface: this frame's particles go to the surface's worker, and its latest
+        surface of this session (and since its last reset) is shown. True when one is shown."""
+        node = self.nodes.get("surface")
+        latest = None
+        if self.surface is not None and info.dimension == 3 and d.water_display != "points":
+            self.surface.submit(frame.gen, frame.serial, frame.step, frame.water_pos, info.spacing)
+            latest = self.surface.latest()
+            if latest is not None and (latest.gen, latest.serial) != (frame.gen, frame.serial):
+                latest = None  # an older session's surface, or from before a reset or a rollback
+        if latest is None or latest.mesh is None:
+            if node is not None:
+                node.visible = False
+            return False
+        vertices, faces = latest.mesh
+        if node is None:
+            # lit (standard material, smooth normals the browser computes), a little transparent:
+            # the obstacles show through
+            self.nodes["surface"] = scene.add_mesh_simple(
+                "/flow/surface", vertices, faces, color=SURFACE_COLOUR, opacity=SURFACE_OPACITY, flat_shading=False,
+                side="front", cast_shadow=False, receive_shadow=False)
+        else:
+            if self.surface_shown != latest.number:  # updated in place: the browser reuses its buffers
+                node.vertices = vertices
+                node.faces = faces
+            node.visible = True
+        self.surface_shown = latest.number
+        return True
 
     def _trails(self, frame, info, d, scene, colours) -> None:
         state = (frame.serial, frame.step)

@@ -9,6 +9,9 @@ loop steps, then pushes every changed handle inside `server.atomic()`):
   * the stream thread (frame.py's FrameStream) turns the latest Frame into scene-node updates
     (nodes.py) and the live panel (panel.py); it never touches the simulation, so a slow browser or
     a slow encode never slows the steps, and a slow step never blocks the GUI.
+  * the surface thread (surface.py's SurfaceWorker) builds 3D water's surface from the latest
+    frame the stream thread showed, in a child process, at a rate and resolution it lowers when
+    short of CPU or of bandwidth; the stream thread shows each new one.
   * viser's own threads run the GUI callbacks (controls.py) and send to the browsers; a client
     that falls behind gets only the latest state of each node (viser drops superseded updates).
 
@@ -39,6 +42,7 @@ from .loop import SimLoop
 from .message_checks import allowed_origins
 from .nodes import SceneNodes
 from .obstacle_map import mesh_choices
+from .surface import SurfaceWorker
 from .viser_guard import ViserGuard, viser_unchecked
 
 FPS = 30.0  # frames streamed per second, at most
@@ -60,7 +64,8 @@ class Viewer:
     def __init__(self, scene: str | None = None, *, host: str = "127.0.0.1", port: int = 8080,
                  presenter_token: str | None = None, seed: int | None = None, fps: float = FPS,
                  out_dir: str | Path = ".", log=None, sim_threads: int | None = None, playing: bool = True,
-                 overrides: tuple[str, ...] = (), quality: str = "balanced", allow_origins: tuple[str, ...] = ()):
+                 overrides: tuple[str, ...] = (), quality: str = "balanced", allow_origins: tuple[str, ...] = (),
+                 water_display: str = DisplaySettings.water_display):
         self.scene_names = scene_names()
         self.initial_scene = scene or default_scene()
         self._overrides = tuple(overrides)  # `key=value` for the first scene only
@@ -74,7 +79,7 @@ class Viewer:
         self.allow_origins = tuple(allow_origins)  # web pages' origins let in besides the server's own
         self.out_dir = Path(out_dir)
         self.log = log or (lambda msg: print(f"flowsim-viewer: {msg}", file=sys.stderr, flush=True))
-        self.display = DisplaySettings()
+        self.display = DisplaySettings(water_display=water_display)  # a bad value fails here (ValueError)
         self.server: viser.ViserServer | None = None
         self.started_at = 0.0
         self.panels = Panels()
@@ -84,6 +89,7 @@ class Viewer:
         self._loop = SimLoop(panels=self.panels, stream=self._stream, stop=self._stop, ready=self._ready,
                              log=self.log, notify=self.notify, show_scene=self._show_scene, fps=fps,
                              playing=playing, sim_threads=sim_threads, quality=quality, display=self.display)
+        self._surface = SurfaceWorker(log=self.log, clients=self._client_count, on_ready=self._surface_ready)
         self._nodes: SceneNodes | None = None  # made by start(), with the server
         self._capture: Capture | None = None
         self._classroom: Classroom | None = None
@@ -108,14 +114,15 @@ class Viewer:
             self.log(note)
         self.server.gui.configure_theme(control_width="medium", show_share_button=False,
                                         titlebar_content=None)
-        self._nodes = SceneNodes(self.server, self.display)
+        self._nodes = SceneNodes(self.server, self.display, self._surface)
         self._capture = Capture(self.server, self.out_dir, lambda: self.info.name, self.panels, self.notify, self.log)
         self._classroom = Classroom(self.server, self.presenter_token, self.panels, self._new_panel,
                                     lambda: self.info, self.notify, self.log)
         self.server.on_client_connect(self._classroom.on_connect)
         self.server.on_client_disconnect(self._classroom.on_disconnect)
         threads = ((self._loop.run, (self.initial_scene, self._initial_seed, self._overrides), "flowsim-sim"),
-                   (self._stream.run, (self._show, self._panel), "flowsim-stream"))
+                   (self._stream.run, (self._show, self._panel), "flowsim-stream"),
+                   (self._surface.run, (self._stop,), "flowsim-surface"))
         for target, args, name in threads:
             t = threading.Thread(target=target, args=args, name=name, daemon=True)
             t.start()
@@ -147,6 +154,7 @@ class Viewer:
         self._stop.set()
         self._loop.wake()
         self._stream.wake()
+        self._surface.wake()
         for t in self._threads:
             t.join(timeout=5.0)
         if self.server is not None:
@@ -295,6 +303,15 @@ class Viewer:
         self._capture.tick(now)
         self._nodes.show(frame, info)
         return True
+
+    def _client_count(self) -> int:
+        return 0 if self.server is None else len(self.server.get_clients())
+
+    def _surface_ready(self) -> None:
+        """Surface thread: a new surface. Paused, the stream shows the last frame again to show it;
+        playing, the next frame does."""
+        if not self.playing:
+            self._stream.wake()
 
     def _panel(self, stats: dict, stream_rate: float) -> None:
         auto = auto_quality.panel_text(self._loop.session)  # the auto level's choice and its reason

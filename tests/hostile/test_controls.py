@@ -31,6 +31,7 @@ from flowsim_app.viewer.data import Origin
 from tests.browser import wait_until
 from tests.hostile.viser_client import HostileClient, png_header
 from tests.test_viewer import TINY
+from tests.test_viewer_surface import TANK
 
 TEST_SECONDS = 120  # the longest any test here may take
 
@@ -668,3 +669,45 @@ def sender(viewer):
     throughout (every other client connects after it)."""
     clients = viewer.server.get_clients()
     return clients[min(clients)]
+
+
+# ------------------------------------------------------------------------------------------------
+# 3D water's Water display (points | surface | both): a scene of its own, 3D
+
+
+@pytest.fixture(scope="module")
+def viewer_3d(tmp_path_factory):
+    root = tmp_path_factory.mktemp("hostile-3d")
+    scene = root / "tank-3d.toml"
+    scene.write_text(TANK)
+    v = Viewer(str(scene), port=0, out_dir=root, log=lambda m: None, sim_threads=1, fps=20)
+    v.start()
+    v.wait_ready(120)
+    yield v
+    v.stop()
+
+
+@pytest.mark.parametrize("bad", ["mesh", "", "Surface", "surface ", "../points", "x" * 10_000, 1.0, None,
+                                 ["surface"], {"value": "both"}])
+def test_the_water_display_refuses_what_is_not_among_its_options(viewer_3d, bad):
+    """A name that is not one of the three (or not a name) is refused to its sender: the display
+    is as it was, for every browser, and the scene runs on."""
+    with HostileClient(viewer_3d.port) as hostile, HostileClient(viewer_3d.port) as watcher:
+        for c in (hostile, watcher):
+            c.wait_uuid("Water display")
+        before = state(viewer_3d)
+        shown = value_of(watcher, "Water display")
+        assert shown == viewer_3d.display.water_display == "surface"
+        refused_after(viewer_3d, hostile, lambda: hostile.set_value("Water display", bad))
+        watcher.wait_for(lambda: value_of(watcher, "Water display") == shown, 10, "the display shown back")
+        assert viewer_3d.display.water_display == "surface" and not watcher.told("Refused")
+        assert_unharmed(viewer_3d, before, hostile, watcher)
+
+
+def test_the_water_display_takes_each_of_its_options_from_a_browser(viewer_3d):
+    with HostileClient(viewer_3d.port) as hostile:
+        hostile.wait_uuid("Water display")
+        for choice in ("points", "both", "surface"):
+            hostile.set_value("Water display", choice)
+            wait_until(lambda: viewer_3d.display.water_display == choice, 10, choice)  # noqa: B023 (now)
+        assert not hostile.told("Refused")

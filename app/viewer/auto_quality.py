@@ -19,8 +19,9 @@ The ladder (`build_ladder`), per scene, is built from measured points, never pic
            none, and where no method has one the ladder is ordered by N / dt alone;
   error    the anchor's own where the rung is one; between two charted spacings of the method,
            interpolated in log error against log h; elsewhere unknown. Where errors are known the
-           ladder keeps the rungs with a known one and drops every rung that a cheaper rung beats
-           on error (the front of cost against error); where none is known, all, by cost.
+           ladder keeps the rungs with a known one and drops every rung whose error is not below
+           ERROR_STEP times a cheaper rung's (the front of cost against error, less the charts'
+           noise); where none is known, all, by cost.
 
 The controller (`AutoQuality`) is fed real-time factor samples with their times (`observe`):
   down  when the median over the last DOWN_WINDOW s is under 1 (the host slowed: well within
@@ -72,6 +73,9 @@ DOWN_WITHIN = 3.0  # s: the longest a slowdown may go unanswered once the hold i
 UP_WINDOW = 5.0  # s of samples a step up is judged on
 SETTLE = 1.0  # s after a change whose samples are not counted
 SAMPLE_EVERY = 0.25  # s between the loop's real-time factor samples
+# a dearer rung must cut the error below this share of the best cheaper one's: closer is the charts'
+# noise (dam-break-3d's accurate level read 4.6-4.9 % over five dt twins)
+ERROR_STEP = 0.95
 RESTART_WAIT = 30.0  # s: a restart asked for that has not come by then is given up
 CHART_FILES = ("chart/chart.csv", "chart-scenes/chart.csv", "chart-smoke/chart.csv")  # under docs/
 CHARTED_STUDIES = {"default", "draft", "accurate", "dt", "spacing", "radius", "count"}  # not the fine runs
@@ -159,7 +163,9 @@ def _anchor(name: str, user: tuple[str, ...], label: str, overrides: tuple[str, 
     scene = load_scene(name, [*user, *overrides])
     water = scene.water
     particles = _number(row.get("particles")) if row else None
-    return Anchor(label=label, overrides=tuple(overrides), method=water_method(scene) if water else "",
+    smoke = scene.models_params.get("smoke")
+    method = water_method(scene) if water else getattr(smoke, "integrator", "")  # smoke: its integrator
+    return Anchor(label=label, overrides=tuple(overrides), method=method,
                   spacing=water.spacing if water else None, dt=water.dt if water else scene.dt, share=_share(scene),
                   particles=particles or _particles(scene), error=_number(row.get("error")) if row else None,
                   cost=_number(row.get("cost")) if row else None)
@@ -314,9 +320,9 @@ def _front(candidates: list[Rung]) -> list[Rung]:
     for r in pool:
         if ladder and abs(r.key - ladder[-1].key) <= 1e-9 * r.key and r.overrides == ladder[-1].overrides:
             continue
-        if r.error is not None and ladder and ladder[-1].error is not None and r.error >= min(
-                x.error for x in ladder if x.error is not None):
-            continue  # a cheaper rung is as accurate
+        known = [x.error for x in ladder if x.error is not None]
+        if r.error is not None and known and r.error >= ERROR_STEP * min(known):
+            continue  # a cheaper rung is as accurate, to within the chart's noise
         ladder.append(r)
     return ladder
 
@@ -330,12 +336,12 @@ def start_rung(ladder: list[Rung]) -> int:
 
 def ladder_table(ladder: list[Rung]) -> str:
     """The ladder as lines of text (the report, `python -m flowsim_app.viewer.auto_quality NAME`)."""
-    lines = [f"{'rung':>4}  {'method':6} {'h (m)':>8} {'dt (s)':>9} {'N/dt (1/s)':>11} {'cost':>8} {'error':>7}  basis"]
+    lines = [f"{'rung':>4}  {'method':12} {'h (m)':>8} {'dt (s)':>9} {'N/dt (1/s)':>11} {'cost':>8} {'error':>7}  basis"]
     for k, r in enumerate(ladder):
         cost = f"{r.cost:8.3g}" if r.cost is not None else f"{'-':>8}"
         error = f"{100 * r.error:6.2f}%" if r.error is not None else f"{'-':>7}"
         h = f"{r.spacing:8.4g}" if r.spacing is not None else f"{'-':>8}"
-        lines.append(f"{k:>4}  {r.method:6} {h} {r.dt:9.3g} {r.work:11.4g} {cost} {error}  {r.basis}")
+        lines.append(f"{k:>4}  {r.method:12} {h} {r.dt:9.3g} {r.work:11.4g} {cost} {error}  {r.basis}")
     return "\n".join(lines)
 
 

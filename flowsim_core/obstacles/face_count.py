@@ -17,6 +17,8 @@ import json
 import re
 import struct
 
+import numpy as np
+
 COUNTED_TYPES = ("stl", "obj", "ply", "glb")
 
 
@@ -76,7 +78,8 @@ def _ply_header(data: bytes):
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
         raise FaceCountError("not a PLY file (no 'ply' ... 'end_header')")
-    body = data.index(b"\n", end) + 1 if b"\n" in data[end:] else len(data)
+    newline = data.find(b"\n", end)
+    body = newline + 1 if newline >= 0 else len(data)
     fmt, elements = None, []  # [name, count, [(type, list count type or None)]]
     for raw in data[:end].decode("latin-1").splitlines()[1:]:
         words = raw.split()
@@ -119,7 +122,11 @@ def ply_faces(data: bytes, stop_at: int = 2**63) -> int:
     before = elements[:elements.index(faces[0])]
     if fmt == "ascii":
         skip = sum(e[1] for e in before)
-        rows = data[body:].split(b"\n", skip + n)[skip:skip + n]
+        # the face rows' ends, found without splitting the vertex rows into millions of objects
+        ends = np.flatnonzero(np.frombuffer(data, np.uint8, offset=body) == ord("\n")) + body
+        starts = np.concatenate(([body], ends + 1))[skip:skip + n]
+        ends = np.append(ends, len(data))[skip:skip + n]
+        rows = [data[a:b] for a, b in zip(starts.tolist(), ends.tolist())]
         try:
             return sum(max(int(float(r.split()[0])) - 2, 0) for r in rows if r.strip())
         except (ValueError, IndexError):

@@ -75,12 +75,6 @@ def _load(data: bytes, file_type: str, name: str) -> trimesh.Trimesh:
     if file_type not in COUNTED_TYPES:
         raise _err(name, f"not a mesh (type {file_type or 'unknown'!r}; one of {', '.join(COUNTED_TYPES)} is read)")
     try:
-        faces = count_faces(data, file_type, stop_at=MAX_FACES)
-    except FaceCountError as exc:
-        raise _err(name, f"not a mesh ({exc})"[:300]) from None
-    if faces > MAX_FACES:  # before trimesh builds it: a 2-million-face GLB costs ~300 MB to build
-        raise _err(name, f"{faces} faces, more than MAX_FACES = {MAX_FACES}; decimate it")
-    try:
         return _build(data, file_type, name)
     except MeshError as exc:
         message = str(exc)
@@ -90,6 +84,12 @@ def _load(data: bytes, file_type: str, name: str) -> trimesh.Trimesh:
 
 
 def _build(data: bytes, file_type: str, name: str) -> trimesh.Trimesh:
+    try:
+        faces = count_faces(data, file_type, stop_at=MAX_FACES)
+    except FaceCountError as exc:
+        raise _err(name, f"not a mesh ({exc})"[:300]) from None
+    if faces > MAX_FACES:  # before trimesh builds it: a 2-million-face GLB costs ~300 MB to build
+        raise _err(name, f"{faces} faces, more than MAX_FACES = {MAX_FACES}; decimate it")
     try:
         # trimesh computes normals on whatever it read; nan there is checked below, not raised
         with np.errstate(all="ignore"):

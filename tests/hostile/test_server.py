@@ -360,15 +360,32 @@ def test_ten_refused_2_million_triangle_glbs_leave_memory_where_it_was(viewer, c
     idle_rate = (watcher.frames - frames) / (time.monotonic() - t0)
     start, refused = rss_mb(), mesh_refusals(viewer)
     frames, t0 = watcher.frames, time.monotonic()
-    for i in range(10):
-        client.upload(UPLOAD, "huge.glb", huge_glb)
-        client.wait_for(lambda n=refused + i + 1: mesh_refusals(viewer) >= n, 120, f"upload {i + 1} refused")
-    rate = (watcher.frames - frames) / (time.monotonic() - t0)
+    arrivals, done = [t0], threading.Event()  # when the watcher's frame count last went up
+
+    def sample():
+        seen = watcher.frames
+        while not done.wait(0.05):
+            if watcher.frames != seen:
+                seen = watcher.frames
+                arrivals.append(time.monotonic())
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    try:
+        for i in range(10):
+            client.upload(UPLOAD, "huge.glb", huge_glb)
+            client.wait_for(lambda n=refused + i + 1: mesh_refusals(viewer) >= n, 120, f"upload {i + 1} refused")
+    finally:
+        done.set()
+        sampler.join(5)
+    seconds = time.monotonic() - t0
+    rate, gap = (watcher.frames - frames) / seconds, max(np.diff(arrivals + [time.monotonic()]))
     grown = rss_mb() - start
     assert grown < 150, (start, grown)  # 36 MB arrives and leaves ten times; building one keeps ~270 MB
-    # the watcher's frames keep coming at the rate they came at before the uploads (half of it: the
-    # uploads' own decoding shares the two cores with the simulation)
-    assert rate > 0.5 * idle_rate, (rate, idle_rate)
+    # the watcher's frames keep coming throughout: 13 a second against 15 before the uploads on an
+    # idle machine, 5 against 13 with five other jobs on its two cores (this test's client encodes
+    # the 360 MB it sends in the viewer's own process), the longest wait 0.8 s; 2 s is the bound
+    assert gap < 2.0, (gap, rate, idle_rate, seconds)
     assert held(viewer) == 0 and all(o.label != "huge.glb" for o in viewer.obstacle_list())
     still_served(viewer, client, watcher)
 

@@ -41,7 +41,10 @@ from .domain import Domain
 from .particles import append_rows, keep_rows
 from .water import WaterParams, WaterState
 
-MIN_PARTICLES = 64  # fewer particles before or after are drops, not a volume: restart instead
+# fewer particles before or after are drops, not a volume (a block 4 spacings a side in 3D: under
+# it most particles are surface, and the trim, not the water, decides the shape): restart instead
+MIN_PARTICLES = 64
+RELAID_ROWS = {"positions", "velocities", "ids", "fill"}  # WaterState.ROWS, each re-laid below
 # the fill's ball radius grows by FILL_GROWTH this many times (to 3x) before the relay gives up: water
 # that rests compressed (the density form's S up to 1.1) or fills a tank's width that is not a whole
 # number of new spacings (5 layers of 1 cm in the 5 cm dam-break tank, still 5 of 8.4 mm) needs room
@@ -63,6 +66,9 @@ def relay_water(state: WaterState, params: WaterParams, new_spacing: float, doma
                 budget: int | None = None) -> WaterState:
     """`state` (laid at params.spacing) re-laid at `new_spacing`, as a new WaterState (the module
     docstring says what is conserved); `state` is left as it was. Raises RelayRefused."""
+    if set(WaterState.ROWS) != RELAID_ROWS:  # a row this module does not know how to carry
+        raise RelayRefused(f"relay: the water's rows {sorted(WaterState.ROWS)} are not the ones it re-lays "
+                           f"{sorted(RELAID_ROWS)}; restart the scene at the new spacing")
     h0, h1, dim = float(params.spacing), float(new_spacing), params.dimension
     if not (math.isfinite(h1) and h1 > 0):
         raise RelayRefused(f"relay: the new spacing {new_spacing!r} is not a positive length")
@@ -94,6 +100,7 @@ def relay_water(state: WaterState, params: WaterParams, new_spacing: float, doma
 
     out = state.copy()
     keep_rows(out, slice(0, 0))
+    # ids: new, unique, in order of birth (append_rows); fill S = 1, the rest lattice's
     append_rows(out, positions=points, velocities=v1, fill=np.ones(target))
     out.emit_phase = state.emit_phase * (h1 / h0)  # each emitter's share of its next layer, kept
     out.emitted = state.emitted + target  # the ledger: the old particles removed, the new ones born

@@ -191,3 +191,11 @@ def test_the_viewer_loop_runs_auto_and_applies_a_rung_live_then_restarts_for_a_m
     lp._run_commands()
     assert lp.session is not s and lp.session.sim.scene.water.method == "pbf"
     assert lp.session.auto_quality.controller.index == 2 and lp.session.info.quality == aq.AUTO
+
+
+def test_the_command_lines_overrides_win_over_the_rungs_as_over_a_fixed_level():
+    scene, auto = aq.scene_for("stream-3d", ("water.budget=55555",), aq.AUTO)
+    rung = auto.controller.rung
+    assert "water.budget=20000" in rung.overrides  # the draft's budget, which the override replaces
+    assert scene.water.budget == 55555 and scene.water.spacing == pytest.approx(rung.spacing)
+    assert load_scene("stream-3d", ["water.budget=55555"], quality="draft").water.budget == 55555  # as a level

@@ -35,11 +35,11 @@ The controller (`AutoQuality`) is fed real-time factor samples with their times 
 Its `text` says what it chose and why, for the Live panel.
 
 Applying a rung (`tick`, from the simulation thread between steps): the rung's scene is the scene
-file with the command line's overrides and the rung's; where only the water's parameters differ it
-is swapped in live, the water re-laid at the new spacing (flowsim_core.relay); a change of method,
-of the domain or of anything else the initial state is built from, or water the relay refuses,
-needs the scene restarted at the rung (the caller does it). A slider's change holds until the next
-rung change.
+file with the rung's overrides, then the command line's (which win, as over a fixed level); where
+only the water's parameters differ it is swapped in live, the water re-laid at the new spacing
+(flowsim_core.relay); a change of method, of the domain or of anything else the initial state is
+built from, or water the relay refuses, needs the scene restarted at the rung (the caller does
+it). A slider's change holds until the next rung change.
 """
 
 from __future__ import annotations
@@ -160,7 +160,7 @@ def _particles(scene) -> float:
 
 
 def _anchor(name: str, user: tuple[str, ...], label: str, overrides: tuple[str, ...], row: dict | None) -> Anchor:
-    scene = load_scene(name, [*user, *overrides])
+    scene = load_scene(name, [*overrides, *user])
     water = scene.water
     particles = _number(row.get("particles")) if row else None
     smoke = scene.models_params.get("smoke")
@@ -192,7 +192,7 @@ def anchors(name: str, user: tuple[str, ...] = (), rows: list[dict] | None = Non
         used.add(text)
         try:
             a = _anchor(name, user, f"chart: {row.get('study')} {row.get('method')}", tuple(text.split()), row)
-            if safe_bounds(load_scene(name, [*user, *a.overrides])).margin >= 1.0:
+            if safe_bounds(load_scene(name, [*a.overrides, *user])).margin >= 1.0:
                 out.append(a)
         except ParamError:
             continue  # a point of an older chart that the scene no longer loads with
@@ -233,14 +233,14 @@ def _moved(name: str, user: tuple[str, ...], base: Anchor, spacing: float, share
     """The overrides that put anchor `base` at `spacing`, at `share` of the bound there (cut to
     the safe bound); None where the scene refuses them."""
     try:
-        scene = load_scene(name, [*user, *base.overrides])
+        scene = load_scene(name, [*base.overrides, *user])
         factor = spacing / base.spacing
         moved = refined_overrides(scene, spacing=factor)
-        at = load_scene(name, [*user, *base.overrides, *moved])
+        at = load_scene(name, [*base.overrides, *moved, *user])
         dt = min(share * scene_bounds(at).dt_bound, safe_bounds(at).dt_bound)
         dt = float(f"{dt:.4g}")
         overrides = _merged((*base.overrides, *refined_overrides(scene, spacing=factor, dt=dt)))
-        if safe_bounds(load_scene(name, [*user, *overrides])).margin < 1.0:
+        if safe_bounds(load_scene(name, [*overrides, *user])).margin < 1.0:
             return None
         return overrides
     except ParamError:
@@ -302,7 +302,7 @@ def build_ladder(name: str, user: tuple[str, ...] = (), rows: list[dict] | None 
                 overrides = _moved(name, tuple(user), base, h, _share_at(own, h))
                 if overrides is None:
                     continue
-                at = load_scene(name, [*user, *overrides])
+                at = load_scene(name, [*overrides, *user])
                 work = base.particles * (base.spacing / h) ** dim / at.water.dt
                 candidates.append(Rung(overrides, method, h, at.water.dt, work,
                                        _interpolated(list(errors.items()), h), cost_of(method, h, work),
@@ -481,7 +481,7 @@ def scene_for(name: str, overrides: tuple[str, ...], quality: str, rung: int | N
         return scene, None
     index = start_rung(ladder) if rung is None else max(0, min(int(rung), len(ladder) - 1))
     controller = AutoQuality(ladder, index, reason="the start rung" if rung is None else "restarted at this rung")
-    return load_scene(name, [*overrides, *ladder[index].overrides]), AutoSession(controller, str(name), tuple(overrides))
+    return load_scene(name, [*ladder[index].overrides, *overrides]), AutoSession(controller, str(name), tuple(overrides))
 
 
 def live_blocker(old, new) -> str | None:
@@ -525,7 +525,7 @@ def tick(session, now: float, playing: bool) -> RungChange | None:
     rung = controller.ladder[index]
     sim = session.sim
     try:
-        new = load_scene(auto.source, [*auto.overrides, *rung.overrides])
+        new = load_scene(auto.source, [*rung.overrides, *auto.overrides])
     except ParamError as exc:  # the scene file changed since the ladder was built: stay
         controller.restarted(running, f"{rung.label()} no longer loads: {exc}")
         return None

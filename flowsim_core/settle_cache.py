@@ -7,7 +7,7 @@ everything the settle's outcome depends on,
   * the checked water parameters and the domain (the gate's box is built from both),
   * the obstacles as the settle sees them: each one's distance grid, pose and mesh, in order,
   * the code: the bytes of the flowsim_core modules the settle runs through (the import closure
-    of water.py and of the obstacles package, found by reading their imports), the numpy, numba
+    of water.py and of the obstacles package, found by reading their import lines), the numpy, numba
     and Python versions and the machine's architecture.
 The random stream is not in it: neither init_water nor the settle draws from it. The arrays are
 stored as they are (float64, int64), so a state read back steps to the same bytes as a fresh one.
@@ -21,16 +21,17 @@ a reader (another process) sees the old file or the new one, never half of one.
 
 from __future__ import annotations
 
-import ast
 import functools
 import hashlib
 import json
 import os
 import platform
+import re
 import tempfile
 from dataclasses import asdict, fields
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from . import water as water_model
@@ -113,9 +114,8 @@ def _hash_array(h, a) -> None:
 
 @functools.lru_cache(maxsize=1)
 def code_digest() -> str:
-    """The code the settle runs, once per process (the process runs the code it loaded)."""
-    import numba
-
+    """The code the settle runs: read once, as this module is imported, right after the modules it
+    hashes (a source edited while the process runs is not the code that process runs)."""
     h = hashlib.sha256()
     for path in settle_sources():
         h.update(path.relative_to(PACKAGE).as_posix().encode() + b"\0")
@@ -138,33 +138,41 @@ def settle_sources() -> list[Path]:
     return sorted(seen)
 
 
+# `from .x import a, b`, `from . import (a, b)`, `from flowsim_core.x import a`; `import flowsim_core.x`.
+# Read as text, not parsed: parsing the modules took most of a second on a busy machine. A match in
+# a docstring or a line under `if TYPE_CHECKING` only adds a file, and a superset costs no more than
+# a miss when that file changes.
+FROM_IMPORT = re.compile(r"^[ \t]*from[ \t]+(\.*)([\w.]*)[ \t]+import[ \t]+(\([^)]*\)|[^\n]*)", re.M)
+PLAIN_IMPORT = re.compile(r"^[ \t]*import[ \t]+([\w.]+)", re.M)
+
+
 def _imported_files(path: Path) -> list[Path]:
-    """The package's files that `path` imports (relative imports, or flowsim_core.* absolute ones;
-    those under `if TYPE_CHECKING` too: a superset only costs a miss when they change)."""
+    """The package's files that `path` imports, by relative or flowsim_core.* names."""
+    text = path.read_text(encoding="utf-8")
     out = []
-    for node in ast.walk(ast.parse(path.read_bytes(), str(path))):
-        if isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = path.parent
-                for _ in range(node.level - 1):
-                    base = base.parent
-                parts = node.module.split(".") if node.module else []
-            elif node.module and node.module.split(".")[0] == PACKAGE.name:
-                base, parts = PACKAGE, node.module.split(".")[1:]
-            else:
-                continue
-            target = base.joinpath(*parts)
-            if parts:  # `from .x import y`: the module x, or the package x
-                out += [target.with_suffix(".py"), target / "__init__.py"]
-            for alias in node.names:  # y may be a module: `from . import water`, `from .obstacles import mesh`
-                out += [target / f"{alias.name}.py", target / alias.name / "__init__.py"]
-        elif isinstance(node, ast.Import):
-            for alias in node.names:
-                parts = alias.name.split(".")
-                if parts[0] == PACKAGE.name and len(parts) > 1:
-                    target = PACKAGE.joinpath(*parts[1:])
-                    out += [target.with_suffix(".py"), target / "__init__.py"]
-    return [p.resolve() for p in out if p.resolve().is_relative_to(PACKAGE)]
+    for dots, module, names in FROM_IMPORT.findall(text):
+        parts = module.split(".") if module else []
+        if dots:
+            base = path.parent
+            for _ in range(len(dots) - 1):
+                base = base.parent
+        elif parts and parts[0] == PACKAGE.name:
+            base, parts = PACKAGE, parts[1:]
+        else:
+            continue
+        target = base.joinpath(*parts)
+        if parts:  # `from .x import y`: the module x, or the package x
+            out += [target.with_suffix(".py"), target / "__init__.py"]
+        for name in re.sub(r"#[^\n]*", "", names).strip("()").split(","):
+            name = name.split()[0] if name.split() else ""
+            if name.isidentifier():  # y may be a module: `from . import water`, `from .obstacles import mesh`
+                out += [target / f"{name}.py", target / name / "__init__.py"]
+    for module in PLAIN_IMPORT.findall(text):
+        parts = module.split(".")
+        if parts[0] == PACKAGE.name and len(parts) > 1:
+            target = PACKAGE.joinpath(*parts[1:])
+            out += [target.with_suffix(".py"), target / "__init__.py"]
+    return [p for p in out if p.is_relative_to(PACKAGE)]  # built from the resolved PACKAGE: no ".." in them
 
 
 # -- the file --------------------------------------------------------------------------------------
@@ -244,3 +252,6 @@ def _prune(folder: Path) -> None:
             old.unlink()
     except OSError:  # another process pruned it first, or the folder is not ours to prune
         pass
+
+
+code_digest()

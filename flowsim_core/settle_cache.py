@@ -70,7 +70,7 @@ def settled_water(params: WaterParams, domain: Domain, obstacles=None, progress=
     state = water_model.init_water(params, obstacles)
     if params.settle_time <= 0 or not state.count:
         return state  # nothing to settle, nothing to keep
-    folder = cache_dir()
+    folder = cache_dir() if code_digest() else None
     key = settle_key(params, domain, obstacles)
     path = None if folder is None else folder / f"{PREFIX}{key}.npz"
     if path is not None:
@@ -115,11 +115,18 @@ def _hash_array(h, a) -> None:
 @functools.lru_cache(maxsize=1)
 def code_digest() -> str:
     """The code the settle runs: read once, as this module is imported, right after the modules it
-    hashes (a source edited while the process runs is not the code that process runs)."""
+    hashes (a source edited while the process runs is not the code that process runs). "" when
+    the sources cannot be read (an install without them): then nothing is cached."""
     h = hashlib.sha256()
-    for path in settle_sources():
-        h.update(path.relative_to(PACKAGE).as_posix().encode() + b"\0")
-        h.update(path.read_bytes())
+    try:
+        sources = settle_sources()
+        if PACKAGE / "water.py" not in sources:
+            return ""
+        for path in sources:
+            h.update(path.relative_to(PACKAGE).as_posix().encode() + b"\0")
+            h.update(path.read_bytes())
+    except (OSError, UnicodeDecodeError):
+        return ""
     versions = (np.__version__, numba.__version__, platform.python_version(), platform.machine())
     h.update(repr(versions).encode())
     return h.hexdigest()

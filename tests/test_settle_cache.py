@@ -204,6 +204,13 @@ def test_the_code_enters_the_key(cache, monkeypatch):
     assert not {"smoke.py", "fire.py", "simulation.py", "scenes.py"} & sources  # what the settle never runs
 
 
+def test_without_its_sources_the_code_is_not_keyed_and_nothing_is_kept(cache, monkeypatch, settle_steps):
+    monkeypatch.setattr(settle_cache, "code_digest", lambda: "")  # as code_digest answers then
+    build()
+    build()
+    assert len(settle_steps) == 160 and not cache.exists()
+
+
 def test_an_unwritable_folder_still_runs(tmp_path, monkeypatch, settle_steps):
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")

@@ -276,29 +276,38 @@ upper = [0.1, 0.1]
 
 
 def test_the_live_panel_shows_the_settle_while_a_scene_is_built(tmp_path, cache, monkeypatch):
-    path = tmp_path / "settling.toml"
+    path, other = tmp_path / "settling.toml", tmp_path / "other.toml"
     path.write_text(SETTLING)
+    other.write_text(SETTLING.replace("settle_time = 0.05", "settle_time = 0.06"))  # another key: a settle
+    # each settle says 40 %, then waits until the test has seen it in the panel, then settles as ever
+    release, real = threading.Event(), water_module.settle_water
+
+    def held(state, params, domain, obstacles=None, progress=None):
+        progress(0.4)
+        release.wait(30)
+        return real(state, params, domain, obstacles, progress=progress)
+
+    monkeypatch.setattr(water_module, "settle_water", held)
     viewer = Viewer(str(path), port=0, log=lambda m: None, out_dir=tmp_path)
     viewer.start()
     try:
+        def text():
+            return viewer._nodes.panel.stats.content  # internal on purpose: what every browser is sent
+
+        # the first scene: no frame shown yet, so the building thread writes the note itself
+        wait_until(lambda: "settling the water: 40 %" in text(), what="the first settle's note")
+        release.set()
         viewer.wait_ready(60)
-        # the next settle says 40 % and waits until the panel has shown it, then settles as ever
-        shown, real = threading.Event(), water_module.settle_water
-
-        def held(state, params, domain, obstacles=None, progress=None):
-            progress(0.4)
-            shown.wait(30)
-            return real(state, params, domain, obstacles, progress=progress)
-
-        monkeypatch.setattr(water_module, "settle_water", held)
+        wait_until(lambda: "settling the water" not in text(), what="the note gone")
+        release.clear()
         gen = viewer.info.gen
-        other = path.with_name("other.toml")
-        other.write_text(SETTLING.replace("settle_time = 0.05", "settle_time = 0.06"))  # another key: a settle
         viewer.request_switch(str(other))
-        wait_until(lambda: "settling the water: 40 %" in viewer._nodes.panel.stats.content, what="the settle's note")
-        shown.set()
+        # a switch: the note beside the numbers of the scene that runs on meanwhile
+        wait_until(lambda: "settling the water: 40 %" in text(), what="the switch's settle note")
+        assert "<b>settling</b> · running" in text()
+        release.set()
         wait_until(lambda: viewer.info.gen != gen, what="the new scene")
-        wait_until(lambda: "settling the water" not in viewer._nodes.panel.stats.content, what="the note gone")
+        wait_until(lambda: "settling the water" not in text(), what="the note gone")
     finally:
-        shown.set()
+        release.set()
         viewer.stop()

@@ -1,13 +1,14 @@
 """README's per-scene table: each shipped scene at each quality level, its method, particle count and
-dt, and its real-time factor headless (`flowsim bench scenes`) and in the viewer (the viewer bench:
-one websocket client, the live panel's real-time factor, streaming included).
+dt, and its real-time factor in the viewer (one websocket client, the live panel's real-time factor,
+streaming included) against the same scene, level and particle count headless
+(`python -m flowsim_app.bench.viewer --against-headless`), and the auto level's choice.
 
-    python tools/scene_table.py --out docs/scenes.json     # about 12 minutes on 2 free cores
+    python tools/scene_table.py --out docs/scenes.json     # about 25 minutes on 2 free cores
     python tools/scene_table.py --markdown docs/scenes.json
 
-Run it on a quiet machine: every figure is a wall-clock one. Each headless figure is the median of
-`flowsim bench scenes`' five stretches; each viewer figure the median of the live panel's
-once-a-second readings over the bench's window.
+Run it on a quiet machine: every figure is a wall-clock one. Each viewer figure is the median of the
+live panel's once-a-second readings over the bench's window; its headless twin runs the same
+simulated stretch (so a filling scene holds the water the viewer had), right after it.
 """
 
 from __future__ import annotations
@@ -18,13 +19,10 @@ import platform
 import time
 from pathlib import Path
 
-from flowsim_app.bench.scenes import bench_scene
-from flowsim_app.bench.viewer import FULL_STREAM, bench_stream
+from flowsim_app.bench.viewer import bench_against_headless, bench_stream
 from flowsim_core.scenes import load_scene, scene_names
 
-LEVELS = ("balanced", "draft")
-# stream-3d fills as it runs: its viewer figures are also taken with the channel full from the start
-FULL = {"stream-3d": FULL_STREAM}
+LEVELS = ("draft", "balanced")
 
 
 def measure(names: list[str], seconds: float) -> list[dict]:
@@ -33,28 +31,33 @@ def measure(names: list[str], seconds: float) -> list[dict]:
         for level in LEVELS:
             scene = load_scene(name, quality=level)
             method = scene.water.method if scene.water is not None else "+".join(scene.models)
-            head = bench_scene(name, sim_seconds=0.5, quality=level)
-            variants = [("", ())] + ([("full", FULL[name])] if name in FULL else [])
-            for label, overrides in variants:
-                view = bench_stream(name, seconds=seconds, quality=level, overrides=overrides)
-                row = {"scene": name + (f" ({label})" if label else ""), "quality": level, "method": method,
-                       "dimension": scene.dimension, "dt": head["dt"],
-                       "particles_headless": head["particles"], "rtf_headless": head["real_time_factor"],
-                       # the live panel names water's count only: smoke and fire rows take headless's
-                       "particles_viewer": view["particles"] or head["particles"],
-                       "rtf_viewer": view["real_time_factor_median"],
-                       "viewer_frames_per_s": view["frames_per_s_median"]}
-                print(json.dumps(row), flush=True)
-                rows.append(row)
+            both = bench_against_headless(name, seconds=seconds, repeats=1, quality=level)
+            row = {"scene": name, "quality": level, "method": method, "dimension": scene.dimension,
+                   "dt": scene.water.dt if scene.water is not None else scene.dt,
+                   # the live panel names water's count only: smoke and fire rows take headless's
+                   "particles_viewer": both["particles"] or both["headless_particles"],
+                   "rtf_headless": both["headless_real_time_factor"], "rtf_viewer": both["real_time_factor_median"],
+                   "ratio": both["ratio"], "viewer_frames_per_s": both["frames_per_s_min"]}
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+        auto = bench_stream(name, seconds=seconds, quality="auto")
+        row = {"scene": name, "quality": "auto", "method": auto["auto"] or "", "particles_viewer": auto["particles"],
+               "rtf_viewer": auto["real_time_factor_median"], "viewer_frames_per_s": auto["frames_per_s_median"]}
+        print(json.dumps(row), flush=True)
+        rows.append(row)
     return rows
 
 
 def markdown(rows: list[dict]) -> str:
-    lines = ["| scene | quality | method | dt (s) | particles (viewer) | RTF headless | RTF viewer |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| scene | quality | method | dt (s) | particles (viewer) | RTF headless | RTF viewer | viewer / headless |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        if r["quality"] == "auto":  # its method cell is the level's own word on the rung it holds
+            lines.append(f"| {r['scene']} | auto | {r['method'].removeprefix('auto: ')} | | {r['particles_viewer']:,} | | "
+                         f"{r['rtf_viewer']:.2f}× | |")
+            continue
         lines.append(f"| {r['scene']} | {r['quality']} | {r['method']} | {r['dt']:.3g} | {r['particles_viewer']:,} | "
-                     f"{r['rtf_headless']:.2f}× | {r['rtf_viewer']:.2f}× |")
+                     f"{r['rtf_headless']:.2f}× | {r['rtf_viewer']:.2f}× | {r['ratio']:.2f} |")
     return "\n".join(lines)
 
 

@@ -40,6 +40,7 @@ _STEP = re.compile(r"· step (\d+) · t = ([\d.]+) s")
 _WATER = re.compile(r"water ([\d,]+) particles")
 _RTF = re.compile(r"([\d.]+)× real time")
 _URL = re.compile(r"at (http://\S+)")
+_AUTO = re.compile(r"(auto: [^<\n]*)")
 
 
 def decode_window(payload: bytes, dctx: zstandard.ZstdDecompressor | None = None) -> list[dict]:
@@ -68,6 +69,7 @@ class ClientCount:
     rtf: list[tuple[float, float]] = field(default_factory=list)  # (time, real-time factor) from the panel
     particles: int = 0
     particle_counts: list[tuple[float, int]] = field(default_factory=list)  # (time, water particles) from the panel
+    auto: str | None = None  # the auto quality level's latest word on what it chose (the live panel)
     error: str | None = None
 
 
@@ -106,6 +108,9 @@ async def _client(url: str, until: float, count: ClientCount, started: asyncio.E
                             if w:
                                 count.particles = int(w.group(1).replace(",", ""))
                                 count.particle_counts.append((now, count.particles))
+                            a = _AUTO.search(content)
+                            if a:
+                                count.auto = a.group(1)
                             r = _RTF.search(content)
                             if r:
                                 count.rtf.append((now, float(r.group(1))))
@@ -231,6 +236,7 @@ def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int =
             "particles_timed_mean": round(statistics.mean(held)) if held else counts[0].particles,
             "sim_time_window": [shown[0], shown[-1]] if shown else None,  # s, simulated, over the timed seconds
             "launch_to_first_frame_s": viewer.launch_s,
+            "auto": counts[0].auto,
             "errors": errors,
         }
 

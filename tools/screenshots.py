@@ -5,6 +5,9 @@ switched to, run for a while, and rendered by the browser (the viewer's Snapshot
 without the control panel). From the repository's root (it imports `tests.browser`):
 
     python -m tools.screenshots [SCENE ...] [--out docs/screenshots] [--steps N] [--seconds S] [--quality L]
+                                [--water-display points|surface|both]
+
+With --water-display, 3D water is shown so and each file is named <scene>-<display>.png.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from pathlib import Path
 import imageio.v3 as iio
 
 from flowsim_app.viewer import Viewer, on_white
+from flowsim_app.viewer.data import WATER_DISPLAYS
 from flowsim_core import load_scene, scene_names
 from flowsim_core.scenes import QUALITY_LEVELS
 from tests.browser import chromium, missing_browser, wait_for_clients
@@ -25,10 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def shoot(scenes: list[str], out: Path, steps: int | None, seconds: float, size=(1200, 720),
-          quality: str = "balanced") -> list[Path]:
+          quality: str = "balanced", water_display: str | None = None) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    viewer = Viewer(scenes[0], port=0, log=lambda m: print(f"  viewer: {m}", file=sys.stderr), quality=quality)
+    viewer = Viewer(scenes[0], port=0, log=lambda m: print(f"  viewer: {m}", file=sys.stderr), quality=quality,
+                    **({} if water_display is None else {"water_display": water_display}))
     viewer.start()
     viewer.set_display("gizmos", False)
     try:
@@ -54,6 +59,8 @@ def shoot(scenes: list[str], out: Path, steps: int | None, seconds: float, size=
                 time.sleep(1.0)  # the last frame reaches the browser
                 image = client.get_render(height=size[1], width=size[0], transport_format="png", timeout=60)
                 path = out / (f"{name}.png" if quality == "balanced" else f"{name}-{quality}.png")
+                if water_display is not None:
+                    path = path.with_name(f"{path.stem}-{water_display}.png")
                 iio.imwrite(path, on_white(image))
                 written.append(path)
                 print(f"{path}  ({viewer.sim.step_count} steps, t = {viewer.sim.time:.2f} s)")
@@ -70,6 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=None, help="steps before the shot (default: a third of the scene's)")
     p.add_argument("--seconds", type=float, default=60.0, help="most wall-clock seconds per scene")
     p.add_argument("--quality", default="balanced", choices=QUALITY_LEVELS, help="the viewer's quality level")
+    p.add_argument("--water-display", default=None, choices=WATER_DISPLAYS,
+                   help="how 3D water is shown (default the viewer's); the files are named <scene>-<display>.png")
     args = p.parse_args(argv)
     missing = missing_browser()
     if missing:
@@ -80,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"screenshots: unknown scene(s) {', '.join(unknown)}", file=sys.stderr)
         return 2
-    shoot(names, Path(args.out), args.steps, args.seconds, quality=args.quality)
+    shoot(names, Path(args.out), args.steps, args.seconds, quality=args.quality, water_display=args.water_display)
     return 0
 
 

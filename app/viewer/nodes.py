@@ -147,11 +147,11 @@ class SceneNodes:
             return False
         vertices, faces = latest.mesh
         if node is None:
-            # lit (standard material, smooth normals the browser computes), a little transparent:
-            # the obstacles show through
+            # lit (standard material, smooth normals the browser computes), translucent and seen
+            # from both sides (surface.py's colour): the obstacles show through
             self.nodes["surface"] = scene.add_mesh_simple(
                 "/flow/surface", vertices, faces, color=SURFACE_COLOUR, opacity=SURFACE_OPACITY, flat_shading=False,
-                side="front", cast_shadow=False, receive_shadow=False)
+                side="double", cast_shadow=False, receive_shadow=False)
         else:
             if self.surface_shown != latest.number:  # updated in place: the browser reuses its buffers
                 node.vertices = vertices

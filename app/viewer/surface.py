@@ -59,9 +59,11 @@ REFINE_MARGIN = 1.25  # a finer grid is taken back when its rate would be this Ã
 MEMORY = 30.0  # s a finer grid's measured cost is trusted for
 SMOOTHING = 0.3  # weight of the newest cost in the running mean
 
-# what the stream thread shows: blue, lit, a little transparent, so the obstacles show through
-SURFACE_COLOUR = (40, 120, 215)
-SURFACE_OPACITY = 0.75
+# what the stream thread shows: blue, lit, translucent; both sides drawn, so that where the
+# water is deep the eye looks through two layers (0.55 each: 0.8 in all) and sees it darker,
+# while an obstacle in it, behind one layer only, shows through
+SURFACE_COLOUR = (25, 105, 205)
+SURFACE_OPACITY = 0.55
 
 
 def particle_radius(spacing: float) -> float:

@@ -103,7 +103,7 @@ def test_the_child_process_builds_what_this_process_builds():
     try:
         pts = lattice(10)
         there, here = child(pts, H, 2.0), sf.build(pts, H, 2.0)
-        assert there.error is None and there.seconds > 0
+        assert there.error is None and 0 < there.cpu <= there.seconds + 1e-3  # one thread: compute within wall time
         assert np.array_equal(there.mesh[0], here.mesh[0]) and np.array_equal(there.mesh[1], here.mesh[1])
         assert there.nbytes == 12 * (len(here.mesh[0]) + len(here.mesh[1]))
         none = child(lattice(2)[:3], H, 2.0)  # and the same process answers the next one
@@ -117,21 +117,22 @@ def test_the_child_process_builds_what_this_process_builds():
 # the governor, on a fake clock
 
 
-def drive(cost, nbytes, clients=1, seconds=30.0, count=lambda t: 10_000, governor=None):
+def drive(cost, nbytes, clients=1, seconds=30.0, count=lambda t: 10_000, governor=None, waits=1.0):
     """Run a SurfaceWorker on a fake clock for `seconds`: each surface takes `cost(cube, count)`
-    seconds of the clock and makes `nbytes(cube)` bytes. Returns its governor and the surfaces'
-    (start, cube, seconds, bytes)."""
+    seconds of compute, `waits` times that of the clock (more than 1: it waited for a core), and
+    makes `nbytes(cube)` bytes. Returns its governor and the surfaces' (start, cube, compute
+    seconds, bytes)."""
     now = [0.0]
     log = []
 
     def fake_build(points, spacing, cube):
         t = cost(cube, len(points))
         start = now[0]
-        now[0] += t
+        now[0] += waits * t
         k = int(nbytes(cube)) // 24  # vertices (12 bytes) and faces (12 bytes) alike
         mesh = (np.zeros((k, 3), np.float32), np.zeros((k, 3), np.uint32))
         log.append((start, cube, t, 24 * k))
-        return sf.Built(mesh, t)
+        return sf.Built(mesh, waits * t, t)
 
     g = governor or sf.SurfaceGovernor()
     worker = sf.SurfaceWorker(build=fake_build, governor=g, clock=lambda: now[0], clients=lambda: clients)
@@ -175,6 +176,16 @@ def test_work_that_coarsening_cannot_cut_gets_the_budget_only():
     assert all(t1 - t0 >= sf.HOLD for t0, t1 in zip(changes, changes[1:]))
     for t in range(5, 30, 5):  # every 5 s window holds the budget: the simulation keeps its cores
         assert sum(e[2] for e in window(log, t, t + 5)) / 5.0 <= sf.BUDGET + 0.060 / 5.0
+
+
+def test_kept_waiting_for_a_core_the_resolution_goes_down():
+    # 20 ms of compute at 1.5 radii (the budget would allow 12.5 a second), but six times that of
+    # wall time, the child waiting behind the simulation for a core: 8.3 a second at most
+    g, log = drive(lambda cube, n: 0.020 * (1.5 / cube) ** 2, lambda cube: 2e5, waits=6.0)
+    assert g.cube == 2.0  # 11.25 ms of compute, 67.5 ms of wall time: 14.8 a second
+    late = window(log, 20.0, 30.0)
+    assert len(late) / 10.0 == pytest.approx(1 / (6 * 0.01125), rel=0.02)
+    assert sum(e[2] for e in late) / 10.0 <= sf.BUDGET  # 17 % of a core
 
 
 @pytest.mark.parametrize("clients", [1, 2, 4, 16])

@@ -4,10 +4,11 @@ Python bindings, pysplashsurf), on a thread of its own, never the simulation's.
   * `reconstruct(points, spacing, cube)` is the mesh of one frame's particles, or None where no
     surface can be built (too few particles, spray alone): the points show instead.
   * `SurfaceGovernor` sets how often a surface is built and how fine: at most MAX_RATE a second,
-    within BUDGET of one core's wall time and BYTE_RATE bytes a second to all browsers together
-    (viser sends every scene node to every browser). Short of either, it first lowers its rate,
-    down to MIN_RATE, then its resolution (a coarser marching-cubes grid), before it would take
-    time from the simulation.
+    its compute time within BUDGET of one core's wall time, and BYTE_RATE bytes a second to all
+    browsers together (viser sends every scene node to every browser). Short of either, or of CPU
+    (a reconstruction that waits for a core takes longer than its compute time), it first lowers
+    its rate, down to MIN_RATE, then its resolution (a coarser marching-cubes grid), before it
+    would take time from the simulation.
   * `SurfaceWorker` is the thread: it takes the latest frame's particles (an older frame not
     begun is dropped), builds its surface and keeps the latest one for the stream thread.
 
@@ -98,10 +99,12 @@ def reconstruct(points: np.ndarray, spacing: float, cube: float = CUBE_SIZES[0])
 
 @dataclass
 class Built:
-    """One reconstruction: its mesh (None: no surface), its wall time (s) and what it raised."""
+    """One reconstruction: its mesh (None: no surface), its wall time and its compute time (s),
+    and what it raised."""
 
     mesh: tuple | None
     seconds: float
+    cpu: float = 0.0
     error: str | None = None
 
     @property
@@ -111,20 +114,22 @@ class Built:
 
 
 def build(points: np.ndarray, spacing: float, cube: float) -> Built:
-    """`reconstruct`, timed, with what it raised as a line instead of raising."""
-    t0 = time.perf_counter()
+    """`reconstruct`, timed, with what it raised as a line instead of raising. Its compute time
+    is the process's CPU time (pysplashsurf runs it on a thread of its own, one at a time): in the
+    child, which does nothing else, the reconstruction's."""
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         mesh, error = reconstruct(points, spacing, cube), None
     except Exception as exc:  # noqa: BLE001 - whatever stops a surface, the points show instead
         mesh, error = None, f"{type(exc).__name__}: {exc}"
-    return Built(mesh, time.perf_counter() - t0, error)
+    return Built(mesh, time.perf_counter() - t0, time.process_time() - c0, error)
 
 
 # ------------------------------------------------------------------------------------------------
 # the child process: this file run as a script, speaking over its stdin and stdout
 
 _ASK = struct.Struct("<qdd")  # particles N, spacing, cube; then N × 3 float32
-_ANSWER = struct.Struct("<qqqd")  # kind (0 mesh, 1 none, 2 error), V (or the error's bytes), F, seconds
+_ANSWER = struct.Struct("<qqqdd")  # kind (0 mesh, 1 none, 2 error), V (or the error's bytes), F, wall, cpu
 _READY = b"surface ready\n"
 
 
@@ -163,14 +168,14 @@ def serve(inp, out) -> None:
         built = build(np.frombuffer(body, np.float32).reshape(n, 3), spacing, cube)
         if built.mesh is not None:
             v, f = built.mesh
-            out.write(_ANSWER.pack(0, len(v), len(f), built.seconds))
+            out.write(_ANSWER.pack(0, len(v), len(f), built.seconds, built.cpu))
             out.write(v.tobytes())
             out.write(f.tobytes())
         elif built.error is None:
-            out.write(_ANSWER.pack(1, 0, 0, built.seconds))
+            out.write(_ANSWER.pack(1, 0, 0, built.seconds, built.cpu))
         else:
             message = built.error.encode()[:2000]
-            out.write(_ANSWER.pack(2, len(message), 0, built.seconds))
+            out.write(_ANSWER.pack(2, len(message), 0, built.seconds, built.cpu))
             out.write(message)
         out.flush()
 
@@ -185,29 +190,29 @@ class ChildBuilder:
 
     def __call__(self, points: np.ndarray, spacing: float, cube: float) -> Built:
         if self.unavailable is not None:
-            return Built(None, 0.0, self.unavailable)
+            return Built(None, 0.0, error=self.unavailable)
         pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3)
         try:
             proc = self._started()
             if proc is None:
-                return Built(None, 0.0, self.unavailable)
+                return Built(None, 0.0, error=self.unavailable)
             proc.stdin.write(_ASK.pack(len(pts), float(spacing), float(cube)))
             proc.stdin.write(memoryview(pts).cast("B"))
             proc.stdin.flush()
             head = _read_exact(proc.stdout, _ANSWER.size)
             if head is None:
                 raise EOFError("the surface process ended")
-            kind, a, b, seconds = _ANSWER.unpack(head)
+            kind, a, b, seconds, cpu = _ANSWER.unpack(head)
             if kind == 0:
                 v = np.frombuffer(_read_exact(proc.stdout, 12 * a), np.float32).reshape(a, 3)
                 f = np.frombuffer(_read_exact(proc.stdout, 12 * b), np.uint32).reshape(b, 3)
-                return Built((v, f), seconds)
+                return Built((v, f), seconds, cpu)
             if kind == 1:
-                return Built(None, seconds)
-            return Built(None, seconds, _read_exact(proc.stdout, a).decode(errors="replace"))
+                return Built(None, seconds, cpu)
+            return Built(None, seconds, cpu, _read_exact(proc.stdout, a).decode(errors="replace"))
         except (OSError, EOFError, ValueError, TypeError) as exc:
             self.close()
-            return Built(None, 0.0, f"the surface process failed ({type(exc).__name__}: {exc}); it restarts")
+            return Built(None, 0.0, error=f"the surface process failed ({type(exc).__name__}: {exc}); it restarts")
 
     def _started(self) -> subprocess.Popen | None:
         if self._proc is not None and self._proc.poll() is None:
@@ -243,14 +248,15 @@ class ChildBuilder:
 
 @dataclass
 class SurfaceGovernor:
-    """The surfaces' rate and resolution. Every reconstruction reports its wall time and its bytes
-    (`record`); `wait(now, clients)` says how long until the next may start. The rate is the
-    least of MAX_RATE, the budget's (BUDGET / the running mean of a reconstruction's wall time)
-    and the bytes' (BYTE_RATE / (the bytes of a surface × browsers)). Below `min_rate` the grid
-    coarsens a step (each level is held at least `hold` seconds); it refines again when the finer grid's
-    rate, as last measured there (scaled by the particle count) or else as the coarse grid's cost
-    scaled by the cubes' area (an overestimate: part of the work is per particle), would be
-    REFINE_MARGIN × `min_rate`."""
+    """The surfaces' rate and resolution. Every reconstruction reports its compute time, its wall
+    time and its bytes (`record`); `wait(now, clients)` says how long until the next may start.
+    The rate allowed is the least of MAX_RATE, the budget's (BUDGET / a reconstruction's compute
+    time) and the bytes' (BYTE_RATE / (a surface's bytes × browsers)), each a running mean; one
+    reconstruction at a time, the rate reached is at most 1 / its wall time too. Where that is
+    below `min_rate` the grid coarsens a step (each level is held at least `hold` seconds); it
+    refines again when the finer grid's rate, as last measured there (scaled by the particle
+    count) or else as this grid's scaled by the cubes' area (an overestimate of the cost: part of
+    the work is per particle), would be REFINE_MARGIN × `min_rate`."""
 
     budget: float = BUDGET
     max_rate: float = MAX_RATE
@@ -259,27 +265,35 @@ class SurfaceGovernor:
     cubes: tuple[float, ...] = CUBE_SIZES
     hold: float = HOLD
     level: int = 0
-    cost: float | None = None  # s, the running mean at this level
-    nbytes: float = 0.0  # the running mean at this level
+    cpu: float | None = None  # s of compute a reconstruction, the running mean at this level
+    wall: float = 0.0  # s of wall time a reconstruction, the running mean at this level
+    nbytes: float = 0.0  # bytes a surface, the running mean at this level
     count: int = 0  # particles in the last reconstruction
     last_start: float = -math.inf
     changed_at: float = -math.inf
-    measured: dict = field(default_factory=dict)  # level -> (cost, bytes, count, when)
+    measured: dict = field(default_factory=dict)  # level -> ((cpu, wall, bytes), count, when)
 
     @property
     def cube(self) -> float:
         return self.cubes[self.level]
 
-    def rate(self, clients: int, cost: float | None = None, nbytes: float | None = None) -> float:
-        """Surfaces per second allowed at `cost` s and `nbytes` each (default: this level's)."""
-        cost = self.cost if cost is None else cost
+    def rate(self, clients: int, cpu: float | None = None, nbytes: float | None = None) -> float:
+        """Surfaces per second allowed at `cpu` s of compute and `nbytes` each (default: this level's)."""
+        cpu = self.cpu if cpu is None else cpu
         nbytes = self.nbytes if nbytes is None else nbytes
         rate = self.max_rate
-        if cost is not None and cost > 0:
-            rate = min(rate, self.budget / cost)
+        if cpu is not None and cpu > 0:
+            rate = min(rate, self.budget / cpu)
         if nbytes > 0:
             rate = min(rate, self.byte_rate / (nbytes * max(1, int(clients))))
         return rate
+
+    def reached(self, clients: int, cpu: float | None = None, wall: float | None = None,
+                nbytes: float | None = None) -> float:
+        """Surfaces per second reached: the rate allowed, and one at a time."""
+        wall = self.wall if wall is None else wall
+        rate = self.rate(clients, cpu, nbytes)
+        return min(rate, 1.0 / wall) if wall > 0 else rate
 
     def wait(self, now: float, clients: int) -> float:
         """Seconds until the next reconstruction may start (0: now)."""
@@ -288,36 +302,38 @@ class SurfaceGovernor:
     def started(self, now: float) -> None:
         self.last_start = now
 
-    def record(self, now: float, seconds: float, nbytes: int, count: int, clients: int) -> None:
-        """A reconstruction at this level took `seconds` and made `nbytes` from `count` particles."""
+    def record(self, now: float, cpu: float, wall: float, nbytes: int, count: int, clients: int) -> None:
+        """A reconstruction at this level took `cpu` s of compute and `wall` s in all, and made
+        `nbytes` from `count` particles."""
         if self.changed_at == -math.inf:
             self.changed_at = now  # the first level too is held `hold` seconds, on more than one sample
-        if self.cost is None:
-            self.cost, self.nbytes = float(seconds), float(nbytes)
+        if self.cpu is None:
+            self.cpu, self.wall, self.nbytes = float(cpu), float(wall), float(nbytes)
         else:
-            self.cost += SMOOTHING * (float(seconds) - self.cost)
+            self.cpu += SMOOTHING * (float(cpu) - self.cpu)
+            self.wall += SMOOTHING * (float(wall) - self.wall)
             self.nbytes += SMOOTHING * (float(nbytes) - self.nbytes)
         self.count = int(count)
-        self.measured[self.level] = (self.cost, self.nbytes, self.count, now)
+        self.measured[self.level] = ((self.cpu, self.wall, self.nbytes), self.count, now)
         if now - self.changed_at < self.hold:
             return
-        if self.rate(clients) < self.min_rate and self.level < len(self.cubes) - 1:
+        if self.reached(clients) < self.min_rate and self.level < len(self.cubes) - 1:
             self._change(self.level + 1, now)
-        elif self.level > 0 and self.rate(clients, *self._finer(now)) >= REFINE_MARGIN * self.min_rate:
+        elif self.level > 0 and self.reached(clients, *self._finer(now)) >= REFINE_MARGIN * self.min_rate:
             self._change(self.level - 1, now)
 
-    def _finer(self, now: float) -> tuple[float, float]:
-        """(cost, bytes) of a reconstruction one level finer, as predicted."""
+    def _finer(self, now: float) -> tuple[float, float, float]:
+        """(cpu, wall, bytes) of a reconstruction one level finer, as predicted."""
         past = self.measured.get(self.level - 1)
-        if past is not None and now - past[3] <= MEMORY and past[2] > 0:
-            scale = self.count / past[2]
-            return past[0] * scale, past[1] * scale
+        if past is not None and now - past[2] <= MEMORY and past[1] > 0:
+            scale = self.count / past[1]
+            return tuple(x * scale for x in past[0])
         area = (self.cube / self.cubes[self.level - 1]) ** 2
-        return self.cost * area, self.nbytes * area
+        return self.cpu * area, self.wall * area, self.nbytes * area
 
     def _change(self, level: int, now: float) -> None:
         self.level, self.changed_at = level, now
-        self.cost, self.nbytes = None, 0.0
+        self.cpu, self.wall, self.nbytes = None, 0.0, 0.0
 
 
 # ------------------------------------------------------------------------------------------------
@@ -397,11 +413,11 @@ class SurfaceWorker:
         try:
             built = self._build(positions, spacing, cube)
         except Exception as exc:  # noqa: BLE001 - a builder that raises: the points show
-            built = Built(None, 0.0, f"{type(exc).__name__}: {exc}")
+            built = Built(None, 0.0, error=f"{type(exc).__name__}: {exc}")
         if built.error is not None and built.error not in self._told and len(self._told) < 20:
             self._told.add(built.error)
             self._log(f"no water surface, the points show instead: {built.error}")
-        g.record(self._clock(), built.seconds, built.nbytes, len(positions), self._clients())
+        g.record(self._clock(), built.cpu, built.seconds, built.nbytes, len(positions), self._clients())
         self._number += 1
         surface = Surface(gen, serial, step, built.mesh, self._number, cube)
         self._latest = surface

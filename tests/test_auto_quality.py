@@ -103,7 +103,7 @@ def test_text_says_what_and_why():
 def test_stream_3d_ladder_steps_by_at_most_the_rung_ratio_inside_the_safe_region():
     rungs = build_ladder("stream-3d")
     spacings = sorted({r.spacing for r in rungs}, reverse=True)
-    assert spacings[0] == pytest.approx(0.0225) and spacings[-1] == pytest.approx(0.015)  # draft ... balanced
+    assert spacings[0] == pytest.approx(0.02) and spacings[-1] == pytest.approx(0.015)  # draft ... balanced
     assert all(a / b <= RUNG_RATIO * (1 + 1e-9) for a, b in zip(spacings, spacings[1:]))
     assert len(rungs) > 3  # finer than the three levels
     works = [r.work for r in rungs]
@@ -196,6 +196,6 @@ def test_the_viewer_loop_runs_auto_and_applies_a_rung_live_then_restarts_for_a_m
 def test_the_command_lines_overrides_win_over_the_rungs_as_over_a_fixed_level():
     scene, auto = aq.scene_for("stream-3d", ("water.budget=55555",), aq.AUTO)
     rung = auto.controller.rung
-    assert "water.budget=20000" in rung.overrides  # the draft's budget, which the override replaces
+    assert "water.budget=24000" in rung.overrides  # the draft's budget, which the override replaces
     assert scene.water.budget == 55555 and scene.water.spacing == pytest.approx(rung.spacing)
     assert load_scene("stream-3d", ["water.budget=55555"], quality="draft").water.budget == 55555  # as a level

@@ -46,9 +46,11 @@ from __future__ import annotations
 
 import csv
 import functools
+import io
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -81,10 +83,14 @@ CHART_FILES = ("chart/chart.csv", "chart-scenes/chart.csv", "chart-smoke/chart.c
 CHARTED_STUDIES = {"default", "draft", "accurate", "dt", "spacing", "radius", "count"}  # not the fine runs
 
 
-def docs_root() -> Path:
-    """The checkout's docs/ folder (the chart's files; absent from an installed copy: then the
-    ladder is built from the scene's own levels)."""
-    return Path(__file__).resolve().parents[2] / "docs"
+def docs_root():
+    """Where the chart's files are (a Traversable): docs/, installed as the package
+    `flowsim_assets.charts` (pyproject.toml), so that an installed copy builds the same ladder; an
+    editable install maps only top-level packages, so there it is the checkout's docs/ itself."""
+    try:
+        return resources.files("flowsim_assets.charts")
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parents[2] / "docs"
 
 
 @dataclass(frozen=True)
@@ -130,15 +136,17 @@ class Rung:
 # -- the ladder ------------------------------------------------------------------------------------
 
 
-def chart_rows(name: str, root: Path | None = None) -> list[dict]:
-    """The chart's rows of scene `name`, from every chart file under docs/ that exists."""
+def chart_rows(name: str, root=None) -> list[dict]:
+    """The chart's rows of scene `name`, from every chart file under docs/ (or `root`, a folder or
+    Traversable) that exists."""
     root = docs_root() if root is None else root
     rows = []
     for rel in CHART_FILES:
-        path = root / rel
+        path = root
+        for part in rel.split("/"):
+            path = path.joinpath(part)
         if path.is_file():
-            with open(path, newline="") as f:
-                rows += [r for r in csv.DictReader(f) if r.get("scene") == name]
+            rows += [r for r in csv.DictReader(io.StringIO(path.read_text())) if r.get("scene") == name]
     return rows
 
 

@@ -200,18 +200,19 @@ class ViewerProcess:
                 self.proc.wait()
 
 
-def _viewer_args(overrides: tuple[str, ...], quality: str | None) -> tuple[str, ...]:
-    return tuple(a for o in overrides for a in ("--set", o)) + (("--quality", quality) if quality else ())
+def _viewer_args(overrides: tuple[str, ...], quality: str | None, water_display: str | None = None) -> tuple[str, ...]:
+    return (tuple(a for o in overrides for a in ("--set", o)) + (("--quality", quality) if quality else ())
+            + (("--water-display", water_display) if water_display else ()))
 
 
 def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int = 1, warmup: float = 2.0,
-                 overrides: tuple[str, ...] = (), quality: str | None = None) -> dict:
+                 overrides: tuple[str, ...] = (), quality: str | None = None, water_display: str | None = None) -> dict:
     """Frames per second received by each of `clients` websocket clients over `seconds`, with
     the simulation's steps per second, its real-time factor (the median of the live panel's over
     the same seconds) and the time from launch to the first frame. `overrides` (`key=value`)
     change the scene, e.g. to start stream-3d with 50k particles (FULL_STREAM); `quality` is the
     viewer's level (draft, balanced, accurate: the scene's [quality] table)."""
-    with ViewerProcess(scene, _viewer_args(overrides, quality)) as viewer:
+    with ViewerProcess(scene, _viewer_args(overrides, quality, water_display)) as viewer:
         counts = count_frames(viewer.url, seconds, clients, warmup)
         end = max((c.frames[-1] for c in counts if c.frames), default=time.perf_counter())
         start = end - seconds
@@ -242,7 +243,8 @@ def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int =
 
 
 def bench_against_headless(scene: str = "stream-3d", seconds: float = 10.0, clients: int = 1, repeats: int = 3,
-                           overrides: tuple[str, ...] = (), quality: str | None = None) -> dict:
+                           overrides: tuple[str, ...] = (), quality: str | None = None,
+                           water_display: str | None = None) -> dict:
     """The viewer's real-time factor against the same scene, level and particle count headless,
     alternated `repeats` times in one run (the host's speed drifts: a ratio is only fair between
     runs taken close together). Headless, the scene runs from its start to the simulated time the
@@ -252,7 +254,7 @@ def bench_against_headless(scene: str = "stream-3d", seconds: float = 10.0, clie
 
     rows = []
     for _ in range(repeats):
-        shown = bench_stream(scene, seconds, clients, overrides=overrides, quality=quality)
+        shown = bench_stream(scene, seconds, clients, overrides=overrides, quality=quality, water_display=water_display)
         window = shown["sim_time_window"]
         if window is None or window[1] <= window[0]:
             raise RuntimeError(f"the viewer did not advance {scene} while timed: {shown['errors']}")
@@ -263,7 +265,8 @@ def bench_against_headless(scene: str = "stream-3d", seconds: float = 10.0, clie
     viewer_rtf = statistics.median(r["viewer"] for r in rows)
     headless_rtf = statistics.median(r["headless"] for r in rows)
     return {
-        "scene": scene, "quality": quality or "balanced", "clients": clients, "seconds": seconds, "repeats": repeats,
+        "scene": scene, "quality": quality or "balanced", "water_display": water_display or "the viewer's default",
+        "clients": clients, "seconds": seconds, "repeats": repeats,
         "real_time_factor_median": viewer_rtf,
         "headless_real_time_factor": headless_rtf,
         "ratio": viewer_rtf / headless_rtf if headless_rtf > 0 else 0.0,
@@ -300,6 +303,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=3, help="with --against-headless: viewer/headless pairs (medians)")
     p.add_argument("--full", action="store_true", help="stream-3d started with ~50k particles (FULL_STREAM)")
     p.add_argument("--quality", default=None, choices=QUALITY_LEVELS, help="the viewer's quality level")
+    p.add_argument("--water-display", default=None, choices=("points", "surface", "both"),
+                   help="3D water drawn as points, a surface or both (default: the viewer's)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
     overrides = tuple(args.overrides) + (FULL_STREAM if args.full else ())
@@ -307,9 +312,10 @@ def main(argv: list[str] | None = None) -> int:
         result = bench_launch(args.scene, overrides=overrides, quality=args.quality)
     elif args.against_headless:
         result = bench_against_headless(args.scene, args.seconds, args.clients, max(1, args.repeats),
-                                        overrides=overrides, quality=args.quality)
+                                        overrides=overrides, quality=args.quality, water_display=args.water_display)
     else:
-        result = bench_stream(args.scene, args.seconds, args.clients, overrides=overrides, quality=args.quality)
+        result = bench_stream(args.scene, args.seconds, args.clients, overrides=overrides, quality=args.quality,
+                              water_display=args.water_display)
     print(json.dumps(result, indent=2))
     return 0
 

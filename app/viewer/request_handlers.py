@@ -37,6 +37,12 @@ class RequestHandlers:
         guard = self.session.guard
         before = self.watch.at(guard.sim.scene)
         try:
+            made_for = getattr(origin, "gen", None)
+            if made_for is not None and made_for != self.session.info.gen:
+                # a value of the scene shown before this one (its slider's range and units): the
+                # new scene would run it unseen, its panel showing its own value
+                raise ParamError(f"{key}: set on the scene shown before {self.session.info.name} was loaded; "
+                                 "not applied")
             if key.endswith(".radius_range"):  # two parameters that must stay ordered
                 prefix = key.rsplit(".", 1)[0]
                 lo, hi = value

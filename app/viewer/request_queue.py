@@ -12,6 +12,7 @@ from __future__ import annotations
 import threading
 import traceback
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 from flowsim_core import MeshError, ParamError, assets_root, load_mesh, load_mesh_bytes, scene_names
@@ -70,7 +71,9 @@ class RequestQueue:
 
     def request_param(self, key: str, value, origin: Origin | None = None, reset: bool = False) -> None:
         """Set a parameter live; `reset`: one that takes effect only from a reset (the water's
-        method), so the simulation is reset with it."""
+        method), so the simulation is reset with it. The setting is for the session running now
+        (or the one `origin.gen` names): a scene switch or a reload that swaps in another session
+        before it is applied refuses it (request_handlers.py), as the value was the old scene's."""
         try:
             if not isinstance(key, str) or len(key) > 100:
                 raise ValueError(f"no parameter {brief(key)}")
@@ -79,6 +82,7 @@ class RequestQueue:
             self._refuse(origin, "Setting", str(exc))
             self._show_back(origin, key)
             return
+        origin = aimed_at(origin, self.info)
         if reset:
             self._post(self._do_param_reset, key, value, origin, origin=origin)
             return
@@ -259,6 +263,15 @@ class RequestQueue:
         with self._input_lock:
             self._uid += 1
             return self._uid
+
+
+def aimed_at(origin: Origin | None, info) -> Origin:
+    """`origin` with the session it is for: its own `gen` if it names one (the panel's scene),
+    else that of `info`, the session running when the request was made (None: none runs yet)."""
+    if origin is not None and origin.gen is not None:
+        return origin
+    gen = None if info is None else info.gen
+    return Origin(None, None, gen) if origin is None else replace(origin, gen=gen)
 
 
 def upload_label(name) -> str:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import threading
 import traceback
 from collections.abc import Callable
-from dataclasses import replace
 from pathlib import Path
 
 from flowsim_core import MeshError, ParamError, assets_root, load_mesh, load_mesh_bytes, scene_names
@@ -268,10 +267,9 @@ class RequestQueue:
 def aimed_at(origin: Origin | None, info) -> Origin:
     """`origin` with the session it is for: its own `gen` if it names one (the panel's scene),
     else that of `info`, the session running when the request was made (None: none runs yet)."""
-    if origin is not None and origin.gen is not None:
+    if getattr(origin, "gen", None) is not None:
         return origin
-    gen = None if info is None else info.gen
-    return Origin(None, None, gen) if origin is None else replace(origin, gen=gen)
+    return Origin(panel_of(origin), client_of(origin), None if info is None else info.gen)
 
 
 def upload_label(name) -> str:

@@ -33,6 +33,7 @@ from .controls import Panels
 from .data import DisplaySettings, SceneInfo
 from .frame import FrameStream, StepClock, make_frame
 from .obstacle_map import ObstacleMap
+from .panel import BuildNote
 from .request_handlers import RequestHandlers, Session
 from .request_queue import RequestQueue
 
@@ -45,7 +46,7 @@ class SimLoop(RequestQueue, RequestHandlers):
     def __init__(self, *, panels: Panels, stream: FrameStream, stop: threading.Event, ready: threading.Event,
                  log: Callable[[str], None], notify, show_scene: Callable[[SceneInfo], None],
                  fps: float, playing: bool, sim_threads: int | None, quality: str = "balanced",
-                 display: DisplaySettings | None = None):
+                 display: DisplaySettings | None = None, build_note: BuildNote | None = None):
         self._panels = panels
         self._stream = stream
         self._stop = stop
@@ -58,6 +59,7 @@ class SimLoop(RequestQueue, RequestHandlers):
         self.sim_threads = sim_threads  # numba threads for the steps (None: all cores)
         self.quality = quality  # the level scenes are loaded at (scenes.QUALITY_LEVELS)
         self.display = display or DisplaySettings()  # what is shown: a hidden layer costs nothing
+        self.build_note = build_note or BuildNote()  # what a session's build is doing, for the live panel
         self.auto: AutoDt | None = None  # auto dt, when on
         self.warning: str | None = None  # why the settings are outside the safe region, after a change
         self.watch = BoundsWatch()
@@ -85,14 +87,12 @@ class SimLoop(RequestQueue, RequestHandlers):
 
     def make_session(self, name: str, seed: int | None, overrides: tuple[str, ...] = (),
                      quality: str = "balanced", rung: int | None = None) -> Session:
-        from .panel import BUILD_NOTE
-
         scene, auto = auto_quality.scene_for(name, tuple(overrides), quality, rung)  # auto: at its rung
         try:  # the live panel tells how far the settle is: a dam break's takes seconds, uncached
             sim = Simulation(scene, seed=seed,
-                             progress=lambda done: BUILD_NOTE.set(f"settling the water: {100 * done:.0f} %"))
+                             progress=lambda done: self.build_note.set(f"settling the water: {100 * done:.0f} %"))
         finally:
-            BUILD_NOTE.clear()
+            self.build_note.clear()
         with self._input_lock:
             self._gen += 1
             gen = self._gen

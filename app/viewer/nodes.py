@@ -20,7 +20,7 @@ import trimesh
 
 from . import drawing as dr
 from .data import DisplaySettings, Frame, ObstacleView, SceneInfo
-from .panel import LivePanel
+from .panel import BuildNote, LivePanel
 from .surface import SURFACE_COLOUR, SURFACE_OPACITY
 
 TRAIL_EVERY = 3  # 2D: one particle in this many (by id) draws its trajectory
@@ -29,7 +29,7 @@ TRAIL_EVERY = 3  # 2D: one particle in this many (by id) draws its trajectory
 class SceneNodes:
     """The scene nodes of the running scene, and the live panel beside them."""
 
-    def __init__(self, server, display: DisplaySettings, surface=None):
+    def __init__(self, server, display: DisplaySettings, note: BuildNote, surface=None):
         self.server = server
         self.display = display
         self.surface = surface  # the SurfaceWorker (surface.py) that builds 3D water's surfaces; None: none
@@ -39,7 +39,7 @@ class SceneNodes:
         self.meshes: dict[int, tuple] = {}
         self.canvas: dr.TrailCanvas | None = None
         self.trail_state = None
-        self.panel = LivePanel(server)
+        self.panel = LivePanel(server, note)
 
     # scene (re)build
 

@@ -4,7 +4,7 @@ watchers included.
 The live panel is one HTML element: state; speed (step time, steps/s, the real-time factor,
 frames/s); the margin to the stability bound at the fastest particle's speed and the dt in use, in
 the margin's colour (bounds.py); a warning while the settings are outside the safe region; counts;
-while a new session is built, what the build is doing (BUILD_NOTE: "settling the water: 40 %").
+while a new session is built, what the build is doing (BuildNote: "settling the water: 40 %").
 
 The charts are uPlot plots of the measures the frames carry (frame.py's `measures`), HISTORY
 samples each; which charts a scene gets depends on its models.
@@ -48,7 +48,7 @@ class BuildNote:
     """One line for the live panel while a session is built ("settling the water: 40 %"): `set` by
     the thread that builds it (loop.py's make_session), read by the stream thread at each refresh
     of a panel. A panel the stream thread does not refresh yet (no frame shown: the first scene is
-    still being built) is written by `set` itself. Shared by the viewers of a process."""
+    still being built) is written by `set` itself. One per viewer (server.py hands it to both)."""
 
     def __init__(self):
         self._lock = threading.Lock()
@@ -79,14 +79,12 @@ class BuildNote:
             self._unshown.discard(panel)
 
 
-BUILD_NOTE = BuildNote()
-
-
 class LivePanel:
     """The "Live" folder (state, rates, counts, browsers) and the "Charts" folder."""
 
-    def __init__(self, server):
+    def __init__(self, server, note: BuildNote):
         self.server = server
+        self.note = note
         self.history: dict[str, list[float]] = {}
         self.charts: list[tuple] = []
         gui = server.gui
@@ -94,7 +92,7 @@ class LivePanel:
         with self.live:
             self.stats = gui.add_html("starting...")
         self.chart_folder = None
-        BUILD_NOTE.waiting(self)
+        note.waiting(self)
 
     def build_charts(self, info: SceneInfo) -> None:
         gui = self.server.gui
@@ -132,7 +130,7 @@ class LivePanel:
             handle.data = tuple(cols)
 
     def show(self, info: SceneInfo, playing: bool, stats: dict, stream_rate: float) -> None:
-        BUILD_NOTE.shown(self)
+        self.note.shown(self)
         lines = [
             f"<b>{html.escape(info.name)}</b> · {'running' if playing else 'paused'} · step {stats.get('step', 0)} · "
             f"t = {stats.get('time', 0.0):.3f} s",
@@ -158,7 +156,7 @@ class LivePanel:
             counts.append(f"fire {stats['fire']:,}")
         lines.append(" · ".join(counts))
         lines.append(f"{len(self.server.get_clients())} browsers")
-        building = BUILD_NOTE.text
+        building = self.note.text
         if building is not None:
             lines.append(f"<b>{html.escape(building)}</b>")
         self.stats.content = _panel_html(lines)

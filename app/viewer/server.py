@@ -42,6 +42,7 @@ from .loop import SimLoop
 from .message_checks import allowed_origins
 from .nodes import SceneNodes
 from .obstacle_map import mesh_choices
+from .panel import BuildNote
 from .surface import SurfaceWorker
 from .viser_guard import ViserGuard, viser_unchecked
 
@@ -86,9 +87,11 @@ class Viewer:
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._stream = FrameStream(self._stop, self._ready, self.log)
+        self._build_note = BuildNote()  # the live panel's line while a session is built (the loop writes it)
         self._loop = SimLoop(panels=self.panels, stream=self._stream, stop=self._stop, ready=self._ready,
                              log=self.log, notify=self.notify, show_scene=self._show_scene, fps=fps,
-                             playing=playing, sim_threads=sim_threads, quality=quality, display=self.display)
+                             playing=playing, sim_threads=sim_threads, quality=quality, display=self.display,
+                             build_note=self._build_note)
         self._surface = SurfaceWorker(log=self.log, clients=self._client_count, on_ready=self._surface_ready)
         self._nodes: SceneNodes | None = None  # made by start(), with the server
         self._capture: Capture | None = None
@@ -114,7 +117,7 @@ class Viewer:
             self.log(note)
         self.server.gui.configure_theme(control_width="medium", show_share_button=False,
                                         titlebar_content=None)
-        self._nodes = SceneNodes(self.server, self.display, self._surface)
+        self._nodes = SceneNodes(self.server, self.display, self._build_note, self._surface)
         self._capture = Capture(self.server, self.out_dir, lambda: self.info.name, self.panels, self.notify, self.log)
         self._classroom = Classroom(self.server, self.presenter_token, self.panels, self._new_panel,
                                     lambda: self.info, self.notify, self.log)

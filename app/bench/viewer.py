@@ -143,9 +143,10 @@ def _steps_rate(steps: list[tuple[float, int]], start: float, end: float) -> flo
 
 
 class ViewerProcess:
-    """`flowsim-viewer` in a subprocess on a free port; `url`, `launch_s` (to the first frame)."""
+    """`flowsim-viewer` in a subprocess on a free port; `url`, `launch_s` (to the first frame).
+    `scene` None: the viewer's default, as `flowsim-viewer` alone opens it."""
 
-    def __init__(self, scene: str, extra: tuple[str, ...] = ()):
+    def __init__(self, scene: str | None, extra: tuple[str, ...] = ()):
         self.scene = scene
         self.extra = extra
         self.proc: subprocess.Popen | None = None
@@ -155,7 +156,8 @@ class ViewerProcess:
 
     def __enter__(self) -> ViewerProcess:
         t0 = time.perf_counter()
-        cmd = [sys.executable, "-m", "flowsim_app.viewer", "--scene", self.scene, "--port", "0", *self.extra]
+        scene = ("--scene", self.scene) if self.scene else ()  # none: the viewer's default scene
+        cmd = [sys.executable, "-m", "flowsim_app.viewer", *scene, "--port", "0", *self.extra]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         found = threading.Event()

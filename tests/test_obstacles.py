@@ -314,7 +314,7 @@ def glb_with(data: bytes, edit) -> bytes:
 
 @pytest.fixture(scope="module")
 def big_sphere():
-    return trimesh.creation.icosphere(subdivisions=8)  # 1,310,720 faces, 6.6 x MAX_FACES
+    return trimesh.creation.icosphere(subdivisions=7)  # 327,680 faces, 1.6 x MAX_FACES
 
 
 @pytest.mark.parametrize("file_type", ["stl", "obj", "ply", "glb"])
@@ -330,9 +330,9 @@ def test_a_mesh_past_max_faces_is_refused_before_trimesh_builds_it(big_sphere, f
     path.write_bytes(data)
     assert len(data) <= ob.MAX_BYTES  # so that it is the faces that refuse it, not the size
     monkeypatch.setattr(trimesh, "load", no_load)
-    with pytest.raises(ob.MeshError, match=f"big.{file_type}: 1310720 faces, more than MAX_FACES = 200000"):
+    with pytest.raises(ob.MeshError, match=f"big.{file_type}: 327680 faces, more than MAX_FACES = 200000"):
         ob.load_mesh(path)
-    with pytest.raises(ob.MeshError, match=f"up.{file_type}: 1310720 faces, more than MAX_FACES"):
+    with pytest.raises(ob.MeshError, match=f"up.{file_type}: 327680 faces, more than MAX_FACES"):
         ob.load_mesh_bytes(data, file_type, f"up.{file_type}")
     assert calls == []
 

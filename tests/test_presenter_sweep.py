@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import asdict
-from types import SimpleNamespace
 
 import pytest
 
@@ -27,6 +26,7 @@ from flowsim_app.viewer.loop import SimLoop
 from flowsim_app.viewer.sliders import sliders_for
 from flowsim_core import load_scene
 from flowsim_core.scenes import QUALITY_LEVELS, scene_names
+from tests.gui_stand_in import Gui, Handle
 
 STEPS_AFTER_MOVE = 3  # steps after each slider move and after each put-back
 STEPS = 24  # steps after Reset and after each switch
@@ -35,60 +35,6 @@ AWAY = {"water": "inflow-both-sides", "other": "cigarette"}  # the cheap scene s
 
 
 # -- a panel without a browser ------------------------------------------------------------------
-
-
-class Handle:
-    """A GUI element as Controls makes it: its label, the arguments it was made with, its value
-    and its callbacks; `fire(value)` is a browser moving it."""
-
-    def __init__(self, kind, label, args, kw):
-        self.kind, self.label, self.args, self.kw = kind, label, args, kw
-        self.value = kw.get("initial_value", args[-1] if args else None)
-        self.disabled = kw.get("disabled", False)
-        self.callbacks = []
-
-    def on_update(self, fn):
-        self.callbacks.append(fn)
-        return fn
-
-    on_click = on_upload = on_update
-
-    def fire(self, value=None):
-        if value is not None:
-            self.value = value
-        for fn in self.callbacks:
-            fn(SimpleNamespace(client=self, target=self))
-
-    def remove(self):
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        pass
-
-
-class Gui:
-    """Every `add_*` of viser's GUI and scene API makes a Handle; `latest(label)` is the one the
-    last build made (the handles of earlier builds stay, as a browser may still send from them)."""
-
-    def __init__(self):
-        self.handles: list[Handle] = []
-
-    def __getattr__(self, name):
-        if not name.startswith("add_"):
-            raise AttributeError(name)
-
-        def add(label="", *args, **kw):
-            handle = Handle(name[4:], label, args, kw)
-            self.handles.append(handle)
-            return handle
-
-        return add
-
-    def latest(self, label) -> Handle:
-        return [h for h in self.handles if h.label == label][-1]
 
 
 class Presenter:

@@ -4,7 +4,6 @@ with a value its widget would never send (refused, its sender told, the value in
 
 import math
 import threading
-from types import SimpleNamespace
 
 import pytest
 
@@ -13,60 +12,8 @@ from flowsim_app.viewer.controls import Controls
 from flowsim_app.viewer.data import DisplaySettings, ObstacleView
 from flowsim_app.viewer.loop import SimLoop
 from flowsim_core.water import WATER_SPECS
+from tests.gui_stand_in import Gui
 from tests.test_viewer import QUALITY, TINY
-
-
-class Handle:
-    """A GUI element: its label, value, options and hint, and its callbacks."""
-
-    def __init__(self, kind, label, args, kw):
-        self.kind, self.label, self.kw = kind, label, kw
-        self.value = kw.get("initial_value", args[-1] if args else None)
-        self.options = args[0] if kind == "dropdown" else None
-        self.disabled = kw.get("disabled", False)
-        self.callbacks = []
-
-    def on_update(self, fn):
-        self.callbacks.append(fn)
-        return fn
-
-    on_click = on_upload = on_update
-
-    def fire(self, value=None):
-        if value is not None:
-            self.value = value
-        for fn in self.callbacks:
-            fn(SimpleNamespace(client=object(), target=self))
-
-    def remove(self):
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        pass
-
-
-class Gui:
-    """Every `add_*` of viser's GUI and scene API makes a Handle."""
-
-    def __init__(self):
-        self.handles: list[Handle] = []
-
-    def __getattr__(self, name):
-        if not name.startswith("add_"):
-            raise AttributeError(name)
-
-        def add(label="", *args, **kw):
-            handle = Handle(name[4:], label, args, kw)
-            self.handles.append(handle)
-            return handle
-
-        return add
-
-    def find(self, label) -> Handle:
-        return next(h for h in self.handles if h.label == label)
 
 
 class Viewer:

@@ -219,8 +219,11 @@ class ChildBuilder:
             return self._proc
         # -I: the child's path is the environment's, not this file's folder (whose modules would
         # shadow others by their names), and it reads no PYTHON* variable
+        # one thread in all: splashsurf's pool (rayon) and numpy's BLAS would otherwise start one per
+        # core even with multi_threading off (a reconstruction then reads up to twice its wall time in CPU)
+        one_thread = {name: "1" for name in ("RAYON_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
         proc = subprocess.Popen([sys.executable, "-I", os.path.abspath(__file__)], stdin=subprocess.PIPE,
-                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env={**os.environ, **one_thread})
         line = proc.stdout.readline()
         if line != _READY:
             proc.kill()

@@ -56,8 +56,10 @@ def markdown(rows: list[dict]) -> str:
             lines.append(f"| {r['scene']} | auto | {r['method'].removeprefix('auto: ')} | | {r['particles_viewer']:,} | | "
                          f"{r['rtf_viewer']:.2f}× | |")
             continue
+        # docs/scenes/run*.json rows (headless timed 0.5 s from the start, not at the viewer's count) have none
+        ratio = f"{r['ratio']:.2f}" if "ratio" in r else ""
         lines.append(f"| {r['scene']} | {r['quality']} | {r['method']} | {r['dt']:.3g} | {r['particles_viewer']:,} | "
-                     f"{r['rtf_headless']:.2f}× | {r['rtf_viewer']:.2f}× | {r['ratio']:.2f} |")
+                     f"{r['rtf_headless']:.2f}× | {r['rtf_viewer']:.2f}× | {ratio} |")
     return "\n".join(lines)
 
 

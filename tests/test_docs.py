@@ -1,0 +1,154 @@
+"""The documents hold together: every "MODEL.md §n" in the code names a section of docs/MODEL.md,
+every relative link in README.md and docs/ reaches a file (and a heading, where it names one), and
+README stays a short user's guide. Each checker is also run on a made-up broken input, so that a
+check that finds nothing cannot pass by finding nothing."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "docs" / "MODEL.md"
+README = ROOT / "README.md"
+README_MAX_LINES = 250  # a user's guide; the rest lives in docs/
+
+SKIPPED_PARTS = {"build", "dist", "__pycache__", "node_modules"}
+# the citation's form, split so that this file's own made-up inputs do not read as citations
+CITATION = re.compile("MODEL" + r"\.md §(\d+(?:\.\d+)*)")
+NUMBERED_HEADING = re.compile(r"^#{1,6}\s+(\d+(?:\.\d+)*)\.?\s", re.MULTILINE)
+HEADING = re.compile(r"^#{1,6}\s+(.+?)\s*#*\s*$", re.MULTILINE)
+LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+FENCE = re.compile(r"^(```|~~~).*?^\1", re.MULTILINE | re.DOTALL)
+INLINE_CODE = re.compile(r"`[^`\n]*`")
+
+
+def source_files() -> list[Path]:
+    """The repository's .py files, outside hidden folders (the venv, caches) and build outputs."""
+    return sorted(p for p in ROOT.rglob("*.py")
+                  if not any(part.startswith(".") or part in SKIPPED_PARTS or part.endswith(".egg-info")
+                             for part in p.relative_to(ROOT).parts[:-1]))
+
+
+def citations(text: str) -> set[str]:
+    """The section numbers cited as "MODEL.md §n" or "§n.m" in `text`."""
+    return set(CITATION.findall(text))
+
+
+def section_numbers(markdown: str) -> set[str]:
+    """The numbers of the numbered headings ("## 1. Water", "### 1.2 Time step") of a markdown text."""
+    return set(NUMBERED_HEADING.findall(markdown))
+
+
+def missing_sections(cited: set[str], sections: set[str]) -> set[str]:
+    return cited - sections
+
+
+def slug(heading: str) -> str:
+    """A heading's anchor as GitHub makes it: lower case, punctuation dropped, spaces to hyphens."""
+    text = re.sub(r"[`*_]", "", heading.strip().lower())
+    return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
+
+
+def anchors(markdown: str) -> set[str]:
+    return {slug(h) for h in HEADING.findall(FENCE.sub("", markdown))}
+
+
+def relative_links(markdown: str) -> list[str]:
+    """The link and image targets of a markdown text that point into the repository (not a URL,
+    not a mail address), outside code blocks and code spans."""
+    prose = INLINE_CODE.sub("", FENCE.sub("", markdown))
+    return [t for t in LINK.findall(prose) if not re.match(r"^[a-z][a-z0-9+.-]*:", t, re.IGNORECASE)]
+
+
+def broken_links(markdown: str, folder: Path) -> list[str]:
+    """The relative links of a markdown file in `folder` whose file is missing, or whose #anchor
+    names no heading of the markdown file it points to."""
+    broken = []
+    for target in relative_links(markdown):
+        path, _, anchor = target.partition("#")
+        file = (folder / path).resolve() if path else None
+        if file is not None and not file.exists():
+            broken.append(target)
+            continue
+        if anchor:
+            text = file.read_text(encoding="utf-8") if file is not None else markdown
+            if (file is None or file.suffix == ".md") and anchor.lower() not in anchors(text):
+                broken.append(target)
+    return broken
+
+
+def markdown_files() -> list[Path]:
+    return [README, *sorted((ROOT / "docs").rglob("*.md"))]
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def test_every_model_citation_in_the_code_has_its_section():
+    sections = section_numbers(MODEL.read_text(encoding="utf-8"))
+    cited = {}
+    for path in source_files():
+        for number in citations(path.read_text(encoding="utf-8")):
+            cited.setdefault(number, []).append(str(path.relative_to(ROOT)))
+    assert cited, "no citation found: the pattern or the file list is wrong"
+    missing = missing_sections(set(cited), sections)
+    assert not missing, {n: cited[n] for n in sorted(missing)}
+
+
+def test_the_citation_check_finds_a_missing_section():
+    made_up = "see MODEL" + ".md §9, and " + "MODEL" + ".md §1.7's rule, and MODEL" + ".md §2"
+    assert citations(made_up) == {"9", "1.7", "2"}
+    sections = section_numbers("# Title\n\n## 1. Water\n\n### 1.2 Time step\n\n## 2. Smoke\n")
+    assert sections == {"1", "1.2", "2"}
+    assert missing_sections(citations(made_up), sections) == {"9", "1.7"}
+
+
+def test_model_md_numbers_its_four_cited_sections():
+    """The code cites §1 water, §2 smoke, §3 fire, §4 speed and accuracy (PBF, stability, measures)."""
+    text = MODEL.read_text(encoding="utf-8")
+    titles = dict(re.findall(r"^## (\d)\. (.+)$", text, re.MULTILINE))
+    assert "Water" in titles["1"] and "Smoke" in titles["2"] and "Fire" in titles["3"]
+    assert "Position Based Fluids" in titles["4"] and "stability" in titles["4"]
+
+
+def test_every_relative_link_in_readme_and_docs_reaches_its_file():
+    found = 0
+    problems = {}
+    for path in markdown_files():
+        text = path.read_text(encoding="utf-8")
+        found += len(relative_links(text))
+        bad = broken_links(text, path.parent)
+        if bad:
+            problems[str(path.relative_to(ROOT))] = bad
+    assert found > 10, "hardly any link found: the pattern is wrong"
+    assert not problems, problems
+
+
+def test_the_link_check_finds_a_missing_file_and_anchor(tmp_path):
+    (tmp_path / "there.md").write_text("# A title\n\n## Some section, here\n")
+    (tmp_path / "there.png").write_bytes(b"")
+    made_up = "\n".join([
+        "[ok](there.md) ![ok](there.png) [ok](there.md#some-section-here) [ok](#local) [web](https://x.org/a.md)",
+        "[gone](missing.md) ![gone](pics/missing.png) [bad anchor](there.md#nowhere) [bad](#nothing)",
+        "`[in code](missing-in-code.md)`",
+        "```", "[in a block](missing-in-block.md)", "```",
+        "# Local",
+    ])
+    assert sorted(broken_links(made_up, tmp_path)) == sorted(
+        ["missing.md", "pics/missing.png", "there.md#nowhere", "#nothing"])
+
+
+def too_long(text: str, limit: int = README_MAX_LINES) -> str | None:
+    """What is wrong with a text's length, or None when it has at most `limit` lines."""
+    count = len(text.splitlines())
+    return f"{count} lines, over {limit}" if count > limit else None
+
+
+def test_readme_is_a_short_guide():
+    assert too_long(README.read_text(encoding="utf-8")) is None
+
+
+def test_the_length_check_refuses_one_line_too_many():
+    assert too_long("line\n" * README_MAX_LINES) is None
+    assert too_long("line\n" * (README_MAX_LINES + 1)) == f"{README_MAX_LINES + 1} lines, over {README_MAX_LINES}"

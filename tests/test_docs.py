@@ -17,6 +17,9 @@ SKIPPED_PARTS = {"build", "dist", "__pycache__", "node_modules"}
 # the citation's form, split so that this file's own made-up inputs do not read as citations
 CITATION = re.compile("MODEL" + r"\.md §(\d+(?:\.\d+)*)")
 NUMBERED_HEADING = re.compile(r"^#{1,6}\s+(\d+(?:\.\d+)*)\.?\s", re.MULTILINE)
+NUMBERED_TITLE = re.compile(r"^#{1,6}\s+(\d+(?:\.\d+)*)\.?\s+(.+?)\s*$", re.MULTILINE)
+# a citation that names its section: MODEL.md §4, "Stability of the explicit steps" (or §1 rule (d), "...")
+TITLED_CITATION = re.compile("MODEL" + r'\.md §(\d+(?:\.\d+)*)[^"\n§]{0,20}?, "([^"]{1,80})"')
 HEADING = re.compile(r"^#{1,6}\s+(.+?)\s*#*\s*$", re.MULTILINE)
 LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 FENCE = re.compile(r"^(```|~~~).*?^\1", re.MULTILINE | re.DOTALL)
@@ -42,6 +45,21 @@ def section_numbers(markdown: str) -> set[str]:
 
 def missing_sections(cited: set[str], sections: set[str]) -> set[str]:
     return cited - sections
+
+
+def titled_citations(text: str) -> set[tuple[str, str]]:
+    """(number, title) of each citation that also names its section in quotes, the title's
+    whitespace (a line break in a comment) made single spaces."""
+    return {(n, " ".join(t.split())) for n, t in TITLED_CITATION.findall(text)}
+
+
+def unmatched_titles(cited: set[tuple[str, str]], markdown: str) -> set[tuple[str, str]]:
+    """The titled citations with no heading in section n (n itself or n.m) whose title holds the
+    quoted words."""
+    headings = NUMBERED_TITLE.findall(markdown)
+    return {(n, title) for n, title in cited
+            if not any((num == n or num.startswith(n + ".")) and title.lower() in head.lower()
+                       for num, head in headings)}
 
 
 def slug(heading: str) -> str:
@@ -102,6 +120,26 @@ def test_the_citation_check_finds_a_missing_section():
     sections = section_numbers("# Title\n\n## 1. Water\n\n### 1.2 Time step\n\n## 2. Smoke\n")
     assert sections == {"1", "1.2", "2"}
     assert missing_sections(citations(made_up), sections) == {"9", "1.7"}
+
+
+def test_a_citation_that_names_its_section_names_a_heading_of_that_section():
+    text = MODEL.read_text(encoding="utf-8")
+    cited = {}
+    for path in source_files():
+        for item in titled_citations(path.read_text(encoding="utf-8")):
+            cited.setdefault(item, []).append(str(path.relative_to(ROOT)))
+    assert cited, "no titled citation found: the pattern or the file list is wrong"
+    unmatched = unmatched_titles(set(cited), text)
+    assert not unmatched, {f"§{n} {t!r}": cited[(n, t)] for n, t in sorted(unmatched)}
+
+
+def test_the_title_check_finds_a_title_in_the_wrong_section():
+    made_up = ("MODEL" + '.md §4, "Measures"; ' + "MODEL" + '.md §1 rule (d), "Collisions"; '
+               + "MODEL" + '.md §2, "Sweeps\n  beyond one machine"; ' + 'Spec("str", "' + "MODEL" + '.md §4)", x="y"')
+    cited = titled_citations(made_up)
+    assert cited == {("4", "Measures"), ("1", "Collisions"), ("2", "Sweeps beyond one machine")}
+    markdown = "## 1. Water\n\n### 1.5 Collisions\n\n## 4. Speed\n\n### 4.1 Measures\n\n### 4.5 Sweeps beyond one machine\n"
+    assert unmatched_titles(cited, markdown) == {("2", "Sweeps beyond one machine")}
 
 
 def test_model_md_numbers_its_four_cited_sections():

@@ -1,4 +1,4 @@
-"""`flowsim`: the headless command line (scenes, run, bench).
+"""`flowsim`: the headless command line (scenes, run, bench, export).
 
 Bad input (an unknown scene, an unknown or ill-typed `--set`, a value out of range, a missing or
 broken mesh, an `--out` that cannot be written) exits with code 2 and one line on stderr naming the
@@ -116,6 +116,13 @@ def main(argv: list[str] | None = None) -> int:
     chart.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                        help="run the points on this Dask cluster instead of a local pool")
 
+    export = sub.add_parser("export", help="a run's .npz as files ParaView, Blender or a spreadsheet opens")
+    export.add_argument("run", metavar="RUN.npz", help="the .npz a `flowsim run` wrote")
+    export.add_argument("--format", required=True, help="vtu (ParaView: point clouds, density images, .pvd time "
+                        "series), ply (Blender: point clouds) or csv (the measures, one row per frame)")
+    export.add_argument("--out", required=True, help="output folder (made if missing)")
+    export.add_argument("--force", action="store_true", help="replace output files that exist")
+
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, or argparse's own one-line error (exit 2)
@@ -138,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
             from .chart import cmd_chart
 
             return cmd_chart(args)
+        if args.command == "export":
+            return cmd_export(args)
     except (ParamError, MeshError, RunFailed, SettleBlowup) as exc:
         print(f"flowsim: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -275,6 +284,17 @@ def cmd_run(args) -> int:
         raise ParamError(f"--out: cannot write {short(args.out)} ({' '.join(str(exc).split())[:100]})") from None
     print(f"wrote {args.out}: {len(recorder.t)} frames, {steps} steps, t = {sim.time:.4g} s "
           f"in {wall:.3g} s wall ({sim.time / max(wall, 1e-9):.3g}x real time)", file=sys.stderr)
+    return 0
+
+
+def cmd_export(args) -> int:
+    from .export import FORMATS, export_run
+
+    if args.format not in FORMATS:  # named before the run is read: the cheaper mistake first
+        raise ParamError(f"--format: unknown format {brief(args.format)} (known: {', '.join(FORMATS)})")
+    check_out_folder("--out", args.out)
+    written = export_run(args.run, args.format, args.out, force=args.force)
+    print(f"wrote {len(written)} file{'' if len(written) == 1 else 's'} to {short(args.out)}", file=sys.stderr)
     return 0
 
 

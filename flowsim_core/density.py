@@ -19,7 +19,8 @@ row in chunk order.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numba
 import numpy as np
@@ -40,6 +41,8 @@ DENSITY_SPECS = {
 
 @dataclass(frozen=True)
 class DensityParams:
+    SPECS: ClassVar[dict[str, Spec]] = DENSITY_SPECS
+
     resolution: int = 256
     kernel_px: float = 2.0
     vmax: float = 0.0
@@ -48,6 +51,10 @@ class DensityParams:
     @staticmethod
     def from_table(raw: dict, section: str = "image") -> DensityParams:
         return DensityParams(**check_section(section, raw, DENSITY_SPECS, 2))
+
+    def replaced(self, raw: dict, section: str = "image", **changes) -> DensityParams:
+        """A copy with `changes` (values each checked by its Spec already; no rule ties two of them)."""
+        return replace(self, **changes)
 
     def shape(self, lower, upper) -> tuple[int, int]:
         """(ny, nx) with square pixels, `resolution` along the longer side."""

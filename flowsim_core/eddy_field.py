@@ -46,7 +46,7 @@ import numpy as np
 from .jit import JIT
 
 if TYPE_CHECKING:
-    from .eddies import EddyParams, EddyState
+    from .eddy_params import EddyParams, EddyState
 
 
 # --------------------------------------------------------------------------------------------------

@@ -71,7 +71,6 @@ import numpy as np
 from .boundaries import collide
 from .jit import N_CHUNKS
 from .neighbours import CellGrid
-from .params import Spec
 from .particles import gather
 from .pbf_kernels import (
     SCORR_DQ,
@@ -96,17 +95,6 @@ from .pbf_kernels import (
 # uncapped skin, 7.6 % capped, 8.4 % with no skin.
 IMAGE_SKIN_MOVES = 4.0
 IMAGE_SKIN_CAP = 0.5
-
-PBF_SPECS = {
-    "pbf_iterations": Spec("int", "1", "PBF: constraint iterations K per step", default=4, lo=1, hi=100),
-    "pbf_relaxation": Spec("float", "1", "PBF: eps, as a fraction of D_rest (module docstring)", default=0.01, lo=0.0,
-                           lo_open=True, hi=100.0),
-    "pbf_scorr_k": Spec("float", "1", "PBF: artificial pressure k of s_corr (module docstring)", default=0.1, lo=0.0, hi=1.0),
-    "pbf_unilateral": Spec("bool", "", "PBF: C = max(rho/rho0 - 1, 0), else the paper's C = rho/rho0 - 1",
-                           default=True),
-    "pbf_xsph": Spec("float", "1", "PBF: XSPH viscosity c, per reference clock (module docstring)", default=0.01, lo=0.0,
-                     hi=1.0),
-}
 
 def _lattice_distances(radius: float, spacing: float, dimension: int) -> np.ndarray:
     """|k| h for the points k of the lattice of spacing h with |k| h < radius (0 included)."""

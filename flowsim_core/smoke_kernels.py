@@ -18,8 +18,8 @@ from .eddy_field import advect_midpoint_reference, field_at, field_velocity_refe
 from .jit import JIT
 
 if TYPE_CHECKING:
-    from .eddies import EddyState
-    from .smoke import SmokeParams
+    from .eddy_params import EddyState
+    from .smoke_params import SmokeParams
 
 
 @numba.njit(**JIT)

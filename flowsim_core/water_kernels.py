@@ -19,7 +19,7 @@ from .jit import JIT
 from .neighbours import gather_block
 
 if TYPE_CHECKING:
-    from .water import WaterParams
+    from .water_params import WaterParams
 
 
 @numba.njit(parallel=True, **JIT)

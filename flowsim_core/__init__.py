@@ -17,6 +17,14 @@ from .scenes import assets_root as assets_root
 from .scenes import list_scenes as list_scenes
 from .scenes import load_scene as load_scene
 from .scenes import scene_names as scene_names
+from .scenes import scene_from_tables as scene_from_tables
+
+# The models' registry: each model's table, init and step, state arrays and sliders
+from .models import MODELS as MODELS
+from .models import STEP_SLIDERS as STEP_SLIDERS
+from .models import ModelEntry as ModelEntry
+from .slider_specs import Slider as Slider
+from .slider_specs import nice_step as nice_step
 
 # Running a scene
 from .simulation import Simulation as Simulation

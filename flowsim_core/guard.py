@@ -31,24 +31,22 @@ import numpy as np
 
 from .domain import in_box
 from .jit import JIT
+from .models import MODELS
 from .params import ParamError
 from .stability import ENERGY_FACTOR, characteristic_speed, specific_energy_bound
 
 RUNAWAY_FACTOR = 50.0  # speeds above this many times the scene's characteristic speed run away
 
-# Per model: the state arrays that must stay finite. The velocity arrays (`velocities`, smoke's
-# `velocity`) are also checked for runaway speeds. Smoke's velocity is not in the list: it is NaN
-# by design for a particle that has not moved yet (its positions still catch a blow-up).
-STATE_ARRAYS = {
-    "water": ("positions", "velocities"),
-    "smoke": ("positions", "density"),
-    "fire": ("positions", "velocities", "pressure"),
-}
+# Per model (the registry's state_arrays): the state arrays that must stay finite. Its speed arrays
+# (`velocities`, smoke's `velocity`) are also checked for runaway speeds. Smoke's velocity is not a
+# state array: it is NaN by design for a particle that has not moved yet (its positions still
+# catch a blow-up).
+STATE_ARRAYS = {entry.name: entry.state_arrays for entry in MODELS}
+SPEED_ARRAYS = {entry.name: entry.speed_arrays for entry in MODELS}
 # Every model that has an eddy field (smoke's [smoke.eddies], fire's [fire.eddies]; the flame has
 # both) holds it as `state.eddies`; these of its arrays must stay finite. An eddy field stores no
 # velocity: a runaway in it shows as one in the particles it moves.
 EDDY_ARRAYS = ("centres", "radius", "omega", "strength")
-VELOCITY_ARRAYS = ("velocities", "velocity")
 
 
 @dataclass(frozen=True)
@@ -82,7 +80,8 @@ def lookup_param(scene, key: str):
     parts = key.split(".")
     if parts[0] == "scene":  # the [scene] table: scene.dt of a scene without water
         return getattr(scene, parts[1], None) if len(parts) == 2 else None
-    node = scene.water if parts[0] == "water" else scene.models_params.get(parts[0])
+    entry = next((e for e in MODELS if e.name == parts[0]), None)
+    node = entry.params_of(scene) if entry is not None else scene.models_params.get(parts[0])
     for part in parts[1:]:
         if node is None:
             return None
@@ -124,7 +123,7 @@ def check_state(sim, speed_limit: float, lost_before: int | None = None,
             if not _all_finite(np.ascontiguousarray(arr).reshape(-1)):
                 bad = int(arr.size - np.count_nonzero(np.isfinite(arr)))
                 return "non-finite", f"{name}.{field} has {bad} non-finite values"
-        for field in VELOCITY_ARRAYS:
+        for field in SPEED_ARRAYS.get(name, ()):
             v = getattr(state, field, None)
             if isinstance(v, np.ndarray) and v.ndim == 2 and len(v) and v.dtype.kind == "f":
                 top = float(np.sqrt(_max_square(v)))  # inf when too big to square: a runaway too

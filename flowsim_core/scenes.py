@@ -12,7 +12,8 @@ A scene file has the tables
 and, for smoke and fire scenes, [smoke] and [fire] (flowsim_core.smoke, .fire), each with its
 [<table>.eddies] field (flowsim_core.eddies), and [image] (flowsim_core.density). Every parameter is checked against its
 `Spec` (unit, type, range) when the scene loads; `--set key=value` overrides are applied to the raw
-tables first, so they are checked by exactly the same rules.
+tables first, so they are checked by exactly the same rules. The models' tables, and the models a
+scene may run, are the registry's (flowsim_core.models).
 """
 
 from __future__ import annotations
@@ -20,14 +21,17 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from . import models
 from .domain import Domain
 from .params import MAX_COORDINATE, MIN_DT, ParamError, Spec, brief, check_section, short
-from .water import WaterParams
+from .water_params import WaterParams
 
 MAX_SCENE_BYTES = 1 << 20  # a scene file is a page of TOML; a bigger one is not a scene
 MAX_OBSTACLES = 100  # [[obstacle]] tables: each builds a distance grid when the scene starts
@@ -37,7 +41,7 @@ SCENE_SPECS = {
     "title": Spec("str", "", "one line for listings", default=""),
     "description": Spec("str", "", "what the scene shows", default=""),
     "dimension": Spec("int", "", "2 (the plane z = 0) or 3", required=True, lo=2, hi=3),
-    "models": Spec("list", "", "the models the scene runs", required=True, choices=("water", "smoke", "fire")),
+    "models": Spec("list", "", "the models the scene runs", required=True, choices=models.MODEL_NAMES),
     "steps": Spec("int", "steps", "default length of `flowsim run`", default=500, lo=1, hi=10_000_000),
     "save_every": Spec("int", "steps", "default frame interval of `flowsim run`", default=10, lo=1, hi=1_000_000),
     "seed": Spec("int", "", "default random seed", default=0, lo=0, hi=2**63 - 1),
@@ -99,6 +103,52 @@ class Scene:
         for item in overrides:
             apply_override(raw, item)
         return scene_from_tables(raw)
+
+    def with_value(self, key: str, value: Any) -> Scene:
+        """The scene with one parameter set (`water.alpha`, `smoke.eddies.wind`, `scene.dt`, ...),
+        by the same rules as the scene file: a Python value (text is read as a `--set` value is).
+
+        A setting of a model's table (or of a table nested in it) is checked once, by its Spec, and
+        replaces that table's frozen parameters alone (their `replaced`, which keeps the rules that
+        tie it to the table's other settings), then the scene's speed limit is checked; any other
+        key (an obstacle's, an emitter's, the domain's) rebuilds the scene from its tables. Raises
+        ParamError; this scene is never changed."""
+        if not isinstance(key, str):
+            raise ParamError(f"no parameter {brief(key)}")
+        key, value = key.strip(), _plain(value)
+        scene = self._with_setting(key, value)
+        if scene is not None:
+            return scene
+        raw = copy.deepcopy(self.raw)
+        set_value(raw, key, value)
+        return scene_from_tables(raw)
+
+    def _with_setting(self, key: str, value: Any) -> Scene | None:
+        """with_value's one-setting path; None where `key` is not a setting of a model's table that
+        the scene's file holds (with_value then rebuilds, and says what is wrong)."""
+        parts = key.split(".")
+        table = parts[0]
+        if len(parts) < 2 or not isinstance(self.raw.get(table), dict):
+            return None
+        models_params = dict(self.models_params)  # a new dict, as after any change of a setting
+        if key == "scene.dt":
+            scene = replace(self, dt=SCENE_SPECS["dt"].coerce(key, value), models_params=models_params)
+        else:
+            entry = next((e for e in models.MODELS if e.name == table), None)
+            params = entry.params_of(self) if entry is not None else self.models_params.get(table)
+            if params is None:
+                return None
+            params = _replaced(params, table, parts[1:], value, self.raw[table])
+            if params is None:
+                return None
+            held = {}
+            if entry is not None and entry.scene_field is not None:
+                held[entry.scene_field] = params
+            else:
+                models_params[table] = params
+            scene = replace(self, models_params=models_params, **held)
+        check_speeds(scene.domain, scene.water.dt if scene.water is not None else scene.dt, scene.water, models_params)
+        return replace(scene, raw=_with_raw(self.raw, parts, value))
 
 
 def list_scenes() -> list[Scene]:
@@ -202,6 +252,22 @@ def apply_override(raw: dict, item: str) -> None:
         raise ParamError(f"--set {brief(item)}: expected key=value")
     key, _, text = item.partition("=")
     key = key.strip()
+    node, last = _parent_table(raw, key, item)
+    try:
+        node[last] = parse_value(text.strip())  # unknown keys are refused by the table's own check
+    except ParamError as exc:
+        raise ParamError(f"--set {key}: {exc}") from None
+
+
+def set_value(raw: dict, key: str, value: Any) -> None:
+    """apply_override with a value instead of its text."""
+    node, last = _parent_table(raw, key, key)
+    node[last] = value  # unknown keys are refused by the table's own check
+
+
+def _parent_table(raw: dict, key: str, item: str) -> tuple[dict, str]:
+    """The table of `raw` that holds dotted `key`, and the key's last part (`item`: what was asked
+    for, in the messages)."""
     parts = key.split(".")
     if not all(parts) or len(key) > 200:
         raise ParamError(f"--set {brief(item)}: the key {brief(key)} is malformed")
@@ -222,25 +288,81 @@ def apply_override(raw: dict, item: str) -> None:
         raise ParamError(f"--set {key}: name a key of one item, e.g. {key}.0.<key>")
     if not isinstance(node, dict):
         raise ParamError(f"--set {key}: unknown parameter")
-    try:
-        node[last] = parse_value(text.strip())  # unknown keys are refused by the table's own check
-    except ParamError as exc:
-        raise ParamError(f"--set {key}: {exc}") from None
+    return node, last
+
+
+PLAIN_KINDS = ("float", "int", "bool", "str", "vector")  # a Spec's kinds that one value sets
+
+
+def _replaced(params, section: str, parts: list[str], value: Any, raw: dict):
+    """`params` (a table's checked parameters, `raw` its table) with the setting at `parts` set to
+    `value`, checked by its Spec; None where `parts` is not a plain setting of it."""
+    specs = getattr(params, "SPECS", None)
+    spec = None if specs is None else specs.get(parts[0])
+    if spec is None:
+        return None
+    name, rest = parts[0], parts[1:]
+    if rest:  # a setting of a nested table ([smoke.eddies])
+        inner = raw.get(name)
+        if spec.kind != "table" or not isinstance(inner, dict):
+            return None
+        child = _replaced(getattr(params, name), f"{section}.{name}", rest, value, inner)
+        return None if child is None else params.replaced(raw, section, **{name: child})
+    if spec.kind not in PLAIN_KINDS:
+        return None
+    # vectors: the water's of its scene's dimension; the smoke's, fire's and eddies' tables are
+    # checked as 2D (params.split_structured)
+    checked = spec.coerce(f"{section}.{name}", value, getattr(params, "dimension", 2))
+    return params.replaced(raw, section, **{name: checked})
+
+
+def _with_raw(raw: dict, parts: list[str], value: Any) -> dict:
+    """`raw` with the setting at `parts` set: the tables along its path copied, the rest shared (a
+    scene's tables are never changed in place)."""
+    out = dict(raw)
+    node = out
+    for part in parts[:-1]:
+        node[part] = dict(node[part])
+        node = node[part]
+    node[parts[-1]] = value
+    return out
+
+
+def _plain(value: Any, top: bool = True) -> Any:
+    """A value as a scene's tables hold it, what a TOML literal of it reads as: Python numbers and
+    booleans, a list for a vector; text is read as a `--set` value (parse_value), anything else is
+    text."""
+    if isinstance(value, str):
+        return parse_value(value) if top else value
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_plain(v, top=False) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    return str(value)
 
 
 def scene_from_tables(raw: dict) -> Scene:
-    known = {"scene", "domain", "water", "obstacle", "quality", *_model_tables()}
+    tables = models.tables()
+    known = {"scene", "domain", "obstacle", "quality", *tables}
     for key in raw:
         if key not in known:
             raise ParamError(f"{key}: unknown table (known: {', '.join(sorted(known))})")
     meta = check_section("scene", raw.get("scene", {}), SCENE_SPECS)
     dim = meta["dimension"]
     domain = Domain.from_table(raw.get("domain", {}), dim)
-    water = None
-    if "water" in meta["models"]:
-        water = WaterParams.from_table(raw.get("water", {}), dim)
-    elif "water" in raw:
-        raise ParamError("water: the scene has a [water] table but 'water' is not in scene.models")
+    checked = {}  # table -> its checked parameters, for the tables the scene's models read
+    for table, parse in tables.items():
+        needed = models.table_needed(table, meta["models"])
+        if table in raw and not needed:
+            raise ParamError(f"{table}: the scene has a [{table}] table but does not run the model (scene.models)")
+        if needed:
+            checked[table] = parse(raw.get(table, {}), dim)
+    held = {entry.scene_field: checked.pop(entry.name, None) for entry in models.MODELS if entry.scene_field}
+    water = held.get("water")
     obstacles = []
     tables = raw.get("obstacle", [])
     if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
@@ -253,20 +375,14 @@ def scene_from_tables(raw: dict) -> Scene:
         rotate = v["rotate"] or (0.0, 0.0, 0.0)
         rotate = OBSTACLE_SPECS["rotate"].coerce(f"obstacle[{k}].rotate", rotate, 3)
         obstacles.append(ObstacleSpec(v["mesh"], translate, rotate, v["scale"]))
-    models_params = {}
-    for table, parse in _model_tables().items():
-        if table in raw and not _needed(table, meta["models"]):
-            raise ParamError(f"{table}: the scene has a [{table}] table but does not run the model (scene.models)")
-        if _needed(table, meta["models"]):
-            models_params[table] = parse(raw.get(table, {}))
     if water is None and meta["dt"] is None:
         raise ParamError("scene.dt: missing (a scene without water sets its time step here, in s)")
-    check_speeds(domain, water.dt if water is not None else meta["dt"], water, models_params)
+    check_speeds(domain, water.dt if water is not None else meta["dt"], water, checked)
     return Scene(
         name=meta["name"], title=meta["title"], description=meta["description"], dimension=dim,
         models=meta["models"], steps=meta["steps"], save_every=meta["save_every"], seed=meta["seed"], dt=meta["dt"],
-        domain=domain, water=water, obstacles=tuple(obstacles), models_params=models_params,
-        raw=copy.deepcopy(raw), quality=_quality_table(raw),
+        domain=domain, obstacles=tuple(obstacles), models_params=checked,
+        raw=copy.deepcopy(raw), quality=_quality_table(raw), **held,
     )
 
 
@@ -301,19 +417,3 @@ def check_speeds(domain: Domain, dt: float, water, models_params: dict) -> None:
         if speed > limit:
             raise ParamError(f"{key}: {what} = {speed:.4g} m/s is over the scene's speed limit of {limit:.4g} m/s "
                              f"(it would cross the domain's {extent:.4g} m in one {dt:.4g} s step)")
-
-
-def _model_tables() -> dict:
-    """Tables of the smoke and fire models: name -> parser(raw_table). Each nests its own
-    [<table>.eddies] table (the flame has its own eddy arrangement, MODEL.md §3)."""
-    from .density import DensityParams
-    from .fire import FireParams
-    from .smoke import SmokeParams
-
-    return {"smoke": SmokeParams.from_table, "fire": FireParams.from_table, "image": DensityParams.from_table}
-
-
-def _needed(table: str, models: tuple[str, ...]) -> bool:
-    if table == "image":
-        return "smoke" in models or "fire" in models
-    return table in models

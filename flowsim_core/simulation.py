@@ -13,20 +13,22 @@ from dataclasses import asdict, replace
 import numpy as np
 
 from .density import render
-from .fire import fire_colours, init_fire, step_fire, take_extinguished
-from .jit import serial_if_small
+from .fire import fire_colours
+from .models import MODELS, STEP_ORDER
 from .obstacles import Obstacle, ObstacleSet
 from .params import ParamError, brief
 from .scenes import Scene
-from .settle_cache import settled_water
-from .smoke import add_smoke, init_smoke, step_smoke
-from .water import WATER_SPECS, WaterState, step_water
+from .water_params import WATER_SPECS
 
 DT_SPEC = WATER_SPECS["dt"]  # water.dt's bounds, the same as scene.dt's (scenes.SCENE_SPECS)
 DT_RANGE = (DT_SPEC.lo, DT_SPEC.hi)  # s: the shortest and longest time step set_dt takes
 
 
 class Simulation:
+    """A scene's models, each state an attribute named as the model (`sim.water`, `sim.smoke`,
+    `sim.fire`: None where the scene does not run it), made, stepped, saved and restored as the
+    registry (flowsim_core.models) says."""
+
     def __init__(self, scene: Scene, seed: int | None = None, *, progress=None):
         """`progress(fraction done)`: called while the water settles (water.settle_water), when it
         is not read from the cache of settled states (settle_cache)."""
@@ -49,16 +51,16 @@ class Simulation:
         self.rng = np.random.default_rng(self.seed)
         self.step_count = 0
         self.time = 0.0
-        self.water: WaterState | None = None
-        self.smoke = None
-        self.fire = None
-        scene, domain = self.scene, self.scene.domain
-        if scene.water is not None:
-            self.water = settled_water(scene.water, domain, self.obstacles, progress=progress)
-        if "smoke" in scene.models_params:
-            self.smoke = init_smoke(scene.models_params["smoke"], domain, self.rng, self.obstacles)
-        if "fire" in scene.models_params:
-            self.fire = init_fire(scene.models_params["fire"], domain, self.rng, self.obstacles)
+        for entry in MODELS:
+            setattr(self, entry.name, None)
+        for entry in MODELS:  # in the registry's order: each draws from the random stream in turn
+            params = entry.params_of(self.scene)
+            if params is not None:
+                setattr(self, entry.name, entry.init(self, params, progress))
+
+    def states(self) -> dict:
+        """Each model's state (None: a model the scene does not run), by the model's name."""
+        return {entry.name: getattr(self, entry.name, None) for entry in MODELS}
 
     @property
     def dt(self) -> float:
@@ -66,24 +68,20 @@ class Simulation:
 
     @property
     def eddies(self):
-        """The eddy field on show: the flame's (Fig. 3.9), else the smoke's (None in a water scene)."""
-        for model in (self.fire, self.smoke):
-            if model is not None:
-                return model.eddies
+        """The eddy field on show: that of the first model in step order that has one (the flame's,
+        Fig. 3.9, before its smoke's); None in a water scene."""
+        for entry in STEP_ORDER:
+            eddies = getattr(getattr(self, entry.name, None), "eddies", None)
+            if eddies is not None:
+                return eddies
         return None
 
     def step(self) -> None:
-        scene, domain, dt = self.scene, self.scene.domain, self.dt
-        if self.water is not None:
-            step_water(self.water, scene.water, domain, self.obstacles)
-        if self.fire is not None:
-            with serial_if_small(len(self.fire.positions)):
-                step_fire(self.fire, scene.models_params["fire"], dt, self.rng, domain, self.obstacles)
-            positions, densities = take_extinguished(self.fire)
-            if self.smoke is not None and len(positions):  # a flame that goes out leaves smoke
-                add_smoke(self.smoke, scene.models_params["smoke"], positions, densities)
-        if self.smoke is not None:
-            step_smoke(self.smoke, scene.models_params["smoke"], dt, self.rng, domain, self.obstacles)
+        dt = self.dt
+        for entry in STEP_ORDER:
+            state = getattr(self, entry.name, None)
+            if state is not None:
+                entry.step(self, state, entry.params_of(self.scene))
         self.step_count += 1
         self.time += dt
 
@@ -104,12 +102,12 @@ class Simulation:
     def set_param(self, key: str, value) -> None:
         """Change one scene parameter live (`water.alpha`, `water.gravity`, ...), keeping the state.
 
-        The value is checked by the same rules as the scene file; on a ParamError nothing changes.
-        Parameters that shape the initial state (blocks) and the obstacles (`obstacle.0.translate`)
-        take effect at the next reset.
+        The value is checked by the same rules as the scene file (Scene.with_value: a setting of a
+        model's table is checked once, by its Spec, and replaces that model's parameters alone); on a
+        ParamError nothing changes. Parameters that shape the initial state (blocks) and the
+        obstacles (`obstacle.0.translate`) take effect at the next reset.
         """
-        text = value if isinstance(value, str) else _toml_literal(value)
-        self.scene = self.scene.with_overrides([f"{key}={text}"])
+        self.scene = self.scene.with_value(key, value)
 
     def set_dt(self, dt: float) -> None:
         """Change the time step alone, cheaply enough for every step (the viewer's auto dt): no
@@ -133,18 +131,15 @@ class Simulation:
     def snapshot(self) -> dict:
         """Everything `restore` needs to go back to this moment (the guard's last good state)."""
         return {
-            "water": _copy(self.water),
-            "smoke": _copy(self.smoke),
-            "fire": _copy(self.fire),
+            **{name: _copy(state) for name, state in self.states().items()},
             "rng": self.rng.bit_generator.state,
             "step_count": self.step_count,
             "time": self.time,
         }
 
     def restore(self, snap: dict) -> None:
-        self.water = _copy(snap["water"])
-        self.smoke = _copy(snap["smoke"])
-        self.fire = _copy(snap["fire"])
+        for entry in MODELS:
+            setattr(self, entry.name, _copy(snap[entry.name]))
         self.rng.bit_generator.state = snap["rng"]
         self.step_count = snap["step_count"]
         self.time = snap["time"]
@@ -176,16 +171,6 @@ class Simulation:
 
 def _copy(state):
     return None if state is None else state.copy()
-
-
-def _toml_literal(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_toml_literal(v) for v in value) + "]"
-    if isinstance(value, (int, float, np.floating, np.integer)):
-        return repr(float(value)) if isinstance(value, (float, np.floating)) else str(int(value))
-    return json.dumps(str(value))
 
 
 def build_obstacles(scene: Scene) -> ObstacleSet:

@@ -19,7 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from flowsim_core import Bounds, characteristic_speed, safe_bounds
+from flowsim_core import MODELS, Bounds, characteristic_speed, safe_bounds
 from flowsim_core.simulation import DT_RANGE
 
 SAFE_MARGIN = 1.5  # a margin above this is safe; from 1 to this, near the bound
@@ -27,19 +27,20 @@ LEVEL_COLOURS = {"safe": "#2b8a3e", "near": "#e67700", "outside": "#e03131"}  # 
 AUTO_FRACTION = 0.9  # auto dt: this fraction of the bound
 AUTO_RANGE = 16.0  # auto dt stays within the scene's dt / this and the scene's dt x this
 AUTO_FLOOR = 0.1  # auto dt backs off after a rollback, to this fraction of the bound at the least
-SPEED_ARRAYS = {"water": "velocities", "smoke": "velocity", "fire": "velocities"}
+SPEED_ARRAYS = {entry.name: entry.speed_arrays for entry in MODELS}  # each model's velocities (the registry's)
 
 
 def max_speed(sim) -> float:
     """The fastest particle's speed, m/s, over every model (a smoke particle that has not moved yet
     has a NaN velocity: left out)."""
     top = 0.0
-    for model, name in SPEED_ARRAYS.items():
-        v = getattr(getattr(sim, model, None), name, None)
-        if isinstance(v, np.ndarray) and v.ndim == 2 and len(v):
-            sq = np.einsum("ij,ij->i", v, v)
-            if np.any(sq >= 0):  # not all NaN
-                top = max(top, float(np.nanmax(sq)))
+    for model, names in SPEED_ARRAYS.items():
+        for name in names:
+            v = getattr(getattr(sim, model, None), name, None)
+            if isinstance(v, np.ndarray) and v.ndim == 2 and len(v):
+                sq = np.einsum("ij,ij->i", v, v)
+                if np.any(sq >= 0):  # not all NaN
+                    top = max(top, float(np.nanmax(sq)))
     return math.sqrt(top)
 
 

@@ -36,6 +36,7 @@ from .sliders import (
     round_up,
     slider_value,
     sliders_for,
+    spacing_of,
 )
 
 DT_KEYS = ("water.dt", "scene.dt")  # the dt sliders: auto dt sets dt instead
@@ -154,7 +155,10 @@ class Controls(CheckedPanel):
                 hint=spec.hint or None,
             )
         else:
-            base = np.linalg.norm(np.asarray(v0, dtype=float)) if spec.part in ("magnitude", "direction") else v0
+            if spec.part in ("magnitude", "direction"):
+                base = np.linalg.norm(np.asarray(v0, dtype=float))
+            else:  # a per_spacing slider's range is in spacings, as its value
+                base = value if spec.part == "per_spacing" else v0
             lo, hi, step = spec.bounds(float(base), scene)
             if spec.part == "int":  # whole numbers, held as floats (the class's docstring)
                 lo, hi, step = float(int(lo)), float(int(hi)), float(int(step))
@@ -202,6 +206,8 @@ class Controls(CheckedPanel):
             v.request_param(prefix + ".radius_range", tuple(value), origin)
         elif spec.part == "int":
             v.request_param(spec.key, int(value), origin)
+        elif spec.part == "per_spacing":
+            v.request_param(spec.key, float(value) * spacing_of(spec, v.scene), origin)
         else:
             v.request_param(spec.key, float(value), origin)
 

@@ -8,12 +8,14 @@ applied all the same: its sender is told which bound and by how much, and the li
 
 from __future__ import annotations
 
+import dataclasses
+
 from flowsim_core import Guard, ParamError, Simulation, lookup_param
 
 from .bounds import AutoDt, level, outside_text, settings_warning
 from .data import Origin, SceneInfo
 from .obstacle_map import ObstacleMap, set_pose
-from .sliders import OBSTACLE_SCALE, checked_number, checked_pose, checked_seed
+from .sliders import OBSTACLE_SCALE, checked_number, checked_pose, checked_seed, sliders_for
 
 MAX_PENDING_STEPS = 30  # Step clicks waiting at once: more are dropped
 
@@ -79,6 +81,16 @@ class RequestHandlers:
     def _do_param_reset(self, key: str, value, origin) -> None:
         if self._apply_param(key, value, origin):
             self._do_reset(None)
+            self._show_sliders_of(self.session.sim.scene)
+
+    def _show_sliders_of(self, scene) -> None:
+        """A setting that changes which sliders the scene has (the water's method: each has its
+        own, from the models' registry) rebuilds the panels for the scene as it now runs."""
+        info = self.session.info
+        if _slider_set(sliders_for(scene)) != _slider_set(sliders_for(info.scene)):
+            info = dataclasses.replace(info, scene=scene)
+            self.session.info = self.info = info
+            self._show_scene(info)
 
     def _do_auto_dt(self, on: bool) -> None:
         sim = self.session.sim
@@ -174,6 +186,10 @@ class RequestHandlers:
         self.obstacle_views = self.session.obstacles.views()
         if gizmos:
             self._panels.sync_gizmos(self.obstacle_views)
+
+
+def _slider_set(specs) -> list[tuple[str, str, str]]:
+    return [(s.key, s.part, s.label) for s in specs]
 
 
 def client_of(origin: Origin | None):

@@ -1,5 +1,5 @@
-"""The parameter sliders: which of a scene's parameters get one, its safe range around the scene's own
-value (the unit in its label), and how a slider's value maps to the parameter; and the checks of
+"""The parameter sliders: which of a scene's parameters get one (each model's, as its registry entry
+lists them: flowsim_core.models), and how a slider's value maps to the parameter; and the checks of
 every number a browser sends (`checked_number`, the seed's and the obstacle scale's ranges), made
 on the server whatever the browser's widget allows. No viser here.
 """
@@ -8,102 +8,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
-from flowsim_core import lookup_param
+from flowsim_core import MODELS, STEP_SLIDERS, Slider, lookup_param, nice_step
 
-
-@dataclass(frozen=True)
-class SliderSpec:
-    """One slider. `key` is the scene parameter set live (`Simulation.set_param`); `part` picks a
-    view of a vector parameter ("magnitude", "direction" in degrees) or "int"; `bounds(v0, scene)`
-    gives (lo, hi, step) from the scene's own value v0."""
-
-    key: str
-    label: str
-    bounds: Callable
-    part: str = ""
-    hint: str = ""
-
-
-def _scaled(lo_factor, hi_factor, floor_hi=0.0):
-    def bounds(v0, scene):
-        hi = max(hi_factor * v0, floor_hi)
-        return lo_factor * v0, hi, nice_step(hi)
-    return bounds
-
-
-def _fixed(lo, hi, step):
-    return lambda v0, scene: (lo, hi, step)
-
-
-def nice_step(span: float) -> float:
-    """A round step giving about 200 positions over `span`."""
-    if not span > 0:
-        return 1e-3
-    raw = span / 200.0
-    p = 10 ** math.floor(math.log10(raw))
-    return min((m * p for m in (1, 2, 5, 10) if m * p >= raw), default=raw)
-
-
-def _radius_bounds(v0, scene):
-    h = scene.water.spacing
-    lo = max(1.1 * h, scene.water.pressure_radius or 0.0)
-    hi = max(1.5 * v0, 2.0 * h)
-    return lo, hi, nice_step(hi - lo)
-
-
-def _budget_bounds(v0, scene):
-    return max(100, int(v0 // 10)), int(2 * v0), max(1, int(round(nice_step(2 * v0))))
-
-
-def _vector_bounds(lo, hi_floor, factor):
-    def bounds(v0, scene):
-        hi = max(hi_floor, factor * v0)
-        return lo, hi, nice_step(hi - lo)
-    return bounds
-
-
-WATER_SLIDERS = (
-    SliderSpec("water.alpha", "α pressure (m³/s²)", _scaled(0.0, 4.0), hint="rule (a): repulsion strength"),
-    SliderSpec("water.beta", "β viscosity (per clock)", _fixed(0.0, 1.0, 0.01),
-               hint="rule (c): pull toward the neighbours' velocity"),
-    SliderSpec("water.radius", "R perception (m)", _radius_bounds, hint="radius of the neighbourhood C"),
-    SliderSpec("water.gamma", "γ weight decay (1)", _fixed(0.0, 10.0, 0.1), hint="w(r) = exp(-γ r / R)"),
-    SliderSpec("water.gravity", "|g| gravity (m/s²)", _vector_bounds(0.0, 20.0, 2.0), part="magnitude"),
-    SliderSpec("water.gravity", "g direction (° from −y)", _fixed(-180.0, 180.0, 1.0), part="direction"),
-    SliderSpec("water.dt", "dt time step (s)", lambda v0, s: (v0 / 4, 2 * v0, nice_step(2 * v0)),
-               hint="beyond about 2x the scene's dt the flow can blow up (the guard rolls it back)"),
-    SliderSpec("water.budget", "water budget (particles)", _budget_bounds, part="int", hint="emitters pause at it"),
-)
-
-
-def eddy_sliders(prefix: str) -> tuple[SliderSpec, ...]:
-    return (
-        SliderSpec(f"{prefix}.wind", "wind speed (m/s)", _vector_bounds(0.0, 2.0, 3.0), part="magnitude"),
-        SliderSpec(f"{prefix}.wind", "wind direction (° from +x)", _fixed(-180.0, 180.0, 1.0), part="direction"),
-        SliderSpec(f"{prefix}.spawn_rate", "eddy spawn rate (per clock)", _scaled(0.0, 4.0, 1.0)),
-        SliderSpec(f"{prefix}.radius_min", "eddy radius range (m)", lambda v0, s: (0.0, 1.0, 0.01), part="range"),
-        SliderSpec(f"{prefix}.decay", "eddy decay (strength kept per clock)", _fixed(0.9, 1.0, 0.001)),
-    )
-
-
-SMOKE_SLIDERS = (
-    SliderSpec("smoke.dissipation", "smoke dissipation λ (per clock)", _fixed(0.0, 0.2, 0.001)),
-    SliderSpec("smoke.max_particles", "smoke budget (particles)", _budget_bounds, part="int"),
-)
-
-STEP_SLIDERS = (  # the time step of a scene without water
-    SliderSpec("scene.dt", "dt time step (s)", lambda v0, s: (v0 / 4, 2 * v0, nice_step(2 * v0))),
-)
-
-FIRE_SLIDERS = (
-    SliderSpec("fire.buoyancy", "fire buoyancy (m/s² per pressure)", _scaled(0.0, 4.0, 1.0)),
-    SliderSpec("fire.max_particles", "fire budget (particles)", _budget_bounds, part="int"),
-)
+SliderSpec = Slider  # a model's slider, as its registry entry gives it (flowsim_core.slider_specs)
 
 
 def _raw_has_parent(scene, key: str) -> bool:
@@ -117,11 +27,13 @@ def _raw_has_parent(scene, key: str) -> bool:
 
 
 def sliders_for(scene) -> list[SliderSpec]:
-    """The sliders of the models this scene uses, and only those."""
-    specs = list(WATER_SLIDERS) if scene.water is not None else []
-    for prefix in ("smoke.eddies", "fire.eddies", "eddies"):
-        specs += eddy_sliders(prefix)
-    specs += SMOKE_SLIDERS + FIRE_SLIDERS
+    """The sliders of the models this scene uses, and only those: each model's from its registry
+    entry (flowsim_core.models), those of the method it runs (`water.method`) first."""
+    specs = []
+    for entry in MODELS:
+        params = entry.params_of(scene)
+        if params is not None:
+            specs += entry.sliders_for(params)
     if scene.water is None:
         specs += STEP_SLIDERS
     out = []
@@ -177,7 +89,14 @@ def slider_value(spec: SliderSpec, scene):
         return (float(v), float(lookup_param(scene, prefix + ".radius_max")))
     if spec.part == "int":
         return int(v)
+    if spec.part == "per_spacing":
+        return float(v) / spacing_of(spec, scene)
     return float(v)
+
+
+def spacing_of(spec: SliderSpec, scene) -> float:
+    """The spacing of a per_spacing slider's table (`water.radius`: `water.spacing`)."""
+    return float(lookup_param(scene, spec.key.rsplit(".", 1)[0] + ".spacing"))
 
 
 def round_up(x: float) -> float:

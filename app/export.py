@@ -11,7 +11,9 @@
 Every output file is written under a temporary name in the output folder and renamed into place, so
 an export that fails leaves no truncated file under a real name; an existing file is replaced only
 with `force`. Bad input (no such file, a folder, not an .npz, an .npz that is not a flowsim run, an
-existing output) raises ParamError with one line, before anything is written.
+existing output) raises ParamError with one line, before anything is written. What the npz holds
+beyond the arrays named here is left out, as are the eddies and a density image of a 3D run (their
+rows have the 2D layout): the export writes the rest.
 """
 
 from __future__ import annotations
@@ -136,6 +138,10 @@ def _checked(a: dict[str, np.ndarray]) -> Run:
     if dim not in (2, 3) or len(box.get("lower", ())) != dim or len(box.get("upper", ())) != dim:
         raise ValueError("params has no dimension and domain box")
     frames = len(t)
+    a = dict(a)
+    if dim != 2:  # the eddies' rows and the density image have a 2D layout: a 3D run's are left out
+        for key in ("density", *(s.counts for s in SERIES if s.columns)):
+            a.pop(key, None)
     for s in SERIES:
         if s.counts not in a:
             continue

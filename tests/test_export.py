@@ -212,6 +212,21 @@ def test_csv_of_a_water_run_has_its_count_and_kinetic_energy(runs, tmp_path):
     assert np.allclose(c["water_mean_kinetic_energy"], ke, rtol=1e-12, atol=0)  # the same sums in another order
 
 
+def test_what_the_export_does_not_know_is_left_out(runs, tmp_path):
+    """A 3D run with eddies and a density volume (no model saves them yet) and an array of its own:
+    the water is exported as ever, the rest left out without an error."""
+    z = dict(np.load(runs["water3d"]))
+    n = len(z["t"])
+    z.update(eddy_counts=np.ones(n, np.int64), eddies=np.zeros((n, 7)),
+             density=np.zeros((n, 4, 4, 4), np.float32), rings=np.zeros((3, 2)))
+    run = tmp_path / "later.npz"
+    np.savez(run, **z)
+    out = export(run, "vtu", tmp_path / "vtu")
+    assert sorted(p.name for p in out.iterdir()) == ["water.pvd"] + [f"water_{k:04d}.vtu" for k in range(n)]
+    header, _ = read_csv(export(run, "csv", tmp_path / "csv") / "measures.csv")
+    assert header == ["t (s)", "water_count (1)", "water_mean_kinetic_energy (J/kg)"]
+
+
 # -- bad input --------------------------------------------------------------------------------------
 
 

@@ -1,7 +1,8 @@
 """The documents hold together: every "MODEL.md §n" in the code names a section of docs/MODEL.md,
-every relative link in README.md and docs/ reaches a file (and a heading, where it names one), and
-README stays a short user's guide. Each checker is also run on a made-up broken input, so that a
-check that finds nothing cannot pass by finding nothing."""
+every relative link in README.md and docs/ reaches a file (and a heading, where it names one),
+every test docs/security.md names exists, and README stays a short user's guide. Each checker is
+also run on a made-up broken input, so that a check that finds nothing cannot pass by finding
+nothing."""
 
 from __future__ import annotations
 
@@ -190,3 +191,31 @@ def test_readme_is_a_short_guide():
 def test_the_length_check_refuses_one_line_too_many():
     assert too_long("line\n" * README_MAX_LINES) is None
     assert too_long("line\n" * (README_MAX_LINES + 1)) == f"{README_MAX_LINES + 1} lines, over {README_MAX_LINES}"
+
+
+def named_tests(markdown: str) -> set[str]:
+    """The test functions and test files (`test_x`, `test_x.py`) a markdown text names."""
+    return set(re.findall(r"\b(test_[a-z0-9_]+)\b", markdown))
+
+
+def unknown_tests(names: set[str], tests_folder: Path) -> set[str]:
+    """The names that are neither a test file's stem nor a function defined in one under `tests_folder`."""
+    known = set()
+    for path in tests_folder.rglob("test_*.py"):
+        known.add(path.stem)
+        known.update(re.findall(r"^\s*def (test_[a-z0-9_]+)", path.read_text(encoding="utf-8"), re.MULTILINE))
+    return names - known
+
+
+def test_security_md_names_tests_that_exist():
+    """docs/security.md pins each hostile case to its test by name: a renamed or deleted test shows."""
+    names = named_tests((ROOT / "docs" / "security.md").read_text(encoding="utf-8"))
+    assert len(names) > 30, "hardly any test named: the pattern is wrong"
+    assert not unknown_tests(names, ROOT / "tests")
+
+
+def test_the_test_name_check_finds_a_missing_test(tmp_path):
+    (tmp_path / "test_here.py").write_text("def test_that_exists():\n    pass\n")
+    names = named_tests("`test_that_exists` in `test_here.py`; `test_that_was_renamed`, `test_nowhere.py`")
+    assert names == {"test_that_exists", "test_here", "test_that_was_renamed", "test_nowhere"}
+    assert unknown_tests(names, tmp_path) == {"test_that_was_renamed", "test_nowhere"}

@@ -101,3 +101,57 @@ def test_a_setting_is_a_bool_a_short_text_a_finite_number_or_a_short_vector():
 def test_what_a_message_shows_of_a_value_is_short():
     assert sl.brief("x" * 1000).endswith("…") and len(sl.brief("x" * 1000)) == 40
     assert sl.brief(10**5000) == "a number too long to show"
+
+
+# -- the sliders follow the water's method (flowsim_core.models: each method's own) -------------
+
+PAPER_KEYS = {"water.alpha", "water.beta", "water.gamma"}  # read by the paper's rules (a) and (c) only
+
+
+def _built_since(gui, start: int) -> dict:
+    """label -> handle of the sliders the panel made since `start` handles (its latest build)."""
+    return {h.label: h for h in gui.handles[start:] if h.kind == "slider"}
+
+
+def test_a_pbf_scene_s_panel_shows_pbf_s_sliders_and_each_moves_its_setting():
+    from tests.test_presenter_sweep import presenter, run
+
+    loop, gui, notes = presenter("dam-break-2d", "draft")  # the draft level runs water.method = "pbf"
+    scene = loop.session.sim.scene
+    assert scene.water.method == "pbf"
+    shown = _built_since(gui, 0)
+    assert not any(label[0] in "αβγ" for label in shown), sorted(shown)
+    assert not {s.key for s in sl.sliders_for(scene)} & PAPER_KEYS
+    h = scene.water.spacing
+    # label -> (what the browser sends, the key, the value it must take: h_k/h is in spacings)
+    moves = {
+        "K iterations (per step)": (5.0, "water.pbf_iterations", 5),
+        "XSPH c (per clock)": (0.1, "water.pbf_xsph", 0.1),
+        "ε relaxation (× D_rest)": (0.02, "water.pbf_relaxation", 0.02),
+        "h_k/h kernel support (× spacing)": (2.5, "water.radius", 2.5 * h),
+    }
+    assert shown["h_k/h kernel support (× spacing)"].value == pytest.approx(scene.water.radius / h, rel=1e-12)
+    for label, (sent, key, taken) in moves.items():
+        shown[label].fire(sent)
+        run(loop, notes, 2)
+        # rel 1e-12: h_k/h times h rounds by an ulp or so; the others are taken exactly
+        assert lookup_param(loop.session.sim.scene, key) == pytest.approx(taken, rel=1e-12), label
+    assert loop.session.sim.step_count == 8 and not notes.titled("Step rolled back"), notes.sent
+    assert not notes.titled("Setting refused") and not notes.titled("Refused"), notes.sent
+
+
+def test_switching_the_method_rebuilds_the_panel_with_the_method_s_sliders():
+    from tests.test_presenter_sweep import presenter, run
+
+    loop, gui, notes = presenter("dam-break-2d", "balanced")  # the paper's method
+    assert {"α pressure (m³/s²)", "β viscosity (per clock)", "γ weight decay (1)"} <= set(_built_since(gui, 0))
+    for method, present, absent in (("pbf", "K iterations (per step)", "α pressure (m³/s²)"),
+                                    ("paper", "α pressure (m³/s²)", "K iterations (per step)")):
+        start = len(gui.handles)
+        gui.latest("Water method").fire(method)
+        run(loop, notes, 2)
+        assert loop.session.sim.scene.water.method == method
+        shown = _built_since(gui, start)
+        assert present in shown and absent not in shown, sorted(shown)
+        assert "|g| gravity (m/s²)" in shown and "dt time step (s)" in shown  # both methods'
+    assert not notes.titled("Step rolled back"), notes.sent

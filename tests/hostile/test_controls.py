@@ -664,6 +664,27 @@ def test_snapshots_wait_one_at_a_time_on_a_browser_that_never_answers(viewer, ho
     assert_unharmed(viewer, before, hostile, watcher)
 
 
+def test_a_slider_the_method_hid_changes_nothing(viewer, hostile, watcher):
+    """With water.method = "pbf" the panel shows PBF's sliders and not the paper's α (which PBF
+    never reads): a value a browser still sends to the α slider it had changes nothing."""
+    alpha = hostile.wait_uuid("α pressure (m³/s²)")
+    shown = viewer.scene.water.alpha
+    hostile.set_value("Water method", "pbf")
+    try:
+        hostile.wait_uuid("K iterations (per step)")
+        wait_until(lambda: alpha in hostile.removed and viewer.scene.water.method == "pbf", 20, "the α slider gone")
+        before = state(viewer)
+        for value in (0.9 * shown, 0.0, 1e30, math.nan):
+            hostile.update(alpha, value=value)
+        hostile.wait_frames(5, 20)
+        assert viewer.scene.water.alpha == shown
+        assert_unharmed(viewer, before, hostile, watcher)
+    finally:
+        hostile.set_value("Water method", "paper")
+        wait_until(lambda: viewer.scene.water.method == "paper", 20, "the paper's method back")
+        hostile.wait_for(lambda: hostile.uuid_of("α pressure (m³/s²)") not in (None, alpha), 20, "a new α slider")
+
+
 def sender(viewer):
     """The viser ClientHandle of the module's hostile client: the first to connect, and connected
     throughout (every other client connects after it)."""

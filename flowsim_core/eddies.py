@@ -1,5 +1,6 @@
 """The eddies of the smoke and fire models (MODEL.md §2; the paper's §3.1): their birth, motion,
-growth and decay. The velocity field they make, wind + Rankine eddies, is `eddy_field.py`.
+growth and decay. The velocity field they make, wind + Rankine eddies, is `eddy_field.py`; their
+parameters and the layout of their state, `eddy_params.py`.
 
 Life of an eddy, each clock (`step_eddies`, phases in this order):
   move    free eddies move with the wind plus the OTHER eddies' velocity at their centre (an eddy

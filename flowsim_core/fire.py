@@ -25,6 +25,8 @@ Each clock (`step_fire`, phases in this order):
 Colour (`fire_colours`): white for P >= white_above (the densest, taken to be the hottest), yellow
 for yellow_above <= P < white_above, red below; the pressure shown is the one computed this clock
 (from the positions before the move).
+
+The parameters (FireParams) are in fire_params.py.
 """
 
 from __future__ import annotations

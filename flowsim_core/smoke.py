@@ -47,7 +47,8 @@ with no wind and no eddies nothing leaves it and it emits nothing after its init
 
 Ledger: emitted = present + dissipated + removed + left_domain, to round-off, at every clock.
 
-Speed (`flowsim bench smoke`): the kernels are in smoke_kernels.py. The particles stay in cell
+The parameters (SmokeParams) are in smoke_params.py. Speed (`flowsim bench smoke`): the kernels are
+in smoke_kernels.py. The particles stay in cell
 order, which also keeps the field lookups (eddies' binned registrations) in cache.
 """
 

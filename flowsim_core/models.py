@@ -195,13 +195,6 @@ MODELS: tuple[ModelEntry, ...] = (WATER, SMOKE, FIRE)
 MODEL_NAMES = tuple(entry.name for entry in MODELS)
 STEP_ORDER: tuple[ModelEntry, ...] = tuple(sorted(MODELS, key=lambda entry: entry.step_order))
 
-def model(name: str) -> ModelEntry:
-    """The entry of model `name` (KeyError: no such model)."""
-    for entry in MODELS:
-        if entry.name == name:
-            return entry
-    raise KeyError(name)
-
 
 def tables() -> dict[str, Callable]:
     """Every table a model reads, its own and the others it names: name -> parser(raw, dimension)."""

@@ -29,22 +29,26 @@ STRAY_PASSES = 4  # walls-then-obstacles passes for a stray; a corner's bounces 
 
 
 def collide(domain: Domain, obstacles, x_old: np.ndarray, x_new: np.ndarray, v: np.ndarray, skin: float,
-            restitution: float) -> tuple[np.ndarray, int]:
+            restitution: float, clearance: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Walls, then obstacles, then the strays (module docstring), in place on x_new and v ((N, D)
     float64, m and m/s).
 
     x_old: (N, D) the positions before the move (the start of each path). skin: m kept between a
-    particle and any surface. Returns (left: (N,) bool, beyond an open face; hits: the obstacle
-    collisions, counted in the first pass). `obstacles` may be None or empty.
+    particle and any surface. clearance: None, or the obstacles' per-particle bound carried from
+    one call to the next (ObstacleSet.collide_flags). Returns (left: (N,) bool, beyond an open face;
+    hits: the obstacle collisions, counted in the first pass). `obstacles` may be None or empty.
     """
     lower, upper, open_mask = domain.arrays()
     left = np.zeros(len(x_new), dtype=np.bool_)
     collide_walls(x_new, v, lower, upper, open_mask, restitution, skin, left)
     hits = 0
     if obstacles is not None and len(obstacles):
-        hits = int(obstacles.collide(x_old, x_new, v, skin, restitution))
+        moved = np.flatnonzero(obstacles.collide_flags(x_old, x_new, v, skin, restitution, clearance))
+        hits = len(moved)
         if hits:  # only an obstacle's bounce can leave a particle beyond a wall the walls put it inside
-            _settle_strays(obstacles, x_old, x_new, v, skin, restitution, lower, upper, open_mask, left)
+            settled = _settle_strays(obstacles, x_old, x_new, v, skin, restitution, lower, upper, open_mask, left, moved)
+            if clearance is not None:
+                clearance[settled] = 0.0  # moved again after the bound was taken: only d >= skin is known
     return left, hits
 
 
@@ -74,12 +78,17 @@ def _strays(x, lower, upper, open_mask, skin, left, out):
     return k
 
 
-def _settle_strays(obstacles, x_old, x_new, v, skin, restitution, lower, upper, open_mask, left) -> None:
-    """The strays' walls-then-obstacles passes, on gathered copies of their rows (they are few)."""
-    idx = strays(x_new, lower, upper, open_mask, skin, left)
+def _settle_strays(obstacles, x_old, x_new, v, skin, restitution, lower, upper, open_mask, left, moved) -> np.ndarray:
+    """The strays' walls-then-obstacles passes, on gathered copies of their rows (they are few).
+    `moved`: the rows the obstacles moved, the only ones the walls' pass may have left to do.
+    Returns the rows it moved."""
+    flags = left[moved]
+    idx = moved[strays(x_new[moved], lower, upper, open_mask, skin, flags)]
+    left[moved] |= flags
+    settled = idx
     for _ in range(STRAY_PASSES):
         if not len(idx):
-            return
+            return settled
         xo, xn, vs = x_old[idx].copy(), x_new[idx].copy(), v[idx].copy()
         gone = np.zeros(len(idx), dtype=np.bool_)
         with serial_if_small(len(idx)):  # a few rows: waking the threads would cost more than the pass
@@ -90,3 +99,4 @@ def _settle_strays(obstacles, x_old, x_new, v, skin, restitution, lower, upper, 
         left[idx] |= gone
         idx = idx[still]
     x_new[idx] = x_old[idx]  # still beyond a wall: back to where the step began, clear of everything
+    return settled

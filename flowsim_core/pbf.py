@@ -153,11 +153,12 @@ def step_pbf(state, params, domain, obstacles, dt: float) -> np.ndarray:
     if params.emitters or params.sinks:
         hold_kernel(x0, state.velocities, v_pred, *_zone_arrays(params, x0.shape[1]), held)
     x_pred = x0 + dt * v_pred
-    _, collisions = collide(domain, obstacles, x0, x_pred, scratch, skin, e)  # who left: after the last iteration
+    clearance = np.full(len(x0), -1.0)  # the obstacles' bound, carried through the step's collisions
+    _, collisions = collide(domain, obstacles, x0, x_pred, scratch, skin, e, clearance)  # who left: after the last iteration
 
     # 2. bin by x* so that each particle's neighbours lie close in memory; the list for the step
     grid = CellGrid.build(x_pred, params.radius)
-    x0, x_pred, state.ids, held = (gather(a, grid.order) for a in (x0, x_pred, state.ids, held))
+    x0, x_pred, state.ids, held, clearance = (gather(a, grid.order) for a in (x0, x_pred, state.ids, held, clearance))
     image_skin = params.radius if state.image_skin is None else state.image_skin
     constraint = DensityConstraint(x_pred, grid, held, params, domain, image_skin)
     x_listed = x_pred.copy()
@@ -166,7 +167,7 @@ def step_pbf(state, params, domain, obstacles, dt: float) -> np.ndarray:
     x_next = np.empty_like(x_pred)
     for _ in range(params.pbf_iterations):
         constraint.project(x_pred, x_next)
-        left, hits = collide(domain, obstacles, x_pred, x_next, scratch, skin, e)
+        left, hits = collide(domain, obstacles, x_pred, x_next, scratch, skin, e, clearance)
         collisions += hits
         x_pred, x_next = x_next, x_pred
     state.image_skin = min(IMAGE_SKIN_MOVES * largest_move(x_listed, x_pred), IMAGE_SKIN_CAP * params.radius)

@@ -501,6 +501,52 @@ def test_set_queries_and_guards():
         s.collide(x_old, x_new, v, skin=-1.0)
 
 
+def three_rocks(h=0.05):
+    """Three obstacles whose grid boxes overlap pairwise: a sphere, a rotated box and a moved plate."""
+    return ob.ObstacleSet([
+        ob.Obstacle.from_mesh(trimesh.creation.icosphere(subdivisions=3, radius=0.3), 3, h, name="sphere"),
+        ob.Obstacle.from_mesh(trimesh.creation.box(extents=[0.4, 0.3, 0.5]), 3, h, translate=(0.45, 0.1, 0.0),
+                              rotate_deg=(10.0, 35.0, 0.0), name="box"),
+        ob.Obstacle.from_file(MESHES / "plate.stl", 3, h, translate=(-0.4, 0.0, 0.2), scale=0.5),
+    ])
+
+
+def test_a_set_of_obstacles_reads_the_nearest_of_their_fields():
+    # the set's field reads only the grids that can be nearest (field._sdf_min); it must equal the
+    # minimum over the obstacles' own fields, each read alone, exactly (the same arithmetic)
+    s = three_rocks()
+    points = np.random.default_rng(3).uniform(-1.0, 1.0, (20000, 3))
+    alone = [ob.ObstacleSet([o]).signed_distance(points) for o in s]
+    np.testing.assert_array_equal(s.signed_distance(points), np.min(alone, axis=0))
+
+
+def test_a_carried_clearance_changes_no_collision_and_bounds_the_distance():
+    # PBF's iterations carry each particle's clearance from one collision pass to the next
+    # (ObstacleSet.collide_flags): a particle whose clearance covers its move skips the field. The
+    # outcome must be the one without it, bit for bit, and the clearance a true lower bound of the
+    # distance beyond the skin, over a chain of moves large (1/4 of a grid box's margin) and small
+    s, skin = three_rocks(), 0.02
+    rng = np.random.default_rng(4)
+    x = rng.uniform(-1.0, 1.0, (20000, 3))
+    x = x[s.signed_distance(x) >= skin]
+    carried = np.full(len(x), -1.0)
+    x_fresh, x_carried = x.copy(), x.copy()
+    v_fresh, v_carried = np.zeros_like(x), np.zeros_like(x)
+    for size in (0.05, 0.01, 0.003, 0.003, 0.001, 0.05):
+        move = rng.normal(size=x.shape) * size
+        old_fresh, old_carried = x_fresh.copy(), x_carried.copy()
+        x_fresh += move
+        x_carried += move
+        hits_fresh = s.collide_flags(old_fresh, x_fresh, v_fresh, skin, 0.5)
+        hits_carried = s.collide_flags(old_carried, x_carried, v_carried, skin, 0.5, carried)
+        np.testing.assert_array_equal(hits_carried, hits_fresh)
+        np.testing.assert_array_equal(x_carried, x_fresh)
+        np.testing.assert_array_equal(v_carried, v_fresh)
+        assert np.all(carried >= 0.0)
+        assert np.all(s.signed_distance(x_carried) - skin >= carried - 1e-12)
+    assert np.count_nonzero(hits_fresh) > 50  # the chain reached the surfaces
+
+
 # ------------------------------------------------------------------------------------------------
 # paths that cannot be traced (issue 10, item 1): run in a child process, so that a kernel that
 # loops for ever fails by its timeout instead of hanging the suite
@@ -525,7 +571,8 @@ x_old = np.array([[-0.5 - skin - 1e-12, -0.3, 0.0]])
 x_new = x_old + [[0.0, 0.6, 0.0]]
 v = np.array([[0.0, 0.6, 0.0]])
 hit = np.zeros(1, np.int8)
-collide_kernel(*s._packed(), x_old, x_new, v, s.min_skin if s.min_skin > skin else skin, 1.0, 0.0, 3, hit)
+collide_kernel(*s._packed(), x_old, x_new, v, s.min_skin if s.min_skin > skin else skin, 1.0, 0.0, 3, hit,
+               np.full(1, -1.0))
 assert hit[0] == TRACE_LOST and (x_new == x_old).all() and (v == 0).all(), (hit, x_new, v)
 print("ok")
 """

@@ -376,7 +376,11 @@ def test_bench_pbf_times_an_iteration_against_a_paper_step():
 
     (row,) = bench_pbf([400], dimension=2, repeats=1, steps=1, iterations=2)
     assert row["particles"] == 400 and row["iterations"] == 2
-    assert row["iteration_vs_paper_step"] == pytest.approx(row["ms_per_iteration"] / row["ms_per_paper_step"], rel=0.02)
+    # the ratio is printed to 2 decimals (half a unit: 0.005) and the times to 3 (half a unit each:
+    # 0.0005 ms, a share 0.0005 / ms of the ratio computed back from them)
+    it, paper = row["ms_per_iteration"], row["ms_per_paper_step"]
+    rounding = 0.005 + (it / paper) * (0.0005 / it + 0.0005 / paper)
+    assert row["iteration_vs_paper_step"] == pytest.approx(it / paper, abs=rounding)
 
 
 def test_flowsim_bench_pbf_prints_its_rows_as_json(capsys):

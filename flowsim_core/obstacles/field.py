@@ -58,7 +58,14 @@ POSE_R10, POSE_R11, POSE_R12 = 7, 8, 9
 POSE_R20, POSE_R21, POSE_R22 = 10, 11, 12
 POSE_TX, POSE_TY, POSE_TZ = 13, 14, 15  # translation t (world)
 POSE_SCALE = 16  # uniform scale s
-POSE_COLUMNS = 17
+# derived from the columns above by `derive_grid_map` (the kernels multiply where they would divide):
+# u = A (x_world - t) - origin / spacing, the point's place in grid cells, with A = R^T / (s spacing)
+POSE_A00, POSE_A01, POSE_A02 = 17, 18, 19
+POSE_A10, POSE_A11, POSE_A12 = 20, 21, 22
+POSE_A20, POSE_A21, POSE_A22 = 23, 24, 25
+POSE_UX, POSE_UY, POSE_UZ = 26, 27, 28  # origin / spacing
+POSE_CELL = 29  # s spacing: a grid cell in world metres
+POSE_COLUMNS = 30
 # the same columns as slices, for packing (Python only)
 POSE_ORIGIN = slice(POSE_ORIGIN_X, POSE_ORIGIN_Z + 1)
 POSE_ROTATION = slice(POSE_R00, POSE_R22 + 1)
@@ -66,25 +73,35 @@ POSE_TRANSLATION = slice(POSE_TX, POSE_TZ + 1)
 GRID_SHAPE = slice(GRID_NX, GRID_NZ + 1)
 
 
+def derive_grid_map(fp: np.ndarray) -> None:
+    """Fill the derived columns of pose rows `fp` (K, POSE_COLUMNS) from their pose and grid columns."""
+    rotation = fp[:, POSE_ROTATION].reshape(-1, 3, 3)
+    cell = fp[:, POSE_SCALE] * fp[:, POSE_SPACING]
+    fp[:, POSE_A00:POSE_A22 + 1] = (rotation.transpose(0, 2, 1) / cell[:, None, None]).reshape(-1, 9)
+    fp[:, POSE_UX:POSE_UZ + 1] = fp[:, POSE_ORIGIN] / fp[:, POSE_SPACING, None]
+    fp[:, POSE_CELL] = cell
+
+
 @numba.njit(inline="always", **JIT)
-def _sdf_one(values, ip, fp, k, x, y, z):
-    """World-frame signed distance of obstacle k at (x, y, z) and its (unnormalised) gradient."""
-    s = fp[k, POSE_SCALE]
+def _grid_place(fp, k, x, y, z):
+    """World point -> its place in obstacle k's grid, in cells (node (0, 0, 0) at 0)."""
     dx = x - fp[k, POSE_TX]
     dy = y - fp[k, POSE_TY]
     dz = z - fp[k, POSE_TZ]
-    # local = R^T (p - t) / s
-    lx = (fp[k, POSE_R00] * dx + fp[k, POSE_R10] * dy + fp[k, POSE_R20] * dz) / s
-    ly = (fp[k, POSE_R01] * dx + fp[k, POSE_R11] * dy + fp[k, POSE_R21] * dz) / s
-    lz = (fp[k, POSE_R02] * dx + fp[k, POSE_R12] * dy + fp[k, POSE_R22] * dz) / s
-    h = fp[k, POSE_SPACING]
+    return (fp[k, POSE_A00] * dx + fp[k, POSE_A01] * dy + fp[k, POSE_A02] * dz - fp[k, POSE_UX],
+            fp[k, POSE_A10] * dx + fp[k, POSE_A11] * dy + fp[k, POSE_A12] * dz - fp[k, POSE_UY],
+            fp[k, POSE_A20] * dx + fp[k, POSE_A21] * dy + fp[k, POSE_A22] * dz - fp[k, POSE_UZ])
+
+
+@numba.njit(inline="always", **JIT)
+def _sdf_one(values, ip, fp, k, x, y, z):
+    """World-frame signed distance of obstacle k at (x, y, z) and its gradient (unnormalised, in
+    the grid's units per cell: only its direction is used)."""
     off = ip[k, GRID_OFFSET]
     nx = ip[k, GRID_NX]
     ny = ip[k, GRID_NY]
     nz = ip[k, GRID_NZ]
-    ux = (lx - fp[k, POSE_ORIGIN_X]) / h
-    uy = (ly - fp[k, POSE_ORIGIN_Y]) / h
-    uz = (lz - fp[k, POSE_ORIGIN_Z]) / h
+    ux, uy, uz = _grid_place(fp, k, x, y, z)
     cx = min(max(ux, 0.0), nx - 1.0)
     cy = min(max(uy, 0.0), ny - 1.0)
     cz = min(max(uz, 0.0), nz - 1.0)
@@ -105,8 +122,8 @@ def _sdf_one(values, ip, fp, k, x, y, z):
         v01 = values[base + sy]
         v11 = values[base + sx + sy]
         d = (1 - fx) * ((1 - fy) * v00 + fy * v01) + fx * ((1 - fy) * v10 + fy * v11)
-        gx = ((1 - fy) * (v10 - v00) + fy * (v11 - v01)) / h
-        gy = ((1 - fx) * (v01 - v00) + fx * (v11 - v10)) / h
+        gx = (1 - fy) * (v10 - v00) + fy * (v11 - v01)
+        gy = (1 - fx) * (v01 - v00) + fx * (v11 - v10)
         gz = 0.0
     else:
         kk = min(int(math.floor(cz)), nz - 2)
@@ -127,15 +144,15 @@ def _sdf_one(values, ip, fp, k, x, y, z):
         c0 = c00 + fy * (c01 - c00)
         c1 = c10 + fy * (c11 - c10)
         d = c0 + fx * (c1 - c0)
-        gx = (c1 - c0) / h
-        gy = ((1 - fx) * (c01 - c00) + fx * (c11 - c10)) / h
+        gx = c1 - c0
+        gy = (1 - fx) * (c01 - c00) + fx * (c11 - c10)
         e00 = v001 - v000
         e01 = v011 - v010
         e10 = v101 - v100
         e11 = v111 - v110
-        gz = ((1 - fx) * ((1 - fy) * e00 + fy * e01) + fx * ((1 - fy) * e10 + fy * e11)) / h
+        gz = (1 - fx) * ((1 - fy) * e00 + fy * e01) + fx * ((1 - fy) * e10 + fy * e11)
     if outside > 0.0:  # continued outside the box: the gradient points away from the box
-        d += outside * h
+        d += outside * fp[k, POSE_SPACING]
         gx = ox / outside
         gy = oy / outside
         gz = oz / outside
@@ -143,45 +160,59 @@ def _sdf_one(values, ip, fp, k, x, y, z):
     wx = fp[k, POSE_R00] * gx + fp[k, POSE_R01] * gy + fp[k, POSE_R02] * gz
     wy = fp[k, POSE_R10] * gx + fp[k, POSE_R11] * gy + fp[k, POSE_R12] * gz
     wz = fp[k, POSE_R20] * gx + fp[k, POSE_R21] * gy + fp[k, POSE_R22] * gz
-    return s * d, wx, wy, wz
+    return fp[k, POSE_SCALE] * d, wx, wy, wz
+
+
+@numba.njit(inline="always", **JIT)
+def _box_distance(ip, fp, k, x, y, z):
+    """World distance from (x, y, z) to obstacle k's grid box: a lower bound of its field (which
+    out there is that distance plus a positive boundary value), read from the pose alone, without
+    touching the grid."""
+    ux, uy, uz = _grid_place(fp, k, x, y, z)
+    ox = ux - min(max(ux, 0.0), ip[k, GRID_NX] - 1.0)
+    oy = uy - min(max(uy, 0.0), ip[k, GRID_NY] - 1.0)
+    oz = uz - min(max(uz, 0.0), ip[k, GRID_NZ] - 1.0)
+    return fp[k, POSE_CELL] * math.sqrt(ox * ox + oy * oy + oz * oz)
 
 
 @numba.njit(inline="always", **JIT)
 def _box_distance_min(ip, fp, x, y, z):
-    """Min over obstacles of the world distance from (x, y, z) to the obstacle's grid box: a lower
-    bound of the field (which out there is that distance plus a positive boundary value), read
-    from the pose alone, without touching the grid."""
+    """Min over obstacles of _box_distance: a lower bound of the whole set's field."""
     best = np.inf
     for k in range(ip.shape[0]):
-        s = fp[k, POSE_SCALE]
-        h = fp[k, POSE_SPACING]
-        dx = x - fp[k, POSE_TX]
-        dy = y - fp[k, POSE_TY]
-        dz = z - fp[k, POSE_TZ]
-        ux = ((fp[k, POSE_R00] * dx + fp[k, POSE_R10] * dy + fp[k, POSE_R20] * dz) / s
-              - fp[k, POSE_ORIGIN_X]) / h
-        uy = ((fp[k, POSE_R01] * dx + fp[k, POSE_R11] * dy + fp[k, POSE_R21] * dz) / s
-              - fp[k, POSE_ORIGIN_Y]) / h
-        uz = ((fp[k, POSE_R02] * dx + fp[k, POSE_R12] * dy + fp[k, POSE_R22] * dz) / s
-              - fp[k, POSE_ORIGIN_Z]) / h
-        ox = ux - min(max(ux, 0.0), ip[k, GRID_NX] - 1.0)
-        oy = uy - min(max(uy, 0.0), ip[k, GRID_NY] - 1.0)
-        oz = uz - min(max(uz, 0.0), ip[k, GRID_NZ] - 1.0)
-        best = min(best, s * h * math.sqrt(ox * ox + oy * oy + oz * oz))
+        best = min(best, _box_distance(ip, fp, k, x, y, z))
     return best
 
 
 @numba.njit(inline="always", **JIT)
 def _sdf_min(values, ip, fp, x, y, z):
-    """Min over obstacles of the signed distance, with the gradient of the nearest one."""
-    best = np.inf
-    bx = 0.0
-    by = 0.0
-    bz = 0.0
-    for k in range(ip.shape[0]):
+    """Min over obstacles of the signed distance, with the gradient of the nearest one.
+
+    With several obstacles, the one whose grid box is nearest is read first; then an obstacle whose
+    box lies no nearer than the best distance so far cannot be the nearest (its field is at least
+    its box distance) and its grid is not read: a point near one rock of several reads one grid.
+    The result is the same as reading every grid in order (a tie goes to the lower index)."""
+    n = ip.shape[0]
+    first = 0
+    if n > 1:
+        nearest_box = np.inf
+        for k in range(n):
+            box = _box_distance(ip, fp, k, x, y, z)
+            if box < nearest_box:
+                nearest_box = box
+                first = k
+    best, bx, by, bz = _sdf_one(values, ip, fp, first, x, y, z)
+    best_k = first
+    for k in range(n):
+        if k == first:
+            continue
+        box = _box_distance(ip, fp, k, x, y, z)
+        if box > 0.0 and box >= best:  # inside its box (0) a field may lie below any bound
+            continue
         d, gx, gy, gz = _sdf_one(values, ip, fp, k, x, y, z)
-        if d < best:
+        if d < best or (d == best and k < best_k):
             best = d
+            best_k = k
             bx = gx
             by = gy
             bz = gz
@@ -250,9 +281,15 @@ def _trace(values, ip, fp, p0x, p0y, p0z, p1x, p1y, p1z, d0, skin, min_step, lip
 
 
 @numba.njit(parallel=True, **JIT)
-def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit):
+def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance):
     """Rule (d), reflection at obstacles, in place on x_new and v (N, D); hit[i] = 1 if i hit,
-    TRACE_LOST if its path could not be traced (it is then put back at x_old, at rest)."""
+    TRACE_LOST if its path could not be traced (it is then put back at x_old, at rest).
+
+    clearance (N,), in and out: a lower bound of d - skin at x_old on the way in (negative: not
+    known), at x_new on the way out (0 where only the contract d >= skin is known). A particle whose
+    clearance covers its move (lip |x_new - x_old|, the field being lip-Lipschitz) is clear without
+    reading a grid or a pose: repeated calls on small moves (PBF's iterations) touch only the
+    particles near a surface."""
     dim = x_old.shape[1]
     lip = math.sqrt(dim) + 1.0
     for i in numba.prange(x_old.shape[0]):
@@ -268,11 +305,23 @@ def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step,
         ex = bx - ax
         ey = by - ay
         ez = bz - az
-        if _box_distance_min(ip, fp, ax, ay, az) - skin >= lip * math.sqrt(ex * ex + ey * ey + ez * ez):
-            continue  # far from every grid box: by the Lipschitz bound the whole path stays clear
+        length = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if clearance[i] >= lip * length:
+            clearance[i] -= lip * length
+            continue
+        box = _box_distance_min(ip, fp, ax, ay, az)
+        if box - skin >= lip * length:
+            # far from every grid box: by the Lipschitz bound the whole path stays clear; the field
+            # is at least the box distance, which is 1-Lipschitz
+            clearance[i] = box - skin - length
+            continue
+        clearance[i] = 0.0
         oldx, oldy, oldz = ax, ay, az
         h = 0
         d, gx, gy, gz = _sdf_min(values, ip, fp, ax, ay, az)
+        if d - skin >= lip * length:  # the path stays clear (_trace's first test)
+            clearance[i] = d - skin - lip * length
+            continue
         if d < skin:
             # x_old is invalid (should not happen): push it out along the gradient, path with it
             h = 1

@@ -42,6 +42,7 @@ from .field import (
     POSE_TRANSLATION,
     TRACE_LOST,
     collide_kernel,
+    derive_grid_map,
     signed_distance_kernel,
 )
 from .geometry import winding_exact
@@ -145,6 +146,7 @@ class Obstacle:
         self._fp[0, POSE_ROTATION] = self._R.ravel()
         self._fp[0, POSE_TRANSLATION] = self._t
         self._fp[0, POSE_SCALE] = self._s
+        derive_grid_map(self._fp)
         self.pose_version += 1
 
     @property
@@ -326,8 +328,19 @@ class ObstacleSet:
 
         A path that cannot be traced (its length is not finite: a velocity that overflowed) leaves
         its particle at x_old with v = 0, and counts in `lost`."""
+        return int(np.count_nonzero(self.collide_flags(x_old, x_new, v, skin, restitution)))
+
+    def collide_flags(self, x_old, x_new, v, skin: float, restitution: float = 1.0,
+                      clearance: np.ndarray | None = None) -> np.ndarray:
+        """`collide`, returning per particle (N,) int8: 0 its path was clear, 1 it hit or was
+        pushed out, TRACE_LOST its path could not be traced (it is back at x_old).
+
+        clearance: None, or (N,) float64 carried from one call to the next while the obstacles do
+        not move and each call's x_old is the last call's x_new: a lower bound of each particle's
+        distance beyond the skin (field.collide_kernel), which lets a small move skip the field.
+        Fill it with -1 (not known) before the first call."""
         if not self._obstacles or len(x_new) == 0:
-            return 0
+            return np.zeros(len(x_new), np.int8)
         for name, a in (("x_old", x_old), ("x_new", x_new), ("v", v)):
             if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 2
                     and a.shape == (len(x_new), self.dimension)):
@@ -340,8 +353,13 @@ class ObstacleSet:
         # proving "outside the mesh" (module docstring), so the skin is raised to it: the contract
         # d >= skin still holds, particles just keep a little farther off than asked.
         skin = max(float(skin), self.min_skin)
+        if clearance is None:
+            clearance = np.full(len(x_new), -1.0)
+        elif not (isinstance(clearance, np.ndarray) and clearance.dtype == np.float64
+                  and clearance.shape == (len(x_new),)):
+            raise ValueError(f"clearance must be a float64 array of shape ({len(x_new)},)")
         hit = np.zeros(len(x_new), np.int8)
         collide_kernel(*self._packed(), x_old, x_new, v, skin, float(restitution), 0.125 * skin,
-                       MAX_BOUNCES, hit)
+                       MAX_BOUNCES, hit, clearance)
         self.lost += int(np.count_nonzero(hit == TRACE_LOST))
-        return int(np.count_nonzero(hit))
+        return hit

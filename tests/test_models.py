@@ -105,7 +105,7 @@ def test_the_derived_settings_follow_as_a_scene_file_has_them():
 
 
 def test_a_setting_is_checked_once_and_the_scene_is_not_rebuilt(monkeypatch):
-    scene = load_scene("dam-break-2d")
+    sim = Simulation(load_scene("dam-break-2d"))
     calls = []
     real = Spec.coerce
 
@@ -118,8 +118,6 @@ def test_a_setting_is_checked_once_and_the_scene_is_not_rebuilt(monkeypatch):
 
     monkeypatch.setattr(Spec, "coerce", counted)
     monkeypatch.setattr(scenes_module, "scene_from_tables", rebuilt)
-    sim = Simulation.__new__(Simulation)  # set_param alone: no state is needed
-    sim.scene = scene
     sim.set_param("water.alpha", 0.05)
     assert calls == ["water.alpha"] and sim.scene.water.alpha == 0.05
     calls.clear()

@@ -7,7 +7,7 @@ model can append to or drop from one array and forget another:
 
   append_rows    new particles at the end, with fresh ids in order of birth (state.next_id)
   keep_rows      a mask (or a leading slice) of the particles, in their order
-  reorder_rows   every row array gathered by an index (the cell order, in parallel)
+  reorder_rows   every row array gathered by an index (the cell order)
   sort_by_cell   bin the particles (neighbours.CellGrid) and reorder the rows by cell
 
 Counters that differ by model (water's `emitted`, smoke's ledger, the eddies' `births`) stay with
@@ -68,10 +68,21 @@ def sort_by_cell(state, radius: float) -> CellGrid:
     return grid
 
 
+# A gather is a copy, bound by memory, not arithmetic: below this many rows the second thread's
+# wake-up costs more than it copies, and with the other core busy (the viewer's threads, a browser)
+# a wake-up can wait a whole time slice. Measured with both cores in use: 13k rows of 3 floats
+# 223 us in parallel against 71 us on the calling thread; 200k rows 8.0 against 1.6 ms.
+GATHER_PARALLEL_FROM = 1 << 18
+
+
 def gather(src: np.ndarray, order: np.ndarray) -> np.ndarray:
-    """A new array out[k] = src[order[k]] (src 1D or 2D; order need not be a permutation), in parallel."""
+    """A new array out[k] = src[order[k]] (src 1D or 2D; order need not be a permutation); in
+    parallel from GATHER_PARALLEL_FROM rows."""
     out = np.empty((len(order),) + src.shape[1:], dtype=src.dtype)
-    (_gather_1d if src.ndim == 1 else _gather_2d)(src, order, out)
+    if len(order) >= GATHER_PARALLEL_FROM:
+        (_gather_1d if src.ndim == 1 else _gather_2d)(src, order, out)
+    else:
+        (_gather_1d_serial if src.ndim == 1 else _gather_2d_serial)(src, order, out)
     return out
 
 
@@ -98,4 +109,18 @@ def _gather_2d(src, order, out):
         if dim > 2:
             out[k, 2] = src[j, 2]
         for d in range(3, dim):
+            out[k, d] = src[j, d]
+
+
+@numba.njit(**JIT)
+def _gather_1d_serial(src, order, out):
+    for k in range(order.shape[0]):
+        out[k] = src[order[k]]
+
+
+@numba.njit(**JIT)
+def _gather_2d_serial(src, order, out):
+    for k in range(order.shape[0]):
+        j = order[k]
+        for d in range(src.shape[1]):
             out[k, d] = src[j, d]

@@ -71,9 +71,13 @@ def test_keep_by_mask_and_by_leading_slice():
     np.testing.assert_array_equal(c.mass, m[[0, 2]])
 
 
+@pytest.mark.parametrize("parallel_from", [0, 10**9])  # both kernels: the parallel one, the calling thread's
 @pytest.mark.parametrize("shape", [(50,), (50, 1), (50, 2), (50, 3), (50, 5)])
 @pytest.mark.parametrize("dtype", [np.float64, np.int64, np.bool_])
-def test_gather_equals_numpy_reference(shape, dtype):
+def test_gather_equals_numpy_reference(shape, dtype, parallel_from, monkeypatch):
+    import flowsim_core.particles
+
+    monkeypatch.setattr(flowsim_core.particles, "GATHER_PARALLEL_FROM", parallel_from)
     rng = np.random.default_rng(2)
     src = (rng.random(shape) * 10).astype(dtype)
     for order in (rng.permutation(50), rng.integers(0, 50, 17)):  # a permutation, and any index

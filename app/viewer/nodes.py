@@ -24,6 +24,11 @@ from .panel import BuildNote, LivePanel
 from .surface import SURFACE_COLOUR, SURFACE_OPACITY
 
 TRAIL_EVERY = 3  # 2D: one particle in this many (by id) draws its trajectory
+# 2D: the trails are drawn and sent on every TRAIL_FRAMES-th frame, each segment spanning those frames
+# and the fade per draw that many frames' worth, so a trail is as long: drawing the trails and
+# encoding their image were the stream thread's largest cost (0.13 of a core at 30 frames/s,
+# py-spy on channel-circle), and trails at 15 a second look the same
+TRAIL_FRAMES = 2
 
 
 class SceneNodes:
@@ -38,7 +43,8 @@ class SceneNodes:
         self.nodes: dict[str, object] = {}
         self.meshes: dict[int, tuple] = {}
         self.canvas: dr.TrailCanvas | None = None
-        self.trail_state = None
+        self.trail_state = None  # (serial, step) of the frame the trails were last drawn at
+        self.trail_frames = 0  # frames shown since
         self.panel = LivePanel(server, note)
 
     # scene (re)build
@@ -169,15 +175,20 @@ class SceneNodes:
             self.canvas.clear()
             self.trail_state = None
             return
-        if self.trail_state is not None and state[0] != self.trail_state[0]:
+        if state == self.trail_state:
+            return
+        self.trail_frames += 1
+        first = self.trail_state is None or state[0] != self.trail_state[0]
+        if first:
             self.canvas.clear()  # a reset or a rollback: start over
-        if state != self.trail_state:
+        if first or self.trail_frames >= TRAIL_FRAMES:
             # every TRAIL_EVERY-th particle (by id) draws its trajectory: all of them would fill
             # the channel solid, as the particles do
             some = frame.water_ids % TRAIL_EVERY == 0
             trail_colours = (colours[some].astype(np.float32) * 0.75).astype(np.uint8)  # darker than the points
-            self.canvas.draw(frame.water_ids[some], frame.water_pos[some], trail_colours, d.trail_length)
+            self.canvas.draw(frame.water_ids[some], frame.water_pos[some], trail_colours, d.trail_length / TRAIL_FRAMES)
             self.trail_state = state
+            self.trail_frames = 0
             self._plane_image("trails", self.canvas.image(), info, scene, depth=0.002, quality=80, visible=True)
 
     def _eddies(self, frame: Frame, d: DisplaySettings, scene) -> None:

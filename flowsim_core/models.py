@@ -17,6 +17,7 @@ from .density import DensityParams
 from .fire import init_fire, step_fire, take_extinguished
 from .fire_params import FireParams
 from .jit import serial_if_small
+from .pbf_params import PBF_SPECS
 from .settle_cache import settled_water
 from .slider_specs import Count, Fixed, Perception, Scaled, Slider, Whole, eddy_sliders
 from .smoke import add_smoke, init_smoke, step_smoke
@@ -103,7 +104,7 @@ PAPER_SLIDERS = (
 )
 
 PBF_SLIDERS = (
-    Slider("water.pbf_iterations", "K iterations (per step)", Whole(1, 20), part="int",
+    Slider("water.pbf_iterations", "K iterations (per step)", Whole(1, 20, cap=PBF_SPECS["pbf_iterations"].hi), part="int",
            hint="constraint iterations a step: more hold the density closer to rest"),
     Slider("water.pbf_xsph", "XSPH c (per clock)", Fixed(0.0, 1.0, 0.005),
            hint="viscosity: the share of the way to the neighbours' mean velocity, per reference clock"),

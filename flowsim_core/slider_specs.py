@@ -57,14 +57,16 @@ class Count:
 
 @dataclass(frozen=True)
 class Whole:
-    """A whole number from `lo` to at least `floor` (and at least `factor` x the scene's), step 1."""
+    """A whole number from `lo` to at least `floor` (and at least `factor` x the scene's), step 1,
+    never past `cap` (its Spec's top)."""
 
     lo: int
     floor: int
+    cap: int
     factor: float = 2.0
 
     def bounds(self, v0, scene) -> tuple[float, float, float]:
-        return self.lo, max(self.floor, int(math.ceil(self.factor * v0))), 1
+        return self.lo, min(max(self.floor, int(math.ceil(self.factor * v0))), self.cap), 1
 
 
 @dataclass(frozen=True)

@@ -72,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
 
     run = sub.add_parser("run", help="run a scene headless and write an .npz")
     run.add_argument("scene", help="a scene name (see `flowsim scenes`) or a path to a .toml")
-    run.add_argument("--steps", type=whole, default=None, help="steps to run (default: the scene's)")
+    run.add_argument("--steps", type=whole, default=None,
+                     help="steps to run (default: the scene's simulated time, at this level's dt)")
     run.add_argument("--seed", type=whole, default=None, help="random seed (default: the scene's)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene parameter, e.g. water.alpha=0.05 (repeatable)")
@@ -258,8 +259,9 @@ def cmd_run(args) -> int:
         raise ParamError(f"--seed: must be in [0, 2**63 - 1], got {brief(args.seed)}")
     out = check_out("--out", args.out)
     scene = load_scene(args.scene, args.overrides, quality=args.quality)
-    steps = args.steps or scene.steps
-    every = args.every or scene.save_every
+    scene_steps, scene_every = steps_for_scene_time(load_scene(args.scene), scene)
+    steps = args.steps or scene_steps
+    every = args.every or scene_every
     if steps // every + 2 > MAX_FRAMES:
         raise ParamError(f"--every: {steps} steps saved every {every} make {steps // every + 2} frames, "
                          f"over {MAX_FRAMES}; save fewer (a larger --every)")
@@ -285,6 +287,21 @@ def cmd_run(args) -> int:
     print(f"wrote {args.out}: {len(recorder.t)} frames, {steps} steps, t = {sim.time:.4g} s "
           f"in {wall:.3g} s wall ({sim.time / max(wall, 1e-9):.3g}x real time)", file=sys.stderr)
     return 0
+
+
+def steps_for_scene_time(written, scene) -> tuple[int, int]:
+    """(steps, save_every) that run `scene` (the file with a quality level's or --set's overrides)
+    for the simulated time of the scene as `written`, steps x dt, saving as many frames: a level
+    that halves dt runs twice the steps. Where the overrides set scene.steps or scene.save_every
+    themselves, those are kept."""
+    dt_written, dt = _time_step(written), _time_step(scene)
+    steps = scene.steps if scene.steps != written.steps else max(1, round(written.steps * dt_written / dt))
+    every = scene.save_every if scene.save_every != written.save_every else max(1, round(written.save_every * dt_written / dt))
+    return steps, every
+
+
+def _time_step(scene) -> float:
+    return scene.water.dt if scene.water is not None else scene.dt
 
 
 def cmd_export(args) -> int:

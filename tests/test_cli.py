@@ -115,6 +115,37 @@ def test_every_scene_runs_headless_for_a_few_steps(tmp_path, name):
             assert np.all(np.isfinite(d[key])), key
 
 
+@pytest.mark.parametrize("name", scene_names())
+def test_every_level_plans_the_scenes_simulated_time_and_frames(name):
+    # with no --steps, a level runs the scene file's simulated time (steps x dt as written) at its
+    # own dt, saving as many frames: the plan is off by at most half a step (rounding to whole steps)
+    from flowsim_app.cli import _time_step, steps_for_scene_time
+
+    written = load_scene(name)
+    duration, frames = written.steps * _time_step(written), written.steps / written.save_every
+    for level in ("draft", "balanced", "accurate"):
+        scene = load_scene(name, quality=level)
+        steps, every = steps_for_scene_time(written, scene)
+        dt = _time_step(scene)
+        assert abs(steps * dt - duration) <= 0.5 * dt + 1e-12, level
+        if every > 1:  # a save every step cannot keep the count when a level's dt is coarser
+            assert abs(steps / every - frames) <= 0.5 * frames / every + 1, level
+
+
+def test_a_level_with_a_coarser_dt_runs_to_the_scenes_end(tmp_path):
+    # cigarette's draft doubles dt: its run must end at the file's 3500 x 1/70 s, not halfway past it
+    written = load_scene("cigarette")
+    out = tmp_path / "c.npz"
+    assert main(["run", "cigarette", "--quality", "draft", "--out", str(out), "--quiet"]) == 0
+    d = np.load(out)
+    dt = load_scene("cigarette", quality="draft").dt
+    assert abs(d["t"][-1] - written.steps * written.dt) <= 0.5 * dt
+    # about as many frames as balanced's: save_every rounds to a whole step (47 / 2 -> 24), and
+    # a run saves its first and last frames besides
+    frames = written.steps / written.save_every
+    assert abs(len(d["t"]) - frames) <= frames * 0.5 / 24 + 2
+
+
 def test_smoke_run_file_holds_images_eddies_particles_and_a_balanced_ledger(tmp_path):
     out = tmp_path / "chimney.npz"
     assert main(["run", "chimney", "--steps", "40", "--every", "10", "--out", str(out), "--quiet"]) == 0

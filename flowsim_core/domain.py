@@ -52,7 +52,7 @@ class Domain:
         return np.array(self.lower, dtype=np.float64), np.array(self.upper, dtype=np.float64), mask
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True)  # a few operations a particle: on the calling thread (jit.py)
 def collide_walls(x, v, lower, upper, open_mask, restitution, skin, left):
     """Reflect particles off the wall faces; flag in `left` those beyond an open face.
 
@@ -60,7 +60,7 @@ def collide_walls(x, v, lower, upper, open_mask, restitution, skin, left):
     reflection for a plane; a step long enough to cross the box twice is clamped to the skin.
     """
     n, dim = x.shape
-    for i in numba.prange(n):
+    for i in range(n):
         for d in range(dim):
             lo = lower[d] + skin
             hi = upper[d] - skin
@@ -87,10 +87,10 @@ def in_box(x, i, lo, hi):
     return True
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True)  # a few operations a particle: on the calling thread (jit.py)
 def in_boxes(x, lower, upper, out):
     """out[i] |= x[i] lies in one of the boxes (lower (B, D), upper (B, D), faces included)."""
-    for i in numba.prange(x.shape[0]):
+    for i in range(x.shape[0]):
         for b in range(lower.shape[0]):
             if in_box(x, i, lower[b], upper[b]):
                 out[i] = True

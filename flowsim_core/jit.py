@@ -19,6 +19,11 @@ N_CHUNKS = 64
 # Below this many items a parallel kernel costs more in waking threads than it saves (and, with
 # the cores busy, a wake-up can wait a whole time slice): such calls run on the calling thread.
 SERIAL_BELOW = 4096
+# A pass of a few operations a particle (a copy, a wall test, a box test, a cell index) is compiled
+# without `parallel` at all: bound by memory, it gains little from a second thread, and where the
+# other core is busy (the viewer's threads, a browser beside it) its wait for that thread is the
+# pass's whole cost. Measured with both cores in use, 13k particles: the wall pass 6.9 ms in
+# parallel against 0.07 ms on the calling thread, the cell sort 4.8 against 0.24 ms.
 
 
 @contextlib.contextmanager

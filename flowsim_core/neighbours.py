@@ -193,10 +193,10 @@ def gather_block(c, x, cell_start, origin, cell_size, dims, r2max, bx, by, bz, r
     return m, base
 
 
-@numba.njit(parallel=True, **JIT)
+@numba.njit(**JIT)  # a few operations a particle: on the calling thread (jit.py)
 def _counting_sort(positions, origin, inv_cell, dims, cell_of, cell_start, order):
     n, dim = positions.shape
-    for i in numba.prange(n):
+    for i in range(n):
         cx, cy, cz = particle_cell(positions, i, origin, inv_cell, dims)
         cell_of[i] = (cz * dims[1] + cy) * dims[0] + cx
     counts = cell_start[1:]

@@ -40,12 +40,12 @@ def kernel_constants(h: float, dimension: int) -> tuple[float, float]:
 # Kernels (particles in cell order; each has a numpy twin below, tests/test_pbf.py holds them equal)
 
 
-@numba.njit(parallel=True, **JIT)
+@numba.njit(**JIT)  # a pass of a few operations a particle: on the calling thread (jit.py)
 def hold_kernel(x, v, v_pred, lo, hi, vel, coast, held):
     """A particle in a zone is held: v_pred = the zone's velocity (an emitter) or v (a sink, which
     wins where zones overlap, as in water_kernels.hold_zones_kernel); faces count as inside."""
     n, dim = x.shape
-    for i in numba.prange(n):
+    for i in range(n):
         for z in range(lo.shape[0]):
             if in_box(x, i, lo[z], hi[z]):
                 held[i] = True

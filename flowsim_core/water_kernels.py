@@ -22,12 +22,12 @@ if TYPE_CHECKING:
     from .water_params import WaterParams
 
 
-@numba.njit(parallel=True, **JIT)
+@numba.njit(**JIT)  # a few operations a particle: on the calling thread (jit.py)
 def hold_zones_kernel(x, v_old, v_new, em_lo, em_hi, em_velocity, sink_lo, sink_hi):
     """In place on v_new: a particle in an emitter box takes its velocity, then one in a sink box
     keeps its old velocity (a sink wins where boxes overlap); faces count as inside."""
     n, dim = x.shape
-    for i in numba.prange(n):
+    for i in range(n):
         for e in range(em_lo.shape[0]):
             if in_box(x, i, em_lo[e], em_hi[e]):
                 for d in range(dim):

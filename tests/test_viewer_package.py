@@ -55,3 +55,18 @@ def test_the_viewer_is_the_commands_its_panels_send():
     viewer = Viewer("channel-circle", port=0)  # not started: a Viewer has every member from the start
     assert members and all(hasattr(viewer, m) for m in members if m not in ("scene",))
     assert hasattr(Viewer, "scene")  # a property of the running session
+
+
+def test_the_viewer_makes_openmp_threads_wait_asleep_unless_told_otherwise():
+    # OpenMP reads OMP_WAIT_POLICY once, when numba's first parallel kernel loads it: importing the
+    # viewer must set it first (PASSIVE), and leave a value the user chose alone
+    import os
+    import subprocess
+    import sys
+
+    code = "import os, flowsim_app.viewer, numba; numba.get_num_threads(); print(os.environ['OMP_WAIT_POLICY'])"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    for given, expected in ((None, "PASSIVE"), ("ACTIVE", "ACTIVE")):
+        run_env = env if given is None else {**env, "OMP_WAIT_POLICY": given}
+        out = subprocess.run([sys.executable, "-c", code], env=run_env, capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0 and out.stdout.strip() == expected, out.stderr[-500:]

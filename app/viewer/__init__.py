@@ -28,6 +28,17 @@ private API but viser_guard.py):
   cli.py           `flowsim-viewer` (also `python -m flowsim_app.viewer`).
 """
 
+import os as _os
+
+# The viewer's simulation shares the machine's cores with the stream, the surface worker and often
+# the browser itself. OpenMP's threads (numba's parallel kernels) that spin while they wait for
+# work then hold a core the others need, and a kernel waits on a thread that is not running: with
+# one Chromium drawing the default scene on two cores, stream-3d's draft read 0.07-0.11x real
+# time with OpenMP's default wait policy and 0.34x with PASSIVE (with a websocket client alone,
+# 0.69x and 0.68x; `python -m tools.browser_rtf`, `python -m flowsim_app.bench.viewer`). Set before
+# the first kernel loads OpenMP; a value the user set wins.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from .capture import on_white as on_white
 from .capture import recording_html as recording_html
 from .classroom import PRESENTER_PATH as PRESENTER_PATH

@@ -294,14 +294,10 @@ def steps_for_scene_time(written, scene) -> tuple[int, int]:
     for the simulated time of the scene as `written`, steps x dt, saving as many frames: a level
     that halves dt runs twice the steps. Where the overrides set scene.steps or scene.save_every
     themselves, those are kept."""
-    dt_written, dt = _time_step(written), _time_step(scene)
+    dt_written, dt = written.time_step, scene.time_step
     steps = scene.steps if scene.steps != written.steps else max(1, round(written.steps * dt_written / dt))
     every = scene.save_every if scene.save_every != written.save_every else max(1, round(written.save_every * dt_written / dt))
     return steps, every
-
-
-def _time_step(scene) -> float:
-    return scene.water.dt if scene.water is not None else scene.dt
 
 
 def cmd_export(args) -> int:

@@ -162,7 +162,8 @@ def split_structured(section: str, raw: dict, specs: dict[str, Spec], dimension:
     """
     if not isinstance(raw, dict):
         raise ParamError(f"{section}: expected a table, got {brief(raw)}")
-    flat, nested = {}, {}
+    flat: dict[str, Any] = {}
+    nested: dict[str, Any] = {}
     for key, value in raw.items():
         spec = specs.get(key)
         if spec is not None and spec.kind == "table":

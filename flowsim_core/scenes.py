@@ -98,6 +98,13 @@ class Scene:
     raw: dict = field(default_factory=dict)  # the checked tables, overrides applied
     quality: dict[str, tuple[str, ...]] = field(default_factory=dict)  # level -> its overrides
 
+    @property
+    def time_step(self) -> float:
+        """s: the step every model of the scene takes: the water's dt where it has water, else scene.dt."""
+        dt = self.water.dt if self.water is not None else self.dt
+        assert dt is not None  # scene_from_tables refuses a scene with neither
+        return dt
+
     def with_overrides(self, overrides: list[str]) -> Scene:
         raw = copy.deepcopy(self.raw)
         for item in overrides:
@@ -147,7 +154,7 @@ class Scene:
             else:
                 models_params[table] = params
             scene = replace(self, models_params=models_params, **held)
-        check_speeds(scene.domain, scene.water.dt if scene.water is not None else scene.dt, scene.water, models_params)
+        check_speeds(scene.domain, scene.time_step, scene.water, models_params)
         return replace(scene, raw=_with_raw(self.raw, parts, value))
 
 
@@ -390,6 +397,13 @@ def speed_limit(domain: Domain, dt: float) -> float:
     """m/s: the domain's largest extent per step, the fastest any particle of the scene may go
     (check_speeds; a headless run that exceeds it has blown up)."""
     return max(hi - lo for lo, hi in zip(domain.lower, domain.upper)) / dt
+
+
+def water_of(scene: Scene) -> WaterParams:
+    """scene.water, for code that runs water scenes only: a ParamError names a scene without water."""
+    if scene.water is None:
+        raise ParamError(f"{scene.name}: the scene has no water")
+    return scene.water
 
 
 def check_speeds(domain: Domain, dt: float, water, models_params: dict) -> None:

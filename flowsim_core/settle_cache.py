@@ -30,6 +30,7 @@ import re
 import tempfile
 from dataclasses import asdict, fields
 from pathlib import Path
+from typing import Any
 
 import numba
 import numpy as np
@@ -215,7 +216,8 @@ def _checked(meta: dict, arrays: dict, params: WaterParams) -> tuple[WaterState,
     for name, types in SCALARS.items():
         if type(scalars[name]) not in types:
             return None
-    return WaterState(**{name: np.ascontiguousarray(arrays[name]) for name in ARRAYS}, **scalars), lost
+    rows: dict[str, Any] = {name: np.ascontiguousarray(arrays[name]) for name in ARRAYS}
+    return WaterState(**rows, **scalars), lost
 
 
 def write_state(path: Path, key: str, state: WaterState, lost: int) -> bool:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,12 +30,15 @@ class Simulation:
     `sim.fire`: None where the scene does not run it), made, stepped, saved and restored as the
     registry (flowsim_core.models) says."""
 
+    if TYPE_CHECKING:  # those states are set by name from the registry (reset): a type checker reads them as Any
+        def __getattr__(self, name: str) -> Any: ...
+
     def __init__(self, scene: Scene, seed: int | None = None, *, progress=None):
         """`progress(fraction done)`: called while the water settles (water.settle_water), when it
         is not read from the cache of settled states (settle_cache)."""
         self.scene = scene
         self.seed = scene.seed if seed is None else seed
-        self._obstacles_of = None  # the scene's obstacle specs that self.obstacles was built from
+        self._obstacles_of: tuple | None = None  # the scene's obstacle specs that self.obstacles was built from
         self.reset(progress=progress)
 
     def reset(self, progress=None) -> None:
@@ -64,7 +68,7 @@ class Simulation:
 
     @property
     def dt(self) -> float:
-        return self.scene.water.dt if self.scene.water is not None else self.scene.dt
+        return self.scene.time_step
 
     @property
     def eddies(self):

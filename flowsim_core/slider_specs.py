@@ -62,11 +62,12 @@ class Whole:
 
     lo: int
     floor: int
-    cap: int
+    cap: float | None  # a Spec's hi (None: none)
     factor: float = 2.0
 
     def bounds(self, v0, scene) -> tuple[float, float, float]:
-        return self.lo, min(max(self.floor, int(math.ceil(self.factor * v0))), self.cap), 1
+        top = max(self.floor, int(math.ceil(self.factor * v0)))
+        return self.lo, top if self.cap is None else min(top, self.cap), 1
 
 
 @dataclass(frozen=True)

@@ -161,7 +161,7 @@ class Bounds:
     @property
     def binding(self) -> str:
         """The name of the bound that sets dt_bound."""
-        return min(self.limits, key=self.limits.get) if self.limits else ""
+        return min(self.limits, key=lambda name: self.limits[name]) if self.limits else ""
 
     @property
     def margin(self) -> float:

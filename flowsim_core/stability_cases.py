@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree  # the nearest pair, a measure only
 from .guard import RUNAWAY_FACTOR, characteristic_speed, check_state
 from .jit import serial_if_small
 from .obstacles import Obstacle, ObstacleSet
-from .scenes import Scene, load_scene, scene_from_tables
+from .scenes import Scene, load_scene, scene_from_tables, water_of
 from .simulation import Simulation
 from .smoke import core_orbit_drift
 from .stability import ENERGY_FACTOR, TURN_DRIFT, specific_energy_bound
@@ -113,10 +113,11 @@ def obstacle_faults(obstacles: ObstacleSet, x: np.ndarray, plate: Obstacle | Non
 
 def _watch(sim: Simulation, steps: int, plate: Obstacle | None) -> dict:
     water = sim.water
-    n0, h = water.count, sim.scene.water.spacing
+    params = water_of(sim.scene)
+    n0, h = water.count, params.spacing
     bound = max(n0 * specific_energy_bound(sim.scene), 1e-300)
     speed_limit = RUNAWAY_FACTOR * characteristic_speed(sim.scene)
-    interacting = sim.scene.water.alpha > 0  # free particles have no nearest pair worth measuring
+    interacting = params.alpha > 0  # free particles have no nearest pair worth measuring
     out = dict(particles=n0, steps=steps, steps_run=0, energy_ratio=0.0, max_speed=0.0, nearest=math.inf,
                fill_max=0.0, lost=0, outside=0, inside=0, through=0, penetration=0.0, failed_step=-1, guard_step=-1,
                error="")
@@ -181,7 +182,7 @@ def form_preset(pressure: str, spacing: float, gravity: float) -> dict:
     """Rule (a)'s `pressure` form for the box, each at the calibration of README's Validation:
     alpha = 30 g h^2 for the paper's and the contact form (the contact form's reach rho = 1.28 h),
     0.12 m^3/s^2 for the density form (the dam break's, at h = 2.5 mm)."""
-    presets = {
+    presets: dict[str, dict] = {
         "paper": {"alpha": 30 * gravity * spacing**2},
         "contact": {"alpha": 30 * gravity * spacing**2, "pressure_radius": 1.28 * spacing},
         "density": {"alpha": 0.12, "pressure": "density"},
@@ -272,7 +273,7 @@ PLATE_MAX_STEPS = 2000
 def plate_impact(speed: float, thickness: float, seed: int = 0) -> dict:
     """Particles at `speed` (m/s) against a plate `thickness` spacings thick, at the dam break's
     spacing h and dt (so speed * dt / h spacings a step) for PLATE_TRAVEL m, at least MIN_STEPS."""
-    base = load_scene(BOX_SCENE).water
+    base = water_of(load_scene(BOX_SCENE))
     h, dt = base.spacing, base.dt
     lower, upper = PLATE_BLOCK
     raw = {

@@ -119,14 +119,14 @@ def test_every_scene_runs_headless_for_a_few_steps(tmp_path, name):
 def test_every_level_plans_the_scenes_simulated_time_and_frames(name):
     # with no --steps, a level runs the scene file's simulated time (steps x dt as written) at its
     # own dt, saving as many frames: the plan is off by at most half a step (rounding to whole steps)
-    from flowsim_app.cli import _time_step, steps_for_scene_time
+    from flowsim_app.cli import steps_for_scene_time
 
     written = load_scene(name)
-    duration, frames = written.steps * _time_step(written), written.steps / written.save_every
+    duration, frames = written.steps * written.time_step, written.steps / written.save_every
     for level in ("draft", "balanced", "accurate"):
         scene = load_scene(name, quality=level)
         steps, every = steps_for_scene_time(written, scene)
-        dt = _time_step(scene)
+        dt = scene.time_step
         assert abs(steps * dt - duration) <= 0.5 * dt + 1e-12, level
         if every > 1:  # a save every step cannot keep the count when a level's dt is coarser
             assert abs(steps / every - frames) <= 0.5 * frames / every + 1, level

@@ -1,5 +1,5 @@
-"""The architecture's checkable half (docs/ARCHITECTURE.md): the import contracts in pyproject.toml
-and the lint, so that a layering or style slip fails CI rather than review."""
+"""The architecture's checkable half (docs/ARCHITECTURE.md): the import contracts in pyproject.toml,
+the lint and the simulator's types, so that a layering, style or type slip fails CI rather than review."""
 
 import subprocess
 import sys
@@ -22,6 +22,13 @@ def test_import_contracts_hold():
 def test_ruff_finds_nothing():
     result = run(sys.executable, "-m", "ruff", "check", "--no-cache", ".")
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-2000:]
+
+
+def test_mypy_finds_no_type_error_in_the_simulator():
+    # [tool.mypy] in pyproject.toml: flowsim_core, numba taken as untyped
+    result = run(sys.executable, "-m", "mypy", "--no-incremental")
+    assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-2000:]
+    assert "Success: no issues found" in result.stdout
 
 
 def test_every_package_is_installed():

@@ -80,7 +80,8 @@ def _ply_header(data: bytes):
         raise FaceCountError("not a PLY file (no 'ply' ... 'end_header')")
     newline = data.find(b"\n", end)
     body = newline + 1 if newline >= 0 else len(data)
-    fmt, elements = None, []  # [name, count, [(type, list count type or None)]]
+    fmt: str | None = None
+    elements: list[list] = []  # [name, count, [(type, list count type or None)]]
     for raw in data[:end].decode("latin-1").splitlines()[1:]:
         words = raw.split()
         if not words:
@@ -236,7 +237,8 @@ def _instances(gltf: dict) -> dict[int, int]:
     if not scenes:
         return {}
     queue = [(None, root) for root in scenes[gltf.get("scene", 0)].get("nodes", [])]
-    seen, uses = set(), {}
+    seen: set = set()
+    uses: dict[int, int] = {}
     while queue:
         edge = queue.pop()
         if edge in seen:

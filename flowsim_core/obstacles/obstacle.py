@@ -55,9 +55,8 @@ MARGIN_SPACINGS = 2.0  # grid margin around the mesh, in particle spacings (> sk
 
 def _rotation(dimension: int, rotate_deg) -> tuple[np.ndarray, np.ndarray]:
     """(R (3, 3), angles (3,) degrees). 3D: extrinsic x, then y, then z (R = Rz Ry Rx)."""
-    r = np.atleast_1d(np.asarray(rotate_deg, dtype=np.float64)).ravel()
-    if r.size == 1:
-        r = np.array([0.0, 0.0, r[0]]) if dimension == 2 else None
+    given = np.atleast_1d(np.asarray(rotate_deg, dtype=np.float64)).ravel()
+    r = given if given.size != 1 else (np.array([0.0, 0.0, given[0]]) if dimension == 2 else None)
     if r is None or r.size != 3 or not np.all(np.isfinite(r)):
         raise ValueError(f"rotate_deg must be 3 finite angles (degrees), got {rotate_deg!r}")
     if dimension == 2 and (r[0] != 0 or r[1] != 0):
@@ -104,7 +103,7 @@ class Obstacle:
         self._ip[0, GRID_SHAPE] = shape
         self._fp[0, POSE_ORIGIN] = np.concatenate([grid.origin, np.zeros(3 - dimension)])
         self._fp[0, POSE_SPACING] = grid.spacing
-        self._tri_local = None
+        self._tri_local: np.ndarray | None = None
         self.pose_version = 0
         self.set_pose(translate, rotate_deg, scale)
 

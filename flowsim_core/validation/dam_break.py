@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from ..metrics import martin_moyce, surge_front
-from ..scenes import load_scene
+from ..scenes import load_scene, water_of
 from ..simulation import Simulation
 
 T_MAX = 3.0  # the experiment's points up to here are compared (the column has hit the far wall after)
@@ -25,11 +25,13 @@ class FrontRecorder:
     Z = front / L, with L the column's width (the gate's position, water.settle_upper)."""
 
     def __init__(self, sim: Simulation):
-        water = sim.scene.water
+        water = water_of(sim.scene)
+        assert water.settle_upper is not None, "a dam break's water settles behind a gate"
         self.L = water.settle_upper[0]
         self.scale = math.sqrt(2 * float(np.linalg.norm(water.gravity)) / self.L)
         self.t_end = T_RUN / self.scale
-        self.T, self.Z = [], []
+        self.T: list[float] = []
+        self.Z: list[float] = []
         self.record(sim)
 
     def record(self, sim: Simulation) -> None:

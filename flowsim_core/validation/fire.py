@@ -29,7 +29,9 @@ def flame(scene_name: str, overrides=(), seed: int = 0, duration: float = 4.0, s
     sim = Simulation(scene, seed)
     run = TimedRun(sim, schedules)
     base = scene.models_params["fire"].fuel_lower[1]
-    heights, shares, worst = [], {name: [] for name in COLOURS}, 0.0
+    heights: list[float] = []
+    shares: dict[str, list[float]] = {name: [] for name in COLOURS}
+    worst = 0.0
     while sim.time < duration - 1e-3 * sim.dt:
         run.step()
         if sim.smoke is not None:

@@ -49,7 +49,7 @@ def smoke_flow(scene_name: str, overrides=(), seed: int = 0, duration: float = 8
     run = TimedRun(sim, schedules)
     params = scene.models_params["smoke"]
     times = [duration * (k + 1) / snapshots for k in range(snapshots)]
-    images = []
+    images: list[np.ndarray] = []
     worst = ledger_error(sim.smoke.ledger)
     while len(images) < len(times):
         image = run.step_reading(times[len(images)], lambda: smoke_image(sim, image_px))

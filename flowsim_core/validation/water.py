@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree
 
 from ..density import splat
 from ..guard import characteristic_speed
-from ..scenes import load_scene
+from ..scenes import load_scene, water_of
 from ..simulation import Simulation
 from .dam_break import FrontRecorder, front_summary
 from .runs import TimedRun, settled
@@ -56,7 +56,7 @@ def flow_fields(sim: Simulation, bin_size: float, plane=(0, 1)) -> np.ndarray:
     lo, hi = np.array(scene.domain.lower), np.array(scene.domain.upper)
     shape = (max(int(round((hi[b] - lo[b]) / bin_size)), 1), max(int(round((hi[a] - lo[a]) / bin_size)), 1))
     depth = float(np.prod([hi[k] - lo[k] for k in range(scene.dimension) if k not in plane]))
-    volume = scene.water.spacing ** scene.dimension / depth  # m^2 of the projected plane per particle
+    volume = water_of(scene).spacing ** scene.dimension / depth  # m^2 of the projected plane per particle
     x = np.ascontiguousarray(water.positions[:, [a, b]])
     u = characteristic_speed(scene)
     amounts = np.full(water.count, volume)
@@ -74,20 +74,23 @@ def water_flow(scene_name: str, overrides=(), seed: int = 0, duration: float | N
     run = TimedRun(sim)
     count_start = sim.water.count
     recorder = FrontRecorder(sim) if front else None
-    if front:
+    if recorder is not None:
         duration = recorder.t_end
     elif duration is None:
         duration = observe if observe is not None else sim.scene.steps * sim.dt
+    if observe is not None and bin_size is None:
+        raise ValueError("water_flow: observing the flow needs its bin_size")
+    bins = float(bin_size or 0.0)
     field = None
     while sim.time < duration - 1e-3 * sim.dt or (observe is not None and field is None):
         if observe is not None and field is None:
-            field = run.step_reading(observe, lambda: flow_fields(sim, bin_size, plane))
+            field = run.step_reading(observe, lambda: flow_fields(sim, bins, plane))
         else:
             run.step()
         if recorder is not None:
             recorder.record(sim)
     out = {**run.cost(), "count_start": count_start, "count_end": sim.water.count, "closed": is_closed(sim.scene),
-           "spacing": sim.scene.water.spacing, "dt": sim.dt, "t_end": sim.time}
+           "spacing": water_of(sim.scene).spacing, "dt": sim.dt, "t_end": sim.time}
     if recorder is not None:
         out.update(front_summary(recorder.errors()))
     if field is not None:
@@ -159,7 +162,7 @@ def hydrostatic_column(scene_name: str, overrides=(), seed: int = 0, settle: flo
     """The column at rest (module docstring): height, compression, pressure line, spurious speeds, count."""
     base = load_scene(scene_name, list(overrides))
     scene = base.with_overrides([*column_overrides(base), f"water.settle_time={settle!r}"])
-    water = scene.water
+    water = water_of(scene)
     up = int(np.argmax(np.abs(water.gravity)))
     g = float(np.linalg.norm(water.gravity))
     block = water.blocks[0]
@@ -170,7 +173,8 @@ def hydrostatic_column(scene_name: str, overrides=(), seed: int = 0, settle: flo
     count_start = sim.water.count
     per_layer = max(count_start // layers, 1)
     floor = scene.domain.lower[up]
-    heights, speeds2 = [], []
+    heights: list[float] = []
+    speeds2: list[float] = []
     while sim.time < duration - 1e-3 * sim.dt:
         run.step()
         y = sim.water.positions[:, up]

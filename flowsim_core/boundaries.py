@@ -52,6 +52,20 @@ def collide(domain: Domain, obstacles, x_old: np.ndarray, x_new: np.ndarray, v: 
     return left, hits
 
 
+def carried_clearance(state, obstacles, skin: float) -> np.ndarray | None:
+    """A state's `clearance` row for its step's first collision pass, which carries it on (the
+    obstacles' bound, ObstacleSet.collide_flags): as the last step left it, where that was taken
+    for these obstacles, their poses and this skin (the state's `clearance_for`), else not known
+    (-1). None without obstacles."""
+    if obstacles is None or not len(obstacles):
+        return None
+    key = (obstacles.key(), skin)
+    if state.clearance_for != key:
+        state.clearance = np.full(state.count, -1.0)
+        state.clearance_for = key
+    return state.clearance
+
+
 def strays(x: np.ndarray, lower: np.ndarray, upper: np.ndarray, open_mask: np.ndarray, skin: float,
            left: np.ndarray) -> np.ndarray:
     """Indices of the particles not `left` that collide_walls would move: nearer than `skin` to a

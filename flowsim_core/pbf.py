@@ -68,7 +68,7 @@ import math
 
 import numpy as np
 
-from .boundaries import collide
+from .boundaries import carried_clearance, collide
 from .jit import N_CHUNKS
 from .neighbours import CellGrid
 from .particles import gather
@@ -153,12 +153,13 @@ def step_pbf(state, params, domain, obstacles, dt: float) -> np.ndarray:
     if params.emitters or params.sinks:
         hold_kernel(x0, state.velocities, v_pred, *_zone_arrays(params, x0.shape[1]), held)
     x_pred = x0 + dt * v_pred
-    clearance = np.full(len(x0), -1.0)  # the obstacles' bound, carried through the step's collisions
-    _, collisions = collide(domain, obstacles, x0, x_pred, scratch, skin, e, clearance)  # who left: after the last iteration
+    carried = carried_clearance(state, obstacles, skin)  # the obstacles' bound, carried through every collision pass
+    _, collisions = collide(domain, obstacles, x0, x_pred, scratch, skin, e, carried)  # who left: after the last iteration
 
     # 2. bin by x* so that each particle's neighbours lie close in memory; the list for the step
     grid = CellGrid.build(x_pred, params.radius)
-    x0, x_pred, state.ids, held, clearance = (gather(a, grid.order) for a in (x0, x_pred, state.ids, held, clearance))
+    x0, x_pred, state.ids, held, state.clearance = (gather(a, grid.order) for a in (x0, x_pred, state.ids, held, state.clearance))
+    clearance = state.clearance if carried is not None else None
     image_skin = params.radius if state.image_skin is None else state.image_skin
     constraint = DensityConstraint(x_pred, grid, held, params, domain, image_skin)
     x_listed = x_pred.copy()

@@ -44,7 +44,7 @@ from .water import WaterParams, WaterState
 # fewer particles before or after are drops, not a volume (a block 4 spacings a side in 3D: under
 # it most particles are surface, and the trim, not the water, decides the shape): restart instead
 MIN_PARTICLES = 64
-RELAID_ROWS = {"positions", "velocities", "ids", "fill"}  # WaterState.ROWS, each re-laid below
+RELAID_ROWS = {"positions", "velocities", "ids", "fill", "clearance"}  # WaterState.ROWS, each re-laid below
 # the fill's ball radius grows by FILL_GROWTH this many times (to 3x) before the relay gives up: water
 # that rests compressed (the density form's S up to 1.1) or fills a tank's width that is not a whole
 # number of new spacings (5 layers of 1 cm in the 5 cm dam-break tank, still 5 of 8.4 mm) needs room
@@ -101,7 +101,7 @@ def relay_water(state: WaterState, params: WaterParams, new_spacing: float, doma
     out = state.copy()
     keep_rows(out, slice(0, 0))
     # ids: new, unique, in order of birth (append_rows); fill S = 1, the rest lattice's
-    append_rows(out, positions=points, velocities=v1, fill=np.ones(target))
+    append_rows(out, positions=points, velocities=v1, fill=np.ones(target), clearance=np.full(target, -1.0))
     out.emit_phase = state.emit_phase * (h1 / h0)  # each emitter's share of its next layer, kept
     out.emitted = state.emitted + target  # the ledger: the old particles removed, the new ones born
     out.removed = state.removed + n0

@@ -44,9 +44,10 @@ MAX_FILES = 64  # settled states kept; the least recently used go first (a 3D da
 PREFIX = "settled-water-"
 ARRAYS = (*WaterState.ROWS, "emit_phase")
 # the state's other fields, each with the type it is stored and read back as (that of its default;
-# a None default: an optional float)
+# a None default: an optional float); not the obstacles' key its clearance was taken for, so that a
+# state read back starts with its clearance not known
 SCALARS = {f.name: (type(f.default),) if f.default is not None else (float, type(None))
-           for f in fields(WaterState) if f.name not in ARRAYS}
+           for f in fields(WaterState) if f.name not in ARRAYS and f.name != "clearance_for"}
 PACKAGE = Path(__file__).resolve().parent
 CLOSURE_ROOTS = ("water.py", "obstacles/__init__.py", "settle_cache.py")  # relative to PACKAGE
 

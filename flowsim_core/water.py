@@ -48,7 +48,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .boundaries import collide
+from .boundaries import carried_clearance, collide
 from .domain import Domain
 from .jit import N_CHUNKS, serial_if_small
 from .neighbours import CellGrid
@@ -79,9 +79,12 @@ class WaterState:
     ids:        (N,) int64, unique, in order of birth (particles are reordered by cell every step)
     fill:       (N,) float64, S = sum_j w_j / W_C from the last step (1 inside a rest lattice)
     emit_phase: (E,) float64, m travelled by each emitter's inflow since its last layer
+    clearance:  (N,) float64, m: how far each particle may move and stay clear of the obstacles'
+                collision skin, as the last step's collisions left it (ObstacleSet.collide_flags;
+                negative: not known), valid for the obstacles, poses and skin in `clearance_for`
     """
 
-    ROWS: ClassVar[tuple[str, ...]] = ("positions", "velocities", "ids", "fill")  # one row per particle
+    ROWS: ClassVar[tuple[str, ...]] = ("positions", "velocities", "ids", "fill", "clearance")  # one row per particle
 
     positions: np.ndarray
     velocities: np.ndarray
@@ -95,6 +98,12 @@ class WaterState:
     collisions: int = 0
     budget_hits: int = 0
     image_skin: float | None = None  # m, PBF: how far the image list reaches past h_k (pbf.step_pbf; None: h_k)
+    clearance: np.ndarray = None  # type: ignore[assignment]  # None: made not known (-1) by __post_init__
+    clearance_for: tuple | None = None  # (ObstacleSet.key(), skin) the clearance was taken for
+
+    def __post_init__(self):
+        if self.clearance is None:
+            self.clearance = np.full(len(self.positions), -1.0)
 
     @property
     def count(self) -> int:
@@ -267,8 +276,9 @@ def _hold_boundary_zones(state: WaterState, params: WaterParams, v_new: np.ndarr
 def _collide(state: WaterState, params: WaterParams, domain: Domain, obstacles, x_new, v_new) -> None:
     """Rule (d): the box walls, then the obstacles, traced along each particle's whole path so that
     none is tunnelled and none ends inside (boundaries.collide); those beyond an open face leave."""
-    left, hits = collide(domain, obstacles, state.positions, x_new, v_new, params.skin * params.spacing,
-                         params.restitution)
+    skin = params.skin * params.spacing
+    left, hits = collide(domain, obstacles, state.positions, x_new, v_new, skin, params.restitution,
+                         carried_clearance(state, obstacles, skin))
     state.collisions += hits
     state.positions, state.velocities = x_new, v_new
     _leave(state, left)
@@ -309,4 +319,4 @@ def _emit(state: WaterState, params: WaterParams, obstacles, dt: float) -> None:
                 state.emit_phase[k] = min(state.emit_phase[k], 0.0)
                 break
             state.emitted += append_rows(state, positions=pts, velocities=np.broadcast_to(u, pts.shape),
-                                         fill=np.ones(len(pts)))
+                                         fill=np.ones(len(pts)), clearance=np.full(len(pts), -1.0))

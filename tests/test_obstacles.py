@@ -521,10 +521,11 @@ def test_a_set_of_obstacles_reads_the_nearest_of_their_fields():
 
 
 def test_a_carried_clearance_changes_no_collision_and_bounds_the_distance():
-    # PBF's iterations carry each particle's clearance from one collision pass to the next
+    # the water carries each particle's clearance from one collision pass to the next
     # (ObstacleSet.collide_flags): a particle whose clearance covers its move skips the field. The
-    # outcome must be the one without it, bit for bit, and the clearance a true lower bound of the
-    # distance beyond the skin, over a chain of moves large (1/4 of a grid box's margin) and small
+    # outcome must be the one without it, bit for bit, and the clearance a distance the particle
+    # may really move: the field there at least skin + clearance, and at least skin at points that
+    # far away in six directions, over a chain of moves large (1/4 of a grid box's margin) and small
     s, skin = three_rocks(), 0.02
     rng = np.random.default_rng(4)
     x = rng.uniform(-1.0, 1.0, (20000, 3))
@@ -544,6 +545,11 @@ def test_a_carried_clearance_changes_no_collision_and_bounds_the_distance():
         np.testing.assert_array_equal(v_carried, v_fresh)
         assert np.all(carried >= 0.0)
         assert np.all(s.signed_distance(x_carried) - skin >= carried - 1e-12)
+        for axis in range(3):
+            for sign in (-1.0, 1.0):
+                reach = x_carried.copy()
+                reach[:, axis] += sign * carried
+                assert np.all(s.signed_distance(reach) >= skin - 1e-12)
     assert np.count_nonzero(hits_fresh) > 50  # the chain reached the surfaces
 
 

@@ -285,11 +285,13 @@ def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step,
     """Rule (d), reflection at obstacles, in place on x_new and v (N, D); hit[i] = 1 if i hit,
     TRACE_LOST if its path could not be traced (it is then put back at x_old, at rest).
 
-    clearance (N,), in and out: a lower bound of d - skin at x_old on the way in (negative: not
-    known), at x_new on the way out (0 where only the contract d >= skin is known). A particle whose
-    clearance covers its move (lip |x_new - x_old|, the field being lip-Lipschitz) is clear without
-    reading a grid or a pose: repeated calls on small moves (PBF's iterations) touch only the
-    particles near a surface."""
+    clearance (N,), in and out: how far each particle may move, in any direction, and stay clear of
+    every obstacle's skin: from x_old on the way in (negative: not known), from x_new on the way out
+    (0 where only the contract d >= skin is known). A particle whose clearance covers its move is
+    clear without reading a grid or a pose: repeated calls on small moves (PBF's iterations, the
+    next step's) touch only the particles near a surface. Far from the grid boxes the clearance is
+    the box distance less the skin (the field is at least the box distance, which is 1-Lipschitz);
+    near a surface, (d - skin) / lip (the field is lip-Lipschitz)."""
     dim = x_old.shape[1]
     lip = math.sqrt(dim) + 1.0
     for i in numba.prange(x_old.shape[0]):
@@ -306,13 +308,13 @@ def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step,
         ey = by - ay
         ez = bz - az
         length = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if clearance[i] >= lip * length:
-            clearance[i] -= lip * length
+        if clearance[i] >= length:
+            clearance[i] -= length
             continue
         box = _box_distance_min(ip, fp, ax, ay, az)
-        if box - skin >= lip * length:
-            # far from every grid box: by the Lipschitz bound the whole path stays clear; the field
-            # is at least the box distance, which is 1-Lipschitz
+        if box - skin >= length:
+            # far from every grid box: the field is at least the box distance, which is 1-Lipschitz,
+            # so the whole path stays beyond the skin
             clearance[i] = box - skin - length
             continue
         clearance[i] = 0.0
@@ -320,7 +322,7 @@ def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step,
         h = 0
         d, gx, gy, gz = _sdf_min(values, ip, fp, ax, ay, az)
         if d - skin >= lip * length:  # the path stays clear (_trace's first test)
-            clearance[i] = d - skin - lip * length
+            clearance[i] = (d - skin) / lip - length
             continue
         if d < skin:
             # x_old is invalid (should not happen): push it out along the gradient, path with it

@@ -24,6 +24,7 @@ A cell of h/2 would need 3.4x fewer nodes in 3D but leaves only 15% slack in the
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -227,6 +228,9 @@ def _points(points, dimension: int) -> np.ndarray:
     return pts
 
 
+_SET_SERIALS = itertools.count()
+
+
 class ObstacleSet:
     """Obstacles of one scene, packed into flat arrays for the kernels.
 
@@ -238,6 +242,7 @@ class ObstacleSet:
     def __init__(self, obstacles=(), dimension: int | None = None):
         self._obstacles: list[Obstacle] = []
         self.dimension = dimension
+        self.serial = next(_SET_SERIALS)  # this set among every one made in the process
         self.version = 0
         self._values = np.zeros(0)
         self._ip = np.zeros((0, GRID_COLUMNS), np.int64)
@@ -280,6 +285,12 @@ class ObstacleSet:
             off += o._values_flat.size
         self._poses = ()
         self._packed()
+
+    def key(self) -> tuple[int, int]:
+        """(serial, version): changes whenever the set's obstacles or their poses do, and differs
+        between two sets, so that what was computed against the set can be checked for still holding."""
+        self._packed()
+        return self.serial, self.version
 
     def _packed(self):
         poses = tuple((id(o), o.pose_version) for o in self._obstacles)
@@ -335,8 +346,8 @@ class ObstacleSet:
         pushed out, TRACE_LOST its path could not be traced (it is back at x_old).
 
         clearance: None, or (N,) float64 carried from one call to the next while the obstacles do
-        not move and each call's x_old is the last call's x_new: a lower bound of each particle's
-        distance beyond the skin (field.collide_kernel), which lets a small move skip the field.
+        not move and each call's x_old is the last call's x_new: how far each particle may move and
+        stay clear of the skin (field.collide_kernel), which lets a small move skip the field.
         Fill it with -1 (not known) before the first call."""
         if not self._obstacles or len(x_new) == 0:
             return np.zeros(len(x_new), np.int8)

@@ -369,3 +369,25 @@ def test_zones_drive_emitter_water_and_let_sink_water_coast(dim):
     hold_zones_kernel(x, v_old, v_new, em_lo, em_hi, em_v, sink_lo, sink_hi)
     assert np.array_equal(v_new, expected)
     assert (in_em & in_sink).any() and (in_em & ~in_sink).any()  # every case was exercised
+
+
+@pytest.mark.parametrize("method", ["paper", "pbf"])
+def test_an_obstacle_moved_onto_the_water_between_steps_pushes_it_out(method):
+    # each particle carries its clearance from the obstacles from step to step (WaterState.clearance);
+    # one taken before the cylinder moved must not let a particle skip the collision with it where
+    # it is now: after the next step no particle may be inside it or within its skin
+    from flowsim_core import Simulation, load_scene
+
+    sim = Simulation(load_scene("channel-circle", [f"water.method={method}"]))
+    for _ in range(3):
+        sim.step()
+    cylinder = sim.obstacles[0]
+    water = sim.water
+    skin = sim.scene.water.skin * sim.scene.water.spacing
+    far = sim.obstacles.signed_distance(water.positions) > 0.3  # clear by far before the move
+    target = water.positions[far][0]
+    cylinder.set_pose(translate=tuple(target))  # now centred on a particle that was far away
+    assert (sim.obstacles.signed_distance(water.positions) < skin).sum() > 10  # the move covered water
+    sim.step()
+    # the field is interpolated: a particle is put at d >= skin of it, to round-off
+    assert sim.obstacles.signed_distance(sim.water.positions).min() >= skin - 1e-9

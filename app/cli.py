@@ -16,10 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from flowsim_core.obstacles import MeshError
-from flowsim_core.params import ParamError, brief, short
-from flowsim_core.scenes import QUALITY_LEVELS, SCENE_SPECS
-from flowsim_core.water import SettleBlowup
+from flowsim_core import QUALITY_LEVELS, SCENE_SPECS, MeshError, ParamError, SettleBlowup, brief, short
 
 EXIT_BAD_INPUT = 2
 MAX_FRAMES = 100_000  # frames a run may save (--steps / --every)
@@ -236,7 +233,7 @@ def check_out(flag: str, out: str) -> Path:
 
 
 def cmd_scenes() -> int:
-    from flowsim_core.scenes import list_scenes
+    from flowsim_core import list_scenes
 
     for scene in list_scenes():
         print(f"{scene.name:20s} {scene.dimension}D  {'+'.join(scene.models):12s} {scene.title}")
@@ -244,9 +241,7 @@ def cmd_scenes() -> int:
 
 
 def cmd_run(args) -> int:
-    from flowsim_core.guard import lost_paths
-    from flowsim_core.scenes import load_scene
-    from flowsim_core.simulation import Simulation
+    from flowsim_core import Simulation, load_scene, lost_paths
 
     from .runfile import FrameRecorder, write_npz
 
@@ -316,8 +311,7 @@ def check_run(sim, recorder, lost_before: int) -> None:
     speed limit, its domain's extent per step (a blow-up: settings that are each in range but too
     violent together), or frames past MAX_RECORD_BYTES. The viewer's guard rolls such a step back
     (at a far lower speed); a headless run stops."""
-    from flowsim_core.guard import check_state
-    from flowsim_core.scenes import speed_limit
+    from flowsim_core import check_state, speed_limit
 
     problem = check_state(sim, speed_limit(sim.scene.domain, sim.dt), lost_before)
     if problem is not None:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import flowsim_core
-from flowsim_core.scenes import assets_root
+from flowsim_core import assets_root
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ def cmd_bench(args) -> int:
 
         rows = bench_pbf([int(s) for s in args.sizes.split(",")], args.dimension, args.repeats, args.steps)
     elif args.model == "smoke":
-        from flowsim_core.smoke import INTEGRATORS
+        from flowsim_core import INTEGRATORS
 
         from .smoke import bench_smoke
 
@@ -40,7 +40,7 @@ def cmd_bench(args) -> int:
 
         rows = [{"model": "fire", **bench_fire(repeats=args.repeats)}]
     elif args.model == "scenes":
-        from flowsim_core.params import ParamError
+        from flowsim_core import ParamError
 
         from .scenes import bench_scenes
 

@@ -7,9 +7,7 @@ import time
 import numba
 import numpy as np
 
-from flowsim_core.domain import Domain
-from flowsim_core.eddies import EddyParams, FixedEddy, SpawnBox
-from flowsim_core.fire import RED, WHITE, FireParams, fire_colours, init_fire, step_fire
+from flowsim_core import RED, WHITE, Domain, EddyParams, FireParams, FixedEddy, SpawnBox, fire_colours, init_fire, step_fire
 
 
 def bench_fire(rate: float = 600.0, clocks: int = 120, warmup: int = 300, seed: int = 0, repeats: int = 3) -> dict:

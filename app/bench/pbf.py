@@ -16,11 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from flowsim_core.boundaries import collide
-from flowsim_core.jit import serial_if_small
-from flowsim_core.neighbours import CellGrid
-from flowsim_core.pbf import DensityConstraint
-from flowsim_core.water import step_water
+from flowsim_core import CellGrid, DensityConstraint, collide, serial_if_small, step_water
 
 from .water import mean_neighbours, water_case
 

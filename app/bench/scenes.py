@@ -6,8 +6,7 @@ from __future__ import annotations
 import statistics
 import time
 
-from flowsim_core.scenes import load_scene, scene_names
-from flowsim_core.simulation import Simulation
+from flowsim_core import Simulation, load_scene, scene_names
 
 WARMUP_STEPS = 3  # numba's cache loaded and the first allocations made before timing
 

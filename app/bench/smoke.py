@@ -8,10 +8,19 @@ import time
 import numba
 import numpy as np
 
-from flowsim_core.density import colormap, splat
-from flowsim_core.domain import Domain
-from flowsim_core.eddies import EddyParams
-from flowsim_core.smoke import SMOKE_SPECS, SmokeParams, Source, add_smoke, core_orbit_drift, init_smoke, step_smoke
+from flowsim_core import (
+    SMOKE_SPECS,
+    Domain,
+    EddyParams,
+    SmokeParams,
+    Source,
+    add_smoke,
+    colormap,
+    core_orbit_drift,
+    init_smoke,
+    splat,
+    step_smoke,
+)
 
 
 def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int = 512, clocks: int = 60,

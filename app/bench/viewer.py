@@ -30,7 +30,7 @@ import viser
 import websockets
 import zstandard
 
-from flowsim_core.scenes import QUALITY_LEVELS
+from flowsim_core import QUALITY_LEVELS
 
 FLOW_PREFIX = "/flow/"
 # stream-3d started full: the initial block spans the whole channel (2.0 x 0.15 x 0.6 m at h =

@@ -12,9 +12,7 @@ import time
 
 import numpy as np
 
-from flowsim_core.domain import Domain
-from flowsim_core.neighbours import CellGrid, count_neighbours
-from flowsim_core.water import WaterParams, init_water, step_water
+from flowsim_core import CellGrid, Domain, WaterParams, count_neighbours, init_water, step_water
 
 
 def water_case(n_target: int, dimension: int, seed: int = 0):

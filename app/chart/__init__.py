@@ -13,9 +13,8 @@ import sys
 import time
 from pathlib import Path
 
-from flowsim_core.params import ParamError
-from flowsim_core.scenes import load_scene
-from flowsim_core.validation.runs import WARMUP_STEPS
+from flowsim_core import ParamError, load_scene
+from flowsim_core.validation import WARMUP_STEPS
 
 from ..sweep import executor_for, run_points
 from . import plan as planning

@@ -20,10 +20,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from flowsim_core.scenes import load_scene, scene_names
-from flowsim_core.smoke import INTEGRATORS
+from flowsim_core import INTEGRATORS, lattice_points, load_scene, scene_names
 from flowsim_core.validation import refined_overrides, step_bound, water_method, water_methods
-from flowsim_core.water import lattice_points
 
 from ..sweep import Point
 

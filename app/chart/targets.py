@@ -27,8 +27,7 @@ import csv
 import math
 from dataclasses import dataclass
 
-from flowsim_core.scenes import load_scene
-from flowsim_core.stability import safe_bounds
+from flowsim_core import load_scene, safe_bounds
 
 from .table import finite
 

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from flowsim_core.params import ParamError
+from flowsim_core import ParamError
 
 from ..sweep import Point, executor_for, run_points
 from .maps import MapSpec, all_maps

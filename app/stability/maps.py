@@ -15,20 +15,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flowsim_core import stability_cases as cases
-from flowsim_core.scenes import load_scene, scene_names
-from flowsim_core.smoke import INTEGRATORS
-from flowsim_core.stability import (
+from flowsim_core import (
     CFL,
     FORMS,
+    INTEGRATORS,
     TURN_DRIFT,
     cfl_dt_bound,
+    load_scene,
     pressure_form,
     pressure_omega_estimate,
     rotation_dt_bound,
     safe_bounds,
     scene_bounds,
+    scene_names,
 )
+from flowsim_core import stability_cases as cases
 
 CASES = "flowsim_core.stability_cases"
 

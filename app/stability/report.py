@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from flowsim_core import ENERGY_FACTOR
 from flowsim_core import stability_cases as cases
-from flowsim_core.stability import ENERGY_FACTOR
 
 from .maps import MapSpec
 

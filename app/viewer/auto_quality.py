@@ -55,12 +55,18 @@ from pathlib import Path
 
 import numpy as np
 
-from flowsim_core import ParamError, load_scene
-from flowsim_core.relay import RelayRefused, relay_water
-from flowsim_core.scenes import QUALITY_LEVELS, quality_overrides
-from flowsim_core.stability import safe_bounds, scene_bounds
+from flowsim_core import (
+    QUALITY_LEVELS,
+    ParamError,
+    RelayRefused,
+    lattice_count,
+    load_scene,
+    quality_overrides,
+    relay_water,
+    safe_bounds,
+    scene_bounds,
+)
 from flowsim_core.validation import refined_overrides, water_method
-from flowsim_core.water import lattice_count
 
 from ..chart.targets import TARGETS
 from .bounds import rtf_text

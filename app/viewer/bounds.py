@@ -19,8 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from flowsim_core import MODELS, Bounds, characteristic_speed, safe_bounds
-from flowsim_core.simulation import DT_RANGE
+from flowsim_core import DT_RANGE, MODELS, Bounds, characteristic_speed, safe_bounds
 
 SAFE_MARGIN = 1.5  # a margin above this is safe; from 1 to this, near the bound
 LEVEL_COLOURS = {"safe": "#2b8a3e", "near": "#e67700", "outside": "#e03131"}  # green, amber, red

@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flowsim_core import lookup_param
-from flowsim_core.scenes import QUALITY_LEVELS
-from flowsim_core.water import WATER_SPECS
+from flowsim_core import QUALITY_LEVELS, WATER_SPECS, lookup_param
 
 from .auto_quality import VIEWER_QUALITY_LEVELS
 from .bounds import AUTO_FRACTION, AUTO_RANGE

@@ -11,7 +11,7 @@ import math
 import numba
 import numpy as np
 
-from flowsim_core.jit import JIT
+from flowsim_core import JIT
 
 from .data import View
 

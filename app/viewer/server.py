@@ -29,8 +29,7 @@ from pathlib import Path
 
 import viser
 
-from flowsim_core import load_scene, scene_names
-from flowsim_core.obstacles import mesh as obstacle_mesh
+from flowsim_core import MAX_MESH_BYTES, load_scene, scene_names
 
 from . import auto_quality
 from .capture import MAX_SNAPSHOT_PIXELS, Capture
@@ -106,7 +105,7 @@ class Viewer:
         note = viser_unchecked()
         if note is not None:
             self.log(note)
-        self.guard = ViserGuard(None, origins=frozenset(), upload_bytes=obstacle_mesh.MAX_BYTES,
+        self.guard = ViserGuard(None, origins=frozenset(), upload_bytes=MAX_MESH_BYTES,
                                 render_pixels=MAX_SNAPSHOT_PIXELS, notify=self.notify, log=self.log,
                                 value_check=self.panels.check_for)
         # the guard's hook is on before the server accepts a websocket (those before install() wait for it)

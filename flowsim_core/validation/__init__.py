@@ -15,12 +15,13 @@ from .dam_break import T_MAX, dam_break_errors, dam_break_front, front_summary
 from .fire import flame
 from .fit import fit_order, relative_l2
 from .refine import WATER_METHODS, refined_overrides, step_bound, water_method, water_methods
-from .runs import BirthSchedule, Blowup, TimedRun, scheduled_scene
+from .runs import WARMUP_STEPS, BirthSchedule, Blowup, TimedRun, scheduled_scene
 from .smoke import smoke_flow
 from .water import hydrostatic_column, lattice_column_height, water_flow
 
 __all__ = [
     "T_MAX",
+    "WARMUP_STEPS",
     "WATER_METHODS",
     "BirthSchedule",
     "Blowup",

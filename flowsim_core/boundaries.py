@@ -23,7 +23,7 @@ import numba
 import numpy as np
 
 from .domain import Domain, collide_walls
-from .jit import JIT, serial_if_small
+from .jit import JIT
 
 STRAY_PASSES = 4  # walls-then-obstacles passes for a stray; a corner's bounces settle in one or two
 
@@ -105,9 +105,8 @@ def _settle_strays(obstacles, x_old, x_new, v, skin, restitution, lower, upper, 
             return settled
         xo, xn, vs = x_old[idx].copy(), x_new[idx].copy(), v[idx].copy()
         gone = np.zeros(len(idx), dtype=np.bool_)
-        with serial_if_small(len(idx)):  # a few rows: waking the threads would cost more than the pass
-            collide_walls(xn, vs, lower, upper, open_mask, restitution, skin, gone)
-            obstacles.collide(xo, xn, vs, skin, restitution)
+        collide_walls(xn, vs, lower, upper, open_mask, restitution, skin, gone)
+        obstacles.collide(xo, xn, vs, skin, restitution)  # a few rows: on the calling thread
         x_new[idx], v[idx] = xn, vs
         still = strays(xn, lower, upper, open_mask, skin, gone)  # flags in `gone` those an obstacle sent out
         left[idx] |= gone

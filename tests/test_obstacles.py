@@ -553,6 +553,26 @@ def test_a_carried_clearance_changes_no_collision_and_bounds_the_distance():
     assert np.count_nonzero(hits_fresh) > 50  # the chain reached the surfaces
 
 
+def test_the_calling_threads_collision_kernel_is_the_parallel_one():
+    # ObstacleSet.collide_flags runs a few particles on the calling thread (collide_kernel_serial):
+    # the same per-particle work as collide_kernel, so the same bits
+    from flowsim_core.obstacles.field import collide_kernel, collide_kernel_serial
+
+    s, skin = three_rocks(), 0.02
+    rng = np.random.default_rng(5)
+    x0 = rng.uniform(-1.0, 1.0, (3000, 3))
+    x0 = x0[s.signed_distance(x0) >= skin]
+    v = rng.normal(size=x0.shape) * 0.3
+    runs = []
+    for kernel in (collide_kernel, collide_kernel_serial):
+        x1, vk, hit, clearance = x0 + v, v.copy(), np.zeros(len(x0), np.int8), np.full(len(x0), -1.0)
+        kernel(*s._packed(), x0, x1, vk, skin, 0.5, skin / 8, 3, hit, clearance)
+        runs.append((x1, vk, hit, clearance))
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
+    assert np.count_nonzero(runs[0][2]) > 50  # paths that hit
+
+
 # ------------------------------------------------------------------------------------------------
 # paths that cannot be traced (issue 10, item 1): run in a child process, so that a kernel that
 # loops for ever fails by its timeout instead of hanging the suite

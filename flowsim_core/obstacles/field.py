@@ -280,6 +280,136 @@ def _trace(values, ip, fp, p0x, p0y, p0z, p1x, p1y, p1z, d0, skin, min_step, lip
     return TRACE_LOST, 0.0
 
 
+@numba.njit(inline="always", **JIT)
+def _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip):
+    """collide_kernel's work for particle i."""
+    dim = x_old.shape[1]
+    ax = x_old[i, 0]
+    ay = x_old[i, 1]
+    az = x_old[i, 2] if dim == 3 else 0.0
+    bx = x_new[i, 0]
+    by = x_new[i, 1]
+    bz = x_new[i, 2] if dim == 3 else 0.0
+    vx = v[i, 0]
+    vy = v[i, 1]
+    vz = v[i, 2] if dim == 3 else 0.0
+    ex = bx - ax
+    ey = by - ay
+    ez = bz - az
+    length = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if clearance[i] >= length:
+        clearance[i] -= length
+        return
+    box = _box_distance_min(ip, fp, ax, ay, az)
+    if box - skin >= length:
+        # far from every grid box: the field is at least the box distance, which is 1-Lipschitz,
+        # so the whole path stays beyond the skin
+        clearance[i] = box - skin - length
+        return
+    clearance[i] = 0.0
+    oldx, oldy, oldz = ax, ay, az
+    h = 0
+    d, gx, gy, gz = _sdf_min(values, ip, fp, ax, ay, az)
+    if d - skin >= lip * length:  # the path stays clear (_trace's first test)
+        clearance[i] = (d - skin) / lip - length
+        return
+    if d < skin:
+        # x_old is invalid (should not happen): push it out along the gradient, path with it
+        h = 1
+        for _ in range(8):
+            g = math.sqrt(gx * gx + gy * gy + gz * gz)
+            if g == 0.0:
+                break
+            st = (skin - d) + 1e-3 * skin
+            px = st * gx / g
+            py = st * gy / g
+            pz = st * gz / g
+            ax += px
+            ay += py
+            az += pz
+            bx += px
+            by += py
+            bz += pz
+            d, gx, gy, gz = _sdf_min(values, ip, fp, ax, ay, az)
+            if d >= skin:
+                break
+        g = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if g > 0.0:
+            vn = (vx * gx + vy * gy + vz * gz) / g
+            if vn < 0.0:
+                c = (1.0 + restitution) * vn / g
+                vx -= c * gx
+                vy -= c * gy
+                vz -= c * gz
+        oldx, oldy, oldz = ax, ay, az
+        if d < skin:  # cannot get it out (a degenerate field): leave it where it was pushed
+            bx, by, bz = ax, ay, az
+            d = np.inf  # skip tracing
+    if d < np.inf:
+        for b in range(max_bounces + 1):
+            status, f = _trace(values, ip, fp, ax, ay, az, bx, by, bz, d, skin, min_step, lip)
+            if status == TRACE_LOST:
+                # a path that cannot be traced (its length overflowed): the particle stays where
+                # its path began, outside, and stops; hit[i] = TRACE_LOST counts it
+                h = TRACE_LOST
+                bx, by, bz = oldx, oldy, oldz
+                vx = 0.0
+                vy = 0.0
+                vz = 0.0
+                break
+            if status == TRACE_CLEAR:
+                break
+            h = 1
+            qx = ax + f * (bx - ax)
+            qy = ay + f * (by - ay)
+            qz = az + f * (bz - az)
+            d, gx, gy, gz = _sdf_min(values, ip, fp, qx, qy, qz)
+            g = math.sqrt(gx * gx + gy * gy + gz * gz)
+            if g > 0.0:
+                nx = gx / g
+                ny = gy / g
+                nz = gz / g
+                # normal part of v flips, scaled by e; tangential part stays
+                vn = vx * nx + vy * ny + vz * nz
+                if vn < 0.0:
+                    vx -= (1.0 + restitution) * vn * nx
+                    vy -= (1.0 + restitution) * vn * ny
+                    vz -= (1.0 + restitution) * vn * nz
+                # the rest of the path is reflected the same way
+                rx = bx - qx
+                ry = by - qy
+                rz = bz - qz
+                rn = rx * nx + ry * ny + rz * nz
+                if rn < 0.0:
+                    rx -= (1.0 + restitution) * rn * nx
+                    ry -= (1.0 + restitution) * rn * ny
+                    rz -= (1.0 + restitution) * rn * nz
+            else:
+                rx = 0.0
+                ry = 0.0
+                rz = 0.0
+            ax, ay, az = qx, qy, qz
+            bx = qx + rx
+            by = qy + ry
+            bz = qz + rz
+            if b == max_bounces:  # still colliding (a corner): stay at the hit point
+                bx, by, bz = qx, qy, qz
+        # a path traced clear to its end needs no check; after a bounce or a push-out, d < skin
+        # cannot happen by construction either, but there x_old (pushed out) is the safe place
+        if h == 1:
+            dfin, gx, gy, gz = _sdf_min(values, ip, fp, bx, by, bz)
+            if dfin < skin:
+                bx, by, bz = oldx, oldy, oldz
+    x_new[i, 0] = bx
+    x_new[i, 1] = by
+    v[i, 0] = vx
+    v[i, 1] = vy
+    if dim == 3:
+        x_new[i, 2] = bz
+        v[i, 2] = vz
+    hit[i] = h
+
+
 @numba.njit(parallel=True, **JIT)
 def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance):
     """Rule (d), reflection at obstacles, in place on x_new and v (N, D); hit[i] = 1 if i hit,
@@ -292,130 +422,14 @@ def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step,
     next step's) touch only the particles near a surface. Far from the grid boxes the clearance is
     the box distance less the skin (the field is at least the box distance, which is 1-Lipschitz);
     near a surface, (d - skin) / lip (the field is lip-Lipschitz)."""
-    dim = x_old.shape[1]
-    lip = math.sqrt(dim) + 1.0
+    lip = math.sqrt(x_old.shape[1]) + 1.0
     for i in numba.prange(x_old.shape[0]):
-        ax = x_old[i, 0]
-        ay = x_old[i, 1]
-        az = x_old[i, 2] if dim == 3 else 0.0
-        bx = x_new[i, 0]
-        by = x_new[i, 1]
-        bz = x_new[i, 2] if dim == 3 else 0.0
-        vx = v[i, 0]
-        vy = v[i, 1]
-        vz = v[i, 2] if dim == 3 else 0.0
-        ex = bx - ax
-        ey = by - ay
-        ez = bz - az
-        length = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if clearance[i] >= length:
-            clearance[i] -= length
-            continue
-        box = _box_distance_min(ip, fp, ax, ay, az)
-        if box - skin >= length:
-            # far from every grid box: the field is at least the box distance, which is 1-Lipschitz,
-            # so the whole path stays beyond the skin
-            clearance[i] = box - skin - length
-            continue
-        clearance[i] = 0.0
-        oldx, oldy, oldz = ax, ay, az
-        h = 0
-        d, gx, gy, gz = _sdf_min(values, ip, fp, ax, ay, az)
-        if d - skin >= lip * length:  # the path stays clear (_trace's first test)
-            clearance[i] = (d - skin) / lip - length
-            continue
-        if d < skin:
-            # x_old is invalid (should not happen): push it out along the gradient, path with it
-            h = 1
-            for _ in range(8):
-                g = math.sqrt(gx * gx + gy * gy + gz * gz)
-                if g == 0.0:
-                    break
-                st = (skin - d) + 1e-3 * skin
-                px = st * gx / g
-                py = st * gy / g
-                pz = st * gz / g
-                ax += px
-                ay += py
-                az += pz
-                bx += px
-                by += py
-                bz += pz
-                d, gx, gy, gz = _sdf_min(values, ip, fp, ax, ay, az)
-                if d >= skin:
-                    break
-            g = math.sqrt(gx * gx + gy * gy + gz * gz)
-            if g > 0.0:
-                vn = (vx * gx + vy * gy + vz * gz) / g
-                if vn < 0.0:
-                    c = (1.0 + restitution) * vn / g
-                    vx -= c * gx
-                    vy -= c * gy
-                    vz -= c * gz
-            oldx, oldy, oldz = ax, ay, az
-            if d < skin:  # cannot get it out (a degenerate field): leave it where it was pushed
-                bx, by, bz = ax, ay, az
-                d = np.inf  # skip tracing
-        if d < np.inf:
-            for b in range(max_bounces + 1):
-                status, f = _trace(values, ip, fp, ax, ay, az, bx, by, bz, d, skin, min_step, lip)
-                if status == TRACE_LOST:
-                    # a path that cannot be traced (its length overflowed): the particle stays where
-                    # its path began, outside, and stops; hit[i] = TRACE_LOST counts it
-                    h = TRACE_LOST
-                    bx, by, bz = oldx, oldy, oldz
-                    vx = 0.0
-                    vy = 0.0
-                    vz = 0.0
-                    break
-                if status == TRACE_CLEAR:
-                    break
-                h = 1
-                qx = ax + f * (bx - ax)
-                qy = ay + f * (by - ay)
-                qz = az + f * (bz - az)
-                d, gx, gy, gz = _sdf_min(values, ip, fp, qx, qy, qz)
-                g = math.sqrt(gx * gx + gy * gy + gz * gz)
-                if g > 0.0:
-                    nx = gx / g
-                    ny = gy / g
-                    nz = gz / g
-                    # normal part of v flips, scaled by e; tangential part stays
-                    vn = vx * nx + vy * ny + vz * nz
-                    if vn < 0.0:
-                        vx -= (1.0 + restitution) * vn * nx
-                        vy -= (1.0 + restitution) * vn * ny
-                        vz -= (1.0 + restitution) * vn * nz
-                    # the rest of the path is reflected the same way
-                    rx = bx - qx
-                    ry = by - qy
-                    rz = bz - qz
-                    rn = rx * nx + ry * ny + rz * nz
-                    if rn < 0.0:
-                        rx -= (1.0 + restitution) * rn * nx
-                        ry -= (1.0 + restitution) * rn * ny
-                        rz -= (1.0 + restitution) * rn * nz
-                else:
-                    rx = 0.0
-                    ry = 0.0
-                    rz = 0.0
-                ax, ay, az = qx, qy, qz
-                bx = qx + rx
-                by = qy + ry
-                bz = qz + rz
-                if b == max_bounces:  # still colliding (a corner): stay at the hit point
-                    bx, by, bz = qx, qy, qz
-            # a path traced clear to its end needs no check; after a bounce or a push-out, d < skin
-            # cannot happen by construction either, but there x_old (pushed out) is the safe place
-            if h == 1:
-                dfin, gx, gy, gz = _sdf_min(values, ip, fp, bx, by, bz)
-                if dfin < skin:
-                    bx, by, bz = oldx, oldy, oldz
-        x_new[i, 0] = bx
-        x_new[i, 1] = by
-        v[i, 0] = vx
-        v[i, 1] = vy
-        if dim == 3:
-            x_new[i, 2] = bz
-            v[i, 2] = vz
-        hit[i] = h
+        _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip)
+
+
+@numba.njit(**JIT)
+def collide_kernel_serial(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance):
+    """collide_kernel on the calling thread, for a few particles (jit.SERIAL_BELOW)."""
+    lip = math.sqrt(x_old.shape[1]) + 1.0
+    for i in range(x_old.shape[0]):
+        _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip)

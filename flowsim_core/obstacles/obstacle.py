@@ -30,6 +30,7 @@ import math
 import numpy as np
 import trimesh
 
+from ..jit import SERIAL_BELOW
 from .field import (
     GRID_COLUMNS,
     GRID_OFFSET,
@@ -43,6 +44,7 @@ from .field import (
     POSE_TRANSLATION,
     TRACE_LOST,
     collide_kernel,
+    collide_kernel_serial,
     derive_grid_map,
     signed_distance_kernel,
 )
@@ -369,7 +371,7 @@ class ObstacleSet:
                   and clearance.shape == (len(x_new),)):
             raise ValueError(f"clearance must be a float64 array of shape ({len(x_new)},)")
         hit = np.zeros(len(x_new), np.int8)
-        collide_kernel(*self._packed(), x_old, x_new, v, skin, float(restitution), 0.125 * skin,
-                       MAX_BOUNCES, hit, clearance)
+        kernel = collide_kernel if len(x_new) >= SERIAL_BELOW else collide_kernel_serial  # a few: no thread to wake
+        kernel(*self._packed(), x_old, x_new, v, skin, float(restitution), 0.125 * skin, MAX_BOUNCES, hit, clearance)
         self.lost += int(np.count_nonzero(hit == TRACE_LOST))
         return hit

@@ -63,7 +63,7 @@ _NO_SKIP = np.zeros(0, dtype=np.int64)
 # cell's eddies are contiguous in memory, and stored row-wise so the inner loop runs in SIMD lanes.
 _CX, _CY, _A2, _W, _RT2, _INVSPAN = range(6)
 _NROW = 6
-MAX_REGISTRATIONS = 4_000_000  # (cell, eddy) pairs a field lists: 250 MB (issue 10: memory stays capped)
+MAX_REGISTRATIONS = 4_000_000  # (cell, eddy) pairs a field lists: 250 MB (memory stays capped)
 
 
 @dataclass

@@ -13,7 +13,7 @@ from typing import Any
 
 # Physical bounds shared by the models' specs. Each keeps every product a step forms (speed * dt,
 # g * dt^2, omega * radius, coordinates squared) far inside float64's range, and is far beyond what
-# a scene of these models can need; a setting past one is refused, never run (issue 10).
+# a scene of these models can need; a setting past one is refused, never run.
 MAX_COORDINATE = 1e6  # m: |any position a scene sets| (1000 km)
 MAX_SPEED = 1e4  # m/s: |any velocity a scene sets| (10 km/s, 30 times the speed of sound in air)
 MAX_ACCELERATION = 1e3  # m/s^2: |gravity| (100 g)

@@ -574,7 +574,7 @@ def test_the_calling_threads_collision_kernel_is_the_parallel_one():
 
 
 # ------------------------------------------------------------------------------------------------
-# paths that cannot be traced (issue 10, item 1): run in a child process, so that a kernel that
+# paths that cannot be traced: run in a child process, so that a kernel that
 # loops for ever fails by its timeout instead of hanging the suite
 
 UNTRACEABLE = """

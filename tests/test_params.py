@@ -1,7 +1,7 @@
 """Parameter specs and the physical bounds of every setting (flowsim_core.params and the models'
 Spec tables): each value past its bound is refused in one short line naming it, and the bounds a
 scene derives from its own size and step (scenes.check_speeds, water's budget, settling and
-emitter checks) are checked by arithmetic, before anything is built (issue 10, items 1 and 12)."""
+emitter checks) are checked by arithmetic, before anything is built."""
 
 import math
 

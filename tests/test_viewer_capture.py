@@ -27,7 +27,7 @@ def test_a_recording_page_embeds_the_recording_in_viser_s_client():
     assert f'"{base64.b64encode(data).decode("ascii")}"' in page
 
 
-# file names (issue 10): a slug of the scene's name, inside the output folder, never overwriting
+# file names: a slug of the scene's name, inside the output folder, never overwriting
 
 
 @pytest.mark.parametrize("name, stem", [("channel-circle", "channel-circle"), ("../../x", "x"), ("/etc/passwd", "etc-passwd"),

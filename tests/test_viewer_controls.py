@@ -95,7 +95,7 @@ def test_a_scene_without_water_gets_auto_dt_for_its_own_dt_and_no_method(tmp_pat
     assert gui.find("dt time step (s)").disabled  # scene.dt
 
 
-# what a browser sends (issue 10): checked here whatever the widget allows
+# what a browser sends: checked here whatever the widget allows
 
 
 def refusals(viewer) -> list[str]:

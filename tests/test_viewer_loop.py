@@ -1,6 +1,6 @@
 """The simulation loop (app/viewer/loop.py) without a server, run by hand one turn at a time: every
 request is checked before it is queued and again when it is applied, and a request that fails is
-reported to its sender while the loop goes on (issue 10, item 3)."""
+reported to its sender while the loop goes on."""
 
 import math
 import threading

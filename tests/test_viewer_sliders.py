@@ -37,7 +37,7 @@ def test_gravity_sliders_compose_the_vector():
     np.testing.assert_allclose(wind, (0.0, 2.0), atol=1e-12)
 
 
-# values as a browser sends them (issue 10): each check refuses with a ValueError saying why
+# values as a browser sends them: each check refuses with a ValueError saying why
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e30, -1e30, 2**70, "1", [1.0], None, True,

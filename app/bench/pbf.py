@@ -1,5 +1,5 @@
 """`flowsim bench pbf`: one Position Based Fluids constraint iteration against one step of the
-paper's model at equal N, timed in the same run (issue 9: an iteration may cost at most 1.5x a step).
+paper's model at equal N, timed in the same run (the target: an iteration costs at most 1.5x a step).
 
 Both run on bench water's case (water_case: a jittered rest lattice filling a closed box, R = 1.65 h
 in 3D, 2.5 h in 2D), so the particles and neighbour counts are the same. An iteration is what a PBF

@@ -1,4 +1,4 @@
-"""Each scene's accuracy target, and the cheapest point of the chart that meets it (issue 9 §4: a
+"""Each scene's accuracy target, and the cheapest point of the chart that meets it (a
 scene defaults to that point). `targets.csv` lists, per scene, its target, its shipped default's
 error and cost, and the cheapest charted point of the default's own water method (the paper's
 model stays water's default) that meets the target inside the safe region (the measured safe share
@@ -86,7 +86,7 @@ def defaults_against_targets(rows: list[dict]) -> list[dict]:
         mine = [r for r in rows if r["scene"] == scene and r["measure"] == target.measure and not r["status"]
                 and r["study"] in CANDIDATES and finite(r["error"]) and finite(r["cost"])]
         default = next((r for r in mine if r["default"]), None)
-        if default is not None:  # the paper's model stays water's default method (issue 9 §2)
+        if default is not None:  # the paper's model stays water's default method
             mine = [r for r in mine if r["method"] == default["method"]]
         clear = clear_tolerance(target, rows, scene)
         meeting = [r for r in mine if (r["error"] <= tol if r is default else r["error"] <= clear)

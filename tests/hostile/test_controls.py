@@ -1,4 +1,4 @@
-"""Hostile controls (issue 10, items 2, 3, 4, 5 and 9): every value a browser can send through each
+"""Hostile controls (docs/security.md): every value a browser can send through each
 control of the panel, sent over viser's websocket protocol by a client that sends whatever it is
 told to (tests/hostile/viser_client.py), against a real Viewer on 127.0.0.1, port 0.
 

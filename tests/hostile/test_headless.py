@@ -1,4 +1,4 @@
-"""The headless command against hostile input (issue 10, items 1 and 12, and past them).
+"""The headless command against hostile input (docs/security.md).
 
 Every case runs the real command line in a child process with a wall-clock timeout and an
 address-space cap (RLIMIT_AS), so a hang fails by its timeout and a runaway allocation by a

@@ -1,4 +1,4 @@
-"""The viewer's server against hostile browsers (issue 10): a real Viewer on 127.0.0.1, port 0, and
+"""The viewer's server against hostile browsers (docs/security.md): a real Viewer on 127.0.0.1, port 0, and
 clients speaking viser's protocol as a browser would not (tests/hostile/viser_client.py).
 
 Each case: the bad request is refused (its sender told, where a person could have made it), the
@@ -134,8 +134,8 @@ def test_a_share_url_request_opens_no_tunnel(viewer, client, watcher, monkeypatc
 
 
 def test_a_browser_cannot_overwrite_a_control_s_callbacks_or_fields(viewer, client, watcher):
-    """A forged update of `update_cb`, `removed`, `props` or `label` left Pause, Reset and the γ
-    slider dead for everyone (issue 10, item 7)."""
+    """In plain viser a forged update of `update_cb`, `removed`, `props` or `label` leaves Pause, Reset
+    and the γ slider dead for everyone (docs/viser-notes.md §2)."""
     play = client.uuid_of("Pause") or client.wait_uuid("Play")
     gamma = client.uuid_starting("γ")
     reset = client.wait_uuid("Reset")
@@ -176,9 +176,9 @@ def test_a_value_of_the_wrong_kind_is_refused_and_shown_back(viewer, client, wat
 
 
 def test_an_integer_too_big_for_a_browser_is_refused(viewer, client, watcher):
-    """viser casts a browser's number to the control's type: 1e30 for an integer control became a
-    Python int that viser then echoed to every browser and could not encode, closing them all
-    with code 1011 (issue 10, item 2; the Seed field was one such control)."""
+    """viser casts a browser's number to the control's type: 1e30 for an integer control becomes a
+    Python int that viser then echoes to every browser and cannot encode, closing them all
+    with code 1011 (docs/viser-notes.md §3)."""
     probe = viewer.server.gui.add_number("Integer probe", 7, min=0, step=1)  # flowsim's panel has none now
     uuid = probe._impl.uuid
     client.wait_uuid("Integer probe"), watcher.wait_uuid("Integer probe")
@@ -267,8 +267,8 @@ def test_uploads_in_tiny_parts_or_too_many_are_refused(viewer, client, watcher):
 
 
 def test_a_departed_browser_frees_its_upload_camera_message_or_not(viewer, watcher):
-    """A websocket that never sent a camera message was not a client to viser, which freed its
-    uploads only for clients: 394 -> 691 MB over three cycles (issue 10, item 8)."""
+    """A websocket that never sends a camera message is not a client to viser, which frees its
+    uploads only for clients: unguarded, 394 -> 691 MB over three cycles (docs/viser-notes.md §5)."""
     button = watcher.wait_uuid(UPLOAD)
     grown = []
     for _ in range(4):  # the first warms the allocators (the clients are in this process too)
@@ -396,8 +396,8 @@ def huge_png():
 
 
 def test_a_snapshot_reply_of_too_many_pixels_is_refused_before_it_is_decoded(viewer, watcher, huge_png):
-    """viser decoded the browser's PNG whatever its size: 140 kB of 6000 x 6000 took the server
-    to 1.16 GB (issue 10, item 8)."""
+    """viser decodes the browser's PNG whatever its size: 140 kB of 6000 x 6000 takes the server
+    to 1.16 GB (docs/viser-notes.md §6)."""
     before = set(viewer.out_dir.glob("*.png"))
     with HostileClient(viewer.port, render=huge_png) as c:
         c.camera(image_width=6000, image_height=6000)  # and its view, it says, is that big
@@ -658,8 +658,8 @@ class TestPresenterMode:
 
 
 def test_viser_s_buffer_events_are_set_on_its_event_loop_only(viewer, watcher, monkeypatch):
-    """viser set an asyncio.Event from the thread queueing a message (the stream thread): once
-    'deque mutated during iteration' and a frame lost (issue 10, item 13)."""
+    """viser sets an asyncio.Event from the thread queueing a message (the stream thread): seen once
+    as 'deque mutated during iteration' and a frame lost (docs/viser-notes.md §9)."""
     ws = viewer.server._websock_server
     loop_thread = ws._server_thread.ident
     events = {id(ws._broadcast_buffer.message_event)} | {

@@ -1,10 +1,10 @@
 """Soak: one browser watching a running viewer; the server's resident memory sampled every
-SAMPLE_S, its trend fitted, and the simulation's energy finite at every sample (issue 10).
+SAMPLE_S, its trend fitted, and the simulation's energy finite at every sample.
 
 Its length: 60 s by default (6 samples), so that it runs in every test run; FLOWSIM_SOAK=1 makes it
-the issue's 5 minutes (30 samples), FLOWSIM_SOAK=<seconds> any length (3600: the nightly hour).
+5 minutes (30 samples), FLOWSIM_SOAK=<seconds> any length (3600: the nightly hour).
 
-The bound on the trend: the leaks issue 10 found grew the server by 50-150 MB a minute (a recording
+The bound on the trend: the leaks it watches for, uncapped, grow the server by 50-150 MB a minute (a recording
 2.6 MB/s, departed browsers' uploads ~100 MB a cycle); a frame kept each time would be ~30 MB a
 minute at this scene and rate. What grows legitimately is small and stops: the charts keep their
 last panel.HISTORY samples (5 minutes), and the allocator's noise from one sample to the next is a

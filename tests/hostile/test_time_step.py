@@ -1,6 +1,6 @@
 """The time step set alone (Simulation.set_dt, what the viewer's auto dt calls every step), against
-hostile values: the bounds the scene's tables give water.dt and scene.dt hold here too (issue 10:
-every setting has its physical bound), and auto dt never asks for a dt outside them.
+hostile values: the bounds the scene's tables give water.dt and scene.dt hold here too (every
+setting has its physical bound), and auto dt never asks for a dt outside them.
 """
 
 import math

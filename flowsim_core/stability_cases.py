@@ -179,7 +179,7 @@ def _watch(sim: Simulation, steps: int, plate: Obstacle | None) -> dict:
 
 
 def form_preset(pressure: str, spacing: float, gravity: float) -> dict:
-    """Rule (a)'s `pressure` form for the box, each at the calibration of README's Validation:
+    """Rule (a)'s `pressure` form for the box, each at the calibration of docs/accuracy.md's Validation:
     alpha = 30 g h^2 for the paper's and the contact form (the contact form's reach rho = 1.28 h),
     0.12 m^3/s^2 for the density form (the dam break's, at h = 2.5 mm)."""
     presets: dict[str, dict] = {

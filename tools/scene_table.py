@@ -1,4 +1,4 @@
-"""README's per-scene table: each shipped scene at each quality level, its method, particle count and
+"""docs/benchmarks.md's per-scene table: each shipped scene at each quality level, its method, particle count and
 dt, and its real-time factor in the viewer (one websocket client, the live panel's real-time factor,
 streaming included) against the same scene, level and particle count headless
 (`python -m flowsim_app.bench.viewer --against-headless`), and the auto level's choice.

@@ -1,4 +1,4 @@
-"""A strip of density frames from a `flowsim run` file, for README (docs/<scene>_strip.png).
+"""A strip of density frames from a `flowsim run` file, for docs/MODEL.md (docs/<scene>_strip.png).
 
     flowsim run chimney --steps 2000 --out c.npz && python tools/smoke_strip.py c.npz docs/chimney_strip.png
 

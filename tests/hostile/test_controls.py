@@ -673,6 +673,9 @@ def test_a_slider_the_method_hid_changes_nothing(viewer, hostile, watcher):
     try:
         hostile.wait_uuid("K iterations (per step)")
         wait_until(lambda: alpha in hostile.removed and viewer.scene.water.method == "pbf", 20, "the α slider gone")
+        # PBF's first steps: on a fresh clone numba compiles its kernels here (a minute or two on
+        # two cores), before the frames the attack is judged by can come
+        hostile.wait_frames(5, 300)
         before = state(viewer)
         for value in (0.9 * shown, 0.0, 1e30, math.nan):
             hostile.update(alpha, value=value)

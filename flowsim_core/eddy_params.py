@@ -12,6 +12,7 @@ from typing import ClassVar
 import numpy as np
 
 from .params import (
+    BOX_CORNER_SPECS,
     MAX_ANGULAR_SPEED,
     MAX_COORDINATE,
     MAX_SPEED,
@@ -55,10 +56,7 @@ EDDY_SPECS = {
     "fixed": Spec("tables", "", "[[...eddies.fixed]] eddies fixed in place (centre, radius, omega)", default=()),
 }
 
-SPAWN_BOX_SPECS = {
-    "lower": Spec("vector", "m", "lower corner", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
-    "upper": Spec("vector", "m", "upper corner", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
-}
+SPAWN_BOX_SPECS = BOX_CORNER_SPECS
 
 FIXED_EDDY_SPECS = {
     "centre": Spec("vector", "m", "centre of the eddy", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),

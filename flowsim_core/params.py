@@ -180,6 +180,13 @@ def split_structured(section: str, raw: dict, specs: dict[str, Spec], dimension:
     return check_section(section, flat, scalar_specs, dimension), nested
 
 
+# a box's two corners, as every [[...]] box table (a block, an emitter, a spawn box) gives them
+BOX_CORNER_SPECS = {
+    "lower": Spec("vector", "m", "lower corner", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+    "upper": Spec("vector", "m", "upper corner", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+}
+
+
 def check_box(section: str, raw: dict, specs: dict[str, Spec], dimension: int = 2) -> dict:
     """check_section for a table with a `lower` and an `upper` corner, which must be in that order
     on every axis (a source, a spawn box, a block, the domain)."""

@@ -14,6 +14,7 @@ from typing import ClassVar
 import numpy as np
 
 from .params import (
+    BOX_CORNER_SPECS,
     MAX_ACCELERATION,
     MAX_COORDINATE,
     MAX_SPEED,
@@ -66,8 +67,7 @@ WATER_SPECS = {
 }
 
 BOX_SPECS = {
-    "lower": Spec("vector", "m", "lower corner", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
-    "upper": Spec("vector", "m", "upper corner", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
+    **BOX_CORNER_SPECS,
     # the scene's own speed limit (scenes.check_speeds: a domain's extent per step) is tighter
     "velocity": Spec("vector", "m/s", "velocity of the water", default=None, norm_hi=MAX_SPEED),
 }

@@ -104,12 +104,18 @@ def markdown_files() -> list[Path]:
 # --------------------------------------------------------------------------------------------------
 
 
+def cited_in_sources(extract) -> dict:
+    """What `extract` finds in each source file, each with the files that cite it."""
+    cited: dict = {}
+    for path in source_files():
+        for item in extract(path.read_text(encoding="utf-8")):
+            cited.setdefault(item, []).append(str(path.relative_to(ROOT)))
+    return cited
+
+
 def test_every_model_citation_in_the_code_has_its_section():
     sections = section_numbers(MODEL.read_text(encoding="utf-8"))
-    cited = {}
-    for path in source_files():
-        for number in citations(path.read_text(encoding="utf-8")):
-            cited.setdefault(number, []).append(str(path.relative_to(ROOT)))
+    cited = cited_in_sources(citations)
     assert cited, "no citation found: the pattern or the file list is wrong"
     missing = missing_sections(set(cited), sections)
     assert not missing, {n: cited[n] for n in sorted(missing)}
@@ -125,10 +131,7 @@ def test_the_citation_check_finds_a_missing_section():
 
 def test_a_citation_that_names_its_section_names_a_heading_of_that_section():
     text = MODEL.read_text(encoding="utf-8")
-    cited = {}
-    for path in source_files():
-        for item in titled_citations(path.read_text(encoding="utf-8")):
-            cited.setdefault(item, []).append(str(path.relative_to(ROOT)))
+    cited = cited_in_sources(titled_citations)
     assert cited, "no titled citation found: the pattern or the file list is wrong"
     unmatched = unmatched_titles(set(cited), text)
     assert not unmatched, {f"§{n} {t!r}": cited[(n, t)] for n, t in sorted(unmatched)}

@@ -14,7 +14,8 @@ Water, smoke, fire and the free eddies' centres all collide the same way, after 
              position, so the obstacles' guarantee holds), at most STRAY_PASSES times; one still
              beyond a wall after that goes back to where its step began (inside the box and clear
              of every obstacle, as the last step left it), keeping its reflected velocity. Where no
-             particle strays, nothing changes: the extra cost is one check of the positions
+             particle strays, nothing changes: the extra cost is one check of the rows the
+             obstacles moved
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 9 §4, "pay only for what is shown or saved", in the core: a scene without water builds and
+"""Pay only for what is shown or saved, in the core: a scene without water builds and
 steps none, and smoke far from every eddy pays only for the wind (the eddy field's binning), at a
 cut-off whose error against the paper's uncut Rankine sum is bounded (eddy_field's docstring)."""
 

@@ -43,7 +43,7 @@ def test_measures_are_sampled_every_half_second():
 
 
 def test_the_density_image_is_made_only_while_the_smoke_layer_is_shown(monkeypatch):
-    """Issue 9: pay only for what is shown. Record and Snapshot save what the browser shows, so a
+    """Pay only for what is shown. Record and Snapshot save what the browser shows, so a
     hidden smoke layer is neither shown nor saved, and its splat is not computed."""
     sim = Simulation(load_scene("chimney"), seed=1)
     sim.step()

@@ -9,7 +9,7 @@ import flowsim_app.viewer as package
 from flowsim_app.viewer import Commands, Viewer
 
 FOLDER = Path(package.__file__).parent
-ORDER = ("data", "drawing", "sliders", "bounds", "auto_quality", "commands", "control_checks", "panels", "controls",
+ORDER = ("data", "drawing", "splats", "sliders", "bounds", "auto_quality", "commands", "control_checks", "panels", "controls",
          "obstacle_map", "frame", "surface", "panel", "nodes", "message_checks", "refusal_notes", "viser_guard", "classroom",
          "capture", "request_handlers", "request_queue", "loop", "server", "cli", "__main__", "__init__")
 PRIVATE_API = "viser_guard"  # flowsim's layer around viser's internals

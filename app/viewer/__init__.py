@@ -4,6 +4,7 @@ One module per concern, each importing only those above it in this list (and non
 private API but viser_guard.py):
   data.py          plain data passed between the threads (SceneInfo, Frame, ObstacleView, ...);
   drawing.py       what is drawn, as plain numpy: colours, trails, eddy circles, cameras;
+  splats.py        3D smoke and fire as Gaussian splats within a budget, 3D eddies (rings) as loops;
   sliders.py       which parameters get a slider (each model's, from flowsim_core.models), values <-> parameters;
   bounds.py        the margin to the stability bounds, the warnings, auto dt, the real-time factor;
   auto_quality.py  the `auto` quality level: the ladder of settings from the chart, its controller;

@@ -2,13 +2,19 @@
 the budget, the buffer is viser's layout at a fixed size, the loops are closed and coloured by sense."""
 
 import math
+import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from viser._scene_handles import GaussianSplatHandle
 
+from flowsim_app.viewer.data import DisplaySettings, View
 from flowsim_app.viewer.drawing import EDDY_CCW, EDDY_CW, EDDY_FIXED
-from flowsim_app.viewer.splats import SPOKES, SplatBuffer, merge_to_budget, opacity, ring_loops
+from flowsim_app.viewer.frame import StepClock, make_frame
+from flowsim_app.viewer.nodes import SceneNodes
+from flowsim_app.viewer.panel import BuildNote
+from flowsim_app.viewer.splats import SPOKES, SplatBuffer, merge_to_budget, opacity, ring_loops, split_budget
 
 F32 = 2.0**-24  # float32's unit round-off: the splats' amounts are float32
 
@@ -153,3 +159,83 @@ def test_a_weak_ring_is_paler_and_no_rings_draw_nothing():
     assert np.all(weak[0, 0].astype(int) >= strong[0, 0]) and np.any(weak[0, 0] > strong[0, 0])
     segs, cols = ring_loops(np.zeros((0, 3)), [0], [], [])
     assert segs.shape == (0, 2, 3) and cols.shape == (0, 2, 3)
+
+
+# ------------------------------------------------------------------------------------------------
+# a 3D frame (frame.make_frame) and its nodes (nodes.SceneNodes), from hand-made states
+
+
+def fake_3d_sim(n_smoke=30_000, n_fire=500, seed=4):
+    """A 3D simulation's face as the viewer reads it: smoke, fire and rings (ring_params.RingState's
+    rows), no water."""
+    rng = np.random.default_rng(seed)
+    rings = [ring((0, 0, 0.5), 0.2, 24), ring((0, 0, 0.8), 0.15, 16, clockwise=True)]
+    eddies = SimpleNamespace(nodes=np.concatenate(rings), ring_start=np.array([0, 24, 40]), gamma=np.array([0.05, 0.05]),
+                             delta=np.array([0.02, 0.015]), radius=np.array([0.2, 0.15]), strength=np.array([1.0, 0.5]),
+                             fixed=np.array([False, True]), ids=np.array([0, 1]))
+    ledger = SimpleNamespace(emitted=1.0, present=1.0, dissipated=0.0, removed=0.0, left_domain=0.0)
+    smoke = SimpleNamespace(positions=rng.normal(size=(n_smoke, 3)) * 0.1 + [0, 0, 0.5],
+                            density=rng.uniform(0.1, 1.0, n_smoke), velocity=np.zeros((n_smoke, 3)),
+                            ids=np.arange(n_smoke), eddies=eddies, ledger=ledger)
+    fire = SimpleNamespace(positions=rng.normal(size=(n_fire, 3)) * 0.05, velocities=np.zeros((n_fire, 3)),
+                           pressure=rng.uniform(0, 15, n_fire), eddies=None)
+    palette = np.array([[200, 30, 10], [250, 200, 40], [255, 255, 240]], np.uint8)
+    params = {"smoke": SimpleNamespace(particle_density=1.0, repulsion_radius=0.02),
+              "fire": SimpleNamespace(radius=0.03)}
+    scene = SimpleNamespace(dimension=3, models_params=params, models=("smoke", "fire"))
+    return SimpleNamespace(scene=scene, water=None, smoke=smoke, fire=fire, eddies=eddies, step_count=3, time=0.05,
+                           dt=1 / 60, obstacles=(), fire_colours=lambda: palette[(fire.pressure // 5).astype(int)])
+
+
+def test_a_3d_frame_carries_splats_within_the_budget_and_rings():
+    sim = fake_3d_sim()
+    f = make_frame(sim, gen=1, serial=0, obstacles=(), clock=StepClock(), now=time.perf_counter(), splat_budget=9000)
+    smoke_budget, fire_budget = split_budget(9000, True, True)
+    assert smoke_budget + fire_budget == 9000
+    assert f.smoke_image is None and f.eddies is None and f.fire_pos is None
+    s = f.smoke_splats
+    assert len(s.amount) <= smoke_budget and s.centres.dtype == np.float32
+    assert abs(s.amount.sum(dtype=np.float64) - sim.smoke.density.sum()) <= 2 * F32 * sim.smoke.density.sum()
+    fire = f.fire_splats  # 500 fire particles fit their 3000: one splat each, in the palette
+    np.testing.assert_array_equal(fire.colours, sim.fire_colours())
+    np.testing.assert_array_equal(f.rings[0], sim.eddies.nodes.astype(np.float32))
+    assert f.stats["eddies"] == 2 and f.stats["fixed"] == 1 and f.measures["eddies"] == 2.0
+    hidden = make_frame(sim, gen=1, serial=1, obstacles=(), clock=StepClock(), now=time.perf_counter(), smoke_image=False)
+    assert hidden.smoke_splats is None and hidden.smoke_image is None  # the smoke layer hidden: nothing merged
+
+
+def test_the_3d_nodes_are_made_once_and_refilled_at_a_fixed_size():
+    import viser
+
+    sim = fake_3d_sim()
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        display = DisplaySettings()
+        display.splat_budget = 6000
+        nodes = SceneNodes(server, display, BuildNote())
+        info = SimpleNamespace(gen=1, dimension=3, models=("smoke", "fire"), lower=(-1, -1, 0), upper=(1, 1, 1.5),
+                               open_faces=(), spacing=0.02, speed_scale=1.0, scene=sim.scene, has_eddies=True,
+                               view=View("+z", (3, 3, 2), (0, 0, 0.5), (0, 0, 1), 0.9), min_extent=2.0, name="fake")
+        handles = {}
+        for _ in range(3):
+            sim.smoke.positions += 0.01  # the smoke moves; the number of splats may change, the buffer not
+            f = make_frame(sim, gen=1, serial=0, obstacles=(), clock=StepClock(), now=time.perf_counter(),
+                           splat_budget=int(display.splat_budget))
+            nodes.show(f, info)
+            for name in ("smoke", "fire", "eddies"):
+                handles.setdefault(name, nodes.nodes[name])
+                assert nodes.nodes[name] is handles[name]  # made once, then updated
+        smoke_budget, fire_budget = split_budget(6000, True, True)
+        assert nodes.nodes["smoke"].buffer.shape == (smoke_budget, 8)
+        assert nodes.nodes["fire"].buffer.shape == (fire_budget, 8)
+        k = len(f.smoke_splats.amount)
+        alpha = nodes.nodes["smoke"].buffer[:, 7:8].view(np.uint8)[:, 3]
+        assert np.all(alpha[k:] == 0) and np.any(alpha[:k] > 0)
+        segs = nodes.nodes["eddies"].points
+        assert segs.shape == (24 + 16 + SPOKES, 2, 3)
+        # a layer hidden: its node hidden, nothing refilled
+        display.fire = False
+        nodes.show(make_frame(sim, gen=1, serial=0, obstacles=(), clock=StepClock(), now=time.perf_counter()), info)
+        assert not nodes.nodes["fire"].visible and nodes.nodes["smoke"].visible
+    finally:
+        server.stop()

@@ -88,12 +88,19 @@ class Frame:
     smoke_image: np.ndarray | None = None  # (ny, nx, 3) uint8, row 0 at the top
     fire_pos: np.ndarray | None = None  # (M, D) float32
     fire_colours: np.ndarray | None = None  # (M, 3) uint8, the core's palette (flowsim_core.fire)
+    # 3D: the smoke and the fire as splats within the budget (splats.Splats: centres (K, 3), amount (K,),
+    # size (K,) float32, and the fire's colours (K, 3) uint8), and the eddies as rings: (nodes (SM, 3)
+    # float32, ring_start (R + 1,) int64, gamma (R,), fixed (R,) bool, strength (R,)), drawn as loops
+    smoke_splats: object = None
+    fire_splats: object = None
+    rings: tuple | None = None
     obstacles: tuple = ()  # ObstacleView, ...
     stats: dict = field(default_factory=dict)
     measures: dict | None = None
 
 
-DISPLAY_RANGES = {"trail_length": (1.0, 120.0), "point_scale": (0.2, 3.0)}  # frames; × the particle spacing
+# frames; × the particle spacing; splats a frame (3D smoke and fire, splats.py)
+DISPLAY_RANGES = {"trail_length": (1.0, 120.0), "point_scale": (0.2, 3.0), "splat_budget": (1000.0, 100_000.0)}
 # 3D water as its particles, as a surface (surface.py) or both; 2D water is always its points
 WATER_DISPLAYS = ("points", "surface", "both")
 DISPLAY_CHOICES = {"water_display": WATER_DISPLAYS}
@@ -116,6 +123,7 @@ class DisplaySettings:
     gizmos: bool = True  # the obstacles' transform controls
     walls: bool = True
     water_display: str = "surface"  # 3D: WATER_DISPLAYS
+    splat_budget: float = 20_000.0  # 3D: most splats a frame for the smoke and the fire together
 
     def __setattr__(self, attr: str, value) -> None:
         object.__setattr__(self, attr, display_value(attr, value))

@@ -20,8 +20,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .data import Frame, ObstacleView
+from .data import DisplaySettings, Frame, ObstacleView
 from .drawing import speeds
+from .splats import merge_to_budget, splat_sizes, split_budget
 
 PANEL_EVERY = 0.25  # s between refreshes of the live panel
 MEASURE_EVERY = 0.5  # s between samples of the charts' measures
@@ -62,24 +63,37 @@ class StepClock:
 
 
 def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], clock: StepClock, now: float,
-               live: dict | None = None, smoke_image: bool = True) -> Frame:
+               live: dict | None = None, smoke_image: bool = True,
+               splat_budget: int = int(DisplaySettings.splat_budget)) -> Frame:
     """A copy of what `sim` shows now (simulation thread), with its statistics (`live` added to
     them) and, when due, the charts' measures (the real-time factor among them). The smoke's
-    density image, the costliest copy, only with `smoke_image` (the smoke layer is shown)."""
+    density image (2D) or splats (3D), the costliest copy, only with `smoke_image` (the smoke
+    layer is shown); 3D smoke and fire as at most `splat_budget` splats together (splats.py)."""
     f = Frame(gen=gen, serial=serial, step=sim.step_count, time=sim.time, obstacles=obstacles)
     water, eddies, smoke, fire = sim.water, sim.eddies, sim.smoke, sim.fire
+    three_d = sim.scene.dimension == 3
     if water is not None and water.count:
         f.water_pos = water.positions.astype(np.float32)
         f.water_speed = speeds(water.velocities)
         if sim.scene.dimension == 2:
             f.water_ids = water.ids.copy()
-    if eddies is not None:
+    if eddies is not None and hasattr(eddies, "ring_start"):  # 3D: vortex rings (flowsim_core.ring_params)
+        f.rings = (np.asarray(eddies.nodes, dtype=np.float32), np.array(eddies.ring_start), np.array(eddies.gamma),
+                   np.array(eddies.fixed, dtype=bool), np.array(eddies.strength))
+    elif eddies is not None:
         f.eddies = (np.array(eddies.centres), np.array(eddies.radius), np.array(eddies.omega),
                     np.array(eddies.fixed, dtype=bool), np.array(eddies.strength))
-    if smoke is not None and smoke_image:
+    smoke_budget, fire_budget = split_budget(splat_budget, smoke is not None, fire is not None)
+    smoke_size, fire_size = splat_sizes(sim.scene)
+    if smoke is not None and smoke_image and three_d:
+        f.smoke_splats = merge_to_budget(smoke.positions, smoke.density, smoke_budget, smoke_size)
+    elif smoke is not None and smoke_image:
         _, rgb = sim.density_image()
         f.smoke_image = np.ascontiguousarray(rgb, dtype=np.uint8)
-    if fire is not None and len(fire.positions):
+    if fire is not None and len(fire.positions) and three_d:
+        f.fire_splats = merge_to_budget(fire.positions, np.ones(len(fire.positions)), fire_budget, fire_size,
+                                        colours=sim.fire_colours())
+    elif fire is not None and len(fire.positions):
         f.fire_pos = np.asarray(fire.positions, dtype=np.float32)
         f.fire_colours = np.asarray(sim.fire_colours(), dtype=np.uint8).copy()
     clock.count(sim.step_count, sim.time, now)

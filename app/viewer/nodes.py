@@ -5,9 +5,9 @@ then only updated, inside `server.atomic()` so a browser gets a frame whole.
   /flow/water        the water particles, coloured by speed (point cloud)
   /flow/surface      3D: the water's surface, a mesh built from them (surface.py), in their place or beside
   /flow/trails       2D: the trajectories, an image in the plane (drawing.TrailCanvas)
-  /flow/eddies       every eddy as a circle (one line-segment node)
-  /flow/smoke        the smoke's density image, in the plane
-  /flow/fire         the fire particles, in the core's palette (point cloud)
+  /flow/eddies       every eddy as a circle (one line-segment node); 3D: every ring as a loop
+  /flow/smoke        the smoke's density image, in the plane; 3D: its Gaussian splats (splats.py)
+  /flow/fire         the fire particles, in the core's palette (point cloud); 3D: their splats
   /obstacles/<uid>   each obstacle's mesh, at its pose
 
 The viewer benchmark counts a message that updates a node under /flow/ as a frame.
@@ -21,6 +21,7 @@ import trimesh
 from . import drawing as dr
 from .data import DisplaySettings, Frame, ObstacleView, SceneInfo
 from .panel import BuildNote, LivePanel
+from .splats import SMOKE_RGB, SplatBuffer, Splats, layer_opacity, ring_loops, split_budget
 from .surface import SURFACE_COLOUR, SURFACE_OPACITY
 
 TRAIL_EVERY = 3  # 2D: one particle in this many (by id) draws its trajectory
@@ -42,6 +43,7 @@ class SceneNodes:
         self.gen = None
         self.nodes: dict[str, object] = {}
         self.meshes: dict[int, tuple] = {}
+        self.splat_buffers: dict[str, SplatBuffer] = {}  # 3D smoke's and fire's, a fixed size each
         self.canvas: dr.TrailCanvas | None = None
         self.trail_state = None  # (serial, step) of the frame the trails were last drawn at
         self.trail_frames = 0  # frames shown since
@@ -55,7 +57,7 @@ class SceneNodes:
             handle.remove()
         for handle, _ in self.meshes.values():
             handle.remove()
-        self.nodes, self.meshes = {}, {}
+        self.nodes, self.meshes, self.splat_buffers = {}, {}, {}
         self.surface_shown = None
         self.gen = info.gen
         view = info.view
@@ -91,7 +93,7 @@ class SceneNodes:
         scene = self.server.scene
         with self.server.atomic():
             self._water(frame, info, d, scene)
-            self._eddies(frame, d, scene)
+            self._eddies(frame, info, d, scene)
             self._smoke(frame, info, d, scene)
             self._fire(frame, info, d, scene)
             self._obstacles(frame, info, d, scene)
@@ -191,12 +193,16 @@ class SceneNodes:
             self.trail_frames = 0
             self._plane_image("trails", self.canvas.image(), info, scene, depth=0.002, quality=80, visible=True)
 
-    def _eddies(self, frame: Frame, d: DisplaySettings, scene) -> None:
+    def _eddies(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
         node = self.nodes.get("eddies")
-        if frame.eddies is None:
+        if frame.rings is not None:
+            nodes, ring_start, gamma, fixed, strength = frame.rings
+            segs, cols = ring_loops(nodes, ring_start, gamma, fixed, strength, up=info.view.up_vector)
+        elif frame.eddies is not None:
+            centres, radius, omega, fixed, strength = frame.eddies
+            segs, cols = dr.eddy_segments(centres, radius, omega, fixed, z=0.001, strength=strength)
+        else:
             return
-        centres, radius, omega, fixed, strength = frame.eddies
-        segs, cols = dr.eddy_segments(centres, radius, omega, fixed, z=0.001, strength=strength)
         if len(segs) == 0:
             if node is not None:
                 node.visible = False
@@ -210,6 +216,10 @@ class SceneNodes:
             node.visible = d.eddies
 
     def _smoke(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
+        if frame.smoke_splats is not None:
+            s = frame.smoke_splats
+            self._splats("smoke", s, SMOKE_RGB, layer_opacity("smoke", s, info.scene), info, d, scene, d.smoke)
+            return
         if frame.smoke_image is None:  # no smoke, or its layer hidden: then no image was made (frame.py)
             node = self.nodes.get("smoke")
             if node is not None:
@@ -230,8 +240,36 @@ class SceneNodes:
             node.image = image
             node.visible = visible
 
+    def _splats(self, name: str, s: Splats, rgb, alpha, info: SceneInfo, d: DisplaySettings, scene,
+                visible: bool) -> None:
+        """3D smoke or fire as Gaussian splats: one node of a fixed size (its share of the budget),
+        made once and then refilled in place (a buffer of another size would rebuild it in the
+        browser); a frame made before the budget changed may hold more, and gets a buffer its size."""
+        node = self.nodes.get(name)
+        if not visible:  # a hidden layer's splats are not sent
+            if node is not None:
+                node.visible = False
+            return
+        budgets = dict(zip(("smoke", "fire"), split_budget(d.splat_budget, "smoke" in info.models, "fire" in info.models)))
+        size = max(budgets[name], len(s.amount))
+        buf = self.splat_buffers.get(name)
+        if buf is None or buf.budget != size:
+            buf = self.splat_buffers[name] = SplatBuffer(size)
+        data = buf.fill(s.centres, s.size, rgb, alpha)
+        if node is None:
+            zeros = np.zeros((size, 3), np.float32)
+            node = self.nodes[name] = scene.add_gaussian_splats(
+                f"/flow/{name}", centers=zeros, covariances=np.zeros((size, 3, 3), np.float32), rgbs=zeros,
+                opacities=np.zeros((size, 1), np.float32))
+        node.buffer = data  # one message; the same size: the browser refills its textures in place
+        node.visible = True
+
     def _fire(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
         node = self.nodes.get("fire")
+        if frame.fire_splats is not None:
+            s = frame.fire_splats
+            self._splats("fire", s, s.colours, layer_opacity("fire", s, info.scene), info, d, scene, d.fire)
+            return
         if frame.fire_pos is None:
             if node is not None:
                 node.visible = False

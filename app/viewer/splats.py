@@ -38,11 +38,15 @@ import numpy as np
 
 from .drawing import EDDY_CCW, EDDY_CW, EDDY_FIXED
 
-SPLAT_BUDGET = 20_000  # splats a frame: 32 bytes each, 0.64 MB; what a browser takes at 30 frames/s
 GROWTH = 2.0 ** (1.0 / 3.0)  # a try's cell side over the one before: each halves the cell count
 KH = 0.45  # a merged splat's standard deviation is at least KH x its cell's side
 SPOKES = 3  # diameters drawn across a fixed ring
 SMOKE_RGB = (118, 122, 130)  # smoke: a blue-grey that reads on the viewer's white background
+SMOKE_SIZE = 0.5  # a smoke particle's standard deviation over its repulsion radius R (its neighbours' reach)
+FIRE_SIZE = 0.3  # a fire particle's over its perception radius R
+SMOKE_OPACITY = 0.25  # a fresh smoke particle's (particle_density), alone at its own size
+FIRE_OPACITY = 0.6  # a fire particle's, alone at its own size
+SMOKE_SHARE = 2.0 / 3.0  # of the budget, where smoke and fire share it (a flame's smoke spreads wider)
 
 
 class Splats(NamedTuple):
@@ -53,6 +57,35 @@ class Splats(NamedTuple):
     amount: np.ndarray
     size: np.ndarray
     colours: np.ndarray | None = None
+
+
+def split_budget(budget: int, smoke: bool, fire: bool) -> tuple[int, int]:
+    """The splats a frame for the smoke and for the fire out of `budget`: all of it to a layer alone,
+    SMOKE_SHARE of it to the smoke where both are shown."""
+    budget = max(int(budget), 2)
+    if smoke and fire:
+        share = int(budget * SMOKE_SHARE)
+        return share, budget - share
+    return budget, budget
+
+
+def splat_sizes(scene) -> tuple[float, float]:
+    """A particle's splat size (standard deviation, m) for the smoke and the fire of `scene` (0 for
+    a model it does not run)."""
+    smoke = scene.models_params.get("smoke")
+    fire = scene.models_params.get("fire")
+    return (SMOKE_SIZE * smoke.repulsion_radius if smoke is not None else 0.0,
+            FIRE_SIZE * fire.radius if fire is not None else 0.0)
+
+
+def layer_opacity(layer: str, splats: Splats, scene) -> np.ndarray:
+    """The opacity of the `layer` ("smoke" or "fire") splats of `scene`: a particle of its fresh
+    amount at its own size has SMOKE_OPACITY (FIRE_OPACITY), a splat more as it carries more."""
+    smoke_size, fire_size = splat_sizes(scene)
+    if layer == "smoke":
+        params = scene.models_params["smoke"]
+        return opacity(splats.amount, splats.size, params.particle_density, smoke_size, SMOKE_OPACITY)
+    return opacity(splats.amount, splats.size, 1.0, fire_size, FIRE_OPACITY)
 
 
 def merge_to_budget(positions, density, budget: int, base_size: float = 0.0, colours=None) -> Splats:

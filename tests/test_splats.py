@@ -180,8 +180,9 @@ def fake_3d_sim(n_smoke=30_000, n_fire=500, seed=4):
     fire = SimpleNamespace(positions=rng.normal(size=(n_fire, 3)) * 0.05, velocities=np.zeros((n_fire, 3)),
                            pressure=rng.uniform(0, 15, n_fire), eddies=None)
     palette = np.array([[200, 30, 10], [250, 200, 40], [255, 255, 240]], np.uint8)
-    params = {"smoke": SimpleNamespace(particle_density=1.0, repulsion_radius=0.02),
-              "fire": SimpleNamespace(radius=0.03)}
+    # the smoke's rings are born to travel down (-z): the first ring, travelling up, is against it
+    params = {"smoke": SimpleNamespace(particle_density=1.0, repulsion_radius=0.02, eddies=SimpleNamespace(axis=(0, 0, -1))),
+              "fire": SimpleNamespace(radius=0.03, eddies=None)}
     scene = SimpleNamespace(dimension=3, models_params=params, models=("smoke", "fire"))
     return SimpleNamespace(scene=scene, water=None, smoke=smoke, fire=fire, eddies=eddies, step_count=3, time=0.05,
                            dt=1 / 60, obstacles=(), fire_colours=lambda: palette[(fire.pressure // 5).astype(int)])
@@ -199,6 +200,7 @@ def test_a_3d_frame_carries_splats_within_the_budget_and_rings():
     fire = f.fire_splats  # 500 fire particles fit their 3000: one splat each, in the palette
     np.testing.assert_array_equal(fire.colours, sim.fire_colours())
     np.testing.assert_array_equal(f.rings[0], sim.eddies.nodes.astype(np.float32))
+    assert f.rings[5] == (0.0, 0.0, -1.0)  # the smoke's table's ring axis: its rings are those shown
     assert f.stats["eddies"] == 2 and f.stats["fixed"] == 1 and f.measures["eddies"] == 2.0
     hidden = make_frame(sim, gen=1, serial=1, obstacles=(), clock=StepClock(), now=time.perf_counter(), smoke_image=False)
     assert hidden.smoke_splats is None and hidden.smoke_image is None  # the smoke layer hidden: nothing merged
@@ -233,6 +235,7 @@ def test_the_3d_nodes_are_made_once_and_refilled_at_a_fixed_size():
         assert np.all(alpha[k:] == 0) and np.any(alpha[:k] > 0)
         segs = nodes.nodes["eddies"].points
         assert segs.shape == (24 + 16 + SPOKES, 2, 3)
+        assert np.all(nodes.nodes["eddies"].colors[:24] == EDDY_CW)  # against the scene's ring axis: blue
         # a layer hidden: its node hidden, nothing refilled
         display.fire = False
         nodes.show(make_frame(sim, gen=1, serial=0, obstacles=(), clock=StepClock(), now=time.perf_counter()), info)

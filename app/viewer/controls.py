@@ -241,6 +241,8 @@ class Controls(CheckedPanel):
             toggle("Smoke", "smoke")
         if "fire" in models:
             toggle("Fire", "fire")
+        if info.dimension == 3 and ("smoke" in models or "fire" in models):
+            number("Splats (smoke and fire)", "splat_budget", 1000.0, integer=True)
         toggle("Obstacles", "obstacles")
         toggle("Gizmos", "gizmos")
         toggle("Walls", "walls")

@@ -90,7 +90,7 @@ class Frame:
     fire_colours: np.ndarray | None = None  # (M, 3) uint8, the core's palette (flowsim_core.fire)
     # 3D: the smoke and the fire as splats within the budget (splats.Splats: centres (K, 3), amount (K,),
     # size (K,) float32, and the fire's colours (K, 3) uint8), and the eddies as rings: (nodes (SM, 3)
-    # float32, ring_start (R + 1,) int64, gamma (R,), fixed (R,) bool, strength (R,)), drawn as loops
+    # float32, ring_start (R + 1,) int64, gamma (R,), fixed (R,) bool, strength (R,), the scene's ring axis), loops
     smoke_splats: object = None
     fire_splats: object = None
     rings: tuple | None = None

@@ -22,7 +22,7 @@ import numpy as np
 
 from .data import DisplaySettings, Frame, ObstacleView
 from .drawing import speeds
-from .splats import merge_to_budget, splat_sizes, split_budget
+from .splats import merge_to_budget, ring_axis, splat_sizes, split_budget
 
 PANEL_EVERY = 0.25  # s between refreshes of the live panel
 MEASURE_EVERY = 0.5  # s between samples of the charts' measures
@@ -79,7 +79,7 @@ def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], 
             f.water_ids = water.ids.copy()
     if eddies is not None and hasattr(eddies, "ring_start"):  # 3D: vortex rings (flowsim_core.ring_params)
         f.rings = (np.asarray(eddies.nodes, dtype=np.float32), np.array(eddies.ring_start), np.array(eddies.gamma),
-                   np.array(eddies.fixed, dtype=bool), np.array(eddies.strength))
+                   np.array(eddies.fixed, dtype=bool), np.array(eddies.strength), ring_axis(sim))
     elif eddies is not None:
         f.eddies = (np.array(eddies.centres), np.array(eddies.radius), np.array(eddies.omega),
                     np.array(eddies.fixed, dtype=bool), np.array(eddies.strength))

@@ -196,8 +196,8 @@ class SceneNodes:
     def _eddies(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
         node = self.nodes.get("eddies")
         if frame.rings is not None:
-            nodes, ring_start, gamma, fixed, strength = frame.rings
-            segs, cols = ring_loops(nodes, ring_start, gamma, fixed, strength, up=info.view.up_vector)
+            nodes, ring_start, gamma, fixed, strength, axis = frame.rings
+            segs, cols = ring_loops(nodes, ring_start, gamma, fixed, strength, up=axis)
         elif frame.eddies is not None:
             centres, radius, omega, fixed, strength = frame.eddies
             segs, cols = dr.eddy_segments(centres, radius, omega, fixed, z=0.001, strength=strength)

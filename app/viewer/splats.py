@@ -25,8 +25,10 @@ browser's shader drops them).
 
 Rings. `ring_loops` draws each ring as a closed loop of segments, coloured by sense as the 2D
 eddies are (drawing.eddy_segments): red where the ring's impulse, its circulation times its
-vector area (the way a ring travels), points up, blue where it points down, paler as its strength
-is lower; fixed rings black, with spokes across them (the 2D eddies' hatching).
+vector area (the way a ring travels), points along the scene's ring axis (`axis` of its eddies'
+table: the way its rings are born to travel with positive circulation), blue where it points
+against it, paler as its strength is lower; fixed rings black, with spokes across them (the 2D
+eddies' hatching).
 """
 
 from __future__ import annotations
@@ -220,10 +222,21 @@ class SplatBuffer:
         return b
 
 
+def ring_axis(sim) -> tuple[float, float, float]:
+    """The ring axis of the eddies `sim` shows (`axis` of the table whose rings they are); +z where
+    none is found."""
+    for name, params in sim.scene.models_params.items():
+        state = getattr(sim, name, None)
+        axis = getattr(getattr(params, "eddies", None), "axis", None)
+        if state is not None and axis is not None and getattr(state, "eddies", None) is sim.eddies:
+            return tuple(float(a) for a in axis)
+    return (0.0, 0.0, 1.0)
+
+
 def ring_loops(nodes, ring_start, gamma, fixed, strength=None, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
     """Every ring as a closed loop: (S, 2, 3) float32 segments (ring r's nodes
     nodes[ring_start[r]:ring_start[r + 1]], the last joined to the first) and (S, 2, 3) uint8
-    colours, by sense (the module's docstring) with `up` the scene's up direction; fixed rings
+    colours, by sense (the module's docstring) with `up` the scene's ring axis; fixed rings
     black, with SPOKES diameters across."""
     y = np.asarray(nodes, dtype=np.float64).reshape(-1, 3)
     start = np.asarray(ring_start, dtype=np.int64).reshape(-1)

@@ -16,7 +16,18 @@ import sys
 import time
 from pathlib import Path
 
-from flowsim_core import QUALITY_LEVELS, SCENE_SPECS, MeshError, ParamError, SettleBlowup, brief, short
+from flowsim_core import (
+    MODELS,
+    QUALITY_LEVELS,
+    SCENE_SPECS,
+    MeshError,
+    ParamError,
+    RingState,
+    SettleBlowup,
+    brief,
+    isolated_ring_speed,
+    short,
+)
 
 EXIT_BAD_INPUT = 2
 MAX_FRAMES = 100_000  # frames a run may save (--steps / --every)
@@ -261,6 +272,7 @@ def cmd_run(args) -> int:
         raise ParamError(f"--every: {steps} steps saved every {every} make {steps // every + 2} frames, "
                          f"over {MAX_FRAMES}; save fewer (a larger --every)")
     sim = Simulation(scene, seed=args.seed)
+    rings_at_start = _ring_fields(sim)
     recorder = FrameRecorder()
     recorder.add(sim)
     progress = RunProgress(steps, enabled=not args.quiet)
@@ -281,7 +293,24 @@ def cmd_run(args) -> int:
         raise ParamError(f"--out: cannot write {short(args.out)} ({' '.join(str(exc).split())[:100]})") from None
     print(f"wrote {args.out}: {len(recorder.t)} frames, {steps} steps, t = {sim.time:.4g} s "
           f"in {wall:.3g} s wall ({sim.time / max(wall, 1e-9):.3g}x real time)", file=sys.stderr)
+    for name, start in rings_at_start.items():
+        check = isolated_ring_speed(start, _ring_fields(sim)[name], sim.time)
+        if check is not None:
+            measured, formula = check
+            print(f"{name}: the ring travelled at {measured:.4g} m/s; a thin ring's speed "
+                  f"Γ/(4πR)·(ln(8R/δ) − 1) is {formula:.4g} m/s ({100 * (measured / formula - 1):+.2f} %)",
+                  file=sys.stderr)
     return 0
+
+
+def _ring_fields(sim) -> dict:
+    """Copies of the vortex-ring fields of the models that have one (3D smoke and fire), by model."""
+    out = {}
+    for entry in MODELS:
+        eddies = getattr(getattr(sim, entry.name, None), "eddies", None)
+        if isinstance(eddies, RingState):
+            out[entry.name] = eddies.copy()
+    return out
 
 
 def steps_for_scene_time(written, scene) -> tuple[int, int]:

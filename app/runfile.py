@@ -48,7 +48,8 @@ class FrameRecorder:
         self._put("ids", ids)
         if sim.smoke is not None:
             smoke = sim.smoke
-            self._put("density", sim.density_image()[0].astype(np.float32)[None])
+            grid = sim.density_grid() if dim == 3 else sim.density_image()[0]  # (nz, ny, nx) or (ny, nx)
+            self._put("density", grid.astype(np.float32)[None])
             self._put("smoke_counts", np.array([len(smoke.positions)]))
             self._put("smoke_positions", smoke.positions.astype(np.float32))
             self._put("smoke_density", smoke.density.astype(np.float32))
@@ -64,6 +65,13 @@ class FrameRecorder:
                 self._put_eddies(prefix, model.eddies)
 
     def _put_eddies(self, prefix: str, eddies) -> None:
+        if hasattr(eddies, "ring_start"):  # vortex rings (3D), in order of birth
+            self._put(f"{prefix}ring_counts", np.array([eddies.count]))
+            self._put(f"{prefix}ring_sizes", eddies.sizes().astype(np.int64))
+            self._put(f"{prefix}ring_nodes", eddies.nodes.astype(np.float64))
+            self._put(f"{prefix}ring_params", np.column_stack([
+                eddies.gamma * eddies.strength, eddies.delta, eddies.fixed.astype(np.float64)]).reshape(-1, 3))
+            return
         self._put(f"{prefix}eddy_counts", np.array([len(eddies.radius)]))
         self._put(f"{prefix}eddies", np.column_stack([
             eddies.centres, eddies.radius, eddies.omega * eddies.strength, eddies.fixed.astype(np.float64),

@@ -60,6 +60,9 @@ from .smoke import SmokeState as SmokeState
 from .fire import FireParams as FireParams
 from .fire import FireState as FireState
 from .fire import fire_colours as fire_colours
+from .ring_params import RingParams as RingParams
+from .ring_params import RingState as RingState
+from .rings import isolated_ring_speed as isolated_ring_speed
 
 # Obstacles
 from .obstacles import MeshError as MeshError

@@ -71,6 +71,38 @@ def render(positions, amounts, lower, upper, params: DensityParams) -> tuple[np.
     return image, colormap(image, vmax if vmax > 0 else 1.0, params.ramp)
 
 
+def grid_shape(lower, upper, resolution: int) -> tuple[int, ...]:
+    """(nz, ny, nx): cubic cells, `resolution` along the box's longest side."""
+    extent = np.subtract(upper, lower).astype(np.float64)
+    cell = float(extent.max()) / resolution
+    return tuple(max(int(round(e / cell)), 1) for e in extent[::-1])
+
+
+def grid_3d(positions, amounts, lower, upper, resolution: int) -> np.ndarray:
+    """3D smoke's density, smoke/m^3, on a grid of cubic cells over the box (`grid_shape`): each
+    particle inside the box spreads its amount over the 8 cell centres around it by trilinear
+    weights (cloud in cell), those past the outer centres folded back onto the edge cells, so the
+    grid holds exactly the smoke inside the box: sum(grid) * cell volume = sum of the amounts."""
+    x = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    a = np.asarray(amounts, dtype=np.float64)
+    lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    shape = grid_shape(lo, hi, resolution)
+    dims = np.array(shape[::-1])  # nx, ny, nz
+    inside = np.all((x >= lo) & (x <= hi), axis=1)
+    x, a = x[inside], a[inside]
+    f = (x - lo) / (hi - lo) * dims - 0.5  # in cells, 0 at the first centre
+    i0 = np.floor(f).astype(np.int64)
+    t = f - i0
+    out = np.zeros(int(np.prod(dims)))
+    for corner in range(8):
+        bits = np.array([(corner >> k) & 1 for k in range(3)])
+        idx = np.clip(i0 + bits, 0, dims - 1)
+        w = np.prod(np.where(bits, t, 1.0 - t), axis=1)
+        np.add.at(out, (idx[:, 2] * dims[1] + idx[:, 1]) * dims[0] + idx[:, 0], a * w)
+    cell_volume = float(np.prod((hi - lo) / dims))
+    return out.reshape(shape) / cell_volume
+
+
 # --------------------------------------------------------------------------------------------------
 # Splat
 

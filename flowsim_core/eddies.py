@@ -41,9 +41,10 @@ from .eddy_params import SpawnBox as SpawnBox
 from .jit import serial_if_small
 from .params import ParamError
 from .particles import append_rows, keep_rows
+from .ring_params import RingParams
 
 
-def strength_at(age: np.ndarray, params: EddyParams) -> np.ndarray:
+def strength_at(age: np.ndarray, params: EddyParams | RingParams) -> np.ndarray:
     """s(age): smoothstep ramp over growth_time, then decay per reference clock (closed form in age)."""
     age = np.asarray(age, dtype=np.float64)
     if params.growth_time > 0:

@@ -23,6 +23,7 @@ from .params import (
     check_section,
     split_structured,
 )
+from .ring_params import RingParams
 
 # Every point reads every eddy whose disc holds it, and every free eddy reads the others: the field
 # costs about eddies x points, so its capacity is bounded (the paper's fields hold tens to hundreds).
@@ -134,8 +135,21 @@ class EddyParams:
             )
         return self
 
+    def core_speeds(self, section: str) -> list[tuple[str, float, str]]:
+        """(key, speed m/s, what) of the fastest rim speeds the eddies can have (scenes.check_speeds)."""
+        return [(f"{section}.omega_max", self.omega_max * self.radius_max, "the rim speed omega_max radius_max")] + [
+            (f"{section}.fixed[{k}].omega", abs(e.omega) * e.radius, "the rim speed |omega| radius")
+            for k, e in enumerate(self.fixed)]
 
-def with_eddy_clock(eddies: EddyParams, raw: dict, section: str, changes: dict) -> dict:
+
+def eddies_from_table(raw: dict, section: str, reference_dt: float, dimension: int) -> EddyParams | RingParams:
+    """A smoke's or a flame's eddies: Rankine eddies in the plane, vortex rings in 3D (ring_params)."""
+    if dimension == 3:
+        return RingParams.from_table(raw, section, reference_dt=reference_dt)
+    return EddyParams.from_table(raw, section, reference_dt=reference_dt)
+
+
+def with_eddy_clock(eddies: EddyParams | RingParams, raw: dict, section: str, changes: dict) -> dict:
     """`changes` to a smoke or fire table (`raw`, before them), with its eddies' clock following a
     new reference_dt where [<section>.eddies] sets none of its own (EddyParams.from_table's rule)."""
     own = raw.get("eddies")

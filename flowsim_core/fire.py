@@ -40,13 +40,15 @@ import numpy as np
 
 from .boundaries import collide
 from .domain import Domain
-from .eddies import EddyState, init_eddies, step_eddies
-from .eddy_field import advect_midpoint, build_field
+from .eddies import EddyState
+from .eddy_field import advect_midpoint
+from .eddy_life import life_of
 from .fire_params import FIRE_SPECS as FIRE_SPECS
 from .fire_params import FireParams as FireParams
 from .jit import serial_if_small
 from .neighbours import CellGrid, inverse_square_sums
 from .particles import append_rows, keep_rows, sort_by_cell
+from .ring_params import RingState
 
 RED = (220, 40, 0)
 YELLOW = (255, 200, 30)
@@ -57,13 +59,13 @@ WHITE = (255, 255, 255)
 class FireState:
     """Fire particles (N, in cell order after a step) and the flame's eddies.
 
-    positions:  (N, 2) float64, m
-    velocities: (N, 2) float64, m/s, the particle's own velocity (buoyancy, repulsion), the flame
+    positions:  (N, D) float64, m (D = 2, or 3 in a 3D scene; up is +y in both)
+    velocities: (N, D) float64, m/s, the particle's own velocity (buoyancy, repulsion), the flame
                 eddies' field coming on top of it
     pressure:   (N,) float64, P from this clock's neighbours (dimensionless)
     age:        (N,) float64, s
     ids:        (N,) int64, unique, in order of birth
-    extinguished_positions: (M,) 2 float64 and extinguished_density (M,) float64: the smoke left by
+    extinguished_positions: (M, D) float64 and extinguished_density (M,) float64: the smoke left by
                 the particles that went out since the last `take_extinguished` (empty unless
                 leaves_smoke)
     """
@@ -75,7 +77,7 @@ class FireState:
     pressure: np.ndarray
     age: np.ndarray
     ids: np.ndarray
-    eddies: EddyState
+    eddies: EddyState | RingState
     extinguished_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     extinguished_density: np.ndarray = field(default_factory=lambda: np.zeros(0))
     emit_carry: float = 0.0
@@ -102,13 +104,15 @@ _NO_SKIP = np.zeros(0, dtype=np.int64)
 
 def init_fire(params: FireParams, domain: Domain, rng: np.random.Generator, obstacles=None) -> FireState:
     """No fire yet (the fuel starts emitting on the first clock) and the flame's eddies."""
+    dim = domain.dimension
     return FireState(
-        positions=np.zeros((0, 2)),
-        velocities=np.zeros((0, 2)),
+        positions=np.zeros((0, dim)),
+        velocities=np.zeros((0, dim)),
         pressure=np.zeros(0),
         age=np.zeros(0),
         ids=np.zeros(0, dtype=np.int64),
-        eddies=init_eddies(params.eddies, domain, rng, obstacles),
+        eddies=life_of(params.eddies).init(params.eddies, domain, rng, obstacles),
+        extinguished_positions=np.zeros((0, dim)),
     )
 
 
@@ -116,7 +120,8 @@ def step_fire(state: FireState, params: FireParams, dt: float, rng: np.random.Ge
               obstacles=None, timings: dict | None = None) -> None:
     """Advance the fire and its eddies by dt seconds, in place."""
     t0 = _time.perf_counter()
-    fld = build_field(state.eddies, params.eddies)
+    life = life_of(params.eddies)
+    fld = life.field(state.eddies, params.eddies)
     _emit(state, params, dt, rng, obstacles)
     if state.count:
         with serial_if_small(state.count):
@@ -127,7 +132,7 @@ def step_fire(state: FireState, params: FireParams, dt: float, rng: np.random.Ge
             x_new = _move(state, fld, dt)
             _collide(state, params, domain, obstacles, x_new)
         state.age += dt
-    step_eddies(state.eddies, params.eddies, dt, rng, domain, obstacles, field=fld)  # the same snapshot
+    life.step(state.eddies, params.eddies, dt, rng, domain, obstacles, field=fld)  # the same snapshot
     state.time += dt
     state.clock += 1
     if timings is not None:
@@ -135,10 +140,10 @@ def step_fire(state: FireState, params: FireParams, dt: float, rng: np.random.Ge
 
 
 def take_extinguished(state: FireState) -> tuple[np.ndarray, np.ndarray]:
-    """The hook for smoke: (positions (M, 2), densities (M,)) left by extinguished particles since
+    """The hook for smoke: (positions (M, D), densities (M,)) left by extinguished particles since
     the last call, then forgotten. Feed them to smoke.add_smoke."""
     out = (state.extinguished_positions, state.extinguished_density)
-    state.extinguished_positions = np.zeros((0, 2))
+    state.extinguished_positions = np.zeros((0, state.positions.shape[1]))
     state.extinguished_density = np.zeros(0)
     return out
 
@@ -169,7 +174,7 @@ def _emit(state: FireState, params: FireParams, dt: float, rng: np.random.Genera
         n = room
     lo = np.array(params.fuel_lower, dtype=np.float64)
     hi = np.array(params.fuel_upper, dtype=np.float64)
-    x = lo + rng.random((n, 2)) * (hi - lo)
+    x = lo + rng.random((n, len(lo))) * (hi - lo)
     if obstacles is not None and len(obstacles):
         ok = obstacles.signed_distance(x) > params.skin
         state.refused += int((~ok).sum())
@@ -219,6 +224,9 @@ def _forces(state: FireState, params: FireParams, vec: np.ndarray, dt: float) ->
 
 def _move(state: FireState, fld, dt: float) -> np.ndarray:
     """x += dt (v + u(x_mid)): the particle's own velocity plus the flame eddies, midpoint rule."""
+    if state.positions.shape[1] == 3:  # the rings' field: x_mid = x + dt/2 (v + u(x))
+        mid = state.positions + 0.5 * dt * (state.velocities + fld.velocity(state.positions))
+        return state.positions + dt * (state.velocities + fld.velocity(mid))
     x_new = np.empty_like(state.positions)
     v_total = np.empty_like(state.positions)
     advect_midpoint(state.positions, state.velocities, dt, _NO_SKIP, *fld.kernel_args(), x_new, v_total)

@@ -7,8 +7,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
-from .eddy_params import EddyParams, with_eddy_clock
+from .eddy_params import EddyParams, eddies_from_table, with_eddy_clock
 from .params import MAX_AMOUNT, MAX_COORDINATE, MAX_SPEED, MIN_DT, ParamError, Spec, split_structured
+from .ring_params import RingParams
 
 FIRE_SPECS = {
     "reference_dt": Spec("float", "s", "the paper's clock dt0: damping is per this clock",
@@ -37,7 +38,8 @@ FIRE_SPECS = {
                           hi=MAX_AMOUNT),
     "restitution": Spec("float", "1", "normal speed kept at a wall or obstacle (1 = elastic)", default=1.0, lo=0.0, hi=1.0),
     "skin": Spec("float", "m", "distance particles keep from walls and obstacles", default=1e-4, lo=0.0, hi=1.0),
-    "eddies": Spec("table", "", "[fire.eddies] the flame's eddy arrangement (eddies.EDDY_SPECS)", default=None),
+    "eddies": Spec("table", "", "[fire.eddies] the flame's eddy arrangement (eddies.EDDY_SPECS; in 3D, vortex "
+                   "rings: ring_params.RING_SPECS)", default=None),
 }
 
 
@@ -47,12 +49,12 @@ class FireParams:
 
     SPECS: ClassVar[dict[str, Spec]] = FIRE_SPECS
 
-    fuel_lower: tuple[float, float]
-    fuel_upper: tuple[float, float]
+    fuel_lower: tuple[float, ...]  # D components
+    fuel_upper: tuple[float, ...]
     reference_dt: float = 1.0 / 30.0
     max_particles: int = 20_000
     rate: float = 600.0
-    emit_velocity: tuple[float, float] = (0.0, 0.0)
+    emit_velocity: tuple[float, ...] = (0.0, 0.0)
     radius: float = 0.03
     softening: float = 0.2
     repulsion: float = 3e-5
@@ -67,13 +69,15 @@ class FireParams:
     smoke_density: float = 1.0
     restitution: float = 1.0
     skin: float = 1e-4
-    eddies: EddyParams = field(default_factory=EddyParams)
+    eddies: EddyParams | RingParams = field(default_factory=EddyParams)
 
     @staticmethod
-    def from_table(raw: dict, section: str = "fire") -> FireParams:
-        v, nested = split_structured(section, raw, FIRE_SPECS)
+    def from_table(raw: dict, section: str = "fire", dimension: int = 2) -> FireParams:
+        v, nested = split_structured(section, raw, FIRE_SPECS, dimension)
+        if "emit_velocity" not in raw:
+            v["emit_velocity"] = (0.0,) * dimension
         _check_fuel(section, v["fuel_lower"], v["fuel_upper"])
-        eddies = EddyParams.from_table(nested.get("eddies", {}), f"{section}.eddies", reference_dt=v["reference_dt"])
+        eddies = eddies_from_table(nested.get("eddies", {}), f"{section}.eddies", v["reference_dt"], dimension)
         return FireParams(eddies=eddies, **v).checked(section)
 
     def replaced(self, raw: dict, section: str = "fire", **changes) -> FireParams:

@@ -162,7 +162,7 @@ def _parse_image(raw: dict, dimension: int) -> DensityParams:
 IMAGE_TABLES = {"image": _parse_image}  # the smoke's image (density.py), read by both
 
 SMOKE = ModelEntry(
-    name="smoke", params=SmokeParams, parse=lambda raw, dimension: SmokeParams.from_table(raw),
+    name="smoke", params=SmokeParams, parse=lambda raw, dimension: SmokeParams.from_table(raw, dimension=dimension),
     init=_init_smoke, step=_step_smoke,
     # velocity is NaN by design for a particle that has not moved yet: not a state array (the
     # positions catch a blow-up); the runaway check reads it, leaving NaN out
@@ -175,7 +175,7 @@ SMOKE = ModelEntry(
 )
 
 FIRE = ModelEntry(
-    name="fire", params=FireParams, parse=lambda raw, dimension: FireParams.from_table(raw),
+    name="fire", params=FireParams, parse=lambda raw, dimension: FireParams.from_table(raw, dimension=dimension),
     init=_init_fire, step=_step_fire,
     state_arrays=("positions", "velocities", "pressure"), speed_arrays=("velocities",),
     sliders=eddy_sliders("fire.eddies") + (

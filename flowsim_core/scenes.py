@@ -408,7 +408,7 @@ def water_of(scene: Scene) -> WaterParams:
 
 def check_speeds(domain: Domain, dt: float, water, models_params: dict) -> None:
     """The scene's speed limit: no speed it sets (a block's or an emitter's velocity, a wind, the
-    fire's emit velocity, an eddy's rim speed |omega| a) may carry a particle across the domain's
+    fire's emit velocity, the fastest speed round an eddy's core) may carry a particle across the domain's
     largest extent L in one step, |v| dt <= L. No flow these models show needs more, and it keeps
     every path a step traces within the domain's scale."""
     extent = max(hi - lo for lo, hi in zip(domain.lower, domain.upper))
@@ -421,10 +421,7 @@ def check_speeds(domain: Domain, dt: float, water, models_params: dict) -> None:
         eddies = getattr(params, "eddies", None)
         if eddies is not None:
             speeds.append((f"{table}.eddies.wind", math.hypot(*eddies.wind), "|wind|"))
-            speeds.append((f"{table}.eddies.omega_max", eddies.omega_max * eddies.radius_max,
-                           "the rim speed omega_max radius_max"))
-            speeds += [(f"{table}.eddies.fixed[{k}].omega", abs(e.omega) * e.radius, "the rim speed |omega| radius")
-                       for k, e in enumerate(eddies.fixed)]
+            speeds += eddies.core_speeds(f"{table}.eddies")
         if getattr(params, "emit_velocity", None) is not None:
             speeds.append((f"{table}.emit_velocity", math.hypot(*params.emit_velocity), "|emit_velocity|"))
     for key, speed, what in speeds:

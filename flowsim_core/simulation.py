@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .density import render
+from .density import colormap, grid_3d, render
 from .fire import fire_colours
 from .models import MODELS, STEP_ORDER
 from .obstacles import Obstacle, ObstacleSet
@@ -96,7 +96,19 @@ class Simulation:
         if self.smoke is None or params is None:
             return np.zeros((1, 1)), np.zeros((1, 1, 3), np.uint8)
         d = self.scene.domain
+        if d.dimension == 3:  # the slice through the middle of the depth (z), top row first
+            grid = self.density_grid()
+            image = grid[grid.shape[0] // 2][::-1]
+            vmax = params.vmax if params.vmax > 0 else float(image.max())
+            return image, colormap(image, vmax if vmax > 0 else 1.0, params.ramp)
         return render(self.smoke.positions, self.smoke.density, d.lower, d.upper, params)
+
+    def density_grid(self) -> np.ndarray:
+        """3D smoke's density over the domain, (nz, ny, nx) smoke/m^3 on cubic cells, `image.resolution`
+        along the longest side (density.grid_3d)."""
+        d = self.scene.domain
+        return grid_3d(self.smoke.positions, self.smoke.density, d.lower, d.upper,
+                       self.scene.models_params["image"].resolution)
 
     def fire_colours(self) -> np.ndarray:
         if self.fire is None:

@@ -1,12 +1,14 @@
 """Smoke: particles carrying density, moved by the eddy field (MODEL.md §2; the paper's §3.1-3.2).
 
-A smoke particle is a point of the plane carrying an amount of smoke ("its density"; unit: smoke,
+A smoke particle is a point (of the plane, or of space in a 3D scene) carrying an amount of smoke ("its density"; unit: smoke,
 arbitrary). Each clock (`step_smoke`, phases in this order):
 
-  field     a snapshot of the eddy field (eddies.build_field): every particle reads the same one
+  field     a snapshot of the eddy field (the plane's eddies, eddy_field; in 3D the vortex rings,
+            ring_field): every particle reads the same one
   held      which particles lie inside a source box: the source holds them (see below)
   bin       counting-sort the particles by cell (neighbours.CellGrid, cell >= repulsion_radius)
-  move      one fused kernel: rule (a)'s repulsion as a drift velocity
+  move      one fused kernel (in 3D: the drift by neighbours.inverse_square_sums, then a step
+            through the rings' field): rule (a)'s repulsion as a drift velocity
                 e = kappa * sum_j n_j / r_eff^2,   r_eff = max(r, softening * R)
             (the paper: smoke particles repel one another as fluid particles do, which gives
             diffusion), then a second-order step through the field plus that drift, by the
@@ -30,7 +32,7 @@ arbitrary). Each clock (`step_smoke`, phases in this order):
             particles below `remove_below` and those that left the domain are dropped; one serial
             pass (fade_and_compact) with compensated sums for the ledger
   refill    each passive source tops its box back up to its target amount (see below)
-  eddies    the eddy field's own clock (eddies.step_eddies); one-way coupling: smoke never changes it
+  eddies    the eddy field's own clock (eddies.py, rings.py); one-way coupling: smoke never changes it
 
 Why the repulsion is a velocity, not an acceleration as for water: smoke particles are massless
 tracers of the field; an acceleration with no drag would let the push build up forever, while a
@@ -43,7 +45,8 @@ move, the source makes up its deficit (target minus the smoke now inside its box
 particles of `particle_density` each, ceil(deficit / particle_density - 1/2) of them, uniformly in
 the box and outside obstacles; so a source keeps its box within half a particle of the target, and
 with no wind and no eddies nothing leaves it and it emits nothing after its initial fill (done by
-`init_smoke`, which counts it as emitted).
+`init_smoke`, which counts it as emitted). A puff (`puff = true`) is only that initial fill: its
+smoke is free from the start (not held), and its box is never refilled (a smoke ring's charge).
 
 Ledger: emitted = present + dissipated + removed + left_domain, to round-off, at every clock.
 
@@ -63,12 +66,13 @@ import numpy as np
 
 from .boundaries import collide
 from .domain import Domain, in_boxes
-from .eddies import EddyParams, EddyState, FixedEddy, init_eddies, step_eddies
-from .eddy_field import build_field
+from .eddies import EddyParams, EddyState, FixedEddy
+from .eddy_life import life_of
 from .jit import N_CHUNKS, serial_if_small
-from .neighbours import CellGrid
+from .neighbours import CellGrid, inverse_square_sums
 from .particles import append_rows, gather, keep_rows, sort_by_cell
-from .smoke_kernels import fade_and_compact, smoke_move_kernel
+from .ring_params import RingState
+from .smoke_kernels import fade_and_compact, smoke_move_3d, smoke_move_kernel
 from .smoke_params import INTEGRATORS as INTEGRATORS
 from .smoke_params import SMOKE_SPECS as SMOKE_SPECS
 from .smoke_params import SOURCE_SPECS as SOURCE_SPECS
@@ -95,12 +99,12 @@ class SmokeLedger:
 class SmokeState:
     """Smoke particles (N of them, in cell order after each step) and the eddy field moving them.
 
-    positions: (N, 2) float64, m
-    velocity:  (N, 2) float64, m/s, the velocity of the last step (field + drift, after bounces);
+    positions: (N, D) float64, m (D = 2, or 3 in a 3D scene)
+    velocity:  (N, D) float64, m/s, the velocity of the last step (field + drift, after bounces);
                NaN for a particle that has not moved yet
     density:   (N,) float64, smoke carried by each particle
     ids:       (N,) int64, unique, in order of birth
-    eddies:    EddyState of the [smoke.eddies] field
+    eddies:    the [smoke.eddies] field: EddyState in 2D, RingState (vortex rings) in 3D
     ledger:    SmokeLedger
     refused:   smoke the sources could not emit because of the budget (not in the ledger)
     """
@@ -111,7 +115,7 @@ class SmokeState:
     velocity: np.ndarray
     density: np.ndarray
     ids: np.ndarray
-    eddies: EddyState
+    eddies: EddyState | RingState
     ledger: SmokeLedger = field(default_factory=SmokeLedger)
     next_id: int = 0
     time: float = 0.0
@@ -130,14 +134,15 @@ class SmokeState:
 
 def init_smoke(params: SmokeParams, domain: Domain, rng: np.random.Generator, obstacles=None) -> SmokeState:
     """The eddy field, then every source filled to its target (counted as emitted)."""
+    dim = domain.dimension
     state = SmokeState(
-        positions=np.zeros((0, 2)),
-        velocity=np.zeros((0, 2)),
+        positions=np.zeros((0, dim)),
+        velocity=np.zeros((0, dim)),
         density=np.zeros(0),
         ids=np.zeros(0, dtype=np.int64),
-        eddies=init_eddies(params.eddies, domain, rng, obstacles),
+        eddies=life_of(params.eddies).init(params.eddies, domain, rng, obstacles),
     )
-    _refill(state, params, domain, rng, obstacles)
+    _refill(state, params, domain, rng, obstacles, first=True)
     state.ledger.present = float(np.sum(state.density))  # the ledger balances from clock 0
     return state
 
@@ -149,7 +154,8 @@ def step_smoke(state: SmokeState, params: SmokeParams, dt: float, rng: np.random
     `timings`, when given, accumulates the seconds spent in each phase (for benchmarks).
     """
     clock = _PhaseClock(timings)
-    fld = build_field(state.eddies, params.eddies)  # field: one snapshot for every particle
+    life = life_of(params.eddies)
+    fld = life.field(state.eddies, params.eddies)  # field: one snapshot for every particle
     clock.lap("field")
     if state.count:
         with serial_if_small(state.count):
@@ -165,7 +171,7 @@ def step_smoke(state: SmokeState, params: SmokeParams, dt: float, rng: np.random
     with serial_if_small(state.count):
         _refill(state, params, domain, rng, obstacles)
     clock.lap("refill")
-    step_eddies(state.eddies, params.eddies, dt, rng, domain, obstacles, field=fld)  # the same snapshot
+    life.step(state.eddies, params.eddies, dt, rng, domain, obstacles, field=fld)  # the same snapshot
     clock.lap("eddies")
     state.ledger.present = float(np.sum(state.density))
     state.time += dt
@@ -192,7 +198,7 @@ def add_smoke(state: SmokeState, params: SmokeParams, positions: np.ndarray, den
     Positions are taken as given (fire particles are already outside obstacles and in the domain).
     The added smoke counts as emitted; what the budget refuses counts in `refused`.
     """
-    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, state.positions.shape[1])
     densities = np.asarray(densities, dtype=np.float64).reshape(-1)
     room = max(params.max_particles - state.count, 0)
     if len(densities) > room:
@@ -210,9 +216,10 @@ def add_smoke(state: SmokeState, params: SmokeParams, positions: np.ndarray, den
 def _held(state: SmokeState, params: SmokeParams) -> np.ndarray:
     """(N,) bool: inside a source box (held by the source: no repulsion, no dissipation)."""
     held = np.zeros(state.count, dtype=np.bool_)
-    if params.sources:
-        lo = np.array([s.lower for s in params.sources], dtype=np.float64)
-        hi = np.array([s.upper for s in params.sources], dtype=np.float64)
+    holding = [s for s in params.sources if not s.puff]
+    if holding:
+        lo = np.array([s.lower for s in holding], dtype=np.float64)
+        hi = np.array([s.upper for s in holding], dtype=np.float64)
         in_boxes(state.positions, lo, hi, held)
     return held
 
@@ -232,6 +239,16 @@ def _move(state: SmokeState, params: SmokeParams, grid: CellGrid, held: np.ndarr
     x_new = np.empty_like(state.positions)
     v = np.empty_like(state.positions)
     kappa = params.repulsion
+    if state.positions.shape[1] == 3:
+        drift = np.zeros_like(state.positions)
+        if kappa > 0:
+            mag = np.empty(state.count)
+            inverse_square_sums(state.positions, state.ids, grid.cell_start, grid.origin, grid.dims,
+                                1.0 / grid.cell_size, params.repulsion_radius, params.r_min, drift, mag)
+            drift *= kappa
+            drift[held] = 0.0
+        smoke_move_3d(state.positions, state.velocity, drift, dt, extrapolate, x_new, v, *fld.kernel_args())
+        return x_new, v
     smoke_move_kernel(
         state.positions, state.velocity, state.ids, held,
         grid.cell_start, grid.dims, grid.chunks(N_CHUNKS), grid.max_block_count() if kappa > 0 else 0,
@@ -264,13 +281,17 @@ def _fade_and_remove(state: SmokeState, params: SmokeParams, held: np.ndarray, l
         keep_rows(state, slice(0, n))  # fade_and_compact moved the kept rows to the front
 
 
-def _refill(state: SmokeState, params: SmokeParams, domain: Domain, rng: np.random.Generator, obstacles) -> None:
-    """Each passive source makes up what has left its box (to within half a particle)."""
+def _refill(state: SmokeState, params: SmokeParams, domain: Domain, rng: np.random.Generator, obstacles,
+            first: bool = False) -> None:
+    """Each passive source makes up what has left its box (to within half a particle); a puff only
+    on the `first` fill."""
     if not params.sources:
         return
     pd = params.particle_density
     dlo, dhi = np.array(domain.lower, dtype=np.float64), np.array(domain.upper, dtype=np.float64)
     for src in params.sources:
+        if src.puff and not first:
+            continue
         lo = np.maximum(np.array(src.lower, dtype=np.float64), dlo)
         hi = np.minimum(np.array(src.upper, dtype=np.float64), dhi)
         if np.any(hi <= lo):
@@ -292,11 +313,11 @@ def _refill(state: SmokeState, params: SmokeParams, domain: Domain, rng: np.rand
 
 def _sample_box(lo, hi, n: int, rng: np.random.Generator, obstacles, skin: float) -> np.ndarray:
     """n points uniform in the box and outside the obstacles (fewer if the box is nearly all obstacle)."""
-    pts = np.zeros((0, 2))
+    pts = np.zeros((0, len(lo)))
     for _ in range(32):
         if len(pts) >= n:
             break
-        cand = lo + rng.random((n - len(pts), 2)) * (hi - lo)
+        cand = lo + rng.random((n - len(pts), len(lo))) * (hi - lo)
         if obstacles is not None and len(obstacles):
             cand = cand[obstacles.signed_distance(cand) > skin]
         pts = np.concatenate([pts, cand])
@@ -305,7 +326,7 @@ def _sample_box(lo, hi, n: int, rng: np.random.Generator, obstacles, skin: float
 
 def _append(state: SmokeState, x: np.ndarray, d: np.ndarray) -> None:
     """New particles of densities d at x, not moved yet (velocity NaN), counted as emitted."""
-    if append_rows(state, positions=x, velocity=np.full((len(d), 2), np.nan), density=d):
+    if append_rows(state, positions=x, velocity=np.full((len(d), x.shape[1]), np.nan), density=d):
         state.ledger.emitted += float(np.sum(d))
 
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from .eddy_field import advect_midpoint_reference, field_at, field_velocity_reference
 from .jit import JIT
+from .ring_field import field_at as ring_field_at
 
 if TYPE_CHECKING:
     from .eddy_params import EddyState
@@ -45,10 +46,9 @@ def fade_and_compact(x, v, d, ids, held, left, keep, remove_below, sums):
         if di < remove_below:
             _neumaier(totals, comp, 1, di)
             continue
-        x[k, 0] = x[i, 0]
-        x[k, 1] = x[i, 1]
-        v[k, 0] = v[i, 0]
-        v[k, 1] = v[i, 1]
+        for a in range(x.shape[1]):
+            x[k, a] = x[i, a]
+            v[k, a] = v[i, a]
         d[k] = di
         ids[k] = ids[i]
         k += 1
@@ -188,6 +188,33 @@ def smoke_move_kernel(x, v_prev, ids, held, cell_start, dims, chunks, capacity, 
                 x_out[i, 1] = py + dt * vy
                 v_out[i, 0] = vx
                 v_out[i, 1] = vy
+
+
+@numba.njit(parallel=True, **JIT)
+def smoke_move_3d(x, v_prev, drift, dt, extrapolate, x_out, v_out,
+                  wind, origin, inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data):
+    """3D smoke's step through the rings' field (`args`: RingField.kernel_args()) plus the
+    repulsion drift e (given, (N, 3)): x_mid = x + dt/2 (u(x) + e), or x + dt/2 v_prev with
+    `extrapolate`; v = u(x_mid) + e; x_out = x + dt v."""
+    half = 0.5 * dt
+    for i in numba.prange(x.shape[0]):
+        px, py, pz = x[i, 0], x[i, 1], x[i, 2]
+        ex, ey, ez = drift[i, 0], drift[i, 1], drift[i, 2]
+        if extrapolate:
+            mx, my, mz = px + half * v_prev[i, 0], py + half * v_prev[i, 1], pz + half * v_prev[i, 2]
+        else:
+            ux, uy, uz = ring_field_at(px, py, pz, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes,
+                                       ring_start, ring_data)
+            mx, my, mz = px + half * (ux + ex), py + half * (uy + ey), pz + half * (uz + ez)
+        ux, uy, uz = ring_field_at(mx, my, mz, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes,
+                                   ring_start, ring_data)
+        vx, vy, vz = ux + ex, uy + ey, uz + ez
+        x_out[i, 0] = px + dt * vx
+        x_out[i, 1] = py + dt * vy
+        x_out[i, 2] = pz + dt * vz
+        v_out[i, 0] = vx
+        v_out[i, 1] = vy
+        v_out[i, 2] = vz
 
 
 def repulsion_reference(x, ids, radius, r_min):

@@ -8,8 +8,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
-from .eddy_params import EddyParams, with_eddy_clock
+from .eddy_params import EddyParams, eddies_from_table, with_eddy_clock
 from .params import MAX_AMOUNT, MAX_COORDINATE, MIN_DT, ParamError, Spec, check_box, split_structured
+from .ring_params import RingParams
 
 INTEGRATORS = ("extrapolated", "midpoint")
 
@@ -30,7 +31,8 @@ SMOKE_SPECS = {
     "restitution": Spec("float", "1", "normal speed kept at a wall or obstacle (1 = elastic)", default=1.0, lo=0.0, hi=1.0),
     "skin": Spec("float", "m", "distance particles keep from walls and obstacles", default=1e-4, lo=0.0, hi=1.0),
     "source": Spec("tables", "", "[[smoke.source]] passive sources: lower, upper (m), amount (smoke)", default=()),
-    "eddies": Spec("table", "", "[smoke.eddies] the eddy field that moves the smoke (eddies.EDDY_SPECS)", default=None),
+    "eddies": Spec("table", "", "[smoke.eddies] the eddy field that moves the smoke (eddies.EDDY_SPECS; in 3D, "
+                   "vortex rings: ring_params.RING_SPECS)", default=None),
 }
 
 SOURCE_SPECS = {
@@ -38,19 +40,23 @@ SOURCE_SPECS = {
     "upper": Spec("vector", "m", "upper corner of the source box", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),
     "amount": Spec("float", "smoke", "target amount of smoke the source holds", required=True, lo=0.0, lo_open=True,
                    hi=MAX_AMOUNT),
+    "puff": Spec("bool", "", "a puff: the box is filled once, at the start, then neither refilled nor held",
+                 default=False),
 }
 
 
 @dataclass(frozen=True)
 class Source:
-    lower: tuple[float, float]
-    upper: tuple[float, float]
+    lower: tuple[float, ...]  # D components
+    upper: tuple[float, ...]
     amount: float
+    puff: bool = False
 
 
 @dataclass(frozen=True)
 class SmokeParams:
-    """Checked smoke parameters (units in SMOKE_SPECS); `eddies` is the [smoke.eddies] table."""
+    """Checked smoke parameters (units in SMOKE_SPECS); `eddies` is the [smoke.eddies] table: the
+    plane's eddies in 2D, vortex rings in 3D."""
 
     SPECS: ClassVar[dict[str, Spec]] = SMOKE_SPECS
 
@@ -66,15 +72,16 @@ class SmokeParams:
     restitution: float = 1.0
     skin: float = 1e-4
     sources: tuple[Source, ...] = ()
-    eddies: EddyParams = field(default_factory=EddyParams)
+    eddies: EddyParams | RingParams = field(default_factory=EddyParams)
 
     @staticmethod
-    def from_table(raw: dict, section: str = "smoke") -> SmokeParams:
+    def from_table(raw: dict, section: str = "smoke", dimension: int = 2) -> SmokeParams:
         v, nested = split_structured(section, raw, SMOKE_SPECS)
         sources = tuple(
-            Source(**check_box(f"{section}.source[{k}]", t, SOURCE_SPECS)) for k, t in enumerate(nested.get("source", ()))
+            Source(**check_box(f"{section}.source[{k}]", t, SOURCE_SPECS, dimension))
+            for k, t in enumerate(nested.get("source", ()))
         )
-        eddies = EddyParams.from_table(nested.get("eddies", {}), f"{section}.eddies", reference_dt=v["reference_dt"])
+        eddies = eddies_from_table(nested.get("eddies", {}), f"{section}.eddies", v["reference_dt"], dimension)
         return SmokeParams(sources=sources, eddies=eddies, **v).checked(section)
 
     def replaced(self, raw: dict, section: str = "smoke", **changes) -> SmokeParams:

@@ -84,6 +84,14 @@ def build() -> dict[str, trimesh.Trimesh]:
         "chimney.stl": trimesh.creation.box(
             extents=[0.2, 1.0, 1.0], transform=trimesh.transformations.translation_matrix([0.0, 0.5, 0.0])
         ),
+        # the 3D smoke scenes' obstacles: a round stack 0.2 across and 1 tall along +y, base at y = 0,
+        # and a ball of diameter 1
+        "stack.stl": trimesh.creation.cylinder(
+            radius=0.1, height=1.0, sections=48,
+            transform=trimesh.transformations.translation_matrix([0.0, 0.5, 0.0])
+            @ trimesh.transformations.rotation_matrix(-np.pi / 2, [1.0, 0.0, 0.0]),
+        ),
+        "ball.stl": trimesh.creation.icosphere(subdivisions=3, radius=0.5),
     }
 
 

@@ -1,0 +1,443 @@
+"""The filament field of the 3D smoke and fire (docs/MODEL.md, "The filament field"): wind + vortex rings.
+
+    u(x) = U_wind + sum_r u_r(x)
+
+Each ring r is a closed polygon of nodes y_0 .. y_{M-1} (the last joined back to the first) with
+circulation Gamma_r (m^2/s, signed: the right-hand rule of the node order) and core radius delta_r.
+Its field is the Rosenhead-Moore law, the curl of a regularised vector potential:
+
+    A_r(x) = Gamma/(4 pi) oint dl / sqrt(|x - y|^2 + delta^2),    u_r = curl A_r.
+
+Each straight segment a -> b is integrated in closed form (no sampling). With r0 = b - a,
+r1 = x - a, r2 = x - b, R_i = sqrt(|r_i|^2 + delta^2), D = |r0 x r1|^2 + delta^2 |r0|^2:
+
+    u_seg = Gamma/(4 pi) (r0 x r1) / D [ r0.r1 / R1 - r0.r2 / R2 ]
+    A_seg = Gamma/(4 pi) r0/|r0| [ asinh((L - s0)/rho) + asinh(s0/rho) ]
+
+(L = |r0|, s0 = r0.r1 / L the foot of x on the segment's line, rho^2 = D / L^2 = d_perp^2 + delta^2).
+A point on a segment's own line gets 0 from it, so the same law gives a ring's self-induced motion
+at its nodes.
+
+Cut-off, per ring, on the potential: A_c = T(|x - c_r|) A_r with c_r the ring's centroid and T = 1 up
+to reach_r / 2, then 1 - smootherstep in |x - c_r|^2 down to 0 at reach_r (C^2 at both ends), so
+
+    u_c = curl(T A_r) = T u_r + grad T x A_r,
+
+which is the curl of a field, hence exactly divergence-free. Tapering the whole ring (not each
+segment) keeps the cancellation between its segments: a ring's A falls as a dipole's, 1/r^2, while
+one segment's falls as 1/r. Inside reach/2 the field is the exact closed form; A (the asinh) is
+evaluated only in the taper shell; beyond reach a ring adds nothing.
+
+Binning. Rings are few and the query points many (smoke particles), so each ring is registered in
+every cell of a 3D grid that its cut-off sphere (centre c_r, radius reach_r) overlaps; a point reads
+the rings of its own cell, skips those whose sphere does not hold it, and loops over the segments of
+the rest (a ring's nodes are contiguous in memory). `RingField.reads` counts the segments a point
+evaluates: 0 beyond every reach. The registrations are capped (MAX_REGISTRATIONS): past it the cells
+double until the list fits, so memory stays bounded and the field stays exact, only slower.
+
+The field is a snapshot of the rings (`RingField`, built by `build_ring_field`); the rings' life
+(birth, motion, resampling) is elsewhere.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .jit import JIT, SERIAL_BELOW
+from .params import ParamError
+
+# Columns of RingField.ring_data, one row per ring: centroid, Gamma / (4 pi), delta^2, the taper's
+# inner and outer radius squared, 1 / (r_cut^2 - r_taper^2).
+_CX, _CY, _CZ, _COEF, _DELTA2, _RT2, _RC2, _INVSPAN = range(8)
+_NCOL = 8
+MAX_REGISTRATIONS = 4_000_000  # (cell, ring) pairs a field lists: 32 MB of indices (memory stays capped)
+MAX_CELLS_PER_AXIS = 64  # 262,144 cells at most: 2 MB of cell starts
+
+
+@dataclass
+class RingField:
+    """u(x) = wind + the tapered filament field of the rings, binned by cell (a snapshot).
+
+    wind:       (3,) float64, m/s
+    origin:     (3,) float64, lower corner of the grid, m
+    inv_cell:   1 / side of a cell, 1/m
+    dims:       (3,) int64, cells along x, y, z (cell index (k dims[1] + j) dims[0] + i)
+    cell_start: (C + 1,) int64, the registrations of cell c are cell_rings[cell_start[c]:cell_start[c+1]]
+    cell_rings: (G,) int64, the ring of each registration
+    nodes:      (M, 3) float64, every ring's nodes, ring r's are nodes[ring_start[r]:ring_start[r+1]]
+    ring_start: (R + 1,) int64
+    ring_data:  (R, 8) float64, per ring: centroid (3), Gamma/(4 pi), delta^2, (reach/2)^2, reach^2,
+                1/(reach^2 - (reach/2)^2)
+    """
+
+    wind: np.ndarray
+    origin: np.ndarray
+    inv_cell: float
+    dims: np.ndarray
+    cell_start: np.ndarray
+    cell_rings: np.ndarray
+    nodes: np.ndarray
+    ring_start: np.ndarray
+    ring_data: np.ndarray
+
+    def kernel_args(self) -> tuple:
+        """The arrays and scalars the field kernels (field_at, field_velocity) take, in their order."""
+        return (self.wind, self.origin, self.inv_cell, self.dims, self.cell_start, self.cell_rings,
+                self.nodes, self.ring_start, self.ring_data)
+
+    def velocity(self, points: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """u at points (N, 3) -> (N, 3) m/s; a few points (under jit.SERIAL_BELOW) on the calling thread."""
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        out = np.empty_like(points) if out is None else out
+        kernel = field_velocity if len(points) >= SERIAL_BELOW else field_velocity_serial
+        kernel(points, *self.kernel_args(), out)
+        return out
+
+    @property
+    def registrations(self) -> int:
+        return int(self.cell_rings.shape[0])
+
+    def reads(self, points: np.ndarray) -> np.ndarray:
+        """(N,) int64: how many segments the lookup of each point evaluates (those of the rings of
+        its cell whose cut-off sphere holds it): the field's cost per point, beyond the wind."""
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        out = np.zeros(len(points), dtype=np.int64)
+        _reads(points, *self.kernel_args(), out)
+        return out
+
+
+def _checked(nodes, ring_start, gamma, delta, reach, wind):
+    """The inputs as contiguous float64/int64 arrays, or a one-line ParamError naming what is wrong."""
+    nodes = np.ascontiguousarray(nodes, dtype=np.float64)
+    ring_start = np.ascontiguousarray(ring_start, dtype=np.int64)
+    gamma, delta, reach = (np.ascontiguousarray(a, dtype=np.float64).reshape(-1) for a in (gamma, delta, reach))
+    wind = np.ascontiguousarray(wind, dtype=np.float64).reshape(-1)
+    if nodes.ndim != 2 or nodes.shape[1] != 3:
+        raise ParamError(f"ring nodes must be an (M, 3) array, got shape {nodes.shape}")
+    if wind.shape != (3,) or not np.all(np.isfinite(wind)):
+        raise ParamError(f"wind must be 3 finite numbers, got {wind.tolist()[:6]}")
+    if ring_start.ndim != 1 or len(ring_start) < 1:
+        raise ParamError("ring_start must be a 1D array of R + 1 offsets")
+    n_rings = len(ring_start) - 1
+    for name, a in (("gamma", gamma), ("delta", delta), ("reach", reach)):
+        if a.shape != (n_rings,):
+            raise ParamError(f"{name} must have one value per ring ({n_rings}), got {a.shape[0]}")
+        if not np.all(np.isfinite(a)):
+            raise ParamError(f"{name} of ring {int(np.argmin(np.isfinite(a)))} is not finite")
+    if ring_start[0] != 0 or ring_start[-1] != len(nodes):
+        raise ParamError(f"ring_start must run from 0 to the node count {len(nodes)}, "
+                         f"got {int(ring_start[0])} .. {int(ring_start[-1])}")
+    sizes = np.diff(ring_start)
+    if np.any(sizes < 3):
+        r = int(np.argmax(sizes < 3))
+        raise ParamError(f"ring {r} has {int(sizes[r])} nodes (ring_start not increasing by at least 3); "
+                         "a closed filament needs 3 or more")
+    if not np.all(np.isfinite(nodes)):
+        k = int(np.argmax(~np.all(np.isfinite(nodes), axis=1)))
+        raise ParamError(f"ring node {k} is not finite: {nodes[k].tolist()}")
+    if np.any(delta <= 0.0):
+        r = int(np.argmax(delta <= 0.0))
+        raise ParamError(f"core radius delta of ring {r} must be > 0 m, got {delta[r]!r}")
+    if np.any(reach <= 0.0):
+        r = int(np.argmax(reach <= 0.0))
+        raise ParamError(f"reach of ring {r} must be > 0 m, got {reach[r]!r}")
+    return nodes, ring_start, gamma, delta, reach, wind
+
+
+def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
+                     max_cells_per_axis: int = MAX_CELLS_PER_AXIS) -> RingField:
+    """Bin the rings in a grid over their cut-off spheres; each registers in every cell its sphere meets.
+
+    nodes (M, 3) m; ring_start (R + 1,); gamma (R,) m^2/s; delta, reach (R,) m; wind (3,) m/s.
+    Cells are a quarter of the smallest reach (a point then reads few rings whose sphere misses it)
+    but at most `max_cells_per_axis` per axis. Points outside the grid are outside every sphere.
+    Bad input raises a one-line ParamError (a ValueError).
+    """
+    nodes, ring_start, gamma, delta, reach, wind = _checked(nodes, ring_start, gamma, delta, reach, wind)
+    n_rings = len(ring_start) - 1
+    data = np.empty((n_rings, _NCOL))
+    if n_rings == 0:
+        return RingField(wind, np.zeros(3), 1.0, np.ones(3, dtype=np.int64), np.zeros(2, dtype=np.int64),
+                         np.zeros(0, dtype=np.int64), nodes, ring_start, data)
+    sizes = np.diff(ring_start)
+    centre = np.add.reduceat(nodes, ring_start[:-1], axis=0) / sizes[:, None]
+    rt = 0.5 * reach
+    data[:, _CX:_CZ + 1] = centre
+    data[:, _COEF] = gamma / (4.0 * math.pi)
+    data[:, _DELTA2] = delta * delta
+    data[:, _RT2] = rt * rt
+    data[:, _RC2] = reach * reach
+    data[:, _INVSPAN] = 1.0 / (reach * reach - rt * rt)
+    lo = (centre - reach[:, None]).min(axis=0)
+    hi = (centre + reach[:, None]).max(axis=0)
+    extent = hi - lo
+    cell = max(0.25 * float(reach.min()), float(extent.max()) / max_cells_per_axis)
+    # counted before they are listed: past MAX_REGISTRATIONS (many rings with wide spheres) the cells
+    # double until the list fits; a point still reads every ring whose sphere holds it
+    for _ in range(2 * max_cells_per_axis.bit_length() + 2):
+        dims = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)
+        counts = np.zeros(int(dims[0] * dims[1] * dims[2]) + 1, dtype=np.int64)
+        _register(centre, reach, lo, 1.0 / cell, cell, dims, counts, counts, np.zeros(0, dtype=np.int64), True)
+        if counts.sum() <= MAX_REGISTRATIONS or dims.max() == 1:
+            break
+        cell *= 2.0
+    cell_start = np.zeros_like(counts)
+    np.cumsum(counts[:-1], out=cell_start[1:])
+    cell_rings = np.empty(int(cell_start[-1]), dtype=np.int64)
+    _register(centre, reach, lo, 1.0 / cell, cell, dims, counts, cell_start, cell_rings, False)
+    return RingField(wind, lo, 1.0 / cell, dims, cell_start, cell_rings, nodes, ring_start, data)
+
+
+@numba.njit(**JIT)
+def _register(centre, reach, origin, inv_cell, cell, dims, counts, cell_start, cell_rings, count_only):
+    """Count (count_only) or list the rings of each cell their sphere overlaps, row span by row span.
+
+    Cell (i, j, k) meets the sphere iff dx^2 + dy^2 + dz^2 < rc^2 (the cell's nearest offsets from
+    the centre): in layer k and row j that is the cells within sqrt(rc^2 - dy^2 - dz^2) of the
+    centre along x. Both ends of a span are rounded outwards: a cell too many costs a distance test.
+    """
+    fill = cell_start[:-1].copy()
+    for r in range(centre.shape[0]):  # serial: rings are few, and the order must be deterministic
+        cx, cy, cz = centre[r, 0], centre[r, 1], centre[r, 2]
+        rc = reach[r]
+        k0 = max(int(np.floor((cz - rc - origin[2]) * inv_cell)), 0)
+        k1 = min(int(np.floor((cz + rc - origin[2]) * inv_cell)), dims[2] - 1)
+        for k in range(k0, k1 + 1):
+            zlo = origin[2] + k * cell
+            dz = max(zlo - cz, 0.0, cz - (zlo + cell))
+            if dz >= rc:
+                continue
+            j0 = max(int(np.floor((cy - rc - origin[1]) * inv_cell)), 0)
+            j1 = min(int(np.floor((cy + rc - origin[1]) * inv_cell)), dims[1] - 1)
+            for j in range(j0, j1 + 1):
+                ylo = origin[1] + j * cell
+                dy = max(ylo - cy, 0.0, cy - (ylo + cell))
+                h2 = rc * rc - dy * dy - dz * dz
+                if h2 <= 0.0:
+                    continue
+                hw = np.sqrt(h2)
+                i0 = max(int(np.floor((cx - hw - origin[0]) * inv_cell)), 0)
+                i1 = min(int(np.floor((cx + hw - origin[0]) * inv_cell)), dims[0] - 1)
+                row = (k * dims[1] + j) * dims[0]
+                for i in range(i0, i1 + 1):
+                    c = row + i
+                    if count_only:
+                        counts[c] += 1
+                    else:
+                        cell_rings[fill[c]] = r
+                        fill[c] += 1
+
+
+@numba.njit(**JIT)
+def _ring_sum(x, y, z, nodes, s, e, delta2, with_potential):
+    """The untapered field of one ring per unit Gamma/(4 pi), and (with_potential) its potential.
+
+    Segment by segment in closed form (module docstring); each node's offset and regularised
+    distance is computed once and shared by its two segments. The potential's asinh sum is
+    asinh(arg) with arg = L (r0.r1 R2 - r0.r2 R1) / D where the foot of x lies on the segment, and
+    arg = L (r0.r1 + r0.r2) / (r0.r2 R1 + r0.r1 R2) beyond its ends (the same value, rationalised:
+    no cancellation between the two asinh terms far away). A zero-length segment adds nothing.
+    """
+    vx = 0.0
+    vy = 0.0
+    vz = 0.0
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    r1x = x - nodes[s, 0]
+    r1y = y - nodes[s, 1]
+    r1z = z - nodes[s, 2]
+    big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
+    for k in range(s, e):
+        b = k + 1 if k + 1 < e else s
+        r0x = nodes[b, 0] - nodes[k, 0]
+        r0y = nodes[b, 1] - nodes[k, 1]
+        r0z = nodes[b, 2] - nodes[k, 2]
+        r2x = x - nodes[b, 0]
+        r2y = y - nodes[b, 1]
+        r2z = z - nodes[b, 2]
+        big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
+        cx = r0y * r1z - r0z * r1y
+        cy = r0z * r1x - r0x * r1z
+        cz = r0x * r1y - r0y * r1x
+        l2 = r0x * r0x + r0y * r0y + r0z * r0z
+        d = cx * cx + cy * cy + cz * cz + delta2 * l2
+        if d > 0.0:
+            e1 = r0x * r1x + r0y * r1y + r0z * r1z
+            e2 = r0x * r2x + r0y * r2y + r0z * r2z
+            f = (e1 / big_r1 - e2 / big_r2) / d
+            vx += f * cx
+            vy += f * cy
+            vz += f * cz
+            if with_potential:
+                ln = np.sqrt(l2)
+                if e1 >= 0.0 and e2 <= 0.0:
+                    arg = ln * (e1 * big_r2 - e2 * big_r1) / d
+                else:
+                    arg = ln * (e1 + e2) / (e2 * big_r1 + e1 * big_r2)
+                h = np.arcsinh(arg) / ln
+                ax += h * r0x
+                ay += h * r0y
+                az += h * r0z
+        r1x = r2x
+        r1y = r2y
+        r1z = r2z
+        big_r1 = big_r2
+    return vx, vy, vz, ax, ay, az
+
+
+@numba.njit(inline="always", **JIT)
+def field_at(x, y, z, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data):
+    """u(x, y, z): the wind plus every ring whose cut-off sphere holds the point (its cell's list)."""
+    ux = wind[0]
+    uy = wind[1]
+    uz = wind[2]
+    ci = int(np.floor((x - origin[0]) * inv_cell))
+    cj = int(np.floor((y - origin[1]) * inv_cell))
+    ck = int(np.floor((z - origin[2]) * inv_cell))
+    if ci < 0 or cj < 0 or ck < 0 or ci >= dims[0] or cj >= dims[1] or ck >= dims[2]:
+        return ux, uy, uz  # outside every ring's sphere
+    c = (ck * dims[1] + cj) * dims[0] + ci
+    for m in range(cell_start[c], cell_start[c + 1]):
+        r = cell_rings[m]
+        dx = x - ring_data[r, 0]
+        dy = y - ring_data[r, 1]
+        dz = z - ring_data[r, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 >= ring_data[r, 6]:
+            continue  # beyond reach: T = 0
+        coef = ring_data[r, 3]
+        rt2 = ring_data[r, 5]
+        shell = d2 > rt2
+        vx, vy, vz, ax, ay, az = _ring_sum(x, y, z, nodes, ring_start[r], ring_start[r + 1], ring_data[r, 4], shell)
+        if shell:
+            # u_c = T u + grad T x A, T = 1 - q^3 (10 - 15 q + 6 q^2), q = (d2 - rt2) / (rc2 - rt2):
+            # grad T = -30 q^2 (1 - q)^2 * 2 d / (rc2 - rt2)
+            inv = ring_data[r, 7]
+            q = (d2 - rt2) * inv
+            t = 1.0 - q * q * q * (10.0 - q * (15.0 - 6.0 * q))
+            g = -60.0 * q * q * (1.0 - q) * (1.0 - q) * inv
+            vx = t * vx + g * (dy * az - dz * ay)
+            vy = t * vy + g * (dz * ax - dx * az)
+            vz = t * vz + g * (dx * ay - dy * ax)
+        ux += coef * vx
+        uy += coef * vy
+        uz += coef * vz
+    return ux, uy, uz
+
+
+@numba.njit(parallel=True, **JIT)
+def field_velocity(points, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data, out):
+    """out[i] = u(points[i]), points spread over the threads."""
+    for i in numba.prange(points.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = field_at(points[i, 0], points[i, 1], points[i, 2], wind, origin,
+                                                   inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data)
+
+
+@numba.njit(**JIT)
+def field_velocity_serial(points, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data, out):
+    """field_velocity on the calling thread (a few points: no thread to wake)."""
+    for i in range(points.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = field_at(points[i, 0], points[i, 1], points[i, 2], wind, origin,
+                                                   inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data)
+
+
+@numba.njit(**JIT)
+def _reads(points, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data, out):
+    """out[i] = the segments field_at evaluates for points[i] (its test of each ring, counted)."""
+    for i in range(points.shape[0]):
+        ci = int(np.floor((points[i, 0] - origin[0]) * inv_cell))
+        cj = int(np.floor((points[i, 1] - origin[1]) * inv_cell))
+        ck = int(np.floor((points[i, 2] - origin[2]) * inv_cell))
+        if ci < 0 or cj < 0 or ck < 0 or ci >= dims[0] or cj >= dims[1] or ck >= dims[2]:
+            continue
+        c = (ck * dims[1] + cj) * dims[0] + ci
+        for m in range(cell_start[c], cell_start[c + 1]):
+            r = cell_rings[m]
+            dx = points[i, 0] - ring_data[r, 0]
+            dy = points[i, 1] - ring_data[r, 1]
+            dz = points[i, 2] - ring_data[r, 2]
+            if dx * dx + dy * dy + dz * dz < ring_data[r, 6]:
+                out[i] += ring_start[r + 1] - ring_start[r]
+
+
+# --------------------------------------------------------------------------------------------------
+# Closed forms for rings, and the numpy reference (dense: every point against every segment), for tests
+
+
+def thin_ring_speed(gamma: float, radius: float, delta: float) -> float:
+    """U = Gamma / (4 pi R) [ln(8 R / delta) - 1]: a thin circular Rosenhead-Moore ring's speed (m/s)."""
+    return gamma / (4.0 * math.pi * radius) * (math.log(8.0 * radius / delta) - 1.0)
+
+
+def ring_nodes(centre, normal, radius: float, m: int) -> np.ndarray:
+    """(m, 3): a regular m-gon inscribed in the circle of `radius` about `centre`, its nodes in the
+    right-handed order about `normal` (with Gamma > 0 the ring travels along +normal)."""
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    # any unit vector across n, then e2 = n x e1 makes (e1, e2, n) right-handed
+    seed = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = seed - np.dot(seed, n) * n
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    theta = 2.0 * np.pi * np.arange(m) / m
+    return (np.asarray(centre, dtype=np.float64)[None, :]
+            + radius * (np.cos(theta)[:, None] * e1[None, :] + np.sin(theta)[:, None] * e2[None, :]))
+
+
+def segment_terms_reference(points, a, b, delta2):
+    """(N, S, 3) each segment's untapered u and A per unit Gamma/(4 pi), numpy; complex points allowed
+    (branches chosen on real parts, every operation analytic, for complex-step derivatives)."""
+    r0 = (b - a)[None, :, :]
+    r1 = points[:, None, :] - a[None, :, :]
+    r2 = points[:, None, :] - b[None, :, :]
+    big_r1 = np.sqrt(np.sum(r1 * r1, axis=2) + delta2)
+    big_r2 = np.sqrt(np.sum(r2 * r2, axis=2) + delta2)
+    cr = np.stack([r0[..., 1] * r1[..., 2] - r0[..., 2] * r1[..., 1],
+                   r0[..., 2] * r1[..., 0] - r0[..., 0] * r1[..., 2],
+                   r0[..., 0] * r1[..., 1] - r0[..., 1] * r1[..., 0]], axis=2)
+    l2 = np.sum(r0 * r0, axis=2)
+    d = np.sum(cr * cr, axis=2) + delta2 * l2
+    live = d.real > 0.0
+    d_safe = np.where(live, d, 1.0)
+    e1 = np.sum(r0 * r1, axis=2)
+    e2 = np.sum(r0 * r2, axis=2)
+    u = np.where(live, (e1 / big_r1 - e2 / big_r2) / d_safe, 0.0)[..., None] * cr
+    ln = np.sqrt(np.where(live, l2, 1.0))
+    on = (e1.real >= 0.0) & (e2.real <= 0.0)
+    den = np.where(on, 1.0, e2 * big_r1 + e1 * big_r2)
+    arg = np.where(on, ln * (e1 * big_r2 - e2 * big_r1) / d_safe, ln * (e1 + e2) / den)
+    pot = np.where(live, np.arcsinh(arg) / ln, 0.0)[..., None] * r0
+    return u, pot
+
+
+def ring_velocity_reference(points, nodes, ring_start, gamma, delta, reach, wind, taper=True):
+    """The field by the dense sum over every segment of every ring (numpy reference of
+    field_velocity), real or complex points (N, 3); taper False: the untapered Rosenhead-Moore sum."""
+    points = np.asarray(points)
+    points = points.astype(np.complex128 if np.iscomplexobj(points) else np.float64).reshape(-1, 3)
+    nodes = np.asarray(nodes, dtype=np.float64)
+    u = np.zeros(points.shape, dtype=points.dtype) + np.asarray(wind, dtype=np.float64)
+    for r in range(len(ring_start) - 1):
+        a = nodes[ring_start[r]:ring_start[r + 1]]
+        b = np.roll(a, -1, axis=0)
+        seg_u, seg_a = segment_terms_reference(points, a, b, float(delta[r]) ** 2)
+        v = seg_u.sum(axis=1)
+        coef = gamma[r] / (4.0 * np.pi)
+        if not taper:
+            u += coef * v
+            continue
+        pot = seg_a.sum(axis=1)
+        d = points - a.mean(axis=0)
+        d2 = np.sum(d * d, axis=1)
+        rc2, rt2 = reach[r] ** 2, (0.5 * reach[r]) ** 2
+        inv = 1.0 / (rc2 - rt2)
+        q = np.where(d2.real <= rt2, 0.0, np.where(d2.real >= rc2, 1.0, (d2 - rt2) * inv))
+        t = (1.0 - q**3 * (10.0 - 15.0 * q + 6.0 * q * q))[:, None]
+        g = (-60.0 * q * q * (1.0 - q) ** 2 * inv)[:, None]
+        u += coef * (t * v + g * np.cross(d, pot))
+    return u

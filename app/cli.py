@@ -96,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
                        help="a model's kernel workload (pbf: an iteration against a paper step), the viewer's stream, "
                             "or every shipped scene's real-time factor")
     bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    bench.add_argument("--dimension", type=whole, choices=[2, 3], default=3, help="water: 2 or 3")
+    bench.add_argument("--dimension", type=whole, choices=[2, 3], default=None,
+                       help="water, pbf: 2 or 3 (default 3); smoke: 2 or 3 (default 2; 3: vortex rings)")
     bench.add_argument("--sizes", default="10000,50000,100000,400000", help="water: particle counts")
     bench.add_argument("--repeats", type=whole, default=5, help="timed runs per size (median reported)")
     bench.add_argument("--steps", type=whole, default=10, help="steps per timed run")

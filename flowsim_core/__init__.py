@@ -111,3 +111,4 @@ from .fire import init_fire as init_fire
 from .fire import step_fire as step_fire
 from .density import colormap as colormap
 from .density import splat as splat
+from .density import grid_3d as grid_3d

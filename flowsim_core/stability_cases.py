@@ -14,7 +14,8 @@ sweep can run it in any worker (`flowsim stability`, app/stability). Every run g
   penetrated  a particle inside an obstacle at the end of a step, by the exact winding number
               (ObstacleSet.exact_inside), or through a wall-to-wall plate to its far side
   drifted     (smoke) the tracer's orbit grew by more than stability.TURN_DRIFT per turn round an
-              eddy's core: an accuracy failure, since a tracer of a bounded field cannot blow up
+              eddy's core: an accuracy failure, since a tracer of a bounded field cannot blow up;
+              (3D rings) a node left the band of RING_BAND about the ring's radius
 
 Each run also records `guard_step`: the first step at which the viewer's guard
 (guard.check_state at the Guard's speed limit) would have rolled back, -1 if none, so that the maps
@@ -304,3 +305,148 @@ def smoke_orbit(integrator: str, omega: float, dt: float) -> dict:
     finite = math.isfinite(drift)
     cls = BLOWN_UP if not finite else DRIFTED if drift > TURN_DRIFT else STABLE
     return {"class": cls, "drift": drift if finite else -1.0, "omega_dt": omega * dt}
+
+
+# --------------------------------------------------------------------------------------------------
+# 3D: a vortex ring's nodes, and a smoke tracer round a ring's core
+
+# vortex-ring's ring: R = 10 cm, R / delta = 10, Gamma = 0.05 m^2/s (it travels at 0.1346 m/s)
+RING_RADIUS = 0.1
+RING_CIRCULATION = 0.05
+RING_CORE = 0.1  # delta / R
+RING_DURATION = 1.0  # s: the ring travels 1.35 radii
+RING_MIN_STEPS = 20
+RING_BAND = 0.10  # stable: every node stays within 10 % of the starting radius from the ring's centre
+RING_BLOWN = 1.0  # blown up: a node at twice the radius (or at none: non-finite)
+RING_NOISE = 0.01  # delta: each node is displaced by this much (normal, seeded), so that unstable modes can grow
+RING_BOX = 1.0  # m: the closed box's half-width (the ring meets no wall in RING_DURATION)
+
+
+def _ring_domain(half: float):
+    from .domain import Domain
+
+    return Domain((-half, -half, -half), (half, half, half))
+
+
+def ring_stability(spacing: float, dt: float, seed: int = 0, duration: float = RING_DURATION,
+                   radius: float = RING_RADIUS, circulation: float = RING_CIRCULATION, core: float = RING_CORE) -> dict:
+    """One free ring (vortex-ring's by default) whose nodes lie `spacing` core radii apart (the chord
+    of M = round(2 pi R / (spacing delta)) nodes), stepped by rings.step_rings at dt for `duration`
+    s with resampling OFF (split_above 1000 delta, merge_below 0: the raw polygon, not the code's
+    remedy) and no decay. Class: stable while every node stays within RING_BAND of the starting
+    radius from the ring's centre; drifted past it; blown up past RING_BLOWN, on a non-finite node
+    or a step that raised. Also the ring's speed against the thin-ring formula over the run."""
+    from .ring_params import MIN_NODES, GivenRing, RingParams
+    from .rings import init_rings, ring_axes, ring_centres, step_rings, thin_ring_speed
+
+    delta = core * radius
+    m = max(MIN_NODES, int(round(2.0 * math.pi * radius / (spacing * delta))))
+    ring = GivenRing((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), radius, circulation, core, m, free=True)
+    params = RingParams(growth_time=0.0, decay=1.0, remove_below=0.0, split_above=1000.0, merge_below=0.0,
+                        max_rings=1, max_nodes=max(m, MIN_NODES), fixed=(ring,)).checked()
+    domain = _ring_domain(RING_BOX)
+    rng = np.random.default_rng(seed)
+    state = init_rings(params, domain, rng)
+    state.nodes += rng.normal(0.0, RING_NOISE * delta, state.nodes.shape)
+    c0, axis = ring_centres(state)[0].copy(), ring_axes(state)[0].copy()
+    steps = max(int(math.ceil(duration / dt - 1e-9)), RING_MIN_STEPS)
+    out = {"nodes": m, "spacing_over_delta": 2.0 * radius * math.sin(math.pi / m) / delta, "steps": steps,
+           "steps_run": 0, "deviation": 0.0, "speed_error": -1.0, "error": ""}
+    start = time.perf_counter()
+    blown = False
+    with serial_if_small(0):
+        for k in range(1, steps + 1):
+            try:
+                step_rings(state, params, dt, rng, domain)
+            except Exception as exc:  # noqa: BLE001 - a step that raises has blown up
+                out["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+                blown = True
+                break
+            out["steps_run"] = k
+            if not np.isfinite(state.nodes).all():
+                blown = True
+                break
+            far = np.linalg.norm(state.nodes - ring_centres(state)[0], axis=1) / radius - 1.0
+            out["deviation"] = max(out["deviation"], float(np.max(np.abs(far))))
+            if out["deviation"] > RING_BLOWN:
+                blown = True
+                break
+    if not blown and state.count == 1:
+        elapsed = out["steps_run"] * dt
+        speed = float(np.dot(ring_centres(state)[0] - c0, axis)) / elapsed
+        out["speed_error"] = abs(speed / thin_ring_speed(circulation, radius, delta) - 1.0)
+    out["class"] = BLOWN_UP if blown else DRIFTED if out["deviation"] > RING_BAND else STABLE
+    out["wall_s"] = round(time.perf_counter() - start, 3)
+    return out
+
+
+def shortest_wave_dt(spacing: float, circulation: float = RING_CIRCULATION, delta: float = RING_RADIUS * RING_CORE) -> float:
+    """An estimate of the largest dt the polygon's shortest wave allows (the ring map's bound, to be
+    measured against, not derived): the core turns at omega_0 = |Gamma| / (4 pi delta^2), and a
+    polygon whose nodes lie s apart carries waves that turn faster as s shrinks below the core,
+    taken as omega = omega_0 delta / s; dt = 1 / omega = 4 pi delta s / |Gamma| (s in m)."""
+    return 4.0 * math.pi * delta * (spacing * delta) / abs(circulation)
+
+
+def ring_core_omega(circulation: float = RING_CIRCULATION, delta: float = RING_RADIUS * RING_CORE,
+                    r_over_delta: float = 0.5) -> float:
+    """rad/s: a tracer's angular speed at r from a straight Rosenhead-Moore filament,
+    u = Gamma r / (2 pi (r^2 + delta^2)), so omega = Gamma / (2 pi (r^2 + delta^2)): the ring's
+    core seen from close by (its curvature and own motion are small beside it)."""
+    r = r_over_delta * delta
+    return abs(circulation) / (2.0 * math.pi * (r * r + delta * delta))
+
+
+def ring_core_orbit(integrator: str, dt: float, circulation: float = RING_CIRCULATION, radius: float = RING_RADIUS,
+                    core: float = RING_CORE, r_over_delta: float = 0.5, nodes: int = 64) -> dict:
+    """A smoke tracer round the core of a fixed ring (smoke.step_smoke through the rings' field, no
+    repulsion, no dissipation): it starts r = r_over_delta delta outside the core in the mirror plane
+    through a node and the axis (it stays in that plane by symmetry) and goes once round the core.
+    The ring is fixed and its field steady and axisymmetric but for the polygon, so the exact path
+    is a closed loop (a streamline): the drift is |r_turn - r0| / r0, r_turn its distance from the
+    core where it crosses its starting ray again (interpolated in angle). Class: stable up to
+    stability.TURN_DRIFT, drifted past it or when it never comes round (in 3 estimated turns),
+    blown up when non-finite."""
+    from .domain import Domain
+    from .smoke import SmokeParams, add_smoke, init_smoke, step_smoke
+
+    delta = core * radius
+    raw = {"dissipation": 0.0, "repulsion": 0.0, "integrator": integrator, "max_particles": 10,
+           "eddies": {"growth_time": 0.0, "decay": 1.0, "fixed": [
+               {"centre": [0.0, 0.0, 0.0], "normal": [0.0, 1.0, 0.0], "radius": radius,
+                "circulation": circulation, "core": core, "nodes": nodes}]}}
+    params = SmokeParams.from_table(raw, dimension=3)
+    half = 3.0 * radius
+    domain = Domain((-half, -half, -half), (half, half, half))
+    rng = np.random.default_rng(0)
+    state = init_smoke(params, domain, rng)
+    r0 = r_over_delta * delta
+    add_smoke(state, params, np.array([[radius + r0, 0.0, 0.0]]), np.ones(1))  # node 0 lies at (R, 0, 0)
+    omega = ring_core_omega(circulation, delta, r_over_delta)
+    max_steps = max(int(math.ceil(3.0 * 2.0 * math.pi / (omega * dt))), 10)
+
+    def polar(p):  # (distance from the core, angle round it) in the meridional plane
+        rho, y = math.hypot(p[0], p[2]) - radius, p[1]
+        return math.hypot(rho, y), math.atan2(y, rho)
+
+    d_prev, a_prev = polar(state.positions[0])
+    turned, steps, r_turn, finite = 0.0, 0, math.nan, True
+    with serial_if_small(0):
+        while steps < max_steps:
+            step_smoke(state, params, dt, rng, domain)
+            steps += 1
+            if state.count != 1 or not np.isfinite(state.positions).all():  # a closed box: only NaN loses it
+                finite = False
+                break
+            d, a = polar(state.positions[0])
+            step = (a - a_prev + math.pi) % (2.0 * math.pi) - math.pi
+            if abs(turned + step) >= 2.0 * math.pi:
+                w = (2.0 * math.pi - abs(turned)) / max(abs(step), 1e-300)
+                r_turn = (1.0 - w) * d_prev + w * d
+                break
+            turned += step
+            d_prev, a_prev = d, a
+    drift = abs(r_turn - r0) / r0 if math.isfinite(r_turn) else math.inf
+    cls = BLOWN_UP if not finite else DRIFTED if not drift <= TURN_DRIFT else STABLE
+    return {"class": cls, "drift": drift if math.isfinite(drift) else -1.0, "omega": omega, "omega_dt": omega * dt,
+            "turn_steps": steps}

@@ -16,23 +16,29 @@ def machine() -> str:
     return f"{platform.processor() or platform.machine()}, {numba.config.NUMBA_NUM_THREADS} threads, numba {numba.__version__}"
 
 
+DEFAULT_DIMENSION = {"water": 3, "pbf": 3, "smoke": 2}  # --dimension left out
+
+
 def cmd_bench(args) -> int:
+    dimension = args.dimension if args.dimension is not None else DEFAULT_DIMENSION.get(args.model, 3)
     if args.model == "water":
         from .water import bench_water
 
         sizes = [int(s) for s in args.sizes.split(",")]
-        rows = bench_water(sizes, args.dimension, args.repeats, args.steps)
+        rows = bench_water(sizes, dimension, args.repeats, args.steps)
     elif args.model == "pbf":
         from .pbf import bench_pbf
 
-        rows = bench_pbf([int(s) for s in args.sizes.split(",")], args.dimension, args.repeats, args.steps)
+        rows = bench_pbf([int(s) for s in args.sizes.split(",")], dimension, args.repeats, args.steps)
     elif args.model == "smoke":
         from flowsim_core import INTEGRATORS
 
-        from .smoke import bench_smoke
+        from .smoke import bench_smoke, bench_smoke_3d
 
-        # speed beside accuracy: each integrator's ms per clock and its drift on an eddy's core
-        rows = [{"model": "smoke", **bench_smoke(repeats=args.repeats, integrator=i)} for i in INTEGRATORS]
+        # speed beside accuracy: each integrator's ms per clock and its drift on an eddy's core (in
+        # 3D, on a vortex ring's core)
+        bench = bench_smoke_3d if dimension == 3 else bench_smoke
+        rows = [{"model": "smoke", **bench(repeats=args.repeats, integrator=i)} for i in INTEGRATORS]
         for row in rows:
             row["ms_vs_first"] = round(row["ms_per_clock"] / rows[0]["ms_per_clock"], 2)
     elif args.model == "fire":

@@ -152,10 +152,13 @@ def pbf_maps(quick: bool) -> list[MapSpec]:
 
 
 def eddy_scenes() -> dict[str, tuple[float, float, str]]:
-    """Shipped smoke and fire scenes: name -> (dt, fastest eddy's omega, integrator)."""
+    """Shipped smoke and fire scenes of the plane: name -> (dt, fastest eddy's omega, integrator)
+    (a 3D scene's eddies are vortex rings: ring_maps)."""
     out = {}
     for name in scene_names():
         scene = load_scene(name)
+        if scene.dimension != 2:
+            continue
         for model in ("fire", "smoke"):  # the flame's fire eddies turn fastest
             params = scene.models_params.get(model)
             if params is not None:
@@ -211,8 +214,62 @@ def obstacle_maps(quick: bool) -> list[MapSpec]:
         x_top=("step length v dt / h", dt / h), never=(cases.PENETRATED,))]
 
 
+def ring_scenes() -> dict[str, tuple[float, float, str]]:
+    """Shipped 3D smoke scenes whose free rings are stability_cases' ring (its radius and core):
+    name -> (dt, the rings' node spacing / delta, the smoke's integrator), and their circulation."""
+    out = {}
+    for name in scene_names():
+        scene = load_scene(name)
+        smoke = scene.models_params.get("smoke")
+        if scene.dimension != 3 or smoke is None:
+            continue
+        rings = [r for r in smoke.eddies.fixed if r.free and np.isclose(r.radius, cases.RING_RADIUS)
+                 and np.isclose(r.core, cases.RING_CORE)]
+        if rings:
+            spacing = 2.0 * np.sin(np.pi / rings[0].nodes) / rings[0].core
+            out[name] = (scene.dt, float(spacing), smoke.integrator, rings[0].circulation)
+    return out
+
+
+def ring_maps(quick: bool) -> list[MapSpec]:
+    """3D smoke: a free vortex ring's nodes (dt against their spacing / delta, resampling off) and a
+    smoke tracer round a fixed ring's core for each integrator (dt against the circulation)."""
+    n_dt, n_y = (7, 6) if quick else (13, 9)
+    scenes = ring_scenes()
+    delta = cases.RING_RADIUS * cases.RING_CORE
+    speed = cases.RING_CIRCULATION / (4 * np.pi * cases.RING_RADIUS) * (np.log(8 / cases.RING_CORE) - 1)
+
+    def ring_bounds(spacing: float) -> dict[str, float]:
+        return {"shortest wave (estimate: dt = 4 pi delta s / Gamma)": cases.shortest_wave_dt(spacing)}
+
+    def ring_guides(spacing: float) -> dict[str, float]:
+        return {f"the ring travels {CFL} spacings a step": CFL * spacing * delta / speed}
+
+    spacings = (0.25, 0.4, 0.6, 1.0, 2.0, 3.0) if quick else geometric(0.2, 4.0, n_y)
+    maps = [MapSpec(
+        "rings-spacing", f"A free vortex ring (R = {cases.RING_RADIUS:g} m, R/delta = {1 / cases.RING_CORE:g}), "
+        f"resampling off: dt against node spacing (numbers: largest |r / R - 1|, stable within {cases.RING_BAND:.0%})",
+        f"{CASES}:ring_stability", Axis("dt", "dt (s)", geometric(1e-3, 0.1, n_dt)),
+        Axis("spacing", "node spacing / delta", tuple(float(v) for v in spacings)), ring_bounds,
+        failure="deformation past the band", guides=ring_guides, annotate="deviation",
+        marks=_by_point({name: (dt, spacing) for name, (dt, spacing, _, _) in scenes.items()}))]
+    for integrator in INTEGRATORS:
+        def bounds(circulation: float, integrator=integrator) -> dict[str, float]:
+            omega = cases.ring_core_omega(circulation)
+            return {f"drift {TURN_DRIFT:.0%} per turn at the core's omega": rotation_dt_bound(omega, integrator=integrator)}
+
+        maps.append(MapSpec(
+            f"rings-core-{integrator}", f"Smoke tracer round a fixed vortex ring's core (r = delta / 2), {integrator} "
+            "integrator: dt against circulation", f"{CASES}:ring_core_orbit",
+            Axis("dt", "dt (s)", geometric(2e-4, 0.05, n_dt + 2)),
+            Axis("circulation", "circulation (m^2/s)", geometric(0.01, 0.2, n_y)), bounds,
+            fixed={"integrator": integrator}, failure="drift past the tolerance",
+            marks=_by_point({name: (dt, gamma) for name, (dt, _, used, gamma) in scenes.items() if used == integrator})))
+    return maps
+
+
 def all_maps(quick: bool) -> list[MapSpec]:
     maps = water_maps(quick)
     if cases.available(method="pbf"):  # water.method = "pbf": another change adds it
         maps += pbf_maps(quick)
-    return maps + smoke_maps(quick) + obstacle_maps(quick)
+    return maps + smoke_maps(quick) + ring_maps(quick) + obstacle_maps(quick)

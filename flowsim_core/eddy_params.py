@@ -135,6 +135,14 @@ class EddyParams:
             )
         return self
 
+    def fastest_turn(self) -> float:
+        """rad/s: the fastest rigid rotation of any eddy's core (stability.scene_bounds)."""
+        return max([abs(self.omega_max)] + [abs(e.omega) for e in self.fixed])
+
+    def smallest_core(self) -> float:
+        """m: the smallest core radius of any eddy (stability.scene_bounds)."""
+        return min([self.radius_min] + [e.radius for e in self.fixed])
+
     def core_speeds(self, section: str) -> list[tuple[str, float, str]]:
         """(key, speed m/s, what) of the fastest rim speeds the eddies can have (scenes.check_speeds)."""
         return [(f"{section}.omega_max", self.omega_max * self.radius_max, "the rim speed omega_max radius_max")] + [
@@ -173,6 +181,7 @@ class EddyState:
     """
 
     ROWS: ClassVar[tuple[str, ...]] = ("centres", "radius", "omega", "age", "strength", "fixed", "ids")  # one row per eddy
+    FINITE: ClassVar[tuple[str, ...]] = ("centres", "radius", "omega", "strength")  # the guard's check
 
     centres: np.ndarray
     radius: np.ndarray

@@ -44,9 +44,9 @@ RUNAWAY_FACTOR = 50.0  # speeds above this many times the scene's characteristic
 STATE_ARRAYS = {entry.name: entry.state_arrays for entry in MODELS}
 SPEED_ARRAYS = {entry.name: entry.speed_arrays for entry in MODELS}
 # Every model that has an eddy field (smoke's [smoke.eddies], fire's [fire.eddies]; the flame has
-# both) holds it as `state.eddies`; these of its arrays must stay finite. An eddy field stores no
-# velocity: a runaway in it shows as one in the particles it moves.
-EDDY_ARRAYS = ("centres", "radius", "omega", "strength")
+# both) holds it as `state.eddies`; the arrays its class names in FINITE must stay finite (the
+# plane's eddies' centres, 3D rings' nodes, ...). An eddy field stores no velocity: a runaway in it
+# shows as one in the particles it moves.
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ def model_states(sim):
         yield name, state, arrays
         eddies = getattr(state, "eddies", None)
         if eddies is not None:
-            yield f"{name}.eddies", eddies, EDDY_ARRAYS
+            yield f"{name}.eddies", eddies, type(eddies).FINITE
 
 
 def lost_paths(sim) -> int:

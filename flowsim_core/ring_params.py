@@ -185,6 +185,16 @@ class RingParams:
                              "given and initial rings")
         return self
 
+    def fastest_turn(self) -> float:
+        """rad/s: the fastest rotation in any ring's core, Gamma / (2 pi delta^2) at its centre (a
+        Rosenhead–Moore core turns as a rigid body there; stability.scene_bounds)."""
+        born = self.circulation_max / (2.0 * math.pi * (self.core * self.radius_min) ** 2)
+        return max([born] + [abs(r.circulation) / (2.0 * math.pi * (r.core * r.radius) ** 2) for r in self.fixed])
+
+    def smallest_core(self) -> float:
+        """m: the smallest core radius delta of any ring (stability.scene_bounds)."""
+        return min([self.core * self.radius_min] + [r.core * r.radius for r in self.fixed])
+
     def core_speeds(self, section: str) -> list[tuple[str, float, str]]:
         """(key, speed m/s, what) of the fastest speeds round the rings' cores (scenes.check_speeds):
         a Rosenhead–Moore core turns fastest at delta from the filament, at |gamma| / (4 pi delta)."""
@@ -214,6 +224,7 @@ class RingState:
     """
 
     ROWS: ClassVar[tuple[str, ...]] = ("gamma", "delta", "radius", "age", "strength", "fixed", "ids")  # one row per ring
+    FINITE: ClassVar[tuple[str, ...]] = ("nodes", "gamma", "delta", "strength")  # the guard's check
 
     nodes: np.ndarray
     ring_start: np.ndarray

@@ -159,7 +159,7 @@ class Scene:
 
 
 def list_scenes() -> list[Scene]:
-    return [load_scene(p.stem) for p in sorted(scene_dir().glob("*.toml"))]
+    return [load_scene(name) for name in scene_names()]
 
 
 def scene_names() -> list[str]:

@@ -126,6 +126,8 @@ def characteristic_speed(scene) -> float:
             omega, radius = getattr(obj, "omega_max", None), getattr(obj, "radius_max", None)
             if isinstance(omega, (int, float)) and isinstance(radius, (int, float)):
                 speeds.append(abs(float(omega)) * float(radius))
+            if isinstance(getattr(obj, "circulation_max", None), (int, float)):  # vortex rings' cores
+                speeds += [speed for _, speed, _ in obj.core_speeds("")]
             buoyancy = getattr(obj, "buoyancy", None)
             if isinstance(buoyancy, (int, float)) and buoyancy > 0:
                 speeds.append(math.sqrt(float(buoyancy) * height_along(up)))
@@ -424,14 +426,6 @@ def rotation_dt_bound(omega_max: float, tol: float = TURN_DRIFT, integrator: str
     return lo / omega_max
 
 
-def _eddy_omega_max(eddies) -> float:
-    return max([abs(eddies.omega_max)] + [abs(e.omega) for e in eddies.fixed])
-
-
-def _eddy_radius_min(eddies) -> float:
-    return min([eddies.radius_min] + [e.radius for e in eddies.fixed])
-
-
 def scene_bounds(scene, speed: float | None = None, dt: float | None = None, fill: float | None = None) -> Bounds:
     """Every bound that applies to `scene`'s models, at |v|max = `speed` (default: the scene's
     characteristic speed), step `dt` (default: the scene's) and the water's largest fill S =
@@ -451,8 +445,8 @@ def scene_bounds(scene, speed: float | None = None, dt: float | None = None, fil
         params = scene.models_params.get(model)
         if params is not None:
             integrator = getattr(params, "integrator", "midpoint")  # fire steps by midpoint
-            limits[f"{model} CFL"] = cfl_dt_bound(_eddy_radius_min(params.eddies), u)
-            limits[f"{model} eddies"] = rotation_dt_bound(_eddy_omega_max(params.eddies), integrator=integrator)
+            limits[f"{model} CFL"] = cfl_dt_bound(params.eddies.smallest_core(), u)
+            limits[f"{model} eddies"] = rotation_dt_bound(params.eddies.fastest_turn(), integrator=integrator)
     return Bounds(dt=step, limits=limits, beta_fill=beta_fill)
 
 

@@ -1,9 +1,13 @@
 """`flowsim export`: a run's `.npz` (app/runfile.py) as files the tools users already have open.
 
-  vtu  ParaView: each particle series (water, smoke, fire, the eddies) as one VTU point cloud per
+  vtu  ParaView: each particle series (water, smoke, fire, the 2D eddies) as one VTU point cloud per
        saved frame (vertex cells, the series' per-particle values as point data), and a `.pvd`
-       collection listing each file with its simulated time; the smoke's density image as VTK
-       image data (`.vti`, one per frame, with its own `.pvd`). 2D runs lie in the plane z = 0.
+       collection listing each file with its simulated time; a 3D run's vortex rings (the smoke's
+       `rings`, the flame's `fire_rings`) as one VTU of closed polylines per frame (a line cell per
+       segment, the last node joined to the first; each node carries its ring's gamma, delta,
+       fixed and index as point data), with their `.pvd`; the smoke's density as VTK image data
+       (`.vti`, one per frame, with its own `.pvd`): the 2D image in the plane z = 0, the 3D grid
+       over the domain box, the density as cell data. 2D runs lie in the plane z = 0.
   ply  Blender: each particle series as one PLY point cloud per frame, per-particle values as
        vertex properties (a vector as its x, y, z components).
   csv  a spreadsheet: the run's measures, one row per saved frame, a header naming each unit.
@@ -12,8 +16,8 @@ Every output file is written under a temporary name in the output folder and ren
 an export that fails leaves no truncated file under a real name; an existing file is replaced only
 with `force`. Bad input (no such file, a folder, not an .npz, an .npz that is not a flowsim run, an
 existing output) raises ParamError with one line, before anything is written. What the npz holds
-beyond the arrays named here is left out, as are the eddies and a density image of a 3D run (their
-rows have the 2D layout): the export writes the rest.
+beyond the arrays named here is left out, as are arrays of the other dimension's layout (2D eddy
+rows in a 3D run, rings in a 2D run): the export writes the rest.
 """
 
 from __future__ import annotations
@@ -58,6 +62,28 @@ SERIES = (
            (("radius", "fire_eddies", 2), ("omega", "fire_eddies", 3), ("fixed", "fire_eddies", 4)), columns=2),
 )
 REQUIRED = ("t", "counts", "positions", "velocities", "ids", "params")
+
+
+@dataclass(frozen=True)
+class RingSeries:
+    """One field of 3D vortex rings in the npz: `counts` splits `sizes` and `params` (a row per
+    ring) into frames, `sizes` splits `nodes` into rings (app/runfile.py)."""
+
+    name: str  # the output files' stem: rings_0000.vtu
+    prefix: str  # the npz's: "" for the smoke's rings, "fire_" for the flame's
+
+    @property
+    def counts(self) -> str:
+        return f"{self.prefix}ring_counts"
+
+    @property
+    def keys(self) -> tuple[str, str, str, str]:
+        return tuple(f"{self.prefix}ring_{k}" for k in ("counts", "sizes", "nodes", "params"))  # type: ignore[return-value]
+
+
+RING_SERIES = (RingSeries("rings", ""), RingSeries("fire_rings", "fire_"))
+RING_VALUES = ("gamma", "delta", "fixed")  # ring_params' columns: circulation now m^2/s, core m, 1 fixed / 0 free
+MIN_RING_NODES = 3  # a closed loop of line segments
 LEDGER = ("emitted", "present", "dissipated", "removed", "left_domain")
 
 
@@ -96,6 +122,29 @@ class Run:
             values[name] = a
         split = {name: np.split(a, cuts) for name, a in values.items()}
         return [(p, {name: split[name][k] for name in values}) for k, p in enumerate(np.split(x, cuts))]
+
+    def rings(self, series: RingSeries) -> list[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]] | None:
+        """Per frame: the nodes (M, 3), the segments (M, 2) joining each node to the next round its
+        ring (the last to the first), and per node its ring's values and index in the frame (in order
+        of birth); None when the run has no such rings."""
+        if series.counts not in self.arrays:
+            return None
+        counts, sizes, nodes, params = (self.arrays[k] for k in series.keys)
+        ring_cuts = np.cumsum(counts)[:-1]
+        frame_sizes = np.split(sizes.astype(np.int64), ring_cuts)
+        frame_params = np.split(params, ring_cuts)
+        frame_nodes = np.split(nodes, np.cumsum([int(s.sum()) for s in frame_sizes])[:-1])
+        out = []
+        for x, size, p in zip(frame_nodes, frame_sizes, frame_params):
+            ring = np.repeat(np.arange(len(size), dtype=np.int64), size)
+            start = np.cumsum(size) - size
+            following = np.arange(1, len(x) + 1, dtype=np.int64)
+            following[start + size - 1] = start  # the loop closes: the ring's last node to its first
+            segments = np.column_stack([np.arange(len(x), dtype=np.int64), following])
+            values = {name: p[ring, k] for k, name in enumerate(RING_VALUES)}
+            values["ring"] = ring
+            out.append((x, segments, values))
+        return out
 
 
 def read_run(path: str | Path) -> Run:
@@ -139,8 +188,11 @@ def _checked(a: dict[str, np.ndarray]) -> Run:
         raise ValueError("params has no dimension and domain box")
     frames = len(t)
     a = dict(a)
-    if dim != 2:  # the eddies' rows and the density image have a 2D layout: a 3D run's are left out
-        for key in ("density", *(s.counts for s in SERIES if s.columns)):
+    if dim != 2:  # the eddies' rows have a 2D layout: a 3D run's are left out
+        for key in (s.counts for s in SERIES if s.columns):
+            a.pop(key, None)
+    else:  # rings are 3D
+        for key in (r.counts for r in RING_SERIES):
             a.pop(key, None)
     for s in SERIES:
         if s.counts not in a:
@@ -157,14 +209,33 @@ def _checked(a: dict[str, np.ndarray]) -> Run:
             v = a.get(key)
             if v is None or len(v) != rows or (column is None and v.ndim == 2 and v.shape[1] != dim):
                 raise ValueError(f"{key} does not match {s.counts}")
-    if "density" in a and (a["density"].ndim != 3 or len(a["density"]) != frames):
-        raise ValueError("density is not one image per frame")
+    for r in RING_SERIES:
+        if r.counts in a:
+            _check_rings(a, r, frames)
+    if "density" in a and (a["density"].ndim != dim + 1 or len(a["density"]) != frames
+                           or 0 in a["density"].shape[1:]):
+        raise ValueError(f"density is not one {'image' if dim == 2 else 'grid'} per frame")
     if "ledger" in a and a["ledger"].shape != (frames, len(LEDGER)):
         raise ValueError("ledger is not one row of five per frame")
     models = params.get("models")
     if not (isinstance(models, list) and all(isinstance(m, str) for m in models)):
         raise ValueError("params names no models")
     return Run(t, dim, tuple(map(float, box["lower"])), tuple(map(float, box["upper"])), a, tuple(models))
+
+
+def _check_rings(a: dict[str, np.ndarray], r: RingSeries, frames: int) -> None:
+    counts_key, sizes_key, nodes_key, params_key = r.keys
+    counts = a[counts_key]
+    if counts.shape != (frames,) or counts.dtype.kind not in "iu" or np.any(counts < 0):
+        raise ValueError(f"{counts_key} is not one count per frame")
+    rings = int(counts.sum())
+    sizes = a.get(sizes_key)
+    if sizes is None or sizes.shape != (rings,) or sizes.dtype.kind not in "iu" or np.any(sizes < MIN_RING_NODES):
+        raise ValueError(f"{sizes_key} is not one size of at least {MIN_RING_NODES} nodes per ring of {counts_key}")
+    for key, rows in ((nodes_key, int(sizes.sum())), (params_key, rings)):
+        x = a.get(key)
+        if x is None or x.shape != (rows, 3) or x.dtype.kind != "f":
+            raise ValueError(f"{key} is not {rows} rows of 3 floats")
 
 
 # -- writers ------------------------------------------------------------------------------------------
@@ -190,12 +261,15 @@ def frame_name(stem: str, k: int, frames: int, ext: str) -> str:
     return f"{stem}_{k:0{max(MIN_DIGITS, len(str(frames - 1)))}d}.{ext}"
 
 
-def vtu_writer(points: np.ndarray, values: dict[str, np.ndarray]) -> Writer:
+def vtu_writer(points: np.ndarray, values: dict[str, np.ndarray], lines: np.ndarray | None = None) -> Writer:
+    """A VTU of `points` with `values` as point data: one vertex cell per point, or the `lines`
+    (K, 2) as line cells (point indices)."""
     import meshio
 
     if len(points) == 0:
         return text_writer(empty_vtu_text(points, values))
-    mesh = meshio.Mesh(points, [("vertex", np.arange(len(points)).reshape(-1, 1))], point_data=values)
+    cells = [("vertex", np.arange(len(points)).reshape(-1, 1))] if lines is None else [("line", lines)]
+    mesh = meshio.Mesh(points, cells, point_data=values)
     return lambda tmp: meshio.write(tmp, mesh, file_format="vtu", binary=True, compression="zlib")
 
 
@@ -253,14 +327,22 @@ def _base64_block(data: np.ndarray) -> str:
 
 
 def vti_text(image: np.ndarray, lower, upper) -> str:
-    """VTK ImageData of a density image (ny, nx), top row first (flowsim_core.density): one cell per
-    pixel over the domain box in the plane z = 0, the density as cell data."""
-    ny, nx = image.shape
-    dx, dy = (upper[0] - lower[0]) / nx, (upper[1] - lower[1]) / ny
-    cells = np.asarray(image[::-1], dtype="<f4")  # VTK's rows run from y = lower upwards
-    origin = f"{float(lower[0])!r} {float(lower[1])!r} 0.0"
-    spacing = f"{dx!r} {dy!r} {dx!r}"
-    extent = f"0 {nx} 0 {ny} 0 0"
+    """VTK ImageData of the smoke's density over the domain box, the density as cell data: a 2D
+    image (ny, nx), top row first, one cell per pixel in the plane z = 0; or a 3D grid (nz, ny, nx)
+    indexed [z, y, x] from the box's lower corner, one cell per grid cell (flowsim_core.density)."""
+    if image.ndim == 2:
+        ny, nx = image.shape
+        dx, dy = (upper[0] - lower[0]) / nx, (upper[1] - lower[1]) / ny
+        cells = np.asarray(image[::-1], dtype="<f4")  # VTK's rows run from y = lower upwards
+        origin = f"{float(lower[0])!r} {float(lower[1])!r} 0.0"
+        spacing = f"{dx!r} {dy!r} {dx!r}"
+        extent = f"0 {nx} 0 {ny} 0 0"
+    else:  # VTK's cell order runs x fastest, then y, then z: the grid's own C order
+        dims = image.shape[::-1]
+        cells = np.asarray(image, dtype="<f4")
+        origin = " ".join(repr(float(v)) for v in lower)
+        spacing = " ".join(repr((hi - lo) / n) for lo, hi, n in zip(lower, upper, dims))
+        extent = " ".join(f"0 {n}" for n in dims)
     return ('<?xml version="1.0"?>\n'
             '<VTKFile type="ImageData" version="0.1" byte_order="LittleEndian" header_type="UInt64">\n'
             f'  <ImageData WholeExtent="{extent}" Origin="{origin}" Spacing="{spacing}">\n'
@@ -292,6 +374,7 @@ def measures(run: Run) -> list[tuple[str, str, np.ndarray]]:
                  for x, v in frames])))
         if s.name == "smoke":
             out.append(("smoke_spread", "m", np.array([_spread(x[:, :run.dimension], v["density"]) for x, v in frames])))
+    out += [(f"{r.name}_count", "1", a[r.counts]) for r in RING_SERIES if r.counts in a]
     if "ledger" in a:
         out += [(f"smoke_{name}", "smoke", a["ledger"][:, k]) for k, name in enumerate(LEDGER)]
     return out
@@ -334,6 +417,14 @@ def plan(run: Run, fmt: str) -> dict[str, Writer]:
             files[name] = (vtu_writer if fmt == "vtu" else ply_writer)(points, values)
         if fmt == "vtu":
             files[f"{s.name}.pvd"] = text_writer(pvd_text(names, run.t))
+    for r in RING_SERIES if fmt == "vtu" else ():
+        rings = run.rings(r)
+        if rings is None:
+            continue
+        names = [frame_name(r.name, k, n, "vtu") for k in range(n)]
+        for name, (nodes, segments, values) in zip(names, rings):
+            files[name] = vtu_writer(nodes, values, lines=segments)
+        files[f"{r.name}.pvd"] = text_writer(pvd_text(names, run.t))
     if fmt == "vtu" and "density" in run.arrays:
         names = [frame_name("density", k, n, "vti") for k in range(n)]
         for name, image in zip(names, run.arrays["density"]):

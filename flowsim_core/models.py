@@ -18,8 +18,9 @@ from .fire import init_fire, step_fire, take_extinguished
 from .fire_params import FireParams
 from .jit import serial_if_small
 from .pbf_params import PBF_SPECS
+from .ring_params import RingParams
 from .settle_cache import settled_water
-from .slider_specs import Count, Fixed, Perception, Scaled, Slider, Whole, eddy_sliders
+from .slider_specs import Count, Fixed, Perception, Scaled, Slider, Whole, eddy_sliders, ring_sliders
 from .smoke import add_smoke, init_smoke, step_smoke
 from .smoke_params import SmokeParams
 from .water import step_water
@@ -60,6 +61,7 @@ class ModelEntry:
     tables: dict[str, Callable] = field(default_factory=dict)
     scene_field: str | None = None
     step_order: int = 0
+    field_sliders: Callable | None = None  # params -> the sliders of its eddy field, as it is in this scene
 
     def params_of(self, scene):
         """The scene's checked parameters of this model (None: the scene does not run it)."""
@@ -73,9 +75,10 @@ class ModelEntry:
         return next((m for m in self.methods if m.name == chosen), None)
 
     def sliders_for(self, params) -> tuple[Slider, ...]:
-        """The sliders of the running method, then the model's own."""
+        """The sliders of the running method, then those of its eddy field, then the model's own."""
         method = self.method(params)
-        return (method.sliders if method is not None else ()) + self.sliders
+        own = self.field_sliders(params) if self.field_sliders is not None else ()
+        return (method.sliders if method is not None else ()) + own + self.sliders
 
 
 # -- water: the paper's fluid particles and PBF --------------------------------------------------
@@ -161,13 +164,20 @@ def _parse_image(raw: dict, dimension: int) -> DensityParams:
 
 IMAGE_TABLES = {"image": _parse_image}  # the smoke's image (density.py), read by both
 
+
+def _field_sliders(prefix: str) -> Callable:
+    """The eddy field's sliders: the plane's eddies, or in 3D the vortex rings."""
+    return lambda params: ring_sliders(prefix) if isinstance(params.eddies, RingParams) else eddy_sliders(prefix)
+
+
 SMOKE = ModelEntry(
     name="smoke", params=SmokeParams, parse=lambda raw, dimension: SmokeParams.from_table(raw, dimension=dimension),
     init=_init_smoke, step=_step_smoke,
     # velocity is NaN by design for a particle that has not moved yet: not a state array (the
     # positions catch a blow-up); the runaway check reads it, leaving NaN out
     state_arrays=("positions", "density"), speed_arrays=("velocity",),
-    sliders=eddy_sliders("smoke.eddies") + (
+    field_sliders=_field_sliders("smoke.eddies"),
+    sliders=(
         Slider("smoke.dissipation", "smoke dissipation λ (per clock)", Fixed(0.0, 0.2, 0.001)),
         Slider("smoke.max_particles", "smoke budget (particles)", Count(), part="int"),
     ),
@@ -178,7 +188,8 @@ FIRE = ModelEntry(
     name="fire", params=FireParams, parse=lambda raw, dimension: FireParams.from_table(raw, dimension=dimension),
     init=_init_fire, step=_step_fire,
     state_arrays=("positions", "velocities", "pressure"), speed_arrays=("velocities",),
-    sliders=eddy_sliders("fire.eddies") + (
+    field_sliders=_field_sliders("fire.eddies"),
+    sliders=(
         Slider("fire.buoyancy", "fire buoyancy (m/s² per pressure)", Scaled(0.0, 4.0, 1.0)),
         Slider("fire.max_particles", "fire budget (particles)", Count(), part="int"),
     ),

@@ -104,6 +104,21 @@ class Slider:
         return self.range.bounds(v0, scene)
 
 
+def ring_sliders(prefix: str) -> tuple[Slider, ...]:
+    """The sliders of a 3D eddy field, vortex rings, `prefix` its table (`smoke.eddies`, ...): the
+    wind's speed, azimuth (degrees from +x toward +z, about the vertical y) and elevation (degrees
+    above the horizontal x-z plane), and the births' ranges ("range": the `_min` key's pair `_max`)."""
+    return (
+        Slider(f"{prefix}.wind", "wind speed (m/s)", Scaled(0.0, 3.0, 2.0), part="magnitude"),
+        Slider(f"{prefix}.wind", "wind azimuth (° from +x)", Fixed(-180.0, 180.0, 1.0), part="azimuth"),
+        Slider(f"{prefix}.wind", "wind elevation (°)", Fixed(-90.0, 90.0, 1.0), part="elevation"),
+        Slider(f"{prefix}.spawn_rate", "ring spawn rate (per clock)", Scaled(0.0, 4.0, 1.0)),
+        Slider(f"{prefix}.radius_min", "ring radius range (m)", Fixed(0.0, 1.0, 0.01), part="range"),
+        Slider(f"{prefix}.circulation_min", "ring circulation range (m²/s)", Scaled(0.0, 3.0, 0.01), part="range"),
+        Slider(f"{prefix}.decay", "ring decay (strength kept per clock)", Fixed(0.9, 1.0, 0.001)),
+    )
+
+
 def eddy_sliders(prefix: str) -> tuple[Slider, ...]:
     """The sliders of an eddy field, `prefix` its table (`smoke.eddies`, `fire.eddies`)."""
     return (

@@ -98,7 +98,7 @@ def merge_to_budget(positions, density, budget: int, base_size: float = 0.0, col
     budget = max(int(budget), 1)
     x = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     m = np.asarray(density, dtype=np.float64).reshape(-1)
-    keep = (m > 0) & np.isfinite(m + x.sum(axis=1))  # a sum with an inf or a NaN in it is not finite
+    keep = (m > 0) & np.isfinite(m + x[:, 0] + x[:, 1] + x[:, 2])  # a sum with an inf or a NaN is not finite
     if not keep.all():
         x, m = x[keep], m[keep]
         colours = None if colours is None else np.asarray(colours)[keep]
@@ -107,8 +107,8 @@ def merge_to_budget(positions, density, budget: int, base_size: float = 0.0, col
         rgb = None if colours is None else np.asarray(colours, dtype=np.uint8).reshape(-1, 3).copy()
         return Splats(x.astype(np.float32), m.astype(np.float32), np.full(len(m), base, np.float32), rgb)
     lo = x.min(axis=0)
-    cell, keys = _cells_within(x - lo, budget)
-    cell_of, k = _compact(keys)
+    cell, _, cell_of = _cells_within(x - lo, budget)
+    k = int(cell_of.max()) + 1
     total = np.bincount(cell_of, m, minlength=k)
     w = m / total[cell_of]  # each particle's share of its cell
     centres = np.stack([np.bincount(cell_of, w * x[:, a], minlength=k) for a in range(3)], axis=1)
@@ -123,14 +123,15 @@ def merge_to_budget(positions, density, budget: int, base_size: float = 0.0, col
     return Splats(centres.astype(np.float32), total.astype(np.float32), size.astype(np.float32), rgb)
 
 
-def _cells_within(u: np.ndarray, budget: int) -> tuple[float, np.ndarray]:
+def _cells_within(u: np.ndarray, budget: int) -> tuple[float, np.ndarray, np.ndarray]:
     """The smallest cell side on the ladder h0 GROWTH^j whose occupied cells number at most `budget`
-    (found by bisection, the cell count falling as h grows), and each particle's cell key; `u` (N, 3)
-    the positions from their lower corner (>= 0)."""
+    (found by bisection, the cell count falling as h grows), each particle's cell key and each
+    particle's cell numbered 0 .. K-1 in key order; `u` (N, 3) the positions from their lower
+    corner (>= 0)."""
     extent = u.max(axis=0)
     longest = float(extent.max())
-    if longest <= 0:
-        return 0.0, np.zeros(len(u), np.int64)  # every particle at one point: one cell, of no extent
+    if longest <= 0:  # every particle at one point: one cell, of no extent
+        return 0.0, np.zeros(len(u), np.int64), np.zeros(len(u), np.int64)
     # h0, the finest side tried: the mean spacing were the particles spread evenly over their box
     # (a flat or thin box counted a thousandth of its longest side thick)
     volume = float(np.prod(np.maximum(extent, 1e-3 * longest)))
@@ -144,42 +145,37 @@ def _cells_within(u: np.ndarray, budget: int) -> tuple[float, np.ndarray]:
     while low <= high:
         j = (low + high) // 2
         h = h0 * GROWTH ** j if j < top else h_fit
-        keys = _keys(u, extent, h)
-        if _occupied(keys) <= budget:
-            best = (h, keys)
+        keys, cells = _keys(u, extent, h)
+        count, numbering = _occupied(keys, cells)
+        if count <= budget:
+            best = (h, keys, numbering)
             high = j - 1
         else:
             low = j + 1
     if best is None:  # h_fit holds the box in at most `budget` cells
-        best = (h_fit, _keys(u, extent, h_fit))
-    return best
+        keys, cells = _keys(u, extent, h_fit)
+        best = (h_fit, keys, _occupied(keys, cells)[1])
+    h, keys, numbering = best
+    return h, keys, numbering(keys)
 
 
-def _occupied(keys: np.ndarray) -> int:
-    """How many distinct cells the keys name: a count over the key range where it is small (the
-    ladder's start keeps it within a few N), a sort where it is not."""
-    top = int(keys.max()) + 1
-    if top <= 16 * len(keys) + 1024:
-        return int(np.count_nonzero(np.bincount(keys, minlength=top)))
-    return len(np.unique(keys))
-
-
-def _compact(keys: np.ndarray) -> tuple[np.ndarray, int]:
-    """Each key's cell numbered 0 .. K-1 in key order, and K."""
-    top = int(keys.max()) + 1
-    if top <= 16 * len(keys) + 1024:
-        present = np.bincount(keys, minlength=top) > 0
-        number = np.cumsum(present) - 1
-        return number[keys], int(number[-1]) + 1
+def _occupied(keys: np.ndarray, cells: int):
+    """How many distinct cells the keys name (of `cells` in all), and a function numbering each
+    key's cell 0 .. K-1 in key order: by a count over the cells where they are few (the ladder's
+    start keeps them within a few N), by a sort where they are not."""
+    if cells <= 16 * len(keys) + 1024:
+        number = np.cumsum(np.bincount(keys, minlength=cells) > 0) - 1
+        return int(number[-1]) + 1, lambda k: number[k]
     occupied, cell_of = np.unique(keys, return_inverse=True)
-    return cell_of.reshape(-1), len(occupied)
+    return len(occupied), lambda k: cell_of.reshape(-1)
 
 
-def _keys(u: np.ndarray, extent: np.ndarray, h: float) -> np.ndarray:
-    """Each particle's cell (u >= 0: truncation is the floor) numbered along x, then y, then z."""
+def _keys(u: np.ndarray, extent: np.ndarray, h: float) -> tuple[np.ndarray, int]:
+    """Each particle's cell (u >= 0: truncation is the floor) numbered along x, then y, then z, and
+    the number of cells of the box."""
     index = (u * (1.0 / h)).astype(np.int64)
     n = (extent * (1.0 / h)).astype(np.int64) + 1
-    return index[:, 0] + int(n[0]) * (index[:, 1] + int(n[1]) * index[:, 2])
+    return index[:, 0] + int(n[0]) * (index[:, 1] + int(n[1]) * index[:, 2]), int(n[0] * n[1] * n[2])
 
 
 def opacity(amount, size, reference_amount: float, reference_size: float, reference_opacity: float) -> np.ndarray:

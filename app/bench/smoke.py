@@ -22,6 +22,7 @@ from flowsim_core import (
     splat,
     step_smoke,
 )
+from flowsim_core.stability_cases import ring_core_orbit
 
 
 def bench_smoke(n_particles: int = 100_000, n_eddies: int = 100, image_px: int = 512, clocks: int = 60,
@@ -183,5 +184,8 @@ def bench_smoke_3d(n_particles: int = 100_000, n_rings: int = 50, nodes: int = 3
         "nodes": round(float(np.mean(node_counts)), 1),
         "grid_px": grid_px,
         "integrator": integrator,
+        # the integrator's accuracy at the same clock: a tracer's drift per turn at half a core
+        # radius from the workload's fastest core (its smallest, strongest ring)
+        "ring_core_drift": ring_core_orbit(integrator, dt, circulation=0.15, radius=0.12, core=0.2)["drift"],
         "threads": numba.get_num_threads(),
     }

@@ -21,7 +21,8 @@ import math
 from dataclasses import dataclass, field, replace
 
 from flowsim_core import INTEGRATORS, lattice_points, load_scene, scene_names
-from flowsim_core.validation import refined_overrides, step_bound, water_method, water_methods
+from flowsim_core.stability_cases import shortest_wave_dt
+from flowsim_core.validation import refined_overrides, scene_ring, step_bound, water_method, water_methods
 
 from ..sweep import Point
 
@@ -79,6 +80,30 @@ class FireRun:
     start: float = 3.0
 
 
+@dataclass(frozen=True)
+class RingRun:
+    """A scene of one free vortex ring (vortex-ring): its ring alone (validation.ring_speed), its
+    speed against the thin-ring formula and its field's divergence, for `duration` s, one thing at
+    a time moved from the scene's ring: R / delta, the node count, dt (times the scene's)."""
+
+    duration: float = 1.0
+    r_over_delta: tuple[float, ...] = (5.0, 20.0)
+    nodes: tuple[int, ...] = (16, 24, 48, 64)
+    dt: tuple[float, ...] = (0.25, 0.5, 2.0)
+
+
+@dataclass(frozen=True)
+class Smoke3DRun:
+    """A 3D smoke scene (validation.smoke_flow_3d): its ledger and density grids at `snapshots`
+    times, `grid_px` cells along the domain's longest side, against a fine-dt run; dt at these
+    multiples of the scene's (the full chart's; the quick one runs the default and its fine run)."""
+
+    duration: float = 4.0
+    snapshots: int = 2
+    grid_px: int = 24
+    dt: tuple[float, ...] = (0.5, 2.0)
+
+
 DAM_T2 = 2.0 / math.sqrt(2 * 9.81 / 0.1)  # s: T = 2 for the column of width L = 0.1 m (front near Z = 2.3)
 
 RUNS = {
@@ -93,6 +118,7 @@ RUNS = {
     "cigarette": SmokeRun(),
     "smoke-obstacle": SmokeRun(),
     "flame": FireRun(),
+    "vortex-ring": RingRun(),
 }
 
 FULL_2D = Axes(dt=(0.125, 0.5, 1.0, 1.5), spacing=(1 / SQRT2, SQRT2, 2.0), radius=(2.0, 3.0, 3.5), convergence=True)
@@ -140,7 +166,9 @@ def run_for(name: str):
     if scene.water is not None:
         extent = min(hi - lo for lo, hi in zip(scene.domain.lower, scene.domain.upper))
         return WaterRun(observe=min(0.5, scene.steps * scene.water.dt / 2), bin=extent / 10)
-    return FireRun() if "fire" in scene.models else SmokeRun()
+    if "fire" in scene.models:
+        return FireRun()
+    return Smoke3DRun() if scene.dimension == 3 else SmokeRun()
 
 
 def plan(names: list[str] | None = None, quick: bool = False) -> list[Point]:
@@ -171,6 +199,10 @@ def scene_points(name: str, axes: Axes, run, quick: bool = False) -> list[Point]
             own = method == water_method(scene)
             points += _water_points(scene, method, axes if own else other_method_axes(name, axes, quick), run)
         return points
+    if isinstance(run, RingRun):
+        return _ring_points(scene, run)
+    if isinstance(run, Smoke3DRun):
+        return _smoke_3d_points(scene, run, quick)
     if "fire" in scene.models:
         return _fire_points(scene, axes, run)
     return _smoke_points(scene, axes, run)
@@ -320,3 +352,46 @@ def _fire_points(scene, axes: Axes, run: FireRun) -> list[Point]:
     b.add("reference", dt=scene.dt * REFERENCE_DT)
     b.add("noise", dt=scene.dt * REFERENCE_DT, seed=1)
     return b.points
+
+
+RING_SERIES = "rings"  # the series (an integrator's column) of the rings' own step: midpoint, field rebuilt
+
+
+def _ring_points(scene, run: RingRun) -> list[Point]:
+    """The ring's star about the scene's (RingRun): each point one ring alone, cheap (seconds)."""
+    given = scene_ring(scene.name)
+    r_over_delta0, nodes0, dt0 = 1.0 / given.core, given.nodes, scene.dt
+    star = [("default", r_over_delta0, nodes0, dt0)]
+    star += [("R/delta", q, nodes0, dt0) for q in run.r_over_delta]
+    star += [("nodes", r_over_delta0, m, dt0) for m in run.nodes]
+    star += [("dt", r_over_delta0, nodes0, dt0 * k) for k in run.dt]
+    points = []
+    for study, q, m, dt in star:
+        delta = given.radius / q
+        spacing = 2.0 * given.radius * math.sin(math.pi / m) / delta
+        bound = shortest_wave_dt(spacing, given.circulation, delta)
+        labels = {"scene": scene.name, "study": study, "default": study == "default", "seed": 0, "method": "",
+                  "integrator": RING_SERIES, "spacing_m": math.nan, "R_over_h": math.nan, "dt": dt, "dt_bound": bound,
+                  "dt_over_bound": dt / bound, "estimate": m * m * run.duration / dt}
+        args = {"fn": "ring_speed", "scene": scene.name, "r_over_delta": q, "nodes": m, "dt": dt,
+                "duration": run.duration}
+        points.append(Point(MEASURE, args, labels))
+    return points
+
+
+def _smoke_3d_points(scene, run: Smoke3DRun, quick: bool) -> list[Point]:
+    """Per integrator the scene's dt (and, in the full chart, run.dt's multiples of it) and the
+    fine run (dt / 8); the scene's own integrator's fine run has its twin of another seed."""
+    args = {"duration": run.duration, "snapshots": run.snapshots, "grid_px": run.grid_px}
+    own = scene.models_params["smoke"].integrator
+    points = []
+    for integrator in INTEGRATORS:
+        b = _Builder(scene, "smoke_flow_3d", args, {"integrator": integrator}, 3000.0, run.duration)
+        b.add("default" if integrator == own else "dt", dt=scene.dt, default=integrator == own)
+        for k in () if quick else run.dt:
+            b.add("dt", dt=scene.dt * k)
+        b.add("reference", dt=scene.dt * REFERENCE_DT)
+        if integrator == own:
+            b.add("noise", dt=scene.dt * REFERENCE_DT, seed=1)
+        points += b.points
+    return points

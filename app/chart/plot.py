@@ -17,13 +17,15 @@ from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
 from .table import MEASURES, noise_floors
 
 ZERO = 1e-17  # where an exact 0 is drawn on a log axis
-COLOURS = {"paper": "#1f77b4", "pbf": "#ff7f0e", "extrapolated": "#2ca02c", "midpoint": "#d62728", "fire": "#9467bd"}
+COLOURS = {"paper": "#1f77b4", "pbf": "#ff7f0e", "extrapolated": "#2ca02c", "midpoint": "#d62728", "fire": "#9467bd",
+           "rings": "#8c564b"}
 LEVEL_MARKERS = {"draft": "o", "accurate": "s"}  # the Quality levels charted as points of their own (plan.py)
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "h", "<", ">", "p")
 
 
 def series(row: dict) -> str:
-    """The colour a row is drawn in: its water method, its smoke integrator, or fire's (midpoint) step."""
+    """The colour a row is drawn in: its water method, its smoke integrator (a lone vortex ring's own
+    step: "rings"), or fire's (midpoint) step."""
     return row["method"] or row["integrator"] or "fire"
 
 

@@ -13,7 +13,7 @@ import numba
 
 from flowsim_core import validation
 
-MEASURES = ("water_flow", "hydrostatic_column", "smoke_flow", "flame")
+MEASURES = ("water_flow", "hydrostatic_column", "smoke_flow", "flame", "ring_speed", "smoke_flow_3d")
 
 
 def measure(fn: str, scene: str, **kwargs) -> dict:

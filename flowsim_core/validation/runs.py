@@ -31,8 +31,10 @@ import time
 
 import numpy as np
 
-from ..eddies import _birth
+from ..eddies import _birth as _plane_birth
 from ..guard import RUNAWAY_FACTOR, characteristic_speed, check_state
+from ..ring_params import RingParams
+from ..rings import _birth as _ring_birth
 from ..scenes import Scene, load_scene
 from ..simulation import Simulation
 from ..water import SettleBlowup
@@ -128,7 +130,8 @@ class TimedRun:
 
 
 class BirthSchedule:
-    """The births of one eddy field ([smoke.eddies] or [fire.eddies]), drawn once (module docstring).
+    """The births of one eddy field ([smoke.eddies] or [fire.eddies]: the plane's eddies, or a 3D scene's
+    vortex rings), drawn once (module docstring).
 
     `params`: the field's EddyParams as the scene gives them (spawn_rate, initial); the run's own
     field must have both set to 0 (see `scheduled_scene`).
@@ -147,6 +150,7 @@ class BirthSchedule:
         self.times = times
         self.rng = np.random.default_rng([seed, EDDY_MODELS.index(model), 1])
         self.next = 0
+        self.birth = _ring_birth if isinstance(params, RingParams) else _plane_birth  # a 3D scene's: rings
 
     def _field(self, sim):
         return getattr(sim, self.model).eddies
@@ -154,14 +158,14 @@ class BirthSchedule:
     def start(self, sim) -> None:
         """The scene's `initial` free eddies, at full strength, as init_eddies makes them."""
         p = self.params
-        _birth(self._field(sim), p, sim.scene.domain, self.rng, sim.obstacles, p.initial, age=p.growth_time)
+        self.birth(self._field(sim), p, sim.scene.domain, self.rng, sim.obstacles, p.initial, age=p.growth_time)
 
     def apply(self, sim) -> None:
         """Every birth due by now, each with the age it has had since its time."""
         field = self._field(sim)
         while self.next < len(self.times) and self.times[self.next] <= sim.time + 1e-12:
             age = max(sim.time - float(self.times[self.next]), 0.0)
-            _birth(field, self.params, sim.scene.domain, self.rng, sim.obstacles, 1, age=age)
+            self.birth(field, self.params, sim.scene.domain, self.rng, sim.obstacles, 1, age=age)
             self.next += 1
 
 

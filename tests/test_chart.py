@@ -177,3 +177,62 @@ def test_a_point_replaces_the_default_only_with_room_for_the_noise_floor():
     rows = [flow("default", 4.5e-3, 0.071, 0.5, default=True), flow("noise", 5.6e-4, 0.053, 17.0)]
     (t,) = defaults_against_targets(rows)
     assert t["default_is_cheapest"] and t["cheapest_error"] == 0.071
+
+
+# --------------------------------------------------------------------------------------------------
+# 3D smoke: a vortex ring against the thin-ring formula, its field's divergence, a 3D scene's
+# ledger and density grids
+
+
+def test_every_shipped_scene_has_points_in_the_full_chart():
+    from flowsim_core import scene_names
+
+    assert {p.labels["scene"] for p in planning.plan()} == set(scene_names())  # the 3D scenes too
+
+
+def test_the_vortex_rings_points_move_one_thing_at_a_time_from_the_scenes_ring():
+    points = planning.plan(["vortex-ring"])
+    (default,) = [p for p in points if p.labels["default"]]
+    assert (default.args["r_over_delta"], default.args["nodes"], default.args["dt"]) == (10.0, 32, 0.0166667)
+    by = {}
+    for p in points:
+        by.setdefault(p.labels["study"], set()).add((p.args["r_over_delta"], p.args["nodes"], p.args["dt"]))
+    assert {q for q, _, _ in by["R/delta"]} == {5.0, 20.0} and {(m, dt) for _, m, dt in by["R/delta"]} == {(32, 0.0166667)}
+    assert {m for _, m, _ in by["nodes"]} == {16, 24, 48, 64}
+    assert sorted(dt / 0.0166667 for _, _, dt in by["dt"]) == pytest.approx([0.25, 0.5, 2.0])
+    assert all(p.args["fn"] == "ring_speed" and p.labels["integrator"] == "rings" for p in points)
+
+
+def test_a_ring_point_measures_the_speed_against_the_formula_and_the_divergence_to_round_off():
+    from flowsim_app.chart.worker import measure
+
+    r = measure("ring_speed", "vortex-ring", r_over_delta=10.0, nodes=64, dt=1 / 60, duration=0.5)
+    R, gamma, delta = 0.1, 0.05, 0.01  # vortex-ring's ring
+    formula = gamma / (4 * math.pi * R) * (math.log(8 * R / delta) - 1)
+    assert r["speed_formula"] == pytest.approx(formula, rel=1e-12) and formula == pytest.approx(0.1346, abs=1e-4)
+    # the 64-gon is 0.16 % fast; the formula itself is 0.17 % off the quadrature at R/delta = 10
+    assert r["speed_error"] == pytest.approx(abs(r["speed"] / formula - 1), rel=1e-12) and r["speed_error"] < 0.005
+    # u is the curl of a tapered potential: |div u| / |grad u| at round-off (complex steps are exact)
+    assert r["divergence_error"] < 1e-12 and r["gradient_max"] > 10.0
+    rows, _ = build_rows([{**r, "scene": "vortex-ring", "fn": "ring_speed", "study": "nodes", "method": "",
+                           "integrator": "rings", "default": False}])
+    assert {row["measure"]: row["error"] for row in rows} == {"ring speed": r["speed_error"],
+                                                             "ring field divergence": r["divergence_error"]}
+
+
+def test_a_3d_smoke_scene_balances_its_ledger_and_compares_its_density_grid_with_the_fine_run():
+    from flowsim_app.chart.worker import measure
+
+    kw = dict(duration=0.3, snapshots=2, grid_px=8)
+    runs = []
+    for study, dt in (("default", 1 / 30), ("reference", 1 / 240)):
+        r = measure("smoke_flow_3d", "chimney-3d", overrides=[f"scene.dt={dt!r}"], **kw)
+        runs.append({**r, "scene": "chimney-3d", "fn": "smoke_flow_3d", "study": study, "method": "",
+                     "integrator": "extrapolated", "default": study == "default"})
+    assert runs[0]["field_shape"] == [2, 4, 6, 8]  # 8 cells along x (4 m), cubic cells
+    rows, _ = build_rows(runs)
+    errors = {(row["measure"], row["study"]): row["error"] for row in rows}
+    # the sums are compensated: emitted = present + dissipated + removed + left to round-off
+    assert errors[("smoke ledger", "default")] < 1e-12 and errors[("smoke ledger", "reference")] < 1e-12
+    assert 0.0 < errors[("smoke density grid (3D)", "default")] < 1.0
+    assert ("smoke density grid (3D)", "reference") not in errors  # no run is compared with itself

@@ -323,3 +323,65 @@ def test_flowsim_stability_writes_the_csv_a_png_and_the_captions(tmp_path, capsy
 def test_flowsim_stability_refuses_an_unknown_map(tmp_path, capsys):
     assert main(["stability", "--map", "nonsense", "--out", str(tmp_path)]) == 2
     assert "unknown map nonsense" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------------
+# 3D: a vortex ring's nodes, and a smoke tracer round a ring's core
+
+
+def test_a_ring_of_nodes_far_closer_than_its_core_breaks_up_where_one_two_cores_apart_stays_round():
+    # resampling off. 0.4 delta apart (the spacing reported to blow a ring up to 4x its radius)
+    # at the 3D scenes' dt, 1/15 s: a node at twice the radius within the second
+    close = sc.ring_stability(0.4, 1 / 15)
+    assert close["class"] == sc.BLOWN_UP and close["deviation"] > sc.RING_BLOWN
+    assert close["nodes"] == 157 and close["spacing_over_delta"] == pytest.approx(0.4, rel=0.01)
+    # at 1/60 s the same ring still leaves the 10 % band: what moved it is the short waves, not dt alone
+    assert sc.ring_stability(0.4, 1 / 60)["class"] == sc.DRIFTED
+    # 2 delta apart (vortex-ring's 32 nodes: 1.96) at its dt: round to the noise put on its nodes
+    # (0.01 delta = 0.1 % of R) and travelling at the thin-ring speed (the 31-gon is 1.3 % fast:
+    # test_rings pins the polygon's speed; 2 % holds it)
+    apart = sc.ring_stability(2.0, 1 / 60)
+    assert apart["class"] == sc.STABLE and apart["deviation"] < 0.01
+    assert 0.0 <= apart["speed_error"] < 0.02
+
+
+def test_the_shortest_wave_estimate_lies_between_the_stable_and_the_broken_rings():
+    # the ring map's bound is an estimate (stability_cases.shortest_wave_dt); on either side of it
+    # by 4x the ring is stable and broken, at 0.4 and at 1 delta
+    for spacing in (0.4, 1.0):
+        bound = sc.shortest_wave_dt(spacing)
+        assert sc.ring_stability(spacing, bound / 4)["class"] == sc.STABLE
+        assert sc.ring_stability(spacing, bound * 4)["class"] != sc.STABLE
+
+
+@pytest.mark.parametrize("integrator", ["extrapolated", "midpoint"])
+def test_a_tracer_round_a_rings_core_closes_its_orbit_as_dt_shrinks(integrator):
+    # the fixed ring's field is steady and axisymmetric (but for the 64-gon): the exact path is a
+    # closed loop, so the drift at the start ray tends to 0; a second-order step's per turn as
+    # (omega dt)^3 (smoke.core_orbit_drift's analysis on a circle; measured order 3.7-3.9 here)
+    omega = sc.ring_core_omega()
+    assert omega == pytest.approx(0.05 / (2 * math.pi * 1.25e-4), rel=1e-12)  # Gamma / (2 pi (r^2 + delta^2))
+    coarse, fine = (sc.ring_core_orbit(integrator, dt) for dt in (2e-3, 1e-3))
+    order = math.log2(coarse["drift"] / fine["drift"])
+    assert 3.0 < order < 4.5
+    assert fine["class"] == sc.STABLE and fine["drift"] < 1e-3
+    # vortex-ring's dt, 1/60 s: omega dt = 1.06 at half a core from the filament, far past 1 % a turn
+    assert sc.ring_core_orbit(integrator, 1 / 60)["class"] == sc.DRIFTED
+
+
+def test_flowsim_stability_runs_the_ring_maps(tmp_path, monkeypatch):
+    from flowsim_app.stability import command
+    from flowsim_app.stability.maps import ring_maps
+
+    maps = {m.name: m for m in ring_maps(quick=True)}
+    assert set(maps) == {"rings-spacing", "rings-core-extrapolated", "rings-core-midpoint"}
+    assert maps["rings-core-midpoint"].marks  # vortex-ring's ring is the maps' ring, and its smoke steps by midpoint
+    spacing = replace(maps["rings-spacing"], x=replace(maps["rings-spacing"].x, values=(1 / 60, 1 / 15)),
+                      y=replace(maps["rings-spacing"].y, values=(0.4, 2.0)))
+    monkeypatch.setattr(command, "all_maps", lambda quick: [spacing])
+    out = tmp_path / "r"
+    assert main(["stability", "--quick", "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    rows = {(float(r["dt"]), float(r["spacing"])): r["class"] for r in csv.DictReader(open(out / "stability.csv"))}
+    assert rows[(1 / 60, 2.0)] == rows[(1 / 15, 2.0)] == sc.STABLE
+    assert rows[(1 / 15, 0.4)] == sc.BLOWN_UP
+    assert "shortest wave" in (out / "summary.txt").read_text()

@@ -242,3 +242,11 @@ def test_the_3d_nodes_are_made_once_and_refilled_at_a_fixed_size():
         assert not nodes.nodes["fire"].visible and nodes.nodes["smoke"].visible
     finally:
         server.stop()
+
+
+def test_a_3d_scene_without_water_is_seen_with_y_up():
+    # smoke and fire rise along +y (flowsim_core.fire's buoyancy, the rings' default axis); no water, no gravity
+    from flowsim_app.viewer.drawing import scene_view
+
+    v = scene_view(3, (0.0, 0.0, -1.0), (4.0, 3.0, 1.0))
+    assert v.up == "+y" and v.up_vector == (0.0, 1.0, 0.0) and v.position[1] > v.look_at[1]

@@ -297,7 +297,8 @@ def trail_reference(rgb, background, fade, a, b, colours, line_px=1):
 
 def scene_view(dimension: int, lower, upper, gravity=None, fov_deg: float = 50.0) -> View:
     """2D: straight down on the plane z = 0, +y up on the screen, the whole domain in view.
-    3D: from the front and above, up against gravity's main axis."""
+    3D: from the front and above, up against gravity's main axis (no gravity given, a scene of
+    smoke or fire: +y, their up, as flowsim_core.fire's buoyancy and the rings' default axis)."""
     lo = np.zeros(3)
     hi = np.zeros(3)
     lo[: len(lower)] = lower
@@ -310,7 +311,7 @@ def scene_view(dimension: int, lower, upper, gravity=None, fov_deg: float = 50.0
         half = max(extent[1] / 2, extent[0] / 2 / 1.6) * 1.1
         dist = half / math.tan(fov / 2)
         return View("+y", (centre[0], centre[1], dist), (centre[0], centre[1], 0.0), (0.0, 1.0, 0.0), fov)
-    g = np.zeros(3) if gravity is None else np.asarray(gravity, dtype=np.float64)
+    g = np.array([0.0, -1.0, 0.0]) if gravity is None else np.asarray(gravity, dtype=np.float64)
     axis = int(np.argmax(np.abs(g))) if np.any(g) else 2
     sign = 1.0 if g[axis] <= 0 else -1.0  # up is against gravity
     up = np.zeros(3)

@@ -145,7 +145,7 @@ class Scene:
             params = entry.params_of(self) if entry is not None else self.models_params.get(table)
             if params is None:
                 return None
-            params = _replaced(params, table, parts[1:], value, self.raw[table])
+            params = _replaced(params, table, parts[1:], value, self.raw[table], self.dimension)
             if params is None:
                 return None
             held = {}
@@ -301,9 +301,10 @@ def _parent_table(raw: dict, key: str, item: str) -> tuple[dict, str]:
 PLAIN_KINDS = ("float", "int", "bool", "str", "vector")  # a Spec's kinds that one value sets
 
 
-def _replaced(params, section: str, parts: list[str], value: Any, raw: dict):
+def _replaced(params, section: str, parts: list[str], value: Any, raw: dict, dimension: int):
     """`params` (a table's checked parameters, `raw` its table) with the setting at `parts` set to
-    `value`, checked by its Spec; None where `parts` is not a plain setting of it."""
+    `value`, checked by its Spec, a vector as one of the scene's `dimension` (as its file's tables
+    are read); None where `parts` is not a plain setting of it."""
     specs = getattr(params, "SPECS", None)
     spec = None if specs is None else specs.get(parts[0])
     if spec is None:
@@ -313,13 +314,11 @@ def _replaced(params, section: str, parts: list[str], value: Any, raw: dict):
         inner = raw.get(name)
         if spec.kind != "table" or not isinstance(inner, dict):
             return None
-        child = _replaced(getattr(params, name), f"{section}.{name}", rest, value, inner)
+        child = _replaced(getattr(params, name), f"{section}.{name}", rest, value, inner, dimension)
         return None if child is None else params.replaced(raw, section, **{name: child})
     if spec.kind not in PLAIN_KINDS:
         return None
-    # vectors: the water's of its scene's dimension; the smoke's, fire's and eddies' tables are
-    # checked as 2D (params.split_structured)
-    checked = spec.coerce(f"{section}.{name}", value, getattr(params, "dimension", 2))
+    checked = spec.coerce(f"{section}.{name}", value, dimension)
     return params.replaced(raw, section, **{name: checked})
 
 

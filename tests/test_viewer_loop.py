@@ -210,3 +210,51 @@ def test_obstacles_are_added_one_at_a_time_and_at_most_max_obstacles(loop):
         loop._run_commands()
     assert len(loop.obstacle_views) == MAX_OBSTACLES == len(loop.session.sim.obstacles)
     assert sum("the most it may" in b for b in loop.notes.to(client, "Refused")) == 3
+
+
+@pytest.fixture
+def rings_loop():
+    """chimney-3d, whose smoke's eddies are vortex rings (their wind a 3-vector, two ranges)."""
+    notes = Notes()
+    lp = SimLoop(panels=Panels(), stream=Stream(), stop=threading.Event(), ready=threading.Event(), log=lambda m: None,
+                 notify=notes, show_scene=lambda info: None, fps=30, playing=True, sim_threads=None)
+    lp.notes = notes
+    lp._do_swap(lp.make_session("chimney-3d", 3))
+    lp.session.guard.step()
+    return lp
+
+
+def test_a_hostile_value_for_a_ring_slider_is_refused_to_its_sender_and_changes_nothing(rings_loop):
+    loop, client, other = rings_loop, object(), object()
+    origin = Origin(None, client)
+    scene = loop.session.sim.scene
+    before = (repr(scene.raw), repr(scene.models_params), loop.session.sim.step_count)
+    early = [  # refused before they are queued: not a finite number, or not a setting's kind
+        ("smoke.eddies.wind", [math.nan, 0.0, 0.0]), ("smoke.eddies.wind", [0.0, math.inf, 0.0]),
+        ("smoke.eddies.circulation_range", [0.01, math.nan]), ("smoke.eddies.circulation_range", [1e300, 1e301]),
+        ("smoke.eddies.circulation_range", {"min": 0.01}), ("smoke.eddies.wind", None),
+        ("smoke.eddies.radius_range", [0.1, True]),
+    ]
+    for key, value in early:
+        loop.request_param(key, value, origin)
+    assert len(loop.notes.to(client, "Refused")) == len(early) and not loop._params
+    late = [  # refused when applied: the scene's own rules, or not a range
+        ("smoke.eddies.wind", [0.5, 0.0]),  # a 2D wind in a 3D scene
+        ("smoke.eddies.wind", [2e4, 0.0, 0.0]),  # past the Spec's |wind| bound
+        ("smoke.eddies.wind", "north"),
+        ("smoke.eddies.circulation_range", [0.2, 0.1]),  # not ordered
+        ("smoke.eddies.circulation_range", [0.05, 2e3]),  # the maximum past its Spec: the minimum is put back
+        ("smoke.eddies.circulation_range", [-1.0, 0.05]),  # a negative circulation
+        ("smoke.eddies.circulation_range", 0.05), ("smoke.eddies.circulation_range", [0.01, 0.02, 0.03]),
+        ("smoke.eddies.speed_range", [0.1, 0.2]),  # no such pair
+    ]
+    for key, value in late:
+        loop.request_param(key, value, origin)
+        loop._run_commands()
+    refused = loop.notes.to(client, "Setting refused")
+    assert len(refused) == len(late), refused
+    assert any("not ordered" in r for r in refused) and any("expected 3 components" in r for r in refused)
+    assert not loop.notes.to(other) and not any(c is None for c, _, _ in loop.notes.sent), loop.notes.sent
+    scene = loop.session.sim.scene
+    assert (repr(scene.raw), repr(scene.models_params), loop.session.sim.step_count) == before
+    assert loop.playing and loop.session.guard.step() is None  # the scene runs on

@@ -155,3 +155,113 @@ def test_switching_the_method_rebuilds_the_panel_with_the_method_s_sliders():
         assert present in shown and absent not in shown, sorted(shown)
         assert "|g| gravity (m/s²)" in shown and "dt time step (s)" in shown  # both methods'
     assert not notes.titled("Step rolled back"), notes.sent
+
+
+# -- a 3D scene's eddy field, vortex rings (slider_specs.ring_sliders) ---------------------------
+
+RING_KEYS = [("smoke.eddies.wind", "magnitude"), ("smoke.eddies.wind", "azimuth"), ("smoke.eddies.wind", "elevation"),
+             ("smoke.eddies.spawn_rate", ""), ("smoke.eddies.radius_min", "range"),
+             ("smoke.eddies.circulation_min", "range"), ("smoke.eddies.decay", "")]
+
+
+def wind_of(m: float, azimuth: float, elevation: float) -> tuple[float, float, float]:
+    """The wind from its speed and angles in degrees, as the brief defines them: azimuth from +x
+    toward +z about the vertical y, elevation above the x-z plane."""
+    a, e = math.radians(azimuth), math.radians(elevation)
+    return m * math.cos(e) * math.cos(a), m * math.sin(e), m * math.cos(e) * math.sin(a)
+
+
+def test_a_3d_smoke_scene_gets_the_rings_sliders_with_its_file_s_values():
+    scene = load_scene("chimney-3d")
+    specs = sl.sliders_for(scene)
+    assert [(s.key, s.part) for s in specs][:7] == RING_KEYS
+    value = {(s.key, s.part): sl.slider_value(s, scene) for s in specs}
+    # chimney-3d.toml: wind [0.5, 0, 0], radius 0.15-0.35 m, circulation 0.03-0.09 m^2/s
+    assert value[("smoke.eddies.wind", "magnitude")] == 0.5
+    assert value[("smoke.eddies.wind", "azimuth")] == 0.0 and value[("smoke.eddies.wind", "elevation")] == 0.0
+    assert value[("smoke.eddies.radius_min", "range")] == (0.15, 0.35)
+    assert value[("smoke.eddies.circulation_min", "range")] == (0.03, 0.09)
+    flame = sl.sliders_for(load_scene("flame-3d"))  # the fire's rings and the smoke's, each named
+    assert {s.label for s in flame} >= {"fire wind azimuth (° from +x)", "smoke wind elevation (°)",
+                                        "fire ring circulation range (m²/s)", "smoke ring circulation range (m²/s)"}
+
+
+@pytest.mark.parametrize("v, azimuth, elevation", [
+    ((2.0, 0.0, 0.0), 0.0, 0.0), ((0.0, 0.0, 2.0), 90.0, 0.0), ((-1.0, 0.0, 0.0), 180.0, 0.0),
+    ((0.0, 0.0, -3.0), -90.0, 0.0), ((1.0, 1.0, 0.0), 0.0, 45.0), ((1.0, -math.sqrt(2.0), 1.0), 45.0, -45.0),
+    ((0.0, 0.15, 0.0), None, 90.0), ((0.0, -3.0, 0.0), None, -90.0), ((0.0, 0.0, 0.0), None, None),
+])
+def test_a_wind_s_azimuth_and_elevation_and_the_vector_back_from_them(v, azimuth, elevation):
+    # the angles worked by hand; None: the vector has none (a vertical one no azimuth, zero neither)
+    for part, want in (("azimuth", azimuth), ("elevation", elevation)):
+        got = sl.vector_angle(part, v)
+        assert got == pytest.approx(want, abs=1e-12) if want is not None else got is None, (part, v, got)
+    m = float(np.linalg.norm(v))
+    back = sl.compose_angles(m, azimuth or 0.0, elevation or 0.0)
+    # 1e-12: cos and sin of the angles round each component by a few ulps
+    np.testing.assert_allclose(back, v, atol=1e-12)
+    np.testing.assert_allclose(back, wind_of(m, azimuth or 0.0, elevation or 0.0), atol=1e-15)
+
+
+def test_a_range_slider_on_x_min_is_the_pair_x_min_x_max_sent_as_x_range():
+    assert sl.range_keys("smoke.eddies.circulation_min") == (
+        "smoke.eddies.circulation_min", "smoke.eddies.circulation_max", "smoke.eddies.circulation_range")
+    assert sl.range_keys("fire.eddies.radius_min")[2] == "fire.eddies.radius_range"
+
+
+# -- moved through the loop: each slider changes exactly the parameter it names ------------------
+
+
+def flat(tables, path: str = "") -> dict:
+    """path -> value of every checked parameter (tests.test_presenter_sweep.checked's tables)."""
+    if isinstance(tables, dict):
+        return {k: v for name, sub in tables.items() for k, v in flat(sub, f"{path}.{name}".lstrip(".")).items()}
+    return {path: tables}
+
+
+def test_each_ring_slider_of_chimney_3d_moves_exactly_the_parameter_it_names():
+    from tests.test_presenter_sweep import checked, presenter, run
+
+    loop, gui, notes = presenter("chimney-3d", "balanced")
+    labels = {(s.key, s.part): s.label for s in sl.sliders_for(loop.session.sim.scene)}
+    handle = {kp: gui.latest(label) for kp, label in labels.items()}
+    speed, azimuth, elevation = (handle[("smoke.eddies.wind", p)] for p in ("magnitude", "azimuth", "elevation"))
+    # (slider, what the browser sends, {parameter: the value it must take}); a wind move keeps
+    # the other two sliders' values: the speed 0.5 m/s of the file, then each angle as last set
+    moves = [
+        (azimuth, 30.0, {"smoke.eddies.wind": wind_of(0.5, 30.0, 0.0)}),
+        (elevation, -20.0, {"smoke.eddies.wind": wind_of(0.5, 30.0, -20.0)}),
+        (speed, 0.8, {"smoke.eddies.wind": wind_of(0.8, 30.0, -20.0)}),
+        (azimuth, -135.0, {"smoke.eddies.wind": wind_of(0.8, -135.0, -20.0)}),
+        (handle[("smoke.eddies.spawn_rate", "")], 0.5, {"smoke.eddies.spawn_rate": 0.5}),
+        (handle[("smoke.eddies.decay", "")], 0.95, {"smoke.eddies.decay": 0.95}),
+        (handle[("smoke.eddies.radius_min", "range")], (0.2, 0.3),
+         {"smoke.eddies.radius_min": 0.2, "smoke.eddies.radius_max": 0.3}),
+        (handle[("smoke.eddies.circulation_min", "range")], (0.04, 0.06),
+         {"smoke.eddies.circulation_min": 0.04, "smoke.eddies.circulation_max": 0.06}),
+    ]
+    for h, sent, taken in moves:
+        before = flat(checked(loop.session.sim.scene))
+        h.fire(sent)
+        run(loop, notes, 1)
+        after = flat(checked(loop.session.sim.scene))
+        changed = {k for k in after if after[k] != before[k]}
+        assert changed == set(taken), (h.label, changed)
+        for key, want in taken.items():
+            # 1e-12: the angles' cos and sin, and the slider's own round trip, round by a few ulps
+            np.testing.assert_allclose(after[key], want, rtol=1e-12, atol=1e-12, err_msg=h.label)
+    assert not notes.titled("Setting refused") and not notes.titled("Refused"), notes.sent
+    assert loop.session.sim.step_count == len(moves) and not notes.titled("Step rolled back"), notes.sent
+
+
+def test_a_circulation_range_moved_past_either_end_is_applied_in_the_order_that_keeps_it_ordered():
+    from tests.test_presenter_sweep import presenter, run
+
+    loop, gui, notes = presenter("chimney-3d", "balanced")
+    rng = gui.latest("ring circulation range (m²/s)")
+    for sent in ((0.12, 0.16), (0.01, 0.02), (0.005, 0.17)):  # wholly above the range in force, below, round it
+        rng.fire(sent)
+        run(loop, notes, 1)
+        e = loop.session.sim.scene.models_params["smoke"].eddies
+        assert (e.circulation_min, e.circulation_max) == sent
+    assert not notes.titled("Setting refused"), notes.sent

@@ -20,8 +20,10 @@ from .control_checks import CheckedPanel, shown
 from .data import DISPLAY_RANGES, WATER_DISPLAYS, DisplaySettings, Origin, SceneInfo
 from .panels import Panels as Panels  # where the other modules have always found it
 from .sliders import (
+    ANGLE_PARTS,
     OBSTACLE_SCALE,
     SEED_MAX,
+    VECTOR_PARTS,
     SliderSpec,
     checked_bool,
     checked_choice,
@@ -29,12 +31,15 @@ from .sliders import (
     checked_pose,
     checked_range,
     checked_seed,
+    compose_angles,
     compose_vector,
     nice_step,
+    range_keys,
     round_up,
     slider_value,
     sliders_for,
     spacing_of,
+    vector_angle,
 )
 
 DT_KEYS = ("water.dt", "scene.dt")  # the dt sliders: auto dt sets dt instead
@@ -60,6 +65,7 @@ class Controls(CheckedPanel):
         self._folders: list = []
         self._sliders: dict[int, tuple[SliderSpec, object]] = {}
         self._bounds: dict[int, tuple[float, float]] = {}  # id(slider) -> its (min, max)
+        self._angles: dict[int, float] = {}  # id(angle slider) -> the angle it last showed
         self._gizmos: dict[int, object] = {}
         self._info: SceneInfo | None = None
         self._seed = 0  # the Seed field's value in force: what Reset uses
@@ -109,6 +115,7 @@ class Controls(CheckedPanel):
             self._folders.append(par)
             self._sliders = {}
             self._bounds = {}
+            self._angles = {}
             with par:
                 methods = WATER_SPECS.get("method")
                 if info.scene.water is not None and methods is not None and methods.choices:
@@ -147,13 +154,14 @@ class Controls(CheckedPanel):
         value = slider_value(spec, scene)
         if spec.part == "range":
             hi0 = value[1]
-            lo, hi = 0.0, round_up(2 * hi0)
+            # a range of zeros (a circulation may be 0) takes its Slider's top
+            lo, hi = 0.0, round_up(2 * hi0) if hi0 > 0 else spec.bounds(hi0, scene)[1]
             handle = self.gui.add_multi_slider(
                 spec.label, lo, hi, nice_step(2 * hi0), value, min_range=nice_step(2 * hi0),
                 hint=spec.hint or None,
             )
         else:
-            if spec.part in ("magnitude", "direction"):
+            if spec.part in VECTOR_PARTS:
                 base = np.linalg.norm(np.asarray(v0, dtype=float))
             else:  # a per_spacing slider's range is in spacings, as its value
                 base = value if spec.part == "per_spacing" else v0
@@ -166,6 +174,8 @@ class Controls(CheckedPanel):
             handle = self.gui.add_slider(spec.label, lo, hi, step, value, hint=spec.hint or None)
         self._sliders[id(handle)] = (spec, handle)
         self._bounds[id(handle)] = (lo, hi)
+        if spec.part in ANGLE_PARTS:
+            self._angles[id(handle)] = value
 
         def check(x, lo=lo, hi=hi):
             if spec.part == "range":
@@ -174,25 +184,42 @@ class Controls(CheckedPanel):
 
         # the session this slider was built for: a value it sends once another scene runs is refused
         self._on_value(handle, check, lambda x, client: self._slider_moved(spec, handle, x, Origin(self, client, info.gen)),
-                       lambda: slider_value(spec, self.viewer.scene))
+                       lambda: self._value_to_show(spec, handle, self.viewer.scene))
+
+    def _value_to_show(self, spec: SliderSpec, handle, scene):
+        """Slider `handle`'s value for `scene`; an angle the vector has not (a zero wind's, a
+        vertical wind's azimuth) stays as the slider last showed it."""
+        if spec.part in ANGLE_PARTS:
+            angle = vector_angle(spec.part, lookup_param(scene, spec.key))
+            if angle is None:
+                return self._angles.get(id(handle), 0.0)
+            self._angles[id(handle)] = angle
+            return angle
+        return slider_value(spec, scene)
 
     def _slider_moved(self, spec: SliderSpec, handle, value, origin: Origin) -> None:
         """Slider `handle` of `spec` moved to `value` (checked)."""
         v = self.viewer
-        if spec.part in ("magnitude", "direction"):
+        if spec.part in VECTOR_PARTS:
             def part(name):
                 s, h = next((s, h) for s, h in self._sliders.values() if s.key == spec.key and s.part == name)
                 if h is handle:
                     return value
-                try:  # the other slider of the pair, as it shows now
+                try:  # another slider of the vector, as it shows now
                     return checked_number(h.value, *self._bounds[id(h)])
                 except (ValueError, TypeError):
-                    return slider_value(s, v.scene)
+                    return self._value_to_show(s, h, v.scene)
 
-            has_direction = any(s.key == spec.key and s.part == "direction" for s, _ in self._sliders.values())
+            parts = {s.part for s, _ in self._sliders.values() if s.key == spec.key}
+            if spec.part in ANGLE_PARTS:  # kept while the vector has no such angle (a zero wind)
+                self._angles[id(handle)] = float(value)
+            has_direction = "direction" in parts
             mag = part("magnitude")
             old = lookup_param(v.scene, spec.key)
-            if not has_direction:  # no direction slider: keep the scene's direction
+            if set(ANGLE_PARTS) <= parts:
+                v.request_param(spec.key, compose_angles(float(mag), float(part("azimuth")),
+                                                         float(part("elevation"))), origin)
+            elif not has_direction:  # no direction slider: keep the scene's direction
                 arr = np.asarray(old, dtype=float)
                 n = np.linalg.norm(arr)
                 unit = arr / n if n > 0 else np.eye(len(arr))[1] * -1
@@ -200,8 +227,7 @@ class Controls(CheckedPanel):
             else:
                 v.request_param(spec.key, compose_vector(spec.key, float(mag), float(part("direction")), old), origin)
         elif spec.part == "range":
-            prefix = spec.key.rsplit(".", 1)[0]
-            v.request_param(prefix + ".radius_range", tuple(value), origin)
+            v.request_param(range_keys(spec.key)[2], tuple(value), origin)
         elif spec.part == "int":
             v.request_param(spec.key, int(value), origin)
         elif spec.part == "per_spacing":
@@ -306,9 +332,9 @@ class Controls(CheckedPanel):
                 except RuntimeError:
                     pass
             for spec, handle in self._sliders.values():
-                if spec.key == key or (spec.part == "range" and key.rsplit(".", 1)[0] == spec.key.rsplit(".", 1)[0]):
+                if spec.key == key or (spec.part == "range" and key in range_keys(spec.key)):
                     try:
-                        handle.value = slider_value(spec, scene)
+                        handle.value = self._value_to_show(spec, handle, scene)
                     except Exception:  # a removed handle during a rebuild: the rebuild shows it
                         pass
 
@@ -435,6 +461,7 @@ class Controls(CheckedPanel):
             self._forget_checks()
             self._sliders = {}
             self._bounds = {}
+            self._angles = {}
             self.play_button = None
             self.record_button = None
             self.obstacle_select = None

@@ -15,7 +15,7 @@ from flowsim_core import Guard, ParamError, Simulation, lookup_param
 from .bounds import AutoDt, level, outside_text, settings_warning
 from .data import Origin, SceneInfo
 from .obstacle_map import ObstacleMap, set_pose
-from .sliders import OBSTACLE_SCALE, checked_number, checked_pose, checked_seed, sliders_for
+from .sliders import OBSTACLE_SCALE, brief, checked_number, checked_pose, checked_seed, sliders_for
 
 MAX_PENDING_STEPS = 30  # Step clicks waiting at once: more are dropped
 
@@ -45,15 +45,8 @@ class RequestHandlers:
                 # new scene would run it unseen, its panel showing its own value
                 raise ParamError(f"{key}: set on the scene shown before {self.session.info.name} was loaded; "
                                  "not applied")
-            if key.endswith(".radius_range"):  # two parameters that must stay ordered
-                prefix = key.rsplit(".", 1)[0]
-                lo, hi = value
-                order = [(f"{prefix}.radius_min", lo), (f"{prefix}.radius_max", hi)]
-                if lo > lookup_param(guard.sim.scene, f"{prefix}.radius_max"):
-                    order.reverse()  # raise the maximum first
-                for k, v in order:
-                    guard.set_param(k, v)
-                key = f"{prefix}.radius_min"
+            if key.endswith("_range") and lookup_param(guard.sim.scene, key) is None:
+                key = set_range(guard, key, value)  # a range slider's X_min and X_max
             else:
                 guard.set_param(key, value)
         except (ParamError, ValueError, TypeError) as exc:
@@ -186,6 +179,36 @@ class RequestHandlers:
         self.obstacle_views = self.session.obstacles.views()
         if gizmos:
             self._panels.sync_gizmos(self.obstacle_views)
+
+
+def set_range(guard: Guard, key: str, value) -> str:
+    """A range slider's `X_range` = (lo, hi): `X_min` and `X_max` set in the order that keeps the
+    minimum at most the maximum at each step (the maximum first when lo is above it), both or
+    neither (the first is put back when the second is refused). Returns `X_min`; ParamError for a
+    key with no such pair or a value that is not an ordered pair."""
+    stem = key.removesuffix("_range")
+    low_key, high_key = stem + "_min", stem + "_max"
+    scene = guard.sim.scene
+    old_low, old_high = lookup_param(scene, low_key), lookup_param(scene, high_key)
+    if old_low is None or old_high is None:
+        raise ParamError(f"{key}: no such parameter (nor a range: no {low_key} and {high_key})")
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ParamError(f"{key}: {brief(value)} is not a pair (min, max)")
+    lo, hi = (checked_number(x, -1e15, 1e15) for x in value)
+    if lo > hi:
+        raise ParamError(f"{key}: ({lo:g}, {hi:g}) is not ordered: the minimum is above the maximum")
+    order = [(low_key, lo, old_low), (high_key, hi, old_high)]
+    if lo > old_high:
+        order.reverse()  # raise the maximum first
+    blamed = guard.last_change
+    guard.set_param(order[0][0], order[0][1])
+    try:
+        guard.set_param(order[1][0], order[1][1])
+    except (ParamError, ValueError, TypeError):
+        guard.sim.set_param(order[0][0], order[0][2])  # the scene as it was, the guard's blame too
+        guard.last_change = blamed
+        raise
+    return low_key
 
 
 def _slider_set(specs) -> list[tuple[str, str, str]]:

@@ -78,15 +78,46 @@ def compose_vector(key: str, magnitude: float, direction_deg: float, old) -> lis
     return out
 
 
+ANGLE_PARTS = ("azimuth", "elevation")  # a 3D vector's direction, in degrees (slider_specs.ring_sliders)
+VECTOR_PARTS = ("magnitude", "direction", *ANGLE_PARTS)  # the sliders that compose one vector
+
+
+def vector_angle(part: str, v) -> float | None:
+    """A 3D vector's azimuth (degrees from +x toward +z, about the vertical y) or elevation (degrees
+    above the horizontal x-z plane); None where it has none: a zero vector has neither, a vertical
+    one no azimuth."""
+    x, y, z = (float(c) for c in v)
+    horizontal = math.hypot(x, z)
+    if part == "azimuth":
+        return math.degrees(math.atan2(z, x)) if horizontal > 0.0 else None
+    return math.degrees(math.atan2(y, horizontal)) if horizontal > 0.0 or y != 0.0 else None
+
+
+def compose_angles(magnitude: float, azimuth_deg: float, elevation_deg: float) -> list[float]:
+    """The 3D vector from its sliders' magnitude, azimuth and elevation (vector_angle's):
+    (m cos e cos a, m sin e, m cos e sin a), y up."""
+    a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
+    return [magnitude * math.cos(e) * math.cos(a), magnitude * math.sin(e), magnitude * math.cos(e) * math.sin(a)]
+
+
+def range_keys(key: str) -> tuple[str, str, str]:
+    """A range slider on `X_min` (slider_specs: part "range"): the pair it shows, `X_min` and
+    `X_max`, and the key its value is sent as, `X_range`."""
+    stem = key.removesuffix("_min")
+    return stem + "_min", stem + "_max", stem + "_range"
+
+
 def slider_value(spec: SliderSpec, scene):
     v = lookup_param(scene, spec.key)
     if spec.part == "magnitude":
         return float(np.linalg.norm(np.asarray(v, dtype=float)))
     if spec.part == "direction":
         return gravity_direction(v) if spec.key.endswith("gravity") else vector_parts(v)[1]
+    if spec.part in ANGLE_PARTS:  # 0 where the vector has no such angle (the panel keeps what it showed)
+        angle = vector_angle(spec.part, v)
+        return 0.0 if angle is None else angle
     if spec.part == "range":
-        prefix = spec.key.rsplit(".", 1)[0]
-        return (float(v), float(lookup_param(scene, prefix + ".radius_max")))
+        return (float(v), float(lookup_param(scene, range_keys(spec.key)[1])))
     if spec.part == "int":
         return int(v)
     if spec.part == "per_spacing":

@@ -196,3 +196,71 @@ def test_a_gizmo_refuses_a_pose_that_is_not_one_and_moves_back(tmp_path):
     gizmo.fire()
     name, (uid, position, wxyz, origin), _ = viewer.sent[-1]
     assert (name, uid, tuple(position), origin.panel) == ("request_pose", 4, (0.25, 0.0, 0.0), controls)
+
+
+# a 3D scene's rings (slider_specs.ring_sliders): the wind's speed and angles, the two ranges
+
+WIND = "smoke.eddies.wind"
+SPEED, AZIMUTH, ELEVATION = "wind speed (m/s)", "wind azimuth (° from +x)", "wind elevation (°)"
+
+
+def wind_of(m: float, azimuth: float, elevation: float) -> tuple[float, float, float]:
+    """(m cos e cos a, m sin e, m cos e sin a): azimuth from +x toward +z, elevation above x-z."""
+    a, e = math.radians(azimuth), math.radians(elevation)
+    return m * math.cos(e) * math.cos(a), m * math.sin(e), m * math.cos(e) * math.sin(a)
+
+
+def test_the_ring_sliders_send_the_wind_s_3_vector_and_each_range_as_its_own_key(tmp_path):
+    controls, viewer, gui = build(tmp_path, "chimney-3d", named=True)
+    numbers = [h for h in gui.handles if h.kind in ("slider", "multi_slider")]
+    for h in numbers:  # viser casts what a browser sends to the value's type (test_every_number_...)
+        assert all(type(x) is float for x in (h.value if isinstance(h.value, tuple) else (h.value,))), h.label
+    gui.find(ELEVATION).fire(30.0)  # the speed (0.5 m/s, the file's) and the azimuth (0) kept
+    name, (key, value, origin), _ = viewer.sent[-1]
+    assert (name, key, origin.panel) == ("request_param", WIND, controls)
+    assert value == pytest.approx(wind_of(0.5, 0.0, 30.0), abs=1e-15)  # the formula, to rounding
+    gui.find(AZIMUTH).fire(-120.0)
+    assert viewer.sent[-1][1][1] == pytest.approx(wind_of(0.5, -120.0, 30.0), abs=1e-15)
+    for label, key in (("ring circulation range (m²/s)", "smoke.eddies.circulation_range"),
+                       ("ring radius range (m)", "smoke.eddies.radius_range")):
+        lo, hi = gui.find(label).args[:2]
+        sent = (lo + 0.25 * (hi - lo), lo + 0.5 * (hi - lo))
+        gui.find(label).fire(sent)
+        assert viewer.sent[-1][:2] == ("request_param", (key, sent, viewer.sent[-1][1][2])), viewer.sent[-1]
+
+
+def test_a_ring_slider_refuses_what_its_widget_would_never_send(tmp_path):
+    controls, viewer, gui = build(tmp_path, "chimney-3d", named=True)
+    bad = {AZIMUTH: (181.0, -540.0, math.nan, math.inf, 1e30), ELEVATION: (90.5, -91.0, math.nan, -math.inf),
+           "ring circulation range (m²/s)": ((0.09, 0.03), (0.03, math.nan), (0.0, 10.0), (0.03,), 0.05),
+           "ring radius range (m)": ((0.35, 0.15), (-1.0, 0.2), (0.1, 0.2, 0.3))}
+    for label, values in bad.items():
+        handle = gui.find(label)
+        shown = handle.value
+        for value in values:
+            handle.fire(value)
+            assert handle.value == shown, (label, value)
+    assert len(refusals(viewer)) == sum(map(len, bad.values())) and requests(viewer) == []
+    assert any("not ordered" in r for r in refusals(viewer))
+
+
+def test_an_angle_a_zero_or_vertical_wind_has_not_stays_as_last_shown(tmp_path):
+    controls, viewer, gui = build(tmp_path, "vortex-ring", named=True)  # no wind
+    azimuth, elevation, speed = gui.find(AZIMUTH), gui.find(ELEVATION), gui.find(SPEED)
+    assert (azimuth.value, elevation.value, speed.value) == (0.0, 0.0, 0.0)
+    azimuth.fire(40.0)
+    elevation.fire(10.0)
+    assert viewer.sent[-1][1][1] == pytest.approx((0.0, 0.0, 0.0), abs=1e-15)  # still no wind
+    controls.show_param(WIND, viewer.scene)  # the loop shows the scene's wind, still zero
+    assert (azimuth.value, elevation.value) == (40.0, 10.0)
+    azimuth.fire(math.nan)  # refused: the angle in force shown again, the one last shown
+    assert azimuth.value == 40.0
+    speed.fire(0.2)
+    assert viewer.sent[-1][1][1] == pytest.approx(wind_of(0.2, 40.0, 10.0), abs=1e-15)
+    viewer.scene = viewer.scene.with_value(WIND, [0.0, 0.3, 0.0])  # set elsewhere: straight up
+    controls.show_param(WIND, viewer.scene)
+    assert (azimuth.value, elevation.value, speed.value) == (40.0, 90.0, pytest.approx(0.3, abs=1e-15))
+    viewer.scene = viewer.scene.with_value(WIND, list(wind_of(0.4, -150.0, -30.0)))
+    controls.show_param(WIND, viewer.scene)
+    # 1e-12 degrees: atan2 of the rounded components
+    assert azimuth.value == pytest.approx(-150.0, abs=1e-12) and elevation.value == pytest.approx(-30.0, abs=1e-12)

@@ -735,3 +735,54 @@ def test_the_water_display_takes_each_of_its_options_from_a_browser(viewer_3d):
             hostile.set_value("Water display", choice)
             wait_until(lambda: viewer_3d.display.water_display == choice, 10, choice)  # noqa: B023 (now)
         assert not hostile.told("Refused")
+
+
+# ------------------------------------------------------------------------------------------------
+# 3D smoke's vortex rings (slider_specs.ring_sliders): the wind's angles and the two ranges
+
+AZIMUTH, ELEVATION = "wind azimuth (° from +x)", "wind elevation (°)"
+CIRCULATION, RADIUS = "ring circulation range (m²/s)", "ring radius range (m)"
+
+
+@pytest.fixture(scope="module")
+def viewer_rings(tmp_path_factory):
+    v = Viewer("chimney-3d", port=0, out_dir=tmp_path_factory.mktemp("hostile-rings"), log=lambda m: None,
+               sim_threads=1, fps=20)
+    v.start()
+    v.wait_ready(120)
+    yield v
+    v.stop()
+
+
+@pytest.mark.parametrize("label, bad", [
+    (AZIMUTH, math.nan), (AZIMUTH, 1e30), (AZIMUTH, 181.0), (ELEVATION, -math.inf), (ELEVATION, 90.5),
+    (CIRCULATION, [0.09, 0.03]), (CIRCULATION, [0.03, math.nan]), (CIRCULATION, [0.03, 1e30]),
+    (CIRCULATION, [0.01, 0.02, 0.03]), (RADIUS, [-1.0, 0.2]), (RADIUS, "abc"),
+])
+def test_a_ring_slider_refuses_what_it_cannot_take(viewer_rings, label, bad):
+    """Past an end, not finite, not ordered, not a pair: refused to its sender; the scene's rings
+    are as they were for every browser, and the scene runs on."""
+    with HostileClient(viewer_rings.port) as hostile, HostileClient(viewer_rings.port) as watcher:
+        for c in (hostile, watcher):
+            c.wait_uuid(label)
+        before, shown = state(viewer_rings), value_of(watcher, label)
+        refused_after(viewer_rings, hostile, lambda: hostile.set_value(label, bad))
+        watcher.wait_for(lambda: value_of(watcher, label) == shown, 10, f"{label} shown back")
+        assert not watcher.told("Refused")
+        assert_unharmed(viewer_rings, before, hostile, watcher)
+
+
+def test_a_ring_slider_s_value_from_a_browser_is_taken(viewer_rings):
+    with HostileClient(viewer_rings.port) as hostile:
+        hostile.wait_uuid(AZIMUTH)
+        hostile.set_value(AZIMUTH, 90.0)  # the file's 0.5 m/s along +x turned to +z
+
+        def wind():
+            return np.asarray(viewer_rings.scene.models_params["smoke"].eddies.wind)
+
+        # 1e-12: cos 90° rounds to 6e-17, not 0
+        wait_until(lambda: np.allclose(wind(), (0.0, 0.0, 0.5), atol=1e-12), 20, "the wind turned to +z")
+        hostile.set_value(CIRCULATION, [0.12, 0.15])  # wholly above the file's 0.03-0.09: the maximum first
+        wait_until(lambda: viewer_rings.scene.models_params["smoke"].eddies.circulation_min == 0.12, 20, "the range")
+        assert viewer_rings.scene.models_params["smoke"].eddies.circulation_max == 0.15
+        assert not hostile.told("Refused") and not hostile.told("Setting refused")

@@ -90,9 +90,11 @@ class Perception:
 @dataclass(frozen=True)
 class Slider:
     """One slider. `key` is the scene parameter it sets live (`Simulation.set_param`); `part` picks a
-    view of the parameter: "magnitude" or "direction" (in degrees) of a vector, "int" (whole
-    numbers), "range" (the pair `<prefix>.radius_min`, `<prefix>.radius_max`) or "per_spacing"
-    (the value over its table's `spacing`); `range` gives (lo, hi, step) (module docstring)."""
+    view of the parameter: "magnitude" of a vector, "direction" (in degrees) of a vector in the
+    x-y plane, "azimuth" or "elevation" (in degrees) of a 3D vector (ring_sliders), "int" (whole
+    numbers), "range" (on a key `X_min`: the pair `X_min`, `X_max`, from 0 to twice `X_max`, set
+    together as `X_range`) or "per_spacing" (the value over its table's `spacing`); `range` gives
+    (lo, hi, step) (module docstring; a "range" slider's top only where `X_max` is 0)."""
 
     key: str
     label: str

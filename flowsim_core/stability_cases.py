@@ -350,34 +350,32 @@ def ring_stability(spacing: float, dt: float, seed: int = 0, duration: float = R
     state.nodes += rng.normal(0.0, RING_NOISE * delta, state.nodes.shape)
     c0, axis = ring_centres(state)[0].copy(), ring_axes(state)[0].copy()
     steps = max(int(math.ceil(duration / dt - 1e-9)), RING_MIN_STEPS)
-    out = {"nodes": m, "spacing_over_delta": 2.0 * radius * math.sin(math.pi / m) / delta, "steps": steps,
-           "steps_run": 0, "deviation": 0.0, "speed_error": -1.0, "error": ""}
     start = time.perf_counter()
-    blown = False
+    blown, error, steps_run, deviation, speed_error = False, "", 0, 0.0, -1.0
     with serial_if_small(0):
         for k in range(1, steps + 1):
             try:
                 step_rings(state, params, dt, rng, domain)
             except Exception as exc:  # noqa: BLE001 - a step that raises has blown up
-                out["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+                error = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
                 blown = True
                 break
-            out["steps_run"] = k
+            steps_run = k
             if not np.isfinite(state.nodes).all():
                 blown = True
                 break
             far = np.linalg.norm(state.nodes - ring_centres(state)[0], axis=1) / radius - 1.0
-            out["deviation"] = max(out["deviation"], float(np.max(np.abs(far))))
-            if out["deviation"] > RING_BLOWN:
+            deviation = max(deviation, float(np.max(np.abs(far))))
+            if deviation > RING_BLOWN:
                 blown = True
                 break
     if not blown and state.count == 1:
-        elapsed = out["steps_run"] * dt
-        speed = float(np.dot(ring_centres(state)[0] - c0, axis)) / elapsed
-        out["speed_error"] = abs(speed / thin_ring_speed(circulation, radius, delta) - 1.0)
-    out["class"] = BLOWN_UP if blown else DRIFTED if out["deviation"] > RING_BAND else STABLE
-    out["wall_s"] = round(time.perf_counter() - start, 3)
-    return out
+        speed = float(np.dot(ring_centres(state)[0] - c0, axis)) / (steps_run * dt)
+        speed_error = abs(speed / thin_ring_speed(circulation, radius, delta) - 1.0)
+    return {"class": BLOWN_UP if blown else DRIFTED if deviation > RING_BAND else STABLE, "nodes": m,
+            "spacing_over_delta": 2.0 * radius * math.sin(math.pi / m) / delta, "steps": steps, "steps_run": steps_run,
+            "deviation": deviation, "speed_error": speed_error, "error": error,
+            "wall_s": round(time.perf_counter() - start, 3)}
 
 
 def shortest_wave_dt(spacing: float, circulation: float = RING_CIRCULATION, delta: float = RING_RADIUS * RING_CORE) -> float:

@@ -57,7 +57,7 @@ def ring_speed(scene_name: str = "vortex-ring", r_over_delta: float | None = Non
     s: its speed against the thin-ring formula and its field's divergence (module docstring)."""
     given = scene_ring(scene_name)
     scene = load_scene(scene_name)
-    dt = float(dt if dt is not None else scene.dt)
+    dt = float(dt) if dt is not None else scene.time_step
     core = given.core if r_over_delta is None else 1.0 / float(r_over_delta)
     m = int(nodes if nodes is not None else given.nodes)
     ring = GivenRing((0.0, 0.0, 0.0), given.normal, given.radius, given.circulation, core, m, free=True)

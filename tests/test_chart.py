@@ -214,6 +214,7 @@ def test_a_ring_point_measures_the_speed_against_the_formula_and_the_divergence_
     assert r["speed_error"] == pytest.approx(abs(r["speed"] / formula - 1), rel=1e-12) and r["speed_error"] < 0.005
     # u is the curl of a tapered potential: |div u| / |grad u| at round-off (complex steps are exact)
     assert r["divergence_error"] < 1e-12 and r["gradient_max"] > 10.0
+    assert r["kernel_error"] < 1e-12  # the kernel the smoke reads is the dense sum, to round-off
     rows, _ = build_rows([{**r, "scene": "vortex-ring", "fn": "ring_speed", "study": "nodes", "method": "",
                            "integrator": "rings", "default": False}])
     assert {row["measure"]: row["error"] for row in rows} == {"ring speed": r["speed_error"],

@@ -13,6 +13,8 @@ field it makes, and a 3D smoke scene's ledger and density grid (for the comparis
   points spread through its reach (the exact inner ball, the taper's shell, the core). The field
   is the curl of a tapered vector potential, so its divergence is 0: the error is the largest
   |div u| / |grad u| (Frobenius), round-off's size (1e-16 .. 1e-13) where the code is right.
+  Beside it, `kernel_error`: the binned kernel the smoke reads (RingField.velocity) against the
+  dense sum at the same points, max |u - u_dense| / max |u_dense|.
 - smoke_flow_3d: a 3D smoke scene's ledger (the largest |emitted - (present + dissipated +
   removed + left_domain)| / emitted over every clock) and its density grid (Simulation.density_grid's
   cloud-in-cell grid, `grid_px` cells along the longest side) at `snapshots` times, read between
@@ -32,7 +34,7 @@ from ..domain import Domain
 from ..jit import serial_if_small
 from ..ring_field import ring_velocity_reference, thin_ring_speed
 from ..ring_params import MIN_NODES, GivenRing, RingParams
-from ..rings import init_rings, ring_axes, ring_centres, ring_sizes, step_rings
+from ..rings import build_field, init_rings, ring_axes, ring_centres, ring_sizes, step_rings
 from ..scenes import load_scene
 from ..simulation import Simulation
 from .runs import TimedRun, scheduled_scene
@@ -118,8 +120,13 @@ def field_divergence(state, params: RingParams, seed: int = 0, points: int = DIV
     div = np.abs(np.trace(jac, axis1=1, axis2=2))
     grad = np.linalg.norm(jac, axis=(1, 2))
     ratio = div / np.maximum(grad, 1e-300)
+    # the kernel the smoke reads (RingField.velocity) at the same points, against the dense sum
+    dense = ring_velocity_reference(x, state.nodes, state.ring_start, gamma, state.delta, reach,
+                                    np.array(params.wind, dtype=np.float64))
+    kernel = build_field(state, params).velocity(x)
     return {"divergence_error": float(ratio.max()), "divergence_max": float(div.max()),
-            "gradient_max": float(grad.max())}
+            "gradient_max": float(grad.max()),
+            "kernel_error": float(np.abs(kernel - dense).max() / max(float(np.abs(dense).max()), 1e-300))}
 
 
 def density_grid_at(sim: Simulation, grid_px: int) -> np.ndarray:

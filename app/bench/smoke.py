@@ -107,11 +107,14 @@ BOX_3D = ((0.0, 0.0, -1.0), (4.0, 3.0, 1.0))  # m: chimney-3d's domain, closed
 
 
 def smoke_3d_table(n_particles: int, n_rings: int, nodes: int, integrator: str) -> dict:
-    """The [smoke] table of the 3D workload (SmokeParams.from_table(..., dimension=3)): chimney-3d's
-    rings (radii 12-30 cm, core 0.2 R, |circulation| 0.05-0.15 m^2/s, any orientation, half of them
-    reversed), `n_rings` of them given at full strength and HELD: no births, no decay, no removal,
-    and resampling off (split_above 1000 delta, merge_below 0), so every timed clock steps the same
-    rings and nodes; the box is closed, so neither rings nor smoke leave it."""
+    """The [smoke] table of the 3D workload (SmokeParams.from_table(..., dimension=3)): rings of radii
+    12-30 cm, core 0.2 R, |circulation| 0.05-0.15 m^2/s, any orientation, half of them reversed (at
+    32 nodes their spacing is 0.98 delta: a fatter core, as chimney-3d's 0.5 R, would put 32 nodes
+    0.39 delta apart, where a ring breaks up: `flowsim stability`'s rings-spacing map), `n_rings` of
+    them given at full strength and HELD: no births, no decay, no removal, and resampling off
+    (split_above 1000 delta, merge_below 0), so every timed clock steps the same rings and nodes;
+    the box is closed, so neither rings nor smoke leave it. In the 1 s a timed run lasts the rings
+    deform one another (the median grows to 1.25x its size, the same at dt / 4: the flow, not the step)."""
     lo, hi = BOX_3D
     spacing = (math.prod(b - a for a, b in zip(lo, hi)) / max(n_particles, 1)) ** (1.0 / 3.0)
     margin = 0.35  # m: the largest ring's radius and then some, so that every ring fits at birth
@@ -136,7 +139,7 @@ def bench_smoke_3d(n_particles: int = 100_000, n_rings: int = 50, nodes: int = 3
     density grid (density.grid_3d, `grid_px` cells along the longest side, as Simulation.density_grid
     makes it for the viewer) beside them.
 
-    Workload (smoke_3d_table): chimney-3d's closed 4 m x 3 m x 2 m box, `n_rings` held rings of
+    Workload (smoke_3d_table): a closed box of chimney-3d's size, 4 m x 3 m x 2 m, `n_rings` held rings of
     `nodes` nodes moving by their own field and one another's, `n_particles` smoke particles spread
     over the box (repulsion radius 1.5 mean spacings) and one source; before each clock, untimed,
     particles that faded out are replaced at random places. The counts reported are the means over

@@ -250,3 +250,87 @@ def test_a_3d_scene_without_water_is_seen_with_y_up():
 
     v = scene_view(3, (0.0, 0.0, -1.0), (4.0, 3.0, 1.0))
     assert v.up == "+y" and v.up_vector == (0.0, 1.0, 0.0) and v.position[1] > v.look_at[1]
+
+
+# ------------------------------------------------------------------------------------------------
+# a live viewer on a 3D smoke scene (vortex-ring: 6000 smoke particles, one ring)
+
+
+@pytest.fixture(scope="module")
+def ring_viewer():
+    from flowsim_app.viewer import Viewer
+
+    v = Viewer("vortex-ring", port=0, log=lambda m: None, sim_threads=1, fps=15).start()
+    v.wait_ready(120)
+    yield v
+    v.stop()
+
+
+def test_a_3d_smoke_scene_shows_splats_and_a_ring_made_once(ring_viewer):
+    from viser import GaussianSplatHandle, LineSegmentsHandle
+
+    from tests.browser import wait_until
+
+    v = ring_viewer
+    nodes, stream = v._nodes, v._stream  # internal on purpose: the nodes sent to viser, the frames published
+    v.request_play(True)
+    wait_until(lambda: {"smoke", "eddies"} <= set(nodes.nodes), 60, "the smoke and ring nodes")
+    smoke, ring_node = nodes.nodes["smoke"], nodes.nodes["eddies"]
+    assert isinstance(smoke, GaussianSplatHandle) and isinstance(ring_node, LineSegmentsHandle)
+    step = stream._frame.step
+    wait_until(lambda: stream._frame.step > step + 5, 60, "frames")
+    assert nodes.nodes["smoke"] is smoke and nodes.nodes["eddies"] is ring_node  # updated, never rebuilt
+    budget = int(v.display.splat_budget)
+    assert smoke.buffer.shape == (budget, 8)  # the smoke alone: the whole budget, whatever the count
+    alpha = smoke.buffer[:, 7:8].view(np.uint8)[:, 3]
+    assert np.count_nonzero(alpha) == len(v.sim.smoke.positions) == 6000  # the puff fits: a splat a particle
+    assert ring_node.points.shape == (len(v.sim.eddies.nodes), 2, 3)  # one loop, a segment a node
+    # the smoke hidden: its node goes invisible and the frames carry no splats (none are merged)
+    v.set_display("smoke", False)
+    wait_until(lambda: not smoke.visible and stream._frame.smoke_splats is None, 30, "the smoke hidden")
+    v.set_display("smoke", True)
+    wait_until(lambda: smoke.visible and stream._frame.smoke_splats is not None, 30, "the smoke shown again")
+    # a smaller budget: the particles are merged into it, the node gets a buffer of that size
+    v.set_display("splat_budget", 2000)
+    wait_until(lambda: nodes.nodes["smoke"].buffer.shape == (2000, 8), 30, "the buffer at the new budget")
+    s = stream._frame.smoke_splats
+    assert len(s.amount) <= 2000 and nodes.nodes["smoke"] is smoke
+    v.set_display("splat_budget", 20_000)
+    v.request_play(False)
+
+
+def test_the_smoke_splats_draw_in_a_browser(ring_viewer):
+    from flowsim_app.viewer import on_white
+    from tests.browser import chromium, missing_browser, wait_for_clients, wait_until
+
+    if missing_browser():
+        pytest.skip(missing_browser())
+    v = ring_viewer
+    with chromium(viewport=(480, 360)) as (_, new_page):
+        new_page(v.url)
+        wait_for_clients(v.server, 1, timeout=60)
+        client = next(iter(v.server.get_clients().values()))
+        view = v.info.view
+        client.camera.position, client.camera.look_at = view.position, view.look_at  # the scene's own view
+
+        def render():
+            time.sleep(2.0)  # the frame reaches the browser, its splats sorted
+            return on_white(client.get_render(height=360, width=480, transport_format="png", timeout=60)).astype(int)
+
+        v.set_display("smoke", True)
+        v.set_display("walls", False)
+        v.set_display("eddies", False)
+        wait_until(lambda: v._nodes.nodes["smoke"].visible, 30, "the smoke shown")
+        shown = render()
+        v.set_display("smoke", False)
+        wait_until(lambda: not v._nodes.nodes["smoke"].visible, 30, "the smoke hidden")
+        hidden = render()
+        v.set_display("smoke", True)
+        v.set_display("walls", True)
+        v.set_display("eddies", True)
+    # hidden, nothing but the white background; shown, the puff: a grey patch of some hundreds of
+    # pixels (4751 seen at 480 x 360: the ring of smoke is ~0.3 m across, ~1.5 m away), never black
+    grey = np.abs(shown - hidden).max(axis=2) > 8
+    assert np.count_nonzero(hidden < 250) == 0
+    assert 300 < np.count_nonzero(grey) < 0.25 * grey.size
+    assert shown.min() > 40  # translucent: no splat stacks to black

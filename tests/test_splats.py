@@ -334,3 +334,20 @@ def test_the_smoke_splats_draw_in_a_browser(ring_viewer):
     assert np.count_nonzero(hidden < 250) == 0
     assert 300 < np.count_nonzero(grey) < 0.25 * grey.size
     assert shown.min() > 40  # translucent: no splat stacks to black
+
+
+def test_the_splat_budget_control_refuses_what_is_out_of_its_range(tmp_path):
+    from tests.test_viewer_controls import build, refusals, requests
+
+    controls, viewer, gui = build(tmp_path, "vortex-ring", named=True)
+    budget = gui.find("Splats (smoke and fire)")
+    assert budget.value == 20_000.0 and isinstance(budget.value, float)
+    for bad in (1e9, 10.0, math.nan, -5.0, "20000"):
+        budget.fire(bad)
+        assert budget.value == 20_000.0
+    assert len(refusals(viewer)) == 5 and requests(viewer) == []
+    budget.fire(5000.0)
+    assert viewer.sent[-1][:2] == ("set_display", ("splat_budget", 5000.0))
+    # a 2D scene has no such control: its smoke is an image
+    _, _, gui_2d = build(tmp_path, "cigarette", named=True)
+    assert not any(h.label == "Splats (smoke and fire)" for h in gui_2d.handles)

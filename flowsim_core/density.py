@@ -82,25 +82,60 @@ def grid_3d(positions, amounts, lower, upper, resolution: int) -> np.ndarray:
     """3D smoke's density, smoke/m^3, on a grid of cubic cells over the box (`grid_shape`): each
     particle inside the box spreads its amount over the 8 cell centres around it by trilinear
     weights (cloud in cell), those past the outer centres folded back onto the edge cells, so the
-    grid holds exactly the smoke inside the box: sum(grid) * cell volume = sum of the amounts."""
+    grid holds exactly the smoke inside the box: sum(grid) * cell volume = sum of the amounts.
+    Serial (one pass, a fixed order of sums); `grid_3d_reference` is its numpy twin."""
+    x = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
+    a = np.ascontiguousarray(amounts, dtype=np.float64)
+    lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    shape = grid_shape(lo, hi, resolution)
+    dims = np.array(shape[::-1], dtype=np.int64)  # nx, ny, nz
+    out = np.zeros(shape)
+    _cloud_in_cell(x, a, lo, hi, dims, out.reshape(-1))
+    return out / float(np.prod((hi - lo) / dims))
+
+
+@numba.njit(**JIT)
+def _cloud_in_cell(x, a, lo, hi, dims, out):
+    scale = dims / (hi - lo)
+    for i in range(x.shape[0]):
+        if not (lo[0] <= x[i, 0] <= hi[0] and lo[1] <= x[i, 1] <= hi[1] and lo[2] <= x[i, 2] <= hi[2]):
+            continue
+        i0 = np.empty(3, dtype=np.int64)
+        t = np.empty(3)
+        for k in range(3):
+            f = (x[i, k] - lo[k]) * scale[k] - 0.5  # in cells, 0 at the first centre
+            i0[k] = int(np.floor(f))
+            t[k] = f - i0[k]
+        for corner in range(8):
+            w = a[i]
+            c = 0
+            for k in (2, 1, 0):
+                bit = (corner >> k) & 1
+                w *= t[k] if bit else 1.0 - t[k]
+                c = c * dims[k] + min(max(i0[k] + bit, 0), dims[k] - 1)
+            out[c] += w
+
+
+def grid_3d_reference(positions, amounts, lower, upper, resolution: int) -> np.ndarray:
+    """Numpy twin of grid_3d."""
     x = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     a = np.asarray(amounts, dtype=np.float64)
     lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
     shape = grid_shape(lo, hi, resolution)
-    dims = np.array(shape[::-1])  # nx, ny, nz
+    dims = np.array(shape[::-1])
     inside = np.all((x >= lo) & (x <= hi), axis=1)
     x, a = x[inside], a[inside]
-    f = (x - lo) / (hi - lo) * dims - 0.5  # in cells, 0 at the first centre
+    f = (x - lo) / (hi - lo) * dims - 0.5
     i0 = np.floor(f).astype(np.int64)
     t = f - i0
-    out = np.zeros(int(np.prod(dims)))
+    size = int(np.prod(dims))
+    out = np.zeros(size)
     for corner in range(8):
         bits = np.array([(corner >> k) & 1 for k in range(3)])
         idx = np.clip(i0 + bits, 0, dims - 1)
         w = np.prod(np.where(bits, t, 1.0 - t), axis=1)
-        np.add.at(out, (idx[:, 2] * dims[1] + idx[:, 1]) * dims[0] + idx[:, 0], a * w)
-    cell_volume = float(np.prod((hi - lo) / dims))
-    return out.reshape(shape) / cell_volume
+        out += np.bincount((idx[:, 2] * dims[1] + idx[:, 1]) * dims[0] + idx[:, 0], weights=a * w, minlength=size)
+    return out.reshape(shape) / float(np.prod((hi - lo) / dims))
 
 
 # --------------------------------------------------------------------------------------------------

@@ -100,3 +100,24 @@ def test_render_uses_square_pixels_and_params():
         DensityParams.from_table({"ramp": "rainbow"})
     with pytest.raises(ParamError):
         colormap(image, 0.0)
+
+
+def test_the_3d_grid_keeps_the_smoke_inside_the_box_and_equals_its_numpy_twin():
+    from flowsim_core.density import grid_3d, grid_3d_reference, grid_shape
+
+    rng = np.random.default_rng(3)
+    lo, hi = np.array([0.0, 0.0, -1.0]), np.array([4.0, 3.0, 1.0])
+    x = lo - 0.2 + rng.random((5000, 3)) * (hi - lo + 0.4)  # some outside the box
+    a = rng.random(5000)
+    grid = grid_3d(x, a, lo, hi, 32)
+    assert grid.shape == grid_shape(lo, hi, 32) == (16, 24, 32)
+    inside = np.all((x >= lo) & (x <= hi), axis=1)
+    cell_volume = float(np.prod((hi - lo) / np.array(grid.shape[::-1])))
+    # conservation: the trilinear weights of a particle sum to 1 (edge weights folded in), so the
+    # grid holds the smoke inside the box to summation round-off
+    assert grid.sum() * cell_volume == pytest.approx(a[inside].sum(), rel=1e-12)
+    assert np.allclose(grid, grid_3d_reference(x, a, lo, hi, 32), rtol=0, atol=1e-12 * grid.max())
+    # a particle at a cell's centre lies wholly in that cell
+    centre = lo + (np.array([5, 7, 3]) + 0.5) * (hi - lo) / np.array(grid.shape[::-1])
+    one = grid_3d(centre[None], np.ones(1), lo, hi, 32)
+    assert one[3, 7, 5] * cell_volume == pytest.approx(1.0) and np.count_nonzero(one) == 1

@@ -2,7 +2,8 @@
 
 Splats. A particle is drawn as an isotropic Gaussian of standard deviation `base_size` (m). More
 particles than the budget are merged cell by cell on a grid whose cell side h grows by 2^(1/3)
-(a bisection over that ladder: a bounded number of tries, each O(N)) until the cells they occupy
+(a bisection over that ladder, from the mean spacing to a side that fits the particles' box in
+the budget: log2 of the ladder's length tries, about 6, each O(N)) until the cells they occupy
 fit the budget. A merged splat sits at its cell's density-weighted centroid and carries the cell's
 total density (the total is kept to round-off), and its variance is the cell's: the
 density-weighted spread of its particles about the centroid (their mean square distance over 3,
@@ -21,7 +22,9 @@ The browser's buffer. viser's splat node (`add_gaussian_splats`) holds one (K, 8
 float16, RGBA as 4 uint8), and assigning `handle.buffer` sends it whole in one message and keeps
 the node. A buffer of another size rebuilds the node's textures in the browser (a flicker), so
 `SplatBuffer` has a fixed size, the budget, and the splats it does not use have opacity 0 (the
-browser's shader drops them).
+browser's shader drops them). That shader also drops a splat whose opacity times its footprint
+on the screen is small (alpha det(cov_px + 0.3) < 0.25, in pixels): a fresh smoke particle under
+about 1.5 px across, seen from far off, is not drawn.
 
 Rings. `ring_loops` draws each ring as a closed loop of segments, coloured by sense as the 2D
 eddies are (drawing.eddy_segments): red where the ring's impulse, its circulation times its

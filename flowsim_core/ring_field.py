@@ -31,9 +31,10 @@ evaluated only in the taper shell; beyond reach a ring adds nothing.
 Binning. Rings are few and the query points many (smoke particles), so each ring is registered in
 every cell of a 3D grid that its cut-off sphere (centre c_r, radius reach_r) overlaps; a point reads
 the rings of its own cell, skips those whose sphere does not hold it, and loops over the segments of
-the rest (a ring's nodes are contiguous in memory). `RingField.reads` counts the segments a point
-evaluates: 0 beyond every reach. The registrations are capped (MAX_REGISTRATIONS): past it the cells
-double until the list fits, so memory stays bounded and the field stays exact, only slower.
+the rest (a ring's segments are contiguous in a table of their constants, `segment_table`, read in
+SIMD lanes). `RingField.reads` counts the segments a point evaluates: 0 beyond every reach. The
+registrations are capped (MAX_REGISTRATIONS): past it the cells double until the list fits, so
+memory stays bounded and the field stays exact, only slower.
 
 The field is a snapshot of the rings (`RingField`, built by `build_ring_field`); the rings' life
 (birth, motion, resampling) is elsewhere.
@@ -54,6 +55,16 @@ from .params import ParamError
 # inner and outer radius squared, 1 / (r_cut^2 - r_taper^2).
 _CX, _CY, _CZ, _COEF, _DELTA2, _RT2, _RC2, _INVSPAN = range(8)
 _NCOL = 8
+# Rows of RingField.segments, one column per segment (segment k of ring r runs from node k to the
+# next node of the ring): its ends a and b, r0 = b - a, delta^2 |r0|^2 (1 for a zero-length segment,
+# whose terms are then exactly 0), |r0| and 1 / |r0| (0 for a zero-length segment). Stored row-wise
+# so that a ring's segments are contiguous in each row and its loop runs in SIMD lanes.
+_AX, _AY, _AZ, _BX, _BY, _BZ, _R0X, _R0Y, _R0Z, _DL2, _LEN, _INVLEN = range(12)
+_NSEGROW = 12
+# Reassociation (the sum over a ring's segments in SIMD lanes, a fixed order per build, so still
+# deterministic) and contraction (fused multiply-adds): round-off only. No flag that assumes away
+# NaN or infinity, and none that approximates a function.
+_FAST = {"reassoc", "contract"}
 MAX_REGISTRATIONS = 4_000_000  # (cell, ring) pairs a field lists: 32 MB of indices (memory stays capped)
 MAX_CELLS_PER_AXIS = 64  # 262,144 cells at most: 2 MB of cell starts
 
@@ -69,6 +80,8 @@ class RingField:
     cell_start: (C + 1,) int64, the registrations of cell c are cell_rings[cell_start[c]:cell_start[c+1]]
     cell_rings: (G,) int64, the ring of each registration
     nodes:      (M, 3) float64, every ring's nodes, ring r's are nodes[ring_start[r]:ring_start[r+1]]
+    segments:   (12, M) float64, the segment table (rows _AX .. _INVLEN): column k is the segment from
+                node k to the next node of its ring
     ring_start: (R + 1,) int64
     ring_data:  (R, 8) float64, per ring: centroid (3), Gamma/(4 pi), delta^2, (reach/2)^2, reach^2,
                 1/(reach^2 - (reach/2)^2)
@@ -81,13 +94,14 @@ class RingField:
     cell_start: np.ndarray
     cell_rings: np.ndarray
     nodes: np.ndarray
+    segments: np.ndarray
     ring_start: np.ndarray
     ring_data: np.ndarray
 
     def kernel_args(self) -> tuple:
         """The arrays and scalars the field kernels (field_at, field_velocity) take, in their order."""
         return (self.wind, self.origin, self.inv_cell, self.dims, self.cell_start, self.cell_rings,
-                self.nodes, self.ring_start, self.ring_data)
+                self.segments, self.ring_start, self.ring_data)
 
     def velocity(self, points: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """u at points (N, 3) -> (N, 3) m/s; a few points (under jit.SERIAL_BELOW) on the calling thread."""
@@ -162,7 +176,7 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     data = np.empty((n_rings, _NCOL))
     if n_rings == 0:
         return RingField(wind, np.zeros(3), 1.0, np.ones(3, dtype=np.int64), np.zeros(2, dtype=np.int64),
-                         np.zeros(0, dtype=np.int64), nodes, ring_start, data)
+                         np.zeros(0, dtype=np.int64), nodes, segment_table(nodes, ring_start, delta), ring_start, data)
     sizes = np.diff(ring_start)
     centre = np.add.reduceat(nodes, ring_start[:-1], axis=0) / sizes[:, None]
     rt = 0.5 * reach
@@ -189,7 +203,30 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     np.cumsum(counts[:-1], out=cell_start[1:])
     cell_rings = np.empty(int(cell_start[-1]), dtype=np.int64)
     _register(centre, reach, lo, 1.0 / cell, cell, dims, counts, cell_start, cell_rings, False)
-    return RingField(wind, lo, 1.0 / cell, dims, cell_start, cell_rings, nodes, ring_start, data)
+    return RingField(wind, lo, 1.0 / cell, dims, cell_start, cell_rings, nodes,
+                     segment_table(nodes, ring_start, delta), ring_start, data)
+
+
+def segment_table(nodes: np.ndarray, ring_start: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """(12, M) RingField.segments: each segment's ends, r0 = b - a, delta^2 |r0|^2, |r0|, 1 / |r0|
+    (a zero-length segment: 1, 0, 0, so that its terms vanish without a branch)."""
+    a = nodes
+    nxt = np.arange(len(nodes)) + 1
+    nxt[ring_start[1:] - 1] = ring_start[:-1]  # each ring's last node joins its first
+    b = nodes[nxt]
+    r0 = b - a
+    l2 = np.sum(r0 * r0, axis=1)
+    delta2 = np.repeat(delta * delta, np.diff(ring_start))
+    live = l2 > 0.0
+    length = np.sqrt(l2)
+    table = np.empty((_NSEGROW, len(nodes)))
+    table[_AX:_AZ + 1] = a.T
+    table[_BX:_BZ + 1] = b.T
+    table[_R0X:_R0Z + 1] = r0.T
+    table[_DL2] = np.where(live, delta2 * l2, 1.0)
+    table[_LEN] = length
+    table[_INVLEN] = np.where(live, 1.0 / np.where(live, length, 1.0), 0.0)
+    return table
 
 
 @numba.njit(**JIT)
@@ -232,66 +269,97 @@ def _register(centre, reach, origin, inv_cell, cell, dims, counts, cell_start, c
                         fill[c] += 1
 
 
-@numba.njit(**JIT)
-def _ring_sum(x, y, z, nodes, s, e, delta2, with_potential):
-    """The untapered field of one ring per unit Gamma/(4 pi), and (with_potential) its potential.
-
-    Segment by segment in closed form (module docstring); each node's offset and regularised
-    distance is computed once and shared by its two segments. The potential's asinh sum is
-    asinh(arg) with arg = L (r0.r1 R2 - r0.r2 R1) / D where the foot of x lies on the segment, and
-    arg = L (r0.r1 + r0.r2) / (r0.r2 R1 + r0.r1 R2) beyond its ends (the same value, rationalised:
-    no cancellation between the two asinh terms far away). A zero-length segment adds nothing.
-    """
+@numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
+def _ring_velocity(x, y, z, seg, s, e, delta2):
+    """The untapered field of one ring per unit Gamma/(4 pi): its segments s .. e - 1 in closed form
+    (module docstring), one pass over the segment table with no dependence between segments, so
+    LLVM runs it in SIMD lanes. f = (r0.r1 / R1 - r0.r2 / R2) / D over one division."""
     vx = 0.0
     vy = 0.0
     vz = 0.0
-    ax = 0.0
-    ay = 0.0
-    az = 0.0
-    r1x = x - nodes[s, 0]
-    r1y = y - nodes[s, 1]
-    r1z = z - nodes[s, 2]
-    big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
     for k in range(s, e):
-        b = k + 1 if k + 1 < e else s
-        r0x = nodes[b, 0] - nodes[k, 0]
-        r0y = nodes[b, 1] - nodes[k, 1]
-        r0z = nodes[b, 2] - nodes[k, 2]
-        r2x = x - nodes[b, 0]
-        r2y = y - nodes[b, 1]
-        r2z = z - nodes[b, 2]
+        r0x = seg[_R0X, k]
+        r0y = seg[_R0Y, k]
+        r0z = seg[_R0Z, k]
+        r1x = x - seg[_AX, k]
+        r1y = y - seg[_AY, k]
+        r1z = z - seg[_AZ, k]
+        r2x = x - seg[_BX, k]
+        r2y = y - seg[_BY, k]
+        r2z = z - seg[_BZ, k]
+        big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
         big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
         cx = r0y * r1z - r0z * r1y
         cy = r0z * r1x - r0x * r1z
         cz = r0x * r1y - r0y * r1x
-        l2 = r0x * r0x + r0y * r0y + r0z * r0z
-        d = cx * cx + cy * cy + cz * cz + delta2 * l2
-        if d > 0.0:
-            e1 = r0x * r1x + r0y * r1y + r0z * r1z
-            e2 = r0x * r2x + r0y * r2y + r0z * r2z
-            f = (e1 / big_r1 - e2 / big_r2) / d
-            vx += f * cx
-            vy += f * cy
-            vz += f * cz
-            if with_potential:
-                ln = np.sqrt(l2)
-                if e1 >= 0.0 and e2 <= 0.0:
-                    arg = ln * (e1 * big_r2 - e2 * big_r1) / d
-                else:
-                    arg = ln * (e1 + e2) / (e2 * big_r1 + e1 * big_r2)
-                h = np.arcsinh(arg) / ln
-                ax += h * r0x
-                ay += h * r0y
-                az += h * r0z
-        r1x = r2x
-        r1y = r2y
-        r1z = r2z
-        big_r1 = big_r2
+        d = cx * cx + cy * cy + cz * cz + seg[_DL2, k]
+        e1 = r0x * r1x + r0y * r1y + r0z * r1z
+        e2 = r0x * r2x + r0y * r2y + r0z * r2z
+        f = (e1 * big_r2 - e2 * big_r1) / (big_r1 * big_r2 * d)
+        vx += f * cx
+        vy += f * cy
+        vz += f * cz
+    return vx, vy, vz
+
+
+@numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
+def _ring_velocity_potential(x, y, z, seg, s, e, delta2, scratch):
+    """_ring_velocity and the ring's potential per unit Gamma/(4 pi), for a point in its taper shell.
+
+    Each segment's asinh sum is asinh(arg) with arg = L (r0.r1 R2 - r0.r2 R1) / D where the foot of x
+    lies on the segment, and arg = L (r0.r1 + r0.r2) / (r0.r2 R1 + r0.r1 R2) beyond its ends (the
+    same value, rationalised: no cancellation between the two asinh terms far away). asinh is taken
+    as libm does, asinh(|a|) = log1p(|a| + a^2 / (1 + sqrt(1 + a^2))) (exact; log1p keeps small
+    arguments to round-off), with everything but the log1p in the SIMD pass over the segments and
+    the log1p in a second pass over `scratch` (at least e - s floats)."""
+    vx = 0.0
+    vy = 0.0
+    vz = 0.0
+    n = e - s
+    for k in range(n):
+        j = s + k
+        r0x = seg[_R0X, j]
+        r0y = seg[_R0Y, j]
+        r0z = seg[_R0Z, j]
+        r1x = x - seg[_AX, j]
+        r1y = y - seg[_AY, j]
+        r1z = z - seg[_AZ, j]
+        r2x = x - seg[_BX, j]
+        r2y = y - seg[_BY, j]
+        r2z = z - seg[_BZ, j]
+        big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
+        big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
+        cx = r0y * r1z - r0z * r1y
+        cy = r0z * r1x - r0x * r1z
+        cz = r0x * r1y - r0y * r1x
+        d = cx * cx + cy * cy + cz * cz + seg[_DL2, j]
+        e1 = r0x * r1x + r0y * r1y + r0z * r1z
+        e2 = r0x * r2x + r0y * r2y + r0z * r2z
+        f = (e1 * big_r2 - e2 * big_r1) / (big_r1 * big_r2 * d)
+        vx += f * cx
+        vy += f * cy
+        vz += f * cz
+        on = e1 >= 0.0 and e2 <= 0.0
+        num = (e1 * big_r2 - e2 * big_r1) if on else (e1 + e2)
+        den = d if on else (e2 * big_r1 + e1 * big_r2)
+        arg = seg[_LEN, j] * num / den
+        a = abs(arg)
+        w = a + a * a / (1.0 + np.sqrt(1.0 + a * a))
+        scratch[k] = w if arg >= 0.0 else -w  # log1p(|w|) carries the sign of arg
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    for k in range(n):
+        w = scratch[k]
+        h = math.copysign(math.log1p(abs(w)), w) * seg[_INVLEN, s + k]
+        ax += h * seg[_R0X, s + k]
+        ay += h * seg[_R0Y, s + k]
+        az += h * seg[_R0Z, s + k]
     return vx, vy, vz, ax, ay, az
 
 
 @numba.njit(inline="always", **JIT)
-def field_at(x, y, z, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data):
+def field_at(x, y, z, wind, origin, inv_cell, dims, cell_start, cell_rings, segments, ring_start, ring_data):
     """u(x, y, z): the wind plus every ring whose cut-off sphere holds the point (its cell's list)."""
     ux = wind[0]
     uy = wind[1]
@@ -313,8 +381,12 @@ def field_at(x, y, z, wind, origin, inv_cell, dims, cell_start, cell_rings, node
         coef = ring_data[r, 3]
         rt2 = ring_data[r, 5]
         shell = d2 > rt2
-        vx, vy, vz, ax, ay, az = _ring_sum(x, y, z, nodes, ring_start[r], ring_start[r + 1], ring_data[r, 4], shell)
-        if shell:
+        if not shell:
+            vx, vy, vz = _ring_velocity(x, y, z, segments, ring_start[r], ring_start[r + 1], ring_data[r, 4])
+        else:
+            scratch = np.empty(ring_start[r + 1] - ring_start[r])
+            vx, vy, vz, ax, ay, az = _ring_velocity_potential(x, y, z, segments, ring_start[r], ring_start[r + 1],
+                                                              ring_data[r, 4], scratch)
             # u_c = T u + grad T x A, T = 1 - q^3 (10 - 15 q + 6 q^2), q = (d2 - rt2) / (rc2 - rt2):
             # grad T = -30 q^2 (1 - q)^2 * 2 d / (rc2 - rt2)
             inv = ring_data[r, 7]
@@ -331,23 +403,23 @@ def field_at(x, y, z, wind, origin, inv_cell, dims, cell_start, cell_rings, node
 
 
 @numba.njit(parallel=True, **JIT)
-def field_velocity(points, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data, out):
+def field_velocity(points, wind, origin, inv_cell, dims, cell_start, cell_rings, segments, ring_start, ring_data, out):
     """out[i] = u(points[i]), points spread over the threads."""
     for i in numba.prange(points.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = field_at(points[i, 0], points[i, 1], points[i, 2], wind, origin,
-                                                   inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data)
+                                                   inv_cell, dims, cell_start, cell_rings, segments, ring_start, ring_data)
 
 
 @numba.njit(**JIT)
-def field_velocity_serial(points, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data, out):
+def field_velocity_serial(points, wind, origin, inv_cell, dims, cell_start, cell_rings, segments, ring_start, ring_data, out):
     """field_velocity on the calling thread (a few points: no thread to wake)."""
     for i in range(points.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = field_at(points[i, 0], points[i, 1], points[i, 2], wind, origin,
-                                                   inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data)
+                                                   inv_cell, dims, cell_start, cell_rings, segments, ring_start, ring_data)
 
 
 @numba.njit(**JIT)
-def _reads(points, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data, out):
+def _reads(points, wind, origin, inv_cell, dims, cell_start, cell_rings, segments, ring_start, ring_data, out):
     """out[i] = the segments field_at evaluates for points[i] (its test of each ring, counted)."""
     for i in range(points.shape[0]):
         ci = int(np.floor((points[i, 0] - origin[0]) * inv_cell))

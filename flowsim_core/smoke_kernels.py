@@ -192,7 +192,7 @@ def smoke_move_kernel(x, v_prev, ids, held, cell_start, dims, chunks, capacity, 
 
 @numba.njit(parallel=True, **JIT)
 def smoke_move_3d(x, v_prev, drift, dt, extrapolate, x_out, v_out,
-                  wind, origin, inv_cell, dims, cell_start, cell_rings, nodes, ring_start, ring_data):
+                  wind, origin, inv_cell, dims, cell_start, cell_rings, segments, ring_start, ring_data):
     """3D smoke's step through the rings' field (`args`: RingField.kernel_args()) plus the
     repulsion drift e (given, (N, 3)): x_mid = x + dt/2 (u(x) + e), or x + dt/2 v_prev with
     `extrapolate`; v = u(x_mid) + e; x_out = x + dt v."""
@@ -203,10 +203,10 @@ def smoke_move_3d(x, v_prev, drift, dt, extrapolate, x_out, v_out,
         if extrapolate:
             mx, my, mz = px + half * v_prev[i, 0], py + half * v_prev[i, 1], pz + half * v_prev[i, 2]
         else:
-            ux, uy, uz = ring_field_at(px, py, pz, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes,
+            ux, uy, uz = ring_field_at(px, py, pz, wind, origin, inv_cell, dims, cell_start, cell_rings, segments,
                                        ring_start, ring_data)
             mx, my, mz = px + half * (ux + ex), py + half * (uy + ey), pz + half * (uz + ez)
-        ux, uy, uz = ring_field_at(mx, my, mz, wind, origin, inv_cell, dims, cell_start, cell_rings, nodes,
+        ux, uy, uz = ring_field_at(mx, my, mz, wind, origin, inv_cell, dims, cell_start, cell_rings, segments,
                                    ring_start, ring_data)
         vx, vy, vz = ux + ex, uy + ey, uz + ez
         x_out[i, 0] = px + dt * vx

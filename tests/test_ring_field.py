@@ -82,6 +82,43 @@ def test_kernel_equals_numpy_reference():
     assert np.array_equal(out_par, out_ser)
 
 
+def test_segment_table_is_the_rings_segments():
+    nodes, start, gamma, delta, reach = wobbly_rings(seed=2, n_rings=3)
+    field = build_ring_field(nodes, start, gamma, delta, reach, WIND)
+    seg = field.segments
+    ends = np.concatenate([np.roll(nodes[start[r]:start[r + 1]], -1, axis=0) for r in range(len(gamma))])
+    r0 = ends - nodes
+    length = np.linalg.norm(r0, axis=1)
+    assert seg.shape == (12, len(nodes)) and seg.flags.c_contiguous
+    # the ends and r0 are the nodes' own values and their difference (bytes); the derived rows are
+    # one rounding from their formula
+    assert np.array_equal(seg[0:3], nodes.T) and np.array_equal(seg[3:6], ends.T) and np.array_equal(seg[6:9], r0.T)
+    per_node_delta2 = np.repeat(delta**2, np.diff(start))
+    assert np.allclose(seg[9], per_node_delta2 * length**2, rtol=1e-15, atol=0.0)
+    assert np.allclose(seg[10], length, rtol=1e-15, atol=0.0)
+    assert np.allclose(seg[11], 1.0 / length, rtol=1e-15, atol=0.0)
+
+
+def test_a_zero_length_segment_adds_nothing():
+    nodes, start, gamma, delta, reach = one_ring(m=24)
+    doubled = np.insert(nodes, 5, nodes[5], axis=0)  # node 5 twice: segment 5 -> 5 has length 0
+    rng = np.random.default_rng(9)
+    pts = shell_points(nodes, start, reach, rng, per_ring=100)
+    plain = build_ring_field(nodes, start, gamma, delta, reach, WIND)
+    twice = build_ring_field(doubled, [0, 25], gamma, delta, reach, WIND)
+    assert twice.segments[9, 5] == 1.0 and twice.segments[11, 5] == 0.0  # its terms vanish by the table
+    u = twice.velocity(pts)
+    assert np.all(np.isfinite(u))
+    # the same segments but one of length 0 (and the centroid moved by the repeated node, which the
+    # reference takes the same way): round-off of the sum, as the kernel test
+    want = ring_velocity_reference(pts, doubled, [0, 25], gamma, delta, reach, WIND)
+    assert np.max(np.abs(u - want)) <= 1e-15 * speed_scale(gamma, delta, 25)
+    # where neither centroid's taper reaches, the ring with the doubled node is the plain ring
+    near = np.all([np.linalg.norm(pts - y.mean(axis=0), axis=1) < 0.5 * reach[0] for y in (nodes, doubled)], axis=0)
+    assert near.sum() > 50
+    assert np.max(np.abs(u[near] - plain.velocity(pts[near]))) <= 1e-15 * speed_scale(gamma, delta, 25)
+
+
 def gauss_legendre_segment(points, a, b, delta, panels=400, order=16):
     """u and A of the RM integral along a -> b per unit Gamma/(4 pi), by composite Gauss-Legendre."""
     s, w = np.polynomial.legendre.leggauss(order)

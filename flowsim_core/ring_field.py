@@ -302,60 +302,133 @@ def _ring_velocity(x, y, z, seg, s, e, delta2):
     return vx, vy, vz
 
 
+# fdlibm's log1p (s_log1p.c): its polynomial for log(1 + f) = 2 atanh(f / (2 + f)) on
+# sqrt(2)/2 - 1 <= f <= sqrt(2) - 1 (error below 1 ulp) and ln 2 in two parts
+_LP = (6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e-01, 2.222219843214978396e-01,
+       1.818357216161805012e-01, 1.531383769920937332e-01, 1.479819860511658591e-01)
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_SQRT2_M1 = 0.41421356237309503  # just above sqrt(2) - 1: below it f = w needs no reduction
+LOG1P_BELOW = 1.0  # _log1p_unit's domain is [0, 1): its reduction is exact there
+
+
+@numba.njit(error_model="numpy", **JIT)  # no fastmath: the order of these operations is their accuracy
+def _log1p_unit(w):
+    """log(1 + w) for 0 <= w < 1, fdlibm's algorithm without its exponent extraction, so it runs in
+    SIMD lanes: 1 + w lies in [1, 2), so k (the power of 2 taken out) is 0 below sqrt(2) (f = w,
+    exact) and 1 above (f = (1 + w) / 2 - 1, exact by Sterbenz, with c the rounding error of 1 + w
+    divided by it, exact by Fast2Sum). Tested against math.log1p to 1 ulp."""
+    big = w >= _SQRT2_M1
+    u = 1.0 + w
+    k = 1.0 if big else 0.0
+    f = (0.5 * u - 1.0) if big else w
+    c = ((w - (u - 1.0)) / u) if big else 0.0
+    hfsq = 0.5 * f * f
+    t = f / (2.0 + f)
+    z = t * t
+    r = z * (_LP[0] + z * (_LP[1] + z * (_LP[2] + z * (_LP[3] + z * (_LP[4] + z * (_LP[5] + z * _LP[6]))))))
+    return k * _LN2_HI - ((hfsq - (t * (hfsq + r) + (k * _LN2_LO + c))) - f)
+
+
+@numba.njit(inline="always", **JIT)
+def _asinh_sum_expm1(e1, e2, big_r1, big_r2, ln, d):
+    """w = exp(asinh((L - s0) / rho) + asinh(s0 / rho)) - 1 >= 0 for one segment (its potential per
+    unit Gamma/(4 pi) is log1p(w) / L r0), with no cancellation anywhere. With sqrt(1 + p^2) = R2 / rho
+    and sqrt(1 + q^2) = R1 / rho the sum is the log of (L R2 - e2)(L R1 + e1) / D (e1 = r0.r1 = L s0,
+    e2 = r0.r2 = e1 - L^2). Where the foot of x lies on the segment (e1 >= 0 >= e2) both factors are
+    sums of positive terms, and so is the product minus D:
+        w D (L^2 R1 R2 + D) = e1^2 e2^2 + D (e1^2 + e2^2) + (L (R2 e1 - R1 e2) - e1 e2)(L^2 R1 R2 + D).
+    Beyond the end b (e2 > 0) one factor is rationalised, L R2 - e2 = D / (L R2 + e2), and
+    R1 - R2 = (e1 + e2) / (R1 + R2):  w = L (e1 + e2 + L (R1 + R2)) / ((R1 + R2)(L R2 + e2));
+    beyond a (e1 < 0), the mirror image:  w = L (L (R1 + R2) - (e1 + e2)) / ((R1 + R2)(L R1 - e1))."""
+    s = big_r1 + big_r2
+    if e1 >= 0.0 and e2 <= 0.0:
+        g = ln * ln * big_r1 * big_r2 + d
+        num = e1 * e1 * e2 * e2 + d * (e1 * e1 + e2 * e2) + (ln * (big_r2 * e1 - big_r1 * e2) - e1 * e2) * g
+        den = d * g
+    elif e2 > 0.0:
+        num = ln * (e1 + e2 + ln * s)
+        den = s * (ln * big_r2 + e2)
+    else:
+        num = ln * (ln * s - (e1 + e2))
+        den = s * (ln * big_r1 - e1)
+    return num / den
+
+
 @numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
-def _ring_velocity_potential(x, y, z, seg, s, e, delta2, scratch):
+def _ring_velocity_potential(x, y, z, seg, s, e, delta2):
     """_ring_velocity and the ring's potential per unit Gamma/(4 pi), for a point in its taper shell.
 
-    Each segment's asinh sum is asinh(arg) with arg = L (r0.r1 R2 - r0.r2 R1) / D where the foot of x
-    lies on the segment, and arg = L (r0.r1 + r0.r2) / (r0.r2 R1 + r0.r1 R2) beyond its ends (the
-    same value, rationalised: no cancellation between the two asinh terms far away). asinh is taken
-    as libm does, asinh(|a|) = log1p(|a| + a^2 / (1 + sqrt(1 + a^2))) (exact; log1p keeps small
-    arguments to round-off), with everything but the log1p in the SIMD pass over the segments and
-    the log1p in a second pass over `scratch` (at least e - s floats)."""
+    Each segment's potential is log1p(w) / |r0| r0 (w by _asinh_sum_expm1), the log1p by
+    _log1p_unit, all in SIMD lanes. Where some segment's w is 1 or more (a point within about a
+    segment's length of it, which the shell rarely holds) the potential is summed again on one lane,
+    every log1p by math.log1p."""
     vx = 0.0
     vy = 0.0
     vz = 0.0
-    n = e - s
-    for k in range(n):
-        j = s + k
-        r0x = seg[_R0X, j]
-        r0y = seg[_R0Y, j]
-        r0z = seg[_R0Z, j]
-        r1x = x - seg[_AX, j]
-        r1y = y - seg[_AY, j]
-        r1z = z - seg[_AZ, j]
-        r2x = x - seg[_BX, j]
-        r2y = y - seg[_BY, j]
-        r2z = z - seg[_BZ, j]
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    wide = 0
+    for k in range(s, e):
+        r0x = seg[_R0X, k]
+        r0y = seg[_R0Y, k]
+        r0z = seg[_R0Z, k]
+        r1x = x - seg[_AX, k]
+        r1y = y - seg[_AY, k]
+        r1z = z - seg[_AZ, k]
+        r2x = x - seg[_BX, k]
+        r2y = y - seg[_BY, k]
+        r2z = z - seg[_BZ, k]
         big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
         big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
         cx = r0y * r1z - r0z * r1y
         cy = r0z * r1x - r0x * r1z
         cz = r0x * r1y - r0y * r1x
-        d = cx * cx + cy * cy + cz * cz + seg[_DL2, j]
+        d = cx * cx + cy * cy + cz * cz + seg[_DL2, k]
         e1 = r0x * r1x + r0y * r1y + r0z * r1z
         e2 = r0x * r2x + r0y * r2y + r0z * r2z
         f = (e1 * big_r2 - e2 * big_r1) / (big_r1 * big_r2 * d)
         vx += f * cx
         vy += f * cy
         vz += f * cz
-        on = e1 >= 0.0 and e2 <= 0.0
-        num = (e1 * big_r2 - e2 * big_r1) if on else (e1 + e2)
-        den = d if on else (e2 * big_r1 + e1 * big_r2)
-        arg = seg[_LEN, j] * num / den
-        a = abs(arg)
-        w = a + a * a / (1.0 + np.sqrt(1.0 + a * a))
-        scratch[k] = w if arg >= 0.0 else -w  # log1p(|w|) carries the sign of arg
-    ax = 0.0
-    ay = 0.0
-    az = 0.0
-    for k in range(n):
-        w = scratch[k]
-        h = math.copysign(math.log1p(abs(w)), w) * seg[_INVLEN, s + k]
-        ax += h * seg[_R0X, s + k]
-        ay += h * seg[_R0Y, s + k]
-        az += h * seg[_R0Z, s + k]
+        w = _asinh_sum_expm1(e1, e2, big_r1, big_r2, seg[_LEN, k], d)
+        fits = w < LOG1P_BELOW
+        wide += 0 if fits else 1
+        h = _log1p_unit(w if fits else 0.0) * seg[_INVLEN, k]
+        ax += h * r0x
+        ay += h * r0y
+        az += h * r0z
+    if wide:  # the whole potential again, one segment at a time
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for k in range(s, e):
+            h = math.log1p(_segment_expm1(x, y, z, seg, k, delta2)) * seg[_INVLEN, k]
+            ax += h * seg[_R0X, k]
+            ay += h * seg[_R0Y, k]
+            az += h * seg[_R0Z, k]
     return vx, vy, vz, ax, ay, az
+
+
+@numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
+def _segment_expm1(x, y, z, seg, j, delta2):
+    """_asinh_sum_expm1 of segment j at (x, y, z), on its own (the shell's wide case)."""
+    r1x = x - seg[_AX, j]
+    r1y = y - seg[_AY, j]
+    r1z = z - seg[_AZ, j]
+    r2x = x - seg[_BX, j]
+    r2y = y - seg[_BY, j]
+    r2z = z - seg[_BZ, j]
+    big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
+    big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
+    cx = seg[_R0Y, j] * r1z - seg[_R0Z, j] * r1y
+    cy = seg[_R0Z, j] * r1x - seg[_R0X, j] * r1z
+    cz = seg[_R0X, j] * r1y - seg[_R0Y, j] * r1x
+    d = cx * cx + cy * cy + cz * cz + seg[_DL2, j]
+    e1 = seg[_R0X, j] * r1x + seg[_R0Y, j] * r1y + seg[_R0Z, j] * r1z
+    e2 = seg[_R0X, j] * r2x + seg[_R0Y, j] * r2y + seg[_R0Z, j] * r2z
+    return _asinh_sum_expm1(e1, e2, big_r1, big_r2, seg[_LEN, j], d)
 
 
 @numba.njit(inline="always", **JIT)
@@ -384,9 +457,8 @@ def field_at(x, y, z, wind, origin, inv_cell, dims, cell_start, cell_rings, segm
         if not shell:
             vx, vy, vz = _ring_velocity(x, y, z, segments, ring_start[r], ring_start[r + 1], ring_data[r, 4])
         else:
-            scratch = np.empty(ring_start[r + 1] - ring_start[r])
             vx, vy, vz, ax, ay, az = _ring_velocity_potential(x, y, z, segments, ring_start[r], ring_start[r + 1],
-                                                              ring_data[r, 4], scratch)
+                                                              ring_data[r, 4])
             # u_c = T u + grad T x A, T = 1 - q^3 (10 - 15 q + 6 q^2), q = (d2 - rt2) / (rc2 - rt2):
             # grad T = -30 q^2 (1 - q)^2 * 2 d / (rc2 - rt2)
             inv = ring_data[r, 7]

@@ -269,30 +269,40 @@ def _register(centre, reach, origin, inv_cell, cell, dims, counts, cell_start, c
                         fill[c] += 1
 
 
+@numba.njit(inline="always", **JIT)
+def _ring_rows(seg, s, e):
+    """Ring s .. e - 1's columns of each row of the segment table: contiguous views indexed from 0,
+    so that the loops over them load whole SIMD vectors (an index that may be negative, k in
+    range(s, e), would make LLVM wrap it and load lane by lane)."""
+    return (seg[_AX, s:e], seg[_AY, s:e], seg[_AZ, s:e], seg[_BX, s:e], seg[_BY, s:e], seg[_BZ, s:e],
+            seg[_R0X, s:e], seg[_R0Y, s:e], seg[_R0Z, s:e], seg[_DL2, s:e], seg[_LEN, s:e], seg[_INVLEN, s:e])
+
+
 @numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
 def _ring_velocity(x, y, z, seg, s, e, delta2):
     """The untapered field of one ring per unit Gamma/(4 pi): its segments s .. e - 1 in closed form
     (module docstring), one pass over the segment table with no dependence between segments, so
     LLVM runs it in SIMD lanes. f = (r0.r1 / R1 - r0.r2 / R2) / D over one division."""
+    pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, pdl2, _, _ = _ring_rows(seg, s, e)
     vx = 0.0
     vy = 0.0
     vz = 0.0
-    for k in range(s, e):
-        r0x = seg[_R0X, k]
-        r0y = seg[_R0Y, k]
-        r0z = seg[_R0Z, k]
-        r1x = x - seg[_AX, k]
-        r1y = y - seg[_AY, k]
-        r1z = z - seg[_AZ, k]
-        r2x = x - seg[_BX, k]
-        r2y = y - seg[_BY, k]
-        r2z = z - seg[_BZ, k]
+    for k in range(e - s):
+        r0x = p0x[k]
+        r0y = p0y[k]
+        r0z = p0z[k]
+        r1x = x - pax[k]
+        r1y = y - pay[k]
+        r1z = z - paz[k]
+        r2x = x - pbx[k]
+        r2y = y - pby[k]
+        r2z = z - pbz[k]
         big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
         big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
         cx = r0y * r1z - r0z * r1y
         cy = r0z * r1x - r0x * r1z
         cz = r0x * r1y - r0y * r1x
-        d = cx * cx + cy * cy + cz * cz + seg[_DL2, k]
+        d = cx * cx + cy * cy + cz * cz + pdl2[k]
         e1 = r0x * r1x + r0y * r1y + r0z * r1z
         e2 = r0x * r2x + r0y * r2y + r0z * r2z
         f = (e1 * big_r2 - e2 * big_r1) / (big_r1 * big_r2 * d)
@@ -363,6 +373,7 @@ def _ring_velocity_potential(x, y, z, seg, s, e, delta2):
     _log1p_unit, all in SIMD lanes. Where some segment's w is 1 or more (a point within about a
     segment's length of it, which the shell rarely holds) the potential is summed again on one lane,
     every log1p by math.log1p."""
+    pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, pdl2, plen, pinv = _ring_rows(seg, s, e)
     vx = 0.0
     vy = 0.0
     vz = 0.0
@@ -370,32 +381,32 @@ def _ring_velocity_potential(x, y, z, seg, s, e, delta2):
     ay = 0.0
     az = 0.0
     wide = 0
-    for k in range(s, e):
-        r0x = seg[_R0X, k]
-        r0y = seg[_R0Y, k]
-        r0z = seg[_R0Z, k]
-        r1x = x - seg[_AX, k]
-        r1y = y - seg[_AY, k]
-        r1z = z - seg[_AZ, k]
-        r2x = x - seg[_BX, k]
-        r2y = y - seg[_BY, k]
-        r2z = z - seg[_BZ, k]
+    for k in range(e - s):
+        r0x = p0x[k]
+        r0y = p0y[k]
+        r0z = p0z[k]
+        r1x = x - pax[k]
+        r1y = y - pay[k]
+        r1z = z - paz[k]
+        r2x = x - pbx[k]
+        r2y = y - pby[k]
+        r2z = z - pbz[k]
         big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
         big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
         cx = r0y * r1z - r0z * r1y
         cy = r0z * r1x - r0x * r1z
         cz = r0x * r1y - r0y * r1x
-        d = cx * cx + cy * cy + cz * cz + seg[_DL2, k]
+        d = cx * cx + cy * cy + cz * cz + pdl2[k]
         e1 = r0x * r1x + r0y * r1y + r0z * r1z
         e2 = r0x * r2x + r0y * r2y + r0z * r2z
         f = (e1 * big_r2 - e2 * big_r1) / (big_r1 * big_r2 * d)
         vx += f * cx
         vy += f * cy
         vz += f * cz
-        w = _asinh_sum_expm1(e1, e2, big_r1, big_r2, seg[_LEN, k], d)
+        w = _asinh_sum_expm1(e1, e2, big_r1, big_r2, plen[k], d)
         fits = w < LOG1P_BELOW
         wide += 0 if fits else 1
-        h = _log1p_unit(w if fits else 0.0) * seg[_INVLEN, k]
+        h = _log1p_unit(w if fits else 0.0) * pinv[k]
         ax += h * r0x
         ay += h * r0y
         az += h * r0z

@@ -1,14 +1,15 @@
 """The vortex-ring field kernel (flowsim_core.ring_field) against the kernel it replaced: new/old time
 ratios, both on the calling thread, interleaved, medians of alternated runs.
 
-    python -m tools.ring_field_speed            # about a minute (the first run compiles both)
+    python -m tools.ring_field_speed            # under a minute (the first run compiles both)
 
 Cases: the 3D smoke bench's layout (`flowsim bench smoke --dimension 3`: 50 rings of 32 nodes at
 random in its 4 m x 3 m x 2 m box, reach 4 sizes, 100k points spread over the box, in cell order
 as the smoke sorts them), and one ring of 32 nodes with points inside reach/2 (the closed form
 alone) and in its taper shell (reach/2 .. reach: the potential too). It also prints the largest
-difference between the two kernels' fields, relative to the largest speed (round-off).
-Ratios are worth what the machine's load lets them be: rerun on a quiet machine for a claim.
+difference between the two kernels' fields, relative to the largest speed (round-off). The
+headline is the median over the alternations of new/old within each: ratios are worth what the
+machine's load lets them be (ns per segment, printed beside them, are not a claim at all).
 """
 
 from __future__ import annotations
@@ -198,9 +199,11 @@ def compare(name: str, field, pts, runs: int) -> None:
     scale = float(np.max(np.linalg.norm(out_old - field.wind, axis=1)))
     diff = float(np.max(np.abs(out_new - out_old))) / max(scale, 1e-300)
     tn, to = float(np.median(t_new)), float(np.median(t_old))
-    print(f"{name:10s} points {len(pts):7d}  segments/point {segs / len(pts):6.1f}  new/old {tn / to:5.3f}"
-          f"  (x{to / tn:4.1f} faster)  ns/segment new {1e9 * tn / segs:6.1f} old {1e9 * to / segs:6.1f}"
-          f"  max |new - old| / max|u| {diff:.1e}")
+    # the median of each alternation's own ratio: a load that drifts between runs moves both halves
+    ratio = float(np.median(np.array(t_new) / np.array(t_old)))
+    print(f"{name:6s} points {len(pts):7d}  segments/point {segs / len(pts):6.1f}  new/old {ratio:5.3f}"
+          f" (x{1.0 / ratio:4.1f} faster; ratio of medians {tn / to:5.3f})  ns/segment new {1e9 * tn / segs:5.1f}"
+          f" old {1e9 * to / segs:5.1f}  max |new - old| / max|u| {diff:.1e}")
 
 
 def main(argv=None) -> None:

@@ -160,6 +160,21 @@ def test_simd_log1p_is_libms_to_one_ulp():
     assert np.all(got[tiny] == w[tiny]) and tiny.sum() > 1000
 
 
+def test_shell_kernel_potential_equals_the_reference_terms():
+    # the potential the taper uses (the kernel's log1p in SIMD lanes, compiled inside the kernel's
+    # reassociating loop) against the reference's one asinh per segment
+    nodes, start, gamma, delta, reach = wobbly_rings(seed=5, n_rings=1)
+    rng = np.random.default_rng(15)
+    pts = shell_points(nodes, start, reach, rng, per_ring=200)
+    table = build_ring_field(nodes, start, gamma, delta, reach, WIND).segments
+    _, pot = segment_terms_reference(pts, nodes, np.roll(nodes, -1, axis=0), delta[0] ** 2)
+    want = pot.sum(axis=1)
+    got = np.array([ring_field._ring_velocity_potential(*p, table, 0, len(nodes), delta[0] ** 2)[3:] for p in pts])
+    # each term to a few ulps; the sum's round-off is relative to the terms' sizes, not to the sum
+    # (they cancel to the ring's dipole)
+    assert np.max(np.abs(got - want) / np.abs(pot).sum(axis=1)) <= 1e-15
+
+
 def gauss_legendre_segment(points, a, b, delta, panels=400, order=16):
     """u and A of the RM integral along a -> b per unit Gamma/(4 pi), by composite Gauss-Legendre."""
     s, w = np.polynomial.legendre.leggauss(order)

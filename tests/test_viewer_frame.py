@@ -54,3 +54,28 @@ def test_the_density_image_is_made_only_while_the_smoke_layer_is_shown(monkeypat
     assert hidden.smoke_image is None and calls == []
     shown = make_frame(sim, gen=1, serial=1, obstacles=(), clock=StepClock(), now=time.perf_counter())
     assert shown.smoke_image is not None and calls == [1]
+
+
+def test_a_3d_smoke_frame_carries_its_density_slice_only_when_asked():
+    sim = Simulation(load_scene("vortex-ring"), seed=1)
+    sim.step()
+    plain = make_frame(sim, gen=1, serial=0, obstacles=(), clock=StepClock(), now=time.perf_counter())
+    assert plain.smoke_splats is not None and plain.density_slice is None
+    sliced = make_frame(sim, gen=1, serial=0, obstacles=(), clock=StepClock(), now=time.perf_counter(),
+                        density_slice=True)
+    image, _ = sim.density_image()  # the grid's middle layer in z, top row first
+    grid = sim.density_grid()
+    np.testing.assert_array_equal(image, grid[grid.shape[0] // 2][::-1])
+    centres, alpha, side, cells = sliced.density_slice
+    assert cells == grid.shape[1] * grid.shape[2]
+    d = sim.scene.domain
+    assert side == pytest.approx((d.upper[0] - d.lower[0]) / grid.shape[2])
+    assert np.allclose(centres[:, 2], 0.5 * (d.lower[2] + d.upper[2]))  # in the middle plane
+    assert len(centres) > 10  # the puff lies across the middle layer: the slice is not blank
+    # each square is the cell whose density the grid holds: look the centres back up in the image
+    col = np.floor((centres[:, 0] - d.lower[0]) / side).astype(int)
+    row = np.floor((d.upper[1] - centres[:, 1]) / ((d.upper[1] - d.lower[1]) / image.shape[0])).astype(int)
+    assert np.all(image[row, col] > 0)
+    # opaque from the slice's scale up, and more so as the density grows
+    order = np.argsort(image[row, col], kind="stable")
+    assert np.all(np.diff(alpha[order]) >= 0) and alpha.max() == pytest.approx(0.9) and alpha.min() > 0

@@ -5,9 +5,10 @@ switched to, run for a while, and rendered by the browser (the viewer's Snapshot
 without the control panel). From the repository's root (it imports `tests.browser`):
 
     python -m tools.screenshots [SCENE ...] [--out docs/screenshots] [--steps N] [--seconds S] [--quality L]
-                                [--water-display points|surface|both]
+                                [--water-display points|surface|both] [--display NAME=true|false ...]
 
-With --water-display, 3D water is shown so and each file is named <scene>-<display>.png.
+With --water-display, 3D water is shown so and each file is named <scene>-<display>.png; --display
+sets a display toggle (density_slice, eddies, ...) and names the file <scene>-<NAME>.png.
 """
 
 from __future__ import annotations
@@ -29,13 +30,16 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def shoot(scenes: list[str], out: Path, steps: int | None, seconds: float, size=(1200, 720),
-          quality: str = "balanced", water_display: str | None = None) -> list[Path]:
+          quality: str = "balanced", water_display: str | None = None,
+          display: dict[str, bool] | None = None) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     written = []
     viewer = Viewer(scenes[0], port=0, log=lambda m: print(f"  viewer: {m}", file=sys.stderr), quality=quality,
                     **({} if water_display is None else {"water_display": water_display}))
     viewer.start()
     viewer.set_display("gizmos", False)
+    for key, value in (display or {}).items():
+        viewer.set_display(key, value)
     try:
         viewer.wait_ready(300)
         with chromium(viewport=size) as (_, new_page):
@@ -61,6 +65,8 @@ def shoot(scenes: list[str], out: Path, steps: int | None, seconds: float, size=
                 path = out / (f"{name}.png" if quality == "balanced" else f"{name}-{quality}.png")
                 if water_display is not None:
                     path = path.with_name(f"{path.stem}-{water_display}.png")
+                for key in display or {}:
+                    path = path.with_name(f"{path.stem}-{key.replace('_', '-')}.png")
                 iio.imwrite(path, on_white(image))
                 written.append(path)
                 print(f"{path}  ({viewer.sim.step_count} steps, t = {viewer.sim.time:.2f} s)")
@@ -79,7 +85,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quality", default="balanced", choices=QUALITY_LEVELS, help="the viewer's quality level")
     p.add_argument("--water-display", default=None, choices=WATER_DISPLAYS,
                    help="how 3D water is shown (default the viewer's); the files are named <scene>-<display>.png")
+    p.add_argument("--display", action="append", default=[], metavar="NAME=true|false",
+                   help="a display toggle set before the shots (repeatable)")
     args = p.parse_args(argv)
+    display = {}
+    for item in args.display:
+        key, _, value = item.partition("=")
+        if value not in ("true", "false"):
+            print(f"screenshots: --display {item}: expected NAME=true or NAME=false", file=sys.stderr)
+            return 2
+        display[key] = value == "true"
     missing = missing_browser()
     if missing:
         print(f"screenshots: {missing}", file=sys.stderr)
@@ -89,7 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"screenshots: unknown scene(s) {', '.join(unknown)}", file=sys.stderr)
         return 2
-    shoot(names, Path(args.out), args.steps, args.seconds, quality=args.quality, water_display=args.water_display)
+    shoot(names, Path(args.out), args.steps, args.seconds, quality=args.quality, water_display=args.water_display,
+          display=display)
     return 0
 
 

@@ -265,6 +265,8 @@ class Controls(CheckedPanel):
             toggle("Eddies", "eddies")
         if "smoke" in models:
             toggle("Smoke", "smoke")
+            if info.dimension == 3:
+                toggle("Density slice", "density_slice")
         if "fire" in models:
             toggle("Fire", "fire")
         if info.dimension == 3 and ("smoke" in models or "fire" in models):

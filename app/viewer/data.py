@@ -85,7 +85,8 @@ class Frame:
     water_speed: np.ndarray | None = None  # (N,) float32
     water_ids: np.ndarray | None = None  # (N,) int64, 2D only (trails)
     eddies: tuple | None = None  # (centres (K, 2), radius (K,), omega (K,), fixed (K,) bool, strength (K,))
-    smoke_image: np.ndarray | None = None  # (ny, nx, 3) uint8, row 0 at the top
+    smoke_image: np.ndarray | None = None  # (ny, nx, 3) uint8, row 0 at the top (2D)
+    density_slice: tuple | None = None  # 3D smoke: (cell centres (K, 3) float32, opacities (K,), side m, cells)
     fire_pos: np.ndarray | None = None  # (M, D) float32
     fire_colours: np.ndarray | None = None  # (M, 3) uint8, the core's palette (flowsim_core.fire)
     # 3D: the smoke and the fire as splats within the budget (splats.Splats: centres (K, 3), amount (K,),
@@ -124,6 +125,7 @@ class DisplaySettings:
     walls: bool = True
     water_display: str = "surface"  # 3D: WATER_DISPLAYS
     splat_budget: float = 20_000.0  # 3D: most splats a frame for the smoke and the fire together
+    density_slice: bool = False  # 3D smoke: its density grid's middle layer in z, as an image
 
     def __setattr__(self, attr: str, value) -> None:
         object.__setattr__(self, attr, display_value(attr, value))

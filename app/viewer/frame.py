@@ -62,13 +62,40 @@ class StepClock:
         return False
 
 
+SLICE_FLOOR = 0.02  # cells thinner than this share of the slice's scale are left out (clear)
+SLICE_OPACITY = 0.9  # a cell's at the slice's scale and above
+
+
+def density_slice_of(sim) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """A 3D smoke's density grid through the middle of its depth (z), as the cells that hold smoke:
+    (centres (K, 3) float32 in the plane z = middle, opacities (K,) float32, the cell's side m, the
+    slice's cells nx ny: the most there can be). The opacity grows as the square root of the
+    density's share of the 90th percentile of the cells that hold some (a source's box, far denser
+    than the plume, would leave the rest faint); cells below SLICE_FLOOR of it are left out, so the
+    scene behind stays in sight."""
+    image = sim.density_image()[0]  # (ny, nx), top row first
+    d = sim.scene.domain
+    lo, hi = np.asarray(d.lower, dtype=np.float64), np.asarray(d.upper, dtype=np.float64)
+    ny, nx = image.shape
+    held = image[image > 0]
+    top = float(np.percentile(held, 90)) if held.size else 0.0
+    share = np.clip(image / top, 0.0, 1.0) if top > 0 else np.zeros(image.shape)
+    rows, cols = np.nonzero(share >= SLICE_FLOOR)
+    cell = (hi[0] - lo[0]) / nx
+    centres = np.column_stack([lo[0] + (cols + 0.5) * cell, hi[1] - (rows + 0.5) * (hi[1] - lo[1]) / ny,
+                               np.full(len(rows), 0.5 * (lo[2] + hi[2]))])
+    opacity = (SLICE_OPACITY * np.sqrt(share[rows, cols])).astype(np.float32)
+    return centres.astype(np.float32), opacity, float(cell), nx * ny
+
+
 def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], clock: StepClock, now: float,
                live: dict | None = None, smoke_image: bool = True,
-               splat_budget: int = int(DisplaySettings.splat_budget)) -> Frame:
+               splat_budget: int = int(DisplaySettings.splat_budget), density_slice: bool = False) -> Frame:
     """A copy of what `sim` shows now (simulation thread), with its statistics (`live` added to
     them) and, when due, the charts' measures (the real-time factor among them). The smoke's
     density image (2D) or splats (3D), the costliest copy, only with `smoke_image` (the smoke
-    layer is shown); 3D smoke and fire as at most `splat_budget` splats together (splats.py)."""
+    layer is shown); 3D smoke and fire as at most `splat_budget` splats together (splats.py), and
+    with `density_slice` the 3D smoke's density grid's middle layer in z as an image."""
     f = Frame(gen=gen, serial=serial, step=sim.step_count, time=sim.time, obstacles=obstacles)
     water, eddies, smoke, fire = sim.water, sim.eddies, sim.smoke, sim.fire
     three_d = sim.scene.dimension == 3
@@ -85,6 +112,8 @@ def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], 
                     np.array(eddies.fixed, dtype=bool), np.array(eddies.strength))
     smoke_budget, fire_budget = split_budget(splat_budget, smoke is not None, fire is not None)
     smoke_size, fire_size = splat_sizes(sim.scene)
+    if smoke is not None and three_d and density_slice:  # shown with the splats or without them
+        f.density_slice = density_slice_of(sim)
     if smoke is not None and smoke_image and three_d:
         f.smoke_splats = merge_to_budget(smoke.positions, smoke.density, smoke_budget, smoke_size)
     elif smoke is not None and smoke_image:

@@ -188,7 +188,8 @@ class SimLoop(RequestQueue, RequestHandlers):
         live = {"bounds": self.watch.at(s.sim.scene, max_speed(s.sim)), "auto_dt": self.auto is not None,
                 "warning": self.warning}
         self._stream.publish(make_frame(s.sim, s.info.gen, self._serial, self.obstacle_views, self.clock, now, live,
-                                        smoke_image=self.display.smoke, splat_budget=int(self.display.splat_budget)))
+                                        smoke_image=self.display.smoke, splat_budget=int(self.display.splat_budget),
+                                        density_slice=self.display.density_slice))
         self._dirty = False
 
     def _auto_quality_turn(self, s: Session, now: float) -> None:

@@ -21,7 +21,7 @@ import trimesh
 from . import drawing as dr
 from .data import DisplaySettings, Frame, ObstacleView, SceneInfo
 from .panel import BuildNote, LivePanel
-from .splats import SMOKE_RGB, SplatBuffer, Splats, layer_opacity, ring_loops, split_budget
+from .splats import SLICE_RGB, SMOKE_RGB, SplatBuffer, Splats, layer_opacity, ring_loops, split_budget
 from .surface import SURFACE_COLOUR, SURFACE_OPACITY
 
 TRAIL_EVERY = 3  # 2D: one particle in this many (by id) draws its trajectory
@@ -216,9 +216,13 @@ class SceneNodes:
             node.visible = d.eddies
 
     def _smoke(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
-        if frame.smoke_splats is not None:
+        if info.dimension == 3:
             s = frame.smoke_splats
-            self._splats("smoke", s, SMOKE_RGB, layer_opacity("smoke", s, info.scene), info, d, scene, d.smoke)
+            if s is not None:
+                self._splats("smoke", s, SMOKE_RGB, layer_opacity("smoke", s, info.scene), info, d, scene, d.smoke)
+            elif "smoke" in self.nodes:  # the layer hidden: no splats were made (frame.py)
+                self.nodes["smoke"].visible = False
+            self._density_slice(frame, info, scene)
             return
         if frame.smoke_image is None:  # no smoke, or its layer hidden: then no image was made (frame.py)
             node = self.nodes.get("smoke")
@@ -226,6 +230,28 @@ class SceneNodes:
                 node.visible = False
             return
         self._plane_image("smoke", frame.smoke_image, info, scene, depth=0.001, quality=85, visible=d.smoke)
+
+    def _density_slice(self, frame: Frame, info: SceneInfo, scene) -> None:
+        """3D smoke's density grid through the middle of its depth: its cells that hold smoke, each a
+        splat of SLICE_RGB a cell wide in that plane (frame.density_slice), in a buffer of one splat
+        per cell of the slice (a fixed size: refilled in place)."""
+        node = self.nodes.get("slice")
+        if frame.density_slice is None:
+            if node is not None:
+                node.visible = False
+            return
+        centres, alpha, side, cells = frame.density_slice
+        buf = self.splat_buffers.get("slice")
+        if buf is None or buf.budget != cells:
+            buf = self.splat_buffers["slice"] = SplatBuffer(cells)
+        data = buf.fill(centres, np.full(len(centres), 0.6 * side, np.float32), SLICE_RGB, alpha)
+        if node is None:
+            zeros = np.zeros((cells, 3), np.float32)
+            node = self.nodes["slice"] = scene.add_gaussian_splats(
+                "/flow/slice", centers=zeros, covariances=np.zeros((cells, 3, 3), np.float32), rgbs=zeros,
+                opacities=np.zeros((cells, 1), np.float32))
+        node.buffer = data
+        node.visible = True
 
     def _plane_image(self, name: str, image, info: SceneInfo, scene, depth: float, quality: int, visible: bool) -> None:
         """Show an image (row 0 at the top of the domain) in the plane, just below z = 0 by `depth`

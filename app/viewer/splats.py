@@ -47,6 +47,7 @@ GROWTH = 2.0 ** (1.0 / 3.0)  # a try's cell side over the one before: each halve
 KH = 0.45  # a merged splat's standard deviation is at least KH x its cell's side
 SPOKES = 3  # diameters drawn across a fixed ring
 SMOKE_RGB = (118, 122, 130)  # smoke: a blue-grey that reads on the viewer's white background
+SLICE_RGB = (20, 60, 150)  # the 3D smoke's density slice: a deep blue, apart from the smoke's grey
 SMOKE_SIZE = 0.8  # a smoke particle's standard deviation over its repulsion radius R (its neighbours' reach)
 FIRE_SIZE = 0.5  # a fire particle's over its perception radius R
 SMOKE_OPACITY = 0.035  # a fresh smoke particle's (particle_density), alone at its own size

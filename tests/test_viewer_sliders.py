@@ -176,11 +176,12 @@ def test_a_3d_smoke_scene_gets_the_rings_sliders_with_its_file_s_values():
     specs = sl.sliders_for(scene)
     assert [(s.key, s.part) for s in specs][:7] == RING_KEYS
     value = {(s.key, s.part): sl.slider_value(s, scene) for s in specs}
-    # chimney-3d.toml: wind [0.5, 0, 0], radius 0.15-0.35 m, circulation 0.03-0.09 m^2/s
-    assert value[("smoke.eddies.wind", "magnitude")] == 0.5
+    # chimney-3d.toml's own values, as its file gives them: wind [0.5, 0, 0], the births' ranges
+    rings = scene.raw["smoke"]["eddies"]
+    assert rings["wind"] == [0.5, 0.0, 0.0] and value[("smoke.eddies.wind", "magnitude")] == 0.5
     assert value[("smoke.eddies.wind", "azimuth")] == 0.0 and value[("smoke.eddies.wind", "elevation")] == 0.0
-    assert value[("smoke.eddies.radius_min", "range")] == (0.15, 0.35)
-    assert value[("smoke.eddies.circulation_min", "range")] == (0.03, 0.09)
+    assert value[("smoke.eddies.radius_min", "range")] == (rings["radius_min"], rings["radius_max"])
+    assert value[("smoke.eddies.circulation_min", "range")] == (rings["circulation_min"], rings["circulation_max"])
     flame = sl.sliders_for(load_scene("flame-3d"))  # the fire's rings and the smoke's, each named
     assert {s.label for s in flame} >= {"fire wind azimuth (° from +x)", "smoke wind elevation (°)",
                                         "fire ring circulation range (m²/s)", "smoke ring circulation range (m²/s)"}

@@ -167,8 +167,8 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     """Bin the rings in a grid over their cut-off spheres; each registers in every cell its sphere meets.
 
     nodes (M, 3) m; ring_start (R + 1,); gamma (R,) m^2/s; delta, reach (R,) m; wind (3,) m/s.
-    Cells are a quarter of the smallest reach (a point then reads few rings whose sphere misses it)
-    but at most `max_cells_per_axis` per axis. Points outside the grid are outside every sphere.
+    Cells are half the median reach (a point then tests few rings whose sphere misses it) but at
+    most `max_cells_per_axis` per axis. Points outside the grid are outside every sphere.
     Bad input raises a one-line ParamError (a ValueError).
     """
     nodes, ring_start, gamma, delta, reach, wind = _checked(nodes, ring_start, gamma, delta, reach, wind)
@@ -189,7 +189,10 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     lo = (centre - reach[:, None]).min(axis=0)
     hi = (centre + reach[:, None]).max(axis=0)
     extent = hi - lo
-    cell = max(0.25 * float(reach.min()), float(extent.max()) / max_cells_per_axis)
+    # half the median reach: a ring registers in some 4^3 - 5^3 cells (registering each sphere in
+    # cells a quarter of the smallest reach cost more than the smoke's move where the reaches differ
+    # 3x), and a point tests about twice the rings that hold it, each test a distance
+    cell = max(0.5 * float(np.median(reach)), float(extent.max()) / max_cells_per_axis)
     # counted before they are listed: past MAX_REGISTRATIONS (many rings with wide spheres) the cells
     # double until the list fits; a point still reads every ring whose sphere holds it
     for _ in range(2 * max_cells_per_axis.bit_length() + 2):

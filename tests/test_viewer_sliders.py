@@ -229,6 +229,9 @@ def test_each_ring_slider_of_chimney_3d_moves_exactly_the_parameter_it_names():
     speed, azimuth, elevation = (handle[("smoke.eddies.wind", p)] for p in ("magnitude", "azimuth", "elevation"))
     # (slider, what the browser sends, {parameter: the value it must take}); a wind move keeps
     # the other two sliders' values: the speed 0.5 m/s of the file, then each angle as last set
+    rings = loop.session.sim.scene.raw["smoke"]["eddies"]  # ranges inside the file's, both ends moved
+    radius = (rings["radius_min"] + 0.05, rings["radius_max"] - 0.05)
+    circulation = (round(1.2 * rings["circulation_min"], 6), round(0.9 * rings["circulation_max"], 6))
     moves = [
         (azimuth, 30.0, {"smoke.eddies.wind": wind_of(0.5, 30.0, 0.0)}),
         (elevation, -20.0, {"smoke.eddies.wind": wind_of(0.5, 30.0, -20.0)}),
@@ -236,10 +239,10 @@ def test_each_ring_slider_of_chimney_3d_moves_exactly_the_parameter_it_names():
         (azimuth, -135.0, {"smoke.eddies.wind": wind_of(0.8, -135.0, -20.0)}),
         (handle[("smoke.eddies.spawn_rate", "")], 0.5, {"smoke.eddies.spawn_rate": 0.5}),
         (handle[("smoke.eddies.decay", "")], 0.95, {"smoke.eddies.decay": 0.95}),
-        (handle[("smoke.eddies.radius_min", "range")], (0.2, 0.3),
-         {"smoke.eddies.radius_min": 0.2, "smoke.eddies.radius_max": 0.3}),
-        (handle[("smoke.eddies.circulation_min", "range")], (0.04, 0.06),
-         {"smoke.eddies.circulation_min": 0.04, "smoke.eddies.circulation_max": 0.06}),
+        (handle[("smoke.eddies.radius_min", "range")], radius,
+         {"smoke.eddies.radius_min": radius[0], "smoke.eddies.radius_max": radius[1]}),
+        (handle[("smoke.eddies.circulation_min", "range")], circulation,
+         {"smoke.eddies.circulation_min": circulation[0], "smoke.eddies.circulation_max": circulation[1]}),
     ]
     for h, sent, taken in moves:
         before = flat(checked(loop.session.sim.scene))

@@ -30,8 +30,9 @@ from flowsim_core.water import Box, lattice_points
 def test_dam_break_2d_front_tracks_the_experiment():
     T, Z, _ = dam_break_front("dam-break-2d", [])
     rel = np.array([(zm - z) / z for _, _, z, zm in dam_break_errors(T, Z)])
-    # The goal is 10 % at every measured T <= 3; the calibrated scene (the density form of rule (a))
-    # reaches 5.8 % at worst, at T = 2.95, and +0.3 % on average (docs/accuracy.md, Validation). The bounds
+    # The goal is 10 % at every measured T <= 3; the calibrated scene (the density form of rule (a),
+    # alpha and beta chosen on the 1.125 in series) reaches 5.6 % at worst there, at T = 2.95, and
+    # 3.0 % on the held-out 2.25 in series (docs/accuracy.md, Validation). The bounds
     # guard those figures against regressions with about 2 points of slack for platform round-off,
     # which a chaotic flow amplifies (neighbouring settings of alpha and beta land at 5.8-8.7 %);
     # the mean error shows the curve is not merely shifted.

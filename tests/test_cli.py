@@ -1,6 +1,7 @@
 """The headless command line: listing, runs, the npz format, determinism and every bad input."""
 
 import json
+import math
 import subprocess
 import sys
 
@@ -181,3 +182,20 @@ def test_flame_run_file_holds_both_eddy_fields(tmp_path):
         np.testing.assert_array_equal(saved[: counts[0]], first)  # frame 0: the fields at t = 0
     assert d["eddy_counts"][0] == 3 and (d["eddies"][:, 4] == 0).all()  # smoke: 3 initial free eddies
     assert (d["fire_eddies"][:, 4] == 1).sum() == 4 * frames  # the flame's four fixed eddies
+
+
+def test_run_vortex_ring_prints_its_speed_within_two_percent_of_the_thin_ring_formula(tmp_path):
+    # the scene's own run (3 s, 31 frames): the ring travels 4 radii, and the line it prints puts its
+    # speed against U = G/(4 pi R)(ln(8R/delta) - 1); 2 % is the model's promise from R/delta = 10
+    out = tmp_path / "ring.npz"
+    result = flowsim("run", "vortex-ring", "--out", str(out))
+    assert result.returncode == 0, result.stderr[-2000:]
+    line = next(s for s in result.stderr.splitlines() if "the ring travelled at" in s)
+    measured, formula = (float(s.split(" m/s")[0].split()[-1]) for s in (line.split(";")[0], line.split(" is ")[1]))
+    assert abs(measured / formula - 1) < 0.02 and formula == pytest.approx(0.05 / (4 * math.pi * 0.1) * (math.log(80) - 1),
+                                                                            rel=1e-3)
+    with np.load(out) as run:
+        assert len(run["t"]) >= 20 and run["ring_counts"].tolist() == [1] * len(run["t"])
+        start = run["ring_nodes"][:32].mean(axis=0)
+        end = run["ring_nodes"][-32:].mean(axis=0)
+        assert end[1] - start[1] >= 2 * 0.1  # at least two radii

@@ -746,8 +746,10 @@ CIRCULATION, RADIUS = "ring circulation range (m²/s)", "ring radius range (m)"
 
 @pytest.fixture(scope="module")
 def viewer_rings(tmp_path_factory):
+    # the smoke kept under jit.SERIAL_BELOW particles: past it the parallel kernels would be compiled
+    # mid-test on a fresh clone (a stall of tens of seconds, not what these cases judge)
     v = Viewer("chimney-3d", port=0, out_dir=tmp_path_factory.mktemp("hostile-rings"), log=lambda m: None,
-               sim_threads=1, fps=20)
+               sim_threads=1, fps=20, overrides=("smoke.max_particles=3000",))
     v.start()
     v.wait_ready(120)
     yield v
@@ -782,7 +784,9 @@ def test_a_ring_slider_s_value_from_a_browser_is_taken(viewer_rings):
 
         # 1e-12: cos 90° rounds to 6e-17, not 0
         wait_until(lambda: np.allclose(wind(), (0.0, 0.0, 0.5), atol=1e-12), 20, "the wind turned to +z")
-        hostile.set_value(CIRCULATION, [0.12, 0.15])  # wholly above the file's 0.03-0.09: the maximum first
-        wait_until(lambda: viewer_rings.scene.models_params["smoke"].eddies.circulation_min == 0.12, 20, "the range")
-        assert viewer_rings.scene.models_params["smoke"].eddies.circulation_max == 0.15
+        rings = viewer_rings.scene.raw["smoke"]["eddies"]
+        low, high = 1.2 * rings["circulation_max"], 1.5 * rings["circulation_max"]  # wholly above: the maximum first
+        hostile.set_value(CIRCULATION, [low, high])
+        wait_until(lambda: viewer_rings.scene.models_params["smoke"].eddies.circulation_min == low, 20, "the range")
+        assert viewer_rings.scene.models_params["smoke"].eddies.circulation_max == high
         assert not hostile.told("Refused") and not hostile.told("Setting refused")

@@ -58,7 +58,7 @@ def strength_at(age: np.ndarray, params: EddyParams | RingParams) -> np.ndarray:
 
 def init_eddies(params: EddyParams, domain: Domain, rng: np.random.Generator, obstacles=None) -> EddyState:
     """The scene's fixed eddies, then `initial` free eddies at full strength (age = growth_time)."""
-    _check_spawn_regions(params, domain)
+    check_spawn_regions(params, domain)
     k = len(params.fixed)
     state = EddyState(
         centres=np.array([f.centre for f in params.fixed], dtype=np.float64).reshape(k, 2),
@@ -125,20 +125,41 @@ def _drop(state: EddyState, gone: np.ndarray) -> None:
     keep_rows(state, ~gone)
 
 
-def _spawn_boxes(params: EddyParams, domain: Domain) -> tuple[np.ndarray, np.ndarray]:
-    """Spawn boxes clipped to the domain: (B, 2) lower, (B, 2) upper; the domain when none given."""
+def spawn_boxes(params: EddyParams | RingParams, domain: Domain) -> tuple[np.ndarray, np.ndarray]:
+    """The spawn boxes (the plane's eddies' or the rings') clipped to the domain: (B, D) lower,
+    (B, D) upper; the domain when none given."""
     dlo, dhi = np.array(domain.lower, dtype=np.float64), np.array(domain.upper, dtype=np.float64)
-    boxes = params.spawn or (SpawnBox(tuple(dlo), tuple(dhi)),)
-    lo = np.maximum(np.array([b.lower for b in boxes], dtype=np.float64), dlo)
-    hi = np.minimum(np.array([b.upper for b in boxes], dtype=np.float64), dhi)
+    if not params.spawn:
+        return dlo[None, :], dhi[None, :]
+    lo = np.maximum(np.array([b.lower for b in params.spawn], dtype=np.float64), dlo)
+    hi = np.minimum(np.array([b.upper for b in params.spawn], dtype=np.float64), dhi)
     return lo, hi
 
 
-def _check_spawn_regions(params: EddyParams, domain: Domain) -> None:
-    lo, hi = _spawn_boxes(params, domain)
+def check_spawn_regions(params: EddyParams | RingParams, domain: Domain) -> None:
+    lo, hi = spawn_boxes(params, domain)
     for k in range(len(lo)):
         if np.any(hi[k] <= lo[k]):
             raise ParamError(f"eddies.spawn[{k}]: the box lies outside the domain")
+
+
+def spawn_centres(lo: np.ndarray, hi: np.ndarray, n: int, rng: np.random.Generator, obstacles,
+                  skin: float) -> np.ndarray:
+    """Up to n points uniform in the boxes lo..hi (B, D), weighted by their measure, farther than
+    `skin` from every obstacle: rejection sampling, 32 tries at most (fewer points where the boxes
+    are nearly all obstacle)."""
+    size = np.prod(hi - lo, axis=1)
+    centres = np.empty((0, lo.shape[1]))
+    tries = 0
+    while len(centres) < n and tries < 32:
+        tries += 1
+        m = n - len(centres)
+        box = rng.choice(len(lo), size=m, p=size / size.sum())
+        pts = lo[box] + rng.random((m, lo.shape[1])) * (hi[box] - lo[box])
+        if obstacles is not None and len(obstacles):
+            pts = pts[obstacles.signed_distance(pts) > skin]
+        centres = np.concatenate([centres, pts])
+    return centres
 
 
 def _birth(state: EddyState, params: EddyParams, domain: Domain, rng: np.random.Generator, obstacles, n: int, age: float) -> None:
@@ -150,18 +171,7 @@ def _birth(state: EddyState, params: EddyParams, domain: Domain, rng: np.random.
     n = min(n, room)
     if n == 0:
         return
-    lo, hi = _spawn_boxes(params, domain)
-    area = np.prod(hi - lo, axis=1)
-    centres = np.empty((0, 2))
-    tries = 0
-    while len(centres) < n and tries < 32:  # rejection sampling outside the obstacles
-        tries += 1
-        m = n - len(centres)
-        box = rng.choice(len(lo), size=m, p=area / area.sum())
-        pts = lo[box] + rng.random((m, 2)) * (hi[box] - lo[box])
-        if obstacles is not None and len(obstacles):
-            pts = pts[obstacles.signed_distance(pts) > params.skin]
-        centres = np.concatenate([centres, pts])
+    centres = spawn_centres(*spawn_boxes(params, domain), n, rng, obstacles, params.skin)
     state.dropped += n - len(centres)
     n = len(centres)
     if n == 0:

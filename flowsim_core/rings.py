@@ -33,10 +33,10 @@ import numpy as np
 
 from .boundaries import collide
 from .domain import Domain
-from .eddies import strength_at
+from .eddies import check_spawn_regions, spawn_boxes, spawn_centres, strength_at
 from .params import ParamError
 from .ring_field import RingField, build_ring_field, ring_nodes, thin_ring_speed
-from .ring_params import MIN_NODES, RingParams, RingState, SpawnBox3
+from .ring_params import MIN_NODES, RingParams, RingState
 
 
 def init_rings(params: RingParams, domain: Domain, rng: np.random.Generator, obstacles=None) -> RingState:
@@ -264,24 +264,12 @@ def _append(state: RingState, rings: list[np.ndarray], gamma, delta, radius, age
     state.next_id += n
 
 
-def _spawn_boxes(params: RingParams, domain: Domain) -> tuple[np.ndarray, np.ndarray]:
-    """Spawn boxes clipped to the domain: (B, 3) lower, (B, 3) upper; the domain when none given."""
-    dlo, dhi = np.array(domain.lower, dtype=np.float64), np.array(domain.upper, dtype=np.float64)
-    boxes = params.spawn or (SpawnBox3(tuple(dlo), tuple(dhi)),)
-    lo = np.maximum(np.array([b.lower for b in boxes], dtype=np.float64), dlo)
-    hi = np.minimum(np.array([b.upper for b in boxes], dtype=np.float64), dhi)
-    return lo, hi
-
-
 def _check_fits(params: RingParams, domain: Domain) -> None:
     """Refuse what cannot live in this domain: a 3D domain, spawn boxes inside it, rings no wider
     than it, given rings inside it."""
     if domain.dimension != 3:
         raise ParamError("eddies: vortex rings need a 3D domain")
-    lo, hi = _spawn_boxes(params, domain)
-    for k in range(len(lo)):
-        if np.any(hi[k] <= lo[k]):
-            raise ParamError(f"eddies.spawn[{k}]: the box lies outside the domain")
+    check_spawn_regions(params, domain)
     extent = float(np.min(np.subtract(domain.upper, domain.lower)))
     if (params.spawn_rate > 0 or params.initial > 0) and 2.0 * params.radius_max > extent:
         raise ParamError(f"eddies.radius_max: a ring {2 * params.radius_max:g} m across does not fit in the domain "
@@ -316,18 +304,7 @@ def _birth(state: RingState, params: RingParams, domain: Domain, rng: np.random.
     n = min(n, room)
     if n == 0:
         return
-    lo, hi = _spawn_boxes(params, domain)
-    volume = np.prod(hi - lo, axis=1)
-    centres = np.empty((0, 3))
-    tries = 0
-    while len(centres) < n and tries < 32:  # rejection sampling outside the obstacles
-        tries += 1
-        m = n - len(centres)
-        box = rng.choice(len(lo), size=m, p=volume / volume.sum())
-        pts = lo[box] + rng.random((m, 3)) * (hi[box] - lo[box])
-        if obstacles is not None and len(obstacles):
-            pts = pts[obstacles.signed_distance(pts) > params.skin]
-        centres = np.concatenate([centres, pts])
+    centres = spawn_centres(*spawn_boxes(params, domain), n, rng, obstacles, params.skin)
     state.dropped += n - len(centres)
     n = len(centres)
     if n == 0:

@@ -19,9 +19,7 @@ from .params import (
     MIN_DT,
     ParamError,
     Spec,
-    check_box,
-    check_section,
-    split_structured,
+    check_eddy_table,
 )
 from .ring_params import RingParams
 
@@ -106,17 +104,8 @@ class EddyParams:
     @staticmethod
     def from_table(raw: dict, section: str = "eddies", reference_dt: float | None = None) -> EddyParams:
         """Check one eddies table; `reference_dt` is the parent table's clock, used when absent here."""
-        v, nested = split_structured(section, raw, EDDY_SPECS)
-        if "reference_dt" not in raw and reference_dt is not None:
-            v["reference_dt"] = reference_dt
-        spawn = tuple(
-            SpawnBox(**check_box(f"{section}.spawn[{k}]", t, SPAWN_BOX_SPECS)) for k, t in enumerate(nested.get("spawn", ()))
-        )
-        fixed = tuple(
-            FixedEddy(**check_section(f"{section}.fixed[{k}]", t, FIXED_EDDY_SPECS, 2))
-            for k, t in enumerate(nested.get("fixed", ()))
-        )
-        return EddyParams(spawn=spawn, fixed=fixed, **v).checked(section)
+        return EddyParams(**check_eddy_table(section, raw, EDDY_SPECS, 2, reference_dt, SpawnBox, SPAWN_BOX_SPECS,
+                                             FixedEddy, FIXED_EDDY_SPECS)).checked(section)
 
     def replaced(self, raw: dict, section: str = "eddies", **changes) -> EddyParams:
         """A checked copy with `changes` (values each checked by its Spec already)."""

@@ -180,6 +180,21 @@ def split_structured(section: str, raw: dict, specs: dict[str, Spec], dimension:
     return check_section(section, flat, scalar_specs, dimension), nested
 
 
+def check_eddy_table(section: str, raw: dict, specs: dict[str, Spec], dimension: int, reference_dt: float | None,
+                     box, box_specs: dict[str, Spec], given, given_specs: dict[str, Spec]) -> dict[str, Any]:
+    """An eddies table (the plane's eddies or 3D rings) checked: its scalar keys by `specs`, its
+    [[spawn]] boxes as `box`es and its [[fixed]] ones as `given`; `reference_dt` is the parent
+    table's clock, used when the table sets none. The keyword arguments of its parameters' class."""
+    v, nested = split_structured(section, raw, specs, dimension)
+    if "reference_dt" not in raw and reference_dt is not None:
+        v["reference_dt"] = reference_dt
+    v["spawn"] = tuple(box(**check_box(f"{section}.spawn[{k}]", t, box_specs, dimension))
+                       for k, t in enumerate(nested.get("spawn", ())))
+    v["fixed"] = tuple(given(**check_section(f"{section}.fixed[{k}]", t, given_specs, dimension))
+                       for k, t in enumerate(nested.get("fixed", ())))
+    return v
+
+
 # a box's two corners, as every [[...]] box table (a block, an emitter, a spawn box) gives them
 BOX_CORNER_SPECS = {
     "lower": Spec("vector", "m", "lower corner", required=True, lo=-MAX_COORDINATE, hi=MAX_COORDINATE),

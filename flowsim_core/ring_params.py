@@ -19,9 +19,7 @@ from .params import (
     MIN_DT,
     ParamError,
     Spec,
-    check_box,
-    check_section,
-    split_structured,
+    check_eddy_table,
 )
 
 MAX_RINGS = 2_000
@@ -143,18 +141,8 @@ class RingParams:
     @staticmethod
     def from_table(raw: dict, section: str = "eddies", reference_dt: float | None = None) -> RingParams:
         """Check one 3D eddies table; `reference_dt` is the parent table's clock, used when absent here."""
-        v, nested = split_structured(section, raw, RING_SPECS, 3)
-        if "reference_dt" not in raw and reference_dt is not None:
-            v["reference_dt"] = reference_dt
-        spawn = tuple(
-            SpawnBox3(**check_box(f"{section}.spawn[{k}]", t, SPAWN_BOX_SPECS, 3))
-            for k, t in enumerate(nested.get("spawn", ()))
-        )
-        fixed = tuple(
-            GivenRing(**check_section(f"{section}.fixed[{k}]", t, FIXED_RING_SPECS, 3))
-            for k, t in enumerate(nested.get("fixed", ()))
-        )
-        return RingParams(spawn=spawn, fixed=fixed, **v).checked(section)
+        return RingParams(**check_eddy_table(section, raw, RING_SPECS, 3, reference_dt, SpawnBox3, SPAWN_BOX_SPECS,
+                                             GivenRing, FIXED_RING_SPECS)).checked(section)
 
     def replaced(self, raw: dict, section: str = "eddies", **changes) -> RingParams:
         """A checked copy with `changes` (values each checked by its Spec already)."""

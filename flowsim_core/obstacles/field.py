@@ -184,7 +184,10 @@ def _box_distance_min(ip, fp, x, y, z):
     return best
 
 
-@numba.njit(inline="always", **JIT)
+# A call, not inlined into its seven call sites (the collision kernels, _trace): inlined, the serial
+# collision kernel alone took 40 s to compile cold (3 s as a call), and the kernels run as fast
+# (stream-3d's draft water, 13k particles: 1.2-1.6 ms a pass either way, results bit-identical).
+@numba.njit(**JIT)
 def _sdf_min(values, ip, fp, x, y, z):
     """Min over obstacles of the signed distance, with the gradient of the nearest one.
 

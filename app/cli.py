@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     stability.add_argument("--quiet", action="store_true", help="no line per run")
 
     chart = sub.add_parser("chart", help="speed against accuracy: error against cost per measure, for every method and scene")
-    chart.add_argument("--out", required=True, help="output folder: chart.csv, chart.png, cache/")
+    chart.add_argument("--out", required=True, help="output folder: chart.csv, chart.png, targets.csv, ladder.csv, cache/")
     chart.add_argument("--quick", action="store_true", help="a few points per scene (under 10 minutes on 2 cores)")
     chart.add_argument("--scene", dest="scenes", action="append", default=None,
                        help="only this scene (repeatable; default: every shipped scene, or the quick chart's)")
@@ -125,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
                        help="local worker processes, one numba thread each (default: 2; 0: in this process)")
     chart.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                        help="run the points on this Dask cluster instead of a local pool")
+    chart.add_argument("--replot", action="store_true",
+                       help="run nothing: redraw chart.png, targets.csv and ladder.csv from DIR/chart.csv as it stands")
 
     export = sub.add_parser("export", help="a run's .npz as files ParaView, Blender or a spreadsheet opens")
     export.add_argument("run", metavar="RUN.npz", help="the .npz a `flowsim run` wrote")

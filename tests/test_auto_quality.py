@@ -7,18 +7,9 @@ import threading
 import numpy as np
 import pytest
 
+from flowsim_app.chart.ladder import HEADROOM, RUNG_RATIO, Rung, build_ladder
 from flowsim_app.viewer import auto_quality as aq
-from flowsim_app.viewer.auto_quality import (
-    DOWN_WITHIN,
-    HEADROOM,
-    HOLD,
-    RUNG_RATIO,
-    SAMPLE_EVERY,
-    AutoQuality,
-    Rung,
-    build_ladder,
-    tick,
-)
+from flowsim_app.viewer.auto_quality import DOWN_WITHIN, HOLD, SAMPLE_EVERY, AutoQuality, tick
 from flowsim_core import Guard, Simulation, load_scene
 from flowsim_core.stability import safe_bounds
 

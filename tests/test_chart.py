@@ -179,6 +179,54 @@ def test_a_point_replaces_the_default_only_with_room_for_the_noise_floor():
     assert t["default_is_cheapest"] and t["cheapest_error"] == 0.071
 
 
+def test_chart_csv_reads_back_as_the_rows_it_was_written_from(tmp_path):
+    from flowsim_app.chart.table import read_csv, write_csv
+
+    rows = [_row("default", 1.25e-4, 0.058, 15.6, default=True), {**_row("dt", 5e-4, math.nan, 2.0), "status": "blew up: x"}]
+    for row in rows:
+        row.update(spacing=0.005, particles=3200.0, pareto=row["default"], order="")
+    write_csv(rows, tmp_path / "chart.csv")
+    back = read_csv(tmp_path / "chart.csv")
+    assert [r["study"] for r in back] == ["default", "dt"] and back[0]["default"] is True and back[1]["default"] is False
+    for key in ("dt", "spacing", "particles", "error", "cost"):  # written to 6 significant digits
+        assert back[0][key] == pytest.approx(rows[0][key], rel=1e-6)
+    assert math.isnan(back[1]["error"]) and back[1]["status"] == "blew up: x" and back[0]["overrides"] == "water.dt=0.000125"
+
+
+def test_a_replot_draws_and_writes_the_auto_ladder_the_viewer_builds_from_the_same_chart(tmp_path, capsys):
+    """The quick chart's dam-break-3d rows, replotted: ladder.csv holds the rungs the viewer's auto
+    level builds from docs/chart (app/chart/ladder.build_ladder), and targets.csv says where it starts."""
+    from flowsim_app.chart.ladder import build_ladder, docs_root, start_rung
+
+    lines = (docs_root() / "chart" / "chart.csv").read_text().splitlines(keepends=True)
+    mine = [line for k, line in enumerate(lines) if k == 0 or line.startswith("dam-break-3d,")]
+    (tmp_path / "chart.csv").write_text("".join(mine))
+    before = (tmp_path / "chart.csv").read_bytes()
+    assert main(["chart", "--replot", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "chart.csv").read_bytes() == before  # nothing run, nothing rewritten
+    assert (tmp_path / "chart.png").stat().st_size > 10_000
+    viewer = build_ladder("dam-break-3d")
+    with open(tmp_path / "ladder.csv", newline="") as f:
+        rungs = list(csv.DictReader(f))
+    assert len(viewer) >= 3 and [r["overrides"] for r in rungs] == [" ".join(r.overrides) for r in viewer]
+    for written, rung in zip(rungs, viewer):
+        assert float(written["cost"]) == pytest.approx(rung.cost, rel=1e-5)
+        assert (written["error"] == "") == (rung.error is None)
+        # the dam break's target: the front within 10 % of Martin & Moyce (targets.py)
+        assert written["within_target"] == str(rung.error <= 0.10)
+    assert [r["start"] for r in rungs].index("True") == start_rung(viewer)
+    with open(tmp_path / "targets.csv", newline="") as f:
+        (target,) = list(csv.DictReader(f))
+    start = viewer[start_rung(viewer)]
+    assert target["auto_rungs"] == str(len(viewer))
+    assert target["auto_start"] == f"rung {start_rung(viewer)}: {start.label()}"
+    assert float(target["auto_start_cost"]) == pytest.approx(start.cost, rel=1e-9)
+    assert main(["chart", "--replot", "--out", str(tmp_path / "nothing")]) == 2  # no chart.csv there
+    assert "cannot read the chart" in capsys.readouterr().err
+    assert main(["chart", "--replot", "--scene", "dam-break-3d", "--out", str(tmp_path)]) == 2
+    assert "--replot redraws" in capsys.readouterr().err
+
+
 # --------------------------------------------------------------------------------------------------
 # 3D smoke: a vortex ring against the thin-ring formula, its field's divergence, a 3D scene's
 # ledger and density grids

@@ -1,6 +1,8 @@
 """chart.png: one panel per measure, error (log) against cost (log), one colour per water method or
 smoke integrator, one marker per scene, each scene's shipped default a large star (its draft level a
-ring, its accurate level, where charted, a ringed square), its Pareto front a dashed line, each
+ring, its accurate level, where charted, a ringed square), the auto level's rungs (ladder.py) where
+their expected error and cost are known, grey diamonds joined up the ladder (its start rung ringed),
+its Pareto front a dashed line, each
 series' noise floor (where a measure has one) a dotted line, failed points a red cross on the
 panel's top edge and a count in its corner. An error of exactly 0 (a
 conserved count) is drawn on the floor."""
@@ -14,7 +16,9 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
 
+from .ladder import start_rung
 from .table import MEASURES, noise_floors
+from .targets import TARGETS
 
 ZERO = 1e-17  # where an exact 0 is drawn on a log axis
 COLOURS = {"paper": "#1f77b4", "pbf": "#ff7f0e", "extrapolated": "#2ca02c", "midpoint": "#d62728", "fire": "#9467bd",
@@ -29,7 +33,8 @@ def series(row: dict) -> str:
     return row["method"] or row["integrator"] or "fire"
 
 
-def draw(rows: list[dict], orders: dict, path, note: str = "") -> None:
+def draw(rows: list[dict], orders: dict, path, note: str = "", ladders: dict | None = None) -> None:
+    """chart.png at `path`; `ladders`: each scene's auto ladder (ladder.chart_ladders)."""
     measures = [m for m in MEASURES if any(r["measure"] == m.name for r in rows)]
     cols = min(len(measures), 3) or 1
     nrows = math.ceil((len(measures) + 1) / cols)  # one cell more: the legend
@@ -40,6 +45,9 @@ def draw(rows: list[dict], orders: dict, path, note: str = "") -> None:
     floors = noise_floors(rows)
     for ax, m in zip(axes, measures):
         _panel(ax, m, [r for r in rows if r["measure"] == m.name], marker, floors, orders)
+        for scene, ladder in (ladders or {}).items():
+            if scene in TARGETS and TARGETS[scene].measure == m.name:
+                _rungs(ax, ladder)
     for ax in axes[len(measures):]:
         ax.axis("off")
     _legend(axes[len(measures)], rows, marker)
@@ -98,6 +106,21 @@ def _panel(ax, m, rows, marker, floors, orders) -> None:
     ax.grid(True, which="major", alpha=0.3)
 
 
+def _rungs(ax, ladder) -> None:
+    """The rungs with an expected error and cost, cheapest first, joined; the start rung ringed."""
+    known = [(k, r) for k, r in enumerate(ladder) if r.error is not None and r.cost is not None]
+    if not known:
+        return
+    xs = [r.cost for _, r in known]
+    ys = [max(r.error, ZERO) for _, r in known]
+    ax.plot(xs, ys, color="grey", linewidth=0.9, marker="d", markersize=6, markerfacecolor="lightgrey",
+            markeredgecolor="dimgrey", zorder=3)
+    start = ladder[start_rung(ladder)]
+    if start.error is not None and start.cost is not None:
+        ax.scatter(start.cost, max(start.error, ZERO), marker="o", s=220, facecolors="none", edgecolors="dimgrey",
+                   linewidths=1.4, linestyle="--", zorder=3)
+
+
 def _span_a_decade(ax) -> None:
     """At least one decade on each axis, labelled at 1, 2 and 5 times its powers of ten where it
     spans under three decades, else at the powers alone (matplotlib labels every minor tick of a
@@ -128,6 +151,8 @@ def _legend(ax, rows, marker) -> None:
                label="the scene's shipped default"),
         *(Line2D([], [], linestyle="none", marker=m, markersize=10, markerfacecolor="none", markeredgecolor="black",
                  markeredgewidth=1.6, label=f"its {level} quality level") for level, m in LEVEL_MARKERS.items()),
+        Line2D([], [], color="grey", marker="d", markerfacecolor="lightgrey", markeredgecolor="dimgrey",
+               label="auto level's rungs, expected (its start ringed)"),
         Line2D([], [], color="black", linestyle="--", label="Pareto front (per scene)"),
         Line2D([], [], linestyle="none", marker="o", markerfacecolor="none", markeredgecolor="grey",
                label="fine run's twin, other seed"),

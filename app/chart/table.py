@@ -13,6 +13,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from flowsim_core import ParamError
 from flowsim_core.validation import fit_order, relative_l2
 
 
@@ -80,6 +81,7 @@ MEASURES = (
 
 COLUMNS = ["scene", "measure", "method", "integrator", "study", "default", "spacing", "particles", "dt", "dt/bound", "R/h",
            "error", "cost", "order", "pareto", "status"]
+TEXT_COLUMNS = {"scene", "measure", "method", "integrator", "study", "status", "overrides"}
 RENAMED = {"spacing_m": "spacing", "dt_over_bound": "dt/bound", "R_over_h": "R/h"}
 NOT_RAW = {"field", "field_shape", "estimate", "failed", "fn", "scene", "method", "integrator", "study", "default", "plane",
            "dt_bound"}
@@ -181,6 +183,41 @@ def write_csv(rows: list[dict], path) -> None:
         writer.writeheader()
         for row in sorted(rows, key=lambda r: (r["scene"], r["measure"], r["method"], r["integrator"], r["study"], r["dt"])):
             writer.writerow({k: _cell(row.get(k, "")) for k in columns})
+
+
+def read_csv(path) -> list[dict]:
+    """chart.csv's rows as `build_rows` made them: numbers as floats (NaN for none), True and False
+    as booleans, the rest as text. A missing or foreign file is bad input."""
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError as exc:
+        raise ParamError(f"{path}: cannot read the chart ({exc.strerror or exc})") from None
+    if rows and not set(COLUMNS) <= set(rows[0]):
+        raise ParamError(f"{path}: not a chart.csv (its columns lack {sorted(set(COLUMNS) - set(rows[0]))})")
+    return [{k: _value(k, v) for k, v in row.items()} for row in rows]
+
+
+def _value(key: str, text: str):
+    if text in ("True", "False"):
+        return text == "True"
+    if key in TEXT_COLUMNS:
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan if key in ("error", "cost") else text
+
+
+def orders_of(rows: list[dict]) -> dict:
+    """fit_orders' result read back from the rows' `order` column."""
+    orders: dict = {}
+    for row in rows:
+        if row["measure"] == "self-convergence" and finite(row["order"]):
+            axis = {"conv-dt": "dt", "conv-h": "h"}.get(row["study"])
+            if axis:
+                orders.setdefault((row["scene"], row["method"]), {})[axis] = row["order"]
+    return orders
 
 
 def _cell(value):

@@ -111,11 +111,15 @@ def _label(row: dict | None) -> str:
     return f"{row['study']} {row['method'] or row['integrator']} dt={row['dt']:.3g}"
 
 
-def write_targets(rows: list[dict], path) -> list[dict]:
-    """targets.csv at `path`; returns its rows (defaults_against_targets)."""
+def write_targets(rows: list[dict], path, extra: dict[str, dict] | None = None) -> list[dict]:
+    """targets.csv at `path`; returns its rows (defaults_against_targets), each with the columns
+    `extra` gives its scene (the auto level's start, ladder.start_columns)."""
     table = defaults_against_targets(rows)
+    for row in table:
+        row.update((extra or {}).get(row["scene"], {}))
     with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(table[0]) if table else ["scene"])
+        columns = list(dict.fromkeys(k for row in table for k in row)) or ["scene"]
+        writer = csv.DictWriter(f, fieldnames=columns, restval="")
         writer.writeheader()
         writer.writerows(table)
     return table

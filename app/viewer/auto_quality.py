@@ -1,27 +1,6 @@
-"""The viewer's `auto` quality level: a ladder of settings from the chart, and a controller that moves
-along it to the most accurate rung that keeps up with real time. No viser here.
-
-The ladder (`build_ladder`), per scene, is built from measured points, never picked by hand:
-  anchors  the scene's own quality levels (draft, balanced, accurate) and the chart's points of the
-           scene (docs/chart*/chart.csv, the rows of its target's measure, app/chart/targets.py)
-           inside the safe region (stability.safe_bounds), each with its method, spacing h, dt as a
-           share of its stability bound, and where charted its error and cost (wall s per
-           simulated s);
-  rungs    for each method, spacings in equal steps of at most 2^(1/4) from the scene's coarsest
-           anchor to its balanced spacing; each rung is the method's nearest anchor (the cheapest
-           of those at one spacing) moved to that spacing as the chart moves a point
-           (validation.refined_overrides: alpha, R, the reach and the budget with h), at the
-           share of the bound interpolated (log share against log h) between the method's anchors
-           round it, cut to the safe bound; the anchors are rungs too.
-  cost     N / dt (particle-steps per simulated second, N ~ h^-D: so h^-(D+1) under CFL) times the
-           method's measured cost per particle-step (interpolated in log against log h between its
-           charted anchors, the nearest one's outside them); a method with no charted cost has
-           none, and where no method has one the ladder is ordered by N / dt alone;
-  error    the anchor's own where the rung is one; between two charted spacings of the method,
-           interpolated in log error against log h; elsewhere unknown. Where errors are known the
-           ladder keeps the rungs with a known one and drops every rung whose error is not below
-           ERROR_STEP times a cheaper rung's (the front of cost against error, less the charts'
-           noise); where none is known, all, by cost.
+"""The viewer's `auto` quality level: a controller that moves along the scene's ladder of settings
+(app/chart/ladder.py, built from the chart) to the most accurate rung that keeps up with real
+time. No viser here.
 
 The controller (`AutoQuality`) is fed real-time factor samples with their times (`observe`):
   down  when the median over the last DOWN_WINDOW s is under 1 (the host slowed: well within
@@ -44,319 +23,27 @@ it). A slider's change holds until the next rung change.
 
 from __future__ import annotations
 
-import csv
 import functools
-import io
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
-from flowsim_core import (
-    QUALITY_LEVELS,
-    ParamError,
-    RelayRefused,
-    lattice_count,
-    load_scene,
-    quality_overrides,
-    relay_water,
-    safe_bounds,
-    scene_bounds,
-)
-from flowsim_core.validation import refined_overrides, water_method
+from flowsim_core import QUALITY_LEVELS, ParamError, RelayRefused, load_scene, relay_water
 
-from ..chart.targets import TARGETS
+from ..chart.ladder import HEADROOM, Rung, build_ladder, start_rung
 from .bounds import rtf_text
 
 AUTO = "auto"
 VIEWER_QUALITY_LEVELS = (AUTO, *QUALITY_LEVELS)  # the viewer's Quality control; a headless run has no auto
-RUNG_RATIO = 2 ** 0.25  # the largest spacing step between rungs
-HEADROOM = 1.15  # step up only where the next rung is predicted to run at this many times real time
 HOLD = 10.0  # s: at most one change in this long
 DOWN_WINDOW = 1.5  # s of samples whose median under 1 steps down
 DOWN_WITHIN = 3.0  # s: the longest a slowdown may go unanswered once the hold is over
 UP_WINDOW = 5.0  # s of samples a step up is judged on
 SETTLE = 1.0  # s after a change whose samples are not counted
 SAMPLE_EVERY = 0.25  # s between the loop's real-time factor samples
-# a dearer rung must cut the error below this share of the best cheaper one's: closer is the charts'
-# noise (dam-break-3d's accurate level read 4.6-4.9 % over five dt twins)
-ERROR_STEP = 0.95
 RESTART_WAIT = 30.0  # s: a restart asked for that has not come by then is given up
-CHART_FILES = ("chart/chart.csv", "chart-scenes/chart.csv", "chart-smoke/chart.csv")  # under docs/
-CHARTED_STUDIES = {"default", "draft", "accurate", "dt", "spacing", "radius", "count"}  # not the fine runs
-
-
-def docs_root():
-    """Where the chart's files are (a Traversable): docs/, installed as the package
-    `flowsim_assets.charts` (pyproject.toml), so that an installed copy builds the same ladder; an
-    editable install maps only top-level packages, so there it is the checkout's docs/ itself."""
-    try:
-        return resources.files("flowsim_assets.charts")
-    except ModuleNotFoundError:
-        return Path(__file__).resolve().parents[2] / "docs"
-
-
-@dataclass(frozen=True)
-class Anchor:
-    """A measured setting of the scene: one of its levels or a chart point."""
-
-    label: str
-    overrides: tuple[str, ...]  # on top of the scene file and the command line's overrides
-    method: str
-    spacing: float | None  # m (None: no water)
-    dt: float
-    share: float  # dt / the stability bound (stability.scene_bounds), as the chart's dt/bound
-    particles: float
-    error: float | None = None
-    cost: float | None = None  # wall s per simulated s, as charted
-
-
-@dataclass(frozen=True)
-class Rung:
-    """One setting of the ladder and what is expected of it."""
-
-    overrides: tuple[str, ...]
-    method: str
-    spacing: float | None
-    dt: float
-    work: float  # particle-steps per simulated second (N / dt)
-    error: float | None  # expected, against the scene's target measure
-    cost: float | None  # expected wall s per simulated s, on the chart's machine
-    basis: str  # where the rung comes from
-
-    @property
-    def key(self) -> float:
-        """What orders the ladder and predicts the next rung's speed: the cost, else the work."""
-        return self.cost if self.cost is not None else self.work
-
-    def label(self) -> str:
-        method = "PBF" if self.method == "pbf" else self.method
-        if self.spacing is None:
-            return f"{method}, dt = {1e3 * self.dt:.3g} ms"
-        return f"{method}, h = {100 * self.spacing:.3g} cm, dt = {1e3 * self.dt:.3g} ms"
-
-
-# -- the ladder ------------------------------------------------------------------------------------
-
-
-def chart_rows(name: str, root=None) -> list[dict]:
-    """The chart's rows of scene `name`, from every chart file under docs/ (or `root`, a folder or
-    Traversable) that exists."""
-    root = docs_root() if root is None else root
-    rows = []
-    for rel in CHART_FILES:
-        path = root
-        for part in rel.split("/"):
-            path = path.joinpath(part)
-        if path.is_file():
-            rows += [r for r in csv.DictReader(io.StringIO(path.read_text())) if r.get("scene") == name]
-    return rows
-
-
-def _number(text) -> float | None:
-    try:
-        x = float(text)
-    except (TypeError, ValueError):
-        return None
-    return x if math.isfinite(x) else None
-
-
-def _share(scene) -> float:
-    return scene.water.dt / scene_bounds(scene).dt_bound if scene.water is not None else 1.0
-
-
-def _particles(scene) -> float:
-    water = scene.water
-    return float(sum(lattice_count(b, water.spacing) for b in water.blocks) or 1) if water is not None else 1.0
-
-
-def _anchor(name: str, user: tuple[str, ...], label: str, overrides: tuple[str, ...], row: dict | None) -> Anchor:
-    scene = load_scene(name, [*overrides, *user])
-    water = scene.water
-    particles = _number(row.get("particles")) if row else None
-    smoke = scene.models_params.get("smoke")
-    method = water_method(scene) if water else getattr(smoke, "integrator", "")  # smoke: its integrator
-    return Anchor(label=label, overrides=tuple(overrides), method=method,
-                  spacing=water.spacing if water else None, dt=water.dt if water else scene.dt, share=_share(scene),
-                  particles=particles or _particles(scene), error=_number(row.get("error")) if row else None,
-                  cost=_number(row.get("cost")) if row else None)
-
-
-def anchors(name: str, user: tuple[str, ...] = (), rows: list[dict] | None = None) -> list[Anchor]:
-    """The scene's levels and its charted points inside the safe region (module docstring)."""
-    raw = load_scene(name, list(user)).raw
-    scene_name = raw["scene"]["name"]
-    rows = chart_rows(scene_name) if rows is None else rows
-    target = TARGETS.get(scene_name)
-    measured = [r for r in rows if target is None or r.get("measure") == target.measure]
-    measured = [r for r in measured if not r.get("status") and r.get("study") in CHARTED_STUDIES]
-    out, used = [], set()
-    for level in QUALITY_LEVELS:
-        overrides = quality_overrides(raw, level)
-        row = next((r for r in measured if r.get("overrides", "") == " ".join(overrides)), None)
-        out.append(_anchor(name, user, level, overrides, row))
-        used.add(" ".join(overrides))
-    for row in measured:
-        text = row.get("overrides", "")
-        if text in used or any(c in text for c in "[]\""):  # a level, or a value split by the csv's spaces
-            continue
-        used.add(text)
-        try:
-            a = _anchor(name, user, f"chart: {row.get('study')} {row.get('method')}", tuple(text.split()), row)
-            if safe_bounds(load_scene(name, [*a.overrides, *user])).margin >= 1.0:
-                out.append(a)
-        except ParamError:
-            continue  # a point of an older chart that the scene no longer loads with
-    return out
-
-
-def _spacings(coarsest: float, finest: float) -> list[float]:
-    if coarsest <= finest * (1 + 1e-9):
-        return [finest]
-    n = math.ceil(math.log(coarsest / finest) / math.log(RUNG_RATIO) - 1e-9)
-    return [finest * (coarsest / finest) ** (k / n) for k in range(n + 1)]
-
-
-def _merged(overrides) -> tuple[str, ...]:
-    """Overrides with each key once, its last value (as load_scene would apply them)."""
-    last = {}
-    for item in overrides:
-        last.pop(item.partition("=")[0], None)
-        last[item.partition("=")[0]] = item
-    return tuple(last.values())
-
-
-def _share_at(own: list[Anchor], spacing: float) -> float:
-    """dt's share of the bound at `spacing`: interpolated in log share against log h between the
-    method's two anchors round it (the cheapest at each spacing), else the nearest anchor's."""
-    by_spacing: dict[float, float] = {}
-    for a in sorted(own, key=lambda a: a.particles / a.dt):
-        by_spacing.setdefault(a.spacing, a.share)
-    points = sorted(by_spacing.items())
-    for (h0, s0), (h1, s1) in zip(points, points[1:]):
-        if h0 <= spacing <= h1:
-            t = math.log(spacing / h0) / math.log(h1 / h0)
-            return math.exp((1 - t) * math.log(s0) + t * math.log(s1))
-    return min(points, key=lambda p: abs(math.log(spacing / p[0])))[1]
-
-
-def _moved(name: str, user: tuple[str, ...], base: Anchor, spacing: float, share: float) -> tuple[str, ...] | None:
-    """The overrides that put anchor `base` at `spacing`, at `share` of the bound there (cut to
-    the safe bound); None where the scene refuses them."""
-    try:
-        scene = load_scene(name, [*base.overrides, *user])
-        factor = spacing / base.spacing
-        moved = refined_overrides(scene, spacing=factor)
-        at = load_scene(name, [*base.overrides, *moved, *user])
-        dt = min(share * scene_bounds(at).dt_bound, safe_bounds(at).dt_bound)
-        dt = float(f"{dt:.4g}")
-        overrides = _merged((*base.overrides, *refined_overrides(scene, spacing=factor, dt=dt)))
-        if safe_bounds(load_scene(name, [*overrides, *user])).margin < 1.0:
-            return None
-        return overrides
-    except ParamError:
-        return None
-
-
-def _interpolated(points: list[tuple[float, float]], spacing: float) -> float | None:
-    """log y against log h between the two charted spacings round `spacing` (None outside)."""
-    points = sorted(points)
-    for (h0, e0), (h1, e1) in zip(points, points[1:]):
-        if h0 <= spacing <= h1 and h1 > h0 and e0 > 0 and e1 > 0:
-            t = math.log(spacing / h0) / math.log(h1 / h0)
-            return math.exp((1 - t) * math.log(e0) + t * math.log(e1))
-    return next((e for h, e in points if abs(math.log(h / spacing)) < 1e-9), None)
-
-
-def build_ladder(name: str, user: tuple[str, ...] = (), rows: list[dict] | None = None) -> list[Rung]:
-    """The scene's ladder, cheapest rung first (module docstring)."""
-    found = anchors(name, tuple(user), rows)
-    scene = load_scene(name, list(user))
-    dim = scene.dimension
-    per_work = {}  # method -> [(h, measured cost per particle-step)], the cheapest anchor's at each h
-    for method in {a.method for a in found}:
-        points: dict = {}
-        for a in sorted(found, key=lambda a: a.particles / a.dt):
-            if a.method == method and a.cost is not None:
-                points.setdefault(a.spacing, a.cost / (a.particles / a.dt))
-        per_work[method] = list(points.items())
-
-    def cost_of(method: str, spacing, work: float) -> float | None:
-        points = per_work[method]
-        if not points:
-            return None
-        if spacing is None or len(points) == 1:
-            return work * points[0][1]
-        k = _interpolated(points, spacing)
-        if k is None:  # outside the charted spacings: the nearest one's cost per particle-step
-            k = min(points, key=lambda p: abs(math.log(spacing / p[0])))[1]
-        return work * k
-
-    candidates: list[Rung] = []
-    for a in found:
-        work = a.particles / a.dt
-        cost = a.cost if a.cost is not None else cost_of(a.method, a.spacing, work)
-        candidates.append(Rung(a.overrides, a.method, a.spacing, a.dt, work, a.error, cost, a.label))
-    if scene.water is not None:
-        coarsest = max(a.spacing for a in found)
-        for method in sorted({a.method for a in found}):
-            own = [a for a in found if a.method == method]
-            errors = {}
-            for a in sorted(own, key=lambda a: a.cost if a.cost is not None else a.particles / a.dt):
-                if a.error is not None:
-                    errors.setdefault(a.spacing, a.error)  # the cheapest anchor's at each spacing
-            for h in _spacings(coarsest, scene.water.spacing):
-                if any(abs(math.log(h / a.spacing)) < 1e-6 for a in own):
-                    continue  # the anchor is its own rung
-                base = min(own, key=lambda a: (round(abs(math.log(h / a.spacing)), 6),
-                                               a.cost if a.cost is not None else a.particles / a.dt))
-                overrides = _moved(name, tuple(user), base, h, _share_at(own, h))
-                if overrides is None:
-                    continue
-                at = load_scene(name, [*overrides, *user])
-                work = base.particles * (base.spacing / h) ** dim / at.water.dt
-                candidates.append(Rung(overrides, method, h, at.water.dt, work,
-                                       _interpolated(list(errors.items()), h), cost_of(method, h, work),
-                                       f"{base.label} at h x {h / base.spacing:.3g}"))
-    return _front(candidates)
-
-
-def _front(candidates: list[Rung]) -> list[Rung]:
-    costed = [r for r in candidates if r.cost is not None]
-    pool = costed if costed else candidates
-    if any(r.error is not None for r in pool):
-        pool = [r for r in pool if r.error is not None]
-    pool = sorted(pool, key=lambda r: (r.key, r.error if r.error is not None else 0.0))
-    ladder: list[Rung] = []
-    for r in pool:
-        if ladder and abs(r.key - ladder[-1].key) <= 1e-9 * r.key and r.overrides == ladder[-1].overrides:
-            continue
-        known = [x.error for x in ladder if x.error is not None]
-        if r.error is not None and known and r.error >= ERROR_STEP * min(known):
-            continue  # a cheaper rung is as accurate, to within the chart's noise
-        ladder.append(r)
-    return ladder
-
-
-def start_rung(ladder: list[Rung]) -> int:
-    """Where auto starts: the most accurate rung the chart puts at HEADROOM times real time or
-    better, else the cheapest (the controller climbs from there)."""
-    fits = [k for k, r in enumerate(ladder) if r.cost is not None and r.cost * HEADROOM <= 1.0]
-    return fits[-1] if fits else 0
-
-
-def ladder_table(ladder: list[Rung]) -> str:
-    """The ladder as lines of text (the report, `python -m flowsim_app.viewer.auto_quality NAME`)."""
-    lines = [f"{'rung':>4}  {'method':12} {'h (m)':>8} {'dt (s)':>9} {'N/dt (1/s)':>11} {'cost':>8} {'error':>7}  basis"]
-    for k, r in enumerate(ladder):
-        cost = f"{r.cost:8.3g}" if r.cost is not None else f"{'-':>8}"
-        error = f"{100 * r.error:6.2f}%" if r.error is not None else f"{'-':>7}"
-        h = f"{r.spacing:8.4g}" if r.spacing is not None else f"{'-':>8}"
-        lines.append(f"{k:>4}  {r.method:12} {h} {r.dt:9.3g} {r.work:11.4g} {cost} {error}  {r.basis}")
-    return "\n".join(lines)
 
 
 # -- the controller --------------------------------------------------------------------------------
@@ -567,20 +254,3 @@ def panel_text(session) -> str | None:
     """The Live panel's line for the auto level (None: a fixed level)."""
     auto = getattr(session, "auto_quality", None) if session is not None else None
     return None if auto is None else auto.controller.text()
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Print the ladder of each scene named (the report's tables)."""
-    import sys
-
-    for name in (argv if argv is not None else sys.argv[1:]) or ["stream-3d", "dam-break-3d"]:
-        ladder = build_ladder(name)
-        print(f"{name}: {len(ladder)} rungs, auto starts at rung {start_rung(ladder)}")
-        print(ladder_table(ladder))
-        for k, r in enumerate(ladder):
-            print(f"  {k}: {' '.join(r.overrides) or '(the scene as written)'}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -7,6 +7,7 @@ the modules they hold to, rather than one test file per module.
 
 import io
 import json
+import math
 import re
 import struct
 from pathlib import Path
@@ -20,6 +21,7 @@ from flowsim_core import obstacles as ob
 # internal on purpose: the fast winding number is checked on the hierarchy itself, before any grid
 from flowsim_core.obstacles.bvh import _BVH
 from flowsim_core.obstacles.face_count import count_faces
+from flowsim_core.obstacles.grid import DistanceGrid
 
 MESHES = Path(__file__).resolve().parents[1] / "assets" / "meshes"
 
@@ -566,7 +568,7 @@ def test_the_calling_threads_collision_kernel_is_the_parallel_one():
     runs = []
     for kernel in (collide_kernel, collide_kernel_serial):
         x1, vk, hit, clearance = x0 + v, v.copy(), np.zeros(len(x0), np.int8), np.full(len(x0), -1.0)
-        kernel(*s._packed(), x0, x1, vk, skin, 0.5, skin / 8, 3, hit, clearance)
+        kernel(*s._packed(), x0, x1, vk, skin, 0.5, skin / 8, 3, hit, clearance, s.lipschitz)
         runs.append((x1, vk, hit, clearance))
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
@@ -598,7 +600,7 @@ x_new = x_old + [[0.0, 0.6, 0.0]]
 v = np.array([[0.0, 0.6, 0.0]])
 hit = np.zeros(1, np.int8)
 collide_kernel(*s._packed(), x_old, x_new, v, s.min_skin if s.min_skin > skin else skin, 1.0, 0.0, 3, hit,
-               np.full(1, -1.0))
+               np.full(1, -1.0), s.lipschitz)
 assert hit[0] == TRACE_LOST and (x_new == x_old).all() and (v == 0).all(), (hit, x_new, v)
 print("ok")
 """
@@ -610,3 +612,27 @@ def test_an_untraceable_path_ends_at_its_start_at_rest_in_bounded_time():
 
     result = subprocess.run([sys.executable, "-c", UNTRACEABLE], capture_output=True, text=True, timeout=180)
     assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr[-2000:]
+
+
+def test_the_fields_lipschitz_bound_holds_between_any_two_points_and_is_tight_on_a_linear_grid():
+    """The sphere tracing steps (d - skin) / L and a particle skips the field while its move is
+    within (d - skin) / L (field.py): L must bound |d(p) - d(q)| / |p - q| everywhere, in the grid
+    boxes and beyond them."""
+    s = three_rocks()
+    lip = s.lipschitz
+    assert 1.0 < lip < math.sqrt(3) + 1.0  # tighter than the bound any grid obeys
+    rng = np.random.default_rng(11)
+    p = rng.uniform(-1.2, 1.2, (200_000, 3))
+    q = p + rng.normal(size=p.shape) * rng.uniform(1e-4, 0.05, (len(p), 1))
+    ratio = np.abs(s.signed_distance(p) - s.signed_distance(q)) / np.linalg.norm(p - q, axis=1)
+    assert ratio.max() <= lip * (1 + 1e-9) and ratio.max() > 0.9  # near 1: a distance field's own slope
+    # a grid of x + y + z (cell units) has |grad| = sqrt(3) in every cell and beyond every face
+    # (sqrt(2 + 1)): the bound is that, and a step along the diagonal reaches it
+    n = np.arange(6.0)
+    grid = DistanceGrid(values=0.1 * (n[:, None, None] + n[None, :, None] + n[None, None, :]), origin=np.zeros(3),
+                        spacing=0.1)
+    assert grid.lipschitz() == pytest.approx(math.sqrt(3), rel=1e-12)
+    linear = ob.ObstacleSet([ob.Obstacle(None, grid, 3)])
+    a, b = np.array([[0.1, 0.1, 0.1]]), np.array([[0.3, 0.3, 0.3]])
+    slope = abs(linear.signed_distance(b)[0] - linear.signed_distance(a)[0]) / np.linalg.norm(b - a)
+    assert slope == pytest.approx(grid.lipschitz(), rel=1e-9)

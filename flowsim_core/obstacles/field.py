@@ -6,8 +6,8 @@ shape, and each obstacle's grid geometry and world pose. A pose change rebuilds 
 table only, never a grid.
 
 Collision (`ObstacleSet.collide`), after x_new = x_old + v dt: each particle's segment is
-sphere-traced against the interpolated field (step (d - skin)/L with L = sqrt(D) + 1, the field's
-Lipschitz bound, inside and outside the grid, never below skin/8), so no thin feature is skipped
+sphere-traced against the interpolated field (step (d - skin)/L with L the field's Lipschitz bound
+inside and outside the grid, DistanceGrid.lipschitz, never below skin/8), so no thin feature is skipped
 at any speed; the first crossing of d = skin is bisected, the normal is the normalised gradient of
 the interpolant, the normal parts of v and of the remaining path are flipped and scaled by the
 restitution e, and the reflected remainder is traced again (MAX_BOUNCES). A particle still
@@ -414,7 +414,7 @@ def _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step
 
 
 @numba.njit(parallel=True, **JIT)
-def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance):
+def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip):
     """Rule (d), reflection at obstacles, in place on x_new and v (N, D); hit[i] = 1 if i hit,
     TRACE_LOST if its path could not be traced (it is then put back at x_old, at rest).
 
@@ -424,15 +424,13 @@ def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step,
     clear without reading a grid or a pose: repeated calls on small moves (PBF's iterations, the
     next step's) touch only the particles near a surface. Far from the grid boxes the clearance is
     the box distance less the skin (the field is at least the box distance, which is 1-Lipschitz);
-    near a surface, (d - skin) / lip (the field is lip-Lipschitz)."""
-    lip = math.sqrt(x_old.shape[1]) + 1.0
+    near a surface, (d - skin) / lip (lip: a Lipschitz bound of the field, DistanceGrid.lipschitz)."""
     for i in numba.prange(x_old.shape[0]):
         _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip)
 
 
 @numba.njit(**JIT)
-def collide_kernel_serial(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance):
+def collide_kernel_serial(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip):
     """collide_kernel on the calling thread, for a few particles (jit.SERIAL_BELOW)."""
-    lip = math.sqrt(x_old.shape[1]) + 1.0
     for i in range(x_old.shape[0]):
         _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip)

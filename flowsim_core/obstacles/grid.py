@@ -83,6 +83,39 @@ class DistanceGrid:
     def dimension(self) -> int:
         return self.values.ndim
 
+    def lipschitz(self) -> float:
+        """A Lipschitz bound of the interpolated field (field.py: multilinear in each cell,
+        continued outside the box as the nearest box point's value plus the distance to it).
+
+        In a cell the interpolant's derivative along an axis is a blend of the differences along
+        that axis' edges, so |grad| <= sqrt(sum over axes of (the cell's largest edge difference)^2)
+        / spacing; the field is continuous across cells, so the largest cell bound holds
+        everywhere inside. Outside, beyond a face, the field is the face's interpolant plus the
+        distance: |grad| <= sqrt(face bound^2 + 1), with the face bound over its tangential axes
+        alone (beyond an edge or a corner fewer axes remain, and the bound is lower). A distance
+        field's grid reads about 1.6 (a true distance is 1-Lipschitz; the cells across its kinks
+        read more), against the sqrt(D) + 1 that holds for any grid whose edges differ by at most
+        a spacing."""
+        v = self.values / self.spacing
+
+        def cell_bound(a: np.ndarray) -> float:
+            """max over cells of sqrt(sum over axes of the largest |edge difference|^2)."""
+            if a.ndim == 0 or min(a.shape) < 2:
+                return 0.0
+            total = np.zeros(tuple(n - 1 for n in a.shape))
+            for axis in range(a.ndim):
+                edges = np.abs(np.diff(a, axis=axis))
+                for other in range(a.ndim):  # an edge's largest over the cell's 2^(D-1) edges of that axis
+                    if other != axis:
+                        edges = np.maximum(np.take(edges, range(edges.shape[other] - 1), axis=other),
+                                           np.take(edges, range(1, edges.shape[other]), axis=other))
+                total += edges**2
+            return float(np.sqrt(total.max()))
+
+        inside = cell_bound(v)
+        faces = max(cell_bound(np.take(v, side, axis=axis)) for axis in range(v.ndim) for side in (0, -1))
+        return max(inside, math.sqrt(faces**2 + 1.0))
+
     @staticmethod
     def from_mesh(
         mesh: trimesh.Trimesh, dimension: int, spacing: float, margin: float, name: str = "<mesh>"

@@ -106,6 +106,7 @@ class Obstacle:
         self._ip[0, GRID_SHAPE] = shape
         self._fp[0, POSE_ORIGIN] = np.concatenate([grid.origin, np.zeros(3 - dimension)])
         self._fp[0, POSE_SPACING] = grid.spacing
+        self.lipschitz = grid.lipschitz()  # of its field, world per world (a pose rotates and scales both)
         self._tri_local: np.ndarray | None = None
         self.pose_version = 0
         self.set_pose(translate, rotate_deg, scale)
@@ -304,6 +305,11 @@ class ObstacleSet:
         return self._values, self._ip, self._fp
 
     @property
+    def lipschitz(self) -> float:
+        """A Lipschitz bound of the set's field: the min of fields is as Lipschitz as the worst."""
+        return max(1.0, *(o.lipschitz for o in self._obstacles))
+
+    @property
     def min_skin(self) -> float:
         return max((o.min_skin for o in self._obstacles), default=0.0)
 
@@ -372,6 +378,7 @@ class ObstacleSet:
             raise ValueError(f"clearance must be a float64 array of shape ({len(x_new)},)")
         hit = np.zeros(len(x_new), np.int8)
         kernel = collide_kernel if len(x_new) >= SERIAL_BELOW else collide_kernel_serial  # a few: no thread to wake
-        kernel(*self._packed(), x_old, x_new, v, skin, float(restitution), 0.125 * skin, MAX_BOUNCES, hit, clearance)
+        kernel(*self._packed(), x_old, x_new, v, skin, float(restitution), 0.125 * skin, MAX_BOUNCES, hit, clearance,
+               self.lipschitz)
         self.lost += int(np.count_nonzero(hit == TRACE_LOST))
         return hit

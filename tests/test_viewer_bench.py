@@ -2,6 +2,8 @@
 speaking viser's protocol count the frames and read the live panel (a short run: that frames
 arrive and the real-time factor is read, not how fast)."""
 
+import pytest
+
 from flowsim_app.bench.viewer import bench_stream
 
 
@@ -36,3 +38,12 @@ def test_against_headless_reports_both_real_time_factors_at_the_viewers_particle
     assert abs(result["headless_particles"] - result["particles"]) <= 0.05 * result["particles"]
     start, end = result["runs"][0]["sim_time_window"]
     assert end > start >= 0
+
+
+def test_against_headless_refuses_auto_which_has_no_one_level_to_run_headless(capsys):
+    from flowsim_app.bench.viewer import main
+
+    for argv in (["--against-headless"], ["--against-headless", "--quality", "auto"]):
+        with pytest.raises(SystemExit) as stop:
+            main(argv)
+        assert stop.value.code == 2 and "give --quality draft, balanced or accurate" in capsys.readouterr().err

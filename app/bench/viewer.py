@@ -226,7 +226,7 @@ def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int =
         held = [n for now, n in counts[0].particle_counts if start <= now <= end]
         return {
             "scene": scene,
-            "quality": quality or "balanced",
+            "quality": quality or "auto",  # the viewer's default
             "clients": clients,
             "seconds": seconds,
             "frames_per_s_median": statistics.median(rates) if rates else 0.0,
@@ -254,20 +254,22 @@ def bench_against_headless(scene: str = "stream-3d", seconds: float = 10.0, clie
     timed over the same simulated stretch (bench/scenes.py `headless_stretch`)."""
     from .scenes import headless_stretch
 
+    if quality in (None, "auto"):
+        raise ValueError("against headless needs a fixed level (draft, balanced or accurate): auto moves between rungs")
     rows = []
     for _ in range(repeats):
         shown = bench_stream(scene, seconds, clients, overrides=overrides, quality=quality, water_display=water_display)
         window = shown["sim_time_window"]
         if window is None or window[1] <= window[0]:
             raise RuntimeError(f"the viewer did not advance {scene} while timed: {shown['errors']}")
-        alone = headless_stretch(scene, window[0], window[1], overrides=overrides, quality=quality or "balanced")
+        alone = headless_stretch(scene, window[0], window[1], overrides=overrides, quality=quality)
         rows.append({"viewer": shown["real_time_factor_median"], "headless": alone["real_time_factor"],
                      "particles": shown["particles_timed_mean"], "headless_particles": alone["particles"],
                      "frames_per_s_min": shown["frames_per_s_min"], "sim_time_window": window})
     viewer_rtf = statistics.median(r["viewer"] for r in rows)
     headless_rtf = statistics.median(r["headless"] for r in rows)
     return {
-        "scene": scene, "quality": quality or "balanced", "water_display": water_display or "the viewer's default",
+        "scene": scene, "quality": quality, "water_display": water_display or "the viewer's default",
         "clients": clients, "seconds": seconds, "repeats": repeats,
         "real_time_factor_median": viewer_rtf,
         "headless_real_time_factor": headless_rtf,
@@ -304,11 +306,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="also run the scene headless at the viewer's particle count, alternating, and report the ratio")
     p.add_argument("--repeats", type=int, default=3, help="with --against-headless: viewer/headless pairs (medians)")
     p.add_argument("--full", action="store_true", help="stream-3d started with ~50k particles (FULL_STREAM)")
-    p.add_argument("--quality", default=None, choices=QUALITY_LEVELS, help="the viewer's quality level")
+    p.add_argument("--quality", default=None, choices=("auto", *QUALITY_LEVELS),
+                   help="the viewer's quality level (default: the viewer's, auto)")
     p.add_argument("--water-display", default=None, choices=("points", "surface", "both"),
                    help="3D water drawn as points, a surface or both (default: the viewer's)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
+    if args.against_headless and args.quality in (None, "auto"):
+        p.error("--against-headless compares one fixed level with itself headless: give --quality draft, balanced or "
+                "accurate (auto moves between rungs)")
     overrides = tuple(args.overrides) + (FULL_STREAM if args.full else ())
     if args.launch:
         result = bench_launch(args.scene, overrides=overrides, quality=args.quality)

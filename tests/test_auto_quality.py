@@ -3,11 +3,12 @@ ladders built from the chart, and a rung change applied to a running simulation.
 
 import math
 import threading
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from flowsim_app.chart.ladder import HEADROOM, RUNG_RATIO, Rung, build_ladder
+from flowsim_app.chart.ladder import HEADROOM, RUNG_RATIO, Rung, build_ladder, start_rung
 from flowsim_app.viewer import auto_quality as aq
 from flowsim_app.viewer.auto_quality import DOWN_WITHIN, HOLD, SAMPLE_EVERY, AutoQuality, tick
 from flowsim_core import Guard, Simulation, load_scene
@@ -53,6 +54,28 @@ def test_step_down_within_three_seconds_of_a_slowdown():
     assert changes[0][1] == 0
     assert slow_from < changes[0][0] <= slow_from + DOWN_WITHIN
     assert len(changes) == 1  # rung 0 runs at 1.0 / 0.5 * 0.5 = 1x: no lower to go, no reason to climb
+
+
+@pytest.mark.parametrize("host, steps_down", [(0.3, False), (0.7, True)])
+def test_no_step_down_onto_a_rung_outside_the_target_that_would_not_keep_up_either(host, steps_down):
+    # rung 0 misses the scene's accuracy target and costs half rung 1's: from rung 1 at 0.3x it
+    # would reach 0.6x (no real time for the accuracy it loses: stay), from 0.7x it would reach 1.4x
+    costs = [1.0, 2.0]
+    rungs = [replace(r, within_target=k == 1) for k, r in enumerate(ladder(costs))]
+    c = AutoQuality(rungs, 1)
+    changes = run(c, lambda t, k: 2.0 * host / costs[k], 40.0)
+    assert [k for _, k in changes] == ([0] if steps_down else [])
+    if not steps_down:
+        assert "misses the scene's accuracy target" in c.text()
+
+
+def test_dam_break_3d_starts_at_its_cheapest_rung_within_the_target():
+    # no rung of it keeps up on the chart's one core, and the paper's model at h = 1 cm and 0.84 cm
+    # is 16.7 % and 13.4 % from Martin & Moyce, outside the 10 % target: auto starts at the PBF draft
+    rungs = build_ladder("dam-break-3d")
+    k = start_rung(rungs)
+    assert rungs[k].method == "pbf" and rungs[k].within_target and rungs[k].error <= 0.10
+    assert all(r.within_target is False for r in rungs[:k])
 
 
 @pytest.mark.parametrize("next_cost, climbs", [(1.6, True), (1.8, False)])
@@ -161,11 +184,11 @@ def test_the_viewer_loop_runs_auto_and_applies_a_rung_live_then_restarts_for_a_m
     notes = Notes()
     lp = SimLoop(panels=Panels(), stream=Stream(), stop=threading.Event(), ready=threading.Event(), log=lambda m: None,
                  notify=notes, show_scene=lambda info: None, fps=30, playing=True, sim_threads=None, quality=aq.AUTO)
-    lp._do_swap(lp.make_session("dam-break-3d", 3, (), lp.quality))
+    lp._do_swap(lp.make_session("dam-break-3d", 3, (), lp.quality, rung=0))  # its cheapest rung, the paper's model
     s = lp.session
     ladder_ = s.auto_quality.controller.ladder
     assert lp.quality == s.info.quality == aq.AUTO
-    assert s.sim.scene.water.spacing == pytest.approx(ladder_[0].spacing)  # the chart puts no rung at 1.15x
+    assert s.sim.scene.water.spacing == pytest.approx(ladder_[0].spacing)
     assert aq.panel_text(s).startswith("auto: paper, h = 1 cm")
     t = 0.0
     while s.sim.scene.water.spacing == pytest.approx(ladder_[0].spacing) and t < 30.0:

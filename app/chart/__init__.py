@@ -19,7 +19,7 @@ from flowsim_core.validation import WARMUP_STEPS
 from ..sweep import executor_for, run_points
 from . import plan as planning
 from .table import build_rows, orders_of, read_csv, write_csv
-from .targets import TARGETS, tolerance, write_targets
+from .targets import write_targets
 
 COST_NOTE = ("cost: seconds per simulated second of the steps alone (1 / real-time factor) on one core: one numba thread "
              "per point, timed by its CPU clock (its wall time on a free core; the wall clock, swung by other work on "
@@ -61,7 +61,7 @@ def cmd_chart(args) -> int:
         rows, orders = build_rows(results)
         write_csv(rows, out / "chart.csv")
     ladders = chart_ladders(rows)
-    write_ladders(ladders, out / "ladder.csv", {s: tolerance(TARGETS[s], rows, s) for s in ladders if s in TARGETS})
+    write_ladders(ladders, out / "ladder.csv")
     targets = write_targets(rows, out / "targets.csv", start_columns(ladders))
     note = COST_NOTE.format(warmup=WARMUP_STEPS, workers=args.workers or 1, cores=os.cpu_count())
     draw(rows, orders, out / "chart.png", note, ladders)

@@ -31,7 +31,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 
@@ -94,6 +94,7 @@ class Rung:
     error: float | None  # expected, against the scene's target measure
     cost: float | None  # expected wall s per simulated s, on the chart's machine
     basis: str  # where the rung comes from
+    within_target: bool | None = None  # its error is within the scene's accuracy target (None: unknown)
 
     @property
     def key(self) -> float:
@@ -241,8 +242,9 @@ def _interpolated(points: list[tuple[float, float]], spacing: float) -> float | 
 
 def build_ladder(name: str, user: tuple[str, ...] = (), rows: list[dict] | None = None) -> list[Rung]:
     """The scene's ladder, cheapest rung first (module docstring)."""
-    found = anchors(name, tuple(user), rows)
     scene = load_scene(name, list(user))
+    rows = chart_rows(scene.name) if rows is None else rows
+    found = anchors(name, tuple(user), rows)
     dim = scene.dimension
     per_work = {}  # method -> [(h, measured cost per particle-step)], the cheapest anchor's at each h
     for method in {a.method for a in found}:
@@ -289,7 +291,22 @@ def build_ladder(name: str, user: tuple[str, ...] = (), rows: list[dict] | None 
                 candidates.append(Rung(overrides, method, h, at.water.dt, work,
                                        _interpolated(list(errors.items()), h), cost_of(method, h, work),
                                        f"{base.label} at h x {h / base.spacing:.3g}"))
-    return _front(candidates)
+    tol = _tolerance(scene.name, rows)
+    return [replace(r, within_target=None if r.error is None or tol is None else r.error <= tol)
+            for r in _front(candidates)]
+
+
+def _tolerance(scene_name: str, rows: list[dict]) -> float | None:
+    """The error the scene's target allows (targets.py), from its chart rows: a multiple of its
+    noise floor (the fine run's twin) where the target is one; None without a target or a floor."""
+    target = TARGETS.get(scene_name)
+    if target is None:
+        return None
+    if not target.of_noise:
+        return target.tolerance
+    floors = [_number(r.get("error")) for r in rows if r.get("study") == "noise" and r.get("measure") == target.measure]
+    floors = [f for f in floors if f is not None]
+    return target.tolerance * min(floors) if floors else None
 
 
 def _front(candidates: list[Rung]) -> list[Rung]:
@@ -311,9 +328,12 @@ def _front(candidates: list[Rung]) -> list[Rung]:
 
 def start_rung(ladder: list[Rung]) -> int:
     """Where auto starts: the most accurate rung the chart puts at HEADROOM times real time or
-    better, else the cheapest (the controller climbs from there)."""
+    better; else the cheapest not known to miss the scene's accuracy target (a rung outside it is
+    worth running only for real time), else the cheapest (the controller climbs from there)."""
     fits = [k for k, r in enumerate(ladder) if r.cost is not None and r.cost * HEADROOM <= 1.0]
-    return fits[-1] if fits else 0
+    if fits:
+        return fits[-1]
+    return next((k for k, r in enumerate(ladder) if r.within_target is not False), 0)
 
 
 def ladder_table(ladder: list[Rung]) -> str:
@@ -342,22 +362,20 @@ def chart_ladders(rows: list[dict]) -> dict[str, list[Rung]]:
     return out
 
 
-def write_ladders(ladders: dict[str, list[Rung]], path, tolerances: dict[str, float] | None = None) -> None:
+def write_ladders(ladders: dict[str, list[Rung]], path) -> None:
     """ladder.csv: one row per rung, cheapest first, `start` where auto starts; error and cost are
     what the ladder expects (measured at a charted point, interpolated between two, blank where
-    unknown); `within_target`: the error is within the scene's target (`tolerances`, targets.py;
-    blank where either is unknown). Auto runs rungs outside it where nothing within keeps up."""
-    tolerances = tolerances or {}
+    unknown); `within_target`: the error is within the scene's target (targets.py; blank where
+    either is unknown)."""
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(LADDER_COLUMNS)
         for scene, ladder in ladders.items():
             start = start_rung(ladder)
             for k, r in enumerate(ladder):
-                tol = tolerances.get(scene)
-                within = "" if r.error is None or tol is None or not math.isfinite(tol) else r.error <= tol
                 writer.writerow([scene, k, k == start, r.method, _cell(r.spacing), _cell(r.dt), _cell(r.work),
-                                 _cell(r.error), _cell(r.cost), within, r.basis, " ".join(r.overrides)])
+                                 _cell(r.error), _cell(r.cost), "" if r.within_target is None else r.within_target,
+                                 r.basis, " ".join(r.overrides)])
 
 
 def start_columns(ladders: dict[str, list[Rung]]) -> dict[str, dict]:

@@ -56,16 +56,18 @@ def test_step_down_within_three_seconds_of_a_slowdown():
     assert len(changes) == 1  # rung 0 runs at 1.0 / 0.5 * 0.5 = 1x: no lower to go, no reason to climb
 
 
-@pytest.mark.parametrize("host, steps_down", [(0.3, False), (0.7, True)])
-def test_no_step_down_onto_a_rung_outside_the_target_that_would_not_keep_up_either(host, steps_down):
-    # rung 0 misses the scene's accuracy target and costs half rung 1's: from rung 1 at 0.3x it
-    # would reach 0.6x (no real time for the accuracy it loses: stay), from 0.7x it would reach 1.4x
-    costs = [1.0, 2.0]
-    rungs = [replace(r, within_target=k == 1) for k, r in enumerate(ladder(costs))]
-    c = AutoQuality(rungs, 1)
+@pytest.mark.parametrize("cheapest_cost, host, changes_to", [(1.0, 0.3, []), (1.0, 0.7, [1]), (0.1, 0.3, [1, 0])])
+def test_no_step_down_onto_a_rung_outside_the_target_where_no_rung_would_keep_up(cheapest_cost, host, changes_to):
+    # rungs 0 and 1 miss the scene's accuracy target, rung 2 (cost 2) meets it; from rung 2 at
+    # `host` x real time rung 1 (cost 1.2) reads host x 2 / 1.2 and rung 0 host x 2 / cheapest_cost:
+    # at 0.3x neither keeps up with a rung 0 of cost 1 (stay: no real time for the accuracy lost);
+    # at 0.7x rung 1 does (1.17x); with a rung 0 of cost 0.1 (6x) it steps down through rung 1 (0.5x)
+    costs = [cheapest_cost, 1.2, 2.0]
+    rungs = [replace(r, within_target=k == 2) for k, r in enumerate(ladder(costs))]
+    c = AutoQuality(rungs, 2)
     changes = run(c, lambda t, k: 2.0 * host / costs[k], 40.0)
-    assert [k for _, k in changes] == ([0] if steps_down else [])
-    if not steps_down:
+    assert [k for _, k in changes] == changes_to
+    if not changes_to:
         assert "misses the scene's accuracy target" in c.text()
 
 

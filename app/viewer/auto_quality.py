@@ -5,7 +5,8 @@ time. No viser here.
 The controller (`AutoQuality`) is fed real-time factor samples with their times (`observe`):
   down  when the median over the last DOWN_WINDOW s is under 1 (the host slowed: well within
         DOWN_WITHIN of the slowdown), one rung cheaper; not onto a rung outside the scene's accuracy
-        target that is predicted under real time too (it would lose accuracy and gain no real time);
+        target where even the cheapest rung is predicted under real time (it would lose accuracy and
+        gain no real time);
   up    when the next rung's predicted factor, the lower quartile over the last UP_WINDOW s times
         the ratio of the two rungs' costs, is at least HEADROOM; once both rungs of a pair have
         been run, their measured ratio replaces the predicted one (a cost model that was wrong does
@@ -85,13 +86,13 @@ class AutoQuality:
         covered = self.samples[0][0] <= t - DOWN_WINDOW + SAMPLE_EVERY
         if self.rtf < 1.0:
             below = self.ladder[self.index - 1] if self.index else None
-            predicted_below = self.rtf * self._ratio(self.index, self.index - 1) if self.index else 0.0
+            cheapest = self.rtf * self._ratio(self.index, 0) if self.index else 0.0  # the fastest any rung below runs
             if self.index == 0:
                 self.reason = "the cheapest rung, and still under real time"
-            elif below.within_target is False and predicted_below < 1.0:
-                # a rung outside the scene's accuracy target is worth running only for real time
-                self.reason = (f"under real time; the rung below misses the scene's accuracy target and would not keep "
-                               f"up either ({rtf_text(predicted_below)} predicted)")
+            elif below.within_target is False and cheapest < 1.0:
+                # a rung outside the scene's accuracy target is worth running only on the way to real time
+                self.reason = (f"under real time; the rung below misses the scene's accuracy target, and not even the "
+                               f"cheapest would keep up ({rtf_text(cheapest)} predicted)")
             elif held:
                 self.reason = f"under real time: a rung down once {HOLD:.0f} s have passed since the last change"
             elif covered:

@@ -4,6 +4,7 @@ streaming included) against the same scene, level and particle count headless
 (`python -m flowsim_app.bench.viewer --against-headless`), and the auto level's choice.
 
     python tools/scene_table.py --out docs/scenes.json     # about 25 minutes on 2 free cores
+    python tools/scene_table.py --level auto --out docs/scenes/auto.json   # the auto rows alone
     python tools/scene_table.py --markdown docs/scenes.json
 
 Run it on a quiet machine: every figure is a wall-clock one. Each viewer figure is the median of the
@@ -25,10 +26,10 @@ from flowsim_core.scenes import load_scene, scene_names
 LEVELS = ("draft", "balanced")
 
 
-def measure(names: list[str], seconds: float) -> list[dict]:
+def measure(names: list[str], seconds: float, levels=(*LEVELS, "auto")) -> list[dict]:
     rows = []
     for name in names:
-        for level in LEVELS:
+        for level in (lv for lv in LEVELS if lv in levels):
             scene = load_scene(name, quality=level)
             method = scene.water.method if scene.water is not None else "+".join(scene.models)
             both = bench_against_headless(name, seconds=seconds, repeats=1, quality=level)
@@ -40,6 +41,8 @@ def measure(names: list[str], seconds: float) -> list[dict]:
                    "ratio": both["ratio"], "viewer_frames_per_s": both["frames_per_s_min"]}
             print(json.dumps(row), flush=True)
             rows.append(row)
+        if "auto" not in levels:
+            continue
         auto = bench_stream(name, seconds=seconds, quality="auto")
         row = {"scene": name, "quality": "auto", "method": auto["auto"] or "", "particles_viewer": auto["particles"],
                "rtf_viewer": auto["real_time_factor_median"], "viewer_frames_per_s": auto["frames_per_s_median"]}
@@ -69,12 +72,14 @@ def main() -> None:
     ap.add_argument("--markdown", help="print the table of rows written earlier")
     ap.add_argument("--scene", action="append", default=None)
     ap.add_argument("--seconds", type=float, default=10.0, help="the viewer bench's window per row")
+    ap.add_argument("--level", dest="levels", action="append", choices=(*LEVELS, "auto"), default=None,
+                    help="only this level's rows (repeatable; default: draft, balanced and auto)")
     args = ap.parse_args()
     if args.markdown:
         print(markdown(json.loads(Path(args.markdown).read_text())["rows"]))
         return
     start = time.perf_counter()
-    rows = measure(args.scene or scene_names(), args.seconds)
+    rows = measure(args.scene or scene_names(), args.seconds, tuple(args.levels or (*LEVELS, "auto")))
     doc = {"machine": f"{platform.machine()}, {platform.node()}", "date": time.strftime("%Y-%m-%d %H:%M"),
            "wall_s": round(time.perf_counter() - start), "rows": rows}
     if args.out:

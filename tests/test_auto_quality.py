@@ -186,7 +186,7 @@ def test_the_viewer_loop_runs_auto_and_applies_a_rung_live_then_restarts_for_a_m
     notes = Notes()
     lp = SimLoop(panels=Panels(), stream=Stream(), stop=threading.Event(), ready=threading.Event(), log=lambda m: None,
                  notify=notes, show_scene=lambda info: None, fps=30, playing=True, sim_threads=None, quality=aq.AUTO)
-    lp._do_swap(lp.make_session("dam-break-3d", 3, (), lp.quality, rung=0))  # its cheapest rung, the paper's model
+    lp.swap(lp.make_session("dam-break-3d", 3, (), lp.quality, rung=0))  # its cheapest rung, the paper's model
     s = lp.session
     ladder_ = s.auto_quality.controller.ladder
     assert lp.quality == s.info.quality == aq.AUTO
@@ -196,15 +196,15 @@ def test_the_viewer_loop_runs_auto_and_applies_a_rung_live_then_restarts_for_a_m
     while s.sim.scene.water.spacing == pytest.approx(ladder_[0].spacing) and t < 30.0:
         t += SAMPLE_EVERY
         s.sim.time += 10 * SAMPLE_EVERY  # 10x real time on a fake clock
-        lp._auto_quality_turn(s, t)
+        lp.auto_quality_turn(s, t)
     assert s.sim.scene.water.spacing == pytest.approx(ladder_[1].spacing) and lp.session is s  # live: no restart
     while s.auto_quality.restart is None and t < 60.0:
         t += SAMPLE_EVERY
         s.sim.time += 10 * SAMPLE_EVERY
-        lp._auto_quality_turn(s, t)
+        lp.auto_quality_turn(s, t)
     assert any("a change of method" in body for body in notes.to(None, "Auto quality"))
-    wait_until(lambda: not lp._commands.empty(), what="the restarted session", timeout=60)
-    lp._run_commands()
+    wait_until(lambda: lp.pending(), what="the restarted session", timeout=60)
+    lp.run_commands()
     assert lp.session is not s and lp.session.sim.scene.water.method == "pbf"
     assert lp.session.auto_quality.controller.index == 2 and lp.session.info.quality == aq.AUTO
 

@@ -100,14 +100,14 @@ def presenter(scene: str, quality: str):
     gui = Gui()
     panels.add(Controls(Presenter(loop), gui, Gui()), None)
     loop.request_switch(scene, wait=True)
-    loop._run_commands()
+    loop.run_commands()
     return loop, gui, notes
 
 
 def run(loop: SimLoop, notes: Notes, steps: int) -> None:
     """One turn of the loop's thread (what was posted), then `steps` steps as Step clicks make
     them; stops at a rolled-back step (the guard would only repeat it)."""
-    loop._run_commands()
+    loop.run_commands()
     s = loop.session
     s.step_requests = steps
     while s.step_requests and not notes.titled("Step rolled back"):

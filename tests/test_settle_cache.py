@@ -292,7 +292,7 @@ def test_the_live_panel_shows_the_settle_while_a_scene_is_built(tmp_path, cache,
     viewer.start()
     try:
         def text():
-            return viewer._nodes.panel.stats.content  # internal on purpose: what every browser is sent
+            return viewer.nodes.panel.stats.content  # what every browser is sent
 
         # the first scene: no frame shown yet, so the building thread writes the note itself
         wait_until(lambda: "settling the water: 40 %" in text(), what="the first settle's note")

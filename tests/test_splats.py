@@ -272,13 +272,13 @@ def test_a_3d_smoke_scene_shows_splats_and_a_ring_made_once(ring_viewer):
     from tests.browser import wait_until
 
     v = ring_viewer
-    nodes, stream = v._nodes, v._stream  # internal on purpose: the nodes sent to viser, the frames published
+    nodes, stream = v.nodes, v.stream  # the nodes sent to viser, the frames published
     v.request_play(True)
     wait_until(lambda: {"smoke", "eddies"} <= set(nodes.nodes), 60, "the smoke and ring nodes")
     smoke, ring_node = nodes.nodes["smoke"], nodes.nodes["eddies"]
     assert isinstance(smoke, GaussianSplatHandle) and isinstance(ring_node, LineSegmentsHandle)
-    step = stream._frame.step
-    wait_until(lambda: stream._frame.step > step + 5, 60, "frames")
+    step = stream.latest().step
+    wait_until(lambda: stream.latest().step > step + 5, 60, "frames")
     assert nodes.nodes["smoke"] is smoke and nodes.nodes["eddies"] is ring_node  # updated, never rebuilt
     budget = int(v.display.splat_budget)
     assert smoke.buffer.shape == (budget, 8)  # the smoke alone: the whole budget, whatever the count
@@ -287,13 +287,13 @@ def test_a_3d_smoke_scene_shows_splats_and_a_ring_made_once(ring_viewer):
     assert ring_node.points.shape == (len(v.sim.eddies.nodes), 2, 3)  # one loop, a segment a node
     # the smoke hidden: its node goes invisible and the frames carry no splats (none are merged)
     v.set_display("smoke", False)
-    wait_until(lambda: not smoke.visible and stream._frame.smoke_splats is None, 30, "the smoke hidden")
+    wait_until(lambda: not smoke.visible and stream.latest().smoke_splats is None, 30, "the smoke hidden")
     v.set_display("smoke", True)
-    wait_until(lambda: smoke.visible and stream._frame.smoke_splats is not None, 30, "the smoke shown again")
+    wait_until(lambda: smoke.visible and stream.latest().smoke_splats is not None, 30, "the smoke shown again")
     # a smaller budget: the particles are merged into it, the node gets a buffer of that size
     v.set_display("splat_budget", 2000)
     wait_until(lambda: nodes.nodes["smoke"].buffer.shape == (2000, 8), 30, "the buffer at the new budget")
-    s = stream._frame.smoke_splats
+    s = stream.latest().smoke_splats
     assert len(s.amount) <= 2000 and nodes.nodes["smoke"] is smoke
     v.set_display("splat_budget", 20_000)
     v.request_play(False)
@@ -320,10 +320,10 @@ def test_the_smoke_splats_draw_in_a_browser(ring_viewer):
         v.set_display("smoke", True)
         v.set_display("walls", False)
         v.set_display("eddies", False)
-        wait_until(lambda: v._nodes.nodes["smoke"].visible, 30, "the smoke shown")
+        wait_until(lambda: v.nodes.nodes["smoke"].visible, 30, "the smoke shown")
         shown = render()
         v.set_display("smoke", False)
-        wait_until(lambda: not v._nodes.nodes["smoke"].visible, 30, "the smoke hidden")
+        wait_until(lambda: not v.nodes.nodes["smoke"].visible, 30, "the smoke hidden")
         hidden = render()
         v.set_display("smoke", True)
         v.set_display("walls", True)

@@ -73,7 +73,7 @@ class Sender:
 
 
 def panel_text(viewer) -> str:
-    return viewer._nodes.panel.stats.content  # internal on purpose: what every browser is sent
+    return viewer.nodes.panel.stats.content  # what every browser is sent
 
 
 # ------------------------------------------------------------------------------------------------
@@ -182,7 +182,7 @@ def test_the_live_panel_shows_the_real_time_factor_and_the_margin(viewer):
     names = safe_bounds(viewer.scene).limits  # which one binds depends on the fastest particle now
     assert "● dt 2 ms · margin" in text and any(f"to {name} (" in text for name in names)
     assert any(colour in text for colour in LEVEL_COLOURS.values())
-    wait_until(lambda: viewer._nodes.panel.history.get("rtf", [0])[-1] > 0, what="a real-time factor measured")
+    wait_until(lambda: viewer.nodes.panel.history.get("rtf", [0])[-1] > 0, what="a real-time factor measured")
 
 
 def test_a_setting_that_leaves_the_safe_region_notifies_its_sender(viewer):
@@ -262,7 +262,7 @@ def test_a_smoke_scene_shows_density_and_eddies_and_its_sliders_act_live():
     v = Viewer("cigarette", port=0, log=lambda m: None).start()
     try:
         v.wait_ready(60)
-        nodes = v._nodes  # internal on purpose: the test checks the nodes sent to viser and the charts' samples
+        nodes = v.nodes  # the test checks the nodes sent to viser and the charts' samples
         wait_until(lambda: {"smoke", "eddies"} <= set(nodes.nodes), what="the smoke and eddy nodes")
         keys = {s.key for s in sliders_for(v.scene)}
         assert {"smoke.eddies.wind", "smoke.eddies.spawn_rate", "smoke.eddies.radius_min", "smoke.eddies.decay",
@@ -283,12 +283,12 @@ def test_a_smoke_scene_shows_density_and_eddies_and_its_sliders_act_live():
         # the smoke layer hidden: its node goes invisible and the frames carry no image (none is made)
         v.set_display("smoke", False)
         wait_until(lambda: not nodes.nodes["smoke"].visible, what="the smoke layer hidden")
-        stream = v._stream  # internal on purpose: the frames the simulation thread publishes
-        step = stream._frame.step
-        wait_until(lambda: stream._frame.step > step + 2, what="frames while hidden")
-        assert stream._frame.smoke_image is None
+        stream = v.stream  # the frames the simulation thread publishes
+        step = stream.latest().step
+        wait_until(lambda: stream.latest().step > step + 2, what="frames while hidden")
+        assert stream.latest().smoke_image is None
         v.set_display("smoke", True)
-        wait_until(lambda: nodes.nodes["smoke"].visible and stream._frame.smoke_image is not None,
+        wait_until(lambda: nodes.nodes["smoke"].visible and stream.latest().smoke_image is not None,
                    what="the smoke layer shown again")
     finally:
         v.stop()

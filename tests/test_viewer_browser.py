@@ -61,7 +61,7 @@ def page(viewer, browser):
 
 
 def test_the_scene_nodes_exist(viewer, page):
-    scene_nodes = viewer._nodes  # internal on purpose: the test checks the nodes sent to viser
+    scene_nodes = viewer.nodes  # the test checks the nodes sent to viser
     assert {"water", "trails", "walls"} <= set(scene_nodes.nodes)
     assert len(scene_nodes.meshes) == 1  # the circular obstacle
     assert len(viewer.controls) == 1 and viewer.controls[0].client is None  # one panel, shared
@@ -116,7 +116,7 @@ def test_an_uploaded_stl_becomes_an_obstacle_the_particles_avoid(viewer, page, t
     assert viewer.sim.obstacles.deepest_penetration(water.positions) == 0.0
     near = np.abs(water.positions - (1.5, 0.0)).max(axis=1) < 0.25  # particles are all around it
     assert near.sum() > 50
-    wait_until(lambda: len(viewer._nodes.meshes) == before + 1, what="its mesh in the scene")  # internal, as above
+    wait_until(lambda: len(viewer.nodes.meshes) == before + 1, what="its mesh in the scene")
     # moved with its gizmo (as a drag reports it): the flow sees the new pose, the grid is not rebuilt
     grid = ob.grid
     uid = viewer.obstacle_list()[before].uid

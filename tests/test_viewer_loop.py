@@ -48,7 +48,7 @@ def loop(tmp_path):
                  notify=notes, show_scene=lambda info: None, fps=30, playing=True, sim_threads=None)
     lp.notes, lp.path = notes, path
     lp._operator_sources.add(str(path))
-    lp._do_swap(lp.make_session(str(path), 3))
+    lp.swap(lp.make_session(str(path), 3))
     for _ in range(3):
         lp.session.guard.step()
     return lp
@@ -88,8 +88,8 @@ def test_bad_values_are_refused_before_they_are_queued(loop):
     assert loop.request_add_asset("/etc/passwd", client) is None
     assert loop.request_add_asset("../meshes/cylinder.stl", client) is None
     assert len(loop.notes.to(client, "Refused")) == 13
-    assert loop._commands.qsize() == 0 and not loop._params and not loop._poses
-    loop._run_commands()
+    assert loop.pending() == 0 and not loop._params and not loop._poses
+    loop.run_commands()
     assert_same(loop, before)
 
 
@@ -104,7 +104,7 @@ def test_a_bad_value_past_the_requests_is_refused_when_applied_and_the_loop_goes
     loop._post(loop._do_scale, uid, -1.0, origin=origin)
     loop._poses[uid] = (np.array([0.2, 0.0, 0.0]), np.zeros(4), origin)
     loop._params["water.alpha"] = ("abc", origin)
-    loop._run_commands()
+    loop.run_commands()
     failed = loop.notes.to(client, "Request failed") + loop.notes.to(client, "Setting refused")
     assert len(failed) == 5, loop.notes.sent
     assert_same(loop, before)
@@ -121,7 +121,7 @@ def test_a_reset_that_fails_puts_the_scene_back(loop, monkeypatch):
 
     monkeypatch.setattr(sim, "reset", broken)
     loop.request_reset(9, Origin(None, client))
-    loop._run_commands()
+    loop.run_commands()
     assert any("broken reset" in b for b in loop.notes.to(client, "Request failed"))
     assert_same(loop, before)
 
@@ -130,12 +130,12 @@ def test_pending_steps_and_queued_commands_are_bounded(loop):
     loop.playing = False
     for _ in range(10 * MAX_PENDING_STEPS):
         loop.request_step()
-    loop._run_commands()
+    loop.run_commands()
     assert loop.session.step_requests == MAX_PENDING_STEPS
     client = object()
     for _ in range(MAX_QUEUED + 10):
         loop.request_remove(99, Origin(None, client))
-    assert loop._commands.qsize() == MAX_QUEUED
+    assert loop.pending() == MAX_QUEUED
     assert len(loop.notes.to(client, "Refused")) == 10
 
 
@@ -143,11 +143,11 @@ def test_resets_asked_for_while_one_waits_are_that_one(loop):
     """1,000 Reset clicks are one reset, with the latest seed: the loop is not kept resetting."""
     for seed in range(1000):
         loop.request_reset(seed)
-    assert loop._commands.qsize() == 1
-    loop._run_commands()
+    assert loop.pending() == 1
+    loop.run_commands()
     assert loop.session.sim.seed == 999 and loop.session.sim.step_count == 0
     loop.request_reset(5)
-    loop._run_commands()
+    loop.run_commands()
     assert loop.session.sim.seed == 5
 
 
@@ -156,9 +156,9 @@ def test_the_operator_s_scenes_may_be_reloaded_from_a_browser_and_no_other_path(
     other = tmp_path / "other.toml"
     other.write_text(SCENE.replace('name = "hostile"', 'name = "other"'))
     loop.request_switch(str(other), Origin(None, client), wait=True)
-    assert loop.notes.to(client, "Refused") and loop._commands.qsize() == 0
+    assert loop.notes.to(client, "Refused") and loop.pending() == 0
     loop.request_switch(str(loop.path), Origin(None, client), wait=True)  # the operator's: allowed
-    loop._run_commands()
+    loop.run_commands()
     assert loop.info.source == str(loop.path) and len(loop.notes.to(client, "Refused")) == 1
 
 
@@ -207,7 +207,7 @@ def test_obstacles_are_added_one_at_a_time_and_at_most_max_obstacles(loop):
     assert loop.notes.to(client, "Refused") == ["Busy: another mesh is being added"]
     for _ in range(MAX_OBSTACLES + 3 - have):
         loop.request_add_asset("cylinder.stl", client)
-        loop._run_commands()
+        loop.run_commands()
     assert len(loop.obstacle_views) == MAX_OBSTACLES == len(loop.session.sim.obstacles)
     assert sum("the most it may" in b for b in loop.notes.to(client, "Refused")) == 3
 
@@ -219,7 +219,7 @@ def rings_loop():
     lp = SimLoop(panels=Panels(), stream=Stream(), stop=threading.Event(), ready=threading.Event(), log=lambda m: None,
                  notify=notes, show_scene=lambda info: None, fps=30, playing=True, sim_threads=None)
     lp.notes = notes
-    lp._do_swap(lp.make_session("chimney-3d", 3))
+    lp.swap(lp.make_session("chimney-3d", 3))
     lp.session.guard.step()
     return lp
 
@@ -250,7 +250,7 @@ def test_a_hostile_value_for_a_ring_slider_is_refused_to_its_sender_and_changes_
     ]
     for key, value in late:
         loop.request_param(key, value, origin)
-        loop._run_commands()
+        loop.run_commands()
     refused = loop.notes.to(client, "Setting refused")
     assert len(refused) == len(late), refused
     assert any("not ordered" in r for r in refused) and any("expected 3 components" in r for r in refused)

@@ -288,7 +288,7 @@ def viewer(tmp_path_factory):
 
 def shown(viewer) -> tuple[bool, bool]:
     """(surface shown, points shown), as the scene nodes hold them."""
-    nodes = viewer._nodes.nodes  # internal on purpose: the nodes sent to viser
+    nodes = viewer.nodes.nodes  # the nodes sent to viser
     surface, water = nodes.get("surface"), nodes.get("water")
     return surface is not None and surface.visible, water is not None and water.visible
 
@@ -296,14 +296,14 @@ def shown(viewer) -> tuple[bool, bool]:
 def test_3d_water_shows_its_surface_by_default_and_each_display_on_demand(viewer):
     assert viewer.display.water_display == "surface"
     wait_until(lambda: shown(viewer) == (True, False), 60, "the surface in place of the points")
-    node = viewer._nodes.nodes["surface"]
+    node = viewer.nodes.nodes["surface"]
     v, f = np.asarray(node.vertices), np.asarray(node.faces)
     assert len(f) > 100 and f.max() < len(v)
     lo, hi = np.array(viewer.info.lower), np.array(viewer.info.upper)
     h = viewer.info.spacing
     assert np.all(v.min(axis=0) >= lo - h) and np.all(v.max(axis=0) <= hi + h)  # the water in its tank
-    steps = viewer._surface.latest().step
-    wait_until(lambda: viewer._surface.latest().step > steps, 30, "surfaces of later frames")
+    steps = viewer.surface.latest().step
+    wait_until(lambda: viewer.surface.latest().step > steps, 30, "surfaces of later frames")
     viewer.set_display("water_display", "points")
     wait_until(lambda: shown(viewer) == (False, True), 30, "the points alone")
     viewer.set_display("water_display", "both")
@@ -317,7 +317,7 @@ def test_3d_water_shows_its_surface_by_default_and_each_display_on_demand(viewer
 
 
 def test_where_no_surface_can_be_built_the_points_show_and_the_log_says_why(viewer):
-    worker = viewer._surface  # internal on purpose: a builder that fails, in the running viewer
+    worker = viewer.surface  # a builder that fails, in the running viewer
     real = worker._build
     worker._build = lambda points, spacing, cube: sf.Built(None, 0.001, 0.001, "RuntimeError: no surface here")
     try:

@@ -204,6 +204,10 @@ class FrameStream:
     def wake(self) -> None:
         self._new.set()
 
+    def latest(self) -> Frame | None:
+        """The last frame published (shown or not yet)."""
+        return self._frame
+
     def run(self, show: Callable[[Frame, float], bool], panel: Callable[[dict, float], None]) -> None:
         """The stream thread: `show(frame, now)` each new frame (False: not shown, an older
         session's), and `panel(stats, frames per second)` every PANEL_EVERY seconds."""

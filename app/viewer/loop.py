@@ -120,7 +120,7 @@ class SimLoop(RequestQueue, RequestHandlers):
             numba.set_num_threads(max(1, min(int(self.sim_threads), numba.config.NUMBA_NUM_THREADS)))
         self._operator_sources.add(str(initial))
         try:
-            self._do_swap(self.make_session(initial, seed, overrides, self.quality))
+            self.swap(self.make_session(initial, seed, overrides, self.quality))
         except BaseException as exc:  # noqa: BLE001 - reported by wait_ready
             self.fatal = exc
             self._ready.set()
@@ -128,7 +128,7 @@ class SimLoop(RequestQueue, RequestHandlers):
         next_frame = 0.0
         while not self._stop.is_set():
             try:
-                self._run_commands()
+                self.run_commands()
                 s = self.session
                 if self.playing or s.step_requests:
                     self._run_steps(s, next_frame)
@@ -137,7 +137,7 @@ class SimLoop(RequestQueue, RequestHandlers):
                 # with steps of 30 ms and frames every 33 ms, every step is shown, not every other
                 if self._dirty and now + 0.5e-3 * self.clock.step_ms >= next_frame:
                     self._publish(s, now)
-                    self._auto_quality_turn(s, now)
+                    self.auto_quality_turn(s, now)
                     # a frame late by a slow step is made up at the next step; more than one
                     # frame's worth of lateness is let go
                     next_frame = max(next_frame + self.frame_interval, now - self.frame_interval)
@@ -192,7 +192,7 @@ class SimLoop(RequestQueue, RequestHandlers):
                                         density_slice=self.display.density_slice))
         self._dirty = False
 
-    def _auto_quality_turn(self, s: Session, now: float) -> None:
+    def auto_quality_turn(self, s: Session, now: float) -> None:
         """The auto quality level's turn, between steps (auto_quality.tick): a rung it applied live
         is shown on the panels; one that needs a restart reloads the scene at that rung."""
         change = auto_quality.tick(s, now, self.playing)
@@ -212,7 +212,7 @@ class SimLoop(RequestQueue, RequestHandlers):
         self._load(f"{info.name} (auto)",
                    lambda: self.make_session(info.source, seed, info.overrides, info.quality, change.index), None, False)
 
-    def _run_commands(self) -> None:
+    def run_commands(self) -> None:
         self._wake.clear()
         with self._input_lock:
             params, self._params = self._params, {}

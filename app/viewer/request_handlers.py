@@ -162,7 +162,7 @@ class RequestHandlers:
         self._refresh_obstacles(gizmos=True)
         self._notify(client, "Obstacle added", f"{label}: drag its gizmo to move it", "green", auto_close=5)
 
-    def _do_swap(self, session: Session) -> None:
+    def swap(self, session: Session) -> None:
         """Swap in a whole new session at once; the panels are rebuilt for its scene."""
         self.session = session
         self.info = session.info

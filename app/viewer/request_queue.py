@@ -46,6 +46,10 @@ class RequestQueue:
     def wake(self) -> None:
         self._wake.set()
 
+    def pending(self) -> int:
+        """The requests waiting for the simulation thread."""
+        return self._commands.qsize()
+
     def _post(self, fn, *args, origin: Origin | None = None) -> bool:
         if self._commands.qsize() >= MAX_QUEUED:
             self._refuse(origin, "Busy", f"{MAX_QUEUED} requests are waiting: try again in a moment")
@@ -178,7 +182,7 @@ class RequestQueue:
             try:
                 note = self._notify(client, f"Loading {name}", "building the scene and its obstacles", None,
                                     loading=True, auto_close=None)
-                self._post(self._do_swap, make(), origin=origin)
+                self._post(self.swap, make(), origin=origin)
             except (ParamError, MeshError, ValueError) as exc:
                 self._notify(client, "Scene not loaded", str(exc), "red")
             except Exception as exc:  # noqa: BLE001 - whatever stops a scene, its sender is told

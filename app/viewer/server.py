@@ -98,6 +98,28 @@ class Viewer:
         self.guard: ViserGuard | None = None
         self._threads: list[threading.Thread] = []
 
+    # -- what it runs, read-only (the tests watch these) ------------------------------------------
+
+    @property
+    def nodes(self) -> SceneNodes | None:
+        """The scene nodes and panels every browser is sent (None before start)."""
+        return self._nodes
+
+    @property
+    def stream(self) -> FrameStream:
+        """The frames the simulation thread publishes."""
+        return self._stream
+
+    @property
+    def surface(self) -> SurfaceWorker:
+        """The water surface's builder."""
+        return self._surface
+
+    @property
+    def loop(self) -> SimLoop:
+        """The simulation thread's loop."""
+        return self._loop
+
     # -- life cycle -------------------------------------------------------------------------------
 
     def start(self) -> Viewer:

@@ -470,7 +470,7 @@ def test_a_request_that_raises_is_reported_to_its_sender_and_the_loop_goes_on(vi
     def boom():
         raise RuntimeError("a request that fails")
 
-    viewer._loop._post(boom, origin=Origin(None, client))  # internal on purpose: no request fails so yet
+    viewer.loop._post(boom, origin=Origin(None, client))  # internal on purpose: no request fails so yet
     hostile.wait_told("a request that fails")
     assert any(n.get("title") == "Request failed" for n in notes_since(hostile, since))
     assert_unharmed(viewer, before, hostile, watcher)
@@ -613,7 +613,7 @@ def test_a_flood_of_resets_runs_as_few_resets(viewer, hostile, watcher):
     steps = viewer.sim.step_count
     wait_until(lambda: viewer.sim.step_count > steps + 5, 20, "steps after the flood")
     assert time.perf_counter() - t0 < 15
-    assert viewer._loop._commands.qsize() < 10  # internal on purpose: nothing piled up
+    assert viewer.loop.pending() < 10  # nothing piled up
     assert_unharmed(viewer, state(viewer), hostile, watcher)
 
 

@@ -16,6 +16,13 @@ def test_bench_stream_receives_frames_on_every_client_and_reports_the_real_time_
     assert 0 < result["launch_to_first_frame_s"] < 120
 
 
+def test_a_smoke_scene_reports_its_smoke_particles_from_the_live_panel():
+    # chimney has no water: its count is the smoke's (and the eddies are not particles)
+    result = bench_stream("chimney", seconds=1.0, warmup=0.5)
+    assert result["errors"] == [] and result["quality"] == "auto"
+    assert result["particles"] > 50 and result["particles_timed_mean"] > 50
+
+
 def test_ctrl_c_stops_the_viewer_cleanly():
     from flowsim_app.bench.viewer import ViewerProcess
 

@@ -35,7 +35,6 @@ def measure(names: list[str], seconds: float, levels=(*LEVELS, "auto")) -> list[
             both = bench_against_headless(name, seconds=seconds, repeats=1, quality=level)
             row = {"scene": name, "quality": level, "method": method, "dimension": scene.dimension,
                    "dt": scene.water.dt if scene.water is not None else scene.dt,
-                   # the live panel names water's count only: smoke and fire rows take headless's
                    "particles_viewer": both["particles"] or both["headless_particles"],
                    "rtf_headless": both["headless_real_time_factor"], "rtf_viewer": both["real_time_factor_median"],
                    "ratio": both["ratio"], "viewer_frames_per_s": both["frames_per_s_min"]}

@@ -37,7 +37,7 @@ FLOW_PREFIX = "/flow/"
 # 1.5 cm: 133 x 10 x 40 = 53,200 lattice points, about 50k outside the rocks)
 FULL_STREAM = ("water.block.0.upper=[2.0, 0.15, 0.3]", "water.budget=60000")
 _STEP = re.compile(r"· step (\d+) · t = ([\d.]+) s")
-_WATER = re.compile(r"water ([\d,]+) particles")
+_COUNTS = re.compile(r"\b(?:water ([\d,]+) particles|smoke ([\d,]+)|fire ([\d,]+))")  # the live panel's counts
 _RTF = re.compile(r"([\d.]+)× real time")
 _URL = re.compile(r"at (http://\S+)")
 _AUTO = re.compile(r"(auto: [^<\n]*)")
@@ -68,7 +68,7 @@ class ClientCount:
     sim_times: list[tuple[float, float]] = field(default_factory=list)  # (time, simulated time) from the panel
     rtf: list[tuple[float, float]] = field(default_factory=list)  # (time, real-time factor) from the panel
     particles: int = 0
-    particle_counts: list[tuple[float, int]] = field(default_factory=list)  # (time, water particles) from the panel
+    particle_counts: list[tuple[float, int]] = field(default_factory=list)  # (time, particles) from the panel
     auto: str | None = None  # the auto quality level's latest word on what it chose (the live panel)
     error: str | None = None
 
@@ -104,9 +104,9 @@ async def _client(url: str, until: float, count: ClientCount, started: asyncio.E
                             if s:
                                 count.steps.append((now, int(s.group(1))))
                                 count.sim_times.append((now, float(s.group(2))))
-                            w = _WATER.search(content)
-                            if w:
-                                count.particles = int(w.group(1).replace(",", ""))
+                            found = _COUNTS.findall(content)
+                            if found:  # water, smoke and fire particles together
+                                count.particles = sum(int(n.replace(",", "")) for m in found for n in m if n)
                                 count.particle_counts.append((now, count.particles))
                             a = _AUTO.search(content)
                             if a:

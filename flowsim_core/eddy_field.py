@@ -56,7 +56,7 @@ if TYPE_CHECKING:
 NO_EXTRA = np.zeros((0, 2))  # no extra velocity term for advect_midpoint
 # Reassociation lets LLVM run the sum over a cell's eddies in SIMD lanes (a fixed order per build,
 # so still deterministic); no flag that assumes away NaN or infinity.
-_FAST = True
+_FAST = {"reassoc", "contract", "nsz", "arcp", "afn"}  # fastmath less nnan and ninf
 _NO_SKIP = np.zeros(0, dtype=np.int64)
 
 # Rows of EddyField.items: one column per (cell, eddy) registration, the eddy's data copied so that a

@@ -12,8 +12,8 @@ from viser._scene_handles import GaussianSplatHandle
 from flowsim_app.viewer.data import DisplaySettings, View
 from flowsim_app.viewer.drawing import EDDY_CCW, EDDY_CW, EDDY_FIXED
 from flowsim_app.viewer.frame import StepClock, make_frame
+from flowsim_app.viewer.live_panel import BuildNote
 from flowsim_app.viewer.nodes import SceneNodes
-from flowsim_app.viewer.panel import BuildNote
 from flowsim_app.viewer.splats import SPOKES, SplatBuffer, merge_to_budget, opacity, ring_loops, split_budget
 
 F32 = 2.0**-24  # float32's unit round-off: the splats' amounts are float32

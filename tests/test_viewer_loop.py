@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flowsim_app.viewer.controls import Panels
-from flowsim_app.viewer.data import Origin
+from flowsim_app.viewer.data import Requester
 from flowsim_app.viewer.loop import SimLoop
 from flowsim_app.viewer.request_handlers import MAX_PENDING_STEPS
 from flowsim_app.viewer.request_queue import LABEL_LENGTH, MAX_OBSTACLES, MAX_QUEUED, upload_label
@@ -71,7 +71,7 @@ def assert_same(lp, before) -> None:
 
 def test_bad_values_are_refused_before_they_are_queued(loop):
     client = object()
-    origin = Origin(None, client)
+    origin = Requester(None, client)
     uid = loop.obstacle_views[0].uid
     before = snapshot(loop)
     loop.request_reset(-1, origin)
@@ -96,7 +96,7 @@ def test_bad_values_are_refused_before_they_are_queued(loop):
 def test_a_bad_value_past_the_requests_is_refused_when_applied_and_the_loop_goes_on(loop):
     """Before: each of these raised in the simulation thread, which paused everyone and told no one."""
     client = object()
-    origin = Origin(None, client)
+    origin = Requester(None, client)
     uid = loop.obstacle_views[0].uid
     before = snapshot(loop)
     loop._post(loop._do_reset, -1, origin=origin)  # past request_reset's check, as a later caller might
@@ -120,7 +120,7 @@ def test_a_reset_that_fails_puts_the_scene_back(loop, monkeypatch):
         raise RuntimeError("broken reset")
 
     monkeypatch.setattr(sim, "reset", broken)
-    loop.request_reset(9, Origin(None, client))
+    loop.request_reset(9, Requester(None, client))
     loop.run_commands()
     assert any("broken reset" in b for b in loop.notes.to(client, "Request failed"))
     assert_same(loop, before)
@@ -134,7 +134,7 @@ def test_pending_steps_and_queued_commands_are_bounded(loop):
     assert loop.session.step_requests == MAX_PENDING_STEPS
     client = object()
     for _ in range(MAX_QUEUED + 10):
-        loop.request_remove(99, Origin(None, client))
+        loop.request_remove(99, Requester(None, client))
     assert loop.pending() == MAX_QUEUED
     assert len(loop.notes.to(client, "Refused")) == 10
 
@@ -155,9 +155,9 @@ def test_the_operator_s_scenes_may_be_reloaded_from_a_browser_and_no_other_path(
     client = object()
     other = tmp_path / "other.toml"
     other.write_text(SCENE.replace('name = "hostile"', 'name = "other"'))
-    loop.request_switch(str(other), Origin(None, client), wait=True)
+    loop.request_switch(str(other), Requester(None, client), wait=True)
     assert loop.notes.to(client, "Refused") and loop.pending() == 0
-    loop.request_switch(str(loop.path), Origin(None, client), wait=True)  # the operator's: allowed
+    loop.request_switch(str(loop.path), Requester(None, client), wait=True)  # the operator's: allowed
     loop.run_commands()
     assert loop.info.source == str(loop.path) and len(loop.notes.to(client, "Refused")) == 1
 
@@ -226,7 +226,7 @@ def rings_loop():
 
 def test_a_hostile_value_for_a_ring_slider_is_refused_to_its_sender_and_changes_nothing(rings_loop):
     loop, client, other = rings_loop, object(), object()
-    origin = Origin(None, client)
+    origin = Requester(None, client)
     scene = loop.session.sim.scene
     before = (repr(scene.raw), repr(scene.models_params), loop.session.sim.step_count)
     early = [  # refused before they are queued: not a finite number, or not a setting's kind

@@ -1,5 +1,5 @@
 """The viewer package's own rules (app/viewer/__init__.py): each module imports only those above it
-in the package's list (no cycle), and only viser_guard.py touches private names: viser's, or the
+in the package's list (no cycle), and only browser_gate.py touches private names: viser's, or the
 core's."""
 
 import ast
@@ -10,9 +10,9 @@ from flowsim_app.viewer import Commands, Viewer
 
 FOLDER = Path(package.__file__).parent
 ORDER = ("data", "drawing", "splats", "sliders", "bounds", "auto_quality", "commands", "control_checks", "panels", "controls",
-         "obstacle_map", "frame", "surface", "panel", "nodes", "message_checks", "refusal_notes", "viser_guard", "classroom",
-         "capture", "request_handlers", "request_queue", "loop", "server", "cli", "__main__", "__init__")
-PRIVATE_API = "viser_guard"  # flowsim's layer around viser's internals
+         "obstacle_map", "frame", "surface", "live_panel", "nodes", "message_checks", "refusal_notes", "browser_gate",
+         "classroom", "capture", "request_handlers", "request_queue", "loop", "server", "cli", "__main__", "__init__")
+PRIVATE_API = "browser_gate"  # flowsim's layer around viser's internals
 
 
 def modules():

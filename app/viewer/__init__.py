@@ -1,13 +1,13 @@
 """The browser viewer (viser): one simulation, streamed live to any number of browsers.
 
 One module per concern, each importing only those above it in this list (and none of them viser's
-private API but viser_guard.py):
+private API but browser_gate.py):
   data.py          plain data passed between the threads (SceneInfo, Frame, ObstacleView, ...);
   drawing.py       what is drawn, as plain numpy: colours, trails, eddy circles, cameras;
   splats.py        3D smoke and fire as Gaussian splats within a budget, 3D eddies (rings) as loops;
   sliders.py       which parameters get a slider (each model's, from flowsim_core.models), values <-> parameters;
   bounds.py        the margin to the stability bounds, the warnings, auto dt, the real-time factor;
-  auto_quality.py  the `auto` quality level: the ladder of settings from the chart, its controller;
+  auto_quality.py  the `auto` quality level's controller on the chart's ladder (app/chart/ladder.py);
   commands.py      `Commands`, the protocol a panel sends by (the Viewer implements it);
   control_checks.py  each control's check of what a browser sends, the refusals (a panel's base);
   panels.py        the set of panels on show (Panels), kept in sync, asked for a control's check;
@@ -15,11 +15,11 @@ private API but viser_guard.py):
   obstacle_map.py  the viewer's uids and labels for the core's obstacles; placing a new mesh;
   frame.py         a frame copied out of the simulation, its statistics and measures; the stream thread;
   surface.py       3D water's surface: a mesh of the particles, built in a child process at a governed rate;
-  panel.py         the live panel and the charts;
+  live_panel.py    the live panel and the charts;
   nodes.py         the scene nodes, updated each frame;
   message_checks.py  what a browser may send, as plain checks: an Origin, a PNG's header, a value's kind;
   refusal_notes.py telling a browser of its refusals, a few at once, the rest told later;
-  viser_guard.py   viser's internals: the checks on what browsers send, the few reads viser has no API for;
+  browser_gate.py  viser's internals: the checks on what browsers send, the few reads viser has no API for;
   classroom.py     who gets the controls (the presenter's link and token, its tries limited);
   capture.py       recording and snapshots;
   request_handlers.py  what the simulation thread does with a request: settings, poses, commands;
@@ -40,6 +40,7 @@ import os as _os
 # the first kernel loads OpenMP; a value the user set wins.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from .browser_gate import VISER_CHECKED as VISER_CHECKED
 from .capture import on_white as on_white
 from .capture import recording_html as recording_html
 from .classroom import PRESENTER_PATH as PRESENTER_PATH
@@ -53,4 +54,3 @@ from .data import View as View
 from .server import FPS as FPS
 from .server import Viewer as Viewer
 from .server import default_scene as default_scene
-from .viser_guard import VISER_CHECKED as VISER_CHECKED

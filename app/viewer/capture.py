@@ -8,7 +8,7 @@ never overwrite one: each is created exclusively, with a counter suffix when the
 Both are capped, as a browser could otherwise fill the server's memory: a recording stops itself
 (and is saved, its recorder told) at MAX_RECORDING_BYTES held or after MAX_RECORDING_SECONDS; a
 snapshot asks for at most MAX_SNAPSHOT_PIXELS, and a reply of more is refused before it is decoded
-(its PNG header is read first: viser_guard.py).
+(its PNG header is read first: browser_gate.py).
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .browser_gate import RecordingMeter, embed_recording
 from .controls import Panels
-from .viser_guard import RecordingMeter, embed_recording
 
 MAX_RECORDING_BYTES = 256 * 2**20  # held in memory until saved (2.6 MB/s on channel-circle: 100 s)
 MAX_RECORDING_SECONDS = 600.0

@@ -7,7 +7,7 @@ watches (live panel, charts, its own camera).
 
 The link: viser's client drops a page's own query string, but follows `?websocket=` to the server
 it names, and the server sees that websocket's path. So the token travels in the path
-(PRESENTER_PATH + the quoted token), which only viser's internals expose (viser_guard.py).
+(PRESENTER_PATH + the quoted token), which only viser's internals expose (browser_gate.py).
 
 Guessing the token: each try is compared in constant time (hmac.compare_digest of two digests, so
 not even its length shows); a browser may make TOKEN_TRIES wrong tries in TOKEN_WINDOW_S, then its
@@ -27,9 +27,9 @@ import time
 from collections.abc import Callable
 from urllib.parse import quote, unquote
 
+from .browser_gate import websocket_path
 from .controls import Controls, Panels
 from .data import SceneInfo
-from .viser_guard import websocket_path
 
 TOKEN_TRIES = 5  # wrong tries a browser may make in TOKEN_WINDOW_S ...
 TOKEN_WINDOW_S = 60.0

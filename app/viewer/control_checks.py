@@ -1,7 +1,7 @@
 """The checks on what a browser sends to a control panel, and the refusals: `CheckedPanel`, the base of
 a panel (controls.py), registers each control's check with its callback, refuses (tells the sender,
 shows the value in force again) what the check refuses, and hands the check to viser's layer
-(`check_for`, used by viser_guard.py) so that a refused value is stopped before viser echoes it to
+(`check_for`, used by browser_gate.py) so that a refused value is stopped before viser echoes it to
 the other browsers. No viser here.
 """
 

@@ -17,7 +17,7 @@ from .auto_quality import VIEWER_QUALITY_LEVELS
 from .bounds import AUTO_FRACTION, AUTO_RANGE
 from .commands import Commands
 from .control_checks import CheckedPanel, shown
-from .data import DISPLAY_RANGES, WATER_DISPLAYS, DisplaySettings, Origin, SceneInfo
+from .data import DISPLAY_RANGES, WATER_DISPLAYS, DisplaySettings, Requester, SceneInfo
 from .panels import Panels as Panels  # where the other modules have always found it
 from .sliders import (
     ANGLE_PARTS,
@@ -93,11 +93,11 @@ class Controls(CheckedPanel):
                 current = info.name if info.name in v.scene_names else info.source
                 scene = gui.add_dropdown("Scene", names, initial_value=current)
                 self._on_value(scene, lambda x: checked_choice(x, names),
-                               lambda x, client: v.request_switch(x, Origin(self, client)), lambda: current)
+                               lambda x, client: v.request_switch(x, Requester(self, client)), lambda: current)
                 quality = gui.add_dropdown("Quality", VIEWER_QUALITY_LEVELS, initial_value=info.quality,
                                            hint=quality_hint(info.scene))
                 self._on_value(quality, lambda x: checked_choice(x, VIEWER_QUALITY_LEVELS),
-                               lambda x, client: v.request_quality(x, Origin(self, client)), lambda: info.quality)
+                               lambda x, client: v.request_quality(x, Requester(self, client)), lambda: info.quality)
                 self.play_button = gui.add_button("Pause" if v.playing else "Play", icon=None)
                 self.play_button.on_click(lambda e: v.request_play(not v.playing))
                 step = gui.add_button("Step")
@@ -106,7 +106,7 @@ class Controls(CheckedPanel):
                 self._on_value(seed, checked_seed, lambda x, client: setattr(self, "_seed", x),
                                lambda: float(self._seed))
                 reset = gui.add_button("Reset")
-                reset.on_click(lambda e: v.request_reset(self._seed, Origin(self, e.client)))
+                reset.on_click(lambda e: v.request_reset(self._seed, Requester(self, e.client)))
                 self.auto_box = gui.add_checkbox(
                     "Auto dt", v.auto_dt, hint=f"each step dt = {AUTO_FRACTION} × the stability bound at the fastest "
                     f"particle's speed, within {AUTO_RANGE:g}× of the scene's dt either way")
@@ -125,7 +125,7 @@ class Controls(CheckedPanel):
                         hint="paper: the behavioural rules (a)-(d); pbf: Position Based Fluids (Macklin & Müller "
                              "2013). The scene resets.")
                     self._on_value(self.method_select, lambda x: checked_choice(x, choices),
-                                   lambda x, client: v.request_param("water.method", x, Origin(self, client, info.gen),
+                                   lambda x, client: v.request_param("water.method", x, Requester(self, client, info.gen),
                                                                      reset=True),
                                    lambda: lookup_param(v.scene, "water.method"))
                 for spec in sliders_for(info.scene):
@@ -183,7 +183,7 @@ class Controls(CheckedPanel):
             return checked_number(x, lo, hi, integer=spec.part == "int")
 
         # the session this slider was built for: a value it sends once another scene runs is refused
-        self._on_value(handle, check, lambda x, client: self._slider_moved(spec, handle, x, Origin(self, client, info.gen)),
+        self._on_value(handle, check, lambda x, client: self._slider_moved(spec, handle, x, Requester(self, client, info.gen)),
                        lambda: self._value_to_show(spec, handle, self.viewer.scene))
 
     def _value_to_show(self, spec: SliderSpec, handle, scene):
@@ -197,7 +197,7 @@ class Controls(CheckedPanel):
             return angle
         return slider_value(spec, scene)
 
-    def _slider_moved(self, spec: SliderSpec, handle, value, origin: Origin) -> None:
+    def _slider_moved(self, spec: SliderSpec, handle, value, origin: Requester) -> None:
         """Slider `handle` of `spec` moved to `value` (checked)."""
         v = self.viewer
         if spec.part in VECTOR_PARTS:
@@ -298,14 +298,14 @@ class Controls(CheckedPanel):
         scale = gui.add_slider("Scale (×)", lo, hi, step, 1.0, hint="relative to its size when added; no rebuild")
         self._on_value(scale, lambda x: checked_number(x, lo, hi), self._scale_moved, lambda: self._scale)
         remove = gui.add_button("Remove obstacle")
-        remove.on_click(lambda e: self._selected() is not None and v.request_remove(self._selected(), Origin(self, e.client)))
+        remove.on_click(lambda e: self._selected() is not None and v.request_remove(self._selected(), Requester(self, e.client)))
         self.sync_gizmos(v.obstacle_list())
 
     def _scale_moved(self, factor: float, client) -> None:
         self._scale = factor
         uid = self._selected()
         if uid is not None:
-            self.viewer.request_scale(uid, factor, Origin(self, client))
+            self.viewer.request_scale(uid, factor, Requester(self, client))
 
     def _obstacle_options(self) -> list[str]:
         options = getattr(self.obstacle_select, "options", None)
@@ -422,7 +422,7 @@ class Controls(CheckedPanel):
                 if view is not None:
                     self.move_gizmo(uid, view.position, view.wxyz)
                 return
-            v.request_pose(uid, position, wxyz, Origin(self, event.client))
+            v.request_pose(uid, position, wxyz, Requester(self, event.client))
 
         gizmo.on_update(moved)
         self._register_check(gizmo, check)

@@ -48,7 +48,7 @@ class SceneInfo:
 
 
 @dataclass(frozen=True)
-class Origin:
+class Requester:
     """Who asked for something: the panel it came from (`panel`, a Controls: a refused setting is
     shown back on it, the other panels are synced) and the browser that sent it (`client`, a
     viser ClientHandle: told of a refusal or a failure; None: the code, or nobody known); and

@@ -145,7 +145,7 @@ def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], 
 
 
 def measures(sim) -> dict:
-    """The charts' samples of `sim` now (keys as the charts name them, see panel.py)."""
+    """The charts' samples of `sim` now (keys as the charts name them, see live_panel.py)."""
     m = {"t": float(sim.time)}
     water, eddies, smoke, fire = sim.water, sim.eddies, sim.smoke, sim.fire
     if water is not None:

@@ -32,8 +32,8 @@ from .bounds import AutoDt, BoundsWatch, max_speed
 from .controls import Panels
 from .data import DisplaySettings, SceneInfo
 from .frame import FrameStream, StepClock, make_frame
+from .live_panel import BuildNote
 from .obstacle_map import ObstacleMap
-from .panel import BuildNote
 from .request_handlers import RequestHandlers, Session
 from .request_queue import RequestQueue
 

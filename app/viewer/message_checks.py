@@ -1,4 +1,4 @@
-"""What a browser may send, as plain checks on values (no viser here; viser_guard.py applies them to
+"""What a browser may send, as plain checks on values (no viser here; browser_gate.py applies them to
 viser's messages): the websocket's Origin, a PNG's header, and whether a value is of a control's kind
 and survives viser's cast and its echo to every browser.
 """

@@ -20,7 +20,7 @@ import trimesh
 
 from . import drawing as dr
 from .data import DisplaySettings, Frame, ObstacleView, SceneInfo
-from .panel import BuildNote, LivePanel
+from .live_panel import BuildNote, LivePanel
 from .splats import SLICE_RGB, SMOKE_RGB, SplatBuffer, Splats, layer_opacity, ring_loops, split_budget
 from .surface import SURFACE_COLOUR, SURFACE_OPACITY
 

@@ -13,7 +13,7 @@ import dataclasses
 from flowsim_core import Guard, ParamError, Simulation, lookup_param
 
 from .bounds import AutoDt, level, outside_text, settings_warning
-from .data import Origin, SceneInfo
+from .data import Requester, SceneInfo
 from .obstacle_map import ObstacleMap, set_pose
 from .sliders import OBSTACLE_SCALE, brief, checked_number, checked_pose, checked_seed, sliders_for
 
@@ -215,12 +215,12 @@ def _slider_set(specs) -> list[tuple[str, str, str]]:
     return [(s.key, s.part, s.label) for s in specs]
 
 
-def client_of(origin: Origin | None):
+def client_of(origin: Requester | None):
     """The browser that sent a request (None: the code, or not known)."""
     return None if origin is None else origin.client
 
 
-def panel_of(origin: Origin | None):
+def panel_of(origin: Requester | None):
     """The panel a request came from (None: the code)."""
     return None if origin is None else origin.panel
 

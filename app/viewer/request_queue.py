@@ -17,7 +17,7 @@ from pathlib import Path
 from flowsim_core import MeshError, ParamError, assets_root, load_mesh, load_mesh_bytes, scene_names
 
 from .auto_quality import VIEWER_QUALITY_LEVELS
-from .data import Origin
+from .data import Requester
 from .obstacle_map import mesh_choices, place_mesh
 from .request_handlers import Session, client_of, panel_of
 from .sliders import (
@@ -50,7 +50,7 @@ class RequestQueue:
         """The requests waiting for the simulation thread."""
         return self._commands.qsize()
 
-    def _post(self, fn, *args, origin: Origin | None = None) -> bool:
+    def _post(self, fn, *args, origin: Requester | None = None) -> bool:
         if self._commands.qsize() >= MAX_QUEUED:
             self._refuse(origin, "Busy", f"{MAX_QUEUED} requests are waiting: try again in a moment")
             return False
@@ -58,21 +58,21 @@ class RequestQueue:
         self._wake.set()
         return True
 
-    def _refuse(self, origin: Origin | None, what: str, why: str) -> None:
+    def _refuse(self, origin: Requester | None, what: str, why: str) -> None:
         """A request refused: its sender is told (and the log, for a request from the code)."""
         self._log(f"refused: {what}: {why}")
         client = client_of(origin)
         if client is not None:
             self._notify(client, "Refused", f"{what}: {why}", "red", auto_close=10)
 
-    def _failed(self, origin: Origin | None, what: str) -> None:
+    def _failed(self, origin: Requester | None, what: str) -> None:
         """A request that raised when applied: its sender is told (everyone, when no sender is
         known); the loop goes on."""
         self._log(f"request failed: {what}\n" + traceback.format_exc())
         why = traceback.format_exc(limit=0).strip().splitlines()[-1]
         self._notify(client_of(origin), "Request failed", f"{what}: {why}", "red", auto_close=12)
 
-    def request_param(self, key: str, value, origin: Origin | None = None, reset: bool = False) -> None:
+    def request_param(self, key: str, value, origin: Requester | None = None, reset: bool = False) -> None:
         """Set a parameter live; `reset`: one that takes effect only from a reset (the water's
         method), so the simulation is reset with it. The setting is for the session running now
         (or the one `origin.gen` names): a scene switch or a reload that swaps in another session
@@ -93,7 +93,7 @@ class RequestQueue:
             self._params[key] = (value, origin)
         self._wake.set()
 
-    def _show_back(self, origin: Origin | None, key) -> None:
+    def _show_back(self, origin: Requester | None, key) -> None:
         panel, s = panel_of(origin), self.session
         if panel is not None and s is not None and isinstance(key, str):
             panel.show_param(key, s.sim.scene)
@@ -107,7 +107,7 @@ class RequestQueue:
     def request_step(self) -> None:
         self._post(self._do_step)
 
-    def request_reset(self, seed: int | None = None, origin: Origin | None = None) -> None:
+    def request_reset(self, seed: int | None = None, origin: Requester | None = None) -> None:
         if seed is not None:
             try:
                 seed = checked_seed(seed)
@@ -120,7 +120,7 @@ class RequestQueue:
             with self._input_lock:
                 self._reset = None
 
-    def request_scale(self, uid: int, factor: float, origin: Origin | None = None) -> None:
+    def request_scale(self, uid: int, factor: float, origin: Requester | None = None) -> None:
         try:
             factor = checked_number(factor, *OBSTACLE_SCALE[:2])
         except ValueError as exc:
@@ -128,14 +128,14 @@ class RequestQueue:
             return
         self._post(self._do_scale, uid, factor, origin=origin)
 
-    def request_remove(self, uid: int, origin: Origin | None = None) -> None:
+    def request_remove(self, uid: int, origin: Requester | None = None) -> None:
         self._post(self._do_remove, uid, origin=origin)
 
     def request_frame(self) -> None:
         """Show again (a display setting changed while paused)."""
         self._post(lambda: None)
 
-    def request_pose(self, uid: int, position, wxyz, origin: Origin | None = None) -> None:
+    def request_pose(self, uid: int, position, wxyz, origin: Requester | None = None) -> None:
         info = self.info
         try:
             if info is None:
@@ -148,7 +148,7 @@ class RequestQueue:
             self._poses[uid] = (position, wxyz, origin)
         self._wake.set()
 
-    def request_switch(self, name: str, origin: Origin | None = None, wait: bool = False) -> None:
+    def request_switch(self, name: str, origin: Requester | None = None, wait: bool = False) -> None:
         """Build the new scene's session on a worker thread (the old one keeps running), then swap.
         From a browser (`origin` given) only a shipped scene, or one the operator loaded (the
         command line's --scene PATH), may be named: never a path of the browser's choosing."""
@@ -159,7 +159,7 @@ class RequestQueue:
             return
         self._load(name, lambda: self.make_session(name, None, (), self.quality), origin, wait)
 
-    def request_quality(self, quality: str, origin: Origin | None = None, wait: bool = False) -> None:
+    def request_quality(self, quality: str, origin: Requester | None = None, wait: bool = False) -> None:
         """Reload the running scene at another quality level (its seed and first overrides kept),
         as a scene switch does; `auto` is the viewer's own (auto_quality.py)."""
         try:
@@ -171,7 +171,7 @@ class RequestQueue:
         self._load(f"{info.name} ({quality})", lambda: self.make_session(info.source, seed, info.overrides, quality),
                    origin, wait)
 
-    def _load(self, name: str, make: Callable[[], Session], origin: Origin | None, wait: bool) -> None:
+    def _load(self, name: str, make: Callable[[], Session], origin: Requester | None, wait: bool) -> None:
         client = client_of(origin)
 
         def build():
@@ -226,7 +226,7 @@ class RequestQueue:
     def request_add_asset(self, filename: str, client=None) -> int | None:
         """One of the shipped meshes (mesh_choices), by its file name exactly: never a path."""
         if not (isinstance(filename, str) and filename in mesh_choices()):
-            self._refuse(Origin(None, client), "Mesh", f"{brief(filename)} is not one of the shipped meshes")
+            self._refuse(Requester(None, client), "Mesh", f"{brief(filename)} is not one of the shipped meshes")
             return None
         if not self._may_add(client):
             return None
@@ -243,10 +243,10 @@ class RequestQueue:
         """Whether a mesh may be built now (then `_adding` is held): one at a time, and at most
         MAX_OBSTACLES in the scene."""
         if len(self.obstacle_views) + self._adds_waiting >= MAX_OBSTACLES:
-            self._refuse(Origin(None, client), "Mesh", f"the scene has {MAX_OBSTACLES} obstacles, the most it may")
+            self._refuse(Requester(None, client), "Mesh", f"the scene has {MAX_OBSTACLES} obstacles, the most it may")
             return False
         if not self._adding.acquire(blocking=False):
-            self._refuse(Origin(None, client), "Busy", "another mesh is being added")
+            self._refuse(Requester(None, client), "Busy", "another mesh is being added")
             return False
         return True
 
@@ -256,7 +256,7 @@ class RequestQueue:
         uid = self._next_uid()
         with self._input_lock:
             self._adds_waiting += 1
-        if not self._post(self._do_add, info.gen, ob, uid, label, client, origin=Origin(None, client)):
+        if not self._post(self._do_add, info.gen, ob, uid, label, client, origin=Requester(None, client)):
             with self._input_lock:
                 self._adds_waiting -= 1
             return None
@@ -268,12 +268,12 @@ class RequestQueue:
             return self._uid
 
 
-def aimed_at(origin: Origin | None, info) -> Origin:
+def aimed_at(origin: Requester | None, info) -> Requester:
     """`origin` with the session it is for: its own `gen` if it names one (the panel's scene),
     else that of `info`, the session running when the request was made (None: none runs yet)."""
     if getattr(origin, "gen", None) is not None:
         return origin
-    return Origin(panel_of(origin), client_of(origin), None if info is None else info.gen)
+    return Requester(panel_of(origin), client_of(origin), None if info is None else info.gen)
 
 
 def upload_label(name) -> str:

@@ -7,7 +7,7 @@ loop steps, then pushes every changed handle inside `server.atomic()`):
   * the simulation thread (loop.py) owns the Simulation and its Guard: it runs what the GUI
     posted, steps, and at most `fps` times a second copies what is shown into a Frame (frame.py).
   * the stream thread (frame.py's FrameStream) turns the latest Frame into scene-node updates
-    (nodes.py) and the live panel (panel.py); it never touches the simulation, so a slow browser or
+    (nodes.py) and the live panel (live_panel.py); it never touches the simulation, so a slow browser or
     a slow encode never slows the steps, and a slow step never blocks the GUI.
   * the surface thread (surface.py's SurfaceWorker) builds 3D water's surface from the latest
     frame the stream thread showed, in a child process, at a rate and resolution it lowers when
@@ -16,7 +16,7 @@ loop steps, then pushes every changed handle inside `server.atomic()`):
     that falls behind gets only the latest state of each node (viser drops superseded updates).
 
 Who gets the controls is classroom.py's; recording and snapshots are capture.py's; what a browser
-may send at all (and what viser's own threads need to be safe) is viser_guard.py's, installed on the
+may send at all (and what viser's own threads need to be safe) is browser_gate.py's, installed on the
 server as it starts.
 """
 
@@ -32,18 +32,18 @@ import viser
 from flowsim_core import MAX_MESH_BYTES, load_scene, scene_names
 
 from . import auto_quality
+from .browser_gate import BrowserGate, viser_unchecked
 from .capture import MAX_SNAPSHOT_PIXELS, Capture
 from .classroom import Classroom, presenter_url, url_host
 from .controls import Controls, Panels
 from .data import DisplaySettings, Frame, ObstacleView, SceneInfo
 from .frame import FrameStream
+from .live_panel import BuildNote
 from .loop import SimLoop
 from .message_checks import allowed_origins
 from .nodes import SceneNodes
 from .obstacle_map import mesh_choices
-from .panel import BuildNote
 from .surface import SurfaceWorker
-from .viser_guard import ViserGuard, viser_unchecked
 
 FPS = 30.0  # frames streamed per second, at most
 PREFERRED_DEFAULT = ("stream-3d", "channel-circle")
@@ -95,7 +95,7 @@ class Viewer:
         self._nodes: SceneNodes | None = None  # made by start(), with the server
         self._capture: Capture | None = None
         self._classroom: Classroom | None = None
-        self.guard: ViserGuard | None = None
+        self.guard: BrowserGate | None = None
         self._threads: list[threading.Thread] = []
 
     # -- what it runs, read-only (the tests watch these) ------------------------------------------
@@ -127,7 +127,7 @@ class Viewer:
         note = viser_unchecked()
         if note is not None:
             self.log(note)
-        self.guard = ViserGuard(None, origins=frozenset(), upload_bytes=MAX_MESH_BYTES,
+        self.guard = BrowserGate(None, origins=frozenset(), upload_bytes=MAX_MESH_BYTES,
                                 render_pixels=MAX_SNAPSHOT_PIXELS, notify=self.notify, log=self.log,
                                 value_check=self.panels.check_for)
         # the guard's hook is on before the server accepts a websocket (those before install() wait for it)

@@ -8,7 +8,7 @@ served (frames keep arriving; a browser that connects afterwards is served too),
 is written outside the output folder. Every test is bounded in time (TEST_SECONDS, by an alarm).
 
 Values of the wrong type (a string, a list or None for a number) are viser's layer's to refuse
-(viser_guard.py, tests/hostile/test_server.py): here they must harm nothing. The ranges, and what
+(browser_gate.py, tests/hostile/test_server.py): here they must harm nothing. The ranges, and what
 each value means, are the panel's and the simulation loop's (controls.py, loop.py): checked here.
 """
 
@@ -27,7 +27,7 @@ import pytest
 import trimesh
 
 from flowsim_app.viewer import Viewer
-from flowsim_app.viewer.data import Origin
+from flowsim_app.viewer.data import Requester
 from tests.browser import wait_until
 from tests.hostile.viser_client import HostileClient, png_header
 from tests.test_viewer import TINY
@@ -49,7 +49,7 @@ SLIDERS = ("α pressure (m³/s²)", "β viscosity (per clock)", "R perception (m
 NUMBERS = ("Seed", *SLIDERS, "Trail length (frames)", "Point size (× spacing)", "Scale (×)")
 # numbers that reach the viewer's callbacks and that it must refuse, each telling its sender
 BAD_NUMBERS = (math.nan, math.inf, -math.inf, 1e30, -1e30, 1e308)
-# values of the wrong type, or ints past 2**53: viser's layer refuses them (viser_guard.py), or
+# values of the wrong type, or ints past 2**53: viser's layer refuses them (browser_gate.py), or
 # viser's cast turns them into one of the above or drops them; either way they must harm nothing
 WRONG_TYPES = ("1e999", "nan", "abc", [1.0, 2.0], None, {"value": 1}, 2**64 - 1, -(2**63))
 
@@ -199,7 +199,7 @@ def test_a_setting_that_hung_the_step_is_refused_and_reset_still_works(viewer, h
     Each is refused, to its sender only: a value past any setting's by the loop's first check, the
     rest by the scene's own bounds (by name), as a TOML file's would be."""
     before, since = state(viewer), mark(hostile)
-    viewer.request_param(key, value, Origin(None, sender(viewer)))
+    viewer.request_param(key, value, Requester(None, sender(viewer)))
     def told():
         return [n for n in notes_since(hostile, since) if why in n.get("body", "") and "refused" in n.get("title", "").lower()]
 
@@ -397,7 +397,7 @@ def test_a_negative_seed_with_reset_is_refused_and_the_scene_runs_on(viewer, hos
     wait_until(lambda: viewer.sim.step_count < steps, 20, "the reset")
     assert viewer.sim.seed == before["seed"]
     since = mark(hostile)
-    viewer.request_reset(-1, Origin(None, sender(viewer)))
+    viewer.request_reset(-1, Requester(None, sender(viewer)))
     assert "seed" in wait_refused(hostile, since)[0]["body"]
     assert viewer.sim.seed == before["seed"] and viewer.playing
     before = state(viewer)
@@ -413,7 +413,7 @@ def test_a_bad_obstacle_scale_is_refused(viewer, hostile, watcher, bad):
     wait_refused(hostile, since)
     uid = before["obstacles"][0][0]
     since = mark(hostile)
-    viewer.request_scale(uid, bad, Origin(None, sender(viewer)))
+    viewer.request_scale(uid, bad, Requester(None, sender(viewer)))
     wait_refused(hostile, since)
     assert_unharmed(viewer, before, hostile, watcher)
 
@@ -436,7 +436,7 @@ def test_a_bad_gizmo_pose_is_refused_and_the_gizmo_put_back(viewer, hostile, wat
     assert f"obstacle {uid}" in wait_refused(hostile, since)[0]["body"]
     assert_unharmed(viewer, before, hostile, watcher)
     since = mark(hostile)  # the same pose through the Commands, as the loop checks again
-    viewer.request_pose(uid, position, wxyz, Origin(None, sender(viewer)))
+    viewer.request_pose(uid, position, wxyz, Requester(None, sender(viewer)))
     wait_refused(hostile, since)
     assert_unharmed(viewer, before, hostile, watcher)
 
@@ -458,7 +458,7 @@ def test_a_pose_that_is_not_numbers_harms_only_its_sender(viewer, hostile, watch
         rogue.wait_frames(2)
         assert_unharmed(viewer, before, hostile, watcher, rogue)
     since = mark(hostile)
-    viewer.request_pose(uid, position, wxyz, Origin(None, sender(viewer)))  # past viser's layer: the loop refuses
+    viewer.request_pose(uid, position, wxyz, Requester(None, sender(viewer)))  # past viser's layer: the loop refuses
     wait_refused(hostile, since)
     assert_unharmed(viewer, before, hostile, watcher)
 
@@ -470,7 +470,7 @@ def test_a_request_that_raises_is_reported_to_its_sender_and_the_loop_goes_on(vi
     def boom():
         raise RuntimeError("a request that fails")
 
-    viewer.loop._post(boom, origin=Origin(None, client))  # internal on purpose: no request fails so yet
+    viewer.loop._post(boom, origin=Requester(None, client))  # internal on purpose: no request fails so yet
     hostile.wait_told("a request that fails")
     assert any(n.get("title") == "Request failed" for n in notes_since(hostile, since))
     assert_unharmed(viewer, before, hostile, watcher)
@@ -517,7 +517,7 @@ def test_the_scene_dropdown_loads_no_path(viewer, hostile, watcher, places, tmp_
         wait_refused(hostile, since)
         since = mark(hostile)
     client = sender(viewer)
-    viewer.request_switch(str(rogue), Origin(None, client), wait=True)  # past the dropdown: the loop refuses
+    viewer.request_switch(str(rogue), Requester(None, client), wait=True)  # past the dropdown: the loop refuses
     assert "not one of the scenes offered" in wait_refused(hostile, since)[0]["body"]
     time.sleep(0.5)
     assert viewer.info.name == "hostile"

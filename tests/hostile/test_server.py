@@ -3,7 +3,7 @@ clients speaking viser's protocol as a browser would not (tests/hostile/viser_cl
 
 Each case: the bad request is refused (its sender told, where a person could have made it), the
 running scene is untouched, and every other browser keeps being served. The holes are in viser's
-layer (flowsim's guard: app/viewer/viser_guard.py; the token's tries: classroom.py; the caps:
+layer (flowsim's guard: app/viewer/browser_gate.py; the token's tries: classroom.py; the caps:
 capture.py); the cases that held before the guard are here too, so that they keep holding.
 Everything speaks to loopback only and ends by itself: every wait has a timeout.
 
@@ -484,17 +484,17 @@ def test_the_origin_check_holds_from_the_server_s_first_connection(tmp_path, mon
     page of another origin that connected in that window (a tab retrying, as viser's client does)
     was never checked, and stayed. Now it waits at the guard's gate, then is closed like any other.
     The window is held open here: the page connects from inside install(), before it runs."""
-    from flowsim_app.viewer.viser_guard import ViserGuard
+    from flowsim_app.viewer.browser_gate import BrowserGate
 
     pages = []
-    install = ViserGuard.install
+    install = BrowserGate.install
 
     def late_install(self):
         pages.append(HostileClient(self.server.get_port(), origin="http://evil.example", camera=False))
         time.sleep(0.5)
         return install(self)
 
-    monkeypatch.setattr(ViserGuard, "install", late_install)
+    monkeypatch.setattr(BrowserGate, "install", late_install)
     v = start_viewer(tmp_path, playing=False)
     try:
         (page,) = pages

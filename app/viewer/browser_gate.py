@@ -3,11 +3,11 @@ for, and the checks that stand between a browser and viser's handlers.
 
 This is the only module of the viewer that touches viser's private API (tests/test_viewer_package.py
 checks that). Everything here was read against viser VISER_CHECKED; each use fails soft should viser
-change (a helper returns None, `ViserGuard.install` returns a note of what it could not install), so
+change (a helper returns None, `BrowserGate.install` returns a note of what it could not install), so
 that the viewer keeps working with less. docs/viser-notes.md has each hole, why, and a minimal
 reproduction, for reporting upstream.
 
-The guard (`ViserGuard(server, ...).install()`), a firewall for every message a browser sends:
+The guard (`BrowserGate(server, ...).install()`), a firewall for every message a browser sends:
 
   * one decision per message, before any of viser's handlers sees it: viser hands each incoming
     message to two dispatchers (the server's and the connection's), both wrapped here, and the
@@ -27,7 +27,7 @@ The guard (`ViserGuard(server, ...).install()`), a firewall for every message a 
   * a render (Snapshot) must be a PNG whose header asks for at most `render_pixels` pixels, and
     no animation (viser decodes whatever comes back);
   * message types viser's client never sends to flowsim's controls are dropped;
-  * a websocket from a web page of another origin is closed (viser checks no Origin);
+  * a websocket from a web page of another origin is closed (viser checks no Requester);
   * what a departed browser held is freed whether or not it ever sent a camera message (viser frees
     uploads and drags only of browsers it counted as clients);
   * the message buffers' events are set on the server's event loop only (viser sets an
@@ -201,7 +201,7 @@ class _Refused(Exception):
         self.title, self.body = title, body
 
 
-class ViserGuard:
+class BrowserGate:
     """Checks every message browsers send to `server` (see the module's docstring). `origins`: the
     Origin headers accepted (None: any); `upload_bytes`: the largest upload, and `upload_total`
     the most held at once by all browsers; `render_pixels`: the largest render accepted;

@@ -60,11 +60,11 @@ class Presenter:
     def notify(self, client, title, body, colour, **kw):
         return self.loop._notify(client, title, body, colour, **kw)
 
-    def request_switch(self, name, origin=None, wait=False):
-        self.loop.request_switch(name, origin, wait=True)
+    def request_switch(self, name, requester=None, wait=False):
+        self.loop.request_switch(name, requester, wait=True)
 
-    def request_quality(self, quality, origin=None, wait=False):
-        self.loop.request_quality(quality, origin, wait=True)
+    def request_quality(self, quality, requester=None, wait=False):
+        self.loop.request_quality(quality, requester, wait=True)
 
     def __getattr__(self, name):
         if name.startswith("request_"):

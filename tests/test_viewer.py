@@ -58,7 +58,7 @@ accurate = ["water.spacing=0.015"]
 
 
 class Sender:
-    """A request's origin as the loop sees it (`origin.client`, `origin.panel`), keeping the
+    """A request's requester as the loop sees it (`requester.client`, `requester.panel`), keeping the
     notifications it gets."""
 
     def __init__(self):

@@ -58,11 +58,11 @@ def test_the_quality_control_offers_every_level_and_says_what_each_changes(tmp_p
     assert quality.value == "balanced"
     assert "draft: water.spacing=0.04, water.radius=0.1" in quality.kw["hint"]
     quality.fire("draft")
-    name, (level, origin), _ = viewer.sent[-1]
-    assert (name, level, origin.panel) == ("request_quality", "draft", controls)
+    name, (level, requester), _ = viewer.sent[-1]
+    assert (name, level, requester.panel) == ("request_quality", "draft", controls)
     quality.fire("auto")
-    name, (level, origin), _ = viewer.sent[-1]
-    assert (name, level, origin.panel) == ("request_quality", "auto", controls)
+    name, (level, requester), _ = viewer.sent[-1]
+    assert (name, level, requester.panel) == ("request_quality", "auto", controls)
     _, _, plain = build(tmp_path, TINY)
     assert tuple(plain.find("Quality").options) == VIEWER_QUALITY_LEVELS
     assert "draft and accurate are balanced" in plain.find("Quality").kw["hint"]
@@ -84,8 +84,8 @@ def test_the_method_dropdown_sets_the_method_with_a_reset(tmp_path):
     method = gui.find("Water method")
     assert set(method.options) >= {"paper", "pbf"} and method.value == "paper"
     method.fire("pbf")
-    name, (key, value, origin), kw = viewer.sent[-1]
-    assert (name, key, value, origin.panel, kw) == ("request_param", "water.method", "pbf", controls, {"reset": True})
+    name, (key, value, requester), kw = viewer.sent[-1]
+    assert (name, key, value, requester.panel, kw) == ("request_param", "water.method", "pbf", controls, {"reset": True})
 
 
 def test_a_scene_without_water_gets_auto_dt_for_its_own_dt_and_no_method(tmp_path):
@@ -126,8 +126,8 @@ def test_a_refused_seed_tells_its_sender_and_reset_uses_the_seed_in_force(tmp_pa
         assert seed.value == shown
     assert len(refusals(viewer)) == 4 and all(r.startswith("Seed: seed: ") for r in refusals(viewer))
     reset.fire()
-    name, (value, origin), _ = viewer.sent[-1]
-    assert (name, value, origin.panel) == ("request_reset", int(shown), controls)
+    name, (value, requester), _ = viewer.sent[-1]
+    assert (name, value, requester.panel) == ("request_reset", int(shown), controls)
     seed.fire(7.0)
     reset.fire()
     assert viewer.sent[-1][1][0] == 7
@@ -144,8 +144,8 @@ def test_a_slider_refuses_what_is_past_its_ends_and_shows_the_scene_s_value(tmp_
     assert len(refusals(viewer)) == 5 and "whole number" in refusals(viewer)[-1]
     assert requests(viewer) == []
     alpha.fire(0.03)
-    name, (key, value, origin), _ = viewer.sent[-1]
-    assert (name, key, value, origin.panel) == ("request_param", "water.alpha", 0.03, controls)
+    name, (key, value, requester), _ = viewer.sent[-1]
+    assert (name, key, value, requester.panel) == ("request_param", "water.alpha", 0.03, controls)
 
 
 def test_a_dropdown_refuses_what_is_not_among_its_options(tmp_path):
@@ -194,8 +194,8 @@ def test_a_gizmo_refuses_a_pose_that_is_not_one_and_moves_back(tmp_path):
     assert requests(viewer) == []
     gizmo.position, gizmo.wxyz = (0.25, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
     gizmo.fire()
-    name, (uid, position, wxyz, origin), _ = viewer.sent[-1]
-    assert (name, uid, tuple(position), origin.panel) == ("request_pose", 4, (0.25, 0.0, 0.0), controls)
+    name, (uid, position, wxyz, requester), _ = viewer.sent[-1]
+    assert (name, uid, tuple(position), requester.panel) == ("request_pose", 4, (0.25, 0.0, 0.0), controls)
 
 
 # a 3D scene's rings (slider_specs.ring_sliders): the wind's speed and angles, the two ranges
@@ -216,8 +216,8 @@ def test_the_ring_sliders_send_the_wind_s_3_vector_and_each_range_as_its_own_key
     for h in numbers:  # viser casts what a browser sends to the value's type (test_every_number_...)
         assert all(type(x) is float for x in (h.value if isinstance(h.value, tuple) else (h.value,))), h.label
     gui.find(ELEVATION).fire(30.0)  # the speed (0.5 m/s, the file's) and the azimuth (0) kept
-    name, (key, value, origin), _ = viewer.sent[-1]
-    assert (name, key, origin.panel) == ("request_param", WIND, controls)
+    name, (key, value, requester), _ = viewer.sent[-1]
+    assert (name, key, requester.panel) == ("request_param", WIND, controls)
     assert value == pytest.approx(wind_of(0.5, 0.0, 30.0), abs=1e-15)  # the formula, to rounding
     gui.find(AZIMUTH).fire(-120.0)
     assert viewer.sent[-1][1][1] == pytest.approx(wind_of(0.5, -120.0, 30.0), abs=1e-15)

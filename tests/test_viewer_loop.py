@@ -71,20 +71,20 @@ def assert_same(lp, before) -> None:
 
 def test_bad_values_are_refused_before_they_are_queued(loop):
     client = object()
-    origin = Requester(None, client)
+    requester = Requester(None, client)
     uid = loop.obstacle_views[0].uid
     before = snapshot(loop)
-    loop.request_reset(-1, origin)
-    loop.request_reset(1e30, origin)
-    loop.request_scale(uid, math.nan, origin)
-    loop.request_scale(uid, 0.0, origin)
-    loop.request_pose(uid, (0.2, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), origin)
-    loop.request_pose(uid, (math.nan, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), origin)
-    loop.request_param("water.alpha", math.nan, origin)
-    loop.request_param("water.alpha", "x" * 1000, origin)
-    loop.request_quality("ultra", origin)
-    loop.request_switch(str(loop.path.parent / "elsewhere.toml"), origin)
-    loop.request_switch("../../etc/passwd", origin)
+    loop.request_reset(-1, requester)
+    loop.request_reset(1e30, requester)
+    loop.request_scale(uid, math.nan, requester)
+    loop.request_scale(uid, 0.0, requester)
+    loop.request_pose(uid, (0.2, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), requester)
+    loop.request_pose(uid, (math.nan, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), requester)
+    loop.request_param("water.alpha", math.nan, requester)
+    loop.request_param("water.alpha", "x" * 1000, requester)
+    loop.request_quality("ultra", requester)
+    loop.request_switch(str(loop.path.parent / "elsewhere.toml"), requester)
+    loop.request_switch("../../etc/passwd", requester)
     assert loop.request_add_asset("/etc/passwd", client) is None
     assert loop.request_add_asset("../meshes/cylinder.stl", client) is None
     assert len(loop.notes.to(client, "Refused")) == 13
@@ -96,14 +96,14 @@ def test_bad_values_are_refused_before_they_are_queued(loop):
 def test_a_bad_value_past_the_requests_is_refused_when_applied_and_the_loop_goes_on(loop):
     """Before: each of these raised in the simulation thread, which paused everyone and told no one."""
     client = object()
-    origin = Requester(None, client)
+    requester = Requester(None, client)
     uid = loop.obstacle_views[0].uid
     before = snapshot(loop)
-    loop._post(loop._do_reset, -1, origin=origin)  # past request_reset's check, as a later caller might
-    loop._post(loop._do_scale, uid, math.nan, origin=origin)
-    loop._post(loop._do_scale, uid, -1.0, origin=origin)
-    loop._poses[uid] = (np.array([0.2, 0.0, 0.0]), np.zeros(4), origin)
-    loop._params["water.alpha"] = ("abc", origin)
+    loop._post(loop._do_reset, -1, requester=requester)  # past request_reset's check, as a later caller might
+    loop._post(loop._do_scale, uid, math.nan, requester=requester)
+    loop._post(loop._do_scale, uid, -1.0, requester=requester)
+    loop._poses[uid] = (np.array([0.2, 0.0, 0.0]), np.zeros(4), requester)
+    loop._params["water.alpha"] = ("abc", requester)
     loop.run_commands()
     failed = loop.notes.to(client, "Request failed") + loop.notes.to(client, "Setting refused")
     assert len(failed) == 5, loop.notes.sent
@@ -226,7 +226,7 @@ def rings_loop():
 
 def test_a_hostile_value_for_a_ring_slider_is_refused_to_its_sender_and_changes_nothing(rings_loop):
     loop, client, other = rings_loop, object(), object()
-    origin = Requester(None, client)
+    requester = Requester(None, client)
     scene = loop.session.sim.scene
     before = (repr(scene.raw), repr(scene.models_params), loop.session.sim.step_count)
     early = [  # refused before they are queued: not a finite number, or not a setting's kind
@@ -236,7 +236,7 @@ def test_a_hostile_value_for_a_ring_slider_is_refused_to_its_sender_and_changes_
         ("smoke.eddies.radius_range", [0.1, True]),
     ]
     for key, value in early:
-        loop.request_param(key, value, origin)
+        loop.request_param(key, value, requester)
     assert len(loop.notes.to(client, "Refused")) == len(early) and not loop._params
     late = [  # refused when applied: the scene's own rules, or not a range
         ("smoke.eddies.wind", [0.5, 0.0]),  # a 2D wind in a 3D scene
@@ -249,7 +249,7 @@ def test_a_hostile_value_for_a_ring_slider_is_refused_to_its_sender_and_changes_
         ("smoke.eddies.speed_range", [0.1, 0.2]),  # no such pair
     ]
     for key, value in late:
-        loop.request_param(key, value, origin)
+        loop.request_param(key, value, requester)
         loop.run_commands()
     refused = loop.notes.to(client, "Setting refused")
     assert len(refused) == len(late), refused

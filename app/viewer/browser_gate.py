@@ -27,7 +27,7 @@ The guard (`BrowserGate(server, ...).install()`), a firewall for every message a
   * a render (Snapshot) must be a PNG whose header asks for at most `render_pixels` pixels, and
     no animation (viser decodes whatever comes back);
   * message types viser's client never sends to flowsim's controls are dropped;
-  * a websocket from a web page of another origin is closed (viser checks no Requester);
+  * a websocket from a web page of another origin is closed (viser checks no Origin);
   * what a departed browser held is freed whether or not it ever sent a camera message (viser frees
     uploads and drags only of browsers it counted as clients);
   * the message buffers' events are set on the server's event loop only (viser sets an

@@ -197,7 +197,7 @@ class Controls(CheckedPanel):
             return angle
         return slider_value(spec, scene)
 
-    def _slider_moved(self, spec: SliderSpec, handle, value, origin: Requester) -> None:
+    def _slider_moved(self, spec: SliderSpec, handle, value, requester: Requester) -> None:
         """Slider `handle` of `spec` moved to `value` (checked)."""
         v = self.viewer
         if spec.part in VECTOR_PARTS:
@@ -218,22 +218,22 @@ class Controls(CheckedPanel):
             old = lookup_param(v.scene, spec.key)
             if set(ANGLE_PARTS) <= parts:
                 v.request_param(spec.key, compose_angles(float(mag), float(part("azimuth")),
-                                                         float(part("elevation"))), origin)
+                                                         float(part("elevation"))), requester)
             elif not has_direction:  # no direction slider: keep the scene's direction
                 arr = np.asarray(old, dtype=float)
                 n = np.linalg.norm(arr)
                 unit = arr / n if n > 0 else np.eye(len(arr))[1] * -1
-                v.request_param(spec.key, list(unit * float(mag)), origin)
+                v.request_param(spec.key, list(unit * float(mag)), requester)
             else:
-                v.request_param(spec.key, compose_vector(spec.key, float(mag), float(part("direction")), old), origin)
+                v.request_param(spec.key, compose_vector(spec.key, float(mag), float(part("direction")), old), requester)
         elif spec.part == "range":
-            v.request_param(range_keys(spec.key)[2], tuple(value), origin)
+            v.request_param(range_keys(spec.key)[2], tuple(value), requester)
         elif spec.part == "int":
-            v.request_param(spec.key, int(value), origin)
+            v.request_param(spec.key, int(value), requester)
         elif spec.part == "per_spacing":
-            v.request_param(spec.key, float(value) * spacing_of(spec, v.scene), origin)
+            v.request_param(spec.key, float(value) * spacing_of(spec, v.scene), requester)
         else:
-            v.request_param(spec.key, float(value), origin)
+            v.request_param(spec.key, float(value), requester)
 
     def _display_controls(self, info: SceneInfo) -> None:
         v, gui, d = self.viewer, self.gui, self.viewer.display

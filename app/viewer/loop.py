@@ -74,7 +74,7 @@ class SimLoop(RequestQueue, RequestHandlers):
         self._commands: queue.SimpleQueue = queue.SimpleQueue()
         self._params: dict[str, tuple] = {}
         self._poses: dict[int, tuple] = {}
-        self._reset: tuple | None = None  # (seed, origin) of the reset waiting in the queue
+        self._reset: tuple | None = None  # (seed, requester) of the reset waiting in the queue
         self._adding = threading.Lock()  # one mesh built at a time (its distance grid takes a while)
         self._adds_waiting = 0  # meshes built and queued, not yet in the scene
         self._input_lock = threading.Lock()
@@ -219,21 +219,21 @@ class SimLoop(RequestQueue, RequestHandlers):
             poses, self._poses = self._poses, {}
         while True:
             try:
-                fn, args, origin = self._commands.get_nowait()
+                fn, args, requester = self._commands.get_nowait()
             except queue.Empty:
                 break
             self._dirty = True
             try:
                 fn(*args)
             except Exception:  # a bad request never stops the loop: its sender is told
-                self._failed(origin, getattr(fn, "__name__", "request").removeprefix("_do_").replace("_", " "))
-        for key, (value, origin) in params.items():
+                self._failed(requester, getattr(fn, "__name__", "request").removeprefix("_do_").replace("_", " "))
+        for key, (value, requester) in params.items():
             try:
-                self._apply_param(key, value, origin)
+                self._apply_param(key, value, requester)
             except Exception:
-                self._failed(origin, f"setting {key}")
-        for uid, (position, wxyz, origin) in poses.items():
+                self._failed(requester, f"setting {key}")
+        for uid, (position, wxyz, requester) in poses.items():
             try:
-                self._apply_pose(uid, position, wxyz, origin)
+                self._apply_pose(uid, position, wxyz, requester)
             except Exception:
-                self._failed(origin, f"moving obstacle {uid}")
+                self._failed(requester, f"moving obstacle {uid}")

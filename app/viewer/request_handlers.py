@@ -35,11 +35,11 @@ class RequestHandlers:
     """The handlers of SimLoop (loop.py), run on the simulation thread only; SimLoop.__init__ sets
     the state they change."""
 
-    def _apply_param(self, key: str, value, origin) -> bool:
+    def _apply_param(self, key: str, value, requester) -> bool:
         guard = self.session.guard
         before = self.watch.at(guard.sim.scene)
         try:
-            made_for = getattr(origin, "gen", None)
+            made_for = getattr(requester, "gen", None)
             if made_for is not None and made_for != self.session.info.gen:
                 # a value of the scene shown before this one (its slider's range and units): the
                 # new scene would run it unseen, its panel showing its own value
@@ -51,16 +51,16 @@ class RequestHandlers:
                 guard.set_param(key, value)
         except (ParamError, ValueError, TypeError) as exc:
             self._log(f"setting refused: {key}: {exc}")
-            self._notify(client_of(origin), "Setting refused", str(exc), "red")
-            self._show_back(origin, key)
+            self._notify(client_of(requester), "Setting refused", str(exc), "red")
+            self._show_back(requester, key)
             return False
         self._dirty = True
         scene = guard.sim.scene
-        self._panels.show_param(key, scene, skip=panel_of(origin))
+        self._panels.show_param(key, scene, skip=panel_of(requester))
         after = self.watch.at(scene)
         warning = settings_warning(before, after)
         if warning is not None:
-            self._notify(client_of(origin), "Outside the safe region", f"{key}: {warning}",
+            self._notify(client_of(requester), "Outside the safe region", f"{key}: {warning}",
                          "orange", auto_close=12)
             self.warning = f"{key}: {outside_text(after)} at the scene's speed"
         self._check_settings(scene)
@@ -71,8 +71,8 @@ class RequestHandlers:
         if self.warning is not None and level(self.watch.at(scene)) != "outside":
             self.warning = None
 
-    def _do_param_reset(self, key: str, value, origin) -> None:
-        if self._apply_param(key, value, origin):
+    def _do_param_reset(self, key: str, value, requester) -> None:
+        if self._apply_param(key, value, requester):
             self._do_reset(None)
             self._show_sliders_of(self.session.sim.scene)
 
@@ -94,7 +94,7 @@ class RequestHandlers:
             self.auto = None
         self._panels.show_auto_dt(on)
 
-    def _apply_pose(self, uid: int, position, wxyz, origin) -> None:
+    def _apply_pose(self, uid: int, position, wxyz, requester) -> None:
         ob = self.session.obstacles.find(uid)
         if ob is None:
             return
@@ -105,7 +105,7 @@ class RequestHandlers:
         self._refresh_obstacles()
         view = next((o for o in self.obstacle_views if o.uid == uid), None)
         if view is not None:
-            self._panels.move_gizmo(view, skip=panel_of(origin))
+            self._panels.move_gizmo(view, skip=panel_of(requester))
 
     def _do_play(self, playing: bool) -> None:
         self.playing = playing
@@ -215,12 +215,12 @@ def _slider_set(specs) -> list[tuple[str, str, str]]:
     return [(s.key, s.part, s.label) for s in specs]
 
 
-def client_of(origin: Requester | None):
+def client_of(requester: Requester | None):
     """The browser that sent a request (None: the code, or not known)."""
-    return None if origin is None else origin.client
+    return None if requester is None else requester.client
 
 
-def panel_of(origin: Requester | None):
+def panel_of(requester: Requester | None):
     """The panel a request came from (None: the code)."""
-    return None if origin is None else origin.panel
+    return None if requester is None else requester.panel
 

@@ -50,51 +50,51 @@ class RequestQueue:
         """The requests waiting for the simulation thread."""
         return self._commands.qsize()
 
-    def _post(self, fn, *args, origin: Requester | None = None) -> bool:
+    def _post(self, fn, *args, requester: Requester | None = None) -> bool:
         if self._commands.qsize() >= MAX_QUEUED:
-            self._refuse(origin, "Busy", f"{MAX_QUEUED} requests are waiting: try again in a moment")
+            self._refuse(requester, "Busy", f"{MAX_QUEUED} requests are waiting: try again in a moment")
             return False
-        self._commands.put((fn, args, origin))
+        self._commands.put((fn, args, requester))
         self._wake.set()
         return True
 
-    def _refuse(self, origin: Requester | None, what: str, why: str) -> None:
+    def _refuse(self, requester: Requester | None, what: str, why: str) -> None:
         """A request refused: its sender is told (and the log, for a request from the code)."""
         self._log(f"refused: {what}: {why}")
-        client = client_of(origin)
+        client = client_of(requester)
         if client is not None:
             self._notify(client, "Refused", f"{what}: {why}", "red", auto_close=10)
 
-    def _failed(self, origin: Requester | None, what: str) -> None:
+    def _failed(self, requester: Requester | None, what: str) -> None:
         """A request that raised when applied: its sender is told (everyone, when no sender is
         known); the loop goes on."""
         self._log(f"request failed: {what}\n" + traceback.format_exc())
         why = traceback.format_exc(limit=0).strip().splitlines()[-1]
-        self._notify(client_of(origin), "Request failed", f"{what}: {why}", "red", auto_close=12)
+        self._notify(client_of(requester), "Request failed", f"{what}: {why}", "red", auto_close=12)
 
-    def request_param(self, key: str, value, origin: Requester | None = None, reset: bool = False) -> None:
+    def request_param(self, key: str, value, requester: Requester | None = None, reset: bool = False) -> None:
         """Set a parameter live; `reset`: one that takes effect only from a reset (the water's
         method), so the simulation is reset with it. The setting is for the session running now
-        (or the one `origin.gen` names): a scene switch or a reload that swaps in another session
+        (or the one `requester.gen` names): a scene switch or a reload that swaps in another session
         before it is applied refuses it (request_handlers.py), as the value was the old scene's."""
         try:
             if not isinstance(key, str) or len(key) > 100:
                 raise ValueError(f"no parameter {brief(key)}")
             value = checked_setting(value)
         except ValueError as exc:
-            self._refuse(origin, "Setting", str(exc))
-            self._show_back(origin, key)
+            self._refuse(requester, "Setting", str(exc))
+            self._show_back(requester, key)
             return
-        origin = aimed_at(origin, self.info)
+        requester = aimed_at(requester, self.info)
         if reset:
-            self._post(self._do_param_reset, key, value, origin, origin=origin)
+            self._post(self._do_param_reset, key, value, requester, requester=requester)
             return
         with self._input_lock:
-            self._params[key] = (value, origin)
+            self._params[key] = (value, requester)
         self._wake.set()
 
-    def _show_back(self, origin: Requester | None, key) -> None:
-        panel, s = panel_of(origin), self.session
+    def _show_back(self, requester: Requester | None, key) -> None:
+        panel, s = panel_of(requester), self.session
         if panel is not None and s is not None and isinstance(key, str):
             panel.show_param(key, s.sim.scene)
 
@@ -107,72 +107,72 @@ class RequestQueue:
     def request_step(self) -> None:
         self._post(self._do_step)
 
-    def request_reset(self, seed: int | None = None, origin: Requester | None = None) -> None:
+    def request_reset(self, seed: int | None = None, requester: Requester | None = None) -> None:
         if seed is not None:
             try:
                 seed = checked_seed(seed)
             except ValueError as exc:
-                self._refuse(origin, "Reset", str(exc))
+                self._refuse(requester, "Reset", str(exc))
                 return
         with self._input_lock:  # resets asked for while one waits are that one (the latest seed)
-            waiting, self._reset = self._reset is not None, (seed, origin)
-        if not waiting and not self._post(self._do_waiting_reset, origin=origin):
+            waiting, self._reset = self._reset is not None, (seed, requester)
+        if not waiting and not self._post(self._do_waiting_reset, requester=requester):
             with self._input_lock:
                 self._reset = None
 
-    def request_scale(self, uid: int, factor: float, origin: Requester | None = None) -> None:
+    def request_scale(self, uid: int, factor: float, requester: Requester | None = None) -> None:
         try:
             factor = checked_number(factor, *OBSTACLE_SCALE[:2])
         except ValueError as exc:
-            self._refuse(origin, "Scale", str(exc))
+            self._refuse(requester, "Scale", str(exc))
             return
-        self._post(self._do_scale, uid, factor, origin=origin)
+        self._post(self._do_scale, uid, factor, requester=requester)
 
-    def request_remove(self, uid: int, origin: Requester | None = None) -> None:
-        self._post(self._do_remove, uid, origin=origin)
+    def request_remove(self, uid: int, requester: Requester | None = None) -> None:
+        self._post(self._do_remove, uid, requester=requester)
 
     def request_frame(self) -> None:
         """Show again (a display setting changed while paused)."""
         self._post(lambda: None)
 
-    def request_pose(self, uid: int, position, wxyz, origin: Requester | None = None) -> None:
+    def request_pose(self, uid: int, position, wxyz, requester: Requester | None = None) -> None:
         info = self.info
         try:
             if info is None:
                 raise ValueError("no scene runs yet")
             position, wxyz = checked_pose(position, wxyz, info.lower, info.upper)
         except ValueError as exc:
-            self._refuse(origin, f"obstacle {brief(uid)}", str(exc))
+            self._refuse(requester, f"obstacle {brief(uid)}", str(exc))
             return
         with self._input_lock:
-            self._poses[uid] = (position, wxyz, origin)
+            self._poses[uid] = (position, wxyz, requester)
         self._wake.set()
 
-    def request_switch(self, name: str, origin: Requester | None = None, wait: bool = False) -> None:
+    def request_switch(self, name: str, requester: Requester | None = None, wait: bool = False) -> None:
         """Build the new scene's session on a worker thread (the old one keeps running), then swap.
-        From a browser (`origin` given) only a shipped scene, or one the operator loaded (the
+        From a browser (`requester` given) only a shipped scene, or one the operator loaded (the
         command line's --scene PATH), may be named: never a path of the browser's choosing."""
-        if origin is None:
+        if requester is None:
             self._operator_sources.add(str(name))
         elif not (isinstance(name, str) and (name in scene_names() or name in self._operator_sources)):
-            self._refuse(origin, "Scene", f"{brief(name)} is not one of the scenes offered")
+            self._refuse(requester, "Scene", f"{brief(name)} is not one of the scenes offered")
             return
-        self._load(name, lambda: self.make_session(name, None, (), self.quality), origin, wait)
+        self._load(name, lambda: self.make_session(name, None, (), self.quality), requester, wait)
 
-    def request_quality(self, quality: str, origin: Requester | None = None, wait: bool = False) -> None:
+    def request_quality(self, quality: str, requester: Requester | None = None, wait: bool = False) -> None:
         """Reload the running scene at another quality level (its seed and first overrides kept),
         as a scene switch does; `auto` is the viewer's own (auto_quality.py)."""
         try:
             quality = checked_choice(quality, VIEWER_QUALITY_LEVELS)
         except ValueError as exc:
-            self._refuse(origin, "Quality", str(exc))
+            self._refuse(requester, "Quality", str(exc))
             return
         info, seed = self.info, self.session.sim.seed
         self._load(f"{info.name} ({quality})", lambda: self.make_session(info.source, seed, info.overrides, quality),
-                   origin, wait)
+                   requester, wait)
 
-    def _load(self, name: str, make: Callable[[], Session], origin: Requester | None, wait: bool) -> None:
-        client = client_of(origin)
+    def _load(self, name: str, make: Callable[[], Session], requester: Requester | None, wait: bool) -> None:
+        client = client_of(requester)
 
         def build():
             if not self._switching.acquire(blocking=False):
@@ -182,7 +182,7 @@ class RequestQueue:
             try:
                 note = self._notify(client, f"Loading {name}", "building the scene and its obstacles", None,
                                     loading=True, auto_close=None)
-                self._post(self.swap, make(), origin=origin)
+                self._post(self.swap, make(), requester=requester)
             except (ParamError, MeshError, ValueError) as exc:
                 self._notify(client, "Scene not loaded", str(exc), "red")
             except Exception as exc:  # noqa: BLE001 - whatever stops a scene, its sender is told
@@ -256,7 +256,7 @@ class RequestQueue:
         uid = self._next_uid()
         with self._input_lock:
             self._adds_waiting += 1
-        if not self._post(self._do_add, info.gen, ob, uid, label, client, origin=Requester(None, client)):
+        if not self._post(self._do_add, info.gen, ob, uid, label, client, requester=Requester(None, client)):
             with self._input_lock:
                 self._adds_waiting -= 1
             return None
@@ -268,12 +268,12 @@ class RequestQueue:
             return self._uid
 
 
-def aimed_at(origin: Requester | None, info) -> Requester:
-    """`origin` with the session it is for: its own `gen` if it names one (the panel's scene),
+def aimed_at(requester: Requester | None, info) -> Requester:
+    """`requester` with the session it is for: its own `gen` if it names one (the panel's scene),
     else that of `info`, the session running when the request was made (None: none runs yet)."""
-    if getattr(origin, "gen", None) is not None:
-        return origin
-    return Requester(panel_of(origin), client_of(origin), None if info is None else info.gen)
+    if getattr(requester, "gen", None) is not None:
+        return requester
+    return Requester(panel_of(requester), client_of(requester), None if info is None else info.gen)
 
 
 def upload_label(name) -> str:

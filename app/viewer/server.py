@@ -239,16 +239,16 @@ class Viewer:
 
     # -- what the GUI (and tests) call: thread-safe, they only post ---------------------------------
 
-    def request_param(self, key: str, value, origin: Controls | None = None, reset: bool = False) -> None:
+    def request_param(self, key: str, value, requester: Controls | None = None, reset: bool = False) -> None:
         """Set a parameter live (`reset`: and reset the simulation, for one that needs it)."""
-        self._loop.request_param(key, value, origin, reset)
+        self._loop.request_param(key, value, requester, reset)
 
     def request_auto_dt(self, on: bool) -> None:
         self._loop.request_auto_dt(on)
 
-    def request_quality(self, quality: str, origin: Controls | None = None, wait: bool = False) -> None:
+    def request_quality(self, quality: str, requester: Controls | None = None, wait: bool = False) -> None:
         """Reload the running scene at quality level `quality` (scenes.QUALITY_LEVELS)."""
-        self._loop.request_quality(quality, origin, wait)
+        self._loop.request_quality(quality, requester, wait)
 
     def request_play(self, playing: bool) -> None:
         self._loop.request_play(playing)
@@ -256,25 +256,25 @@ class Viewer:
     def request_step(self) -> None:
         self._loop.request_step()
 
-    def request_reset(self, seed: int | None = None, origin=None) -> None:
-        self._loop.request_reset(seed, origin)
+    def request_reset(self, seed: int | None = None, requester=None) -> None:
+        self._loop.request_reset(seed, requester)
 
-    def request_pose(self, uid: int, position, wxyz, origin: Controls | None = None) -> None:
-        self._loop.request_pose(uid, position, wxyz, origin)
+    def request_pose(self, uid: int, position, wxyz, requester: Controls | None = None) -> None:
+        self._loop.request_pose(uid, position, wxyz, requester)
 
-    def request_scale(self, uid: int, factor: float, origin=None) -> None:
-        self._loop.request_scale(uid, factor, origin)
+    def request_scale(self, uid: int, factor: float, requester=None) -> None:
+        self._loop.request_scale(uid, factor, requester)
 
-    def request_remove(self, uid: int, origin=None) -> None:
-        self._loop.request_remove(uid, origin)
+    def request_remove(self, uid: int, requester=None) -> None:
+        self._loop.request_remove(uid, requester)
 
     def request_frame(self) -> None:
         """Show again (a display setting changed while paused)."""
         self._loop.request_frame()
 
-    def request_switch(self, name: str, origin: Controls | None = None, wait: bool = False) -> None:
+    def request_switch(self, name: str, requester: Controls | None = None, wait: bool = False) -> None:
         """Build the new scene's session on a worker thread (the old one keeps running), then swap."""
-        self._loop.request_switch(name, origin, wait)
+        self._loop.request_switch(name, requester, wait)
 
     def request_add_upload(self, name: str, content: bytes, client=None) -> int | None:
         """An uploaded mesh file: checked and built here (the caller's thread), then added."""

@@ -148,6 +148,13 @@ def window(log, t0, t1):
     return [e for e in log if t0 <= e[0] < t1]
 
 
+QUARTER = 0.25  # the governor's rules, checked at a budget of a quarter of a core (the numbers below)
+
+
+def quarter():
+    return sf.SurfaceGovernor(budget=QUARTER)
+
+
 def test_cheap_surfaces_come_at_the_most_rate():
     g, log = drive(lambda cube, n: 0.005, lambda cube: 2e5)
     assert g.level == 0
@@ -156,36 +163,36 @@ def test_cheap_surfaces_come_at_the_most_rate():
 
 def test_short_of_cpu_the_rate_goes_down_then_the_resolution():
     # the work scales with the grid's cells at the surface: 40 ms at 1.5 radii, 22.5 ms at 2.0
-    g, log = drive(lambda cube, n: 0.040 * (1.5 / cube) ** 2, lambda cube: 2e5)
+    g, log = drive(lambda cube, n: 0.040 * (1.5 / cube) ** 2, lambda cube: 2e5, governor=quarter())
     assert g.cube == 2.0  # 1.5 allowed 0.25 / 0.040 = 6.25 a second, below MIN_RATE
     late = window(log, 20.0, 30.0)
     rate = len(late) / 10.0
-    assert rate == pytest.approx(sf.BUDGET / 0.0225, rel=0.02)  # 11.1 a second: the budget's
+    assert rate == pytest.approx(QUARTER / 0.0225, rel=0.02)  # 11.1 a second: the budget's
     assert rate >= sf.MIN_RATE
-    assert sum(e[2] for e in late) / 10.0 == pytest.approx(sf.BUDGET, rel=0.02)  # a quarter of a core
+    assert sum(e[2] for e in late) / 10.0 == pytest.approx(QUARTER, rel=0.02)  # a quarter of a core
     # the first second, before any change of resolution: the budget's rate at the finest grid
-    assert len(window(log, 0.0, 1.0)) == pytest.approx(sf.BUDGET / 0.040, abs=1)
+    assert len(window(log, 0.0, 1.0)) == pytest.approx(QUARTER / 0.040, abs=1)
     assert all(e[1] == 1.5 for e in window(log, 0.0, sf.HOLD - 0.1))
 
 
 def test_work_that_coarsening_cannot_cut_gets_the_budget_only():
-    g, log = drive(lambda cube, n: 0.060, lambda cube: 2e5)  # all per particle
+    g, log = drive(lambda cube, n: 0.060, lambda cube: 2e5, governor=quarter())  # all per particle
     assert g.cube == sf.CUBE_SIZES[-1]
     changes = [b[0] for a, b in zip(log, log[1:]) if a[1] != b[1]]
     assert len(changes) == len(sf.CUBE_SIZES) - 1
     assert all(t1 - t0 >= sf.HOLD for t0, t1 in zip(changes, changes[1:]))
     for t in range(5, 30, 5):  # every 5 s window holds the budget: the simulation keeps its cores
-        assert sum(e[2] for e in window(log, t, t + 5)) / 5.0 <= sf.BUDGET + 0.060 / 5.0
+        assert sum(e[2] for e in window(log, t, t + 5)) / 5.0 <= QUARTER + 0.060 / 5.0
 
 
 def test_kept_waiting_for_a_core_the_resolution_goes_down():
     # 20 ms of compute at 1.5 radii (the budget would allow 12.5 a second), but six times that of
     # wall time, the child waiting behind the simulation for a core: 8.3 a second at most
-    g, log = drive(lambda cube, n: 0.020 * (1.5 / cube) ** 2, lambda cube: 2e5, waits=6.0)
+    g, log = drive(lambda cube, n: 0.020 * (1.5 / cube) ** 2, lambda cube: 2e5, waits=6.0, governor=quarter())
     assert g.cube == 2.0  # 11.25 ms of compute, 67.5 ms of wall time: 14.8 a second
     late = window(log, 20.0, 30.0)
     assert len(late) / 10.0 == pytest.approx(1 / (6 * 0.01125), rel=0.02)
-    assert sum(e[2] for e in late) / 10.0 <= sf.BUDGET  # 17 % of a core
+    assert sum(e[2] for e in late) / 10.0 <= QUARTER  # 17 % of a core
 
 
 @pytest.mark.parametrize("clients", [1, 2, 4, 16])
@@ -205,7 +212,7 @@ def test_the_bytes_sent_keep_under_the_cap_as_browsers_join(clients):
 
 def test_the_resolution_comes_back_when_the_water_shrinks():
     per_particle = lambda cube, n: 0.040 * (1.5 / cube) ** 2 * n / 10_000  # noqa: E731
-    g, log = drive(per_particle, lambda cube: 2e5, count=lambda t: 10_000 if t < 10 else 2_000)
+    g, log = drive(per_particle, lambda cube: 2e5, count=lambda t: 10_000 if t < 10 else 2_000, governor=quarter())
     assert all(e[1] == 2.0 for e in window(log, 8.0, 10.0))  # coarse while the water was large
     assert g.level == 0 and all(e[1] == 1.5 for e in window(log, 15.0, 30.0))
 

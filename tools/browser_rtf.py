@@ -18,7 +18,7 @@ import re
 import statistics
 import time
 
-from flowsim_app.bench.viewer import _RTF, _WATER, ViewerProcess, _viewer_args
+from flowsim_app.bench.viewer import _RTF, ViewerProcess, _viewer_args, panel_particles
 from tests.browser import chromium, missing_browser
 
 COUNT_FRAMES = """(seconds) => new Promise(done => {
@@ -42,9 +42,7 @@ def measure(scene: str | None, quality: str | None, water_display: str | None, s
             r = _RTF.search(text)
             if r:
                 rtf.append(float(r.group(1)))
-            w = _WATER.search(text)
-            if w:
-                particles = int(w.group(1).replace(",", ""))
+            particles = panel_particles(text) or particles
         auto = re.search(r"(auto: [^\n]*)", page.inner_text("body"))
         if screenshot:
             page.screenshot(path=screenshot)

@@ -52,6 +52,12 @@ def decode_window(payload: bytes, dctx: zstandard.ZstdDecompressor | None = None
     return msgspec.msgpack.decode(inner)["messages"]
 
 
+def panel_particles(text: str) -> int | None:
+    """The live panel's water, smoke and fire particles together (None: it names none)."""
+    found = _COUNTS.findall(text)
+    return sum(int(n.replace(",", "")) for m in found for n in m if n) if found else None
+
+
 def is_frame(messages: list[dict]) -> bool:
     for m in messages:
         name = m.get("name")
@@ -104,10 +110,10 @@ async def _client(url: str, until: float, count: ClientCount, started: asyncio.E
                             if s:
                                 count.steps.append((now, int(s.group(1))))
                                 count.sim_times.append((now, float(s.group(2))))
-                            found = _COUNTS.findall(content)
-                            if found:  # water, smoke and fire particles together
-                                count.particles = sum(int(n.replace(",", "")) for m in found for n in m if n)
-                                count.particle_counts.append((now, count.particles))
+                            particles = panel_particles(content)
+                            if particles is not None:
+                                count.particles = particles
+                                count.particle_counts.append((now, particles))
                             a = _AUTO.search(content)
                             if a:
                                 count.auto = a.group(1)

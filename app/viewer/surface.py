@@ -53,7 +53,10 @@ REST_DENSITY = 1000.0  # what splashsurf's densities are in: only their ratio to
 # the governor's defaults
 MAX_RATE = 20.0  # surfaces per second at most (the stream's frames come at 30)
 MIN_RATE = 10.0  # below this the resolution goes down before the rate does
-BUDGET = 0.25  # of one core's wall time, the reconstructions' share at most
+# of one core's wall time, the reconstructions' share at most: stream-3d's draft (13.4k particles,
+# about 42 ms a surface) gets 11.5-12.7 surfaces a second for 18-25 % of its real-time factor with
+# points alone (a quarter of a core: 5.7-5.9 a second for 8-11 %; docs/benchmarks.md)
+BUDGET = 0.5
 BYTE_RATE = 8e6  # bytes per second of surfaces, to every browser together
 HOLD = 2.0  # s between two changes of resolution
 REFINE_MARGIN = 1.25  # a finer grid is taken back when its rate would be this × MIN_RATE

@@ -327,7 +327,7 @@ def test_the_dam_breaks_draft_level_is_pbf_and_stays_within_10_percent(name):
     for k in range(3):  # at 3x its CFL dt one run is one draw of a chaotic flow: the median of three twins
         T, Z, _ = dam_break_front(name, [f"water.dt={scene.water.dt * (1 + k * 1e-6)!r}"], quality="draft")
         worst.append(max(abs(zm - z) / z for _, _, z, zm in dam_break_errors(T, Z)))
-    # 10 % is the paper model's own target (issue #9): the twins' median is 7.7 % (2D) and 7.1 %
+    # 10 % is the dam break's target (app/chart/targets.py, the paper model's too): the twins' median is 7.7 % (2D) and 7.1 %
     # (3D), where one 2D twin in five read 12.5 %
     assert np.median(worst) < 0.10
 

@@ -46,7 +46,8 @@ from flowsim_core import (
 )
 from flowsim_core.validation import refined_overrides, water_method
 
-from .targets import TARGETS
+from .table import typed
+from .targets import TARGETS, tolerance
 
 RUNG_RATIO = 2 ** 0.25  # the largest spacing step between rungs
 HEADROOM = 1.15  # step up only where the next rung is predicted to run at this many times real time
@@ -122,7 +123,7 @@ def chart_rows(name: str, root=None) -> list[dict]:
             path = path.joinpath(part)
         if path.is_file():
             rows += [r for r in csv.DictReader(io.StringIO(path.read_text())) if r.get("scene") == name]
-    return rows
+    return typed(rows)
 
 
 def _number(text) -> float | None:
@@ -297,16 +298,11 @@ def build_ladder(name: str, user: tuple[str, ...] = (), rows: list[dict] | None 
 
 
 def _tolerance(scene_name: str, rows: list[dict]) -> float | None:
-    """The error the scene's target allows (targets.py), from its chart rows: a multiple of its
-    noise floor (the fine run's twin) where the target is one; None without a target or a floor."""
+    """The error the scene's target allows (targets.tolerance, from its chart rows); None without a
+    target, or without the noise floor a target of the noise needs."""
     target = TARGETS.get(scene_name)
-    if target is None:
-        return None
-    if not target.of_noise:
-        return target.tolerance
-    floors = [_number(r.get("error")) for r in rows if r.get("study") == "noise" and r.get("measure") == target.measure]
-    floors = [f for f in floors if f is not None]
-    return target.tolerance * min(floors) if floors else None
+    tol = tolerance(target, rows, scene_name) if target is not None else math.nan
+    return tol if math.isfinite(tol) else None
 
 
 def _front(candidates: list[Rung]) -> list[Rung]:

@@ -108,11 +108,11 @@ def _panel(ax, m, rows, marker, floors, orders) -> None:
 
 def _rungs(ax, ladder) -> None:
     """The rungs with an expected error and cost, cheapest first, joined; the start rung ringed."""
-    known = [(k, r) for k, r in enumerate(ladder) if r.error is not None and r.cost is not None]
+    known = [r for r in ladder if r.error is not None and r.cost is not None]
     if not known:
         return
-    xs = [r.cost for _, r in known]
-    ys = [max(r.error, ZERO) for _, r in known]
+    xs = [r.cost for r in known]
+    ys = [max(r.error, ZERO) for r in known]
     ax.plot(xs, ys, color="grey", linewidth=0.9, marker="d", markersize=6, markerfacecolor="lightgrey",
             markeredgecolor="dimgrey", zorder=3)
     start = ladder[start_rung(ladder)]

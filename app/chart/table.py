@@ -195,6 +195,11 @@ def read_csv(path) -> list[dict]:
         raise ParamError(f"{path}: cannot read the chart ({exc.strerror or exc})") from None
     if rows and not set(COLUMNS) <= set(rows[0]):
         raise ParamError(f"{path}: not a chart.csv (its columns lack {sorted(set(COLUMNS) - set(rows[0]))})")
+    return typed(rows)
+
+
+def typed(rows: list[dict]) -> list[dict]:
+    """Rows of chart.csv as read by csv (all text) typed as `build_rows` made them (read_csv)."""
     return [{k: _value(k, v) for k, v in row.items()} for row in rows]
 
 

@@ -1,8 +1,8 @@
 """Start the viewer from Python and drive it: move a slider, load another scene.
 
 The viewer serves one simulation to any number of browsers (open the printed address while it
-runs). Everything a control in the page does is a call on the `Viewer`: a slider posts
-`request_param(key, value)`, the scene menu `request_switch(name)`. Each is checked and applied by
+runs). Everything a control in the page does is a request posted to `viewer.requests`: a slider
+posts `requests.param(key, value)`, the scene menu `requests.switch(name)`. Each is checked and applied by
 the simulation thread between two steps, so the values are read back once they have taken effect.
 Here: the channel's rule (a) coefficient alpha is moved, then the cigarette smoke is loaded and its
 dissipation moved; after `--seconds` the server stops.
@@ -39,15 +39,15 @@ def main() -> None:
         viewer.wait_ready()
         print(f"serving {viewer.url}")
         log = {"url": viewer.url, "alpha_before": lookup_param(viewer.scene, "water.alpha")}
-        viewer.request_param("water.alpha", 0.05)  # what the alpha slider sends when moved to 0.05
+        viewer.requests.param("water.alpha", 0.05)  # what the alpha slider sends when moved to 0.05
         wait_for(lambda: lookup_param(viewer.scene, "water.alpha") == 0.05)
         log["alpha_after"] = lookup_param(viewer.scene, "water.alpha")
         time.sleep(args.seconds / 2)
         log["channel_steps"] = viewer.sim.step_count
 
-        viewer.request_switch("cigarette")  # what the scene menu sends: built aside, then swapped in
+        viewer.requests.switch("cigarette")  # what the scene menu sends: built aside, then swapped in
         wait_for(lambda: viewer.scene.name == "cigarette", timeout=60.0)
-        viewer.request_param("smoke.dissipation", 0.02)
+        viewer.requests.param("smoke.dissipation", 0.02)
         wait_for(lambda: lookup_param(viewer.scene, "smoke.dissipation") == 0.02)
         time.sleep(args.seconds / 2)
         log.update(scene=viewer.info.name, dissipation=lookup_param(viewer.scene, "smoke.dissipation"),

@@ -186,10 +186,10 @@ def test_the_viewer_loop_runs_auto_and_applies_a_rung_live_then_restarts_for_a_m
     notes = Notes()
     lp = SimLoop(panels=Panels(), stream=Stream(), stop=threading.Event(), ready=threading.Event(), log=lambda m: None,
                  notify=notes, show_scene=lambda info: None, fps=30, playing=True, sim_threads=None, quality=aq.AUTO)
-    lp.swap(lp.make_session("dam-break-3d", 3, (), lp.quality, rung=0))  # its cheapest rung, the paper's model
-    s = lp.session
+    lp.running.swap(lp.make_session("dam-break-3d", 3, (), lp.running.quality, rung=0))  # its cheapest rung, the paper's model
+    s = lp.running.session
     ladder_ = s.auto_quality.controller.ladder
-    assert lp.quality == s.info.quality == aq.AUTO
+    assert lp.running.quality == s.info.quality == aq.AUTO
     assert s.sim.scene.water.spacing == pytest.approx(ladder_[0].spacing)
     assert aq.panel_text(s).startswith("auto: paper, h = 1 cm")
     t = 0.0
@@ -197,16 +197,16 @@ def test_the_viewer_loop_runs_auto_and_applies_a_rung_live_then_restarts_for_a_m
         t += SAMPLE_EVERY
         s.sim.time += 10 * SAMPLE_EVERY  # 10x real time on a fake clock
         lp.auto_quality_turn(s, t)
-    assert s.sim.scene.water.spacing == pytest.approx(ladder_[1].spacing) and lp.session is s  # live: no restart
+    assert s.sim.scene.water.spacing == pytest.approx(ladder_[1].spacing) and lp.running.session is s  # live: no restart
     while s.auto_quality.restart is None and t < 60.0:
         t += SAMPLE_EVERY
         s.sim.time += 10 * SAMPLE_EVERY
         lp.auto_quality_turn(s, t)
     assert any("a change of method" in body for body in notes.to(None, "Auto quality"))
-    wait_until(lambda: lp.pending(), what="the restarted session", timeout=60)
+    wait_until(lambda: lp.requests.pending(), what="the restarted session", timeout=60)
     lp.run_commands()
-    assert lp.session is not s and lp.session.sim.scene.water.method == "pbf"
-    assert lp.session.auto_quality.controller.index == 2 and lp.session.info.quality == aq.AUTO
+    assert lp.running.session is not s and lp.running.session.sim.scene.water.method == "pbf"
+    assert lp.running.session.auto_quality.controller.index == 2 and lp.running.session.info.quality == aq.AUTO
 
 
 def test_the_command_lines_overrides_win_over_the_rungs_as_over_a_fixed_level():

@@ -46,30 +46,36 @@ class Presenter:
         self.scene_names = scene_names()
         self.display = DisplaySettings()
         self.recording = False
+        self.requests = WaitingRequests(loop.requests)
 
-    playing = property(lambda self: self.loop.playing)
-    auto_dt = property(lambda self: self.loop.auto is not None)
-    scene = property(lambda self: self.loop.session.sim.scene)
+    playing = property(lambda self: self.loop.running.playing)
+    auto_dt = property(lambda self: self.loop.running.auto is not None)
+    scene = property(lambda self: self.loop.running.session.sim.scene)
 
     def obstacle_list(self):
-        return self.loop.obstacle_views
+        return self.loop.running.obstacle_views
 
     def mesh_choices(self):
         return []
 
     def notify(self, client, title, body, colour, **kw):
-        return self.loop._notify(client, title, body, colour, **kw)
+        return self.loop.running.notify(client, title, body, colour, **kw)
 
-    def request_switch(self, name, requester=None, wait=False):
-        self.loop.request_switch(name, requester, wait=True)
 
-    def request_quality(self, quality, requester=None, wait=False):
-        self.loop.request_quality(quality, requester, wait=True)
+class WaitingRequests:
+    """The loop's requests, with a scene switch or a reload built on the calling thread."""
+
+    def __init__(self, requests):
+        self._requests = requests
+
+    def switch(self, name, requester=None, wait=False):
+        self._requests.switch(name, requester, wait=True)
+
+    def quality(self, quality, requester=None, wait=False):
+        self._requests.quality(quality, requester, wait=True)
 
     def __getattr__(self, name):
-        if name.startswith("request_"):
-            return getattr(self.loop, name)
-        raise AttributeError(name)
+        return getattr(self._requests, name)
 
 
 class Notes:
@@ -99,7 +105,7 @@ def presenter(scene: str, quality: str):
                    sim_threads=None, quality=quality)
     gui = Gui()
     panels.add(Controls(Presenter(loop), gui, Gui()), None)
-    loop.request_switch(scene, wait=True)
+    loop.requests.switch(scene, wait=True)
     loop.run_commands()
     return loop, gui, notes
 
@@ -108,7 +114,7 @@ def run(loop: SimLoop, notes: Notes, steps: int) -> None:
     """One turn of the loop's thread (what was posted), then `steps` steps as Step clicks make
     them; stops at a rolled-back step (the guard would only repeat it)."""
     loop.run_commands()
-    s = loop.session
+    s = loop.running.session
     s.step_requests = steps
     while s.step_requests and not notes.titled("Step rolled back"):
         loop._run_steps(s, math.inf)
@@ -116,7 +122,7 @@ def run(loop: SimLoop, notes: Notes, steps: int) -> None:
 
 def scene_sliders(loop: SimLoop, gui: Gui) -> list[Handle]:
     """The parameter sliders of the scene running now, as its panel's last build made them."""
-    return [gui.latest(spec.label) for spec in sliders_for(loop.session.sim.scene)]
+    return [gui.latest(spec.label) for spec in sliders_for(loop.running.session.sim.scene)]
 
 
 def moved(handle: Handle):
@@ -139,8 +145,8 @@ def assert_runs_its_file(loop: SimLoop, quality: str) -> None:
     """The running scene's checked parameters are its file's at `quality` (a slider put back
     writes the default it shows into the tables, as a file might: the checked values are
     compared; a vector slider's put-back goes through a magnitude and a direction)."""
-    scene = loop.session.sim.scene
-    expected = load_scene(loop.session.info.source, quality=quality)
+    scene = loop.running.session.sim.scene
+    expected = load_scene(loop.running.session.info.source, quality=quality)
     assert_same_tables(checked(scene), checked(expected), scene.name)
 
 
@@ -182,10 +188,10 @@ def test_a_slider_moved_while_another_scene_loads_is_not_applied_to_it():
     gui.latest("Scene").fire("narrows")  # built now; the loop swaps it in at its next turn
     alpha.fire(0.03)  # channel-circle's panel, still on show
     run(loop, notes, 1)
-    assert loop.session.info.name == "narrows"
+    assert loop.running.session.info.name == "narrows"
     gui.latest("Reset").fire()
     run(loop, notes, 60)
-    assert loop.session.sim.step_count == 60 and not notes.titled("Step rolled back"), notes.titled("Step rolled back")
+    assert loop.running.session.sim.step_count == 60 and not notes.titled("Step rolled back"), notes.titled("Step rolled back")
     assert_runs_its_file(loop, "balanced")
     assert any("water.alpha" in b and "not applied" in b for b in notes.titled("Setting refused")), notes.sent
 
@@ -212,14 +218,14 @@ def test_a_presenter_s_controls_leave_a_shipped_scene_that_never_trips_the_guard
     run(loop, notes, STEPS)  # on, with every slider back
     gui.latest("Reset").fire()
     run(loop, notes, STEPS)
-    assert loop.session.sim.step_count == STEPS
-    away = AWAY["water" if loop.session.sim.water is not None else "other"]
+    assert loop.running.session.sim.step_count == STEPS
+    away = AWAY["water" if loop.running.session.sim.water is not None else "other"]
     for there in (away, name):
         before = scene_sliders(loop, gui)
         gui.latest("Scene").fire(there)  # built now; the loop swaps it in at its next turn
         before[0].fire(moved(before[0]))  # the old panel's slider, moved while the new scene loads
         run(loop, notes, STEPS)
-        assert loop.session.info.name == there
+        assert loop.running.session.info.name == there
         assert_runs_its_file(loop, quality)
-    assert loop.session.sim.step_count == STEPS
+    assert loop.running.session.sim.step_count == STEPS
     assert not notes.titled("Step rolled back"), notes.titled("Step rolled back")

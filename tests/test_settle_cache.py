@@ -301,7 +301,7 @@ def test_the_live_panel_shows_the_settle_while_a_scene_is_built(tmp_path, cache,
         wait_until(lambda: "settling the water" not in text(), what="the note gone")
         release.clear()
         gen = viewer.info.gen
-        viewer.request_switch(str(other))
+        viewer.requests.switch(str(other))
         # a switch: the note beside the numbers of the scene that runs on meanwhile
         wait_until(lambda: "settling the water: 40 %" in text(), what="the switch's settle note")
         assert "<b>settling</b> · running" in text()

@@ -273,7 +273,7 @@ def test_a_3d_smoke_scene_shows_splats_and_a_ring_made_once(ring_viewer):
 
     v = ring_viewer
     nodes, stream = v.nodes, v.stream  # the nodes sent to viser, the frames published
-    v.request_play(True)
+    v.requests.play(True)
     wait_until(lambda: {"smoke", "eddies"} <= set(nodes.nodes), 60, "the smoke and ring nodes")
     smoke, ring_node = nodes.nodes["smoke"], nodes.nodes["eddies"]
     assert isinstance(smoke, GaussianSplatHandle) and isinstance(ring_node, LineSegmentsHandle)
@@ -296,7 +296,7 @@ def test_a_3d_smoke_scene_shows_splats_and_a_ring_made_once(ring_viewer):
     s = stream.latest().smoke_splats
     assert len(s.amount) <= 2000 and nodes.nodes["smoke"] is smoke
     v.set_display("splat_budget", 20_000)
-    v.request_play(False)
+    v.requests.play(False)
 
 
 def test_the_smoke_splats_draw_in_a_browser(ring_viewer):

@@ -106,18 +106,18 @@ def test_the_stream_reaches_a_protocol_client(viewer):
 
 def test_parameters_change_live_and_bad_values_change_nothing(viewer):
     steps = viewer.sim.step_count
-    viewer.request_param("water.alpha", 0.03)
+    viewer.requests.param("water.alpha", 0.03)
     wait_until(lambda: viewer.scene.water.alpha == 0.03, what="alpha")
-    viewer.request_param("water.gravity", [0.0, -2.0])
+    viewer.requests.param("water.gravity", [0.0, -2.0])
     wait_until(lambda: viewer.scene.water.gravity == (0.0, -2.0), what="gravity")
-    viewer.request_param("water.beta", 5.0)  # out of range: refused
+    viewer.requests.param("water.beta", 5.0)  # out of range: refused
     time.sleep(0.3)
     assert viewer.scene.water.beta == 0.3
     assert viewer.sim.step_count > steps
 
 
 def test_a_runaway_setting_is_rolled_back_and_undone(viewer):
-    viewer.request_param("water.alpha", 50.0)
+    viewer.requests.param("water.alpha", 50.0)
     wait_until(lambda: any("water.alpha" in m and "rolled back" in m for m in viewer.messages), what="the rollback")
     wait_until(lambda: viewer.scene.water.alpha == 0.03, what="alpha put back")
     assert viewer.playing  # a cause was found and undone: it keeps running
@@ -126,43 +126,43 @@ def test_a_runaway_setting_is_rolled_back_and_undone(viewer):
 
 
 def test_pause_step_reset(viewer):
-    viewer.request_play(False)
+    viewer.requests.play(False)
     wait_until(lambda: not viewer.playing)
     time.sleep(0.2)
     steps = viewer.sim.step_count
-    viewer.request_step()
+    viewer.requests.step()
     wait_until(lambda: viewer.sim.step_count == steps + 1, what="one step")
-    viewer.request_reset(seed=5)
+    viewer.requests.reset(seed=5)
     wait_until(lambda: viewer.sim.step_count == 0, what="the reset")
     assert viewer.sim.seed == 5
-    viewer.request_play(True)
+    viewer.requests.play(True)
     wait_until(lambda: viewer.sim.step_count > 2, what="steps after play")
 
 
 def test_obstacles_upload_move_scale_remove(viewer, tmp_path):
-    assert viewer.request_add_upload("junk.stl", b"solid junk\nnot really\n") is None
-    assert viewer.request_add_upload("empty.ply", b"") is None
+    assert viewer.requests.add_upload("junk.stl", b"solid junk\nnot really\n") is None
+    assert viewer.requests.add_upload("empty.ply", b"") is None
     assert any("empty file" in m for m in viewer.messages)
     tri = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0]], faces=[[0, 1, 2]])
-    assert viewer.request_add_upload("flat.stl", tri.export(file_type="stl")) is None  # no volume
+    assert viewer.requests.add_upload("flat.stl", tri.export(file_type="stl")) is None  # no volume
     assert len(viewer.sim.obstacles) == 0
-    uid = viewer.request_add_upload("cube.stl", trimesh.creation.box().export(file_type="stl"))
+    uid = viewer.requests.add_upload("cube.stl", trimesh.creation.box().export(file_type="stl"))
     wait_until(lambda: len(viewer.sim.obstacles) == 1, what="the cube")
     ob = viewer.sim.obstacles[0]
     assert [(o.uid, o.label) for o in viewer.obstacle_list()] == [(uid, "cube.stl")]
     assert not any(k.startswith("viewer") for k in vars(ob))  # the viewer's names stay in the viewer
     assert np.allclose(ob.translate, (0.2, 0.0))
     grid = ob.grid
-    viewer.request_pose(uid, (0.25, 0.03, 0.0), (math.cos(0.3), 0.0, 0.0, math.sin(0.3)))
+    viewer.requests.pose(uid, (0.25, 0.03, 0.0), (math.cos(0.3), 0.0, 0.0, math.sin(0.3)))
     wait_until(lambda: np.allclose(ob.translate, (0.25, 0.03)), what="the move")
     assert ob.rotate_deg[2] == pytest.approx(math.degrees(0.6))
-    viewer.request_scale(uid, 1.2)
+    viewer.requests.scale(uid, 1.2)
     wait_until(lambda: ob.scale == pytest.approx(1.2), what="the scale")
     assert ob.grid is grid  # moved and scaled without a rebuild
     steps = viewer.sim.step_count
     wait_until(lambda: viewer.sim.step_count > steps + 3, what="steps")
     assert not ob.exact_inside(viewer.sim.water.positions).any()
-    viewer.request_remove(uid)
+    viewer.requests.remove(uid)
     wait_until(lambda: len(viewer.sim.obstacles) == 0, what="the removal")
 
 
@@ -186,10 +186,10 @@ def test_the_live_panel_shows_the_real_time_factor_and_the_margin(viewer):
 
 
 def test_a_setting_that_leaves_the_safe_region_notifies_its_sender(viewer):
-    viewer.request_play(False)  # no steps: nothing blows up and rolls back meanwhile
+    viewer.requests.play(False)  # no steps: nothing blows up and rolls back meanwhile
     sender = Sender()
     try:
-        viewer.request_param("water.alpha", 1.0, sender)  # rule (a)'s safe bound falls below dt = 2 ms
+        viewer.requests.param("water.alpha", 1.0, sender)  # rule (a)'s safe bound falls below dt = 2 ms
         wait_until(lambda: sender.notes, what="the notification")
         title, body = sender.notes[0]
         past = round(100 * (viewer.scene.water.dt / safe_bounds(viewer.scene).dt_bound - 1))
@@ -197,31 +197,31 @@ def test_a_setting_that_leaves_the_safe_region_notifies_its_sender(viewer):
         assert viewer.scene.water.alpha == 1.0  # applied all the same
         wait_until(lambda: f"⚠ water.alpha: dt 2 ms is {past} % past the rule (a) bound" in panel_text(viewer),
                    what="the warning in the panel")
-        viewer.request_param("water.alpha", 0.03, sender)
+        viewer.requests.param("water.alpha", 0.03, sender)
         wait_until(lambda: "⚠" not in panel_text(viewer), what="the warning gone")
         assert len(sender.notes) == 1  # back inside: no second notification
     finally:
-        viewer.request_play(True)
+        viewer.requests.play(True)
 
 
 def test_auto_dt_sets_dt_from_the_speed_and_keeps_the_clock(viewer):
     base, clock = viewer.sim.dt, viewer.scene.water.reference_dt
-    viewer.request_auto_dt(True)
+    viewer.requests.auto_dt(True)
     wait_until(lambda: viewer.auto_dt and viewer.sim.dt != base, what="auto dt")
     wait_until(lambda: "(auto)" in panel_text(viewer), what="the dt in use in the panel")
     assert base / 16 <= viewer.sim.dt <= 16 * base and viewer.scene.water.reference_dt == clock
-    viewer.request_auto_dt(False)
+    viewer.requests.auto_dt(False)
     wait_until(lambda: not viewer.auto_dt and viewer.sim.dt == base, what="the scene's dt back")
 
 
 @pytest.mark.skipif("method" not in WATER_SPECS, reason="the water has one method yet (water.method)")
 def test_the_water_method_switches_the_model_with_a_reset(viewer):
     steps = viewer.sim.step_count
-    viewer.request_param("water.method", "pbf", reset=True)
+    viewer.requests.param("water.method", "pbf", reset=True)
     wait_until(lambda: viewer.scene.water.method == "pbf", what="pbf")
     assert viewer.sim.step_count < steps
     wait_until(lambda: viewer.sim.step_count > 3, what="pbf steps")
-    viewer.request_param("water.method", "paper", reset=True)
+    viewer.requests.param("water.method", "paper", reset=True)
     wait_until(lambda: viewer.scene.water.method == "paper", what="the paper's model")
 
 
@@ -229,12 +229,12 @@ def test_a_scene_switch_swaps_everything_at_once(viewer, tiny_path, tmp_path):
     other = tmp_path / "tiny3.toml"
     other.write_text(TINY.replace('name = "tiny"', 'name = "tiny-slow"').replace("1.0, 0.0]", "0.5, 0.0]"))
     gen = viewer.info.gen
-    viewer.request_switch(str(other), wait=True)
+    viewer.requests.switch(str(other), wait=True)
     wait_until(lambda: viewer.info.gen == gen + 1, what="the swap")
     assert viewer.scene.name == "tiny-slow" and viewer.info.name == "tiny-slow"
     shown = viewer.frames_shown
     wait_until(lambda: viewer.frames_shown > shown + 2, what="frames of the new scene")
-    viewer.request_switch("no-such-scene", wait=True)  # refused: the running scene stays
+    viewer.requests.switch("no-such-scene", wait=True)  # refused: the running scene stays
     time.sleep(0.2)
     assert viewer.scene.name == "tiny-slow"
 
@@ -242,19 +242,19 @@ def test_a_scene_switch_swaps_everything_at_once(viewer, tiny_path, tmp_path):
 def test_the_quality_control_reloads_at_that_level_and_holds_for_the_next_scene(viewer, tmp_path):
     path = tmp_path / "tiny-q.toml"
     path.write_text(TINY.replace('name = "tiny"', 'name = "tiny-q"') + QUALITY)
-    viewer.request_switch(str(path), wait=True)
+    viewer.requests.switch(str(path), wait=True)
     wait_until(lambda: viewer.info.name == "tiny-q", what="the scene")
     seed, gen = viewer.sim.seed, viewer.info.gen
-    viewer.request_quality("draft", wait=True)
+    viewer.requests.quality("draft", wait=True)
     wait_until(lambda: viewer.info.gen == gen + 1, what="the reload")
     assert viewer.quality == viewer.info.quality == "draft" and viewer.scene.water.spacing == 0.04
     assert viewer.sim.seed == seed and viewer.info.source == str(path)
     other = tmp_path / "tiny-q2.toml"
     other.write_text(path.read_text().replace('name = "tiny-q"', 'name = "tiny-q2"'))
-    viewer.request_switch(str(other), wait=True)
+    viewer.requests.switch(str(other), wait=True)
     wait_until(lambda: viewer.info.name == "tiny-q2", what="the next scene")
     assert viewer.info.quality == "draft" and viewer.scene.water.spacing == 0.04
-    viewer.request_quality("balanced", wait=True)
+    viewer.requests.quality("balanced", wait=True)
     wait_until(lambda: viewer.info.quality == "balanced" and viewer.scene.water.spacing == 0.02, what="balanced")
 
 
@@ -271,9 +271,9 @@ def test_a_smoke_scene_shows_density_and_eddies_and_its_sliders_act_live():
         eddies = v.scene.models_params["smoke"].eddies
         # a range above the current maximum: the maximum is raised first, so both are accepted
         lo, hi = eddies.radius_max + 0.01, eddies.radius_max + 0.05
-        v.request_param("smoke.eddies.radius_range", (lo, hi))
-        v.request_param("smoke.eddies.wind", compose_vector("smoke.eddies.wind", 0.3, 0.0, (0.0, 0.0)))
-        v.request_param("smoke.dissipation", 0.02)
+        v.requests.param("smoke.eddies.radius_range", (lo, hi))
+        v.requests.param("smoke.eddies.wind", compose_vector("smoke.eddies.wind", 0.3, 0.0, (0.0, 0.0)))
+        v.requests.param("smoke.dissipation", 0.02)
         wait_until(lambda: v.scene.models_params["smoke"].dissipation == 0.02, what="dissipation")
         e = v.scene.models_params["smoke"].eddies
         assert (e.radius_min, e.radius_max) == pytest.approx((lo, hi)) and e.wind == pytest.approx((0.3, 0.0))

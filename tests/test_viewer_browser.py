@@ -120,7 +120,7 @@ def test_an_uploaded_stl_becomes_an_obstacle_the_particles_avoid(viewer, page, t
     # moved with its gizmo (as a drag reports it): the flow sees the new pose, the grid is not rebuilt
     grid = ob.grid
     uid = viewer.obstacle_list()[before].uid
-    viewer.request_pose(uid, (1.7, 0.1, 0.0), (1.0, 0.0, 0.0, 0.0))
+    viewer.requests.pose(uid, (1.7, 0.1, 0.0), (1.0, 0.0, 0.0, 0.0))
     wait_until(lambda: np.allclose(ob.translate, (1.7, 0.1)), what="the pose")
     assert ob.grid is grid
 
@@ -166,7 +166,7 @@ def test_a_screenshot_is_not_blank(viewer, page):
 def test_presenter_link_gives_that_browser_the_controls_and_the_others_watch(viewer, browser, page):
     # the last test: the module's page and viewer rest, leaving the CPU to these two browsers
     page.close()
-    viewer.request_play(False)
+    viewer.requests.play(False)
     v = Viewer("narrows", port=0, presenter_token="s3cret", log=lambda m: None, sim_threads=1, playing=False, fps=15)
     v.start()
     try:

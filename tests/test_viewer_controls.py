@@ -23,6 +23,7 @@ class Viewer:
         self.scene, self.scene_names, self.display = scene, [], DisplaySettings()
         self.playing = self.recording = self.auto_dt = False
         self.sent = []
+        self.requests = Recorder(self.sent, "requests.")
 
     def obstacle_list(self):
         return ()
@@ -31,9 +32,19 @@ class Viewer:
         return []
 
     def __getattr__(self, name):
-        if not name.startswith("request_") and name not in ("set_display", "notify", "toggle_record", "snapshot"):
+        if name not in ("set_display", "notify", "toggle_record", "snapshot"):
             raise AttributeError(name)
         return lambda *args, **kw: self.sent.append((name, args, kw))
+
+
+class Recorder:
+    """Records each call made on it in `sent`, as (prefix + name, args, kwargs)."""
+
+    def __init__(self, sent: list, prefix: str):
+        self.sent, self.prefix = sent, prefix
+
+    def __getattr__(self, name):
+        return lambda *args, **kw: self.sent.append((self.prefix + name, args, kw))
 
 
 def build(tmp_path, text: str, named: bool = False):
@@ -59,10 +70,10 @@ def test_the_quality_control_offers_every_level_and_says_what_each_changes(tmp_p
     assert "draft: water.spacing=0.04, water.radius=0.1" in quality.kw["hint"]
     quality.fire("draft")
     name, (level, requester), _ = viewer.sent[-1]
-    assert (name, level, requester.panel) == ("request_quality", "draft", controls)
+    assert (name, level, requester.panel) == ("requests.quality", "draft", controls)
     quality.fire("auto")
     name, (level, requester), _ = viewer.sent[-1]
-    assert (name, level, requester.panel) == ("request_quality", "auto", controls)
+    assert (name, level, requester.panel) == ("requests.quality", "auto", controls)
     _, _, plain = build(tmp_path, TINY)
     assert tuple(plain.find("Quality").options) == VIEWER_QUALITY_LEVELS
     assert "draft and accurate are balanced" in plain.find("Quality").kw["hint"]
@@ -73,7 +84,7 @@ def test_auto_dt_is_a_toggle_that_takes_the_dt_slider_over(tmp_path):
     box, dt = gui.find("Auto dt"), gui.find("dt time step (s)")
     assert box.value is False and not dt.disabled
     box.fire(True)
-    assert viewer.sent[-1] == ("request_auto_dt", (True,), {})
+    assert viewer.sent[-1] == ("requests.auto_dt", (True,), {})
     controls.show_auto_dt(True)  # as the loop tells every panel
     assert box.value is True and dt.disabled
 
@@ -85,7 +96,7 @@ def test_the_method_dropdown_sets_the_method_with_a_reset(tmp_path):
     assert set(method.options) >= {"paper", "pbf"} and method.value == "paper"
     method.fire("pbf")
     name, (key, value, requester), kw = viewer.sent[-1]
-    assert (name, key, value, requester.panel, kw) == ("request_param", "water.method", "pbf", controls, {"reset": True})
+    assert (name, key, value, requester.panel, kw) == ("requests.param", "water.method", "pbf", controls, {"reset": True})
 
 
 def test_a_scene_without_water_gets_auto_dt_for_its_own_dt_and_no_method(tmp_path):
@@ -103,7 +114,7 @@ def refusals(viewer) -> list[str]:
 
 
 def requests(viewer) -> list[str]:
-    return [name for name, _, _ in viewer.sent if name.startswith("request_") or name == "set_display"]
+    return [name for name, _, _ in viewer.sent if name.startswith("requests.") or name == "set_display"]
 
 
 def test_every_number_control_holds_a_float(tmp_path):
@@ -127,7 +138,7 @@ def test_a_refused_seed_tells_its_sender_and_reset_uses_the_seed_in_force(tmp_pa
     assert len(refusals(viewer)) == 4 and all(r.startswith("Seed: seed: ") for r in refusals(viewer))
     reset.fire()
     name, (value, requester), _ = viewer.sent[-1]
-    assert (name, value, requester.panel) == ("request_reset", int(shown), controls)
+    assert (name, value, requester.panel) == ("requests.reset", int(shown), controls)
     seed.fire(7.0)
     reset.fire()
     assert viewer.sent[-1][1][0] == 7
@@ -145,7 +156,7 @@ def test_a_slider_refuses_what_is_past_its_ends_and_shows_the_scene_s_value(tmp_
     assert requests(viewer) == []
     alpha.fire(0.03)
     name, (key, value, requester), _ = viewer.sent[-1]
-    assert (name, key, value, requester.panel) == ("request_param", "water.alpha", 0.03, controls)
+    assert (name, key, value, requester.panel) == ("requests.param", "water.alpha", 0.03, controls)
 
 
 def test_a_dropdown_refuses_what_is_not_among_its_options(tmp_path):
@@ -195,7 +206,7 @@ def test_a_gizmo_refuses_a_pose_that_is_not_one_and_moves_back(tmp_path):
     gizmo.position, gizmo.wxyz = (0.25, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
     gizmo.fire()
     name, (uid, position, wxyz, requester), _ = viewer.sent[-1]
-    assert (name, uid, tuple(position), requester.panel) == ("request_pose", 4, (0.25, 0.0, 0.0), controls)
+    assert (name, uid, tuple(position), requester.panel) == ("requests.pose", 4, (0.25, 0.0, 0.0), controls)
 
 
 # a 3D scene's rings (slider_specs.ring_sliders): the wind's speed and angles, the two ranges
@@ -217,7 +228,7 @@ def test_the_ring_sliders_send_the_wind_s_3_vector_and_each_range_as_its_own_key
         assert all(type(x) is float for x in (h.value if isinstance(h.value, tuple) else (h.value,))), h.label
     gui.find(ELEVATION).fire(30.0)  # the speed (0.5 m/s, the file's) and the azimuth (0) kept
     name, (key, value, requester), _ = viewer.sent[-1]
-    assert (name, key, requester.panel) == ("request_param", WIND, controls)
+    assert (name, key, requester.panel) == ("requests.param", WIND, controls)
     assert value == pytest.approx(wind_of(0.5, 0.0, 30.0), abs=1e-15)  # the formula, to rounding
     gui.find(AZIMUTH).fire(-120.0)
     assert viewer.sent[-1][1][1] == pytest.approx(wind_of(0.5, -120.0, 30.0), abs=1e-15)
@@ -226,7 +237,7 @@ def test_the_ring_sliders_send_the_wind_s_3_vector_and_each_range_as_its_own_key
         lo, hi = gui.find(label).args[:2]
         sent = (lo + 0.25 * (hi - lo), lo + 0.5 * (hi - lo))
         gui.find(label).fire(sent)
-        assert viewer.sent[-1][:2] == ("request_param", (key, sent, viewer.sent[-1][1][2])), viewer.sent[-1]
+        assert viewer.sent[-1][:2] == ("requests.param", (key, sent, viewer.sent[-1][1][2])), viewer.sent[-1]
 
 
 def test_a_ring_slider_refuses_what_its_widget_would_never_send(tmp_path):

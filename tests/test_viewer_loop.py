@@ -47,18 +47,18 @@ def loop(tmp_path):
     lp = SimLoop(panels=Panels(), stream=Stream(), stop=threading.Event(), ready=threading.Event(), log=lambda m: None,
                  notify=notes, show_scene=lambda info: None, fps=30, playing=True, sim_threads=None)
     lp.notes, lp.path = notes, path
-    lp._operator_sources.add(str(path))
-    lp.swap(lp.make_session(str(path), 3))
+    lp.requests.allow_source(path)
+    lp.running.swap(lp.make_session(str(path), 3))
     for _ in range(3):
-        lp.session.guard.step()
+        lp.running.session.guard.step()
     return lp
 
 
 def snapshot(lp) -> dict:
-    s = lp.session
+    s = lp.running.session
     return {"seed": s.sim.seed, "step": s.sim.step_count, "raw": repr(s.sim.scene.raw),
             "water": s.sim.water.positions.copy(),
-            "poses": [(o.uid, o.position, o.wxyz, o.scale) for o in lp.obstacle_views]}
+            "poses": [(o.uid, o.position, o.wxyz, o.scale) for o in lp.running.obstacle_views]}
 
 
 def assert_same(lp, before) -> None:
@@ -66,29 +66,29 @@ def assert_same(lp, before) -> None:
     assert (now["seed"], now["step"], now["raw"]) == (before["seed"], before["step"], before["raw"])
     np.testing.assert_array_equal(now["water"], before["water"])
     assert repr(now["poses"]) == repr(before["poses"])
-    assert lp.playing
+    assert lp.running.playing
 
 
 def test_bad_values_are_refused_before_they_are_queued(loop):
     client = object()
     requester = Requester(None, client)
-    uid = loop.obstacle_views[0].uid
+    uid = loop.running.obstacle_views[0].uid
     before = snapshot(loop)
-    loop.request_reset(-1, requester)
-    loop.request_reset(1e30, requester)
-    loop.request_scale(uid, math.nan, requester)
-    loop.request_scale(uid, 0.0, requester)
-    loop.request_pose(uid, (0.2, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), requester)
-    loop.request_pose(uid, (math.nan, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), requester)
-    loop.request_param("water.alpha", math.nan, requester)
-    loop.request_param("water.alpha", "x" * 1000, requester)
-    loop.request_quality("ultra", requester)
-    loop.request_switch(str(loop.path.parent / "elsewhere.toml"), requester)
-    loop.request_switch("../../etc/passwd", requester)
-    assert loop.request_add_asset("/etc/passwd", client) is None
-    assert loop.request_add_asset("../meshes/cylinder.stl", client) is None
+    loop.requests.reset(-1, requester)
+    loop.requests.reset(1e30, requester)
+    loop.requests.scale(uid, math.nan, requester)
+    loop.requests.scale(uid, 0.0, requester)
+    loop.requests.pose(uid, (0.2, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), requester)
+    loop.requests.pose(uid, (math.nan, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), requester)
+    loop.requests.param("water.alpha", math.nan, requester)
+    loop.requests.param("water.alpha", "x" * 1000, requester)
+    loop.requests.quality("ultra", requester)
+    loop.requests.switch(str(loop.path.parent / "elsewhere.toml"), requester)
+    loop.requests.switch("../../etc/passwd", requester)
+    assert loop.requests.add_asset("/etc/passwd", client) is None
+    assert loop.requests.add_asset("../meshes/cylinder.stl", client) is None
     assert len(loop.notes.to(client, "Refused")) == 13
-    assert loop.pending() == 0 and not loop._params and not loop._poses
+    assert loop.requests.pending() == 0 and not loop.requests._params and not loop.requests._poses
     loop.run_commands()
     assert_same(loop, before)
 
@@ -97,13 +97,14 @@ def test_a_bad_value_past_the_requests_is_refused_when_applied_and_the_loop_goes
     """Before: each of these raised in the simulation thread, which paused everyone and told no one."""
     client = object()
     requester = Requester(None, client)
-    uid = loop.obstacle_views[0].uid
+    uid = loop.running.obstacle_views[0].uid
     before = snapshot(loop)
-    loop._post(loop._do_reset, -1, requester=requester)  # past request_reset's check, as a later caller might
-    loop._post(loop._do_scale, uid, math.nan, requester=requester)
-    loop._post(loop._do_scale, uid, -1.0, requester=requester)
-    loop._poses[uid] = (np.array([0.2, 0.0, 0.0]), np.zeros(4), requester)
-    loop._params["water.alpha"] = ("abc", requester)
+    # past Requests.reset's check, as a later caller might
+    loop.requests._post("reset", loop.running.reset, -1, requester=requester)
+    loop.requests._post("scale", loop.running.scale, uid, math.nan, requester=requester)
+    loop.requests._post("scale", loop.running.scale, uid, -1.0, requester=requester)
+    loop.requests._poses[uid] = (np.array([0.2, 0.0, 0.0]), np.zeros(4), requester)
+    loop.requests._params["water.alpha"] = ("abc", requester)
     loop.run_commands()
     failed = loop.notes.to(client, "Request failed") + loop.notes.to(client, "Setting refused")
     assert len(failed) == 5, loop.notes.sent
@@ -113,53 +114,53 @@ def test_a_bad_value_past_the_requests_is_refused_when_applied_and_the_loop_goes
 def test_a_reset_that_fails_puts_the_scene_back(loop, monkeypatch):
     client = object()
     before = snapshot(loop)
-    sim = loop.session.sim
+    sim = loop.running.session.sim
 
     def broken():
         sim.water = None  # half done
         raise RuntimeError("broken reset")
 
     monkeypatch.setattr(sim, "reset", broken)
-    loop.request_reset(9, Requester(None, client))
+    loop.requests.reset(9, Requester(None, client))
     loop.run_commands()
     assert any("broken reset" in b for b in loop.notes.to(client, "Request failed"))
     assert_same(loop, before)
 
 
 def test_pending_steps_and_queued_commands_are_bounded(loop):
-    loop.playing = False
+    loop.running.playing = False
     for _ in range(10 * MAX_PENDING_STEPS):
-        loop.request_step()
+        loop.requests.step()
     loop.run_commands()
-    assert loop.session.step_requests == MAX_PENDING_STEPS
+    assert loop.running.session.step_requests == MAX_PENDING_STEPS
     client = object()
     for _ in range(MAX_QUEUED + 10):
-        loop.request_remove(99, Requester(None, client))
-    assert loop.pending() == MAX_QUEUED
+        loop.requests.remove(99, Requester(None, client))
+    assert loop.requests.pending() == MAX_QUEUED
     assert len(loop.notes.to(client, "Refused")) == 10
 
 
 def test_resets_asked_for_while_one_waits_are_that_one(loop):
     """1,000 Reset clicks are one reset, with the latest seed: the loop is not kept resetting."""
     for seed in range(1000):
-        loop.request_reset(seed)
-    assert loop.pending() == 1
+        loop.requests.reset(seed)
+    assert loop.requests.pending() == 1
     loop.run_commands()
-    assert loop.session.sim.seed == 999 and loop.session.sim.step_count == 0
-    loop.request_reset(5)
+    assert loop.running.session.sim.seed == 999 and loop.running.session.sim.step_count == 0
+    loop.requests.reset(5)
     loop.run_commands()
-    assert loop.session.sim.seed == 5
+    assert loop.running.session.sim.seed == 5
 
 
 def test_the_operator_s_scenes_may_be_reloaded_from_a_browser_and_no_other_path(loop, tmp_path):
     client = object()
     other = tmp_path / "other.toml"
     other.write_text(SCENE.replace('name = "hostile"', 'name = "other"'))
-    loop.request_switch(str(other), Requester(None, client), wait=True)
-    assert loop.notes.to(client, "Refused") and loop.pending() == 0
-    loop.request_switch(str(loop.path), Requester(None, client), wait=True)  # the operator's: allowed
+    loop.requests.switch(str(other), Requester(None, client), wait=True)
+    assert loop.notes.to(client, "Refused") and loop.requests.pending() == 0
+    loop.requests.switch(str(loop.path), Requester(None, client), wait=True)  # the operator's: allowed
     loop.run_commands()
-    assert loop.info.source == str(loop.path) and len(loop.notes.to(client, "Refused")) == 1
+    assert loop.running.info.source == str(loop.path) and len(loop.notes.to(client, "Refused")) == 1
 
 
 def test_an_upload_s_label_is_short_printable_and_never_a_path():
@@ -175,23 +176,23 @@ def test_a_failing_step_pauses_tells_everyone_and_the_loop_goes_on(loop, monkeyp
     told, and the loop keeps serving requests."""
     notes = loop.notes
     shown = []
-    loop._panels.show_playing = shown.append
-    first = loop.session
+    loop.running.panels.show_playing = shown.append
+    first = loop.running.session
     thread = threading.Thread(target=loop.run, args=(str(loop.path), 3, ()), daemon=True)
     thread.start()
     try:
-        wait_until(lambda: loop.session is not first and loop.session.sim.step_count > 2, 30, "steps")
-        monkeypatch.setattr(loop.session.guard, "step", lambda: 1 / 0)
-        wait_until(lambda: not loop.playing, 10, "paused")
+        wait_until(lambda: loop.running.session is not first and loop.running.session.sim.step_count > 2, 30, "steps")
+        monkeypatch.setattr(loop.running.session.guard, "step", lambda: 1 / 0)
+        wait_until(lambda: not loop.running.playing, 10, "paused")
         assert shown and shown[-1] is False
         assert any(c is None and t == "Simulation paused" for c, t, _ in notes.sent)
         monkeypatch.undo()
-        loop.request_play(True)
-        steps = loop.session.sim.step_count
-        wait_until(lambda: loop.session.sim.step_count > steps + 2, 10, "steps again")
+        loop.requests.play(True)
+        steps = loop.running.session.sim.step_count
+        wait_until(lambda: loop.running.session.sim.step_count > steps + 2, 10, "steps again")
     finally:
         loop._stop.set()
-        loop.wake()
+        loop.requests.wake()
         thread.join(5)
     assert not thread.is_alive()
 
@@ -200,15 +201,15 @@ def test_obstacles_are_added_one_at_a_time_and_at_most_max_obstacles(loop):
     """Each Add mesh builds a distance grid and costs every step after it: a flood of clicks would
     fill the scene with obstacles."""
     client = object()
-    have = len(loop.obstacle_views)
-    loop._adding.acquire()  # a mesh being built: the next is told Busy
-    assert loop.request_add_asset("cylinder.stl", client) is None
-    loop._adding.release()
+    have = len(loop.running.obstacle_views)
+    loop.requests._adding.acquire()  # a mesh being built: the next is told Busy
+    assert loop.requests.add_asset("cylinder.stl", client) is None
+    loop.requests._adding.release()
     assert loop.notes.to(client, "Refused") == ["Busy: another mesh is being added"]
     for _ in range(MAX_OBSTACLES + 3 - have):
-        loop.request_add_asset("cylinder.stl", client)
+        loop.requests.add_asset("cylinder.stl", client)
         loop.run_commands()
-    assert len(loop.obstacle_views) == MAX_OBSTACLES == len(loop.session.sim.obstacles)
+    assert len(loop.running.obstacle_views) == MAX_OBSTACLES == len(loop.running.session.sim.obstacles)
     assert sum("the most it may" in b for b in loop.notes.to(client, "Refused")) == 3
 
 
@@ -219,16 +220,16 @@ def rings_loop():
     lp = SimLoop(panels=Panels(), stream=Stream(), stop=threading.Event(), ready=threading.Event(), log=lambda m: None,
                  notify=notes, show_scene=lambda info: None, fps=30, playing=True, sim_threads=None)
     lp.notes = notes
-    lp.swap(lp.make_session("chimney-3d", 3))
-    lp.session.guard.step()
+    lp.running.swap(lp.make_session("chimney-3d", 3))
+    lp.running.session.guard.step()
     return lp
 
 
 def test_a_hostile_value_for_a_ring_slider_is_refused_to_its_sender_and_changes_nothing(rings_loop):
     loop, client, other = rings_loop, object(), object()
     requester = Requester(None, client)
-    scene = loop.session.sim.scene
-    before = (repr(scene.raw), repr(scene.models_params), loop.session.sim.step_count)
+    scene = loop.running.session.sim.scene
+    before = (repr(scene.raw), repr(scene.models_params), loop.running.session.sim.step_count)
     early = [  # refused before they are queued: not a finite number, or not a setting's kind
         ("smoke.eddies.wind", [math.nan, 0.0, 0.0]), ("smoke.eddies.wind", [0.0, math.inf, 0.0]),
         ("smoke.eddies.circulation_range", [0.01, math.nan]), ("smoke.eddies.circulation_range", [1e300, 1e301]),
@@ -236,8 +237,8 @@ def test_a_hostile_value_for_a_ring_slider_is_refused_to_its_sender_and_changes_
         ("smoke.eddies.radius_range", [0.1, True]),
     ]
     for key, value in early:
-        loop.request_param(key, value, requester)
-    assert len(loop.notes.to(client, "Refused")) == len(early) and not loop._params
+        loop.requests.param(key, value, requester)
+    assert len(loop.notes.to(client, "Refused")) == len(early) and not loop.requests._params
     late = [  # refused when applied: the scene's own rules, or not a range
         ("smoke.eddies.wind", [0.5, 0.0]),  # a 2D wind in a 3D scene
         ("smoke.eddies.wind", [2e4, 0.0, 0.0]),  # past the Spec's |wind| bound
@@ -249,12 +250,12 @@ def test_a_hostile_value_for_a_ring_slider_is_refused_to_its_sender_and_changes_
         ("smoke.eddies.speed_range", [0.1, 0.2]),  # no such pair
     ]
     for key, value in late:
-        loop.request_param(key, value, requester)
+        loop.requests.param(key, value, requester)
         loop.run_commands()
     refused = loop.notes.to(client, "Setting refused")
     assert len(refused) == len(late), refused
     assert any("not ordered" in r for r in refused) and any("expected 3 components" in r for r in refused)
     assert not loop.notes.to(other) and not any(c is None for c, _, _ in loop.notes.sent), loop.notes.sent
-    scene = loop.session.sim.scene
-    assert (repr(scene.raw), repr(scene.models_params), loop.session.sim.step_count) == before
-    assert loop.playing and loop.session.guard.step() is None  # the scene runs on
+    scene = loop.running.session.sim.scene
+    assert (repr(scene.raw), repr(scene.models_params), loop.running.session.sim.step_count) == before
+    assert loop.running.playing and loop.running.session.guard.step() is None  # the scene runs on

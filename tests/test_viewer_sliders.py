@@ -117,7 +117,7 @@ def test_a_pbf_scene_s_panel_shows_pbf_s_sliders_and_each_moves_its_setting():
     from tests.test_presenter_sweep import presenter, run
 
     loop, gui, notes = presenter("dam-break-2d", "draft")  # the draft level runs water.method = "pbf"
-    scene = loop.session.sim.scene
+    scene = loop.running.session.sim.scene
     assert scene.water.method == "pbf"
     shown = _built_since(gui, 0)
     assert not any(label[0] in "αβγ" for label in shown), sorted(shown)
@@ -135,8 +135,8 @@ def test_a_pbf_scene_s_panel_shows_pbf_s_sliders_and_each_moves_its_setting():
         shown[label].fire(sent)
         run(loop, notes, 2)
         # rel 1e-12: h_k/h times h rounds by an ulp or so; the others are taken exactly
-        assert lookup_param(loop.session.sim.scene, key) == pytest.approx(taken, rel=1e-12), label
-    assert loop.session.sim.step_count == 8 and not notes.titled("Step rolled back"), notes.sent
+        assert lookup_param(loop.running.session.sim.scene, key) == pytest.approx(taken, rel=1e-12), label
+    assert loop.running.session.sim.step_count == 8 and not notes.titled("Step rolled back"), notes.sent
     assert not notes.titled("Setting refused") and not notes.titled("Refused"), notes.sent
 
 
@@ -150,7 +150,7 @@ def test_switching_the_method_rebuilds_the_panel_with_the_method_s_sliders():
         start = len(gui.handles)
         gui.latest("Water method").fire(method)
         run(loop, notes, 2)
-        assert loop.session.sim.scene.water.method == method
+        assert loop.running.session.sim.scene.water.method == method
         shown = _built_since(gui, start)
         assert present in shown and absent not in shown, sorted(shown)
         assert "|g| gravity (m/s²)" in shown and "dt time step (s)" in shown  # both methods'
@@ -224,12 +224,12 @@ def test_each_ring_slider_of_chimney_3d_moves_exactly_the_parameter_it_names():
     from tests.test_presenter_sweep import checked, presenter, run
 
     loop, gui, notes = presenter("chimney-3d", "balanced")
-    labels = {(s.key, s.part): s.label for s in sl.sliders_for(loop.session.sim.scene)}
+    labels = {(s.key, s.part): s.label for s in sl.sliders_for(loop.running.session.sim.scene)}
     handle = {kp: gui.latest(label) for kp, label in labels.items()}
     speed, azimuth, elevation = (handle[("smoke.eddies.wind", p)] for p in ("magnitude", "azimuth", "elevation"))
     # (slider, what the browser sends, {parameter: the value it must take}); a wind move keeps
     # the other two sliders' values: the speed 0.5 m/s of the file, then each angle as last set
-    rings = loop.session.sim.scene.raw["smoke"]["eddies"]  # ranges inside the file's, both ends moved
+    rings = loop.running.session.sim.scene.raw["smoke"]["eddies"]  # ranges inside the file's, both ends moved
     radius = (rings["radius_min"] + 0.05, rings["radius_max"] - 0.05)
     circulation = (round(1.2 * rings["circulation_min"], 6), round(0.9 * rings["circulation_max"], 6))
     moves = [
@@ -245,17 +245,17 @@ def test_each_ring_slider_of_chimney_3d_moves_exactly_the_parameter_it_names():
          {"smoke.eddies.circulation_min": circulation[0], "smoke.eddies.circulation_max": circulation[1]}),
     ]
     for h, sent, taken in moves:
-        before = flat(checked(loop.session.sim.scene))
+        before = flat(checked(loop.running.session.sim.scene))
         h.fire(sent)
         run(loop, notes, 1)
-        after = flat(checked(loop.session.sim.scene))
+        after = flat(checked(loop.running.session.sim.scene))
         changed = {k for k in after if after[k] != before[k]}
         assert changed == set(taken), (h.label, changed)
         for key, want in taken.items():
             # 1e-12: the angles' cos and sin, and the slider's own round trip, round by a few ulps
             np.testing.assert_allclose(after[key], want, rtol=1e-12, atol=1e-12, err_msg=h.label)
     assert not notes.titled("Setting refused") and not notes.titled("Refused"), notes.sent
-    assert loop.session.sim.step_count == len(moves) and not notes.titled("Step rolled back"), notes.sent
+    assert loop.running.session.sim.step_count == len(moves) and not notes.titled("Step rolled back"), notes.sent
 
 
 def test_a_circulation_range_moved_past_either_end_is_applied_in_the_order_that_keeps_it_ordered():
@@ -266,6 +266,6 @@ def test_a_circulation_range_moved_past_either_end_is_applied_in_the_order_that_
     for sent in ((0.12, 0.16), (0.01, 0.02), (0.005, 0.17)):  # wholly above the range in force, below, round it
         rng.fire(sent)
         run(loop, notes, 1)
-        e = loop.session.sim.scene.models_params["smoke"].eddies
+        e = loop.running.session.sim.scene.models_params["smoke"].eddies
         assert (e.circulation_min, e.circulation_max) == sent
     assert not notes.titled("Setting refused"), notes.sent

@@ -49,17 +49,17 @@ def shoot(scenes: list[str], out: Path, steps: int | None, seconds: float, size=
             for name in scenes:
                 if viewer.info.source != name:
                     gen = viewer.info.gen
-                    viewer.request_switch(name, wait=True)
+                    viewer.requests.switch(name, wait=True)
                     deadline = time.time() + 120
                     while viewer.info.gen == gen and time.time() < deadline:
                         time.sleep(0.1)
-                viewer.request_play(True)
+                viewer.requests.play(True)
                 scene = load_scene(name)
                 target = steps if steps is not None else max(1, scene.steps // 3)
                 t0 = time.time()
                 while viewer.sim.step_count < target and time.time() - t0 < seconds:
                     time.sleep(0.2)
-                viewer.request_play(False)
+                viewer.requests.play(False)
                 time.sleep(1.0)  # the last frame reaches the browser
                 image = client.get_render(height=size[1], width=size[0], transport_format="png", timeout=60)
                 path = out / (f"{name}.png" if quality == "balanced" else f"{name}-{quality}.png")

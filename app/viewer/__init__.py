@@ -22,10 +22,10 @@ private API but browser_gate.py):
   browser_gate.py  viser's internals: the checks on what browsers send, the few reads viser has no API for;
   classroom.py     who gets the controls (the presenter's link and token, its tries limited);
   capture.py       recording and snapshots;
-  request_handlers.py  what the simulation thread does with a request: settings, poses, commands;
-  request_queue.py     the thread-safe `request_*` methods: checked, then posted to the queue;
+  request_handlers.py  `Running`: the running session and what a request does to it;
+  request_queue.py     `Requests`, the thread-safe inbox: each value checked, then posted;
   loop.py          the simulation thread: it runs the queue, steps, and publishes frames;
-  server.py        the Viewer: the server's life cycle and threads, the methods the GUI calls;
+  server.py        the Viewer: the server's life cycle and threads, what the panels read and call;
   cli.py           `flowsim-viewer` (also `python -m flowsim_app.viewer`).
 """
 

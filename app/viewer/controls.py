@@ -93,24 +93,24 @@ class Controls(CheckedPanel):
                 current = info.name if info.name in v.scene_names else info.source
                 scene = gui.add_dropdown("Scene", names, initial_value=current)
                 self._on_value(scene, lambda x: checked_choice(x, names),
-                               lambda x, client: v.request_switch(x, Requester(self, client)), lambda: current)
+                               lambda x, client: v.requests.switch(x, Requester(self, client)), lambda: current)
                 quality = gui.add_dropdown("Quality", VIEWER_QUALITY_LEVELS, initial_value=info.quality,
                                            hint=quality_hint(info.scene))
                 self._on_value(quality, lambda x: checked_choice(x, VIEWER_QUALITY_LEVELS),
-                               lambda x, client: v.request_quality(x, Requester(self, client)), lambda: info.quality)
+                               lambda x, client: v.requests.quality(x, Requester(self, client)), lambda: info.quality)
                 self.play_button = gui.add_button("Pause" if v.playing else "Play", icon=None)
-                self.play_button.on_click(lambda e: v.request_play(not v.playing))
+                self.play_button.on_click(lambda e: v.requests.play(not v.playing))
                 step = gui.add_button("Step")
-                step.on_click(lambda e: v.request_step())
+                step.on_click(lambda e: v.requests.step())
                 seed = gui.add_number("Seed", float(self._seed), min=0, max=SEED_MAX, step=1)
                 self._on_value(seed, checked_seed, lambda x, client: setattr(self, "_seed", x),
                                lambda: float(self._seed))
                 reset = gui.add_button("Reset")
-                reset.on_click(lambda e: v.request_reset(self._seed, Requester(self, e.client)))
+                reset.on_click(lambda e: v.requests.reset(self._seed, Requester(self, e.client)))
                 self.auto_box = gui.add_checkbox(
                     "Auto dt", v.auto_dt, hint=f"each step dt = {AUTO_FRACTION} × the stability bound at the fastest "
                     f"particle's speed, within {AUTO_RANGE:g}× of the scene's dt either way")
-                self._on_value(self.auto_box, checked_bool, lambda x, client: v.request_auto_dt(x), lambda: v.auto_dt)
+                self._on_value(self.auto_box, checked_bool, lambda x, client: v.requests.auto_dt(x), lambda: v.auto_dt)
             par = gui.add_folder("Parameters", order=2)
             self._folders.append(par)
             self._sliders = {}
@@ -125,7 +125,7 @@ class Controls(CheckedPanel):
                         hint="paper: the behavioural rules (a)-(d); pbf: Position Based Fluids (Macklin & Müller "
                              "2013). The scene resets.")
                     self._on_value(self.method_select, lambda x: checked_choice(x, choices),
-                                   lambda x, client: v.request_param("water.method", x, Requester(self, client, info.gen),
+                                   lambda x, client: v.requests.param("water.method", x, Requester(self, client, info.gen),
                                                                      reset=True),
                                    lambda: lookup_param(v.scene, "water.method"))
                 for spec in sliders_for(info.scene):
@@ -217,23 +217,23 @@ class Controls(CheckedPanel):
             mag = part("magnitude")
             old = lookup_param(v.scene, spec.key)
             if set(ANGLE_PARTS) <= parts:
-                v.request_param(spec.key, compose_angles(float(mag), float(part("azimuth")),
+                v.requests.param(spec.key, compose_angles(float(mag), float(part("azimuth")),
                                                          float(part("elevation"))), requester)
             elif not has_direction:  # no direction slider: keep the scene's direction
                 arr = np.asarray(old, dtype=float)
                 n = np.linalg.norm(arr)
                 unit = arr / n if n > 0 else np.eye(len(arr))[1] * -1
-                v.request_param(spec.key, list(unit * float(mag)), requester)
+                v.requests.param(spec.key, list(unit * float(mag)), requester)
             else:
-                v.request_param(spec.key, compose_vector(spec.key, float(mag), float(part("direction")), old), requester)
+                v.requests.param(spec.key, compose_vector(spec.key, float(mag), float(part("direction")), old), requester)
         elif spec.part == "range":
-            v.request_param(range_keys(spec.key)[2], tuple(value), requester)
+            v.requests.param(range_keys(spec.key)[2], tuple(value), requester)
         elif spec.part == "int":
-            v.request_param(spec.key, int(value), requester)
+            v.requests.param(spec.key, int(value), requester)
         elif spec.part == "per_spacing":
-            v.request_param(spec.key, float(value) * spacing_of(spec, v.scene), requester)
+            v.requests.param(spec.key, float(value) * spacing_of(spec, v.scene), requester)
         else:
-            v.request_param(spec.key, float(value), requester)
+            v.requests.param(spec.key, float(value), requester)
 
     def _display_controls(self, info: SceneInfo) -> None:
         v, gui, d = self.viewer, self.gui, self.viewer.display
@@ -284,10 +284,10 @@ class Controls(CheckedPanel):
             self._on_value(pick, lambda x: checked_choice(x, meshes),
                            lambda x, client: setattr(self, "_mesh", x), lambda: self._mesh)
             add = gui.add_button("Add mesh")
-            add.on_click(lambda e: v.request_add_asset(self._mesh, e.client))
+            add.on_click(lambda e: v.requests.add_asset(self._mesh, e.client))
         upload = gui.add_upload_button("Upload mesh (STL, OBJ, PLY, GLB)",
                                        hint="placed at the domain's centre; drag it with the gizmo")
-        upload.on_upload(lambda e: v.request_add_upload(e.target.value.name, e.target.value.content, e.client))
+        upload.on_upload(lambda e: v.requests.add_upload(e.target.value.name, e.target.value.content, e.client))
         labels = self._obstacle_labels(v.obstacle_list()) or ["(none)"]
         self._obstacle = labels[0]
         self.obstacle_select = gui.add_dropdown("Obstacle", labels, initial_value=labels[0])
@@ -298,14 +298,14 @@ class Controls(CheckedPanel):
         scale = gui.add_slider("Scale (×)", lo, hi, step, 1.0, hint="relative to its size when added; no rebuild")
         self._on_value(scale, lambda x: checked_number(x, lo, hi), self._scale_moved, lambda: self._scale)
         remove = gui.add_button("Remove obstacle")
-        remove.on_click(lambda e: self._selected() is not None and v.request_remove(self._selected(), Requester(self, e.client)))
+        remove.on_click(lambda e: self._selected() is not None and v.requests.remove(self._selected(), Requester(self, e.client)))
         self.sync_gizmos(v.obstacle_list())
 
     def _scale_moved(self, factor: float, client) -> None:
         self._scale = factor
         uid = self._selected()
         if uid is not None:
-            self.viewer.request_scale(uid, factor, Requester(self, client))
+            self.viewer.requests.scale(uid, factor, Requester(self, client))
 
     def _obstacle_options(self) -> list[str]:
         options = getattr(self.obstacle_select, "options", None)
@@ -422,7 +422,7 @@ class Controls(CheckedPanel):
                 if view is not None:
                     self.move_gizmo(uid, view.position, view.wxyz)
                 return
-            v.request_pose(uid, position, wxyz, Requester(self, event.client))
+            v.requests.pose(uid, position, wxyz, Requester(self, event.client))
 
         gizmo.on_update(moved)
         self._register_check(gizmo, check)

@@ -1,6 +1,6 @@
-"""What the simulation thread does with what was posted to it (loop.py runs it between steps): a
-setting or a gizmo pose applied, and the queued commands (play, step, reset, auto dt, a setting that
-needs a reset, scale, remove, add, swap); and the Session they act on.
+"""The running session and what the simulation thread does to it (`Running`; loop.py calls it
+between steps): a setting or a gizmo pose applied, and the queued commands (play, step, reset,
+auto dt, a setting that needs a reset, scale, remove, add, swap); and the Session they act on.
 
 A setting that takes the scene (its bounds at its characteristic speed) out of the safe region is
 applied all the same: its sender is told which bound and by how much, and the live panel shows it.
@@ -9,10 +9,11 @@ applied all the same: its sender is told which bound and by how much, and the li
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 from flowsim_core import Guard, ParamError, Simulation, lookup_param
 
-from .bounds import AutoDt, level, outside_text, settings_warning
+from .bounds import AutoDt, BoundsWatch, level, outside_text, settings_warning
 from .data import Requester, SceneInfo
 from .obstacle_map import ObstacleMap, set_pose
 from .sliders import OBSTACLE_SCALE, brief, checked_number, checked_pose, checked_seed, sliders_for
@@ -31,11 +32,32 @@ class Session:
         self.step_requests = 0
 
 
-class RequestHandlers:
-    """The handlers of SimLoop (loop.py), run on the simulation thread only; SimLoop.__init__ sets
-    the state they change."""
+class Running:
+    """The session the simulation thread runs, and what it does to it: a setting or a pose applied,
+    and the commands the requests (request_queue.py) queued. Only the simulation thread calls these;
+    other threads read `session`, `info` and `obstacle_views`, each swapped whole.
 
-    def _apply_param(self, key: str, value, requester) -> bool:
+    `panels` shows the changes to every browser, `notify(client, title, body, colour, ...)` tells
+    them, `show_scene(info)` rebuilds the panels for a new scene."""
+
+    def __init__(self, *, panels, log: Callable[[str], None], notify, show_scene: Callable[[SceneInfo], None],
+                 playing: bool, quality: str):
+        self.panels = panels
+        self.log = log
+        self.notify = notify
+        self.show_scene = show_scene
+        self.playing = bool(playing)
+        self.quality = quality  # the level scenes are loaded at (scenes.QUALITY_LEVELS)
+        self.session: Session | None = None
+        self.info: SceneInfo | None = None
+        self.obstacle_views: tuple = ()
+        self.auto: AutoDt | None = None  # auto dt, when on
+        self.warning: str | None = None  # why the settings are outside the safe region, after a change
+        self.watch = BoundsWatch()
+        self.serial = 0  # counts what the frames must tell apart: rollbacks, resets, swaps, rungs
+        self.dirty = True  # something changed since the last frame
+
+    def apply_param(self, key: str, value, requester) -> bool:
         guard = self.session.guard
         before = self.watch.at(guard.sim.scene)
         try:
@@ -50,30 +72,36 @@ class RequestHandlers:
             else:
                 guard.set_param(key, value)
         except (ParamError, ValueError, TypeError) as exc:
-            self._log(f"setting refused: {key}: {exc}")
-            self._notify(client_of(requester), "Setting refused", str(exc), "red")
-            self._show_back(requester, key)
+            self.log(f"setting refused: {key}: {exc}")
+            self.notify(client_of(requester), "Setting refused", str(exc), "red")
+            self.show_back(requester, key)
             return False
-        self._dirty = True
+        self.dirty = True
         scene = guard.sim.scene
-        self._panels.show_param(key, scene, skip=panel_of(requester))
+        self.panels.show_param(key, scene, skip=panel_of(requester))
         after = self.watch.at(scene)
         warning = settings_warning(before, after)
         if warning is not None:
-            self._notify(client_of(requester), "Outside the safe region", f"{key}: {warning}",
-                         "orange", auto_close=12)
+            self.notify(client_of(requester), "Outside the safe region", f"{key}: {warning}",
+                        "orange", auto_close=12)
             self.warning = f"{key}: {outside_text(after)} at the scene's speed"
-        self._check_settings(scene)
+        self.check_settings(scene)
         return True
 
-    def _check_settings(self, scene) -> None:
+    def show_back(self, requester: Requester | None, key) -> None:
+        """A refused setting: the panel it came from shows the scene's value again."""
+        panel, s = panel_of(requester), self.session
+        if panel is not None and s is not None and isinstance(key, str):
+            panel.show_param(key, s.sim.scene)
+
+    def check_settings(self, scene) -> None:
         """The live panel's warning goes once the settings are back inside the safe region."""
         if self.warning is not None and level(self.watch.at(scene)) != "outside":
             self.warning = None
 
-    def _do_param_reset(self, key: str, value, requester) -> None:
-        if self._apply_param(key, value, requester):
-            self._do_reset(None)
+    def param_reset(self, key: str, value, requester) -> None:
+        if self.apply_param(key, value, requester):
+            self.reset(None)
             self._show_sliders_of(self.session.sim.scene)
 
     def _show_sliders_of(self, scene) -> None:
@@ -83,44 +111,39 @@ class RequestHandlers:
         if _slider_set(sliders_for(scene)) != _slider_set(sliders_for(info.scene)):
             info = dataclasses.replace(info, scene=scene)
             self.session.info = self.info = info
-            self._show_scene(info)
+            self.show_scene(info)
 
-    def _do_auto_dt(self, on: bool) -> None:
+    def auto_dt(self, on: bool) -> None:
         sim = self.session.sim
         if on and self.auto is None:
             self.auto = AutoDt(sim.dt)
         elif not on and self.auto is not None:
             sim.set_dt(self.auto.base_dt)
             self.auto = None
-        self._panels.show_auto_dt(on)
+        self.panels.show_auto_dt(on)
 
-    def _apply_pose(self, uid: int, position, wxyz, requester) -> None:
+    def apply_pose(self, uid: int, position, wxyz, requester) -> None:
         ob = self.session.obstacles.find(uid)
         if ob is None:
             return
         info = self.session.info
         position, wxyz = checked_pose(position, wxyz, info.lower, info.upper)  # this session's domain
         set_pose(ob, position, wxyz)
-        self._dirty = True
-        self._refresh_obstacles()
+        self.dirty = True
+        self.refresh_obstacles()
         view = next((o for o in self.obstacle_views if o.uid == uid), None)
         if view is not None:
-            self._panels.move_gizmo(view, skip=panel_of(requester))
+            self.panels.move_gizmo(view, skip=panel_of(requester))
 
-    def _do_play(self, playing: bool) -> None:
+    def play(self, playing: bool) -> None:
         self.playing = playing
-        self._panels.show_playing(playing)
+        self.panels.show_playing(playing)
 
-    def _do_step(self) -> None:
+    def step(self) -> None:
         s = self.session
         s.step_requests = min(s.step_requests + 1, MAX_PENDING_STEPS)
 
-    def _do_waiting_reset(self) -> None:
-        with self._input_lock:
-            (seed, _), self._reset = self._reset, None
-        self._do_reset(seed)
-
-    def _do_reset(self, seed: int | None) -> None:
+    def reset(self, seed: int | None) -> None:
         s = self.session
         seed = None if seed is None else checked_seed(seed)
         old_seed, snap = s.sim.seed, s.sim.snapshot()
@@ -135,32 +158,30 @@ class RequestHandlers:
             s.sim.seed = old_seed
             s.sim.restore(snap)
             raise
-        self._serial += 1
+        self.serial += 1
         before = [o.uid for o in self.obstacle_views]
-        self._refresh_obstacles()
+        self.refresh_obstacles()
         if [o.uid for o in self.obstacle_views] != before:  # the reset rebuilt the scene's obstacles
-            self._panels.sync_gizmos(self.obstacle_views)
+            self.panels.sync_gizmos(self.obstacle_views)
 
-    def _do_scale(self, uid: int, factor: float) -> None:
+    def scale(self, uid: int, factor: float) -> None:
         factor = checked_number(factor, *OBSTACLE_SCALE[:2])
         obstacles = self.session.obstacles
         ob = obstacles.find(uid)
         if ob is not None:
             ob.set_pose(scale=obstacles.base_scale(uid) * factor)
-            self._refresh_obstacles()
+            self.refresh_obstacles()
 
-    def _do_remove(self, uid: int) -> None:
+    def remove(self, uid: int) -> None:
         self.session.obstacles.remove(uid)
-        self._refresh_obstacles(gizmos=True)
+        self.refresh_obstacles(gizmos=True)
 
-    def _do_add(self, gen: int, ob, uid: int, label: str, client) -> None:
-        with self._input_lock:
-            self._adds_waiting -= 1
+    def add(self, gen: int, ob, uid: int, label: str, client) -> None:
         if gen != self.session.info.gen:
             return  # the scene was switched meanwhile
         self.session.obstacles.add(ob, uid, label)
-        self._refresh_obstacles(gizmos=True)
-        self._notify(client, "Obstacle added", f"{label}: drag its gizmo to move it", "green", auto_close=5)
+        self.refresh_obstacles(gizmos=True)
+        self.notify(client, "Obstacle added", f"{label}: drag its gizmo to move it", "green", auto_close=5)
 
     def swap(self, session: Session) -> None:
         """Swap in a whole new session at once; the panels are rebuilt for its scene."""
@@ -170,15 +191,15 @@ class RequestHandlers:
         self.warning = None
         if self.auto is not None:
             self.auto = AutoDt(session.sim.dt)
-        self._serial += 1
-        self._dirty = True
-        self._refresh_obstacles()
-        self._show_scene(session.info)
+        self.serial += 1
+        self.dirty = True
+        self.refresh_obstacles()
+        self.show_scene(session.info)
 
-    def _refresh_obstacles(self, gizmos: bool = False) -> None:
+    def refresh_obstacles(self, gizmos: bool = False) -> None:
         self.obstacle_views = self.session.obstacles.views()
         if gizmos:
-            self._panels.sync_gizmos(self.obstacle_views)
+            self.panels.sync_gizmos(self.obstacle_views)
 
 
 def set_range(guard: Guard, key: str, value) -> str:

@@ -1,14 +1,16 @@
-"""What other threads ask the simulation thread (loop.py) to do: the thread-safe `request_*` methods.
+"""What other threads ask the simulation thread (loop.py) to do: `Requests`, thread-safe.
 
 The GUI's threads (and the tests) only post: parameter changes and gizmo poses, coalesced to the
 latest value per key; commands (play, step, reset, auto dt, a setting that needs a reset, scale,
-remove, add, swap) in a queue, run in order by request_handlers.py. A scene switch, or a reload at
+remove, add, swap) in a queue, run in order on the simulation thread by `Running`
+(request_handlers.py). A scene switch, or a reload at
 another quality level, builds the whole new session on a worker thread while the old one runs on,
 then posts the swap; an uploaded or shipped mesh is built on the caller's thread, then posted.
 """
 
 from __future__ import annotations
 
+import queue
 import threading
 import traceback
 from collections.abc import Callable
@@ -19,7 +21,7 @@ from flowsim_core import MeshError, ParamError, assets_root, load_mesh, load_mes
 from .auto_quality import VIEWER_QUALITY_LEVELS
 from .data import Requester
 from .obstacle_map import mesh_choices, place_mesh
-from .request_handlers import Session, client_of, panel_of
+from .request_handlers import Running, Session, client_of, panel_of
 from .sliders import (
     OBSTACLE_SCALE,
     brief,
@@ -35,13 +37,56 @@ LABEL_LENGTH = 60  # characters of an upload's file name kept as its label
 MAX_OBSTACLES = 16  # obstacles in a scene at once: each costs every step its distance grid
 
 
-class RequestQueue:
-    """The requests of SimLoop (loop.py), called from any thread; SimLoop.__init__ sets the queue,
-    the latest-value tables and the locks they post to."""
+class Requests:
+    """The simulation thread's inbox (loop.py takes from it between steps), posted to from any thread.
 
-    # Every value is checked here before it is queued (a refusal is told to its sender at once),
-    # and again when the simulation thread applies it; a request that fails when applied is
-    # reported to its sender, and the loop goes on as before.
+    Every value is checked here before it is queued (a refusal is told to its sender at once), and
+    again when the simulation thread applies it; a request that fails when applied is reported to
+    its sender, and the loop goes on as before. `running` is what the queued commands act on,
+    `make_session(name, seed, overrides, quality, rung)` builds a session (on a worker thread)."""
+
+    def __init__(self, running: Running, make_session: Callable[..., Session], *, log: Callable[[str], None], notify):
+        self._running = running
+        self._make_session = make_session
+        self._log = log
+        self._notify = notify
+        self._commands: queue.SimpleQueue = queue.SimpleQueue()
+        self._params: dict[str, tuple] = {}
+        self._poses: dict[int, tuple] = {}
+        self._reset: tuple | None = None  # (seed, requester) of the reset waiting in the queue
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._adding = threading.Lock()  # one mesh built at a time (its distance grid takes a while)
+        self._adds_waiting = 0  # meshes built and queued, not yet in the scene
+        self._uid = 0
+        self._switching = threading.Lock()
+        self._operator_sources: set[str] = set()  # scenes the code loaded (--scene PATH): a browser may reload them
+
+    # -- what the simulation thread takes ----------------------------------------------------------
+
+    def take(self) -> tuple[dict, dict]:
+        """The settings and poses posted since the last take (the latest per key), for the
+        simulation thread; the queued commands follow by `next_command`."""
+        self._wake.clear()
+        with self._lock:
+            params, self._params = self._params, {}
+            poses, self._poses = self._poses, {}
+        return params, poses
+
+    def next_command(self) -> tuple | None:
+        """(what, fn, args, requester) of the oldest queued command, or None."""
+        try:
+            return self._commands.get_nowait()
+        except queue.Empty:
+            return None
+
+    def wait(self, timeout: float) -> None:
+        """Sleep until something is posted, or `timeout` seconds."""
+        self._wake.wait(timeout)
+        self._wake.clear()
+
+    def woken(self) -> bool:
+        return self._wake.is_set()
 
     def wake(self) -> None:
         self._wake.set()
@@ -50,11 +95,27 @@ class RequestQueue:
         """The requests waiting for the simulation thread."""
         return self._commands.qsize()
 
-    def _post(self, fn, *args, requester: Requester | None = None) -> bool:
+    def allow_source(self, name: str) -> None:
+        """A scene the code loaded (the command line's --scene PATH): a browser may reload it."""
+        self._operator_sources.add(str(name))
+
+    def next_uid(self) -> int:
+        with self._lock:
+            self._uid += 1
+            return self._uid
+
+    def failed(self, requester: Requester | None, what: str) -> None:
+        """A request that raised when applied: its sender is told (everyone, when no sender is
+        known); the loop goes on."""
+        self._log(f"request failed: {what}\n" + traceback.format_exc())
+        why = traceback.format_exc(limit=0).strip().splitlines()[-1]
+        self._notify(client_of(requester), "Request failed", f"{what}: {why}", "red", auto_close=12)
+
+    def _post(self, what: str, fn, *args, requester: Requester | None = None) -> bool:
         if self._commands.qsize() >= MAX_QUEUED:
             self._refuse(requester, "Busy", f"{MAX_QUEUED} requests are waiting: try again in a moment")
             return False
-        self._commands.put((fn, args, requester))
+        self._commands.put((what, fn, args, requester))
         self._wake.set()
         return True
 
@@ -65,14 +126,9 @@ class RequestQueue:
         if client is not None:
             self._notify(client, "Refused", f"{what}: {why}", "red", auto_close=10)
 
-    def _failed(self, requester: Requester | None, what: str) -> None:
-        """A request that raised when applied: its sender is told (everyone, when no sender is
-        known); the loop goes on."""
-        self._log(f"request failed: {what}\n" + traceback.format_exc())
-        why = traceback.format_exc(limit=0).strip().splitlines()[-1]
-        self._notify(client_of(requester), "Request failed", f"{what}: {why}", "red", auto_close=12)
+    # -- the requests -------------------------------------------------------------------------------
 
-    def request_param(self, key: str, value, requester: Requester | None = None, reset: bool = False) -> None:
+    def param(self, key: str, value, requester: Requester | None = None, reset: bool = False) -> None:
         """Set a parameter live; `reset`: one that takes effect only from a reset (the water's
         method), so the simulation is reset with it. The setting is for the session running now
         (or the one `requester.gen` names): a scene switch or a reload that swaps in another session
@@ -83,60 +139,60 @@ class RequestQueue:
             value = checked_setting(value)
         except ValueError as exc:
             self._refuse(requester, "Setting", str(exc))
-            self._show_back(requester, key)
+            self._running.show_back(requester, key)
             return
-        requester = aimed_at(requester, self.info)
+        requester = aimed_at(requester, self._running.info)
         if reset:
-            self._post(self._do_param_reset, key, value, requester, requester=requester)
+            self._post(f"setting {key}", self._running.param_reset, key, value, requester, requester=requester)
             return
-        with self._input_lock:
+        with self._lock:
             self._params[key] = (value, requester)
         self._wake.set()
 
-    def _show_back(self, requester: Requester | None, key) -> None:
-        panel, s = panel_of(requester), self.session
-        if panel is not None and s is not None and isinstance(key, str):
-            panel.show_param(key, s.sim.scene)
+    def auto_dt(self, on: bool) -> None:
+        self._post("auto dt", self._running.auto_dt, bool(on))
 
-    def request_auto_dt(self, on: bool) -> None:
-        self._post(self._do_auto_dt, bool(on))
+    def play(self, playing: bool) -> None:
+        self._post("play", self._running.play, bool(playing))
 
-    def request_play(self, playing: bool) -> None:
-        self._post(self._do_play, bool(playing))
+    def step(self) -> None:
+        self._post("step", self._running.step)
 
-    def request_step(self) -> None:
-        self._post(self._do_step)
-
-    def request_reset(self, seed: int | None = None, requester: Requester | None = None) -> None:
+    def reset(self, seed: int | None = None, requester: Requester | None = None) -> None:
         if seed is not None:
             try:
                 seed = checked_seed(seed)
             except ValueError as exc:
                 self._refuse(requester, "Reset", str(exc))
                 return
-        with self._input_lock:  # resets asked for while one waits are that one (the latest seed)
+        with self._lock:  # resets asked for while one waits are that one (the latest seed)
             waiting, self._reset = self._reset is not None, (seed, requester)
-        if not waiting and not self._post(self._do_waiting_reset, requester=requester):
-            with self._input_lock:
+        if not waiting and not self._post("reset", self._waiting_reset, requester=requester):
+            with self._lock:
                 self._reset = None
 
-    def request_scale(self, uid: int, factor: float, requester: Requester | None = None) -> None:
+    def _waiting_reset(self) -> None:
+        with self._lock:
+            (seed, _), self._reset = self._reset, None
+        self._running.reset(seed)
+
+    def scale(self, uid: int, factor: float, requester: Requester | None = None) -> None:
         try:
             factor = checked_number(factor, *OBSTACLE_SCALE[:2])
         except ValueError as exc:
             self._refuse(requester, "Scale", str(exc))
             return
-        self._post(self._do_scale, uid, factor, requester=requester)
+        self._post("scale", self._running.scale, uid, factor, requester=requester)
 
-    def request_remove(self, uid: int, requester: Requester | None = None) -> None:
-        self._post(self._do_remove, uid, requester=requester)
+    def remove(self, uid: int, requester: Requester | None = None) -> None:
+        self._post("remove", self._running.remove, uid, requester=requester)
 
-    def request_frame(self) -> None:
+    def frame(self) -> None:
         """Show again (a display setting changed while paused)."""
-        self._post(lambda: None)
+        self._post("frame", lambda: None)
 
-    def request_pose(self, uid: int, position, wxyz, requester: Requester | None = None) -> None:
-        info = self.info
+    def pose(self, uid: int, position, wxyz, requester: Requester | None = None) -> None:
+        info = self._running.info
         try:
             if info is None:
                 raise ValueError("no scene runs yet")
@@ -144,22 +200,22 @@ class RequestQueue:
         except ValueError as exc:
             self._refuse(requester, f"obstacle {brief(uid)}", str(exc))
             return
-        with self._input_lock:
+        with self._lock:
             self._poses[uid] = (position, wxyz, requester)
         self._wake.set()
 
-    def request_switch(self, name: str, requester: Requester | None = None, wait: bool = False) -> None:
+    def switch(self, name: str, requester: Requester | None = None, wait: bool = False) -> None:
         """Build the new scene's session on a worker thread (the old one keeps running), then swap.
         From a browser (`requester` given) only a shipped scene, or one the operator loaded (the
         command line's --scene PATH), may be named: never a path of the browser's choosing."""
         if requester is None:
-            self._operator_sources.add(str(name))
+            self.allow_source(name)
         elif not (isinstance(name, str) and (name in scene_names() or name in self._operator_sources)):
             self._refuse(requester, "Scene", f"{brief(name)} is not one of the scenes offered")
             return
-        self._load(name, lambda: self.make_session(name, None, (), self.quality), requester, wait)
+        self.load(name, lambda: self._make_session(name, None, (), self._running.quality), requester, wait)
 
-    def request_quality(self, quality: str, requester: Requester | None = None, wait: bool = False) -> None:
+    def quality(self, quality: str, requester: Requester | None = None, wait: bool = False) -> None:
         """Reload the running scene at another quality level (its seed and first overrides kept),
         as a scene switch does; `auto` is the viewer's own (auto_quality.py)."""
         try:
@@ -167,11 +223,13 @@ class RequestQueue:
         except ValueError as exc:
             self._refuse(requester, "Quality", str(exc))
             return
-        info, seed = self.info, self.session.sim.seed
-        self._load(f"{info.name} ({quality})", lambda: self.make_session(info.source, seed, info.overrides, quality),
-                   requester, wait)
+        info, seed = self._running.info, self._running.session.sim.seed
+        self.load(f"{info.name} ({quality})", lambda: self._make_session(info.source, seed, info.overrides, quality),
+                  requester, wait)
 
-    def _load(self, name: str, make: Callable[[], Session], requester: Requester | None, wait: bool) -> None:
+    def load(self, name: str, make: Callable[[], Session], requester: Requester | None, wait: bool) -> None:
+        """Build a session by `make()` on a worker thread (or this one, `wait`), then queue its swap;
+        one build at a time, the others refused as Busy."""
         client = client_of(requester)
 
         def build():
@@ -182,7 +240,7 @@ class RequestQueue:
             try:
                 note = self._notify(client, f"Loading {name}", "building the scene and its obstacles", None,
                                     loading=True, auto_close=None)
-                self._post(self.swap, make(), requester=requester)
+                self._post("swap", self._running.swap, make(), requester=requester)
             except (ParamError, MeshError, ValueError) as exc:
                 self._notify(client, "Scene not loaded", str(exc), "red")
             except Exception as exc:  # noqa: BLE001 - whatever stops a scene, its sender is told
@@ -201,7 +259,7 @@ class RequestQueue:
         else:
             threading.Thread(target=build, name="flowsim-load", daemon=True).start()
 
-    def request_add_upload(self, name: str, content: bytes, client=None) -> int | None:
+    def add_upload(self, name: str, content: bytes, client=None) -> int | None:
         """An uploaded mesh file: checked and built here (the caller's thread), then added. It is
         held in memory only: its name is a label, never a path."""
         label = upload_label(name)
@@ -223,7 +281,7 @@ class RequestQueue:
             self._adding.release()
         return None
 
-    def request_add_asset(self, filename: str, client=None) -> int | None:
+    def add_asset(self, filename: str, client=None) -> int | None:
         """One of the shipped meshes (mesh_choices), by its file name exactly: never a path."""
         if not (isinstance(filename, str) and filename in mesh_choices()):
             self._refuse(Requester(None, client), "Mesh", f"{brief(filename)} is not one of the shipped meshes")
@@ -242,7 +300,7 @@ class RequestQueue:
     def _may_add(self, client) -> bool:
         """Whether a mesh may be built now (then `_adding` is held): one at a time, and at most
         MAX_OBSTACLES in the scene."""
-        if len(self.obstacle_views) + self._adds_waiting >= MAX_OBSTACLES:
+        if len(self._running.obstacle_views) + self._adds_waiting >= MAX_OBSTACLES:
             self._refuse(Requester(None, client), "Mesh", f"the scene has {MAX_OBSTACLES} obstacles, the most it may")
             return False
         if not self._adding.acquire(blocking=False):
@@ -251,21 +309,21 @@ class RequestQueue:
         return True
 
     def _add_mesh(self, mesh, label: str, client) -> int:
-        info = self.info
+        info = self._running.info
         ob = place_mesh(mesh, label, info)
-        uid = self._next_uid()
-        with self._input_lock:
+        uid = self.next_uid()
+        with self._lock:
             self._adds_waiting += 1
-        if not self._post(self._do_add, info.gen, ob, uid, label, client, requester=Requester(None, client)):
-            with self._input_lock:
+        if not self._post("add", self._added, info.gen, ob, uid, label, client, requester=Requester(None, client)):
+            with self._lock:
                 self._adds_waiting -= 1
             return None
         return uid
 
-    def _next_uid(self) -> int:
-        with self._input_lock:
-            self._uid += 1
-            return self._uid
+    def _added(self, gen: int, ob, uid: int, label: str, client) -> None:
+        with self._lock:
+            self._adds_waiting -= 1
+        self._running.add(gen, ob, uid, label, client)
 
 
 def aimed_at(requester: Requester | None, info) -> Requester:

@@ -58,8 +58,9 @@ def default_scene() -> str:
 
 
 class Viewer:
-    """`Viewer(scene).start()` serves the scene; `stop()` ends it. Thread-safe `request_*` methods
-    are what the GUI (and the tests) use to change things; it is the panels' `Commands`."""
+    """`Viewer(scene).start()` serves the scene; `stop()` ends it. `requests` (request_queue.py,
+    thread-safe) is what the GUI, the tests and scripts change things by; the Viewer is the panels'
+    `Commands`."""
 
     def __init__(self, scene: str | None = None, *, host: str = "127.0.0.1", port: int = 8080,
                  presenter_token: str | None = None, seed: int | None = None, fps: float = FPS,
@@ -91,6 +92,7 @@ class Viewer:
                              log=self.log, notify=self.notify, show_scene=self._show_scene, fps=fps,
                              playing=playing, sim_threads=sim_threads, quality=quality, display=self.display,
                              build_note=self._build_note)
+        self.requests = self._loop.requests  # the simulation thread's inbox: every change is posted to it
         self._surface = SurfaceWorker(log=self.log, clients=self._client_count, on_ready=self._surface_ready)
         self._nodes: SceneNodes | None = None  # made by start(), with the server
         self._capture: Capture | None = None
@@ -176,7 +178,7 @@ class Viewer:
 
     def stop(self) -> None:
         self._stop.set()
-        self._loop.wake()
+        self.requests.wake()
         self._stream.wake()
         self._surface.wake()
         for t in self._threads:
@@ -188,19 +190,19 @@ class Viewer:
 
     @property
     def info(self) -> SceneInfo | None:
-        return self._loop.info
+        return self._loop.running.info
 
     @property
     def sim(self):
-        return self._loop.session.sim
+        return self._loop.running.session.sim
 
     @property
     def scene(self):
-        return self._loop.session.sim.scene
+        return self._loop.running.session.sim.scene
 
     @property
     def playing(self) -> bool:
-        return self._loop.playing
+        return self._loop.running.playing
 
     @property
     def recording(self) -> bool:
@@ -208,12 +210,12 @@ class Viewer:
 
     @property
     def auto_dt(self) -> bool:
-        return self._loop.auto is not None
+        return self._loop.running.auto is not None
 
     @property
     def quality(self) -> str:
         """The quality level scenes are loaded at (the Quality control's)."""
-        return self._loop.quality
+        return self._loop.running.quality
 
     @property
     def controls(self) -> list[Controls]:
@@ -232,62 +234,16 @@ class Viewer:
         return self._stream.rate()
 
     def obstacle_list(self) -> tuple[ObstacleView, ...]:
-        return self._loop.obstacle_views
+        return self._loop.running.obstacle_views
 
     def mesh_choices(self) -> list[str]:
         return mesh_choices()
-
-    # -- what the GUI (and tests) call: thread-safe, they only post ---------------------------------
-
-    def request_param(self, key: str, value, requester: Controls | None = None, reset: bool = False) -> None:
-        """Set a parameter live (`reset`: and reset the simulation, for one that needs it)."""
-        self._loop.request_param(key, value, requester, reset)
-
-    def request_auto_dt(self, on: bool) -> None:
-        self._loop.request_auto_dt(on)
-
-    def request_quality(self, quality: str, requester: Controls | None = None, wait: bool = False) -> None:
-        """Reload the running scene at quality level `quality` (scenes.QUALITY_LEVELS)."""
-        self._loop.request_quality(quality, requester, wait)
-
-    def request_play(self, playing: bool) -> None:
-        self._loop.request_play(playing)
-
-    def request_step(self) -> None:
-        self._loop.request_step()
-
-    def request_reset(self, seed: int | None = None, requester=None) -> None:
-        self._loop.request_reset(seed, requester)
-
-    def request_pose(self, uid: int, position, wxyz, requester: Controls | None = None) -> None:
-        self._loop.request_pose(uid, position, wxyz, requester)
-
-    def request_scale(self, uid: int, factor: float, requester=None) -> None:
-        self._loop.request_scale(uid, factor, requester)
-
-    def request_remove(self, uid: int, requester=None) -> None:
-        self._loop.request_remove(uid, requester)
-
-    def request_frame(self) -> None:
-        """Show again (a display setting changed while paused)."""
-        self._loop.request_frame()
-
-    def request_switch(self, name: str, requester: Controls | None = None, wait: bool = False) -> None:
-        """Build the new scene's session on a worker thread (the old one keeps running), then swap."""
-        self._loop.request_switch(name, requester, wait)
-
-    def request_add_upload(self, name: str, content: bytes, client=None) -> int | None:
-        """An uploaded mesh file: checked and built here (the caller's thread), then added."""
-        return self._loop.request_add_upload(name, content, client)
-
-    def request_add_asset(self, filename: str, client=None) -> int | None:
-        return self._loop.request_add_asset(filename, client)
 
     def set_display(self, attr: str, value) -> None:
         setattr(self.display, attr, value)
         if attr == "gizmos":
             self.panels.show_gizmos(bool(value))
-        self.request_frame()
+        self.requests.frame()
 
     def toggle_record(self, client=None) -> Path | None:
         """Start recording what is shown, or stop and write it to a .viser file (viser replays it)."""
@@ -338,6 +294,6 @@ class Viewer:
             self._stream.wake()
 
     def _panel(self, stats: dict, stream_rate: float) -> None:
-        auto = auto_quality.panel_text(self._loop.session)  # the auto level's choice and its reason
+        auto = auto_quality.panel_text(self._loop.running.session)  # the auto level's choice and its reason
         self._nodes.panel.show(self.info, self.playing, stats if auto is None else {**stats, "auto_quality": auto},
                                stream_rate)

@@ -112,7 +112,7 @@ def _playing(request):
     yield
     if "viewer" in request.fixturenames:
         v = request.getfixturevalue("viewer")
-        v.request_play(True)
+        v.requests.play(True)
         wait_until(lambda: v.playing, 10, "playing again")
 
 
@@ -199,7 +199,7 @@ def test_a_setting_that_hung_the_step_is_refused_and_reset_still_works(viewer, h
     Each is refused, to its sender only: a value past any setting's by the loop's first check, the
     rest by the scene's own bounds (by name), as a TOML file's would be."""
     before, since = state(viewer), mark(hostile)
-    viewer.request_param(key, value, Requester(None, sender(viewer)))
+    viewer.requests.param(key, value, Requester(None, sender(viewer)))
     def told():
         return [n for n in notes_since(hostile, since) if why in n.get("body", "") and "refused" in n.get("title", "").lower()]
 
@@ -397,7 +397,7 @@ def test_a_negative_seed_with_reset_is_refused_and_the_scene_runs_on(viewer, hos
     wait_until(lambda: viewer.sim.step_count < steps, 20, "the reset")
     assert viewer.sim.seed == before["seed"]
     since = mark(hostile)
-    viewer.request_reset(-1, Requester(None, sender(viewer)))
+    viewer.requests.reset(-1, Requester(None, sender(viewer)))
     assert "seed" in wait_refused(hostile, since)[0]["body"]
     assert viewer.sim.seed == before["seed"] and viewer.playing
     before = state(viewer)
@@ -413,7 +413,7 @@ def test_a_bad_obstacle_scale_is_refused(viewer, hostile, watcher, bad):
     wait_refused(hostile, since)
     uid = before["obstacles"][0][0]
     since = mark(hostile)
-    viewer.request_scale(uid, bad, Requester(None, sender(viewer)))
+    viewer.requests.scale(uid, bad, Requester(None, sender(viewer)))
     wait_refused(hostile, since)
     assert_unharmed(viewer, before, hostile, watcher)
 
@@ -436,7 +436,7 @@ def test_a_bad_gizmo_pose_is_refused_and_the_gizmo_put_back(viewer, hostile, wat
     assert f"obstacle {uid}" in wait_refused(hostile, since)[0]["body"]
     assert_unharmed(viewer, before, hostile, watcher)
     since = mark(hostile)  # the same pose through the Commands, as the loop checks again
-    viewer.request_pose(uid, position, wxyz, Requester(None, sender(viewer)))
+    viewer.requests.pose(uid, position, wxyz, Requester(None, sender(viewer)))
     wait_refused(hostile, since)
     assert_unharmed(viewer, before, hostile, watcher)
 
@@ -458,7 +458,7 @@ def test_a_pose_that_is_not_numbers_harms_only_its_sender(viewer, hostile, watch
         rogue.wait_frames(2)
         assert_unharmed(viewer, before, hostile, watcher, rogue)
     since = mark(hostile)
-    viewer.request_pose(uid, position, wxyz, Requester(None, sender(viewer)))  # past viser's layer: the loop refuses
+    viewer.requests.pose(uid, position, wxyz, Requester(None, sender(viewer)))  # past viser's layer: the loop refuses
     wait_refused(hostile, since)
     assert_unharmed(viewer, before, hostile, watcher)
 
@@ -470,7 +470,7 @@ def test_a_request_that_raises_is_reported_to_its_sender_and_the_loop_goes_on(vi
     def boom():
         raise RuntimeError("a request that fails")
 
-    viewer.loop._post(boom, requester=Requester(None, client))  # internal on purpose: no request fails so yet
+    viewer.requests._post("boom", boom, requester=Requester(None, client))  # internal on purpose: no request fails so yet
     hostile.wait_told("a request that fails")
     assert any(n.get("title") == "Request failed" for n in notes_since(hostile, since))
     assert_unharmed(viewer, before, hostile, watcher)
@@ -493,7 +493,7 @@ def test_a_display_setting_out_of_range_is_refused_and_later_panels_are_whole(vi
     assert_unharmed(viewer, before, hostile, watcher)
     count = len(labels(hostile))
     gen = viewer.info.gen
-    viewer.request_switch(str(scene), wait=True)  # the operator's scene again: a new panel
+    viewer.requests.switch(str(scene), wait=True)  # the operator's scene again: a new panel
     wait_until(lambda: viewer.info.gen == gen + 1, 60, "the switch")
     hostile.wait_for(lambda: {"Capture", "Snapshot", "Remove obstacle"} <= set(labels(hostile))
                      and len(labels(hostile)) == count, 30, "a whole panel")
@@ -517,7 +517,7 @@ def test_the_scene_dropdown_loads_no_path(viewer, hostile, watcher, places, tmp_
         wait_refused(hostile, since)
         since = mark(hostile)
     client = sender(viewer)
-    viewer.request_switch(str(rogue), Requester(None, client), wait=True)  # past the dropdown: the loop refuses
+    viewer.requests.switch(str(rogue), Requester(None, client), wait=True)  # past the dropdown: the loop refuses
     assert "not one of the scenes offered" in wait_refused(hostile, since)[0]["body"]
     time.sleep(0.5)
     assert viewer.info.name == "hostile"
@@ -540,13 +540,13 @@ def test_the_mesh_dropdown_loads_no_path_and_says_nothing_of_one(viewer, hostile
         hostile.set_value("Mesh", bad)  # the dropdown
         wait_refused(hostile, since)
         since = mark(hostile)
-        assert viewer.request_add_asset(bad, client) is None  # past the dropdown: the loop
+        assert viewer.requests.add_asset(bad, client) is None  # past the dropdown: the loop
         body = wait_refused(hostile, since)[0]["body"]
         bodies.append(re.sub(r"^Mesh: .* is not", "Mesh: NAME is not", body))
     assert len(set(bodies)) == 1 and "not one of the shipped meshes" in bodies[0]  # the same, existing or not
     hostile.click("Add mesh")  # the Mesh in force, a shipped one, still adds
     wait_until(lambda: len(viewer.obstacle_list()) == len(before["obstacles"]) + 1, 30, "the shipped mesh")
-    viewer.request_remove(viewer.obstacle_list()[-1].uid)
+    viewer.requests.remove(viewer.obstacle_list()[-1].uid)
     wait_until(lambda: len(viewer.obstacle_list()) == len(before["obstacles"]), 30, "it removed")
     assert_unharmed(viewer, state(viewer), hostile, watcher)
 
@@ -557,7 +557,7 @@ def test_a_scene_named_like_a_path_writes_only_into_the_output_folder(viewer, ho
     rogue = scene.parent / "dotdot.toml"
     rogue.write_text(SCENE.replace('name = "hostile"', 'name = "../../x"'))
     gen = viewer.info.gen
-    viewer.request_switch(str(rogue), wait=True)  # the operator may load it
+    viewer.requests.switch(str(rogue), wait=True)  # the operator may load it
     wait_until(lambda: viewer.info.gen == gen + 1, 60, "the scene")
     assert viewer.info.name == "../../x"
     hostile.wait_uuid("Record", "GuiButtonMessage")
@@ -577,7 +577,7 @@ def test_a_scene_named_like_a_path_writes_only_into_the_output_folder(viewer, ho
     assert all(n.startswith("x-") for n in made if n.endswith((".viser", ".png"))), made
     assert outside_files(root, out, scene) == [rogue]
     rogue.unlink()
-    viewer.request_switch(str(scene), wait=True)
+    viewer.requests.switch(str(scene), wait=True)
     wait_until(lambda: viewer.info.name == "hostile", 60, "the scene back")
 
 
@@ -613,7 +613,7 @@ def test_a_flood_of_resets_runs_as_few_resets(viewer, hostile, watcher):
     steps = viewer.sim.step_count
     wait_until(lambda: viewer.sim.step_count > steps + 5, 20, "steps after the flood")
     assert time.perf_counter() - t0 < 15
-    assert viewer.loop.pending() < 10  # nothing piled up
+    assert viewer.loop.requests.pending() < 10  # nothing piled up
     assert_unharmed(viewer, state(viewer), hostile, watcher)
 
 
@@ -644,7 +644,7 @@ def test_an_upload_s_name_is_a_short_label_never_a_path(viewer, hostile, watcher
     wait_until(lambda: len(viewer.obstacle_list()) == len(before["obstacles"]) + 1, 30, "the upload")
     label = viewer.obstacle_list()[-1].label
     assert len(label) <= 60 and label.endswith(".stl") and "/" not in label and label.isprintable()
-    viewer.request_remove(viewer.obstacle_list()[-1].uid)
+    viewer.requests.remove(viewer.obstacle_list()[-1].uid)
     wait_until(lambda: len(viewer.obstacle_list()) == len(before["obstacles"]), 30, "it removed")
     assert_unharmed(viewer, state(viewer), hostile, watcher)
 

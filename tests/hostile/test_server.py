@@ -150,7 +150,7 @@ def test_a_browser_cannot_overwrite_a_control_s_callbacks_or_fields(viewer, clie
     watcher.wait_for(lambda: viewer.playing != was, 10, "Play/Pause to work")
     watcher.update(watcher.uuid_starting("γ"), value=2.5)
     watcher.wait_for(lambda: lookup_param(viewer.scene, "water.gamma") == pytest.approx(2.5), 10, "γ to work")
-    viewer.request_play(True)
+    viewer.requests.play(True)
     time.sleep(1.0)
     t0 = viewer.sim.time
     watcher.update(watcher.uuid_of("Reset"), value=True)
@@ -353,7 +353,7 @@ def test_ten_refused_2_million_triangle_glbs_leave_memory_where_it_was(viewer, c
     """trimesh builds the whole mesh before its faces can be counted: ten such uploads, built,
     take the server from ~230 MB to 1.5 GB for good. The faces are counted from the GLB's JSON,
     before anything is built, and the frames keep coming meanwhile."""
-    viewer.request_play(True)
+    viewer.requests.play(True)
     watcher.wait_frames(5)
     frames, t0 = watcher.frames, time.monotonic()
     time.sleep(3.0)
@@ -428,7 +428,7 @@ def test_an_honest_snapshot_is_saved(viewer, watcher):
 
 def test_a_recording_stops_itself_at_its_size_cap(viewer, watcher, monkeypatch):
     monkeypatch.setattr(capture, "MAX_RECORDING_BYTES", 200_000)
-    viewer.request_play(True)
+    viewer.requests.play(True)
     before = set(viewer.out_dir.glob("*.viser"))
     with HostileClient(viewer.port) as c:
         click_capture(c, "Record")
@@ -442,7 +442,7 @@ def test_a_recording_stops_itself_at_its_size_cap(viewer, watcher, monkeypatch):
 
 def test_a_recording_stops_itself_at_its_length_cap(viewer, watcher, monkeypatch):
     monkeypatch.setattr(capture, "MAX_RECORDING_SECONDS", 1.0)
-    viewer.request_play(True)
+    viewer.requests.play(True)
     with HostileClient(viewer.port) as c:
         click_capture(c, "Record")
         c.wait_told("Recording stopped", timeout=30)
@@ -676,7 +676,7 @@ def test_viser_s_buffer_events_are_set_on_its_event_loop_only(viewer, watcher, m
         return real(self)
 
     monkeypatch.setattr(asyncio.Event, "set", spy)
-    viewer.request_play(True)
+    viewer.requests.play(True)
     watcher.wait_frames(10)
     assert off_loop == [] and on_loop[0] > 0
 

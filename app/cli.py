@@ -293,7 +293,10 @@ def cmd_run(args) -> int:
     try:
         write_npz(out, recorder.arrays(sim))
     except OSError as exc:
-        raise ParamError(f"--out: cannot write {short(args.out)} ({' '.join(str(exc).split())[:100]})") from None
+        # the file the system names (the .part written first, or the run's own) kept whole at its end
+        what = exc.strerror or type(exc).__name__
+        where = f": {short(str(exc.filename))}" if exc.filename else ""
+        raise ParamError(f"--out: cannot write {short(args.out)} ({what}{where})") from None
     print(f"wrote {args.out}: {len(recorder.t)} frames, {steps} steps, t = {sim.time:.4g} s "
           f"in {wall:.3g} s wall ({sim.time / max(wall, 1e-9):.3g}x real time)", file=sys.stderr)
     for name, start in rings_at_start.items():

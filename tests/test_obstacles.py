@@ -568,7 +568,7 @@ def test_the_calling_threads_collision_kernel_is_the_parallel_one():
     runs = []
     for kernel in (collide_kernel, collide_kernel_serial):
         x1, vk, hit, clearance = x0 + v, v.copy(), np.zeros(len(x0), np.int8), np.full(len(x0), -1.0)
-        kernel(*s._packed(), x0, x1, vk, skin, 0.5, skin / 8, 3, hit, clearance, s.lipschitz)
+        kernel(*s.kernel_args(), x0, x1, vk, skin, 0.5, skin / 8, 3, hit, clearance, s.lipschitz)
         runs.append((x1, vk, hit, clearance))
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
@@ -599,7 +599,7 @@ x_old = np.array([[-0.5 - skin - 1e-12, -0.3, 0.0]])
 x_new = x_old + [[0.0, 0.6, 0.0]]
 v = np.array([[0.0, 0.6, 0.0]])
 hit = np.zeros(1, np.int8)
-collide_kernel(*s._packed(), x_old, x_new, v, s.min_skin if s.min_skin > skin else skin, 1.0, 0.0, 3, hit,
+collide_kernel(*s.kernel_args(), x_old, x_new, v, s.min_skin if s.min_skin > skin else skin, 1.0, 0.0, 3, hit,
                np.full(1, -1.0), s.lipschitz)
 assert hit[0] == TRACE_LOST and (x_new == x_old).all() and (v == 0).all(), (hit, x_new, v)
 print("ok")

@@ -117,7 +117,7 @@ def run(loop: SimLoop, notes: Notes, steps: int) -> None:
     s = loop.running.session
     s.step_requests = steps
     while s.step_requests and not notes.titled("Step rolled back"):
-        loop._run_steps(s, math.inf)
+        loop.run_steps(s, math.inf)
 
 
 def scene_sliders(loop: SimLoop, gui: Gui) -> list[Handle]:

@@ -44,9 +44,10 @@ def loop(tmp_path):
     path = tmp_path / "hostile.toml"
     path.write_text(SCENE)
     notes = Notes()
-    lp = SimLoop(panels=Panels(), stream=Stream(), stop=threading.Event(), ready=threading.Event(), log=lambda m: None,
+    stop = threading.Event()
+    lp = SimLoop(panels=Panels(), stream=Stream(), stop=stop, ready=threading.Event(), log=lambda m: None,
                  notify=notes, show_scene=lambda info: None, fps=30, playing=True, sim_threads=None)
-    lp.notes, lp.path = notes, path
+    lp.notes, lp.path, lp.stop_event = notes, path, stop  # what the test reads back, kept beside the loop
     lp.requests.allow_source(path)
     lp.running.swap(lp.make_session(str(path), 3))
     for _ in range(3):
@@ -191,7 +192,7 @@ def test_a_failing_step_pauses_tells_everyone_and_the_loop_goes_on(loop, monkeyp
         steps = loop.running.session.sim.step_count
         wait_until(lambda: loop.running.session.sim.step_count > steps + 2, 10, "steps again")
     finally:
-        loop._stop.set()
+        loop.stop_event.set()
         loop.requests.wake()
         thread.join(5)
     assert not thread.is_alive()

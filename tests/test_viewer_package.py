@@ -1,6 +1,6 @@
 """The viewer package's own rules (app/viewer/__init__.py): each module imports only those above it
-in the package's list (no cycle), and only browser_gate.py touches private names: viser's, or the
-core's."""
+in the package's list (no cycle), and only the viser layer (browser_gate.py and its rooms
+viser_uploads.py and viser_events.py) touches private names: viser's, or the core's."""
 
 import ast
 from pathlib import Path
@@ -10,9 +10,10 @@ from flowsim_app.viewer import Commands, Viewer
 
 FOLDER = Path(package.__file__).parent
 ORDER = ("data", "drawing", "splats", "sliders", "bounds", "auto_quality", "commands", "control_checks", "panels", "controls",
-         "obstacle_map", "frame", "surface", "live_panel", "nodes", "message_checks", "refusal_notes", "browser_gate",
+         "obstacle_map", "frame", "surface", "live_panel", "nodes", "message_checks", "refusal_notes", "viser_events",
+         "viser_uploads", "browser_gate",
          "classroom", "capture", "request_handlers", "request_queue", "loop", "server", "cli", "__main__", "__init__")
-PRIVATE_API = "browser_gate"  # flowsim's layer around viser's internals
+PRIVATE_API = ("viser_events", "viser_uploads", "browser_gate")  # flowsim's layer around viser's internals
 
 
 def modules():
@@ -39,7 +40,7 @@ def _private(attr: str) -> bool:
 
 def test_only_the_viser_layer_touches_private_names():
     for name, tree in modules():
-        if name == PRIVATE_API:
+        if name in PRIVATE_API:
             continue
         for node in ast.walk(tree):
             if isinstance(node, ast.Attribute) and _private(node.attr):

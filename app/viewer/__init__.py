@@ -1,7 +1,7 @@
 """The browser viewer (viser): one simulation, streamed live to any number of browsers.
 
 One module per concern, each importing only those above it in this list (and none of them viser's
-private API but browser_gate.py):
+private API but browser_gate.py and its two rooms):
   data.py          plain data passed between the threads (SceneInfo, Frame, ObstacleView, ...);
   drawing.py       what is drawn, as plain numpy: colours, trails, eddy circles, cameras;
   splats.py        3D smoke and fire as Gaussian splats within a budget, 3D eddies (rings) as loops;
@@ -19,6 +19,8 @@ private API but browser_gate.py):
   nodes.py         the scene nodes, updated each frame;
   message_checks.py  what a browser may send, as plain checks: an Origin, a PNG's header, a value's kind;
   refusal_notes.py telling a browser of its refusals, a few at once, the rest told later;
+  viser_events.py  viser's internals: its message buffers' events set on the server's event loop only;
+  viser_uploads.py viser's internals: the uploads in flight, capped and counted as they stream in;
   browser_gate.py  viser's internals: the checks on what browsers send, the few reads viser has no API for;
   classroom.py     who gets the controls (the presenter's link and token, its tries limited);
   capture.py       recording and snapshots;

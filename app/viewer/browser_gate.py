@@ -1,8 +1,9 @@
 """flowsim's layer around viser's internals: what the viewer needs that viser has no public handle
 for, and the checks that stand between a browser and viser's handlers.
 
-This is the only module of the viewer that touches viser's private API (tests/test_viewer_package.py
-checks that). Everything here was read against viser VISER_CHECKED; each use fails soft should viser
+It and its two rooms, viser_uploads.py (the uploads in flight) and viser_events.py (the buffers'
+events set on the event loop), are the only modules of the viewer that touch viser's private API
+(tests/test_viewer_package.py checks that). Everything here was read against viser VISER_CHECKED; each use fails soft should viser
 change (a helper returns None, `BrowserGate.install` returns a note of what it could not install), so
 that the viewer keeps working with less. docs/viser-notes.md has each hole, why, and a minimal
 reproduction, for reporting upstream.
@@ -47,13 +48,22 @@ from pathlib import Path
 import msgspec
 import viser
 
-from .message_checks import normal_origin, plain_numbers, png_size, same_address_origin, value_fits, viser_cast
+from .message_checks import (
+    Refused,
+    normal_origin,
+    plain_numbers,
+    png_size,
+    same_address_origin,
+    shown,
+    value_fits,
+    viser_cast,
+)
 from .refusal_notes import RefusalNotes
+from .viser_events import set_on_its_loop
+from .viser_uploads import Uploads
 
 VISER_CHECKED = "1.1.1"  # the viser version these functions were read against
 
-MIN_PART = 64 * 1024  # bytes: an upload in smaller parts is refused (viser's client sends 512 KiB)
-UPLOAD_STALL_S = 60.0  # an upload with no part for this long is dropped
 MAX_UNDECODABLE = 64 * 1024  # bytes: a message viser cannot decode is read again for the guard up to this size
 GATE_S = 10.0  # a websocket accepted before the guard is installed waits this long for it at most
 _SERVE_LOCK = threading.Lock()  # one guarded ViserServer constructed at a time (serve() patches a class)
@@ -147,16 +157,6 @@ def _inline_bytes(obj, depth: int = 0) -> int:
 
 
 @dataclass
-class _Upload:
-    client_id: int
-    api: object  # the GuiApi whose upload button it goes to
-    declared: int
-    parts: int
-    received: int = 0
-    last: float = 0.0
-
-
-@dataclass
 class Undecodable:
     """A browser's message that viser's decoder refused (a field of the wrong type, an unknown
     type): viser would raise in that browser's reading loop and close its connection (1011). The
@@ -193,14 +193,6 @@ class _Decoder:
         return getattr(self._message_class, name)
 
 
-class _Refused(Exception):
-    """A browser's request refused: `title` and `body` are what its user is told."""
-
-    def __init__(self, title: str, body: str):
-        super().__init__(f"{title}: {body}")
-        self.title, self.body = title, body
-
-
 class BrowserGate:
     """Checks every message browsers send to `server` (see the module's docstring). `origins`: the
     Origin headers accepted (None: any); `upload_bytes`: the largest upload, and `upload_total`
@@ -214,13 +206,11 @@ class BrowserGate:
                  value_check: Callable[[object], Callable | None] | None = None):
         self.server = server
         self.origins = origins
-        self.upload_bytes = int(upload_bytes)
-        self.upload_total = int(upload_total if upload_total is not None else 2 * upload_bytes)
+        self.uploads = Uploads(upload_bytes, upload_total if upload_total is not None else 2 * upload_bytes)
         self.render_pixels = int(render_pixels)
         self._notify = notify
         self._log = log
         self._value_check = value_check
-        self._uploads: dict[str, _Upload] = {}
         self.notes = RefusalNotes(self._tell, log)
         self._note = self.notes.note
         self._loop = None
@@ -285,7 +275,7 @@ class BrowserGate:
             self._ws = ws
         except AttributeError as exc:
             return [f"the viser guard is not installed ({exc}): browsers are not checked"]
-        self._own_event(ws._broadcast_buffer)
+        set_on_its_loop(ws._broadcast_buffer.message_event, self._loop)
         ws._handle_incoming_message = self._wrap(ws._handle_incoming_message)
         for name in REFUSED:  # the handlers that open or close a public tunnel: gone as well
             cls = self._messages.get(name)
@@ -300,34 +290,12 @@ class BrowserGate:
             notes.append("viser's GUI messages were not found: GUI updates are not checked")
         return notes
 
-    def _own_event(self, buffer) -> None:
-        """viser's buffer sets its asyncio.Event from the thread that queues a message; an Event
-        is not thread-safe (once: 'deque mutated during iteration', a frame lost). From any other
-        thread it is now set by the loop (call_soon_threadsafe, as viser does right after)."""
-        event, loop = buffer.message_event, self._loop
-
-        def set_on_loop():
-            plain = type(event).set  # asyncio.Event's own (the instance's `set` is this function)
-            try:
-                running = asyncio.get_running_loop()
-            except RuntimeError:
-                running = None
-            if running is loop:
-                plain(event)
-                return
-            try:
-                loop.call_soon_threadsafe(plain, event)
-            except RuntimeError:  # the loop is closed: nothing waits
-                pass
-
-        event.set = set_on_loop
-
     async def _on_connect(self, conn) -> None:
         """A new websocket (before any of its messages is read): its origin, its buffer's event, and
         its own dispatcher."""
         conn._handle_incoming_message = self._wrap(conn._handle_incoming_message)
         try:
-            self._own_event(conn._state.message_buffer)
+            set_on_its_loop(conn._state.message_buffer.message_event, self._loop)
         except AttributeError:
             pass
         connection = self._ws._live_connections.get(conn.client_id)
@@ -342,9 +310,7 @@ class BrowserGate:
     async def _on_disconnect(self, conn) -> None:
         """Free what a departed websocket held, camera message or not."""
         client_id = conn.client_id
-        for transfer, upload in list(self._uploads.items()):
-            if upload.client_id == client_id:
-                self._drop_upload(transfer)
+        self.uploads.drop_client(client_id)
         try:
             self.server.gui._drop_uploads_from_client(client_id)
             await self.server.scene._drop_active_drags_for_client(client_id)
@@ -359,7 +325,7 @@ class BrowserGate:
             if self.admit(client_id, message):
                 await dispatch(client_id, message)
                 if type(message).__name__ == "FileTransferPart":
-                    self._sweep_uploads()  # the last part: viser took the file, its acks can go
+                    self.uploads.sweep()  # the last part: viser took the file, its acks can go
 
         return guarded
 
@@ -369,7 +335,7 @@ class BrowserGate:
         if verdict is None:
             try:
                 verdict = self._decide(client_id, message)
-            except _Refused as exc:
+            except Refused as exc:
                 self._note(client_id, str(exc), title=exc.title, body=exc.body)
                 verdict = False
             except Exception as exc:  # a malformed message: fields of the wrong type
@@ -384,13 +350,13 @@ class BrowserGate:
     def _decide(self, client_id: int, message) -> bool:
         kind = type(message).__name__
         if kind in REFUSED:
-            raise _Refused("Refused", "sharing this viewer by a public link is off on this server")
+            raise Refused("Refused", "sharing this viewer by a public link is off on this server")
         if kind == "GuiUpdateMessage":
             return self._gui_update(client_id, message)
         if kind == "FileTransferStartUpload":
             return self._upload_start(client_id, message)
         if kind == "FileTransferPart":
-            return self._upload_part(client_id, message)
+            return self.uploads.part(client_id, message)
         if kind == "GetRenderResponseMessage":
             return self._render(client_id, message)
         if kind == "TransformControlsUpdateMessage":
@@ -409,15 +375,15 @@ class BrowserGate:
         if set(message.updates) != {"value"}:
             fields = ", ".join(sorted(map(str, message.updates)))[:80]
             self._revert(client_id, message.uuid, handle)
-            raise _Refused("Refused", f"{label}: only a control's value can be changed (not {fields})")
+            raise Refused("Refused", f"{label}: only a control's value can be changed (not {fields})")
         value, current = message.updates["value"], handle._impl.value
         if type(handle).__name__ == "GuiUploadButtonHandle" or not value_fits(current, value):
             self._revert(client_id, message.uuid, handle)
-            raise _Refused("Refused", f"{label}: {_short(value)} is not a value for this control")
+            raise Refused("Refused", f"{label}: {shown(value)} is not a value for this control")
         why = self._checked(handle, viser_cast(current, value))
         if why is not None:
             self._revert(client_id, message.uuid, handle)
-            raise _Refused("Refused", f"{label}: {why}")
+            raise Refused("Refused", f"{label}: {why}")
         return True
 
     def _checked(self, handle, value) -> str | None:
@@ -458,7 +424,7 @@ class BrowserGate:
         why = self._checked(handle, (position, wxyz))
         if why is not None:
             self._put_back(client_id, name, handle)
-            raise _Refused("Refused", why)
+            raise Refused("Refused", why)
         return True
 
     def _gizmo(self, client_id: int, name: str):
@@ -509,70 +475,11 @@ class BrowserGate:
             pass
 
     def _upload_start(self, client_id: int, message) -> bool:
-        self._sweep_uploads()
-        source, transfer = message.source_component_uuid, message.transfer_uuid
+        source = message.source_component_uuid
         handle = self._input_handle(client_id, source) if isinstance(source, str) else None
         if handle is None or type(handle).__name__ != "GuiUploadButtonHandle":
             return False  # no upload button of this browser's
-        if not isinstance(transfer, str) or len(transfer) > 100 or transfer in self._uploads:
-            return False
-        size, parts, name = message.size_bytes, message.part_count, message.filename
-        if not (isinstance(size, int) and isinstance(parts, int) and isinstance(name, str)):
-            raise TypeError("size, parts or name")
-        if not 0 <= size <= self.upload_bytes:
-            raise _Refused("Upload refused", f"{_short(name)}: {size / 2**20:.1f} MiB, more than the "
-                                             f"{self.upload_bytes / 2**20:.0f} MiB this server takes")
-        if not (size > 0) <= parts <= max(1, -(-size // MIN_PART)) or len(name) > 255:
-            raise _Refused("Upload refused", f"{_short(name)}: {parts} parts for {size} bytes")
-        if any(u.client_id == client_id for u in self._uploads.values()):
-            raise _Refused("Upload refused", "another upload from this browser is still in progress")
-        if sum(u.declared for u in self._uploads.values()) + size > self.upload_total:
-            raise _Refused("Upload refused", "the server is receiving other uploads: try again in a moment")
-        api = handle._impl.gui_api
-        self._uploads[transfer] = _Upload(client_id, api, size, parts, last=time.monotonic())
-        return True
-
-    def _upload_part(self, client_id: int, message) -> bool:
-        upload = self._uploads.get(message.transfer_uuid) if isinstance(message.transfer_uuid, str) else None
-        if upload is None or upload.client_id != client_id:
-            return False  # not an upload this browser started (viser would take another's parts)
-        content = message.content
-        if not isinstance(content, (bytes, bytearray)) or not isinstance(message.part_index, int):
-            self._drop_upload(message.transfer_uuid)
-            raise TypeError("content or part index")
-        upload.received += len(content)
-        upload.last = time.monotonic()
-        if upload.received > upload.declared:
-            self._drop_upload(message.transfer_uuid)
-            raise _Refused("Upload refused", f"the file is bigger than the {upload.declared} bytes it was "
-                                             "announced with")
-        return True
-
-    def _drop_upload(self, transfer: str) -> None:
-        """Forget an upload: viser's parts of it, and the acknowledgements viser keeps for ever
-        in the shared buffer (one a part, replayed to every new browser)."""
-        upload = self._uploads.pop(transfer, None)
-        if upload is None:
-            return
-        try:
-            upload.api._current_file_upload_states.pop(transfer, None)
-            buffer = upload.api._websock_interface.get_message_buffer()
-            if buffer.persistent_messages:
-                buffer.remove_from_buffer(lambda m: type(m).__name__ == "FileTransferPartAck"
-                                          and getattr(m, "transfer_uuid", None) == transfer)
-        except Exception:
-            pass
-
-    def _sweep_uploads(self) -> None:
-        """Forget finished uploads (viser took them), drop stalled ones."""
-        now = time.monotonic()
-        for transfer, upload in list(self._uploads.items()):
-            try:
-                finished = transfer not in upload.api._current_file_upload_states
-            except AttributeError:
-                finished = True
-            if finished or now - upload.last > UPLOAD_STALL_S:
-                self._drop_upload(transfer)
+        return self.uploads.start(client_id, message, handle._impl.gui_api)
 
     def _render(self, client_id: int, message) -> bool:
         """A render must be a still PNG of at most render_pixels: anything else becomes viser's
@@ -601,35 +508,8 @@ class BrowserGate:
         """Refusals since the start (`refused` keeps the latest hundred)."""
         return self.notes.count
 
-    # -- for tests -------------------------------------------------------------------------------
-
-    def uploads_held(self) -> int:
-        """Uploads viser holds parts of, in the shared panel and every browser's own."""
-        apis = [self.server.gui] + [c.gui for c in self.server.get_clients().values()]
-        return sum(len(getattr(api, "_current_file_upload_states", {})) for api in apis)
-
-    def loop_thread(self) -> int | None:
-        """The id of the thread running viser's event loop."""
-        try:
-            return self._ws._server_thread.ident
-        except AttributeError:
-            return None
-
-    def buffer_events(self) -> list:
-        """The asyncio.Events of viser's message buffers (the shared one and each websocket's)."""
-        try:
-            return [self._ws._broadcast_buffer.message_event] + [
-                s.message_buffer.message_event for s in list(self._ws._client_state_from_id.values())]
-        except AttributeError:
-            return []
-
 
 def _message_classes() -> dict[str, type]:
     from viser import _messages
 
     return {name: getattr(_messages, name) for name in (*CHECKED, *REFUSED, *PASSED, *SENT) if hasattr(_messages, name)}
-
-
-def _short(value) -> str:
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."

@@ -114,7 +114,7 @@ class SimLoop:
                 self.run_commands()
                 s = running.session
                 if running.playing or s.step_requests:
-                    self._run_steps(s, next_frame)
+                    self.run_steps(s, next_frame)
                 now = time.perf_counter()
                 # a frame is due when the next step would end nearer the frame's time than this one:
                 # with steps of 30 ms and frames every 33 ms, every step is shown, not every other
@@ -135,7 +135,7 @@ class SimLoop:
                                  auto_close=None)
                 time.sleep(0.2)
 
-    def _run_steps(self, s: Session, deadline: float) -> None:
+    def run_steps(self, s: Session, deadline: float) -> None:
         """Step (at least once) until the next step would end past the next frame's time
         `deadline`, or until something needs doing."""
         running = self.running

@@ -1,6 +1,6 @@
 """What a browser may send, as plain checks on values (no viser here; browser_gate.py applies them to
 viser's messages): the websocket's Origin, a PNG's header, and whether a value is of a control's kind
-and survives viser's cast and its echo to every browser.
+and survives viser's cast and its echo to every browser; `Refused`, how a check says no.
 """
 
 from __future__ import annotations
@@ -13,6 +13,20 @@ from collections.abc import Iterable
 MAX_TEXT = 4096  # characters in a text or dropdown value
 SAFE_INT = 2**53  # integers beyond this cannot reach a browser exactly (JavaScript's doubles)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+class Refused(Exception):
+    """A browser's request refused: `title` and `body` are what its user is told."""
+
+    def __init__(self, title: str, body: str):
+        super().__init__(f"{title}: {body}")
+        self.title, self.body = title, body
+
+
+def shown(value) -> str:
+    """A value a browser sent, as a refusal quotes it: its repr, cut to 40 characters."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def allowed_origins(host: str, port: int, extra: Iterable[str] = ()) -> frozenset[str]:

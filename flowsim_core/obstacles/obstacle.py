@@ -287,15 +287,17 @@ class ObstacleSet:
             self._ip[k, GRID_OFFSET] = off
             off += o._values_flat.size
         self._poses = ()
-        self._packed()
+        self.kernel_args()
 
     def key(self) -> tuple[int, int]:
         """(serial, version): changes whenever the set's obstacles or their poses do, and differs
         between two sets, so that what was computed against the set can be checked for still holding."""
-        self._packed()
+        self.kernel_args()
         return self.serial, self.version
 
-    def _packed(self):
+    def kernel_args(self) -> tuple:
+        """The arrays the distance and collision kernels take first (values, int and float
+        parameters of every obstacle), the poses brought up to date."""
         poses = tuple((id(o), o.pose_version) for o in self._obstacles)
         if poses != self._poses:
             self._fp = (np.concatenate([o._fp for o in self._obstacles]) if self._obstacles
@@ -321,7 +323,7 @@ class ObstacleSet:
         pts = self._pts(points)
         out = np.full(len(pts), np.inf)
         if self._obstacles:
-            signed_distance_kernel(*self._packed(), pts, out)
+            signed_distance_kernel(*self.kernel_args(), pts, out)
         return out
 
     def deepest_penetration(self, points) -> float:
@@ -378,7 +380,7 @@ class ObstacleSet:
             raise ValueError(f"clearance must be a float64 array of shape ({len(x_new)},)")
         hit = np.zeros(len(x_new), np.int8)
         kernel = collide_kernel if len(x_new) >= SERIAL_BELOW else collide_kernel_serial  # a few: no thread to wake
-        kernel(*self._packed(), x_old, x_new, v, skin, float(restitution), 0.125 * skin, MAX_BOUNCES, hit, clearance,
+        kernel(*self.kernel_args(), x_old, x_new, v, skin, float(restitution), 0.125 * skin, MAX_BOUNCES, hit, clearance,
                self.lipschitz)
         self.lost += int(np.count_nonzero(hit == TRACE_LOST))
         return hit

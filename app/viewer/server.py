@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import sys
 import threading
-import time
 from pathlib import Path
 
 import viser
@@ -82,7 +81,6 @@ class Viewer:
         self.log = log or (lambda msg: print(f"flowsim-viewer: {msg}", file=sys.stderr, flush=True))
         self.display = DisplaySettings(water_display=water_display)  # a bad value fails here (ValueError)
         self.server: viser.ViserServer | None = None
-        self.started_at = 0.0
         self.panels = Panels()
         self._stop = threading.Event()
         self._ready = threading.Event()
@@ -125,7 +123,6 @@ class Viewer:
     # -- life cycle -------------------------------------------------------------------------------
 
     def start(self) -> Viewer:
-        self.started_at = time.perf_counter()
         note = viser_unchecked()
         if note is not None:
             self.log(note)

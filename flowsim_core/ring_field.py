@@ -321,17 +321,17 @@ _LP = (6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e
        1.818357216161805012e-01, 1.531383769920937332e-01, 1.479819860511658591e-01)
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
-_SQRT2_M1 = 0.41421356237309503  # just above sqrt(2) - 1: below it f = w needs no reduction
-LOG1P_BELOW = 1.0  # _log1p_unit's domain is [0, 1): its reduction is exact there
+SQRT2_M1 = 0.41421356237309503  # just above sqrt(2) - 1: below it f = w needs no reduction
+LOG1P_BELOW = 1.0  # log1p_unit's domain is [0, 1): its reduction is exact there
 
 
 @numba.njit(error_model="numpy", **JIT)  # no fastmath: the order of these operations is their accuracy
-def _log1p_unit(w):
+def log1p_unit(w):
     """log(1 + w) for 0 <= w < 1, fdlibm's algorithm without its exponent extraction, so it runs in
     SIMD lanes: 1 + w lies in [1, 2), so k (the power of 2 taken out) is 0 below sqrt(2) (f = w,
     exact) and 1 above (f = (1 + w) / 2 - 1, exact by Sterbenz, with c the rounding error of 1 + w
     divided by it, exact by Fast2Sum). Tested against math.log1p to 1 ulp."""
-    big = w >= _SQRT2_M1
+    big = w >= SQRT2_M1
     u = 1.0 + w
     k = 1.0 if big else 0.0
     f = (0.5 * u - 1.0) if big else w
@@ -369,11 +369,11 @@ def _asinh_sum_expm1(e1, e2, big_r1, big_r2, ln, d):
 
 
 @numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
-def _ring_velocity_potential(x, y, z, seg, s, e, delta2):
+def ring_velocity_potential(x, y, z, seg, s, e, delta2):
     """_ring_velocity and the ring's potential per unit Gamma/(4 pi), for a point in its taper shell.
 
     Each segment's potential is log1p(w) / |r0| r0 (w by _asinh_sum_expm1), the log1p by
-    _log1p_unit, all in SIMD lanes. Where some segment's w is 1 or more (a point within about a
+    log1p_unit, all in SIMD lanes. Where some segment's w is 1 or more (a point within about a
     segment's length of it, which the shell rarely holds) the potential is summed again on one lane,
     every log1p by math.log1p."""
     pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, pdl2, plen, pinv = _ring_rows(seg, s, e)
@@ -409,7 +409,7 @@ def _ring_velocity_potential(x, y, z, seg, s, e, delta2):
         w = _asinh_sum_expm1(e1, e2, big_r1, big_r2, plen[k], d)
         fits = w < LOG1P_BELOW
         wide += 0 if fits else 1
-        h = _log1p_unit(w if fits else 0.0) * pinv[k]
+        h = log1p_unit(w if fits else 0.0) * pinv[k]
         ax += h * r0x
         ay += h * r0y
         az += h * r0z
@@ -471,7 +471,7 @@ def field_at(x, y, z, wind, origin, inv_cell, dims, cell_start, cell_rings, segm
         if not shell:
             vx, vy, vz = _ring_velocity(x, y, z, segments, ring_start[r], ring_start[r + 1], ring_data[r, 4])
         else:
-            vx, vy, vz, ax, ay, az = _ring_velocity_potential(x, y, z, segments, ring_start[r], ring_start[r + 1],
+            vx, vy, vz, ax, ay, az = ring_velocity_potential(x, y, z, segments, ring_start[r], ring_start[r + 1],
                                                               ring_data[r, 4])
             # u_c = T u + grad T x A, T = 1 - q^3 (10 - 15 q + 6 q^2), q = (d2 - rt2) / (rc2 - rt2):
             # grad T = -30 q^2 (1 - q)^2 * 2 d / (rc2 - rt2)

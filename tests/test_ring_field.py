@@ -142,12 +142,12 @@ def test_shell_on_the_filament_of_a_coarse_ring():
 @numba.njit
 def _log1p_unit_many(w, out):
     for i in range(w.shape[0]):
-        out[i] = ring_field._log1p_unit(w[i])
+        out[i] = ring_field.log1p_unit(w[i])
 
 
 def test_simd_log1p_is_libms_to_one_ulp():
     rng = np.random.default_rng(14)
-    edge = ring_field._SQRT2_M1  # where its reduction switches
+    edge = ring_field.SQRT2_M1  # where its reduction switches
     w = np.concatenate([rng.random(200_000), 10.0 ** rng.uniform(-300.0, 0.0, 20_000),
                         edge + np.linspace(-1e-12, 1e-12, 2001), [0.0, 1e-17, np.nextafter(1.0, 0.0)]])
     w = w[w < ring_field.LOG1P_BELOW]
@@ -169,7 +169,7 @@ def test_shell_kernel_potential_equals_the_reference_terms():
     table = build_ring_field(nodes, start, gamma, delta, reach, WIND).segments
     _, pot = segment_terms_reference(pts, nodes, np.roll(nodes, -1, axis=0), delta[0] ** 2)
     want = pot.sum(axis=1)
-    got = np.array([ring_field._ring_velocity_potential(*p, table, 0, len(nodes), delta[0] ** 2)[3:] for p in pts])
+    got = np.array([ring_field.ring_velocity_potential(*p, table, 0, len(nodes), delta[0] ** 2)[3:] for p in pts])
     # each term to a few ulps; the sum's round-off is relative to the terms' sizes, not to the sum
     # (they cancel to the ring's dipole)
     assert np.max(np.abs(got - want) / np.abs(pot).sum(axis=1)) <= 1e-15

@@ -29,13 +29,13 @@ def test_a_new_dt_alone_keeps_the_watchs_bounds_and_a_new_parameter_does_not():
     sim.set_dt(0.5 * sim.dt)
     again = watch.at(sim.scene)
     assert again.limits == ref.limits and again.dt == pytest.approx(0.5 * ref.dt)
-    cached = watch._ref  # internal on purpose: the bounds at U, computed once per set of parameters
+    cached = watch.reference  # the bounds at U, computed once per set of parameters
     sim.set_dt(0.25 * sim.dt)
     watch.at(sim.scene, 1.0)
-    assert watch._ref is cached
+    assert watch.reference is cached
     sim.set_param("smoke.eddies.wind", [0.5, 0.0])  # the characteristic speed, and so the CFL bound, change
     assert watch.at(sim.scene).limits == pytest.approx(safe_bounds(sim.scene).limits)
-    assert watch._ref is not cached
+    assert watch.reference is not cached
 
 
 def test_levels_and_the_warning_for_a_setting():

@@ -186,7 +186,7 @@ def test_a_panel_is_built_whole_from_any_stored_display_setting(tmp_path):
     object.__setattr__(viewer.display, "point_scale", 50.0)  # past DisplaySettings' own check
     object.__setattr__(viewer.display, "trail_length", math.nan)
     gui.handles.clear()
-    controls.build(controls._info)
+    controls.build(controls.info)
     assert [h.label for h in gui.handles] == whole
     assert gui.find("Point size (× spacing)").value == 3.0 and gui.find("Trail length (frames)").value == 30.0
 

@@ -89,7 +89,7 @@ def test_bad_values_are_refused_before_they_are_queued(loop):
     assert loop.requests.add_asset("/etc/passwd", client) is None
     assert loop.requests.add_asset("../meshes/cylinder.stl", client) is None
     assert len(loop.notes.to(client, "Refused")) == 13
-    assert loop.requests.pending() == 0 and not loop.requests._params and not loop.requests._poses
+    assert loop.requests.pending() == 0
     loop.run_commands()
     assert_same(loop, before)
 
@@ -100,12 +100,14 @@ def test_a_bad_value_past_the_requests_is_refused_when_applied_and_the_loop_goes
     requester = Requester(None, client)
     uid = loop.running.obstacle_views[0].uid
     before = snapshot(loop)
-    # past Requests.reset's check, as a later caller might
-    loop.requests._post("reset", loop.running.reset, -1, requester=requester)
-    loop.requests._post("scale", loop.running.scale, uid, math.nan, requester=requester)
-    loop.requests._post("scale", loop.running.scale, uid, -1.0, requester=requester)
-    loop.requests._poses[uid] = (np.array([0.2, 0.0, 0.0]), np.zeros(4), requester)
-    loop.requests._params["water.alpha"] = ("abc", requester)
+    # past the requests' checks, as code posting its own might
+    post = loop.requests.post
+    post("reset", loop.running.reset, -1, requester=requester)
+    post("scale", loop.running.scale, uid, math.nan, requester=requester)
+    post("scale", loop.running.scale, uid, -1.0, requester=requester)
+    post("moving obstacle", loop.running.apply_pose, uid, np.array([0.2, 0.0, 0.0]), np.zeros(4), requester,
+         requester=requester)
+    post("setting water.alpha", loop.running.apply_param, "water.alpha", "abc", requester, requester=requester)
     loop.run_commands()
     failed = loop.notes.to(client, "Request failed") + loop.notes.to(client, "Setting refused")
     assert len(failed) == 5, loop.notes.sent
@@ -203,7 +205,7 @@ def test_obstacles_are_added_one_at_a_time_and_at_most_max_obstacles(loop):
     fill the scene with obstacles."""
     client = object()
     have = len(loop.running.obstacle_views)
-    loop.requests._adding.acquire()  # a mesh being built: the next is told Busy
+    loop.requests._adding.acquire()  # internal on purpose: a mesh being built, held open, so the next is told Busy
     assert loop.requests.add_asset("cylinder.stl", client) is None
     loop.requests._adding.release()
     assert loop.notes.to(client, "Refused") == ["Busy: another mesh is being added"]
@@ -239,7 +241,7 @@ def test_a_hostile_value_for_a_ring_slider_is_refused_to_its_sender_and_changes_
     ]
     for key, value in early:
         loop.requests.param(key, value, requester)
-    assert len(loop.notes.to(client, "Refused")) == len(early) and not loop.requests._params
+    assert len(loop.notes.to(client, "Refused")) == len(early) and loop.requests.pending() == 0
     late = [  # refused when applied: the scene's own rules, or not a range
         ("smoke.eddies.wind", [0.5, 0.0]),  # a 2D wind in a 3D scene
         ("smoke.eddies.wind", [2e4, 0.0, 0.0]),  # past the Spec's |wind| bound

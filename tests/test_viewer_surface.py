@@ -110,7 +110,7 @@ def test_the_child_process_builds_what_this_process_builds():
         assert none.mesh is None and none.error is None
     finally:
         child.close()
-    assert child._proc is None
+    assert not child.started
 
 
 # ------------------------------------------------------------------------------------------------
@@ -325,14 +325,14 @@ def test_3d_water_shows_its_surface_by_default_and_each_display_on_demand(viewer
 
 def test_where_no_surface_can_be_built_the_points_show_and_the_log_says_why(viewer):
     worker = viewer.surface  # a builder that fails, in the running viewer
-    real = worker._build
-    worker._build = lambda points, spacing, cube: sf.Built(None, 0.001, 0.001, "RuntimeError: no surface here")
+    real = worker.build
+    worker.build = lambda points, spacing, cube: sf.Built(None, 0.001, 0.001, "RuntimeError: no surface here")
     try:
         wait_until(lambda: worker.latest().mesh is None and shown(viewer) == (False, True), 30, "the points instead")
         steps = viewer.sim.step_count
         wait_until(lambda: viewer.sim.step_count > steps + 2, 20, "steps going on")
     finally:
-        worker._build = real
+        worker.build = real
     wait_until(lambda: shown(viewer) == (True, False), 60, "the surface back")
     said = [m for m in viewer.messages if "surface" in m]
     assert said == ["no water surface, the points show instead: RuntimeError: no surface here"]

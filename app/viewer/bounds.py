@@ -59,6 +59,11 @@ class BoundsWatch:
         self._ref: Bounds | None = None
         self._speed = 1.0
 
+    @property
+    def reference(self) -> Bounds | None:
+        """The bounds at U of the set of parameters last asked about (None before the first)."""
+        return self._ref
+
     def at(self, scene, speed: float | None = None) -> Bounds:
         """The bounds of `scene` at `speed` (default: U), for the scene's dt."""
         ref = self._reference(scene)

@@ -78,6 +78,11 @@ class Controls(CheckedPanel):
         self.auto_box = None
         self.method_select = None
 
+    @property
+    def info(self) -> SceneInfo | None:
+        """The scene the panel was last built for."""
+        return self._info
+
     # -- building --------------------------------------------------------------------------------
 
     def build(self, info: SceneInfo) -> None:

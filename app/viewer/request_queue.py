@@ -92,8 +92,11 @@ class Requests:
         self._wake.set()
 
     def pending(self) -> int:
-        """The requests waiting for the simulation thread."""
-        return self._commands.qsize()
+        """The requests waiting for the simulation thread: commands, and settings and poses (the
+        latest of each)."""
+        with self._lock:
+            latest = len(self._params) + len(self._poses)
+        return self._commands.qsize() + latest
 
     def allow_source(self, name: str) -> None:
         """A scene the code loaded (the command line's --scene PATH): a browser may reload it."""
@@ -111,7 +114,10 @@ class Requests:
         why = traceback.format_exc(limit=0).strip().splitlines()[-1]
         self._notify(client_of(requester), "Request failed", f"{what}: {why}", "red", auto_close=12)
 
-    def _post(self, what: str, fn, *args, requester: Requester | None = None) -> bool:
+    def post(self, what: str, fn, *args, requester: Requester | None = None) -> bool:
+        """Queue `fn(*args)` for the simulation thread (`what` names it if it fails, to
+        `requester`): the request methods below post so, their values checked first; code that
+        posts its own must check its own. False, its sender told, when MAX_QUEUED are waiting."""
         if self._commands.qsize() >= MAX_QUEUED:
             self._refuse(requester, "Busy", f"{MAX_QUEUED} requests are waiting: try again in a moment")
             return False
@@ -143,20 +149,20 @@ class Requests:
             return
         requester = aimed_at(requester, self._running.info)
         if reset:
-            self._post(f"setting {key}", self._running.param_reset, key, value, requester, requester=requester)
+            self.post(f"setting {key}", self._running.param_reset, key, value, requester, requester=requester)
             return
         with self._lock:
             self._params[key] = (value, requester)
         self._wake.set()
 
     def auto_dt(self, on: bool) -> None:
-        self._post("auto dt", self._running.auto_dt, bool(on))
+        self.post("auto dt", self._running.auto_dt, bool(on))
 
     def play(self, playing: bool) -> None:
-        self._post("play", self._running.play, bool(playing))
+        self.post("play", self._running.play, bool(playing))
 
     def step(self) -> None:
-        self._post("step", self._running.step)
+        self.post("step", self._running.step)
 
     def reset(self, seed: int | None = None, requester: Requester | None = None) -> None:
         if seed is not None:
@@ -167,7 +173,7 @@ class Requests:
                 return
         with self._lock:  # resets asked for while one waits are that one (the latest seed)
             waiting, self._reset = self._reset is not None, (seed, requester)
-        if not waiting and not self._post("reset", self._waiting_reset, requester=requester):
+        if not waiting and not self.post("reset", self._waiting_reset, requester=requester):
             with self._lock:
                 self._reset = None
 
@@ -182,14 +188,14 @@ class Requests:
         except ValueError as exc:
             self._refuse(requester, "Scale", str(exc))
             return
-        self._post("scale", self._running.scale, uid, factor, requester=requester)
+        self.post("scale", self._running.scale, uid, factor, requester=requester)
 
     def remove(self, uid: int, requester: Requester | None = None) -> None:
-        self._post("remove", self._running.remove, uid, requester=requester)
+        self.post("remove", self._running.remove, uid, requester=requester)
 
     def frame(self) -> None:
         """Show again (a display setting changed while paused)."""
-        self._post("frame", lambda: None)
+        self.post("frame", lambda: None)
 
     def pose(self, uid: int, position, wxyz, requester: Requester | None = None) -> None:
         info = self._running.info
@@ -240,7 +246,7 @@ class Requests:
             try:
                 note = self._notify(client, f"Loading {name}", "building the scene and its obstacles", None,
                                     loading=True, auto_close=None)
-                self._post("swap", self._running.swap, make(), requester=requester)
+                self.post("swap", self._running.swap, make(), requester=requester)
             except (ParamError, MeshError, ValueError) as exc:
                 self._notify(client, "Scene not loaded", str(exc), "red")
             except Exception as exc:  # noqa: BLE001 - whatever stops a scene, its sender is told
@@ -314,7 +320,7 @@ class Requests:
         uid = self.next_uid()
         with self._lock:
             self._adds_waiting += 1
-        if not self._post("add", self._added, info.gen, ob, uid, label, client, requester=Requester(None, client)):
+        if not self.post("add", self._added, info.gen, ob, uid, label, client, requester=Requester(None, client)):
             with self._lock:
                 self._adds_waiting -= 1
             return None

@@ -236,6 +236,11 @@ class ChildBuilder:
         self._proc = proc
         return proc
 
+    @property
+    def started(self) -> bool:
+        """Whether the child process is running (it starts at the first build, ends at close)."""
+        return self._proc is not None and self._proc.poll() is None
+
     def close(self) -> None:
         proc, self._proc = self._proc, None
         if proc is None:
@@ -362,8 +367,8 @@ class Surface:
 class SurfaceWorker:
     """The thread that builds the surfaces (`run`). The stream thread `submit`s each frame's
     particles and shows `latest()`. `on_ready()` is called after each new surface; `clients()`
-    counts the browsers; `build(points, spacing, cube) -> Built` is the child process's
-    (ChildBuilder) unless given."""
+    counts the browsers; `build(points, spacing, cube) -> Built`, what it builds each surface by,
+    is the child process's (ChildBuilder) unless given."""
 
     def __init__(self, *, log: Callable[[str], None] = print, clients: Callable[[], int] = lambda: 1,
                  on_ready: Callable[[], None] = lambda: None, build: Callable | None = None,
@@ -371,7 +376,7 @@ class SurfaceWorker:
         self._log = log
         self._clients = clients
         self._on_ready = on_ready
-        self._build = build if build is not None else ChildBuilder()
+        self.build = build if build is not None else ChildBuilder()
         self.governor = governor or SurfaceGovernor()
         self._clock = clock
         self._cv = threading.Condition()
@@ -417,7 +422,7 @@ class SurfaceWorker:
         g.started(self._clock())
         cube = g.cube
         try:
-            built = self._build(positions, spacing, cube)
+            built = self.build(positions, spacing, cube)
         except Exception as exc:  # noqa: BLE001 - a builder that raises: the points show
             built = Built(None, 0.0, error=f"{type(exc).__name__}: {exc}")
         if built.error is not None and built.error not in self._told and len(self._told) < 20:
@@ -435,7 +440,7 @@ class SurfaceWorker:
         return surface
 
     def close(self) -> None:
-        close = getattr(self._build, "close", None)
+        close = getattr(self.build, "close", None)
         if close is not None:
             close()
 

@@ -470,7 +470,7 @@ def test_a_request_that_raises_is_reported_to_its_sender_and_the_loop_goes_on(vi
     def boom():
         raise RuntimeError("a request that fails")
 
-    viewer.requests._post("boom", boom, requester=Requester(None, client))  # internal on purpose: no request fails so yet
+    viewer.requests.post("boom", boom, requester=Requester(None, client))  # no request of the panels fails so yet
     hostile.wait_told("a request that fails")
     assert any(n.get("title") == "Request failed" for n in notes_since(hostile, since))
     assert_unharmed(viewer, before, hostile, watcher)

@@ -28,6 +28,14 @@ segment) keeps the cancellation between its segments: a ring's A falls as a dipo
 one segment's falls as 1/r. Inside reach/2 the field is the exact closed form; A (the asinh) is
 evaluated only in the taper shell; beyond reach a ring adds nothing.
 
+The far model: beyond FAR_FROM sizes (its farthest node from c_r) a ring's potential is its
+polygon's dipole, A_far = a x d / |d|^3 per unit Gamma/(4 pi) with d = x - c_r and a the vector area,
+blended in from FAR_BLEND sizes by S (1 - smootherstep in |d|^2, as T), so that
+
+    u = curl(T (S A + (1 - S) A_far))
+
+is still a curl (field_at has it term by term). There a point reads none of the ring's segments.
+
 Binning. Rings are few and the query points many (smoke particles), so each ring is registered in
 every cell of a 3D grid that its cut-off sphere (centre c_r, radius reach_r) overlaps; a point reads
 the rings of its own cell, skips those whose sphere does not hold it, and loops over the segments of
@@ -52,9 +60,14 @@ from .jit import JIT, SERIAL_BELOW
 from .params import ParamError
 
 # Columns of RingField.ring_data, one row per ring: centroid, Gamma / (4 pi), delta^2, the taper's
-# inner and outer radius squared, 1 / (r_cut^2 - r_taper^2).
-_CX, _CY, _CZ, _COEF, _DELTA2, _RT2, _RC2, _INVSPAN = range(8)
-_NCOL = 8
+# inner and outer radius squared, 1 / (r_cut^2 - r_taper^2); the vector area (the far model's
+# dipole, per unit Gamma), the far model's blend radii squared and 1 / (their difference).
+_CX, _CY, _CZ, _COEF, _DELTA2, _RT2, _RC2, _INVSPAN, _AX_, _AY_, _AZ_, _RB1, _RB2, _INVBLEND = range(14)
+_NCOL = 14
+# The far model: beyond FAR_FROM ring sizes (its farthest node from its centroid) a ring's potential
+# is its dipole's, blended in from FAR_BLEND sizes (module docstring)
+FAR_BLEND = 2.5
+FAR_FROM = 3.0
 # Rows of RingField.segments, one column per segment (segment k of ring r runs from node k to the
 # next node of the ring): its ends a and b, r0 = b - a, delta^2 |r0|^2 (1 for a zero-length segment,
 # whose terms are then exactly 0), |r0| and 1 / |r0| (0 for a zero-length segment). Stored row-wise
@@ -83,8 +96,9 @@ class RingField:
     segments:   (12, M) float64, the segment table (rows _AX .. _INVLEN): column k is the segment from
                 node k to the next node of its ring
     ring_start: (R + 1,) int64
-    ring_data:  (R, 8) float64, per ring: centroid (3), Gamma/(4 pi), delta^2, (reach/2)^2, reach^2,
-                1/(reach^2 - (reach/2)^2)
+    ring_data:  (R, 14) float64, per ring: centroid (3), Gamma/(4 pi), delta^2, (reach/2)^2, reach^2,
+                1/(reach^2 - (reach/2)^2), vector area (3), the far blend's radii squared (2) and
+                1/(their difference) (inf, inf, 0 for a ring with no far zone: reach within FAR_FROM sizes)
     """
 
     wind: np.ndarray
@@ -186,6 +200,7 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     data[:, _RT2] = rt * rt
     data[:, _RC2] = reach * reach
     data[:, _INVSPAN] = 1.0 / (reach * reach - rt * rt)
+    data[:, _AX_:_AZ_ + 1], data[:, _RB1:_INVBLEND + 1] = far_model(nodes, ring_start, centre, reach)
     lo = (centre - reach[:, None]).min(axis=0)
     hi = (centre + reach[:, None]).max(axis=0)
     extent = hi - lo
@@ -208,6 +223,26 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     _register(centre, reach, lo, 1.0 / cell, cell, dims, counts, cell_start, cell_rings, False)
     return RingField(wind, lo, 1.0 / cell, dims, cell_start, cell_rings, nodes,
                      segment_table(nodes, ring_start, delta), ring_start, data)
+
+
+def far_model(nodes: np.ndarray, ring_start: np.ndarray, centre: np.ndarray, reach: np.ndarray):
+    """((R, 3) each ring's vector area a = 1/2 sum_k (y_k - c) x (y_k+1 - c), m^2: its dipole per
+    unit Gamma; (R, 3) the blend's radii squared, (FAR_BLEND size)^2 and (FAR_FROM size)^2, and
+    1 / their difference), size the farthest node from the centroid c. A ring whose reach ends
+    within FAR_FROM sizes has no far zone: inf, inf, 0."""
+    sizes = np.diff(ring_start)
+    rel = nodes - np.repeat(centre, sizes, axis=0)
+    nxt = np.arange(len(nodes)) + 1
+    nxt[ring_start[1:] - 1] = ring_start[:-1]
+    area = 0.5 * np.add.reduceat(np.cross(rel, rel[nxt]), ring_start[:-1], axis=0)
+    size = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->i", rel, rel), ring_start[:-1]))
+    blend = np.empty((len(sizes), 3))
+    rb1, rb2 = (FAR_BLEND * size) ** 2, (FAR_FROM * size) ** 2
+    far = FAR_FROM * size < reach
+    blend[:, 0] = np.where(far, rb1, np.inf)
+    blend[:, 1] = np.where(far, rb2, np.inf)
+    blend[:, 2] = np.where(far, 1.0 / np.where(far, rb2 - rb1, 1.0), 0.0)
+    return area, blend
 
 
 def segment_table(nodes: np.ndarray, ring_start: np.ndarray, delta: np.ndarray) -> np.ndarray:
@@ -446,8 +481,21 @@ def _segment_expm1(x, y, z, seg, j, delta2):
 
 
 @numba.njit(inline="always", **JIT)
+def _smooth_step_down(d2, r2, inv):
+    """(1 - smootherstep(q), its gradient over the offset d), q = (d2 - r2) inv, for d2 > r2:
+    1 - q^3 (10 - 15 q + 6 q^2) and -60 q^2 (1 - q)^2 inv (the offset's 2 from d(d^2))."""
+    q = min((d2 - r2) * inv, 1.0)
+    return 1.0 - q * q * q * (10.0 - q * (15.0 - 6.0 * q)), -60.0 * q * q * (1.0 - q) * (1.0 - q) * inv
+
+
+@numba.njit(inline="always", **JIT)
 def field_at(x, y, z, wind, origin, inv_cell, dims, cell_start, cell_rings, segments, ring_start, ring_data):
-    """u(x, y, z): the wind plus every ring whose cut-off sphere holds the point (its cell's list)."""
+    """u(x, y, z): the wind plus every ring whose cut-off sphere holds the point (its cell's list).
+
+    Per ring, with offset d from its centroid: u = curl(T (S A + (1 - S) A_far)) =
+    T S u + T (1 - S) u_far + d x [(T g_S + g_T S) A + (g_T (1 - S) - T g_S) A_far], the taper T and
+    the blend S each 1 - smootherstep in |d|^2 (grad = g d). Near the ring (T = S = 1) that is its
+    closed form alone; the exact potential A only where T or S varies, the far model where S < 1."""
     ux = wind[0]
     uy = wind[1]
     uz = wind[2]
@@ -467,24 +515,41 @@ def field_at(x, y, z, wind, origin, inv_cell, dims, cell_start, cell_rings, segm
             continue  # beyond reach: T = 0
         coef = ring_data[r, 3]
         rt2 = ring_data[r, 5]
-        shell = d2 > rt2
-        if not shell:
+        rb1 = ring_data[r, 11]
+        if d2 <= rt2 and d2 <= rb1:  # T = S = 1: the ring itself
             vx, vy, vz = _ring_velocity(x, y, z, segments, ring_start[r], ring_start[r + 1], ring_data[r, 4])
-        else:
-            vx, vy, vz, ax, ay, az = ring_velocity_potential(x, y, z, segments, ring_start[r], ring_start[r + 1],
+            ux += coef * vx
+            uy += coef * vy
+            uz += coef * vz
+            continue
+        t, g_t = (1.0, 0.0) if d2 <= rt2 else _smooth_step_down(d2, rt2, ring_data[r, 7])
+        s, g_s = (1.0, 0.0) if d2 <= rb1 else _smooth_step_down(d2, rb1, ring_data[r, 13])
+        vx = vy = vz = 0.0
+        bx = by = bz = 0.0  # the vector the offset is crossed with
+        if s > 0.0:  # the ring's closed form and its potential
+            ex, ey, ez, ax, ay, az = ring_velocity_potential(x, y, z, segments, ring_start[r], ring_start[r + 1],
                                                               ring_data[r, 4])
-            # u_c = T u + grad T x A, T = 1 - q^3 (10 - 15 q + 6 q^2), q = (d2 - rt2) / (rc2 - rt2):
-            # grad T = -30 q^2 (1 - q)^2 * 2 d / (rc2 - rt2)
-            inv = ring_data[r, 7]
-            q = (d2 - rt2) * inv
-            t = 1.0 - q * q * q * (10.0 - q * (15.0 - 6.0 * q))
-            g = -60.0 * q * q * (1.0 - q) * (1.0 - q) * inv
-            vx = t * vx + g * (dy * az - dz * ay)
-            vy = t * vy + g * (dz * ax - dx * az)
-            vz = t * vz + g * (dx * ay - dy * ax)
-        ux += coef * vx
-        uy += coef * vy
-        uz += coef * vz
+            w, h = t * s, t * g_s + g_t * s
+            vx += w * ex
+            vy += w * ey
+            vz += w * ez
+            bx += h * ax
+            by += h * ay
+            bz += h * az
+        if s < 1.0:  # the far model: the dipole of vector area a, A = a x d / |d|^3
+            px, py, pz = ring_data[r, 8], ring_data[r, 9], ring_data[r, 10]
+            inv3 = 1.0 / (d2 * np.sqrt(d2))
+            ad = 3.0 * (px * dx + py * dy + pz * dz) / d2
+            w, h = t * (1.0 - s), g_t * (1.0 - s) - t * g_s
+            vx += w * (ad * dx - px) * inv3
+            vy += w * (ad * dy - py) * inv3
+            vz += w * (ad * dz - pz) * inv3
+            bx += h * (py * dz - pz * dy) * inv3
+            by += h * (pz * dx - px * dz) * inv3
+            bz += h * (px * dy - py * dx) * inv3
+        ux += coef * (vx + dy * bz - dz * by)
+        uy += coef * (vy + dz * bx - dx * bz)
+        uz += coef * (vz + dx * by - dy * bx)
     return ux, uy, uz
 
 
@@ -506,7 +571,8 @@ def field_velocity_serial(points, wind, origin, inv_cell, dims, cell_start, cell
 
 @numba.njit(**JIT)
 def _reads(points, wind, origin, inv_cell, dims, cell_start, cell_rings, segments, ring_start, ring_data, out):
-    """out[i] = the segments field_at evaluates for points[i] (its test of each ring, counted)."""
+    """out[i] = the segments field_at evaluates for points[i] (its test of each ring, counted; a
+    ring's far model alone reads none)."""
     for i in range(points.shape[0]):
         ci = int(np.floor((points[i, 0] - origin[0]) * inv_cell))
         cj = int(np.floor((points[i, 1] - origin[1]) * inv_cell))
@@ -519,7 +585,8 @@ def _reads(points, wind, origin, inv_cell, dims, cell_start, cell_rings, segment
             dx = points[i, 0] - ring_data[r, 0]
             dy = points[i, 1] - ring_data[r, 1]
             dz = points[i, 2] - ring_data[r, 2]
-            if dx * dx + dy * dy + dz * dz < ring_data[r, 6]:
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 < ring_data[r, 6] and d2 < ring_data[r, 12]:  # within reach, short of the far model alone
                 out[i] += ring_start[r + 1] - ring_start[r]
 
 
@@ -590,12 +657,29 @@ def ring_velocity_reference(points, nodes, ring_start, gamma, delta, reach, wind
             u += coef * v
             continue
         pot = seg_a.sum(axis=1)
-        d = points - a.mean(axis=0)
+        c = a.mean(axis=0)
+        d = points - c
         d2 = np.sum(d * d, axis=1)
         rc2, rt2 = reach[r] ** 2, (0.5 * reach[r]) ** 2
-        inv = 1.0 / (rc2 - rt2)
-        q = np.where(d2.real <= rt2, 0.0, np.where(d2.real >= rc2, 1.0, (d2 - rt2) * inv))
-        t = (1.0 - q**3 * (10.0 - 15.0 * q + 6.0 * q * q))[:, None]
-        g = (-60.0 * q * q * (1.0 - q) ** 2 * inv)[:, None]
-        u += coef * (t * v + g * np.cross(d, pot))
+        t, g_t = _step_down_reference(d2, rt2, rc2)
+        size = float(np.sqrt(np.max(np.sum((a - c) ** 2, axis=1))))
+        s, g_s = np.ones_like(t), np.zeros_like(g_t)
+        u_far = a_far = np.zeros_like(v)
+        if FAR_FROM * size < reach[r]:  # the far model: the polygon's dipole
+            s, g_s = _step_down_reference(d2, (FAR_BLEND * size) ** 2, (FAR_FROM * size) ** 2)
+            area = 0.5 * np.sum(np.cross(a - c, b - c), axis=0)
+            safe = np.where(d2.real > 0.0, d2, 1.0)[:, None]
+            a_far = np.cross(area, d) / safe**1.5
+            u_far = (3.0 * (d @ area)[:, None] * d / safe - area) / safe**1.5
+        u += coef * (t * s * v + t * (1.0 - s) * u_far
+                     + np.cross(d, (t * g_s + g_t * s) * pot + (g_t * (1.0 - s) - t * g_s) * a_far))
     return u
+
+
+def _step_down_reference(d2, r2_in, r2_out):
+    """(N, 1) 1 - smootherstep of (d2 - r2_in) / (r2_out - r2_in), clamped to [0, 1], and its
+    gradient over the offset (field_at's _smooth_step_down, numpy, complex d2 allowed)."""
+    inv = 1.0 / (r2_out - r2_in)
+    q = np.where(d2.real <= r2_in, 0.0, np.where(d2.real >= r2_out, 1.0, (d2 - r2_in) * inv))
+    return ((1.0 - q**3 * (10.0 - 15.0 * q + 6.0 * q * q))[:, None],
+            (-60.0 * q * q * (1.0 - q) ** 2 * inv)[:, None])

@@ -19,13 +19,15 @@ from flowsim_core.ring_field import (
     segment_terms_reference,
     thin_ring_speed,
 )
+from flowsim_core.ring_field import FAR_BLEND, FAR_FROM
 
 WIND = np.array([0.3, -0.1, 0.05])
 
 
-def wobbly_rings(seed=0, n_rings=4):
+def wobbly_rings(seed=0, n_rings=4, cutoff=3.0):
     """Rings of different sizes, node counts, orientations and signs, their nodes jittered off the
-    circle (a polygon that is not regular), each with reach = 3 radii."""
+    circle (a polygon that is not regular), each with reach = `cutoff` radii (3: short of the far
+    model, which begins FAR_FROM sizes out; 6: with it)."""
     rng = np.random.default_rng(seed)
     nodes, start, gamma, delta, reach = [], [0], [], [], []
     for _ in range(n_rings):
@@ -37,22 +39,25 @@ def wobbly_rings(seed=0, n_rings=4):
         start.append(start[-1] + m)
         gamma.append(rng.choice([-1.0, 1.0]) * rng.uniform(0.05, 0.3))
         delta.append(radius * rng.uniform(0.05, 0.2))
-        reach.append(3.0 * radius)
+        reach.append(cutoff * radius)
     return np.concatenate(nodes), np.array(start), np.array(gamma), np.array(delta), np.array(reach)
 
 
 def shell_points(nodes, start, reach, rng, per_ring=60):
     """Points of every kind for each ring: near its filament (within a few core radii), in its taper
-    shell (reach/2 .. reach from its centroid) and just beyond its reach."""
+    shell (reach/2 .. reach from its centroid), just beyond its reach, and across the far model's
+    blend (FAR_BLEND .. FAR_FROM sizes and a little either side)."""
     pts = []
     for r in range(len(start) - 1):
         y = nodes[start[r]:start[r + 1]]
         c = y.mean(axis=0)
+        size = np.max(np.linalg.norm(y - c, axis=1))
         k = rng.integers(0, len(y), per_ring)
         pts.append(y[k] + rng.normal(scale=0.01, size=(per_ring, 3)))
-        d = rng.normal(size=(2 * per_ring, 3))
+        d = rng.normal(size=(3 * per_ring, 3))
         d /= np.linalg.norm(d, axis=1)[:, None]
-        rad = reach[r] * np.concatenate([rng.uniform(0.5, 1.0, per_ring), rng.uniform(1.0, 1.3, per_ring)])
+        rad = np.concatenate([reach[r] * rng.uniform(0.5, 1.0, per_ring), reach[r] * rng.uniform(1.0, 1.3, per_ring),
+                              size * rng.uniform(FAR_BLEND - 0.3, FAR_FROM + 0.3, per_ring)])
         pts.append(c + rad[:, None] * d)
     return np.concatenate(pts)
 
@@ -63,8 +68,9 @@ def speed_scale(gamma, delta, n_nodes):
     return n_nodes * float(np.max(np.abs(gamma) / (2.0 * math.pi * delta)))
 
 
-def test_kernel_equals_numpy_reference():
-    nodes, start, gamma, delta, reach = wobbly_rings()
+@pytest.mark.parametrize("cutoff", [3.0, 6.0])
+def test_kernel_equals_numpy_reference(cutoff):
+    nodes, start, gamma, delta, reach = wobbly_rings(cutoff=cutoff)
     rng = np.random.default_rng(3)
     pts = np.concatenate([shell_points(nodes, start, reach, rng), rng.uniform(-2.0, 2.0, (200, 3))])
     field = build_ring_field(nodes, start, gamma, delta, reach, WIND)
@@ -222,8 +228,9 @@ def complex_step_gradient(points, args, h=1e-30):
     return grad
 
 
-def test_divergence_is_zero_to_round_off():
-    nodes, start, gamma, delta, reach = wobbly_rings(seed=7)
+@pytest.mark.parametrize("cutoff", [3.0, 6.0])
+def test_divergence_is_zero_to_round_off(cutoff):
+    nodes, start, gamma, delta, reach = wobbly_rings(seed=7, cutoff=cutoff)
     args = (nodes, start, gamma, delta, reach, WIND)
     rng = np.random.default_rng(8)
     pts = shell_points(nodes, start, reach, rng, per_ring=40)
@@ -240,6 +247,37 @@ def test_divergence_is_zero_to_round_off():
     d = pts[:, None, :] - np.stack([nodes[start[r]:start[r + 1]].mean(axis=0) for r in range(len(gamma))])[None]
     in_shell = np.any((np.linalg.norm(d, axis=2) > 0.5 * reach) & (np.linalg.norm(d, axis=2) < reach), axis=1)
     assert in_shell.sum() > 100 and np.median(scale[in_shell]) > 1e-3
+
+
+def test_the_far_model_is_the_rings_dipole_within_its_next_term():
+    """Beyond FAR_FROM sizes (and inside reach/2, where the taper is 1) a ring's field is its
+    polygon's dipole, curl(a x d / |d|^3): against the closed form, for a circular ring, off by the
+    next term of the loop's multipole series, 3/2 (R/d)^2 of the field on the axis (17 % at 3 R, 9 %
+    at 4 R) and less off it; 1 % of the ring's own speed at most. Where the far model holds alone,
+    a point reads no segment."""
+    radius, gamma, delta, m = 0.2, 0.3, 0.02, 96
+    nodes = ring_nodes((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), radius, m)
+    args = (nodes, [0, m], [gamma], [delta], [8.0 * radius], np.zeros(3))
+    rng = np.random.default_rng(11)
+    dirs = rng.normal(size=(500, 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    field = build_ring_field(*args)
+    for k in (3.0, 4.0):
+        pts = k * radius * dirs
+        exact = ring_velocity_reference(pts, *args, taper=False)
+        model = ring_velocity_reference(pts, *args)
+        rel = np.linalg.norm(model - exact, axis=1) / np.linalg.norm(exact, axis=1)
+        # the polygon's 96 nodes and delta change the next term by under 1 % of itself
+        assert rel.max() == pytest.approx(1.5 / k**2, rel=0.05)
+        speed = thin_ring_speed(gamma, radius, delta)
+        assert np.max(np.linalg.norm(model - exact, axis=1)) <= 0.011 * speed
+        assert np.max(np.abs(field.velocity(pts) - model)) <= 1e-15 * speed_scale(np.array([gamma]), np.array([delta]), m)
+    assert np.all(field.reads(1.01 * FAR_FROM * radius * dirs) == 0)
+    assert np.all(field.reads(0.99 * FAR_FROM * radius * dirs) == m)
+    # across the blend the field is continuous: steps of 1e-4 R change it by 1e-4 of its size at most
+    line = np.linspace(FAR_BLEND - 0.1, FAR_FROM + 0.1, 4001)[:, None] * radius * dirs[0]
+    u = field.velocity(line)
+    assert np.max(np.linalg.norm(np.diff(u, axis=0), axis=1)) <= 1e-3 * np.max(np.linalg.norm(u, axis=1))
 
 
 def one_ring(m=64, radius=0.2, gamma=0.3, delta=0.02, reach=0.8, centre=(0.1, -0.2, 0.3), normal=(1.0, 2.0, 2.0)):
@@ -276,8 +314,9 @@ def test_taper_is_continuous_and_zero_beyond_reach():
 
 
 def test_cutoff_error_below_the_dipole_at_half_reach():
-    """The taper's change to the ring's field, anywhere, is below the ring's far (dipole) field at
-    reach/2 along its axis, Gamma R^2 / (2 (reach/2)^3): measured 0.35 of it for cutoffs 3 .. 8."""
+    """The cut-off's change to the ring's field over its taper shell (with the far model where it
+    reaches, cutoffs 4 and 8) is below the ring's far (dipole) field at reach/2 along its axis,
+    Gamma R^2 / (2 (reach/2)^3): measured 0.34-0.37 of it for cutoffs 3 .. 8."""
     radius, gamma, delta, m = 0.2, 0.3, 0.02, 96
     nodes = ring_nodes((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), radius, m)
     rng = np.random.default_rng(4)
@@ -289,7 +328,7 @@ def test_cutoff_error_below_the_dipole_at_half_reach():
         args = (nodes, [0, m], [gamma], [delta], [reach], np.zeros(3))
         err = np.linalg.norm(ring_velocity_reference(pts, *args) - ring_velocity_reference(pts, *args, taper=False), axis=1)
         dipole = gamma * radius**2 / (2.0 * (0.5 * reach) ** 3)
-        assert 0.2 * dipole < err.max() <= 0.5 * dipole  # measured 0.35 (docs/MODEL.md, the filament field)
+        assert 0.2 * dipole < err.max() <= 0.5 * dipole  # measured 0.34-0.37 (docs/MODEL.md, the filament field)
 
 
 # The node count a circular ring needs for its self-induced speed (mean axial velocity of its nodes)

@@ -7,7 +7,9 @@ Cases: the 3D smoke bench's layout (`flowsim bench smoke --dimension 3`: 50 ring
 random in its 4 m x 3 m x 2 m box, reach 4 sizes, 100k points spread over the box, in cell order
 as the smoke sorts them), and one ring of 32 nodes with points inside reach/2 (the closed form
 alone) and in its taper shell (reach/2 .. reach: the potential too). It also prints the largest
-difference between the two kernels' fields, relative to the largest speed (round-off). The
+difference between the two kernels' fields, relative to the largest speed: at the points no ring's
+far model reaches (round-off), and at the others (the far model's own change: the old kernel has
+none, it sums every segment out to reach). The
 headline is the median over the alternations of new/old within each: ratios are worth what the
 machine's load lets them be (ns per segment, printed beside them, are not a claim at all).
 """
@@ -196,14 +198,26 @@ def compare(name: str, field, pts, runs: int) -> None:
             times.append(timed(kernel, pts, args, out))
     reads = field.reads(pts)
     segs = max(int(reads.sum()), 1)
-    scale = float(np.max(np.linalg.norm(out_old - field.wind, axis=1)))
-    diff = float(np.max(np.abs(out_new - out_old))) / max(scale, 1e-300)
+    scale = max(float(np.max(np.linalg.norm(out_old - field.wind, axis=1))), 1e-300)
+    far, old_segs = far_model_reaches(field, pts)
+    diff = [float(np.max(np.abs(out_new[m] - out_old[m]), initial=0.0)) / scale for m in (~far, far)]
     tn, to = float(np.median(t_new)), float(np.median(t_old))
     # the median of each alternation's own ratio: a load that drifts between runs moves both halves
     ratio = float(np.median(np.array(t_new) / np.array(t_old)))
     print(f"{name:6s} points {len(pts):7d}  segments/point {segs / len(pts):6.1f}  new/old {ratio:5.3f}"
           f" (x{1.0 / ratio:4.1f} faster; ratio of medians {tn / to:5.3f})  ns/segment new {1e9 * tn / segs:5.1f}"
-          f" old {1e9 * to / segs:5.1f}  max |new - old| / max|u| {diff:.1e}")
+          f" old {1e9 * to / old_segs:5.1f} ({old_segs / len(pts):.1f} a point)"
+          f"  max |new - old| / max|u| {diff[0]:.1e} ({far.sum()} points in a far"
+          f" model's reach: {diff[1]:.1e})")
+
+
+def far_model_reaches(field, pts) -> tuple[np.ndarray, int]:
+    """((N,) bool: a ring's far model (beyond FAR_BLEND sizes, within its reach) touches the point;
+    the segments the old kernel reads: every segment of every ring within reach)."""
+    data = field.ring_data
+    d2 = np.sum((pts[:, None, :] - data[None, :, :3]) ** 2, axis=2)
+    within = d2 < data[None, :, 6]
+    return np.any(within & (d2 > data[None, :, 11]), axis=1), max(int(np.sum(within @ np.diff(field.ring_start))), 1)
 
 
 def main(argv=None) -> None:

@@ -11,6 +11,8 @@ import pytest
 from flowsim_core import ring_field
 from flowsim_core.params import ParamError
 from flowsim_core.ring_field import (
+    FAR_BLEND,
+    FAR_FROM,
     build_ring_field,
     field_velocity,
     field_velocity_serial,
@@ -19,7 +21,6 @@ from flowsim_core.ring_field import (
     segment_terms_reference,
     thin_ring_speed,
 )
-from flowsim_core.ring_field import FAR_BLEND, FAR_FROM
 
 WIND = np.array([0.3, -0.1, 0.05])
 

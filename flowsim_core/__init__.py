@@ -11,6 +11,7 @@ are internal). A scene is loaded, run and measured like this:
 """
 
 # Scenes and their parameters
+from .jit import JIT as JIT  # first: it sets where the kernels are cached (jit.py)
 from .params import ParamError as ParamError
 from .scenes import Scene as Scene
 from .scenes import assets_root as assets_root
@@ -88,7 +89,6 @@ from .metrics import martin_moyce as martin_moyce
 from .metrics import surge_front as surge_front
 
 # The models' steps and kernels, run one by one (the benchmarks, the viewer's drawing)
-from .jit import JIT as JIT
 from .jit import serial_if_small as serial_if_small
 from .boundaries import collide as collide
 from .neighbours import CellGrid as CellGrid

@@ -8,8 +8,8 @@ kernel carries compiled into it every function it calls from other files (the 3D
 carries the ring field's lookup): edit ring_field.py and the smoke's cached step would go on with
 the old lookup. So the cache is kept in a folder named by a hash of every flowsim source file's
 name, size and modification time (KERNEL_CACHE): any change to any of them starts a cache of its
-own, and the folders of other versions are removed once nothing has written to them for an hour.
-The folder is under NUMBA_CACHE_DIR if that is set, else beside this package (its __pycache__),
+own, and the folders of other versions are removed once no process has started with them for an
+hour. The folder is under NUMBA_CACHE_DIR if that is set, else beside this package (its __pycache__),
 else in the user's cache folder. This module is the package's first import, so it is set before
 any kernel is defined.
 """
@@ -57,6 +57,7 @@ def kernel_cache() -> str | None:
             folder.mkdir(parents=True, exist_ok=True)
             if not os.access(folder, os.W_OK):
                 continue
+            os.utime(folder)  # in use: a process of other sources leaves it for another STALE_S
         except OSError:
             continue
         for other in root.glob("flowsim-kernels-*"):

@@ -45,7 +45,7 @@ def test_other_sources_folders_are_removed_once_stale(tmp_path, monkeypatch):
     for folder in (old, recent):
         folder.mkdir()
         (folder / "k.nbi").write_bytes(b"")
-    hour_ago = time.time() - jit.STALE_S - 60  # the recent one is as a running process leaves it
+    hour_ago = time.time() - jit.STALE_S - 60  # `recent` is as a process started lately left it
     os.utime(old, (hour_ago, hour_ago))
     mine = Path(jit.kernel_cache())
     assert mine.parent == tmp_path and mine.is_dir()

@@ -1,6 +1,8 @@
 """The architecture's checkable half (docs/ARCHITECTURE.md): the import contracts in pyproject.toml,
-the lint and the simulator's types, so that a layering, style or type slip fails CI rather than review."""
+the lint, the simulator's types and where the tests read private names, so that a layering, style
+or type slip fails CI rather than review."""
 
+import ast
 import subprocess
 import sys
 from pathlib import Path
@@ -42,3 +44,22 @@ def test_every_package_is_installed():
         for init in (ROOT / folder).rglob("__init__.py"):
             package = ".".join([name, *init.parent.relative_to(ROOT / folder).parts])
             assert package in listed, f"{package} is not in pyproject's [tool.setuptools] packages"
+
+
+# The tests' reads of private names: viser's only through tests/viser_internals.py (each with its
+# reason there); flowsim's only these, each with its reason at the line
+PRIVATE_READS_ALLOWED = {
+    ("test_viewer_loop.py", "_adding"),  # a mesh build held open, so that the next add is told Busy
+}
+
+
+def test_the_tests_read_private_names_only_where_they_say_why():
+    found = set()
+    for path in sorted((ROOT / "tests").rglob("*.py")):
+        if path.name == "viser_internals.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                    and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
+                found.add((path.name, node.attr))
+    assert found <= PRIVATE_READS_ALLOWED, sorted(found - PRIVATE_READS_ALLOWED)

@@ -7,7 +7,6 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from viser._scene_handles import GaussianSplatHandle
 
 from flowsim_app.viewer.data import DisplaySettings, View
 from flowsim_app.viewer.drawing import EDDY_CCW, EDDY_CW, EDDY_FIXED
@@ -15,6 +14,7 @@ from flowsim_app.viewer.frame import StepClock, make_frame
 from flowsim_app.viewer.live_panel import BuildNote
 from flowsim_app.viewer.nodes import SceneNodes
 from flowsim_app.viewer.splats import SPOKES, SplatBuffer, merge_to_budget, opacity, ring_loops, split_budget
+from tests import viser_internals as vi
 
 F32 = 2.0**-24  # float32's unit round-off: the splats' amounts are float32
 
@@ -94,13 +94,9 @@ def test_the_buffer_is_vipers_layout_at_a_fixed_size():
         out = buf.fill(centres, size, rgb, alpha)
         assert out.shape == (64, 8) and out.dtype == np.uint32 and out is buf.buffer
         # byte for byte what viser packs for the same K splats (its handle's own packing)
-        ref = np.zeros((k, 8), np.uint32)
         cov = np.zeros((k, 3, 3))
         cov[:, [0, 1, 2], [0, 1, 2]] = (size.astype(np.float32) ** 2)[:, None]
-        GaussianSplatHandle._pack_centers(ref, centres)
-        GaussianSplatHandle._pack_covariances(ref, cov)
-        GaussianSplatHandle._pack_rgba(ref, rgbs=rgb, opacities=np.rint(255 * alpha.astype(np.float32))[:, None]
-                                       .astype(np.uint8))
+        ref = vi.packed_splats(centres, cov, rgb, np.rint(255 * alpha.astype(np.float32))[:, None].astype(np.uint8))
         np.testing.assert_array_equal(out[:k], ref)
         # the rest: opacity 0, the browser's shader drops them
         assert np.all(out[k:] == 0)

@@ -28,6 +28,7 @@ import trimesh
 
 from flowsim_app.viewer import Viewer
 from flowsim_app.viewer.data import Requester
+from tests import viser_internals as vi
 from tests.browser import wait_until
 from tests.hostile.viser_client import HostileClient, png_header
 from tests.test_viewer import TINY
@@ -309,7 +310,7 @@ def echoes(holders):
     for h, log, cb in zip(holders, seen, old):
         def spy(client_id, state, log=log, cb=cb):
             log.append(copy.deepcopy(state) if isinstance(state, dict) else
-                       (list(map(float, state._impl.position)), list(map(float, state._impl.wxyz))))
+                       (list(map(float, vi.state_of(state).position)), list(map(float, vi.state_of(state).wxyz))))
             return cb(client_id, state)
         h.sync_cb = spy
     try:
@@ -333,7 +334,7 @@ def test_a_refused_value_never_reaches_another_browser(viewer, hostile, watcher)
             props = hostile.elements[uuid]["props"]
         bad[label] = float(props["max"]) + 2 * (float(props["max"]) - float(props["min"])) + 1.0
     watched = {label: watcher.wait_uuid(label) for label in bad}
-    states = [viewer.server.gui._gui_input_handle_from_uuid[uuid]._impl for uuid in watched.values()]
+    states = [vi.state_of(vi.gui_handle(viewer.server, uuid)) for uuid in watched.values()]
     with echoes(states) as echoed:
         for label, value in bad.items():
             refused_after(viewer, hostile, lambda: hostile.set_value(label, value))  # noqa: B023 (called at once)
@@ -356,8 +357,8 @@ def test_a_refused_pose_never_reaches_another_browser(viewer, hostile, watcher, 
     before = state(viewer)
     uid = before["obstacles"][0][0]
     name = f"/gizmos/{uid}"
-    gizmo = viewer.server.scene._handle_from_transform_controls_name[name]
-    with echoes([gizmo._impl_aux]) as echoed:
+    _, pose_state = vi.gizmo(viewer.server, name)
+    with echoes([pose_state]) as echoed:
         refused_after(viewer, hostile,
                       lambda: hostile.send("TransformControlsUpdateMessage", name=name, wxyz=wxyz, position=position))
         time.sleep(0.5)

@@ -30,6 +30,7 @@ from flowsim_app.viewer.cli import main as viewer_main
 from flowsim_app.viewer.message_checks import allowed_origins, png_size, same_address_origin, value_fits
 from flowsim_app.viewer.refusal_notes import NOTE_EVERY_S, NOTES_BURST
 from flowsim_core import lookup_param
+from tests import viser_internals as vi
 from tests.hostile.viser_client import PART_BYTES, HostileClient, png_header
 
 SCENE = "channel-circle"
@@ -112,8 +113,6 @@ def click_capture(c: HostileClient, label: str) -> None:
 
 
 def test_a_share_url_request_opens_no_tunnel(viewer, client, watcher, monkeypatch):
-    import viser._viser
-
     opened = []
 
     class Tunnel:  # viser's tunnel, stubbed: nothing leaves this machine even before the fix
@@ -121,7 +120,7 @@ def test_a_share_url_request_opens_no_tunnel(viewer, client, watcher, monkeypatc
             opened.append(args)
             raise RuntimeError("stub tunnel")
 
-    monkeypatch.setattr(viser._viser, "ViserTunnel", Tunnel)
+    monkeypatch.setattr(vi.tunnel_module(), "ViserTunnel", Tunnel)
     client.share_url_request()
     client.send("ShareUrlDisconnect")
     client.wait_told("public link")
@@ -180,7 +179,7 @@ def test_an_integer_too_big_for_a_browser_is_refused(viewer, client, watcher):
     Python int that viser then echoes to every browser and cannot encode, closing them all
     with code 1011 (docs/viser-notes.md §3)."""
     probe = viewer.server.gui.add_number("Integer probe", 7, min=0, step=1)  # flowsim's panel has none now
-    uuid = probe._impl.uuid
+    uuid = vi.state_of(probe).uuid
     client.wait_uuid("Integer probe"), watcher.wait_uuid("Integer probe")
     before = client.value_of(uuid)
     for value in (1e30, 2**60, float("nan")):
@@ -231,7 +230,7 @@ def test_unknown_controls_malformed_and_unused_messages_are_dropped(viewer, clie
 def held(v: Viewer) -> int:
     """Uploads viser holds parts of (the shared panel's, and every browser's own panel's)."""
     apis = [v.server.gui] + [c.gui for c in v.server.get_clients().values()]
-    return sum(len(api._current_file_upload_states) for api in apis)
+    return sum(vi.held_uploads(api) for api in apis)
 
 
 def test_an_upload_over_the_cap_is_refused_as_it_is_announced(viewer, client, watcher):
@@ -299,7 +298,7 @@ def test_a_finished_upload_leaves_no_acknowledgements_behind(viewer, client, wat
     client.upload(UPLOAD, mesh, data)
     client.wait_for(lambda: held(viewer) == 0, 20, "the upload taken")
     time.sleep(0.5)
-    buffer = viewer.server._websock_server._broadcast_buffer
+    buffer = vi.broadcast_buffer(viewer.server)
     acks = [m for m in list(buffer.message_from_id.values()) if type(m).__name__ == "FileTransferPartAck"]
     assert acks == []
     still_served(viewer, client, watcher)
@@ -557,7 +556,7 @@ def panels_of(v: Viewer, c: HostileClient) -> int:
 def client_id(v: Viewer, c: HostileClient) -> int | None:
     """The server's id of the browser `c` (matched on the websocket's local port)."""
     port = c.ws.socket.getsockname()[1]
-    for cid, conn in list(v.server._websock_server._live_connections.items()):
+    for cid, conn in vi.live_connections(v.server).items():
         if conn.remote_address[1] == port:
             return cid
     return None
@@ -660,10 +659,8 @@ class TestPresenterMode:
 def test_viser_s_buffer_events_are_set_on_its_event_loop_only(viewer, watcher, monkeypatch):
     """viser sets an asyncio.Event from the thread queueing a message (the stream thread): seen once
     as 'deque mutated during iteration' and a frame lost (docs/viser-notes.md §9)."""
-    ws = viewer.server._websock_server
-    loop_thread = ws._server_thread.ident
-    events = {id(ws._broadcast_buffer.message_event)} | {
-        id(s.message_buffer.message_event) for s in list(ws._client_state_from_id.values())}
+    loop_thread = vi.loop_thread_id(viewer.server)
+    events = {id(e) for e in vi.buffer_events(viewer.server)}
     off_loop, on_loop = [], [0]
     real = asyncio.Event.set
 
@@ -726,7 +723,7 @@ def test_fifty_browsers_come_and_go(viewer, watcher):
     assert not any(t.is_alive() for t in threads)
     assert problems == [] and visits[0] >= 100, (problems[:5], visits)
     assert all(got > 0 for got, _ in slots), slots  # the watcher got frames in every 5 s
-    watcher.wait_for(lambda: len(viewer.server._websock_server._client_state_from_id) == 1, 20,
+    watcher.wait_for(lambda: len(vi.client_states(viewer.server)) == 1, 20,
                      "every departed browser gone from viser's state")
     assert len(viewer.server.get_clients()) == 1 and held(viewer) == 0
     errors = [line for line in viewer.log[logged:] if "error" in line.lower() or "Traceback" in line]

@@ -268,7 +268,8 @@ def test_the_far_model_is_the_rings_dipole_within_its_next_term():
         exact = ring_velocity_reference(pts, *args, taper=False)
         model = ring_velocity_reference(pts, *args)
         rel = np.linalg.norm(model - exact, axis=1) / np.linalg.norm(exact, axis=1)
-        # the polygon's 96 nodes and delta change the next term by under 1 % of itself
+        # the series' later terms, the polygon and delta move it by a few % of itself (measured 3.5 % at
+        # 3 R, 2.3 % at 4 R)
         assert rel.max() == pytest.approx(1.5 / k**2, rel=0.05)
         speed = thin_ring_speed(gamma, radius, delta)
         assert np.max(np.linalg.norm(model - exact, axis=1)) <= 0.011 * speed

@@ -200,7 +200,8 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     data[:, _RT2] = rt * rt
     data[:, _RC2] = reach * reach
     data[:, _INVSPAN] = 1.0 / (reach * reach - rt * rt)
-    data[:, _AX_:_AZ_ + 1], data[:, _RB1:_INVBLEND + 1] = far_model(nodes, ring_start, centre, reach)
+    segments = segment_table(nodes, ring_start, delta)
+    data[:, _AX_:_AZ_ + 1], data[:, _RB1:_INVBLEND + 1] = far_model(segments, ring_start, centre, reach)
     lo = (centre - reach[:, None]).min(axis=0)
     hi = (centre + reach[:, None]).max(axis=0)
     extent = hi - lo
@@ -221,22 +222,19 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     np.cumsum(counts[:-1], out=cell_start[1:])
     cell_rings = np.empty(int(cell_start[-1]), dtype=np.int64)
     _register(centre, reach, lo, 1.0 / cell, cell, dims, counts, cell_start, cell_rings, False)
-    return RingField(wind, lo, 1.0 / cell, dims, cell_start, cell_rings, nodes,
-                     segment_table(nodes, ring_start, delta), ring_start, data)
+    return RingField(wind, lo, 1.0 / cell, dims, cell_start, cell_rings, nodes, segments, ring_start, data)
 
 
-def far_model(nodes: np.ndarray, ring_start: np.ndarray, centre: np.ndarray, reach: np.ndarray):
-    """((R, 3) each ring's vector area a = 1/2 sum_k (y_k - c) x (y_k+1 - c), m^2: its dipole per
-    unit Gamma; (R, 3) the blend's radii squared, (FAR_BLEND size)^2 and (FAR_FROM size)^2, and
-    1 / their difference), size the farthest node from the centroid c. A ring whose reach ends
-    within FAR_FROM sizes has no far zone: inf, inf, 0."""
-    sizes = np.diff(ring_start)
-    rel = nodes - np.repeat(centre, sizes, axis=0)
-    nxt = np.arange(len(nodes)) + 1
-    nxt[ring_start[1:] - 1] = ring_start[:-1]
-    area = 0.5 * np.add.reduceat(np.cross(rel, rel[nxt]), ring_start[:-1], axis=0)
-    size = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->i", rel, rel), ring_start[:-1]))
-    blend = np.empty((len(sizes), 3))
+def far_model(segments: np.ndarray, ring_start: np.ndarray, centre: np.ndarray, reach: np.ndarray):
+    """((R, 3) each ring's vector area a = 1/2 sum_k (a_k - c) x (b_k - c) over its segments a -> b
+    (the segment table), m^2: its dipole per unit Gamma; (R, 3) the blend's radii squared,
+    (FAR_BLEND size)^2 and (FAR_FROM size)^2, and 1 / their difference), size the farthest node from
+    the centroid c. A ring whose reach ends within FAR_FROM sizes has no far zone: inf, inf, 0."""
+    c = np.repeat(centre, np.diff(ring_start), axis=0)
+    rel_a, rel_b = segments[_AX:_AZ + 1].T - c, segments[_BX:_BZ + 1].T - c
+    area = 0.5 * np.add.reduceat(np.cross(rel_a, rel_b), ring_start[:-1], axis=0)
+    size = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->i", rel_a, rel_a), ring_start[:-1]))
+    blend = np.empty((len(centre), 3))
     rb1, rb2 = (FAR_BLEND * size) ** 2, (FAR_FROM * size) ** 2
     far = FAR_FROM * size < reach
     blend[:, 0] = np.where(far, rb1, np.inf)

@@ -9,15 +9,12 @@ def pytest_configure(config):
     # Under pytest-xdist (README's `-n 2`) each worker compiles into a numba cache of its own:
     # numba's cache index is not safe against two processes adding different signatures of one
     # function at once (each rewrites the index it read, and one's entry can name the other's
-    # code). Set before any test module imports a kernel, and in the environment, so the command
-    # lines the tests start share their worker's cache.
+    # code). Set in the environment before any test module imports flowsim_core, whose jit.py
+    # keeps the kernels under it, so the command lines the tests start share their worker's cache.
     worker = os.environ.get("PYTEST_XDIST_WORKER")
     if worker:
         base = os.environ.get("NUMBA_CACHE_DIR") or str(Path(config.rootpath) / ".numba-cache")
         os.environ["NUMBA_CACHE_DIR"] = str(Path(base) / worker)
-        import numba
-
-        numba.config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -50,12 +50,9 @@ class SimLoop:
         self.running = Running(panels=panels, log=log, notify=notify, show_scene=show_scene, playing=playing,
                                quality=quality)
         self.requests = Requests(self.running, self.make_session, log=log, notify=notify)
-        self._panels = panels
         self._stream = stream
         self._stop = stop
         self._ready = ready
-        self._log = log
-        self._notify = notify
         self.frame_interval = 1.0 / float(fps)
         self.sim_threads = sim_threads  # numba threads for the steps (None: all cores)
         self.display = display or DisplaySettings()  # what is shown: a hidden layer costs nothing
@@ -127,11 +124,11 @@ class SimLoop:
                 elif not (running.playing or s.step_requests):
                     self.requests.wait(max(0.0, next_frame - now) if running.dirty else 0.2)
             except Exception:  # a failing step (not a request: those are caught one by one), keep serving
-                self._log("simulation thread error:\n" + traceback.format_exc())
+                self.running.log("simulation thread error:\n" + traceback.format_exc())
                 running.dirty = False  # no frame again until something changes
                 if running.playing:  # the same step would fail again: pause, and say so
                     running.play(False)
-                    self._notify(None, "Simulation paused", "a step failed (the server's log says why)", "red",
+                    self.running.notify(None, "Simulation paused", "a step failed (the server's log says why)", "red",
                                  auto_close=None)
                 time.sleep(0.2)
 
@@ -149,14 +146,14 @@ class SimLoop:
             running.dirty = True
             if event is not None:
                 running.serial += 1
-                self._log(event.message)
-                self._notify(None, "Step rolled back", event.message, "yellow", auto_close=12)
+                self.running.log(event.message)
+                self.running.notify(None, "Step rolled back", event.message, "yellow", auto_close=12)
                 if event.cause is not None:
-                    self._panels.show_param(event.cause.key, s.sim.scene)
+                    self.running.panels.show_param(event.cause.key, s.sim.scene)
                     running.check_settings(s.sim.scene)
                 if not event.reverted:
                     if running.auto is not None and running.auto.back_off():  # a smaller dt will not repeat it
-                        self._notify(None, "Auto dt backs off", f"to {running.auto.fraction:.2g} × the bound",
+                        self.running.notify(None, "Auto dt backs off", f"to {running.auto.fraction:.2g} × the bound",
                                      "yellow")
                     else:
                         running.play(False)
@@ -184,17 +181,17 @@ class SimLoop:
         change = auto_quality.tick(s, now, running.playing)
         if change is None:
             return
-        self._log(f"auto quality: {change.message}")
+        self.running.log(f"auto quality: {change.message}")
         if change.live:
             running.serial += 1
             if running.auto is not None:  # auto dt starts again from the rung's dt
                 running.auto = AutoDt(s.sim.dt)
             for key in change.keys:
-                self._panels.show_param(key, s.sim.scene)
+                self.running.panels.show_param(key, s.sim.scene)
             running.check_settings(s.sim.scene)
             return
         info, seed = s.info, s.sim.seed
-        self._notify(None, "Auto quality", change.message, "yellow", auto_close=8)
+        self.running.notify(None, "Auto quality", change.message, "yellow", auto_close=8)
         self.requests.load(f"{info.name} (auto)",
                            lambda: self.make_session(info.source, seed, info.overrides, info.quality, change.index),
                            None, False)

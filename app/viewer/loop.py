@@ -124,11 +124,11 @@ class SimLoop:
                 elif not (running.playing or s.step_requests):
                     self.requests.wait(max(0.0, next_frame - now) if running.dirty else 0.2)
             except Exception:  # a failing step (not a request: those are caught one by one), keep serving
-                self.running.log("simulation thread error:\n" + traceback.format_exc())
+                running.log("simulation thread error:\n" + traceback.format_exc())
                 running.dirty = False  # no frame again until something changes
                 if running.playing:  # the same step would fail again: pause, and say so
                     running.play(False)
-                    self.running.notify(None, "Simulation paused", "a step failed (the server's log says why)", "red",
+                    running.notify(None, "Simulation paused", "a step failed (the server's log says why)", "red",
                                  auto_close=None)
                 time.sleep(0.2)
 
@@ -146,15 +146,15 @@ class SimLoop:
             running.dirty = True
             if event is not None:
                 running.serial += 1
-                self.running.log(event.message)
-                self.running.notify(None, "Step rolled back", event.message, "yellow", auto_close=12)
+                running.log(event.message)
+                running.notify(None, "Step rolled back", event.message, "yellow", auto_close=12)
                 if event.cause is not None:
-                    self.running.panels.show_param(event.cause.key, s.sim.scene)
+                    running.panels.show_param(event.cause.key, s.sim.scene)
                     running.check_settings(s.sim.scene)
                 if not event.reverted:
                     if running.auto is not None and running.auto.back_off():  # a smaller dt will not repeat it
-                        self.running.notify(None, "Auto dt backs off", f"to {running.auto.fraction:.2g} × the bound",
-                                     "yellow")
+                        running.notify(None, "Auto dt backs off", f"to {running.auto.fraction:.2g} × the bound",
+                                       "yellow")
                     else:
                         running.play(False)
                 return
@@ -181,17 +181,17 @@ class SimLoop:
         change = auto_quality.tick(s, now, running.playing)
         if change is None:
             return
-        self.running.log(f"auto quality: {change.message}")
+        running.log(f"auto quality: {change.message}")
         if change.live:
             running.serial += 1
             if running.auto is not None:  # auto dt starts again from the rung's dt
                 running.auto = AutoDt(s.sim.dt)
             for key in change.keys:
-                self.running.panels.show_param(key, s.sim.scene)
+                running.panels.show_param(key, s.sim.scene)
             running.check_settings(s.sim.scene)
             return
         info, seed = s.info, s.sim.seed
-        self.running.notify(None, "Auto quality", change.message, "yellow", auto_close=8)
+        running.notify(None, "Auto quality", change.message, "yellow", auto_close=8)
         self.requests.load(f"{info.name} (auto)",
                            lambda: self.make_session(info.source, seed, info.overrides, info.quality, change.index),
                            None, False)

@@ -129,7 +129,7 @@ class SimLoop:
                 if running.playing:  # the same step would fail again: pause, and say so
                     running.play(False)
                     running.notify(None, "Simulation paused", "a step failed (the server's log says why)", "red",
-                                 auto_close=None)
+                                   auto_close=None)
                 time.sleep(0.2)
 
     def run_steps(self, s: Session, deadline: float) -> None:

@@ -4,7 +4,7 @@ flowsim's own viser layer (app/viewer/browser_gate.py and its rooms) guards hole
 (docs/viser-notes.md). A test of such a guard has to look where viser keeps the state the hole is
 in: its websocket server's buffers, connections and thread, a handle's state behind its public
 properties, its upload book. viser has no public API for any of these; the tests read them here
-only, read against viser VISER_CHECKED, as the viewer's layer is.
+only, read against the viser the viewer's layer was (browser_gate.VISER_CHECKED).
 """
 
 from __future__ import annotations
@@ -14,8 +14,6 @@ import importlib
 import numpy as np
 import viser
 from viser import GaussianSplatHandle
-
-from flowsim_app.viewer.browser_gate import VISER_CHECKED as VISER_CHECKED
 
 
 def websocket_server(server: viser.ViserServer):

@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .jit import JIT, SERIAL_BELOW
+from .jit import JIT
 from .params import ParamError
 
 # Columns of RingField.ring_data, one row per ring: centroid, Gamma / (4 pi), delta^2, the taper's
@@ -78,6 +78,10 @@ _NSEGROW = 12
 # deterministic) and contraction (fused multiply-adds): round-off only. No flag that assumes away
 # NaN or infinity, and none that approximates a function.
 _FAST = {"reassoc", "contract"}
+# The field is spread over the threads from this many points: each point sums the segments of the
+# rings round it, often hundreds (a node of chimney-3d reads about 290: 4 us), against some 10 us
+# to wake the threads
+PARALLEL_FROM = 128
 MAX_REGISTRATIONS = 4_000_000  # (cell, ring) pairs a field lists: 32 MB of indices (memory stays capped)
 MAX_CELLS_PER_AXIS = 64  # 262,144 cells at most: 2 MB of cell starts
 
@@ -118,10 +122,10 @@ class RingField:
                 self.segments, self.ring_start, self.ring_data)
 
     def velocity(self, points: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """u at points (N, 3) -> (N, 3) m/s; a few points (under jit.SERIAL_BELOW) on the calling thread."""
+        """u at points (N, 3) -> (N, 3) m/s; a few points (under PARALLEL_FROM) on the calling thread."""
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         out = np.empty_like(points) if out is None else out
-        kernel = field_velocity if len(points) >= SERIAL_BELOW else field_velocity_serial
+        kernel = field_velocity if len(points) >= PARALLEL_FROM else field_velocity_serial
         kernel(points, *self.kernel_args(), out)
         return out
 
@@ -354,21 +358,34 @@ _LP = (6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e
        1.818357216161805012e-01, 1.531383769920937332e-01, 1.479819860511658591e-01)
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
-SQRT2_M1 = 0.41421356237309503  # just above sqrt(2) - 1: below it f = w needs no reduction
-LOG1P_BELOW = 1.0  # log1p_unit's domain is [0, 1): its reduction is exact there
+SQRT2_M1 = 0.41421356237309503  # just above sqrt(2) - 1: below it f needs no halving
+# log1p_lanes halves 1 + w this many times at most (before fdlibm's own step at sqrt 2), so its domain
+# is w < 2^(LOG1P_HALVINGS + 1) - 1. A segment's w is at most (L / 2 delta + sqrt(1 + (L / 2 delta)^2))^2 - 1
+# (at a point on it): 9.9 at the default split_above (L <= 3 delta), 127 at L = 11 delta
+LOG1P_HALVINGS = 6
+LOG1P_BELOW = 2.0 ** (LOG1P_HALVINGS + 1) - 1.0
 
 
 @numba.njit(error_model="numpy", **JIT)  # no fastmath: the order of these operations is their accuracy
-def log1p_unit(w):
-    """log(1 + w) for 0 <= w < 1, fdlibm's algorithm without its exponent extraction, so it runs in
-    SIMD lanes: 1 + w lies in [1, 2), so k (the power of 2 taken out) is 0 below sqrt(2) (f = w,
-    exact) and 1 above (f = (1 + w) / 2 - 1, exact by Sterbenz, with c the rounding error of 1 + w
-    divided by it, exact by Fast2Sum). Tested against math.log1p to 1 ulp."""
-    big = w >= SQRT2_M1
+def log1p_lanes(w):
+    """log(1 + w) for 0 <= w < LOG1P_BELOW: fdlibm's algorithm with its exponent extraction done by
+    selects, so it runs in SIMD lanes. u = 1 + w is halved k times (exactly) into [1, 2), and once
+    more from sqrt(2) up: f = u / 2^k - 1 is then exact by Sterbenz (f = w where k = 0), and c, the
+    rounding error of 1 + w divided by it, corrects for it (w - (u - 1) is that error exactly: u - 1
+    is a multiple of ulp(u) below u, so exact). Tested against math.log1p to 1 ulp."""
     u = 1.0 + w
-    k = 1.0 if big else 0.0
-    f = (0.5 * u - 1.0) if big else w
-    c = ((w - (u - 1.0)) / u) if big else 0.0
+    c = (w - (u - 1.0)) / u
+    m = u
+    k = 0.0
+    for _ in range(LOG1P_HALVINGS):
+        big = m >= 2.0
+        m = 0.5 * m if big else m
+        k += 1.0 if big else 0.0
+    g = w if k == 0.0 else m - 1.0
+    big = g >= SQRT2_M1
+    f = (0.5 * m - 1.0) if big else g
+    k += 1.0 if big else 0.0
+    c = c if k > 0.0 else 0.0
     hfsq = 0.5 * f * f
     t = f / (2.0 + f)
     z = t * t
@@ -406,9 +423,9 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2):
     """_ring_velocity and the ring's potential per unit Gamma/(4 pi), for a point in its taper shell.
 
     Each segment's potential is log1p(w) / |r0| r0 (w by _asinh_sum_expm1), the log1p by
-    log1p_unit, all in SIMD lanes. Where some segment's w is 1 or more (a point within about a
-    segment's length of it, which the shell rarely holds) the potential is summed again on one lane,
-    every log1p by math.log1p."""
+    log1p_lanes, all in SIMD lanes. Where some segment's w is past log1p_lanes' domain (a point on a
+    segment longer than 11 delta: split_above keeps them shorter) the potential is summed again on
+    one lane, every log1p by math.log1p."""
     pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, pdl2, plen, pinv = _ring_rows(seg, s, e)
     vx = 0.0
     vy = 0.0
@@ -442,7 +459,7 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2):
         w = _asinh_sum_expm1(e1, e2, big_r1, big_r2, plen[k], d)
         fits = w < LOG1P_BELOW
         wide += 0 if fits else 1
-        h = log1p_unit(w if fits else 0.0) * pinv[k]
+        h = log1p_lanes(w if fits else 0.0) * pinv[k]
         ax += h * r0x
         ay += h * r0y
         az += h * r0z

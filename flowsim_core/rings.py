@@ -173,12 +173,21 @@ def _resample(state: RingState, params: RingParams) -> None:
     """Split the long segments and merge the short ones of every free ring (module docstring)."""
     if state.count == 0:
         return
+    # the rings that have a segment to split or merge, found for all at once: most steps none has
+    ring = state.ring_of_node()
+    lengths = np.linalg.norm(state.nodes[_neighbour_nodes(state)[1]] - state.nodes, axis=1)
+    mergeable = (lengths < params.merge_below * state.delta[ring]) & (state.sizes()[ring] > MIN_NODES)
+    due = np.add.reduceat((mergeable | (lengths > params.split_above * state.delta[ring])).astype(np.int64),
+                          state.ring_start[:-1]) > 0
+    due &= ~state.fixed
+    if not due.any():
+        return
     rings = []
     changed = False
     budget = params.max_nodes - state.node_count
     for r in range(state.count):
         nodes = state.nodes[state.ring_start[r]:state.ring_start[r + 1]]
-        if not state.fixed[r]:
+        if due[r]:
             new, refused = _resampled(nodes, state.delta[r], params, budget)
             budget -= len(new) - len(nodes)
             state.split_refused += refused

@@ -129,37 +129,44 @@ def test_a_zero_length_segment_adds_nothing():
 
 def test_shell_on_the_filament_of_a_coarse_ring():
     # a pentagon whose taper shell (reach/2 = 0.8 R) holds its own filament: there some segments'
-    # asinh sums reach ln 2 (log1p of 1 or more), which the shell's SIMD pass leaves to math.log1p
+    # asinh sums reach ln 2 (log1p of 1 or more, which the shell's SIMD log1p takes by halvings),
+    # and its segments of 11.8 delta reach past that log1p's domain (left to math.log1p)
     radius, m = 0.2, 5
     nodes, start, gamma, delta, reach = one_ring(m=m, radius=radius, delta=0.02, reach=1.6 * radius)
     rng = np.random.default_rng(13)
-    pts = np.concatenate([nodes[rng.integers(0, m, 300)] + rng.normal(scale=0.05, size=(300, 3)),
-                          shell_points(nodes, start, reach, rng, per_ring=300)])
     b = np.roll(nodes, -1, axis=0)
+    pts = np.concatenate([nodes[rng.integers(0, m, 300)] + rng.normal(scale=0.05, size=(300, 3)),
+                          shell_points(nodes, start, reach, rng, per_ring=300),
+                          (0.5 * (nodes + b))[rng.integers(0, m, 50)] + rng.normal(scale=0.1 * delta[0], size=(50, 3))])
     _, pot = segment_terms_reference(pts, nodes, b, delta[0] ** 2)
     asinh_sum = np.linalg.norm(pot, axis=2)  # |r0 / L| asinh sum
     centre_d = np.linalg.norm(pts - nodes.mean(axis=0), axis=1)
     in_shell = (centre_d > 0.5 * reach[0]) & (centre_d < reach[0])
-    assert np.sum(in_shell & np.any(asinh_sum >= math.log(2.0), axis=1)) > 50  # the case is exercised
+    assert np.sum(in_shell & np.any(asinh_sum >= math.log(2.0), axis=1)) > 50  # both cases are exercised
+    assert np.sum(in_shell & np.any(asinh_sum >= math.log1p(ring_field.LOG1P_BELOW), axis=1)) > 5
     field = build_ring_field(nodes, start, gamma, delta, reach, WIND)
     want = ring_velocity_reference(pts, nodes, start, gamma, delta, reach, WIND)
     assert np.max(np.abs(field.velocity(pts) - want)) <= 1e-15 * speed_scale(gamma, delta, m)  # as the kernel test
 
 
 @numba.njit
-def _log1p_unit_many(w, out):
+def _log1p_lanes_many(w, out):
     for i in range(w.shape[0]):
-        out[i] = ring_field.log1p_unit(w[i])
+        out[i] = ring_field.log1p_lanes(w[i])
 
 
 def test_simd_log1p_is_libms_to_one_ulp():
     rng = np.random.default_rng(14)
-    edge = ring_field.SQRT2_M1  # where its reduction switches
-    w = np.concatenate([rng.random(200_000), 10.0 ** rng.uniform(-300.0, 0.0, 20_000),
-                        edge + np.linspace(-1e-12, 1e-12, 2001), [0.0, 1e-17, np.nextafter(1.0, 0.0)]])
+    # where its reductions switch: each halving (1 + w = 2^k) and fdlibm's step at sqrt(2) 2^k
+    edges = np.concatenate([2.0 ** np.arange(1, ring_field.LOG1P_HALVINGS + 2),
+                            math.sqrt(2.0) * 2.0 ** np.arange(0, ring_field.LOG1P_HALVINGS + 1)]) - 1.0
+    w = np.concatenate([rng.random(200_000), rng.uniform(1.0, ring_field.LOG1P_BELOW, 200_000),
+                        10.0 ** rng.uniform(-300.0, 0.0, 20_000),
+                        (edges[:, None] + np.linspace(-1e-12, 1e-12, 2001)).ravel(),
+                        [0.0, 1e-17, np.nextafter(1.0, 0.0), 1.0, np.nextafter(ring_field.LOG1P_BELOW, 0.0)]])
     w = w[w < ring_field.LOG1P_BELOW]
     got = np.empty_like(w)
-    _log1p_unit_many(w, got)
+    _log1p_lanes_many(w, got)
     want = np.log1p(w)
     # fdlibm's algorithm is within 1 ulp of the true value, as libm's log1p: they differ by at most 1 ulp
     assert np.max(np.abs(got - want) / np.spacing(want)) <= 1.0

@@ -39,7 +39,7 @@ is still a curl (field_at has it term by term). There a point reads none of the 
 Binning. Rings are few and the query points many (smoke particles), so each ring is registered in
 every cell of a 3D grid that its cut-off sphere (centre c_r, radius reach_r) overlaps; a point reads
 the rings of its own cell, skips those whose sphere does not hold it, and loops over the segments of
-the rest (a ring's segments are contiguous in a table of their constants, `segment_table`, read in
+the rest (a ring's segments are contiguous in a table of their constants, `_ring_tables`, read in
 SIMD lanes). `RingField.reads` counts the segments a point evaluates: 0 beyond every reach. The
 registrations are capped (MAX_REGISTRATIONS): past it the cells double until the list fits, so
 memory stays bounded and the field stays exact, only slower.
@@ -194,18 +194,10 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     data = np.empty((n_rings, _NCOL))
     if n_rings == 0:
         return RingField(wind, np.zeros(3), 1.0, np.ones(3, dtype=np.int64), np.zeros(2, dtype=np.int64),
-                         np.zeros(0, dtype=np.int64), nodes, segment_table(nodes, ring_start, delta), ring_start, data)
-    sizes = np.diff(ring_start)
-    centre = np.add.reduceat(nodes, ring_start[:-1], axis=0) / sizes[:, None]
-    rt = 0.5 * reach
-    data[:, _CX:_CZ + 1] = centre
-    data[:, _COEF] = gamma / (4.0 * math.pi)
-    data[:, _DELTA2] = delta * delta
-    data[:, _RT2] = rt * rt
-    data[:, _RC2] = reach * reach
-    data[:, _INVSPAN] = 1.0 / (reach * reach - rt * rt)
-    segments = segment_table(nodes, ring_start, delta)
-    data[:, _AX_:_AZ_ + 1], data[:, _RB1:_INVBLEND + 1] = far_model(segments, ring_start, centre, reach)
+                         np.zeros(0, dtype=np.int64), nodes, np.empty((_NSEGROW, 0)), ring_start, data)
+    segments = np.empty((_NSEGROW, len(nodes)))
+    _ring_tables(nodes, ring_start, gamma, delta, reach, segments, data)
+    centre = data[:, _CX:_CZ + 1]
     lo = (centre - reach[:, None]).min(axis=0)
     hi = (centre + reach[:, None]).max(axis=0)
     extent = hi - lo
@@ -229,44 +221,65 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     return RingField(wind, lo, 1.0 / cell, dims, cell_start, cell_rings, nodes, segments, ring_start, data)
 
 
-def far_model(segments: np.ndarray, ring_start: np.ndarray, centre: np.ndarray, reach: np.ndarray):
-    """((R, 3) each ring's vector area a = 1/2 sum_k (a_k - c) x (b_k - c) over its segments a -> b
-    (the segment table), m^2: its dipole per unit Gamma; (R, 3) the blend's radii squared,
-    (FAR_BLEND size)^2 and (FAR_FROM size)^2, and 1 / their difference), size the farthest node from
-    the centroid c. A ring whose reach ends within FAR_FROM sizes has no far zone: inf, inf, 0."""
-    c = np.repeat(centre, np.diff(ring_start), axis=0)
-    rel_a, rel_b = segments[_AX:_AZ + 1].T - c, segments[_BX:_BZ + 1].T - c
-    area = 0.5 * np.add.reduceat(np.cross(rel_a, rel_b), ring_start[:-1], axis=0)
-    size = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->i", rel_a, rel_a), ring_start[:-1]))
-    blend = np.empty((len(centre), 3))
-    rb1, rb2 = (FAR_BLEND * size) ** 2, (FAR_FROM * size) ** 2
-    far = FAR_FROM * size < reach
-    blend[:, 0] = np.where(far, rb1, np.inf)
-    blend[:, 1] = np.where(far, rb2, np.inf)
-    blend[:, 2] = np.where(far, 1.0 / np.where(far, rb2 - rb1, 1.0), 0.0)
-    return area, blend
+@numba.njit(**JIT)
+def _ring_tables(nodes, ring_start, gamma, delta, reach, segments, data):
+    """The segment table (RingField.segments) and every column of ring_data, one pass per ring.
 
-
-def segment_table(nodes: np.ndarray, ring_start: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """(12, M) RingField.segments: each segment's ends, r0 = b - a, delta^2 |r0|^2, |r0|, 1 / |r0|
-    (a zero-length segment: 1, 0, 0, so that its terms vanish without a branch)."""
-    a = nodes
-    nxt = np.arange(len(nodes)) + 1
-    nxt[ring_start[1:] - 1] = ring_start[:-1]  # each ring's last node joins its first
-    b = nodes[nxt]
-    r0 = b - a
-    l2 = np.sum(r0 * r0, axis=1)
-    delta2 = np.repeat(delta * delta, np.diff(ring_start))
-    live = l2 > 0.0
-    length = np.sqrt(l2)
-    table = np.empty((_NSEGROW, len(nodes)))
-    table[_AX:_AZ + 1] = a.T
-    table[_BX:_BZ + 1] = b.T
-    table[_R0X:_R0Z + 1] = r0.T
-    table[_DL2] = np.where(live, delta2 * l2, 1.0)
-    table[_LEN] = length
-    table[_INVLEN] = np.where(live, 1.0 / np.where(live, length, 1.0), 0.0)
-    return table
+    Segment k runs from node k to the next node of its ring (the last joins the first): its ends,
+    r0 = b - a, delta^2 |r0|^2, |r0| and 1 / |r0| (a zero-length segment: 1, 0, 0, so that its terms
+    vanish without a branch). Per ring: the centroid c (the mean of its nodes), Gamma / (4 pi),
+    delta^2, the taper's radii (reach / 2, reach) squared and 1 / their difference; the far model's
+    vector area a = 1/2 sum (a_k - c) x (b_k - c) (its dipole per unit Gamma, m^2) and blend radii
+    squared, (FAR_BLEND size)^2 and (FAR_FROM size)^2, and 1 / their difference, size the farthest
+    node from c; a ring whose reach ends within FAR_FROM sizes has no far zone: inf, inf, 0."""
+    for r in range(ring_start.shape[0] - 1):
+        s, e = ring_start[r], ring_start[r + 1]
+        cx = cy = cz = 0.0
+        for k in range(s, e):
+            cx += nodes[k, 0]
+            cy += nodes[k, 1]
+            cz += nodes[k, 2]
+        cx /= e - s
+        cy /= e - s
+        cz /= e - s
+        d2 = delta[r] * delta[r]
+        area_x = area_y = area_z = 0.0
+        size2 = 0.0
+        for k in range(s, e):
+            j = k + 1 if k + 1 < e else s
+            ax, ay, az = nodes[k, 0], nodes[k, 1], nodes[k, 2]
+            bx, by, bz = nodes[j, 0], nodes[j, 1], nodes[j, 2]
+            r0x, r0y, r0z = bx - ax, by - ay, bz - az
+            l2 = r0x * r0x + r0y * r0y + r0z * r0z
+            length = math.sqrt(l2)
+            segments[_AX, k], segments[_AY, k], segments[_AZ, k] = ax, ay, az
+            segments[_BX, k], segments[_BY, k], segments[_BZ, k] = bx, by, bz
+            segments[_R0X, k], segments[_R0Y, k], segments[_R0Z, k] = r0x, r0y, r0z
+            segments[_DL2, k] = d2 * l2 if l2 > 0.0 else 1.0
+            segments[_LEN, k] = length
+            segments[_INVLEN, k] = 1.0 / length if l2 > 0.0 else 0.0
+            pax, pay, paz = ax - cx, ay - cy, az - cz
+            pbx, pby, pbz = bx - cx, by - cy, bz - cz
+            area_x += 0.5 * (pay * pbz - paz * pby)
+            area_y += 0.5 * (paz * pbx - pax * pbz)
+            area_z += 0.5 * (pax * pby - pay * pbx)
+            size2 = max(size2, pax * pax + pay * pay + paz * paz)
+        rt2 = 0.25 * reach[r] * reach[r]
+        data[r, _CX], data[r, _CY], data[r, _CZ] = cx, cy, cz
+        data[r, _COEF] = gamma[r] / (4.0 * math.pi)
+        data[r, _DELTA2] = d2
+        data[r, _RT2] = rt2
+        data[r, _RC2] = reach[r] * reach[r]
+        data[r, _INVSPAN] = 1.0 / (reach[r] * reach[r] - rt2)
+        data[r, _AX_], data[r, _AY_], data[r, _AZ_] = area_x, area_y, area_z
+        size = math.sqrt(size2)
+        if FAR_FROM * size < reach[r]:
+            data[r, _RB1] = (FAR_BLEND * size) ** 2
+            data[r, _RB2] = (FAR_FROM * size) ** 2
+            data[r, _INVBLEND] = 1.0 / (data[r, _RB2] - data[r, _RB1])
+        else:
+            data[r, _RB1] = data[r, _RB2] = np.inf
+            data[r, _INVBLEND] = 0.0
 
 
 @numba.njit(**JIT)

@@ -385,7 +385,9 @@ def log1p_lanes(w):
     selects, so it runs in SIMD lanes. u = 1 + w is halved k times (exactly) into [1, 2), and once
     more from sqrt(2) up: f = u / 2^k - 1 is then exact by Sterbenz (f = w where k = 0), and c, the
     rounding error of 1 + w divided by it, corrects for it (w - (u - 1) is that error exactly: u - 1
-    is a multiple of ulp(u) below u, so exact). Tested against math.log1p to 1 ulp."""
+    is a multiple of ulp(u) below u, so exact). One formula for c at every w: with a branch on w
+    there, LLVM no longer inlined this function into the shell's loop, which then ran on one lane.
+    Tested against math.log1p to 1 ulp."""
     u = 1.0 + w
     c = (w - (u - 1.0)) / u
     m = u

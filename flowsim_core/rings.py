@@ -29,11 +29,13 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from .boundaries import collide
 from .domain import Domain
 from .eddies import check_spawn_regions, spawn_boxes, spawn_centres, strength_at
+from .jit import JIT
 from .params import ParamError
 from .ring_field import RingField, build_ring_field, ring_nodes, thin_ring_speed
 from .ring_params import MIN_NODES, RingParams, RingState
@@ -108,26 +110,34 @@ def node_velocity(state: RingState, fld: RingField) -> np.ndarray:
     speed to the thin-ring formula at a node spacing of about 2 delta, where the bare polygon is 15 %
     slow (MODEL.md §5.2; tests/test_rings.py)."""
     u = fld.velocity(state.nodes)
-    if state.count == 0:
-        return u
-    prev, nxt = _neighbour_nodes(state)
-    e1 = state.nodes - state.nodes[prev]
-    e2 = state.nodes[nxt] - state.nodes
-    l1 = np.linalg.norm(e1, axis=1)
-    l2 = np.linalg.norm(e2, axis=1)
-    chord = np.linalg.norm(e1 + e2, axis=1)
-    # the circle through three points: kappa = 2 |e1 x e2| / (|e1| |e2| |e1 + e2|), along e1 x e2
-    kappa_b = 2.0 * np.cross(e1, e2) / np.maximum(l1 * l2 * chord, 1e-300)[:, None]
-    ring = state.ring_of_node()
-    delta = state.delta[ring]
-    gamma = (state.gamma * state.strength)[ring]
-    f = 0.5 * (_arc_integral(l1, delta) + _arc_integral(l2, delta))
-    return u + (gamma * f / (4.0 * math.pi))[:, None] * kappa_b
+    if state.count:
+        _add_arc_correction(state.nodes, state.ring_start, state.delta, state.gamma * state.strength, u)
+    return u
 
 
-def _arc_integral(length: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """f(l) = integral_0^l s^2 / (s^2 + delta^2)^(3/2) ds = asinh(l / delta) - l / sqrt(l^2 + delta^2)."""
-    return np.arcsinh(length / delta) - length / np.sqrt(length * length + delta * delta)
+@numba.njit(**JIT)
+def _add_arc_correction(nodes, ring_start, delta, gamma, u):
+    """u[i] += Gamma kappa b / (4 pi) (f(l1) + f(l2)) / 2 at every node (node_velocity): kappa b from
+    the circle through the node and its two neighbours, 2 (e1 x e2) / (|e1| |e2| |e1 + e2|), and
+    f(l) = integral_0^l s^2 / (s^2 + delta^2)^(3/2) ds = asinh(l / delta) - l / sqrt(l^2 + delta^2)."""
+    for r in range(ring_start.shape[0] - 1):
+        s, e = ring_start[r], ring_start[r + 1]
+        d = delta[r]
+        coef = gamma[r] / (4.0 * math.pi)
+        for i in range(s, e):
+            p = i - 1 if i > s else e - 1
+            q = i + 1 if i + 1 < e else s
+            e1x, e1y, e1z = nodes[i, 0] - nodes[p, 0], nodes[i, 1] - nodes[p, 1], nodes[i, 2] - nodes[p, 2]
+            e2x, e2y, e2z = nodes[q, 0] - nodes[i, 0], nodes[q, 1] - nodes[i, 1], nodes[q, 2] - nodes[i, 2]
+            l1 = math.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+            l2 = math.sqrt(e2x * e2x + e2y * e2y + e2z * e2z)
+            chord = math.sqrt((e1x + e2x) ** 2 + (e1y + e2y) ** 2 + (e1z + e2z) ** 2)
+            f = 0.5 * (math.asinh(l1 / d) - l1 / math.sqrt(l1 * l1 + d * d)
+                       + math.asinh(l2 / d) - l2 / math.sqrt(l2 * l2 + d * d))
+            w = coef * f * 2.0 / max(l1 * l2 * chord, 1e-300)
+            u[i, 0] += w * (e1y * e2z - e1z * e2y)
+            u[i, 1] += w * (e1z * e2x - e1x * e2z)
+            u[i, 2] += w * (e1x * e2y - e1y * e2x)
 
 
 def _neighbour_nodes(state: RingState) -> tuple[np.ndarray, np.ndarray]:

@@ -117,9 +117,8 @@ def node_velocity(state: RingState, fld: RingField) -> np.ndarray:
 
 @numba.njit(**JIT)
 def _add_arc_correction(nodes, ring_start, delta, gamma, u):
-    """u[i] += Gamma kappa b / (4 pi) (f(l1) + f(l2)) / 2 at every node (node_velocity): kappa b from
-    the circle through the node and its two neighbours, 2 (e1 x e2) / (|e1| |e2| |e1 + e2|), and
-    f(l) = integral_0^l s^2 / (s^2 + delta^2)^(3/2) ds = asinh(l / delta) - l / sqrt(l^2 + delta^2)."""
+    """u[i] += node_velocity's arc term at every node, e1 and e2 its segments in and out:
+    kappa b = 2 (e1 x e2) / (|e1| |e2| |e1 + e2|), f(l) = asinh(l / delta) - l / sqrt(l^2 + delta^2)."""
     for r in range(ring_start.shape[0] - 1):
         s, e = ring_start[r], ring_start[r + 1]
         d = delta[r]

@@ -5,10 +5,10 @@ in a real browser: tests/test_viewer_browser.py."""
 from contextlib import contextmanager
 from urllib.parse import parse_qs, unquote, urlsplit
 
-import msgspec
 import viser
 from websockets.sync.client import connect
 
+from flowsim_app.bench.viewer import CAMERA  # viser counts a websocket as a client from its first camera message
 from flowsim_app.viewer import PRESENTER_PATH, Viewer
 from flowsim_app.viewer.classroom import websocket_path
 from tests.browser import wait_until
@@ -25,13 +25,6 @@ def test_the_presenter_link_names_a_websocket_path_that_carries_the_token():
     assert Viewer("channel-circle", port=8123).presenter_url is None
 
 
-# viser counts a websocket as a client from its first camera message, as a browser sends it (viser's
-# wire format: one msgpack map, the message's fields and its type)
-CAMERA = msgspec.msgpack.encode({
-    "type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [0.0, 0.0, 1.0], "fov": 1.0,
-    "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640, "look_at": [0.0, 0.0, 0.0],
-    "up_direction": [0.0, 1.0, 0.0],
-})
 
 
 @contextmanager

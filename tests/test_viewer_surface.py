@@ -10,6 +10,8 @@ import threading
 import numpy as np
 import pytest
 import trimesh
+import viser
+from websockets.sync.client import connect
 
 from flowsim_app.viewer import Viewer
 from flowsim_app.viewer import surface as sf
@@ -117,11 +119,12 @@ def test_the_child_process_builds_what_this_process_builds():
 # the governor, on a fake clock
 
 
-def drive(cost, nbytes, clients=1, seconds=30.0, count=lambda t: 10_000, governor=None, waits=1.0):
+def drive(cost, nbytes, clients=1, seconds=30.0, count=lambda t: 10_000, governor=None, waits=1.0,
+          behind=lambda t: False):
     """Run a SurfaceWorker on a fake clock for `seconds`: each surface takes `cost(cube, count)`
     seconds of compute, `waits` times that of the clock (more than 1: it waited for a core), and
-    makes `nbytes(cube)` bytes. Returns its governor and the surfaces' (start, cube, compute
-    seconds, bytes)."""
+    makes `nbytes(cube)` bytes; `behind(t)`: the simulation runs behind real time. Returns its
+    governor and the surfaces' (start, cube, compute seconds, bytes)."""
     now = [0.0]
     log = []
 
@@ -138,7 +141,7 @@ def drive(cost, nbytes, clients=1, seconds=30.0, count=lambda t: 10_000, governo
     worker = sf.SurfaceWorker(build=fake_build, governor=g, clock=lambda: now[0], clients=lambda: clients)
     step = 0
     while now[0] < seconds:
-        now[0] += g.wait(now[0], clients)
+        now[0] += g.wait(now[0], clients, behind(now[0]))
         step += 1
         worker.step(((1, 0, step), np.zeros((count(now[0]), 3), np.float32), H))
     return g, log
@@ -159,6 +162,14 @@ def test_cheap_surfaces_come_at_the_most_rate():
     g, log = drive(lambda cube, n: 0.005, lambda cube: 2e5)
     assert g.level == 0
     assert len(window(log, 10.0, 20.0)) == pytest.approx(10 * sf.MAX_RATE, abs=1)  # 20 a second
+
+
+def test_behind_real_time_the_surfaces_go_at_the_least_rate_then_back_up():
+    # 5 ms of compute: the budget would allow 100 a second, MAX_RATE holds it at 20
+    g, log = drive(lambda cube, n: 0.005, lambda cube: 2e5, behind=lambda t: 10.0 <= t < 20.0)
+    assert len(window(log, 11.0, 19.0)) == pytest.approx(8 * sf.MIN_RATE, abs=1)  # 10 a second
+    assert len(window(log, 21.0, 29.0)) == pytest.approx(8 * sf.MAX_RATE, abs=1)  # 20 again
+    assert g.level == 0  # the rate went down, not the resolution
 
 
 def test_short_of_cpu_the_rate_goes_down_then_the_resolution():
@@ -195,7 +206,7 @@ def test_kept_waiting_for_a_core_the_resolution_goes_down():
     assert sum(e[2] for e in late) / 10.0 <= QUARTER  # 17 % of a core
 
 
-@pytest.mark.parametrize("clients", [1, 2, 4, 16])
+@pytest.mark.parametrize("clients", [1, 4, 16, 30])
 def test_the_bytes_sent_keep_under_the_cap_as_browsers_join(clients):
     area = lambda cube: 4e5 * (1.5 / cube) ** 2  # noqa: E731 - 0.4 MB a surface at the finest grid
     g, log = drive(lambda cube, n: 0.001, area, clients=clients)
@@ -205,7 +216,7 @@ def test_the_bytes_sent_keep_under_the_cap_as_browsers_join(clients):
     # the finest grid whose rate under the cap is MIN_RATE at least (the coarsest if none is)
     rates = [min(sf.MAX_RATE, sf.BYTE_RATE / (clients * area(c))) for c in sf.CUBE_SIZES]
     level = next((i for i, r in enumerate(rates) if r >= sf.MIN_RATE), len(rates) - 1)
-    assert level == {1: 0, 2: 0, 4: 2, 16: 3}[clients]  # by hand: 20, 10, 13.9 and 5 surfaces a second
+    assert level == {1: 0, 4: 0, 16: 2, 30: 3}[clients]  # by hand: 20, 20, 13.9 and 10.7 surfaces a second
     assert g.level == level
     assert len(window(log, 20.0, 30.0)) / 10.0 == pytest.approx(rates[level], rel=0.02)
 
@@ -321,6 +332,15 @@ def test_3d_water_shows_its_surface_by_default_and_each_display_on_demand(viewer
         viewer.set_display("water_display", "mesh")
     assert viewer.display.water_display == "surface"
     assert not [m for m in viewer.messages if "surface" in m]  # no failure said
+
+
+def test_the_byte_cap_counts_every_websocket_the_surface_goes_to(viewer):
+    # viser counts a browser from its first camera message, but streams the scene to every
+    # websocket: one that never sends a camera message is sent the surface all the same
+    with connect(f"ws://127.0.0.1:{viewer.port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None):
+        wait_until(lambda: viewer._client_count() == 1, 20, "the websocket counted")
+        assert len(viewer.server.get_clients()) == 0
+    wait_until(lambda: viewer._client_count() == 0, 20, "the websocket gone")
 
 
 def test_where_no_surface_can_be_built_the_points_show_and_the_log_says_why(viewer):

@@ -41,6 +41,13 @@ _COUNTS = re.compile(r"\b(?:water ([\d,]+) particles|smoke ([\d,]+)|fire ([\d,]+
 _RTF = re.compile(r"([\d.]+)× real time")
 _URL = re.compile(r"at (http://\S+)")
 _AUTO = re.compile(r"(auto: [^<\n]*)")
+# viser counts a websocket as a browser (its panels, the surface's byte cap) from its first camera
+# message, which a browser sends as it opens the page: one msgpack map, the fields and the type
+CAMERA = msgspec.msgpack.encode({
+    "type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [0.0, 0.0, 1.0], "fov": 1.0,
+    "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640, "look_at": [0.0, 0.0, 0.0],
+    "up_direction": [0.0, 1.0, 0.0],
+})
 
 
 def decode_window(payload: bytes, dctx: zstandard.ZstdDecompressor | None = None) -> list[dict]:
@@ -86,6 +93,7 @@ async def _client(url: str, until: float, count: ClientCount, started: asyncio.E
     try:
         async with websockets.connect(ws_url, subprotocols=[protocol], max_size=None,
                                       open_timeout=30, ping_interval=None) as ws:
+            await ws.send(CAMERA)
             while True:
                 timeout = until - time.perf_counter()
                 if timeout <= 0:

@@ -307,6 +307,14 @@ class BrowserGate:
                                        "flowsim-viewer --allow-origin adds one)", tell=False)
             await connection.close(1008, "origin not allowed")
 
+    def streams(self) -> int | None:
+        """The websockets the server streams to, camera message or not (viser counts a browser only
+        from its first one, but sends the scene to every websocket); None before `install`."""
+        try:
+            return len(self._ws._live_connections)
+        except (AttributeError, TypeError):
+            return None
+
     async def _on_disconnect(self, conn) -> None:
         """Free what a departed websocket held, camera message or not."""
         client_id = conn.client_id

@@ -91,7 +91,8 @@ class Viewer:
                              playing=playing, sim_threads=sim_threads, quality=quality, display=self.display,
                              build_note=self._build_note)
         self.requests = self._loop.requests  # the simulation thread's inbox: every change is posted to it
-        self._surface = SurfaceWorker(log=self.log, clients=self._client_count, on_ready=self._surface_ready)
+        self._surface = SurfaceWorker(log=self.log, clients=self._client_count, on_ready=self._surface_ready,
+                                      behind=self._simulation_behind)
         self._nodes: SceneNodes | None = None  # made by start(), with the server
         self._capture: Capture | None = None
         self._classroom: Classroom | None = None
@@ -282,7 +283,15 @@ class Viewer:
         return True
 
     def _client_count(self) -> int:
+        """The websockets every scene node goes to (the surface's byte cap divides among them)."""
+        streams = None if self.guard is None else self.guard.streams()
+        if streams is not None:
+            return streams
         return 0 if self.server is None else len(self.server.get_clients())
+
+    def _simulation_behind(self) -> bool:
+        """Surface thread: whether the simulation plays at under real time (0: not yet measured)."""
+        return self.playing and 0.0 < self._loop.clock.rtf < 1.0
 
     def _surface_ready(self) -> None:
         """Surface thread: a new surface. Paused, the stream shows the last frame again to show it;

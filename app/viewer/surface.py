@@ -8,7 +8,8 @@ Python bindings, pysplashsurf), on a thread of its own, never the simulation's.
     browsers together (viser sends every scene node to every browser). Short of either, or of CPU
     (a reconstruction that waits for a core takes longer than its compute time), it first lowers
     its rate, down to MIN_RATE, then its resolution (a coarser marching-cubes grid), before it
-    would take time from the simulation.
+    would take time from the simulation. While the simulation runs behind real time, it builds
+    at MIN_RATE at most: the cores it would spend above that are the simulation's.
   * `SurfaceWorker` is the thread: it takes the latest frame's particles (an older frame not
     begun is dropped), builds its surface and keeps the latest one for the stream thread.
 
@@ -42,6 +43,11 @@ RADIUS_PER_SPACING = 0.5
 SMOOTHING_LENGTH = 2.0  # × the particle radius: the kernel reaches 2 h, the lattice's second neighbours
 ISO_THRESHOLD = 0.6  # of the normalised colour field
 CUBE_SIZES = (1.5, 2.0, 2.5, 3.0)  # × the particle radius: the marching-cubes grid, finest first
+# cubes along each side of splashsurf's dense subdomains (its default 64): a sheet of water a few
+# cells deep fills little of a 64-cube block. At the finest grid, one thread, medians of 15
+# alternated runs: stream-3d's cheapest rung (13.5k particles, chosen on it) 35.5 against 46.2 ms;
+# dam-break-3d's draft (10.4k, not chosen on it) 22.4 against 31.7 ms
+SUBDOMAIN_CUBES = 32
 MIN_PARTICLES = 8  # fewer: no surface
 # A particle is of a body of water when its SPH density is at least this fraction of the rest
 # density; an isolated particle reads 1/pi of it (0.32), a pair 0.40, a row 0.48, inside a
@@ -57,7 +63,9 @@ MIN_RATE = 10.0  # below this the resolution goes down before the rate does
 # about 42 ms a surface) gets 11.5-12.7 surfaces a second for 18-25 % of its real-time factor with
 # points alone (a quarter of a core: 5.7-5.9 a second for 8-11 %; docs/benchmarks.md)
 BUDGET = 0.5
-BYTE_RATE = 8e6  # bytes per second of surfaces, to every browser together
+# bytes per second of surfaces, to every websocket together: 30 browsers get over 5 a second of
+# stream-3d's cheapest rung at its coarser grids (0.22 MB a surface: 6.4 a second, docs/benchmarks.md)
+BYTE_RATE = 32e6
 HOLD = 2.0  # s between two changes of resolution
 REFINE_MARGIN = 1.25  # a finer grid is taken back when its rate would be this × MIN_RATE
 MEMORY = 30.0  # s a finer grid's measured cost is trusted for
@@ -89,7 +97,7 @@ def reconstruct(points: np.ndarray, spacing: float, cube: float = CUBE_SIZES[0])
     result = pysplashsurf.reconstruct_surface(
         pts, particle_radius=particle_radius(spacing), rest_density=REST_DENSITY,
         smoothing_length=SMOOTHING_LENGTH, cube_size=float(cube), iso_surface_threshold=ISO_THRESHOLD,
-        multi_threading=False)  # one thread: the simulation has the cores
+        subdomain_num_cubes_per_dim=SUBDOMAIN_CUBES, multi_threading=False)  # one thread: the simulation has the cores
     densities = np.asarray(result.particle_densities)
     if np.count_nonzero(densities >= BODY_DENSITY * REST_DENSITY) < MIN_BODY:
         return None
@@ -306,9 +314,11 @@ class SurfaceGovernor:
         rate = self.rate(clients, cpu, nbytes)
         return min(rate, 1.0 / wall) if wall > 0 else rate
 
-    def wait(self, now: float, clients: int) -> float:
-        """Seconds until the next reconstruction may start (0: now)."""
-        return max(0.0, self.last_start + 1.0 / self.rate(clients) - now)
+    def wait(self, now: float, clients: int, behind: bool = False) -> float:
+        """Seconds until the next reconstruction may start (0: now); `behind`: the simulation runs
+        behind real time, and the surfaces go at `min_rate` at most."""
+        rate = self.rate(clients)
+        return max(0.0, self.last_start + 1.0 / (min(rate, self.min_rate) if behind else rate) - now)
 
     def started(self, now: float) -> None:
         self.last_start = now
@@ -367,14 +377,17 @@ class Surface:
 class SurfaceWorker:
     """The thread that builds the surfaces (`run`). The stream thread `submit`s each frame's
     particles and shows `latest()`. `on_ready()` is called after each new surface; `clients()`
-    counts the browsers; `build(points, spacing, cube) -> Built`, what it builds each surface by,
-    is the child process's (ChildBuilder) unless given."""
+    counts the browsers; `behind()` says whether the simulation runs behind real time;
+    `build(points, spacing, cube) -> Built`, what it builds each surface by, is the child
+    process's (ChildBuilder) unless given."""
 
     def __init__(self, *, log: Callable[[str], None] = print, clients: Callable[[], int] = lambda: 1,
                  on_ready: Callable[[], None] = lambda: None, build: Callable | None = None,
-                 governor: SurfaceGovernor | None = None, clock: Callable[[], float] = time.perf_counter):
+                 governor: SurfaceGovernor | None = None, clock: Callable[[], float] = time.perf_counter,
+                 behind: Callable[[], bool] = lambda: False):
         self._log = log
         self._clients = clients
+        self._behind = behind
         self._on_ready = on_ready
         self.build = build if build is not None else ChildBuilder()
         self.governor = governor or SurfaceGovernor()
@@ -408,7 +421,7 @@ class SurfaceWorker:
                 if job is None or job[0] == self._done:
                     self._cv.wait(0.25)
                     continue
-                wait = self.governor.wait(self._clock(), self._clients())
+                wait = self.governor.wait(self._clock(), self._clients(), self._behind())
                 if wait > 0:
                     self._cv.wait(wait)  # a newer frame may come meanwhile: the newest is built
                     continue

@@ -231,11 +231,17 @@ class Guard:
         self.last_change: Change | None = None
         self.events: list[GuardEvent] = []
         self._good = sim.snapshot()
+        self._speed_of, self._speed = None, 0.0  # the scene speed_limit was last found for, and it
 
     @property
     def speed_limit(self) -> float:
-        """m/s, from the scene's current parameters."""
-        return self.factor * characteristic_speed(self.sim.scene)
+        """m/s, from the scene's current parameters: found again only for a new scene (a Scene is
+        frozen, and a setting changed makes a new one), since walking its parameters every step
+        cost flame-3d 6 % of its step."""
+        scene = self.sim.scene
+        if self._speed_of is not scene:
+            self._speed_of, self._speed = scene, self.factor * characteristic_speed(scene)
+        return self._speed
 
     def reset(self) -> None:
         """Reset the simulation; the fresh state is the new last good one."""

@@ -158,6 +158,9 @@ def _checked(nodes, ring_start, gamma, delta, reach, wind):
     for name, a in (("gamma", gamma), ("delta", delta), ("reach", reach)):
         if a.shape != (n_rings,):
             raise ParamError(f"{name} must have one value per ring ({n_rings}), got {a.shape[0]}")
+    if _all_valid(nodes, ring_start, gamma, delta, reach):  # the checks below in one pass, as a step's rings pass
+        return nodes, ring_start, gamma, delta, reach, wind
+    for name, a in (("gamma", gamma), ("delta", delta), ("reach", reach)):
         if not np.all(np.isfinite(a)):
             raise ParamError(f"{name} of ring {int(np.argmin(np.isfinite(a)))} is not finite")
     if ring_start[0] != 0 or ring_start[-1] != len(nodes):
@@ -178,6 +181,32 @@ def _checked(nodes, ring_start, gamma, delta, reach, wind):
         r = int(np.argmax(reach <= 0.0))
         raise ParamError(f"reach of ring {r} must be > 0 m, got {reach[r]!r}")
     return nodes, ring_start, gamma, delta, reach, wind
+
+
+def _median(a: np.ndarray) -> float:
+    """np.median of a non-empty 1D array, by one partition: np.median took 29 us, an eighth of a build."""
+    n = len(a)
+    part = np.partition(a, ((n - 1) // 2, n // 2))
+    return 0.5 * float(part[(n - 1) // 2] + part[n // 2])
+
+
+@numba.njit(**JIT)  # four times a clock: the numpy checks took 0.14 ms a call for flame-3d's rings
+def _all_valid(nodes, ring_start, gamma, delta, reach):
+    """Whether _checked's value checks all pass: ring_start from 0 to the node count by steps of 3
+    or more, every node, gamma, delta and reach finite, delta and reach > 0."""
+    n_rings = ring_start.shape[0] - 1
+    if ring_start[0] != 0 or ring_start[n_rings] != nodes.shape[0]:
+        return False
+    for r in range(n_rings):
+        if ring_start[r + 1] - ring_start[r] < 3:
+            return False
+        if not (math.isfinite(gamma[r]) and delta[r] > 0.0 and reach[r] > 0.0
+                and math.isfinite(delta[r]) and math.isfinite(reach[r])):
+            return False
+    for k in range(nodes.shape[0]):
+        if not (math.isfinite(nodes[k, 0]) and math.isfinite(nodes[k, 1]) and math.isfinite(nodes[k, 2])):
+            return False
+    return True
 
 
 def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
@@ -204,7 +233,7 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     # half the median reach: a ring registers in some 4^3 - 5^3 cells (registering each sphere in
     # cells a quarter of the smallest reach cost more than the smoke's move where the reaches differ
     # 3x), and a point tests about twice the rings that hold it, each test a distance
-    cell = max(0.5 * float(np.median(reach)), float(extent.max()) / max_cells_per_axis)
+    cell = max(0.5 * _median(reach), float(extent.max()) / max_cells_per_axis)
     # counted before they are listed: past MAX_REGISTRATIONS (many rings with wide spheres) the cells
     # double until the list fits; a point still reads every ring whose sphere holds it
     for _ in range(2 * max_cells_per_axis.bit_length() + 2):

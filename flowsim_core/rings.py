@@ -76,11 +76,28 @@ def ring_centres(state: RingState) -> np.ndarray:
 
 
 def ring_sizes(state: RingState) -> np.ndarray:
-    """(R,): each ring's farthest node from its centre, m."""
-    if state.count == 0:
-        return np.zeros(0)
-    far = np.linalg.norm(state.nodes - np.repeat(ring_centres(state), state.sizes(), axis=0), axis=1)
-    return np.maximum.reduceat(far, state.ring_start[:-1])
+    """(R,): each ring's farthest node from its centre (the mean of its nodes), m."""
+    out = np.zeros(state.count)
+    _ring_sizes(state.nodes, state.ring_start, out)
+    return out
+
+
+@numba.njit(**JIT)  # four times a clock: in numpy, 0.12 ms a call for flame-3d's rings
+def _ring_sizes(nodes, ring_start, out):
+    for r in range(ring_start.shape[0] - 1):
+        s, e = ring_start[r], ring_start[r + 1]
+        cx = cy = cz = 0.0
+        for k in range(s, e):
+            cx += nodes[k, 0]
+            cy += nodes[k, 1]
+            cz += nodes[k, 2]
+        cx /= e - s
+        cy /= e - s
+        cz /= e - s
+        far2 = 0.0
+        for k in range(s, e):
+            far2 = max(far2, (nodes[k, 0] - cx) ** 2 + (nodes[k, 1] - cy) ** 2 + (nodes[k, 2] - cz) ** 2)
+        out[r] = math.sqrt(far2)
 
 
 def step_rings(state: RingState, params: RingParams, dt: float, rng: np.random.Generator, domain: Domain,
@@ -153,6 +170,25 @@ def _neighbour_nodes(state: RingState) -> tuple[np.ndarray, np.ndarray]:
 # Phases
 
 
+@numba.njit(**JIT)  # twice a clock: in numpy, 0.29 ms a call for flame-3d's rings
+def _due_rings(nodes, ring_start, delta, fixed, merge_below, split_above, due):
+    """due[r]: free ring r has a segment longer than split_above delta, or one shorter than
+    merge_below delta while it has more than MIN_NODES nodes (_resampled's cases)."""
+    for r in range(ring_start.shape[0] - 1):
+        if fixed[r]:
+            continue
+        s, e = ring_start[r], ring_start[r + 1]
+        lo = merge_below * delta[r] if e - s > MIN_NODES else -1.0
+        hi = split_above * delta[r]
+        for k in range(s, e):
+            j = k + 1 if k + 1 < e else s
+            length = math.sqrt((nodes[j, 0] - nodes[k, 0]) ** 2 + (nodes[j, 1] - nodes[k, 1]) ** 2
+                               + (nodes[j, 2] - nodes[k, 2]) ** 2)
+            if length < lo or length > hi:
+                due[r] = True
+                break
+
+
 def _move(state: RingState, params: RingParams, dt: float, domain: Domain, obstacles, fld) -> None:
     """Free rings' nodes by the midpoint rule through the field rebuilt at the midpoint, then collide."""
     free_node = ~np.repeat(state.fixed, state.sizes())
@@ -183,12 +219,8 @@ def _resample(state: RingState, params: RingParams) -> None:
     if state.count == 0:
         return
     # the rings that have a segment to split or merge, found for all at once: most steps none has
-    ring = state.ring_of_node()
-    lengths = np.linalg.norm(state.nodes[_neighbour_nodes(state)[1]] - state.nodes, axis=1)
-    mergeable = (lengths < params.merge_below * state.delta[ring]) & (state.sizes()[ring] > MIN_NODES)
-    due = np.add.reduceat((mergeable | (lengths > params.split_above * state.delta[ring])).astype(np.int64),
-                          state.ring_start[:-1]) > 0
-    due &= ~state.fixed
+    due = np.zeros(state.count, dtype=np.bool_)
+    _due_rings(state.nodes, state.ring_start, state.delta, state.fixed, params.merge_below, params.split_above, due)
     if not due.any():
         return
     rings = []

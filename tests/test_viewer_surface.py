@@ -338,9 +338,9 @@ def test_the_byte_cap_counts_every_websocket_the_surface_goes_to(viewer):
     # viser counts a browser from its first camera message, but streams the scene to every
     # websocket: one that never sends a camera message is sent the surface all the same
     with connect(f"ws://127.0.0.1:{viewer.port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None):
-        wait_until(lambda: viewer._client_count() == 1, 20, "the websocket counted")
+        wait_until(lambda: viewer.streams() == 1, 20, "the websocket counted")
         assert len(viewer.server.get_clients()) == 0
-    wait_until(lambda: viewer._client_count() == 0, 20, "the websocket gone")
+    wait_until(lambda: viewer.streams() == 0, 20, "the websocket gone")
 
 
 def test_where_no_surface_can_be_built_the_points_show_and_the_log_says_why(viewer):
@@ -348,7 +348,9 @@ def test_where_no_surface_can_be_built_the_points_show_and_the_log_says_why(view
     real = worker.build
     worker.build = lambda points, spacing, cube: sf.Built(None, 0.001, 0.001, "RuntimeError: no surface here")
     try:
-        wait_until(lambda: worker.latest().mesh is None and shown(viewer) == (False, True), 30, "the points instead")
+        # latest() is None until the first surface (this test may be the first on its worker's viewer)
+        wait_until(lambda: (worker.latest() is not None and worker.latest().mesh is None
+                            and shown(viewer) == (False, True)), 30, "the points instead")
         steps = viewer.sim.step_count
         wait_until(lambda: viewer.sim.step_count > steps + 2, 20, "steps going on")
     finally:

@@ -91,7 +91,7 @@ class Viewer:
                              playing=playing, sim_threads=sim_threads, quality=quality, display=self.display,
                              build_note=self._build_note)
         self.requests = self._loop.requests  # the simulation thread's inbox: every change is posted to it
-        self._surface = SurfaceWorker(log=self.log, clients=self._client_count, on_ready=self._surface_ready,
+        self._surface = SurfaceWorker(log=self.log, clients=self.streams, on_ready=self._surface_ready,
                                       behind=self._simulation_behind)
         self._nodes: SceneNodes | None = None  # made by start(), with the server
         self._capture: Capture | None = None
@@ -231,6 +231,14 @@ class Viewer:
         """Frames shown per second over the last second."""
         return self._stream.rate()
 
+    def streams(self) -> int:
+        """The websockets every scene node goes to, camera message or not (the surface's byte cap
+        divides among them)."""
+        streams = None if self.guard is None else self.guard.streams()
+        if streams is not None:
+            return streams
+        return 0 if self.server is None else len(self.server.get_clients())
+
     def obstacle_list(self) -> tuple[ObstacleView, ...]:
         return self._loop.running.obstacle_views
 
@@ -281,13 +289,6 @@ class Viewer:
         self._capture.tick(now)
         self._nodes.show(frame, info)
         return True
-
-    def _client_count(self) -> int:
-        """The websockets every scene node goes to (the surface's byte cap divides among them)."""
-        streams = None if self.guard is None else self.guard.streams()
-        if streams is not None:
-            return streams
-        return 0 if self.server is None else len(self.server.get_clients())
 
     def _simulation_behind(self) -> bool:
         """Surface thread: whether the simulation plays at under real time (0: not yet measured)."""

@@ -27,6 +27,7 @@ from flowsim_core import (
     brief,
     isolated_ring_speed,
     short,
+    split_note,
 )
 
 EXIT_BAD_INPUT = 2
@@ -299,8 +300,12 @@ def cmd_run(args) -> int:
         raise ParamError(f"--out: cannot write {short(args.out)} ({what}{where})") from None
     print(f"wrote {args.out}: {len(recorder.t)} frames, {steps} steps, t = {sim.time:.4g} s "
           f"in {wall:.3g} s wall ({sim.time / max(wall, 1e-9):.3g}x real time)", file=sys.stderr)
+    rings_at_end = _ring_fields(sim)
     for name, start in rings_at_start.items():
-        check = isolated_ring_speed(start, _ring_fields(sim)[name], sim.time)
+        note = split_note(name, rings_at_end[name])
+        if note is not None:
+            print(f"flowsim: note: {note}", file=sys.stderr)
+        check = isolated_ring_speed(start, rings_at_end[name], sim.time)
         if check is not None:
             measured, formula = check
             print(f"{name}: the ring travelled at {measured:.4g} m/s; a thin ring's speed "

@@ -64,6 +64,7 @@ from .fire import fire_colours as fire_colours
 from .ring_params import RingParams as RingParams
 from .ring_params import RingState as RingState
 from .rings import isolated_ring_speed as isolated_ring_speed
+from .rings import split_note as split_note
 
 # Obstacles
 from .obstacles import MeshError as MeshError

@@ -392,6 +392,15 @@ def ring_radii(state: RingState) -> np.ndarray:
     return np.add.reduceat(far, state.ring_start[:-1]) / state.sizes()
 
 
+def split_note(model: str, state: RingState) -> str | None:
+    """One line for people when the node budget has refused splits (the rings then stay as coarse
+    as they were, and their field less exact where they stretch), else None."""
+    if not state.split_refused:
+        return None
+    return (f"{model}: the node budget ({model}.eddies.max_nodes) refused {state.split_refused:,} ring splits "
+            f"with {state.node_count:,} nodes alive; raise it, or lower {model}.eddies.spawn_rate")
+
+
 def isolated_ring_speed(start: RingState, end: RingState, elapsed: float) -> tuple[float, float] | None:
     """(measured, formula) m/s for a field of one free ring, alive from `start` to `end` (`elapsed`
     s apart): its centre's travel along its starting axis over the time, against the thin-ring speed

@@ -184,6 +184,18 @@ def test_flame_run_file_holds_both_eddy_fields(tmp_path):
     assert (d["fire_eddies"][:, 4] == 1).sum() == 4 * frames  # the flame's four fixed eddies
 
 
+def test_a_run_whose_node_budget_refuses_ring_splits_says_so(tmp_path):
+    # 12 nodes 5.2 cores apart: every segment is over split_above (3 cores) and asks to split, and a
+    # budget of the ring's own 12 nodes refuses all 12 splits every step
+    full = ("--set", "smoke.eddies.fixed.0.nodes=12", "--set", "smoke.eddies.max_nodes=12")
+    result = flowsim("run", "vortex-ring", "--steps", "2", *full, "--out", str(tmp_path / "full.npz"))
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert ("flowsim: note: smoke: the node budget (smoke.eddies.max_nodes) refused 24 ring splits with 12 nodes "
+            "alive; raise it, or lower smoke.eddies.spawn_rate") in result.stderr.splitlines()
+    roomy = flowsim("run", "vortex-ring", "--steps", "2", "--out", str(tmp_path / "roomy.npz"))
+    assert roomy.returncode == 0 and "node budget" not in roomy.stderr
+
+
 def test_run_vortex_ring_prints_its_speed_within_two_percent_of_the_thin_ring_formula(tmp_path):
     # the scene's own run (3 s, 31 frames): the ring travels 4 radii, and the line it prints puts its
     # speed against U = G/(4 pi R)(ln(8R/delta) - 1); 2 % is the model's promise from R/delta = 10

@@ -258,6 +258,19 @@ def test_the_quality_control_reloads_at_that_level_and_holds_for_the_next_scene(
     wait_until(lambda: viewer.info.quality == "balanced" and viewer.scene.water.spacing == 0.02, what="balanced")
 
 
+def test_the_live_panel_says_when_the_node_budget_refuses_ring_splits():
+    # vortex-ring's ring on 12 nodes 5.2 cores apart, with a budget of 12: each step's splits refused
+    full = ("smoke.eddies.fixed.0.nodes=12", "smoke.eddies.max_nodes=12")
+    v = Viewer("vortex-ring", port=0, log=lambda m: None, overrides=full, sim_threads=1).start()
+    try:
+        v.wait_ready(60)
+        wait_until(lambda: "⚠ smoke: the node budget (smoke.eddies.max_nodes) refused" in panel_text(v),
+                   what="the note on the panel")
+        assert "raise it, or lower smoke.eddies.spawn_rate" in panel_text(v)
+    finally:
+        v.stop()
+
+
 def test_a_smoke_scene_shows_density_and_eddies_and_its_sliders_act_live():
     v = Viewer("cigarette", port=0, log=lambda m: None).start()
     try:

@@ -20,6 +20,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from flowsim_core import MODELS, RingState, split_note
+
 from .data import DisplaySettings, Frame, ObstacleView
 from .drawing import speeds
 from .splats import merge_to_budget, ring_axis, splat_sizes, split_budget
@@ -138,6 +140,10 @@ def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], 
         f.stats["smoke"] = int(len(smoke.positions))
     if fire is not None:
         f.stats["fire"] = int(len(fire.positions))
+    notes = [split_note(entry.name, rings) for entry in MODELS
+             if isinstance(rings := getattr(getattr(sim, entry.name, None), "eddies", None), RingState)]
+    if any(notes):
+        f.stats["ring_notes"] = [n for n in notes if n]
     if clock.measure_due(now):
         f.measures = measures(sim)
         f.measures["rtf"] = clock.rtf

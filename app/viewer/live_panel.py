@@ -141,8 +141,9 @@ class LivePanel:
         if bounds is not None:
             dt = f"dt {ms(stats.get('dt', bounds.dt))}" + (" (auto)" if stats.get("auto_dt") else "")
             lines.append(_coloured(level(bounds), f"● {dt} · {margin_text(bounds)}"))
-        if stats.get("warning"):
-            lines.append(_coloured("outside", f"⚠ {html.escape(stats['warning'], quote=False)}"))
+        for warning in (stats.get("warning"), *stats.get("ring_notes", ())):
+            if warning:
+                lines.append(_coloured("outside", f"⚠ {html.escape(warning, quote=False)}"))
         if stats.get("auto_quality"):
             lines.append(html.escape(stats["auto_quality"], quote=False))
         counts = []

@@ -44,9 +44,9 @@ SMOOTHING_LENGTH = 2.0  # × the particle radius: the kernel reaches 2 h, the la
 ISO_THRESHOLD = 0.6  # of the normalised colour field
 CUBE_SIZES = (1.5, 2.0, 2.5, 3.0)  # × the particle radius: the marching-cubes grid, finest first
 # cubes along each side of splashsurf's dense subdomains (its default 64): a sheet of water a few
-# cells deep fills little of a 64-cube block. At the finest grid, one thread, medians of 15
-# alternated runs: stream-3d's cheapest rung (13.5k particles, chosen on it) 35.5 against 46.2 ms;
-# dam-break-3d's draft (10.4k, not chosen on it) 22.4 against 31.7 ms
+# cells deep fills little of a 64-cube block. `python -m tools.surface_cost` at the finest grid:
+# stream-3d's cheapest rung (13.4k particles, chosen on it) 51.6 against 62.6 ms; dam-break-3d's
+# draft (10.4k, not chosen on it) 38.0 against 49.0 ms (docs/benchmarks.md)
 SUBDOMAIN_CUBES = 32
 MIN_PARTICLES = 8  # fewer: no surface
 # A particle is of a body of water when its SPH density is at least this fraction of the rest

@@ -231,7 +231,7 @@ class Guard:
         self.last_change: Change | None = None
         self.events: list[GuardEvent] = []
         self._good = sim.snapshot()
-        self._speed_of, self._speed = None, 0.0  # the scene speed_limit was last found for, and it
+        self._speed_of, self._speed = None, 0.0  # speed_limit's: the scene it was last found for, and the limit
 
     @property
     def speed_limit(self) -> float:

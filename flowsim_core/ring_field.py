@@ -250,6 +250,17 @@ def build_ring_field(nodes, ring_start, gamma, delta, reach, wind,
     return RingField(wind, lo, 1.0 / cell, dims, cell_start, cell_rings, nodes, segments, ring_start, data)
 
 
+@numba.njit(inline="always", **JIT)
+def ring_centroid(nodes, s, e):
+    """The mean of nodes s .. e - 1 (one ring's centroid c_r)."""
+    cx = cy = cz = 0.0
+    for k in range(s, e):
+        cx += nodes[k, 0]
+        cy += nodes[k, 1]
+        cz += nodes[k, 2]
+    return cx / (e - s), cy / (e - s), cz / (e - s)
+
+
 @numba.njit(**JIT)
 def _ring_tables(nodes, ring_start, gamma, delta, reach, segments, data):
     """The segment table (RingField.segments) and every column of ring_data, one pass per ring.
@@ -263,14 +274,7 @@ def _ring_tables(nodes, ring_start, gamma, delta, reach, segments, data):
     node from c; a ring whose reach ends within FAR_FROM sizes has no far zone: inf, inf, 0."""
     for r in range(ring_start.shape[0] - 1):
         s, e = ring_start[r], ring_start[r + 1]
-        cx = cy = cz = 0.0
-        for k in range(s, e):
-            cx += nodes[k, 0]
-            cy += nodes[k, 1]
-            cz += nodes[k, 2]
-        cx /= e - s
-        cy /= e - s
-        cz /= e - s
+        cx, cy, cz = ring_centroid(nodes, s, e)
         d2 = delta[r] * delta[r]
         area_x = area_y = area_z = 0.0
         size2 = 0.0

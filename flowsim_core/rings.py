@@ -37,7 +37,7 @@ from .domain import Domain
 from .eddies import check_spawn_regions, spawn_boxes, spawn_centres, strength_at
 from .jit import JIT
 from .params import ParamError
-from .ring_field import RingField, build_ring_field, ring_nodes, thin_ring_speed
+from .ring_field import RingField, build_ring_field, ring_centroid, ring_nodes, thin_ring_speed
 from .ring_params import MIN_NODES, RingParams, RingState
 
 
@@ -86,14 +86,7 @@ def ring_sizes(state: RingState) -> np.ndarray:
 def _ring_sizes(nodes, ring_start, out):
     for r in range(ring_start.shape[0] - 1):
         s, e = ring_start[r], ring_start[r + 1]
-        cx = cy = cz = 0.0
-        for k in range(s, e):
-            cx += nodes[k, 0]
-            cy += nodes[k, 1]
-            cz += nodes[k, 2]
-        cx /= e - s
-        cy /= e - s
-        cz /= e - s
+        cx, cy, cz = ring_centroid(nodes, s, e)
         far2 = 0.0
         for k in range(s, e):
             far2 = max(far2, (nodes[k, 0] - cx) ** 2 + (nodes[k, 1] - cy) ** 2 + (nodes[k, 2] - cz) ** 2)

@@ -17,12 +17,10 @@ import time
 from pathlib import Path
 
 from flowsim_core import (
-    MODELS,
     QUALITY_LEVELS,
     SCENE_SPECS,
     MeshError,
     ParamError,
-    RingState,
     SettleBlowup,
     brief,
     isolated_ring_speed,
@@ -276,7 +274,7 @@ def cmd_run(args) -> int:
         raise ParamError(f"--every: {steps} steps saved every {every} make {steps // every + 2} frames, "
                          f"over {MAX_FRAMES}; save fewer (a larger --every)")
     sim = Simulation(scene, seed=args.seed)
-    rings_at_start = _ring_fields(sim)
+    rings_at_start = {name: rings.copy() for name, rings in sim.ring_states().items()}  # as they start
     recorder = FrameRecorder()
     recorder.add(sim)
     progress = RunProgress(steps, enabled=not args.quiet)
@@ -300,7 +298,7 @@ def cmd_run(args) -> int:
         raise ParamError(f"--out: cannot write {short(args.out)} ({what}{where})") from None
     print(f"wrote {args.out}: {len(recorder.t)} frames, {steps} steps, t = {sim.time:.4g} s "
           f"in {wall:.3g} s wall ({sim.time / max(wall, 1e-9):.3g}x real time)", file=sys.stderr)
-    rings_at_end = _ring_fields(sim)
+    rings_at_end = sim.ring_states()
     for name, start in rings_at_start.items():
         note = split_note(name, rings_at_end[name])
         if note is not None:
@@ -312,16 +310,6 @@ def cmd_run(args) -> int:
                   f"Γ/(4πR)·(ln(8R/δ) − 1) is {formula:.4g} m/s ({100 * (measured / formula - 1):+.2f} %)",
                   file=sys.stderr)
     return 0
-
-
-def _ring_fields(sim) -> dict:
-    """Copies of the vortex-ring fields of the models that have one (3D smoke and fire), by model."""
-    out = {}
-    for entry in MODELS:
-        eddies = getattr(getattr(sim, entry.name, None), "eddies", None)
-        if isinstance(eddies, RingState):
-            out[entry.name] = eddies.copy()
-    return out
 
 
 def steps_for_scene_time(written, scene) -> tuple[int, int]:

@@ -18,6 +18,7 @@ from .fire import fire_colours
 from .models import MODELS, STEP_ORDER
 from .obstacles import Obstacle, ObstacleSet
 from .params import ParamError, brief
+from .ring_params import RingState
 from .scenes import Scene
 from .water_params import WATER_SPECS
 
@@ -79,6 +80,16 @@ class Simulation:
             if eddies is not None:
                 return eddies
         return None
+
+    def ring_states(self) -> dict:
+        """The vortex-ring fields (flowsim_core.ring_params.RingState: 3D smoke's and fire's eddies),
+        by model name, in the registry's order."""
+        out = {}
+        for entry in MODELS:
+            eddies = getattr(getattr(self, entry.name, None), "eddies", None)
+            if isinstance(eddies, RingState):
+                out[entry.name] = eddies
+        return out
 
     def step(self) -> None:
         dt = self.dt

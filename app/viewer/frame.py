@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from flowsim_core import MODELS, RingState, split_note
+from flowsim_core import split_note
 
 from .data import DisplaySettings, Frame, ObstacleView
 from .drawing import speeds
@@ -140,10 +140,9 @@ def make_frame(sim, gen: int, serial: int, obstacles: tuple[ObstacleView, ...], 
         f.stats["smoke"] = int(len(smoke.positions))
     if fire is not None:
         f.stats["fire"] = int(len(fire.positions))
-    notes = [split_note(entry.name, rings) for entry in MODELS
-             if isinstance(rings := getattr(getattr(sim, entry.name, None), "eddies", None), RingState)]
-    if any(notes):
-        f.stats["ring_notes"] = [n for n in notes if n]
+    notes = [note for name, rings in sim.ring_states().items() if (note := split_note(name, rings))]
+    if notes:
+        f.stats["ring_notes"] = notes
     if clock.measure_due(now):
         f.measures = measures(sim)
         f.measures["rtf"] = clock.rtf

@@ -3,8 +3,8 @@
     python -m tools.surface_cost [--scene stream-3d --rung 0 --at 8] [--repeats 15]
 
 Runs the scene headless at one of its auto rungs to `--at` simulated seconds, then times
-`pysplashsurf.reconstruct_surface` on that frame's particles as the viewer's surface process calls
-it (app/viewer/surface.py: one thread, its smoothing length and iso level), at each of the
+`pysplashsurf.reconstruct_surface` on that frame's particles with the viewer's settings
+(surface.splashsurf_options: one thread, its smoothing length and iso level), at each of the
 governor's grids (CUBE_SIZES) and for each subdomain size: splashsurf's default of 64 cubes a side,
 the viewer's SUBDOMAIN_CUBES, 16, and no subdomains. Compute time (process time), the median of
 `--repeats` calls, the sizes alternated within each repeat.
@@ -57,10 +57,7 @@ def main() -> None:
         for _ in range(args.repeats):
             for name, options in SUBDOMAINS.items():
                 t0 = time.process_time()
-                result = pysplashsurf.reconstruct_surface(
-                    points, particle_radius=sf.particle_radius(spacing), rest_density=sf.REST_DENSITY,
-                    smoothing_length=sf.SMOOTHING_LENGTH, cube_size=cube, iso_surface_threshold=sf.ISO_THRESHOLD,
-                    multi_threading=False, **options)
+                result = pysplashsurf.reconstruct_surface(points, **{**sf.splashsurf_options(spacing, cube), **options})
                 times[name].append(time.process_time() - t0)
                 triangles = len(result.mesh.triangles)
         cells = " | ".join(f"{1e3 * statistics.median(t):.1f}" for t in times.values())

@@ -82,6 +82,14 @@ def particle_radius(spacing: float) -> float:
     return RADIUS_PER_SPACING * float(spacing)
 
 
+def splashsurf_options(spacing: float, cube: float) -> dict:
+    """pysplashsurf.reconstruct_surface's settings for particles on a lattice of `spacing` h (m),
+    on a grid of `cube` particle radii."""
+    return dict(particle_radius=particle_radius(spacing), rest_density=REST_DENSITY,
+                smoothing_length=SMOOTHING_LENGTH, cube_size=float(cube), iso_surface_threshold=ISO_THRESHOLD,
+                subdomain_num_cubes_per_dim=SUBDOMAIN_CUBES, multi_threading=False)  # one thread: the simulation has the cores
+
+
 def reconstruct(points: np.ndarray, spacing: float, cube: float = CUBE_SIZES[0]):
     """The surface of the water whose particles are `points` ((N, 3), m) on a lattice of
     `spacing` h (m), on a grid of `cube` particle radii: (vertices (V, 3) float32, faces (F, 3)
@@ -94,10 +102,7 @@ def reconstruct(points: np.ndarray, spacing: float, cube: float = CUBE_SIZES[0])
     pts = np.ascontiguousarray(pts[np.isfinite(pts).all(axis=1)])
     if len(pts) < MIN_PARTICLES:
         return None
-    result = pysplashsurf.reconstruct_surface(
-        pts, particle_radius=particle_radius(spacing), rest_density=REST_DENSITY,
-        smoothing_length=SMOOTHING_LENGTH, cube_size=float(cube), iso_surface_threshold=ISO_THRESHOLD,
-        subdomain_num_cubes_per_dim=SUBDOMAIN_CUBES, multi_threading=False)  # one thread: the simulation has the cores
+    result = pysplashsurf.reconstruct_surface(pts, **splashsurf_options(spacing, cube))
     densities = np.asarray(result.particle_densities)
     if np.count_nonzero(densities >= BODY_DENSITY * REST_DENSITY) < MIN_BODY:
         return None

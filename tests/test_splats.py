@@ -168,7 +168,7 @@ def fake_3d_sim(n_smoke=30_000, n_fire=500, seed=4):
     rings = [ring((0, 0, 0.5), 0.2, 24), ring((0, 0, 0.8), 0.15, 16, clockwise=True)]
     eddies = SimpleNamespace(nodes=np.concatenate(rings), ring_start=np.array([0, 24, 40]), gamma=np.array([0.05, 0.05]),
                              delta=np.array([0.02, 0.015]), radius=np.array([0.2, 0.15]), strength=np.array([1.0, 0.5]),
-                             fixed=np.array([False, True]), ids=np.array([0, 1]))
+                             fixed=np.array([False, True]), ids=np.array([0, 1]), split_refused=0)
     ledger = SimpleNamespace(emitted=1.0, present=1.0, dissipated=0.0, removed=0.0, left_domain=0.0)
     smoke = SimpleNamespace(positions=rng.normal(size=(n_smoke, 3)) * 0.1 + [0, 0, 0.5],
                             density=rng.uniform(0.1, 1.0, n_smoke), velocity=np.zeros((n_smoke, 3)),
@@ -181,7 +181,8 @@ def fake_3d_sim(n_smoke=30_000, n_fire=500, seed=4):
               "fire": SimpleNamespace(radius=0.03, eddies=None)}
     scene = SimpleNamespace(dimension=3, models_params=params, models=("smoke", "fire"))
     return SimpleNamespace(scene=scene, water=None, smoke=smoke, fire=fire, eddies=eddies, step_count=3, time=0.05,
-                           dt=1 / 60, obstacles=(), fire_colours=lambda: palette[(fire.pressure // 5).astype(int)])
+                           dt=1 / 60, obstacles=(), fire_colours=lambda: palette[(fire.pressure // 5).astype(int)],
+                           ring_states=lambda: {"smoke": eddies})
 
 
 def test_a_3d_frame_carries_splats_within_the_budget_and_rings():

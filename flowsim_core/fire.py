@@ -195,8 +195,7 @@ def _pressure(state: FireState, params: FireParams, grid: CellGrid) -> np.ndarra
     """Rule (a)'s sums: sets state.pressure, returns sum_j n_j / r_eff^2 (N, 2)."""
     vec = np.empty_like(state.positions)
     mag = np.empty(state.count)
-    inverse_square_sums(state.positions, state.ids, grid.cell_start, grid.origin, grid.dims,
-                        1.0 / grid.cell_size, params.radius, params.r_min, vec, mag)
+    inverse_square_sums(state.positions, state.ids, grid, params.radius, params.r_min, vec, mag)
     state.pressure = params.pressure_coefficient * mag
     return vec
 

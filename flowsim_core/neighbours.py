@@ -18,10 +18,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numba
 import numpy as np
 
-from .jit import JIT
+from .jit import JIT, N_CHUNKS
 
 _MAX_GROWTH_STEPS = 4000  # CellGrid.build: log(2e308) / log(1.25) = 3180 passes cover any finite extent
 
@@ -170,26 +172,29 @@ def gather_block(c, x, cell_start, origin, cell_size, dims, r2max, bx, by, bz, r
     lox = origin[0] + cx * cell_size
     loy = origin[1] + cy * cell_size
     loz = origin[2] + cz * cell_size
+    own = cell_start[c]
     m = 0
     base = 0
     for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
         for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
             row = (zz * dims[1] + yy) * dims[0]
-            # the cells of a row are consecutive, so their particles are one run of indices
+            # the cells of a row are consecutive, so their particles are one run of indices. No
+            # branch on the cull: every candidate is written at m and counted only if kept (a third
+            # are culled, at random, and a mispredicted branch each cost more than the whole test)
             for j in range(cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]):
-                ex = max(lox - x[j, 0], 0.0, x[j, 0] - lox - cell_size)
-                ey = max(loy - x[j, 1], 0.0, x[j, 1] - loy - cell_size)
-                ez = max(loz - x[j, 2], 0.0, x[j, 2] - loz - cell_size) if dim == 3 else 0.0
-                if j == cell_start[c]:
-                    base = m
-                elif ex * ex + ey * ey + ez * ez >= r2max:
-                    continue
-                bx[m] = x[j, 0]
-                by[m] = x[j, 1]
-                if dim == 3:
-                    bz[m] = x[j, 2]
+                xj = x[j, 0]
+                yj = x[j, 1]
+                zj = x[j, 2] if dim == 3 else 0.0
+                ex = max(lox - xj, 0.0, xj - lox - cell_size)
+                ey = max(loy - yj, 0.0, yj - loy - cell_size)
+                ez = max(loz - zj, 0.0, zj - loz - cell_size) if dim == 3 else 0.0
+                first = j == own
+                base = m if first else base
+                bx[m] = xj
+                by[m] = yj
+                bz[m] = zj
                 rows[m] = j
-                m += 1
+                m += np.int64(first | (ex * ex + ey * ey + ez * ez < r2max))  # `|`, not `or`: no branch
     return m, base
 
 
@@ -211,53 +216,74 @@ def _counting_sort(positions, origin, inv_cell, dims, cell_of, cell_start, order
         fill[c] += 1
 
 
-@numba.njit(parallel=True, **JIT)
-def inverse_square_sums(positions, ids, cell_start, origin, dims, inv_cell, radius, r_min, vec_out, mag_out):
-    """Rule (a)'s sums for particles already in cell order.
+def inverse_square_sums(positions, ids, grid: CellGrid, radius: float, r_min: float, vec_out, mag_out) -> None:
+    """Rule (a)'s sums for particles already in the cell order of `grid` (cells >= radius).
 
     vec_out[i] = sum_j n_j / r_eff^2 (n_j the unit vector from j to i), mag_out[i] = sum_j 1 / r_eff^2,
     over the j within `radius`, with r_eff = max(r, r_min) (the softened 1/r^2). Coincident pairs push
     apart along x, the sign set by their ids, so the sum stays antisymmetric and order independent.
     """
-    n, dim = positions.shape
+    _inverse_square_kernel(positions, ids, grid.cell_start, grid.origin, grid.cell_size, grid.dims,
+                           grid.chunks(N_CHUNKS), grid.max_block_count(), radius, r_min, vec_out, mag_out)
+
+
+@numba.njit(parallel=True, fastmath={"reassoc", "contract"}, error_model="numpy", **JIT)
+def _inverse_square_kernel(x, ids, cell_start, origin, cell_size, dims, chunks, capacity, radius, r_min,
+                           vec_out, mag_out):
+    """inverse_square_sums cell by cell, as the water kernels: each cell's 3^D block gathered once,
+    then each of its particles runs over it with no data-dependent branch (one division a pair), so
+    the pair loop runs in SIMD lanes (the sums reassociated: round-off only). Coincident pairs, the
+    one case that needs the ids, are summed in a second pass where a particle has any."""
+    dim = x.shape[1]
     r2max = radius * radius
-    for i in numba.prange(n):
-        ax = 0.0
-        ay = 0.0
-        az = 0.0
-        mag = 0.0
-        cx, cy, cz = particle_cell(positions, i, origin, inv_cell, dims)
-        for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
-            for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-                row = (zz * dims[1] + yy) * dims[0]
-                c0 = row + max(cx - 1, 0)
-                c1 = row + min(cx + 1, dims[0] - 1)
-                for j in range(cell_start[c0], cell_start[c1 + 1]):
-                    if j == i:
-                        continue
-                    r2 = 0.0
-                    for d in range(dim):
-                        dx = positions[i, d] - positions[j, d]
-                        r2 += dx * dx
-                    if r2 >= r2max:
-                        continue
-                    r = np.sqrt(r2)
-                    reff = max(r, r_min)
-                    inv = 1.0 / (reff * reff)
-                    mag += inv
-                    if r > 0.0:
-                        s = inv / r
-                        ax += (positions[i, 0] - positions[j, 0]) * s
-                        ay += (positions[i, 1] - positions[j, 1]) * s
-                        if dim == 3:
-                            az += (positions[i, 2] - positions[j, 2]) * s
-                    else:
-                        ax += inv if ids[i] > ids[j] else -inv
-        vec_out[i, 0] = ax
-        vec_out[i, 1] = ay
-        if dim == 3:
-            vec_out[i, 2] = az
-        mag_out[i] = mag
+    soft2 = r_min * r_min
+    inv_soft2 = 1.0 / soft2
+    for chunk in numba.prange(chunks.shape[0] - 1):
+        bx = np.zeros(capacity)
+        by = np.zeros(capacity)
+        bz = np.zeros(capacity)
+        rows = np.zeros(capacity, dtype=np.int64)
+        for c in range(chunks[chunk], chunks[chunk + 1]):
+            if cell_start[c] == cell_start[c + 1]:
+                continue
+            m, base = gather_block(c, x, cell_start, origin, cell_size, dims, r2max, bx, by, bz, rows)
+            for i in range(cell_start[c], cell_start[c + 1]):
+                k_self = base + i - cell_start[c]
+                px = x[i, 0]
+                py = x[i, 1]
+                pz = x[i, 2] if dim == 3 else 0.0
+                ax = 0.0
+                ay = 0.0
+                az = 0.0
+                mag = 0.0
+                coincident = 0
+                for k in range(m):
+                    dx = px - bx[k]
+                    dy = py - by[k]
+                    dz = pz - bz[k]
+                    r2 = dx * dx + dy * dy + dz * dz
+                    near = r2 < r2max and k != k_self
+                    apart = r2 > 0.0
+                    r = math.sqrt(r2)
+                    q = 1.0 / (max(r2, soft2) * max(r, 1e-300))  # 1 / (r r_eff^2)
+                    s = q if (near and apart) else 0.0
+                    ax += dx * s
+                    ay += dy * s
+                    az += dz * s
+                    mag += (q * r if apart else inv_soft2) if near else 0.0
+                    coincident += 0 if (apart or not near) else 1
+                if coincident:
+                    for k in range(m):
+                        dx = px - bx[k]
+                        dy = py - by[k]
+                        dz = pz - bz[k]
+                        if k != k_self and dx * dx + dy * dy + dz * dz == 0.0:
+                            ax += inv_soft2 if ids[i] > ids[rows[k]] else -inv_soft2
+                vec_out[i, 0] = ax
+                vec_out[i, 1] = ay
+                if dim == 3:
+                    vec_out[i, 2] = az
+                mag_out[i] = mag
 
 
 @numba.njit(parallel=True, **JIT)

@@ -405,10 +405,15 @@ _LP = (6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 SQRT2_M1 = 0.41421356237309503  # just above sqrt(2) - 1: below it f needs no halving
+# A segment's w = exp(its asinh sum) - 1 = 2 L / (R1 + R2 - L) (ring_velocity_potential) is past this
+# only for a point near the segment (R1 + R2 - L < L / 4), where that quotient's subtraction loses up
+# to 1 + w / 2 ulps: there the ring's potential is summed again on one lane by _asinh_sum_expm1, which
+# has no cancellation. A point of the shell of a ring with cutoff >= 2 is a size or more from every
+# node: w < 2 there
+CLOSE_W = 8.0
 # log1p_lanes halves 1 + w this many times at most (before fdlibm's own step at sqrt 2), so its domain
-# is w < 2^(LOG1P_HALVINGS + 1) - 1. A segment's w is at most (L / 2 delta + sqrt(1 + (L / 2 delta)^2))^2 - 1
-# (at a point on it): 9.9 at the default split_above (L <= 3 delta), 127 at L = 11 delta
-LOG1P_HALVINGS = 6
+# is w < 2^(LOG1P_HALVINGS + 1) - 1, which holds CLOSE_W
+LOG1P_HALVINGS = 3
 LOG1P_BELOW = 2.0 ** (LOG1P_HALVINGS + 1) - 1.0
 
 
@@ -470,10 +475,12 @@ def _asinh_sum_expm1(e1, e2, big_r1, big_r2, ln, d):
 def ring_velocity_potential(x, y, z, seg, s, e, delta2):
     """_ring_velocity and the ring's potential per unit Gamma/(4 pi), for a point in its taper shell.
 
-    Each segment's potential is log1p(w) / |r0| r0 (w by _asinh_sum_expm1), the log1p by
-    log1p_lanes, all in SIMD lanes. Where some segment's w is past log1p_lanes' domain (a point on a
-    segment longer than 11 delta: split_above keeps them shorter) the potential is summed again on
-    one lane, every log1p by math.log1p."""
+    Each segment's potential is log1p(w) / |r0| r0 with w = exp(asinh((L - s0) / rho) + asinh(s0 / rho))
+    - 1 = 2 L / (R1 + R2 - L): the sum is the potential of a straight segment, ln((R1 + R2 + L) /
+    (R1 + R2 - L)), with the core's delta as a fourth coordinate of the distances. One division a
+    segment and log1p_lanes, all in SIMD lanes. Where some segment's w reaches CLOSE_W (the point is
+    near it, where the subtraction loses digits) the potential is summed again on one lane, every w
+    by _asinh_sum_expm1 and every log1p by math.log1p."""
     pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, pdl2, plen, pinv = _ring_rows(seg, s, e)
     vx = 0.0
     vy = 0.0
@@ -481,7 +488,7 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2):
     ax = 0.0
     ay = 0.0
     az = 0.0
-    wide = 0
+    close = 0
     for k in range(e - s):
         r0x = p0x[k]
         r0y = p0y[k]
@@ -504,14 +511,14 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2):
         vx += f * cx
         vy += f * cy
         vz += f * cz
-        w = _asinh_sum_expm1(e1, e2, big_r1, big_r2, plen[k], d)
-        fits = w < LOG1P_BELOW
-        wide += 0 if fits else 1
-        h = log1p_lanes(w if fits else 0.0) * pinv[k]
+        w = 2.0 * plen[k] / (big_r1 + big_r2 - plen[k])  # 0 for a zero-length segment
+        far = w < CLOSE_W
+        close += 0 if far else 1
+        h = log1p_lanes(w if far else 0.0) * pinv[k]
         ax += h * r0x
         ay += h * r0y
         az += h * r0z
-    if wide:  # the whole potential again, one segment at a time
+    if close:  # the whole potential again, one segment at a time
         ax = 0.0
         ay = 0.0
         az = 0.0
@@ -525,7 +532,7 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2):
 
 @numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
 def _segment_expm1(x, y, z, seg, j, delta2):
-    """_asinh_sum_expm1 of segment j at (x, y, z), on its own (the shell's wide case)."""
+    """_asinh_sum_expm1 of segment j at (x, y, z), on its own (the shell's close case)."""
     r1x = x - seg[_AX, j]
     r1y = y - seg[_AY, j]
     r1z = z - seg[_AZ, j]

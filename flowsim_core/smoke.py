@@ -243,8 +243,7 @@ def _move(state: SmokeState, params: SmokeParams, grid: CellGrid, held: np.ndarr
         drift = np.zeros_like(state.positions)
         if kappa > 0:
             mag = np.empty(state.count)
-            inverse_square_sums(state.positions, state.ids, grid.cell_start, grid.origin, grid.dims,
-                                1.0 / grid.cell_size, params.repulsion_radius, params.r_min, drift, mag)
+            inverse_square_sums(state.positions, state.ids, grid, params.repulsion_radius, params.r_min, drift, mag)
             drift *= kappa
             drift[held] = 0.0
         smoke_move_3d(state.positions, state.velocity, drift, dt, extrapolate, x_new, v, *fld.kernel_args())

@@ -1,9 +1,9 @@
 """The smoke model's kernels (smoke.py holds the model and its phases): the fade-and-compact pass,
 the fused 2D repulsion (rule (a)) with the eddy field's velocity, and their numpy twins.
 
-The repulsion is a fused 2D kernel rather than neighbours' inverse_square_sums (generic 2D/3D, a
-branch per pair), which it equals to round-off (tested); it gathers each cell's 3x3 block into
-contiguous buffers, as water does.
+The 2D repulsion is fused with the field's step rather than a call of neighbours'
+inverse_square_sums (which the 3D smoke and the fire use), which it equals to round-off (tested);
+both gather each cell's 3^D block into contiguous buffers, as water does.
 """
 
 from __future__ import annotations

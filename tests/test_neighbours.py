@@ -63,7 +63,7 @@ def test_inverse_square_sums_match_formula():
     ids = grid.order.copy()
     vec = np.zeros_like(xs)
     mag = np.zeros(len(xs))
-    inverse_square_sums(xs, ids, grid.cell_start, grid.origin, grid.dims, 1.0 / grid.cell_size, 1.0, 1e-6, vec, mag)
+    inverse_square_sums(xs, ids, grid, 1.0, 1e-6, vec, mag)
     back = np.empty_like(vec)
     back[grid.order] = vec
     expected = [-(1 / 0.1**2 + 1 / 0.3**2), 1 / 0.1**2 - 1 / 0.2**2, 1 / 0.2**2 + 1 / 0.3**2]

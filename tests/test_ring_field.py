@@ -130,7 +130,7 @@ def test_a_zero_length_segment_adds_nothing():
 def test_shell_on_the_filament_of_a_coarse_ring():
     # a pentagon whose taper shell (reach/2 = 0.8 R) holds its own filament: there some segments'
     # asinh sums reach ln 2 (log1p of 1 or more, which the shell's SIMD log1p takes by halvings),
-    # and its segments of 11.8 delta reach past that log1p's domain (left to math.log1p)
+    # and points close to its segments of 11.8 delta reach CLOSE_W (summed again on one lane)
     radius, m = 0.2, 5
     nodes, start, gamma, delta, reach = one_ring(m=m, radius=radius, delta=0.02, reach=1.6 * radius)
     rng = np.random.default_rng(13)
@@ -143,7 +143,7 @@ def test_shell_on_the_filament_of_a_coarse_ring():
     centre_d = np.linalg.norm(pts - nodes.mean(axis=0), axis=1)
     in_shell = (centre_d > 0.5 * reach[0]) & (centre_d < reach[0])
     assert np.sum(in_shell & np.any(asinh_sum >= math.log(2.0), axis=1)) > 50  # both cases are exercised
-    assert np.sum(in_shell & np.any(asinh_sum >= math.log1p(ring_field.LOG1P_BELOW), axis=1)) > 5
+    assert np.sum(in_shell & np.any(asinh_sum >= math.log1p(ring_field.CLOSE_W), axis=1)) > 5
     field = build_ring_field(nodes, start, gamma, delta, reach, WIND)
     want = ring_velocity_reference(pts, nodes, start, gamma, delta, reach, WIND)
     assert np.max(np.abs(field.velocity(pts) - want)) <= 1e-15 * speed_scale(gamma, delta, m)  # as the kernel test

@@ -252,8 +252,7 @@ def test_move_kernel_equals_dense_reference_and_the_shared_repulsion_sums():
         assert np.allclose(x_out, xr, rtol=0, atol=1e-12)
     # the dense reference agrees with the shared rule (a) kernel in neighbours.py
     vec, mag = np.empty_like(xs), np.empty(len(xs))
-    inverse_square_sums(xs, ids_s, grid.cell_start, grid.origin, grid.dims, 1.0 / grid.cell_size,
-                        params.repulsion_radius, params.r_min, vec, mag)
+    inverse_square_sums(xs, ids_s, grid, params.repulsion_radius, params.r_min, vec, mag)
     vec_r, mag_r = repulsion_reference(xs, ids_s, params.repulsion_radius, params.r_min)
     assert np.allclose(vec, vec_r, rtol=0, atol=1e-12 * np.abs(vec_r).max())
     assert np.allclose(mag, mag_r, rtol=1e-12)

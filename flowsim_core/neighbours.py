@@ -16,9 +16,8 @@ no particle is ever dropped (STYLE: no silent truncation).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numba
 import numpy as np

@@ -96,24 +96,23 @@ def grid_3d(positions, amounts, lower, upper, resolution: int) -> np.ndarray:
 
 @numba.njit(**JIT)
 def _cloud_in_cell(x, a, lo, hi, dims, out):
-    scale = dims / (hi - lo)
+    """Scalars only: two small arrays allocated per particle were most of the pass's time."""
+    sx, sy, sz = dims[0] / (hi[0] - lo[0]), dims[1] / (hi[1] - lo[1]), dims[2] / (hi[2] - lo[2])
     for i in range(x.shape[0]):
         if not (lo[0] <= x[i, 0] <= hi[0] and lo[1] <= x[i, 1] <= hi[1] and lo[2] <= x[i, 2] <= hi[2]):
             continue
-        i0 = np.empty(3, dtype=np.int64)
-        t = np.empty(3)
-        for k in range(3):
-            f = (x[i, k] - lo[k]) * scale[k] - 0.5  # in cells, 0 at the first centre
-            i0[k] = int(np.floor(f))
-            t[k] = f - i0[k]
+        fx = (x[i, 0] - lo[0]) * sx - 0.5  # in cells, 0 at the first centre
+        fy = (x[i, 1] - lo[1]) * sy - 0.5
+        fz = (x[i, 2] - lo[2]) * sz - 0.5
+        ix, iy, iz = int(np.floor(fx)), int(np.floor(fy)), int(np.floor(fz))
+        tx, ty, tz = fx - ix, fy - iy, fz - iz
         for corner in range(8):
-            w = a[i]
-            c = 0
-            for k in (2, 1, 0):
-                bit = (corner >> k) & 1
-                w *= t[k] if bit else 1.0 - t[k]
-                c = c * dims[k] + min(max(i0[k] + bit, 0), dims[k] - 1)
-            out[c] += w
+            bz, by, bx = (corner >> 2) & 1, (corner >> 1) & 1, corner & 1
+            w = a[i] * (tz if bz else 1.0 - tz) * (ty if by else 1.0 - ty) * (tx if bx else 1.0 - tx)
+            cz = min(max(iz + bz, 0), dims[2] - 1)
+            cy = min(max(iy + by, 0), dims[1] - 1)
+            cx = min(max(ix + bx, 0), dims[0] - 1)
+            out[(cz * dims[1] + cy) * dims[0] + cx] += w
 
 
 def grid_3d_reference(positions, amounts, lower, upper, resolution: int) -> np.ndarray:

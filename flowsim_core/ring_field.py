@@ -405,7 +405,13 @@ _LP = (6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 SQRT2_M1 = 0.41421356237309503  # just above sqrt(2) - 1: below it f needs no halving
-# A segment's w = exp(its asinh sum) - 1 = 2 L / (R1 + R2 - L) (ring_velocity_potential) is past this
+# A segment's asinh sum is 2 atanh(z), z = L / (R1 + R2) (ring_velocity_potential), by its series to
+# this z: ATANH_TERMS terms leave less than 2^-53 of the sum (the next is 0.3^30 / 31 of it). A point of
+# the shell of a ring with cutoff >= 2 is a size or more from every node: z <= 0.26 there at 12 nodes
+ATANH_BELOW = 0.3
+ATANH_TERMS = 15
+_ATANH = tuple(1.0 / (2 * k + 1) for k in range(ATANH_TERMS))
+# Past the series, w = exp(the sum) - 1 = 2 L / (R1 + R2 - L) (_ring_potential_log1p) is past this
 # only for a point near the segment (R1 + R2 - L < L / 4), where that quotient's subtraction loses up
 # to 1 + w / 2 ulps: there the ring's potential is summed again on one lane by _asinh_sum_expm1, which
 # has no cancellation. A point of the shell of a ring with cutoff >= 2 is a size or more from every
@@ -471,24 +477,36 @@ def _asinh_sum_expm1(e1, e2, big_r1, big_r2, ln, d):
     return num / den
 
 
+@numba.njit(inline="always", **JIT)
+def _atanh_series(zz):
+    """sum_k zz^k / (2k + 1), k < ATANH_TERMS, by Horner: atanh(z) / z for zz = z^2."""
+    p = _ATANH[ATANH_TERMS - 1]
+    for k in range(ATANH_TERMS - 2, -1, -1):
+        p = p * zz + _ATANH[k]
+    return p
+
+
 @numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
 def ring_velocity_potential(x, y, z, seg, s, e, delta2):
     """_ring_velocity and the ring's potential per unit Gamma/(4 pi), for a point in its taper shell.
 
-    Each segment's potential is log1p(w) / |r0| r0 with w = exp(asinh((L - s0) / rho) + asinh(s0 / rho))
-    - 1 = 2 L / (R1 + R2 - L): the sum is the potential of a straight segment, ln((R1 + R2 + L) /
-    (R1 + R2 - L)), with the core's delta as a fourth coordinate of the distances. One division a
-    segment and log1p_lanes, all in SIMD lanes. Where some segment's w reaches CLOSE_W (the point is
-    near it, where the subtraction loses digits) the potential is summed again on one lane, every w
-    by _asinh_sum_expm1 and every log1p by math.log1p."""
-    pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, pdl2, plen, pinv = _ring_rows(seg, s, e)
+    A segment's asinh sum, asinh((L - s0) / rho) + asinh(s0 / rho), is the potential of a straight
+    segment with the core's delta as a fourth coordinate of the distances, ln((R1 + R2 + L) /
+    (R1 + R2 - L)) = 2 atanh(z) with z = L / (R1 + R2) < 1, so its potential is
+
+        2 / (R1 + R2) sum_k z^2k / (2k + 1) r0:
+
+    one division and a polynomial a segment, in SIMD lanes. Where some segment's z is past
+    ATANH_BELOW (a point within a few lengths of it) the potential is summed again by
+    _ring_potential_log1p."""
+    pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, pdl2, plen, _ = _ring_rows(seg, s, e)
     vx = 0.0
     vy = 0.0
     vz = 0.0
     ax = 0.0
     ay = 0.0
     az = 0.0
-    close = 0
+    steep = 0
     for k in range(e - s):
         r0x = p0x[k]
         r0y = p0y[k]
@@ -511,13 +529,46 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2):
         vx += f * cx
         vy += f * cy
         vz += f * cz
+        inv_sum = 1.0 / (big_r1 + big_r2)
+        t = plen[k] * inv_sum  # z; 0 for a zero-length segment, whose r0 is 0
+        steep += 0 if t <= ATANH_BELOW else 1
+        h = 2.0 * inv_sum * _atanh_series(t * t)
+        ax += h * r0x
+        ay += h * r0y
+        az += h * r0z
+    if steep:
+        ax, ay, az = _ring_potential_log1p(x, y, z, seg, s, e, delta2)
+    return vx, vy, vz, ax, ay, az
+
+
+@numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
+def _ring_potential_log1p(x, y, z, seg, s, e, delta2):
+    """The ring's potential per unit Gamma/(4 pi) where the series does not reach: each segment's
+    log1p(w) / |r0| r0 with w = exp(its asinh sum) - 1 = 2 L / (R1 + R2 - L), one division and
+    log1p_lanes, in SIMD lanes. Where some segment's w reaches CLOSE_W (the point is near it, where
+    the subtraction loses digits) it is summed again on one lane, every w by _asinh_sum_expm1 and
+    every log1p by math.log1p."""
+    pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, _, plen, pinv = _ring_rows(seg, s, e)
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    close = 0
+    for k in range(e - s):
+        r1x = x - pax[k]
+        r1y = y - pay[k]
+        r1z = z - paz[k]
+        r2x = x - pbx[k]
+        r2y = y - pby[k]
+        r2z = z - pbz[k]
+        big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
+        big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
         w = 2.0 * plen[k] / (big_r1 + big_r2 - plen[k])  # 0 for a zero-length segment
         far = w < CLOSE_W
         close += 0 if far else 1
         h = log1p_lanes(w if far else 0.0) * pinv[k]
-        ax += h * r0x
-        ay += h * r0y
-        az += h * r0z
+        ax += h * p0x[k]
+        ay += h * p0y[k]
+        az += h * p0z[k]
     if close:  # the whole potential again, one segment at a time
         ax = 0.0
         ay = 0.0
@@ -527,7 +578,7 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2):
             ax += h * seg[_R0X, k]
             ay += h * seg[_R0Y, k]
             az += h * seg[_R0Z, k]
-    return vx, vy, vz, ax, ay, az
+    return ax, ay, az
 
 
 @numba.njit(fastmath=_FAST, error_model="numpy", **JIT)

@@ -189,6 +189,31 @@ def test_shell_kernel_potential_equals_the_reference_terms():
     assert np.max(np.abs(got - want) / np.abs(pot).sum(axis=1)) <= 1e-15
 
 
+def test_shell_potential_by_series_and_past_it():
+    # a 12-node ring (the 3D scenes' count) at cutoff 2.5: its shell begins 1.25 sizes out, where some
+    # segments' z = L / (R1 + R2) lie just under the series' bound (summed by the series) and some past
+    # it (by log1p); both against the reference's one asinh per segment
+    radius, m = 0.2, 12
+    nodes, start, gamma, delta, reach = one_ring(m=m, radius=radius, delta=0.1, reach=2.5 * radius)
+    rng = np.random.default_rng(16)
+    pts = shell_points(nodes, start, reach, rng, per_ring=400)
+    b = np.roll(nodes, -1, axis=0)
+    lengths = np.linalg.norm(b - nodes, axis=1)
+    sums = (np.linalg.norm(pts[:, None] - nodes[None], axis=2) ** 2 + delta[0] ** 2) ** 0.5
+    z = (lengths[None] / (sums + np.roll(sums, -1, axis=1))).max(axis=1)
+    centre_d = np.linalg.norm(pts - nodes.mean(axis=0), axis=1)
+    in_shell = (centre_d > 0.5 * reach[0]) & (centre_d < reach[0])
+    pts = pts[in_shell]
+    z = z[in_shell]
+    assert np.sum((z > 0.8 * ring_field.ATANH_BELOW) & (z <= ring_field.ATANH_BELOW)) > 20
+    assert np.sum(z > ring_field.ATANH_BELOW) > 20
+    table = build_ring_field(nodes, start, gamma, delta, reach, WIND).segments
+    _, pot = segment_terms_reference(pts, nodes, b, delta[0] ** 2)
+    got = np.array([ring_field.ring_velocity_potential(*p, table, 0, m, delta[0] ** 2)[3:] for p in pts])
+    # as the kernel test: each term to a few ulps, relative to the terms' sizes
+    assert np.max(np.abs(got - pot.sum(axis=1)) / np.abs(pot).sum(axis=1)) <= 1e-15
+
+
 def gauss_legendre_segment(points, a, b, delta, panels=400, order=16):
     """u and A of the RM integral along a -> b per unit Gamma/(4 pi), by composite Gauss-Legendre."""
     s, w = np.polynomial.legendre.leggauss(order)

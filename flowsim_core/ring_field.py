@@ -406,10 +406,12 @@ _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 SQRT2_M1 = 0.41421356237309503  # just above sqrt(2) - 1: below it f needs no halving
 # A segment's asinh sum is 2 atanh(z), z = L / (R1 + R2) (ring_velocity_potential), by its series to
-# this z: ATANH_TERMS terms leave less than 2^-53 of the sum (the next is 0.3^30 / 31 of it). A point of
-# the shell of a ring with cutoff >= 2 is a size or more from every node: z <= 0.26 there at 12 nodes
-ATANH_BELOW = 0.3
-ATANH_TERMS = 15
+# this z: ATANH_TERMS terms leave less than 2^-53 of the sum (the rest, under 0.5^50 / 51 / 0.75 of
+# it). R1 + R2 >= sqrt(L^2 + 4 delta^2), so z < 0.5 wherever segments are shorter than 1.15 delta (the
+# scenes' rings are born 1.05 delta apart, the bench's 0.98), and wherever a point is a ring's size
+# or more from every node with 12 nodes or more (the shell at cutoff >= 2: z <= 0.26)
+ATANH_BELOW = 0.5
+ATANH_TERMS = 25
 _ATANH = tuple(1.0 / (2 * k + 1) for k in range(ATANH_TERMS))
 # Past the series, w = exp(the sum) - 1 = 2 L / (R1 + R2 - L) (_ring_potential_log1p) is past this
 # only for a point near the segment (R1 + R2 - L < L / 4), where that quotient's subtraction loses up
@@ -478,12 +480,21 @@ def _asinh_sum_expm1(e1, e2, big_r1, big_r2, ln, d):
 
 
 @numba.njit(inline="always", **JIT)
-def _atanh_series(zz):
-    """sum_k zz^k / (2k + 1), k < ATANH_TERMS, by Horner: atanh(z) / z for zz = z^2."""
-    p = _ATANH[ATANH_TERMS - 1]
-    for k in range(ATANH_TERMS - 2, -1, -1):
-        p = p * zz + _ATANH[k]
-    return p
+def _atanh_series(x):
+    """sum_k x^k / (2k + 1), k < 25 (ATANH_TERMS), by Estrin's scheme: atanh(z) / z for x = z^2.
+    Horner's 24 dependent fused multiply-adds were the loop's critical path; Estrin's tree is five
+    deep. Every term is positive, so either order rounds to a few ulps of the sum."""
+    c = _ATANH
+    x2 = x * x
+    x4 = x2 * x2
+    x8 = x4 * x4
+    r0 = (c[0] + c[1] * x) + (c[2] + c[3] * x) * x2
+    r1 = (c[4] + c[5] * x) + (c[6] + c[7] * x) * x2
+    r2 = (c[8] + c[9] * x) + (c[10] + c[11] * x) * x2
+    r3 = (c[12] + c[13] * x) + (c[14] + c[15] * x) * x2
+    r4 = (c[16] + c[17] * x) + (c[18] + c[19] * x) * x2
+    r5 = (c[20] + c[21] * x) + (c[22] + c[23] * x) * x2
+    return ((r0 + r1 * x4) + (r2 + r3 * x4) * x8) + ((r4 + r5 * x4) + c[24] * x8) * (x8 * x8)
 
 
 @numba.njit(fastmath=_FAST, error_model="numpy", **JIT)

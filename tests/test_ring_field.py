@@ -174,6 +174,23 @@ def test_simd_log1p_is_libms_to_one_ulp():
     assert np.all(got[tiny] == w[tiny]) and tiny.sum() > 1000
 
 
+@numba.njit
+def _atanh_series_many(x, out):
+    for i in range(x.shape[0]):
+        out[i] = ring_field._atanh_series(x[i])
+
+
+def test_atanh_series_is_atanh_over_its_range():
+    z = np.concatenate([np.linspace(0.0, ring_field.ATANH_BELOW, 200_001), 10.0 ** np.linspace(-150, -1, 1000)])
+    got = np.empty_like(z)
+    _atanh_series_many(z * z, got)
+    want = np.arctanh(z) / np.where(z > 0.0, z, 1.0)
+    want[z == 0.0] = 1.0
+    # the series' truncation is under 2^-53 of the sum on [0, 0.5]; Estrin's tree of positive terms and
+    # numpy's atanh and division round by a few ulps between them (measured: 3)
+    assert np.max(np.abs(got - want) / np.spacing(want)) <= 4.0
+
+
 def test_shell_kernel_potential_equals_the_reference_terms():
     # the potential the taper uses (the kernel's log1p in SIMD lanes, compiled inside the kernel's
     # reassociating loop) against the reference's one asinh per segment
@@ -190,11 +207,12 @@ def test_shell_kernel_potential_equals_the_reference_terms():
 
 
 def test_shell_potential_by_series_and_past_it():
-    # a 12-node ring (the 3D scenes' count) at cutoff 2.5: its shell begins 1.25 sizes out, where some
-    # segments' z = L / (R1 + R2) lie just under the series' bound (summed by the series) and some past
-    # it (by log1p); both against the reference's one asinh per segment
+    # a 12-node ring (the 3D scenes' count) at cutoff 2, as chimney-3d's: its shell begins a size out,
+    # where some segments' z = L / (R1 + R2) lie just under the series' bound (summed by the series) and
+    # some past it (by log1p: a thinner core than the scenes', 2 delta apart); both against the
+    # reference's one asinh per segment
     radius, m = 0.2, 12
-    nodes, start, gamma, delta, reach = one_ring(m=m, radius=radius, delta=0.1, reach=2.5 * radius)
+    nodes, start, gamma, delta, reach = one_ring(m=m, radius=radius, delta=0.05, reach=2.0 * radius)
     rng = np.random.default_rng(16)
     pts = shell_points(nodes, start, reach, rng, per_ring=400)
     b = np.roll(nodes, -1, axis=0)

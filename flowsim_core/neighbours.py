@@ -24,7 +24,10 @@ import numpy as np
 
 from .jit import JIT, N_CHUNKS
 
-# rule (a)'s sums cull a cell's block (gather_block) only where the cell holds this many particles
+# Rule (a)'s sums cull a cell's block (gather_block) only where the cell holds this many particles:
+# the cull's test is paid once a block, its saving once a pair. Measured in one process, the choices
+# alternated: within 5 % either way at the smoke bench's 3 a cell, leapfrog's 2 and flame-3d's 2.6,
+# culling 10 % faster at chimney-3d's 7
 CULL_FROM = 4
 _MAX_GROWTH_STEPS = 4000  # CellGrid.build: log(2e308) / log(1.25) = 3180 passes cover any finite extent
 
@@ -178,9 +181,9 @@ def block_count(c, cell_start, dims):
 def gather_block(c, x, cell_start, origin, cell_size, dims, r2max, bx, by, bz, rows, cull=True):
     """The particles of the 3^D block of cells around cell c, into bx, by, bz (positions) and `rows`
     (their rows), in row order: with `cull`, only those that can be within R of some point of the
-    cell; without, all of them (for a pair loop cheaper than the test: a pass of one division a pair,
-    over cells of three or four particles, ran 30 % faster on the whole block). Returns (m, base): how
-    many, and where the cell's own particles start in the buffers."""
+    cell; without, all of them, a plain copy (for a pair loop that costs no more than the test, over
+    cells of a few particles). Returns (m, base): how many, and where the cell's own particles start
+    in the buffers."""
     dim = x.shape[1]
     cx = c % dims[0]
     cy = (c // dims[0]) % dims[1]

@@ -411,13 +411,12 @@ SQRT2_M1 = 0.41421356237309503  # just above sqrt(2) - 1: below it f needs no ha
 # scenes' rings are born 1.05 delta apart, the bench's 0.98), and wherever a point is a ring's size
 # or more from every node with 12 nodes or more (the shell at cutoff >= 2: z <= 0.26)
 ATANH_BELOW = 0.5
-ATANH_TERMS = 25
+ATANH_TERMS = 25  # _atanh_series is written out for this many
 _ATANH = tuple(1.0 / (2 * k + 1) for k in range(ATANH_TERMS))
 # Past the series, w = exp(the sum) - 1 = 2 L / (R1 + R2 - L) (_ring_potential_log1p) is past this
 # only for a point near the segment (R1 + R2 - L < L / 4), where that quotient's subtraction loses up
 # to 1 + w / 2 ulps: there the ring's potential is summed again on one lane by _asinh_sum_expm1, which
-# has no cancellation. A point of the shell of a ring with cutoff >= 2 is a size or more from every
-# node: w < 2 there
+# has no cancellation
 CLOSE_W = 8.0
 # log1p_lanes halves 1 + w this many times at most (before fdlibm's own step at sqrt 2), so its domain
 # is w < 2^(LOG1P_HALVINGS + 1) - 1, which holds CLOSE_W

@@ -411,7 +411,7 @@ SQRT2_M1 = 0.41421356237309503  # just above sqrt(2) - 1: below it f needs no ha
 # scenes' rings are born 1.05 delta apart, the bench's 0.98), and wherever a point is a ring's size
 # or more from every node with 12 nodes or more (the shell at cutoff >= 2: z <= 0.26)
 ATANH_BELOW = 0.5
-ATANH_TERMS = 25  # _atanh_series is written out for this many
+ATANH_TERMS = 25  # atanh_series is written out for this many
 _ATANH = tuple(1.0 / (2 * k + 1) for k in range(ATANH_TERMS))
 # Past the series, w = exp(the sum) - 1 = 2 L / (R1 + R2 - L) (_ring_potential_log1p) is past this
 # only for a point near the segment (R1 + R2 - L < L / 4), where that quotient's subtraction loses up
@@ -479,7 +479,7 @@ def _asinh_sum_expm1(e1, e2, big_r1, big_r2, ln, d):
 
 
 @numba.njit(inline="always", **JIT)
-def _atanh_series(x):
+def atanh_series(x):
     """sum_k x^k / (2k + 1), k < 25 (ATANH_TERMS), by Estrin's scheme: atanh(z) / z for x = z^2.
     Horner's 24 dependent fused multiply-adds were the loop's critical path; Estrin's tree is five
     deep. Every term is positive, so either order rounds to a few ulps of the sum."""
@@ -542,7 +542,7 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2):
         inv_sum = 1.0 / (big_r1 + big_r2)
         t = plen[k] * inv_sum  # z; 0 for a zero-length segment, whose r0 is 0
         steep += 0 if t <= ATANH_BELOW else 1
-        h = 2.0 * inv_sum * _atanh_series(t * t)
+        h = 2.0 * inv_sum * atanh_series(t * t)
         ax += h * r0x
         ay += h * r0y
         az += h * r0z

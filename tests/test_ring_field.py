@@ -175,15 +175,15 @@ def test_simd_log1p_is_libms_to_one_ulp():
 
 
 @numba.njit
-def atanh_series_many(x, out):
+def _atanh_series_many(x, out):
     for i in range(x.shape[0]):
         out[i] = ring_field.atanh_series(x[i])
 
 
-def testatanh_series_is_atanh_over_its_range():
+def test_atanh_series_is_atanh_over_its_range():
     z = np.concatenate([np.linspace(0.0, ring_field.ATANH_BELOW, 200_001), 10.0 ** np.linspace(-150, -1, 1000)])
     got = np.empty_like(z)
-    atanh_series_many(z * z, got)
+    _atanh_series_many(z * z, got)
     want = np.arctanh(z) / np.where(z > 0.0, z, 1.0)
     want[z == 0.0] = 1.0
     # the series' truncation is under 2^-53 of the sum on [0, 0.5]; Estrin's tree of positive terms and

@@ -164,20 +164,6 @@ def particle_cell(positions, i, origin, inv_cell, dims):
 
 
 @numba.njit(inline="always", **JIT)
-def block_count(c, cell_start, dims):
-    """The particles of the 3^D block of cells around cell c (gather_block's most)."""
-    cx = c % dims[0]
-    cy = (c // dims[0]) % dims[1]
-    cz = c // (dims[0] * dims[1])
-    m = 0
-    for zz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
-        for yy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-            row = (zz * dims[1] + yy) * dims[0]
-            m += cell_start[row + min(cx + 1, dims[0] - 1) + 1] - cell_start[row + max(cx - 1, 0)]
-    return m
-
-
-@numba.njit(inline="always", **JIT)
 def gather_block(c, x, cell_start, origin, cell_size, dims, r2max, bx, by, bz, rows, cull=True):
     """The particles of the 3^D block of cells around cell c, into bx, by, bz (positions) and `rows`
     (their rows), in row order: with `cull`, only those that can be within R of some point of the
@@ -255,11 +241,11 @@ def inverse_square_sums(positions, ids, grid: CellGrid, radius: float, r_min: fl
     apart along x, the sign set by their ids, so the sum stays antisymmetric and order independent.
     """
     _inverse_square_kernel(positions, ids, grid.cell_start, grid.origin, grid.cell_size, grid.dims,
-                           grid.chunks(N_CHUNKS), radius, r_min, CULL_FROM, vec_out, mag_out)
+                           grid.chunks(N_CHUNKS), grid.max_block_count(), radius, r_min, CULL_FROM, vec_out, mag_out)
 
 
 @numba.njit(parallel=True, fastmath={"reassoc", "contract"}, error_model="numpy", **JIT)
-def _inverse_square_kernel(x, ids, cell_start, origin, cell_size, dims, chunks, radius, r_min, cull_from,
+def _inverse_square_kernel(x, ids, cell_start, origin, cell_size, dims, chunks, capacity, radius, r_min, cull_from,
                            vec_out, mag_out):
     """inverse_square_sums cell by cell, as the water kernels: each cell's 3^D block gathered once,
     then each of its particles runs over it with no data-dependent branch (one division a pair), so
@@ -270,16 +256,10 @@ def _inverse_square_kernel(x, ids, cell_start, origin, cell_size, dims, chunks, 
     soft2 = r_min * r_min
     inv_soft2 = 1.0 / soft2
     for chunk in numba.prange(chunks.shape[0] - 1):
-        # the buffers hold the chunk's largest block (over its occupied cells only: a sparse grid's
-        # empty cells, most of leapfrog's, made max_block_count cost a quarter of the whole pass)
-        capacity = 1
-        for c in range(chunks[chunk], chunks[chunk + 1]):
-            if cell_start[c] < cell_start[c + 1]:
-                capacity = max(capacity, block_count(c, cell_start, dims))
-        bx = np.empty(capacity)
-        by = np.empty(capacity)
-        bz = np.empty(capacity)
-        rows = np.empty(capacity, dtype=np.int64)
+        bx = np.zeros(capacity)
+        by = np.zeros(capacity)
+        bz = np.zeros(capacity)
+        rows = np.zeros(capacity, dtype=np.int64)
         for c in range(chunks[chunk], chunks[chunk + 1]):
             if cell_start[c] == cell_start[c + 1]:
                 continue

@@ -61,9 +61,10 @@ from .params import ParamError
 
 # Columns of RingField.ring_data, one row per ring: centroid, Gamma / (4 pi), delta^2, the taper's
 # inner and outer radius squared, 1 / (r_cut^2 - r_taper^2); the vector area (the far model's
-# dipole, per unit Gamma), the far model's blend radii squared and 1 / (their difference).
-_CX, _CY, _CZ, _COEF, _DELTA2, _RT2, _RC2, _INVSPAN, _AX_, _AY_, _AZ_, _RB1, _RB2, _INVBLEND = range(14)
-_NCOL = 14
+# dipole, per unit Gamma), the far model's blend radii squared and 1 / (their difference); the
+# squared distance from the centroid past which the shell's short series holds (ATANH_SHORT_BELOW).
+_CX, _CY, _CZ, _COEF, _DELTA2, _RT2, _RC2, _INVSPAN, _AX_, _AY_, _AZ_, _RB1, _RB2, _INVBLEND, _RSHORT2 = range(15)
+_NCOL = 15
 # The far model: beyond FAR_FROM ring sizes (its farthest node from its centroid) a ring's potential
 # is its dipole's, blended in from FAR_BLEND sizes (module docstring)
 FAR_BLEND = 2.5
@@ -100,9 +101,11 @@ class RingField:
     segments:   (12, M) float64, the segment table (rows _AX .. _INVLEN): column k is the segment from
                 node k to the next node of its ring
     ring_start: (R + 1,) int64
-    ring_data:  (R, 14) float64, per ring: centroid (3), Gamma/(4 pi), delta^2, (reach/2)^2, reach^2,
+    ring_data:  (R, 15) float64, per ring: centroid (3), Gamma/(4 pi), delta^2, (reach/2)^2, reach^2,
                 1/(reach^2 - (reach/2)^2), vector area (3), the far blend's radii squared (2) and
-                1/(their difference) (inf, inf, 0 for a ring with no far zone: reach within FAR_FROM sizes)
+                1/(their difference) (inf, inf, 0 for a ring with no far zone: reach within FAR_FROM
+                sizes), and the squared distance from the centroid past which every segment's
+                z = L / (R1 + R2) is within ATANH_SHORT_BELOW
     """
 
     wind: np.ndarray
@@ -271,19 +274,24 @@ def _ring_tables(nodes, ring_start, gamma, delta, reach, segments, data):
     delta^2, the taper's radii (reach / 2, reach) squared and 1 / their difference; the far model's
     vector area a = 1/2 sum (a_k - c) x (b_k - c) (its dipole per unit Gamma, m^2) and blend radii
     squared, (FAR_BLEND size)^2 and (FAR_FROM size)^2, and 1 / their difference, size the farthest
-    node from c; a ring whose reach ends within FAR_FROM sizes has no far zone: inf, inf, 0."""
+    node from c; a ring whose reach ends within FAR_FROM sizes has no far zone: inf, inf, 0. And the
+    short series' radius: every node lies within the size of c, so a point |d| >= size from c has
+    R1 + R2 >= 2 sqrt((|d| - size)^2 + delta^2), and z = L / (R1 + R2) <= ATANH_SHORT_BELOW for every
+    segment once that is at least the longest L / ATANH_SHORT_BELOW (anywhere if delta alone is)."""
     for r in range(ring_start.shape[0] - 1):
         s, e = ring_start[r], ring_start[r + 1]
         cx, cy, cz = ring_centroid(nodes, s, e)
         d2 = delta[r] * delta[r]
         area_x = area_y = area_z = 0.0
         size2 = 0.0
+        l2_max = 0.0
         for k in range(s, e):
             j = k + 1 if k + 1 < e else s
             ax, ay, az = nodes[k, 0], nodes[k, 1], nodes[k, 2]
             bx, by, bz = nodes[j, 0], nodes[j, 1], nodes[j, 2]
             r0x, r0y, r0z = bx - ax, by - ay, bz - az
             l2 = r0x * r0x + r0y * r0y + r0z * r0z
+            l2_max = max(l2_max, l2)
             length = math.sqrt(l2)
             segments[_AX, k], segments[_AY, k], segments[_AZ, k] = ax, ay, az
             segments[_BX, k], segments[_BY, k], segments[_BZ, k] = bx, by, bz
@@ -313,6 +321,8 @@ def _ring_tables(nodes, ring_start, gamma, delta, reach, segments, data):
         else:
             data[r, _RB1] = data[r, _RB2] = np.inf
             data[r, _INVBLEND] = 0.0
+        gap2 = l2_max / (2.0 * ATANH_SHORT_BELOW) ** 2 - d2  # (|d| - size)^2 needed beyond delta's share
+        data[r, _RSHORT2] = (size + math.sqrt(gap2)) ** 2 if gap2 > 0.0 else 0.0
 
 
 @numba.njit(**JIT)
@@ -364,37 +374,47 @@ def _ring_rows(seg, s, e):
             seg[_R0X, s:e], seg[_R0Y, s:e], seg[_R0Z, s:e], seg[_DL2, s:e], seg[_LEN, s:e], seg[_INVLEN, s:e])
 
 
+@numba.njit(inline="always", **JIT)
+def _segment_terms(rows, k, x, y, z, delta2):
+    """Segment k of a ring's rows (_ring_rows) at (x, y, z): R1, R2 and its velocity per unit
+    Gamma/(4 pi), f (r0 x r1) with f = (r0.r1 / R1 - r0.r2 / R2) / D over one division. Inlined into
+    each loop over segments, which LLVM then runs in SIMD lanes; what a loop does not use, it drops."""
+    pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, pdl2 = rows[:10]
+    r0x = p0x[k]
+    r0y = p0y[k]
+    r0z = p0z[k]
+    r1x = x - pax[k]
+    r1y = y - pay[k]
+    r1z = z - paz[k]
+    r2x = x - pbx[k]
+    r2y = y - pby[k]
+    r2z = z - pbz[k]
+    big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
+    big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
+    cx = r0y * r1z - r0z * r1y
+    cy = r0z * r1x - r0x * r1z
+    cz = r0x * r1y - r0y * r1x
+    d = cx * cx + cy * cy + cz * cz + pdl2[k]
+    e1 = r0x * r1x + r0y * r1y + r0z * r1z
+    e2 = r0x * r2x + r0y * r2y + r0z * r2z
+    f = (e1 * big_r2 - e2 * big_r1) / (big_r1 * big_r2 * d)
+    return big_r1, big_r2, f * cx, f * cy, f * cz
+
+
 @numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
 def _ring_velocity(x, y, z, seg, s, e, delta2):
     """The untapered field of one ring per unit Gamma/(4 pi): its segments s .. e - 1 in closed form
     (module docstring), one pass over the segment table with no dependence between segments, so
-    LLVM runs it in SIMD lanes. f = (r0.r1 / R1 - r0.r2 / R2) / D over one division."""
-    pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, pdl2, _, _ = _ring_rows(seg, s, e)
+    LLVM runs it in SIMD lanes."""
+    rows = _ring_rows(seg, s, e)
     vx = 0.0
     vy = 0.0
     vz = 0.0
     for k in range(e - s):
-        r0x = p0x[k]
-        r0y = p0y[k]
-        r0z = p0z[k]
-        r1x = x - pax[k]
-        r1y = y - pay[k]
-        r1z = z - paz[k]
-        r2x = x - pbx[k]
-        r2y = y - pby[k]
-        r2z = z - pbz[k]
-        big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
-        big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
-        cx = r0y * r1z - r0z * r1y
-        cy = r0z * r1x - r0x * r1z
-        cz = r0x * r1y - r0y * r1x
-        d = cx * cx + cy * cy + cz * cz + pdl2[k]
-        e1 = r0x * r1x + r0y * r1y + r0z * r1z
-        e2 = r0x * r2x + r0y * r2y + r0z * r2z
-        f = (e1 * big_r2 - e2 * big_r1) / (big_r1 * big_r2 * d)
-        vx += f * cx
-        vy += f * cy
-        vz += f * cz
+        _, _, ux, uy, uz = _segment_terms(rows, k, x, y, z, delta2)
+        vx += ux
+        vy += uy
+        vz += uz
     return vx, vy, vz
 
 
@@ -413,6 +433,11 @@ SQRT2_M1 = 0.41421356237309503  # just above sqrt(2) - 1: below it f needs no ha
 ATANH_BELOW = 0.5
 ATANH_TERMS = 25  # atanh_series is written out for this many
 _ATANH = tuple(1.0 / (2 * k + 1) for k in range(ATANH_TERMS))
+# Where every segment's z is within ATANH_SHORT_BELOW (a point far from a ring's nodes: the whole
+# shell of the bench's thin rings at cutoff 4, where z <= 0.1, the outer part of a fat ring's at
+# cutoff 3) the first ATANH_SHORT_TERMS terms leave less than 0.2^24 / 25 / 0.96 < 1e-18 of the sum
+ATANH_SHORT_BELOW = 0.2
+ATANH_SHORT_TERMS = 12  # atanh_series_short is written out for this many
 # Past the series, w = exp(the sum) - 1 = 2 L / (R1 + R2 - L) (_ring_potential_log1p) is past this
 # only for a point near the segment (R1 + R2 - L < L / 4), where that quotient's subtraction loses up
 # to 1 + w / 2 ulps: there the ring's potential is summed again on one lane by _asinh_sum_expm1, which
@@ -496,8 +521,19 @@ def atanh_series(x):
     return ((r0 + r1 * x4) + (r2 + r3 * x4) * x8) + ((r4 + r5 * x4) + c[24] * x8) * (x8 * x8)
 
 
+@numba.njit(inline="always", **JIT)
+def atanh_series_short(x):
+    """atanh_series' first 12 terms (ATANH_SHORT_TERMS) by Estrin's scheme, for x = z^2 with
+    z <= ATANH_SHORT_BELOW."""
+    c = _ATANH
+    x2 = x * x
+    x4 = x2 * x2
+    return (((c[0] + c[1] * x) + (c[2] + c[3] * x) * x2) + ((c[4] + c[5] * x) + (c[6] + c[7] * x) * x2) * x4
+            + ((c[8] + c[9] * x) + (c[10] + c[11] * x) * x2) * (x4 * x4))
+
+
 @numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
-def ring_velocity_potential(x, y, z, seg, s, e, delta2):
+def ring_velocity_potential(x, y, z, seg, s, e, delta2, short):
     """_ring_velocity and the ring's potential per unit Gamma/(4 pi), for a point in its taper shell.
 
     A segment's asinh sum, asinh((L - s0) / rho) + asinh(s0 / rho), is the potential of a straight
@@ -506,10 +542,12 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2):
 
         2 / (R1 + R2) sum_k z^2k / (2k + 1) r0:
 
-    one division and a polynomial a segment, in SIMD lanes. Where some segment's z is past
-    ATANH_BELOW (a point within a few lengths of it) the potential is summed again by
-    _ring_potential_log1p."""
-    pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, pdl2, plen, _ = _ring_rows(seg, s, e)
+    one division and a polynomial a segment, in SIMD lanes. `short` (every segment's z within
+    ATANH_SHORT_BELOW, the caller's bound from the ring's size) takes the series' first terms only.
+    Where some segment's z is past ATANH_BELOW (a point within a few lengths of it) the potential is
+    summed again by _ring_potential_log1p."""
+    rows = _ring_rows(seg, s, e)
+    p0x, p0y, p0z, plen = rows[6], rows[7], rows[8], rows[10]
     vx = 0.0
     vy = 0.0
     vz = 0.0
@@ -517,35 +555,31 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2):
     ay = 0.0
     az = 0.0
     steep = 0
+    if short:  # the same loop as below, with the short series; no z can be steep
+        for k in range(e - s):
+            big_r1, big_r2, ux, uy, uz = _segment_terms(rows, k, x, y, z, delta2)
+            vx += ux
+            vy += uy
+            vz += uz
+            inv_sum = 1.0 / (big_r1 + big_r2)
+            t = plen[k] * inv_sum
+            h = 2.0 * inv_sum * atanh_series_short(t * t)
+            ax += h * p0x[k]
+            ay += h * p0y[k]
+            az += h * p0z[k]
+        return vx, vy, vz, ax, ay, az
     for k in range(e - s):
-        r0x = p0x[k]
-        r0y = p0y[k]
-        r0z = p0z[k]
-        r1x = x - pax[k]
-        r1y = y - pay[k]
-        r1z = z - paz[k]
-        r2x = x - pbx[k]
-        r2y = y - pby[k]
-        r2z = z - pbz[k]
-        big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
-        big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
-        cx = r0y * r1z - r0z * r1y
-        cy = r0z * r1x - r0x * r1z
-        cz = r0x * r1y - r0y * r1x
-        d = cx * cx + cy * cy + cz * cz + pdl2[k]
-        e1 = r0x * r1x + r0y * r1y + r0z * r1z
-        e2 = r0x * r2x + r0y * r2y + r0z * r2z
-        f = (e1 * big_r2 - e2 * big_r1) / (big_r1 * big_r2 * d)
-        vx += f * cx
-        vy += f * cy
-        vz += f * cz
+        big_r1, big_r2, ux, uy, uz = _segment_terms(rows, k, x, y, z, delta2)
+        vx += ux
+        vy += uy
+        vz += uz
         inv_sum = 1.0 / (big_r1 + big_r2)
         t = plen[k] * inv_sum  # z; 0 for a zero-length segment, whose r0 is 0
         steep += 0 if t <= ATANH_BELOW else 1
         h = 2.0 * inv_sum * atanh_series(t * t)
-        ax += h * r0x
-        ay += h * r0y
-        az += h * r0z
+        ax += h * p0x[k]
+        ay += h * p0y[k]
+        az += h * p0z[k]
     if steep:
         ax, ay, az = _ring_potential_log1p(x, y, z, seg, s, e, delta2)
     return vx, vy, vz, ax, ay, az
@@ -558,20 +592,14 @@ def _ring_potential_log1p(x, y, z, seg, s, e, delta2):
     log1p_lanes, in SIMD lanes. Where some segment's w reaches CLOSE_W (the point is near it, where
     the subtraction loses digits) it is summed again on one lane, every w by _asinh_sum_expm1 and
     every log1p by math.log1p."""
-    pax, pay, paz, pbx, pby, pbz, p0x, p0y, p0z, _, plen, pinv = _ring_rows(seg, s, e)
+    rows = _ring_rows(seg, s, e)
+    p0x, p0y, p0z, plen, pinv = rows[6], rows[7], rows[8], rows[10], rows[11]
     ax = 0.0
     ay = 0.0
     az = 0.0
     close = 0
     for k in range(e - s):
-        r1x = x - pax[k]
-        r1y = y - pay[k]
-        r1z = z - paz[k]
-        r2x = x - pbx[k]
-        r2y = y - pby[k]
-        r2z = z - pbz[k]
-        big_r1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z + delta2)
-        big_r2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z + delta2)
+        big_r1, big_r2, _, _, _ = _segment_terms(rows, k, x, y, z, delta2)
         w = 2.0 * plen[k] / (big_r1 + big_r2 - plen[k])  # 0 for a zero-length segment
         far = w < CLOSE_W
         close += 0 if far else 1
@@ -659,7 +687,7 @@ def field_at(x, y, z, wind, origin, inv_cell, dims, cell_start, cell_rings, segm
         bx = by = bz = 0.0  # the vector the offset is crossed with
         if s > 0.0:  # the ring's closed form and its potential
             ex, ey, ez, ax, ay, az = ring_velocity_potential(x, y, z, segments, ring_start[r], ring_start[r + 1],
-                                                              ring_data[r, 4])
+                                                              ring_data[r, 4], d2 >= ring_data[r, 14])
             w, h = t * s, t * g_s + g_t * s
             vx += w * ex
             vy += w * ey

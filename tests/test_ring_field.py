@@ -191,6 +191,49 @@ def test_atanh_series_is_atanh_over_its_range():
     assert np.max(np.abs(got - want) / np.spacing(want)) <= 4.0
 
 
+@numba.njit
+def _atanh_series_short_many(x, out):
+    for i in range(x.shape[0]):
+        out[i] = ring_field.atanh_series_short(x[i])
+
+
+def test_short_atanh_series_is_atanh_over_its_range():
+    z = np.concatenate([np.linspace(0.0, ring_field.ATANH_SHORT_BELOW, 100_001), 10.0 ** np.linspace(-150, -1, 1000)])
+    got = np.empty_like(z)
+    _atanh_series_short_many(z * z, got)
+    want = np.arctanh(z) / np.where(z > 0.0, z, 1.0)
+    want[z == 0.0] = 1.0
+    # 12 terms leave under 0.2^24 / 25 of the sum on [0, 0.2], far below an ulp; the rest is rounding,
+    # as the full series' test
+    assert np.max(np.abs(got - want) / np.spacing(want)) <= 4.0
+
+
+def test_the_short_series_is_taken_only_where_every_segment_is_within_its_bound():
+    # the bench's ring (32 nodes, delta = 0.2 R, cutoff 4 sizes): its whole shell is past the short
+    # series' radius; chimney-3d's (12 nodes, delta = R / 2, cutoff 2: the shell begins on its nodes)
+    # has none of its shell there
+    radius = 0.2
+    for m, core, cutoff, whole in ((32, 0.2, 4.0, True), (12, 0.5, 2.0, False)):
+        nodes, start, gamma, delta, reach = one_ring(m=m, radius=radius, delta=core * radius, reach=cutoff * radius)
+        field = build_ring_field(nodes, start, gamma, delta, reach, WIND)
+        pts = shell_points(nodes, start, reach, np.random.default_rng(17), per_ring=400)
+        centre_d2 = np.sum((pts - field.ring_data[0, :3]) ** 2, axis=1)
+        short = centre_d2 >= field.ring_data[0, 14]
+        in_shell = (centre_d2 > 0.25 * reach[0] ** 2) & (centre_d2 < reach[0] ** 2)
+        assert np.all(short[in_shell]) if whole else not np.any(short[in_shell])
+        sums = (np.linalg.norm(pts[:, None] - nodes[None], axis=2) ** 2 + delta[0] ** 2) ** 0.5
+        lengths = np.linalg.norm(np.roll(nodes, -1, axis=0) - nodes, axis=1)
+        z = (lengths[None] / (sums + np.roll(sums, -1, axis=1))).max(axis=1)
+        # the radius is a bound from the ring's size: wherever it says short, every z is within it
+        assert np.all(z[short] <= ring_field.ATANH_SHORT_BELOW)
+        if whole:
+            _, pot = segment_terms_reference(pts[short], nodes, np.roll(nodes, -1, axis=0), delta[0] ** 2)
+            got = np.array([ring_field.ring_velocity_potential(*p, field.segments, 0, m, delta[0] ** 2, True)[3:]
+                            for p in pts[short]])
+            # as the kernel test below: each term to a few ulps, relative to the terms' sizes
+            assert np.max(np.abs(got - pot.sum(axis=1)) / np.abs(pot).sum(axis=1)) <= 1e-15
+
+
 def test_shell_kernel_potential_equals_the_reference_terms():
     # the potential the taper uses (the kernel's log1p in SIMD lanes, compiled inside the kernel's
     # reassociating loop) against the reference's one asinh per segment
@@ -200,7 +243,7 @@ def test_shell_kernel_potential_equals_the_reference_terms():
     table = build_ring_field(nodes, start, gamma, delta, reach, WIND).segments
     _, pot = segment_terms_reference(pts, nodes, np.roll(nodes, -1, axis=0), delta[0] ** 2)
     want = pot.sum(axis=1)
-    got = np.array([ring_field.ring_velocity_potential(*p, table, 0, len(nodes), delta[0] ** 2)[3:] for p in pts])
+    got = np.array([ring_field.ring_velocity_potential(*p, table, 0, len(nodes), delta[0] ** 2, False)[3:] for p in pts])
     # each term to a few ulps; the sum's round-off is relative to the terms' sizes, not to the sum
     # (they cancel to the ring's dipole)
     assert np.max(np.abs(got - want) / np.abs(pot).sum(axis=1)) <= 1e-15
@@ -227,7 +270,7 @@ def test_shell_potential_by_series_and_past_it():
     assert np.sum(z > ring_field.ATANH_BELOW) > 20
     table = build_ring_field(nodes, start, gamma, delta, reach, WIND).segments
     _, pot = segment_terms_reference(pts, nodes, b, delta[0] ** 2)
-    got = np.array([ring_field.ring_velocity_potential(*p, table, 0, m, delta[0] ** 2)[3:] for p in pts])
+    got = np.array([ring_field.ring_velocity_potential(*p, table, 0, m, delta[0] ** 2, False)[3:] for p in pts])
     # as the kernel test: each term to a few ulps, relative to the terms' sizes
     assert np.max(np.abs(got - pot.sum(axis=1)) / np.abs(pot).sum(axis=1)) <= 1e-15
 

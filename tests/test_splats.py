@@ -232,11 +232,17 @@ def test_the_3d_nodes_are_made_once_and_refilled_at_a_fixed_size():
         assert np.all(alpha[k:] == 0) and np.any(alpha[:k] > 0)
         segs = nodes.nodes["eddies"].points
         assert segs.shape == (24 + 16 + SPOKES, 2, 3)
+        # what the stream paces its frames by: every array this frame sent, 32 bytes a splat of each
+        # fixed-size buffer, and the rings' segments and colours
+        sent = 32 * (smoke_budget + fire_budget) + segs.nbytes + nodes.nodes["eddies"].colors.nbytes
+        assert nodes.frame_bytes == sent
         assert np.all(nodes.nodes["eddies"].colors[:24] == EDDY_CW)  # against the scene's ring axis: blue
         # a layer hidden: its node hidden, nothing refilled
         display.fire = False
         nodes.show(make_frame(sim, gen=1, serial=0, obstacles=(), clock=StepClock(), now=time.perf_counter()), info)
         assert not nodes.nodes["fire"].visible and nodes.nodes["smoke"].visible
+        rings = nodes.nodes["eddies"].points.nbytes + nodes.nodes["eddies"].colors.nbytes
+        assert nodes.frame_bytes == nodes.nodes["smoke"].buffer.nbytes + rings  # a hidden layer sends nothing
     finally:
         server.stop()
 

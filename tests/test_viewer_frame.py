@@ -1,12 +1,21 @@
 """The frame (app/viewer/frame.py): what is copied out of a simulation, its statistics and the
 charts' measures."""
 
+import threading
 import time
 
 import numpy as np
 import pytest
 
-from flowsim_app.viewer.frame import StepClock, density_spread, make_frame, mean_kinetic_energy
+from flowsim_app.viewer.frame import (
+    STREAM_BYTE_RATE,
+    BytePace,
+    FrameStream,
+    StepClock,
+    density_spread,
+    make_frame,
+    mean_kinetic_energy,
+)
 from flowsim_core import Simulation, fire_colours, load_scene
 
 
@@ -79,3 +88,41 @@ def test_a_3d_smoke_frame_carries_its_density_slice_only_when_asked():
     # opaque from the slice's scale up, and more so as the density grows
     order = np.argsort(image[row, col], kind="stable")
     assert np.all(np.diff(alpha[order]) >= 0) and alpha.max() == pytest.approx(0.9) and alpha.min() > 0
+
+
+def test_the_stream_paces_its_frames_by_the_bytes_all_browsers_get():
+    # 3D smoke's 20,000 splats, 32 bytes each: one browser is not held back at 30 frames/s, thirty
+    # share STREAM_BYTE_RATE (256 MB/s) at 13 frames/s each, over the 10 a second #18 asks of them
+    frame = 20_000 * 32
+    pace = BytePace()
+    pace.shown(100.0, frame, 1)
+    assert pace.wait(100.0) == pytest.approx(frame / STREAM_BYTE_RATE) and pace.wait(100.0) < 1 / 30
+    pace.shown(100.0, frame, 30)
+    assert 1.0 / pace.wait(100.0) == pytest.approx(STREAM_BYTE_RATE / (30 * frame)) and 1.0 / pace.wait(100.0) > 10
+    assert pace.wait(100.05) == pytest.approx(0.075 - 0.05) and pace.wait(100.1) == 0.0
+    pace.shown(200.0, 0, 0)  # a frame that sent nothing holds nothing back
+    assert pace.wait(200.0) == 0.0
+
+
+def test_a_held_stream_shows_the_latest_frame_once_the_pace_allows():
+    stop, shown = threading.Event(), []
+    stream = FrameStream(stop, threading.Event(), log=lambda m: None)
+    hold = 0.3  # s after each frame: 75 MB to one browser at 250 MB/s
+    pace = BytePace(rate=250e6)
+    t = threading.Thread(target=stream.run, args=(lambda f, now: shown.append((f, now)) or True, lambda *a: None,
+                                                   lambda: (int(hold * 250e6), 1), pace), daemon=True)
+    t.start()
+    try:
+        stream.publish("first")
+        deadline = time.monotonic() + 10
+        while not shown and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for name in ("stale", "staler", "latest"):  # published while the stream is held
+            stream.publish(name)
+        while len(shown) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        stop.set()
+        t.join(5)
+    assert [f for f, _ in shown] == ["first", "latest"]  # the superseded frames were dropped, not queued
+    assert shown[1][1] - shown[0][1] >= hold

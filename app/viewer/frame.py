@@ -7,7 +7,8 @@
     measures.
   * `FrameStream` is the slot between the threads (the latest frame only: a slow browser skips
     frames, it never queues them) and the stream thread's loop, which shows each new frame and
-    refreshes the live panel.
+    refreshes the live panel. Each frame goes to every browser, so the loop spaces them by what
+    the last one sent (`BytePace`): all browsers together get at most STREAM_BYTE_RATE.
 """
 
 from __future__ import annotations
@@ -30,6 +31,29 @@ PANEL_EVERY = 0.25  # s between refreshes of the live panel
 MEASURE_EVERY = 0.5  # s between samples of the charts' measures
 RATE_EVERY = 1.0  # s over which steps per second and the real-time factor are counted
 LEDGER = ("emitted", "present", "dissipated", "removed", "left_domain")  # the smoke ledger's entries
+# Bytes a second the frames send to all browsers together (the surfaces have their own cap,
+# surface.BYTE_RATE). 3D smoke's 20,000 splats are 0.64 MB a frame: one browser still gets 30
+# frames/s, thirty get 13 each. Uncapped, thirty took 0.55 GB/s on loopback and a third of
+# flame-3d's speed; a splat budget at its top (100,000) would be five times that.
+STREAM_BYTE_RATE = 256e6
+
+
+class BytePace:
+    """When the stream may show its next frame: a frame of `nbytes` sent to `streams` websockets
+    at `now` holds the next one back until nbytes x streams / `rate` seconds later. Frames
+    published meanwhile supersede one another, so a held stream drops stale frames and never
+    blocks the simulation."""
+
+    def __init__(self, rate: float = STREAM_BYTE_RATE):
+        self.rate = float(rate)
+        self.next_at = -math.inf
+
+    def shown(self, now: float, nbytes: int, streams: int) -> None:
+        self.next_at = now + max(int(nbytes), 0) * max(int(streams), 1) / self.rate
+
+    def wait(self, now: float) -> float:
+        """Seconds until the next frame may be shown (0: now)."""
+        return max(0.0, self.next_at - now)
 
 
 class StepClock:
@@ -213,20 +237,28 @@ class FrameStream:
         """The last frame published (shown or not yet)."""
         return self._frame
 
-    def run(self, show: Callable[[Frame, float], bool], panel: Callable[[dict, float], None]) -> None:
+    def run(self, show: Callable[[Frame, float], bool], panel: Callable[[dict, float], None],
+            sent: Callable[[], tuple[int, int]] = lambda: (0, 1), pace: BytePace | None = None) -> None:
         """The stream thread: `show(frame, now)` each new frame (False: not shown, an older
-        session's), and `panel(stats, frames per second)` every PANEL_EVERY seconds."""
+        session's), and `panel(stats, frames per second)` every PANEL_EVERY seconds. `sent()`:
+        (bytes the frame just shown sent, websockets it went to), which `pace` spaces the frames by."""
+        pace = pace or BytePace()
         last_panel = 0.0
         while not self._stop.is_set():
             got = self._new.wait(PANEL_EVERY)
+            hold = pace.wait(time.perf_counter()) if got else 0.0
+            if hold > 0.0:
+                self._stop.wait(min(hold, PANEL_EVERY))  # the frames published meanwhile supersede this one
+                continue  # _new stays set: the latest frame is shown once the pace allows
             if self._stop.is_set():
                 break
             try:
                 if got:
                     self._new.clear()
                     frame = self._frame
-                    if frame is not None:
-                        self._show(frame, show)
+                    start = time.perf_counter()
+                    if frame is not None and self._show(frame, show):
+                        pace.shown(start, *sent())
                 now = time.perf_counter()
                 if now - last_panel >= PANEL_EVERY and self._frame is not None:
                     last_panel = now
@@ -235,10 +267,10 @@ class FrameStream:
                 self._log("stream thread error:\n" + traceback.format_exc())
                 time.sleep(0.2)
 
-    def _show(self, frame: Frame, show: Callable[[Frame, float], bool]) -> None:
+    def _show(self, frame: Frame, show: Callable[[Frame, float], bool]) -> bool:
         now = time.perf_counter()
         if not show(frame, now):
-            return
+            return False
         self.frames_shown += 1
         self._times.append(now)
         if len(self._times) > 120:
@@ -246,6 +278,7 @@ class FrameStream:
         if self.first_frame_at is None:
             self.first_frame_at = now
             self._ready.set()
+        return True
 
     def rate(self) -> float:
         """Frames shown per second over the last second."""

@@ -10,7 +10,9 @@ then only updated, inside `server.atomic()` so a browser gets a frame whole.
   /flow/fire         the fire particles, in the core's palette (point cloud); 3D: their splats
   /obstacles/<uid>   each obstacle's mesh, at its pose
 
-The viewer benchmark counts a message that updates a node under /flow/ as a frame.
+The viewer benchmark counts a message that updates a node under /flow/ as a frame. `frame_bytes`
+counts the arrays a frame sent (the surface's apart: it has its own cap), which the stream paces
+its frames by (frame.STREAM_BYTE_RATE).
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ class SceneNodes:
         self.canvas: dr.TrailCanvas | None = None
         self.trail_state = None  # (serial, step) of the frame the trails were last drawn at
         self.trail_frames = 0  # frames shown since
+        self.frame_bytes = 0  # the arrays the last frame sent, bytes
         self.panel = LivePanel(server, note)
 
     # scene (re)build
@@ -91,6 +94,7 @@ class SceneNodes:
             self.build(info)
         d = self.display
         scene = self.server.scene
+        self.frame_bytes = 0
         with self.server.atomic():
             self._water(frame, info, d, scene)
             self._eddies(frame, info, d, scene)
@@ -104,6 +108,9 @@ class SceneNodes:
         self.server.flush()
         if frame.measures is not None:
             self.panel.record(frame.measures)
+
+    def _sending(self, *arrays) -> None:
+        self.frame_bytes += sum(int(np.asarray(a).nbytes) for a in arrays)
 
     def _water(self, frame: Frame, info: SceneInfo, d: DisplaySettings, scene) -> None:
         if frame.water_pos is None:
@@ -124,6 +131,8 @@ class SceneNodes:
         else:
             pts = dr.to_float16(pts)  # the cloud's precision, converted here without the GIL
         node = self.nodes.get("water")
+        if not hidden:
+            self._sending(pts, colours)
         if node is None:
             self.nodes["water"] = scene.add_point_cloud(
                 "/flow/water", pts, colours, point_size=size, point_shape="circle",
@@ -207,6 +216,7 @@ class SceneNodes:
             if node is not None:
                 node.visible = False
             return
+        self._sending(segs, cols)
         if node is None:
             self.nodes["eddies"] = scene.add_line_segments("/flow/eddies", segs, cols, thickness=2.0,
                                                            thickness_units="screen")
@@ -245,6 +255,7 @@ class SceneNodes:
         if buf is None or buf.budget != cells:
             buf = self.splat_buffers["slice"] = SplatBuffer(cells)
         data = buf.fill(centres, np.full(len(centres), 0.6 * side, np.float32), SLICE_RGB, alpha)
+        self._sending(data)
         if node is None:
             zeros = np.zeros((cells, 3), np.float32)
             node = self.nodes["slice"] = scene.add_gaussian_splats(
@@ -257,6 +268,7 @@ class SceneNodes:
         """Show an image (row 0 at the top of the domain) in the plane, just below z = 0 by `depth`
         times the domain's smallest extent; made once, then only its pixels change."""
         image = np.ascontiguousarray(image[::-1])  # viser draws an image's row 0 at -y
+        self._sending(image)  # its pixels: more than the JPEG it is sent as
         node = self.nodes.get(name)
         if node is None:
             centre, w, h = dr.plane_pose(info.lower, info.upper, -depth * info.min_extent)
@@ -282,6 +294,7 @@ class SceneNodes:
         if buf is None or buf.budget != size:
             buf = self.splat_buffers[name] = SplatBuffer(size)
         data = buf.fill(s.centres, s.size, rgb, alpha)
+        self._sending(data)
         if node is None:
             zeros = np.zeros((size, 3), np.float32)
             node = self.nodes[name] = scene.add_gaussian_splats(
@@ -304,6 +317,7 @@ class SceneNodes:
         pts = np.zeros((n, 3), np.float32)
         pts[:, :dim] = frame.fire_pos
         pts[:, 2] = 0.003 * info.min_extent if dim == 2 else pts[:, 2]
+        self._sending(pts, frame.fire_colours)
         fire = info.scene.models_params.get("fire")
         size = (0.5 * fire.radius if fire is not None else 0.01 * info.min_extent) * d.point_scale
         if node is None:

@@ -145,7 +145,7 @@ class Viewer:
         self.server.on_client_connect(self._classroom.on_connect)
         self.server.on_client_disconnect(self._classroom.on_disconnect)
         threads = ((self._loop.run, (self.initial_scene, self._initial_seed, self._overrides), "flowsim-sim"),
-                   (self._stream.run, (self._show, self._panel), "flowsim-stream"),
+                   (self._stream.run, (self._show, self._panel, self._frame_sent), "flowsim-stream"),
                    (self._surface.run, (self._stop,), "flowsim-surface"))
         for target, args, name in threads:
             t = threading.Thread(target=target, args=args, name=name, daemon=True)
@@ -289,6 +289,10 @@ class Viewer:
         self._capture.tick(now)
         self._nodes.show(frame, info)
         return True
+
+    def _frame_sent(self) -> tuple[int, int]:
+        """Stream thread: the bytes the frame just shown sent, and the websockets it went to."""
+        return self._nodes.frame_bytes, self.streams()
 
     def _simulation_behind(self) -> bool:
         """Surface thread: whether the simulation plays at under real time (0: not yet measured)."""

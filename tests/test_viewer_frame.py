@@ -92,14 +92,14 @@ def test_a_3d_smoke_frame_carries_its_density_slice_only_when_asked():
 
 def test_the_stream_paces_its_frames_by_the_bytes_all_browsers_get():
     # 3D smoke's 20,000 splats, 32 bytes each: one browser is not held back at 30 frames/s, thirty
-    # share STREAM_BYTE_RATE (256 MB/s) at 13 frames/s each, over the 10 a second #18 asks of them
+    # share STREAM_BYTE_RATE (320 MB/s) at 16 frames/s each, over the 10 a second #18 asks of them
     frame = 20_000 * 32
     pace = BytePace()
     pace.shown(100.0, frame, 1)
     assert pace.wait(100.0) == pytest.approx(frame / STREAM_BYTE_RATE) and pace.wait(100.0) < 1 / 30
     pace.shown(100.0, frame, 30)
     assert 1.0 / pace.wait(100.0) == pytest.approx(STREAM_BYTE_RATE / (30 * frame)) and 1.0 / pace.wait(100.0) > 10
-    assert pace.wait(100.05) == pytest.approx(0.075 - 0.05) and pace.wait(100.1) == 0.0
+    assert pace.wait(100.05) == pytest.approx(30 * frame / STREAM_BYTE_RATE - 0.05) and pace.wait(100.1) == 0.0
     pace.shown(200.0, 0, 0)  # a frame that sent nothing holds nothing back
     assert pace.wait(200.0) == 0.0
 

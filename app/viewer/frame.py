@@ -32,10 +32,11 @@ MEASURE_EVERY = 0.5  # s between samples of the charts' measures
 RATE_EVERY = 1.0  # s over which steps per second and the real-time factor are counted
 LEDGER = ("emitted", "present", "dissipated", "removed", "left_domain")  # the smoke ledger's entries
 # Bytes a second the frames send to all browsers together (the surfaces have their own cap,
-# surface.BYTE_RATE). 3D smoke's 20,000 splats are 0.64 MB a frame: one browser still gets 30
-# frames/s, thirty get 13 each. Uncapped, thirty took 0.55 GB/s on loopback and a third of
-# flame-3d's speed; a splat budget at its top (100,000) would be five times that.
-STREAM_BYTE_RATE = 256e6
+# surface.BYTE_RATE). flame-3d's frames are 0.65-0.77 MB (its 20,000 splats, 0.64 MB, the density
+# slice and the rings): one browser still gets 30 frames/s, thirty get 14-16 each (#18 asks 10).
+# Uncapped, thirty took 0.52 GB/s on loopback and a third of flame-3d's speed; a splat budget at
+# its top (100,000) would be five times that.
+STREAM_BYTE_RATE = 320e6
 
 
 class BytePace:

@@ -533,7 +533,7 @@ def atanh_series_short(x):
 
 
 @numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
-def ring_velocity_potential(x, y, z, seg, s, e, delta2, short):
+def ring_velocity_potential(x, y, z, seg, s, e, delta2):
     """_ring_velocity and the ring's potential per unit Gamma/(4 pi), for a point in its taper shell.
 
     A segment's asinh sum, asinh((L - s0) / rho) + asinh(s0 / rho), is the potential of a straight
@@ -542,10 +542,9 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2, short):
 
         2 / (R1 + R2) sum_k z^2k / (2k + 1) r0:
 
-    one division and a polynomial a segment, in SIMD lanes. `short` (every segment's z within
-    ATANH_SHORT_BELOW, the caller's bound from the ring's size) takes the series' first terms only.
-    Where some segment's z is past ATANH_BELOW (a point within a few lengths of it) the potential is
-    summed again by _ring_potential_log1p."""
+    one division and a polynomial a segment, in SIMD lanes. Where some segment's z is past
+    ATANH_BELOW (a point within a few lengths of it) the potential is summed again by
+    _ring_potential_log1p."""
     rows = _ring_rows(seg, s, e)
     p0x, p0y, p0z, plen = rows[6], rows[7], rows[8], rows[10]
     vx = 0.0
@@ -555,19 +554,6 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2, short):
     ay = 0.0
     az = 0.0
     steep = 0
-    if short:  # the same loop as below, with the short series; no z can be steep
-        for k in range(e - s):
-            big_r1, big_r2, ux, uy, uz = _segment_terms(rows, k, x, y, z, delta2)
-            vx += ux
-            vy += uy
-            vz += uz
-            inv_sum = 1.0 / (big_r1 + big_r2)
-            t = plen[k] * inv_sum
-            h = 2.0 * inv_sum * atanh_series_short(t * t)
-            ax += h * p0x[k]
-            ay += h * p0y[k]
-            az += h * p0z[k]
-        return vx, vy, vz, ax, ay, az
     for k in range(e - s):
         big_r1, big_r2, ux, uy, uz = _segment_terms(rows, k, x, y, z, delta2)
         vx += ux
@@ -582,6 +568,34 @@ def ring_velocity_potential(x, y, z, seg, s, e, delta2, short):
         az += h * p0z[k]
     if steep:
         ax, ay, az = _ring_potential_log1p(x, y, z, seg, s, e, delta2)
+    return vx, vy, vz, ax, ay, az
+
+
+# A function of its own, chosen by the caller: with the choice made inside ring_velocity_potential,
+# the call cost a flame-3d ring's shell point a fifth more on either path (140 against 115 ns)
+@numba.njit(fastmath=_FAST, error_model="numpy", **JIT)
+def ring_velocity_potential_short(x, y, z, seg, s, e, delta2):
+    """ring_velocity_potential where every segment's z is within ATANH_SHORT_BELOW (field_at's bound
+    from the ring's size): the series' first ATANH_SHORT_TERMS terms, and no z can be steep."""
+    rows = _ring_rows(seg, s, e)
+    p0x, p0y, p0z, plen = rows[6], rows[7], rows[8], rows[10]
+    vx = 0.0
+    vy = 0.0
+    vz = 0.0
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    for k in range(e - s):
+        big_r1, big_r2, ux, uy, uz = _segment_terms(rows, k, x, y, z, delta2)
+        vx += ux
+        vy += uy
+        vz += uz
+        inv_sum = 1.0 / (big_r1 + big_r2)
+        t = plen[k] * inv_sum
+        h = 2.0 * inv_sum * atanh_series_short(t * t)
+        ax += h * p0x[k]
+        ay += h * p0y[k]
+        az += h * p0z[k]
     return vx, vy, vz, ax, ay, az
 
 
@@ -686,8 +700,12 @@ def field_at(x, y, z, wind, origin, inv_cell, dims, cell_start, cell_rings, segm
         vx = vy = vz = 0.0
         bx = by = bz = 0.0  # the vector the offset is crossed with
         if s > 0.0:  # the ring's closed form and its potential
-            ex, ey, ez, ax, ay, az = ring_velocity_potential(x, y, z, segments, ring_start[r], ring_start[r + 1],
-                                                              ring_data[r, 4], d2 >= ring_data[r, 14])
+            if d2 >= ring_data[r, 14]:  # every segment's z within the short series' bound
+                ex, ey, ez, ax, ay, az = ring_velocity_potential_short(x, y, z, segments, ring_start[r],
+                                                                        ring_start[r + 1], ring_data[r, 4])
+            else:
+                ex, ey, ez, ax, ay, az = ring_velocity_potential(x, y, z, segments, ring_start[r], ring_start[r + 1],
+                                                                  ring_data[r, 4])
             w, h = t * s, t * g_s + g_t * s
             vx += w * ex
             vy += w * ey

@@ -228,7 +228,7 @@ def test_the_short_series_is_taken_only_where_every_segment_is_within_its_bound(
         assert np.all(z[short] <= ring_field.ATANH_SHORT_BELOW)
         if whole:
             _, pot = segment_terms_reference(pts[short], nodes, np.roll(nodes, -1, axis=0), delta[0] ** 2)
-            got = np.array([ring_field.ring_velocity_potential(*p, field.segments, 0, m, delta[0] ** 2, True)[3:]
+            got = np.array([ring_field.ring_velocity_potential_short(*p, field.segments, 0, m, delta[0] ** 2)[3:]
                             for p in pts[short]])
             # as the kernel test below: each term to a few ulps, relative to the terms' sizes
             assert np.max(np.abs(got - pot.sum(axis=1)) / np.abs(pot).sum(axis=1)) <= 1e-15
@@ -243,7 +243,7 @@ def test_shell_kernel_potential_equals_the_reference_terms():
     table = build_ring_field(nodes, start, gamma, delta, reach, WIND).segments
     _, pot = segment_terms_reference(pts, nodes, np.roll(nodes, -1, axis=0), delta[0] ** 2)
     want = pot.sum(axis=1)
-    got = np.array([ring_field.ring_velocity_potential(*p, table, 0, len(nodes), delta[0] ** 2, False)[3:] for p in pts])
+    got = np.array([ring_field.ring_velocity_potential(*p, table, 0, len(nodes), delta[0] ** 2)[3:] for p in pts])
     # each term to a few ulps; the sum's round-off is relative to the terms' sizes, not to the sum
     # (they cancel to the ring's dipole)
     assert np.max(np.abs(got - want) / np.abs(pot).sum(axis=1)) <= 1e-15
@@ -270,7 +270,7 @@ def test_shell_potential_by_series_and_past_it():
     assert np.sum(z > ring_field.ATANH_BELOW) > 20
     table = build_ring_field(nodes, start, gamma, delta, reach, WIND).segments
     _, pot = segment_terms_reference(pts, nodes, b, delta[0] ** 2)
-    got = np.array([ring_field.ring_velocity_potential(*p, table, 0, m, delta[0] ** 2, False)[3:] for p in pts])
+    got = np.array([ring_field.ring_velocity_potential(*p, table, 0, m, delta[0] ** 2)[3:] for p in pts])
     # as the kernel test: each term to a few ulps, relative to the terms' sizes
     assert np.max(np.abs(got - pot.sum(axis=1)) / np.abs(pot).sum(axis=1)) <= 1e-15
 

@@ -12,6 +12,10 @@ far model reaches (round-off), and at the others (the far model's own change: th
 none, it sums every segment out to reach). The
 headline is the median over the alternations of new/old within each: ratios are worth what the
 machine's load lets them be (ns per segment, printed beside them, are not a claim at all).
+
+Then the shell's short series alone: the same kernel with each ring's short-series radius as built
+against beyond every point (so every shell point sums the full series), alternated, on the bench's
+layout, the one ring's shell, and a fat ring as flame-3d's (12 nodes, core R/2, reach 3 R).
 """
 
 from __future__ import annotations
@@ -211,6 +215,42 @@ def compare(name: str, field, pts, runs: int) -> None:
           f" model's reach: {diff[1]:.1e})")
 
 
+def compare_short(name: str, field, pts, runs: int) -> None:
+    """The kernel with the short series where each ring's radius allows it, against the full series
+    at every shell point (ring_data's short radius set past every point), alternated."""
+    full = dict(zip(("wind", "origin", "inv_cell", "dims", "cell_start", "cell_rings", "segments", "ring_start",
+                     "ring_data"), field.kernel_args()))
+    full["ring_data"] = full["ring_data"].copy()
+    full["ring_data"][:, 14] = np.inf
+    short_args, full_args = field.kernel_args(), tuple(full.values())
+    out_short, out_full = np.empty_like(pts), np.empty_like(pts)
+    t_short, t_full = [], []
+    for k in range(runs):
+        pair = [(t_short, short_args, out_short), (t_full, full_args, out_full)]
+        for times, args, out in (pair if k % 2 == 0 else pair[::-1]):
+            times.append(timed(field_velocity_serial, pts, args, out))
+    data = field.ring_data
+    d2 = np.sum((pts[:, None, :] - data[None, :, :3]) ** 2, axis=2)
+    taken = np.any((d2 >= data[None, :, 14]) & (d2 > data[None, :, 5]) & (d2 < data[None, :, 6]), axis=1)
+    scale = max(float(np.max(np.linalg.norm(out_full - field.wind, axis=1))), 1e-300)
+    ratio = float(np.median(np.array(t_short) / np.array(t_full)))
+    print(f"{name:6s} short/full series {ratio:5.3f} ({taken.mean():.0%} of the points take the short series"
+          f" of some ring)  max |short - full| / max|u| {float(np.max(np.abs(out_short - out_full))) / scale:.1e}")
+
+
+def fat_ring_case(n_points: int, seed: int = 2):
+    """A ring as flame-3d's (12 nodes, core R/2, reach 3 R), points in its taper shell, uniform in volume."""
+    radius, m = 0.08, 12
+    nodes = ring_nodes((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), radius, m)
+    reach = 3.0 * radius
+    field = build_ring_field(nodes, [0, m], [0.02], [0.5 * radius], [reach], np.zeros(3))
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n_points, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    rad = reach * (0.5**3 + rng.random(n_points) * (1.0 - 0.5**3)) ** (1.0 / 3.0)
+    return field, cell_sorted(rad[:, None] * d, field)
+
+
 def far_model_reaches(field, pts) -> tuple[np.ndarray, int]:
     """((N,) bool: a ring's far model (beyond FAR_BLEND sizes, within its reach) touches the point;
     the segments the old kernel reads: every segment of every ring within reach)."""
@@ -228,6 +268,9 @@ def main(argv=None) -> None:
     compare("bench", *bench_case(args.points), args.runs)
     compare("inner", *one_ring_case(20_000, 0.0, 0.5), args.runs)
     compare("shell", *one_ring_case(20_000, 0.5, 1.0), args.runs)
+    compare_short("bench", *bench_case(args.points), args.runs)
+    compare_short("shell", *one_ring_case(20_000, 0.5, 1.0), args.runs)
+    compare_short("fat", *fat_ring_case(20_000), args.runs)
 
 
 if __name__ == "__main__":

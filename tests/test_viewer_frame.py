@@ -107,7 +107,7 @@ def test_the_stream_paces_its_frames_by_the_bytes_all_browsers_get():
 def test_a_held_stream_shows_the_latest_frame_once_the_pace_allows():
     stop, shown = threading.Event(), []
     stream = FrameStream(stop, threading.Event(), log=lambda m: None)
-    hold = 0.3  # s after each frame: 75 MB to one browser at 250 MB/s
+    hold = 2.0  # s after each frame (500 MB to one browser at 250 MB/s): longer than any stall of this thread
     pace = BytePace(rate=250e6)
     t = threading.Thread(target=stream.run, args=(lambda f, now: shown.append((f, now)) or True, lambda *a: None,
                                                    lambda: (int(hold * 250e6), 1), pace), daemon=True)

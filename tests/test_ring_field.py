@@ -180,31 +180,24 @@ def _atanh_series_many(x, out):
         out[i] = ring_field.atanh_series(x[i])
 
 
-def test_atanh_series_is_atanh_over_its_range():
-    z = np.concatenate([np.linspace(0.0, ring_field.ATANH_BELOW, 200_001), 10.0 ** np.linspace(-150, -1, 1000)])
-    got = np.empty_like(z)
-    _atanh_series_many(z * z, got)
-    want = np.arctanh(z) / np.where(z > 0.0, z, 1.0)
-    want[z == 0.0] = 1.0
-    # the series' truncation is under 2^-53 of the sum on [0, 0.5]; Estrin's tree of positive terms and
-    # numpy's atanh and division round by a few ulps between them (measured: 3)
-    assert np.max(np.abs(got - want) / np.spacing(want)) <= 4.0
-
-
 @numba.njit
 def _atanh_series_short_many(x, out):
     for i in range(x.shape[0]):
         out[i] = ring_field.atanh_series_short(x[i])
 
 
-def test_short_atanh_series_is_atanh_over_its_range():
-    z = np.concatenate([np.linspace(0.0, ring_field.ATANH_SHORT_BELOW, 100_001), 10.0 ** np.linspace(-150, -1, 1000)])
+# the full series' truncation is under 2^-53 of the sum on [0, 0.5], the short one's (12 terms) under
+# 0.2^24 / 25 on [0, 0.2], far below an ulp; Estrin's tree of positive terms and numpy's atanh and
+# division round by a few ulps between them (measured: 3)
+@pytest.mark.parametrize("series, below, samples", [(_atanh_series_many, ring_field.ATANH_BELOW, 200_001),
+                                                    (_atanh_series_short_many, ring_field.ATANH_SHORT_BELOW, 100_001)],
+                         ids=["full", "short"])
+def test_atanh_series_is_atanh_over_its_range(series, below, samples):
+    z = np.concatenate([np.linspace(0.0, below, samples), 10.0 ** np.linspace(-150, -1, 1000)])
     got = np.empty_like(z)
-    _atanh_series_short_many(z * z, got)
+    series(z * z, got)
     want = np.arctanh(z) / np.where(z > 0.0, z, 1.0)
     want[z == 0.0] = 1.0
-    # 12 terms leave under 0.2^24 / 25 of the sum on [0, 0.2], far below an ulp; the rest is rounding,
-    # as the full series' test
     assert np.max(np.abs(got - want) / np.spacing(want)) <= 4.0
 
 

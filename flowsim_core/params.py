@@ -18,6 +18,7 @@ MAX_COORDINATE = 1e6  # m: |any position a scene sets| (1000 km)
 MAX_SPEED = 1e4  # m/s: |any velocity a scene sets| (10 km/s, 30 times the speed of sound in air)
 MAX_ACCELERATION = 1e3  # m/s^2: |gravity| (100 g)
 MAX_ANGULAR_SPEED = 1e4  # rad/s: |omega| of an eddy (1600 turns a second)
+INTEGRATORS = ("extrapolated", "midpoint")  # the second-order steps through an eddy field (MODEL.md §2.3)
 MIN_DT = 1e-6  # s: the shortest time step or clock (below it a run of any length covers no time)
 MAX_AMOUNT = 1e12  # smoke: an amount or a particle's density (their ratio counts particles)
 

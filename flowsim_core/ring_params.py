@@ -14,6 +14,7 @@ import numpy as np
 
 from .params import (
     BOX_CORNER_SPECS,
+    INTEGRATORS,
     MAX_COORDINATE,
     MAX_SPEED,
     MIN_DT,
@@ -65,6 +66,9 @@ RING_SPECS = {
     "max_nodes": Spec("int", "nodes", "capacity: most nodes alive at once (splits pause at it)",
                       default=8192, lo=MIN_NODES, hi=MAX_NODES),
     "skin": Spec("float", "m", "distance nodes keep from walls and obstacles", default=1e-3, lo=0.0, hi=1.0),
+    "integrator": Spec("str", "", "the nodes' own step: midpoint (RK2: the nodes' velocity evaluated twice a "
+                       "clock) or extrapolated (the midpoint predicted from each node's last velocity: once)",
+                       default="midpoint", choices=INTEGRATORS),
     "spawn": Spec("tables", "", "[[...eddies.spawn]] boxes (lower, upper) where ring centres are born; none = the "
                   "whole domain", default=()),
     "fixed": Spec("tables", "", "[[...eddies.fixed]] rings fixed in place (centre, normal, radius, circulation, "
@@ -135,6 +139,7 @@ class RingParams:
     max_rings: int = 64
     max_nodes: int = 8192
     skin: float = 1e-3
+    integrator: str = "midpoint"
     spawn: tuple[SpawnBox3, ...] = ()
     fixed: tuple[GivenRing, ...] = ()
 
@@ -207,6 +212,8 @@ class RingState:
     strength:   (R,) float64, in [0, 1], multiplies gamma (growth then decay)
     fixed:      (R,) bool, fixed in place (never moves, decays nor dies)
     ids:        (R,) int64, unique, in order of birth
+    velocity:   (M, 3) float64, each node's velocity over its last step (m/s), NaN rows for the nodes
+                of rings born or resampled since; None before the first step (rings._move)
     births, removed, dropped: rings born so far; removed (weak, or left the domain); births refused
     split_refused: splits the node budget refused
     """
@@ -229,6 +236,7 @@ class RingState:
     dropped: int = 0
     split_refused: int = 0
     time: float = 0.0
+    velocity: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -248,4 +256,5 @@ class RingState:
 
     def copy(self) -> RingState:
         return replace(self, nodes=self.nodes.copy(), ring_start=self.ring_start.copy(),
+                       velocity=None if self.velocity is None else self.velocity.copy(),
                        **{k: getattr(self, k).copy() for k in self.ROWS})

@@ -5,10 +5,14 @@ layout of their state, `ring_params.py`.
 Life of a ring, each clock (`step_rings`, phases in this order, as for the 2D eddies):
   move     every node of a free ring moves with the wind and the whole field, the ring's own
            included, so a ring travels at its self-induced speed and rings deform and stretch one
-           another; second order (the midpoint rule with the field REBUILT at the midpoint's
-           nodes: a frozen field would be sampled ahead of a travelling ring). Nodes bounce
-           elastically off the walls and obstacles; a ring with more than half its nodes beyond an
-           open face has left the domain (removed)
+           another; second order, by the velocity at the midpoint's nodes with the field REBUILT
+           there (a frozen field would be sampled ahead of a travelling ring). `integrator`: the
+           midpoint predicted from each node's velocity now (midpoint, RK2, the default: the
+           nodes' velocity evaluated twice a clock) or from its last velocity (extrapolated: once,
+           as the smoke's default step; a ring born or resampled since the last clock has no last
+           velocity and takes the midpoint rule's). Nodes bounce elastically off the walls and
+           obstacles; a ring with more than half its nodes beyond an open face has left the domain
+           (removed)
   resample segments longer than split_above * delta are split, shorter than merge_below * delta
            merged (MODEL.md §5.2: spacing far below delta blows a ring up), with a cubic midpoint
            through the four nodes about the segment (a chord's midpoint would shrink the ring)
@@ -119,9 +123,19 @@ def node_velocity(state: RingState, fld: RingField) -> np.ndarray:
     it back, kappa b from the circle through the node and its two neighbours, brings a polygon ring's
     speed to the thin-ring formula at a node spacing of about 2 delta, where the bare polygon is 15 %
     slow (MODEL.md §5.2; tests/test_rings.py)."""
-    u = fld.velocity(state.nodes)
-    if state.count:
-        _add_arc_correction(state.nodes, state.ring_start, state.delta, state.gamma * state.strength, u)
+    return _velocity_of_rings(state, fld, np.ones(state.count, dtype=np.bool_))
+
+
+def _velocity_of_rings(state: RingState, fld: RingField, rings: np.ndarray) -> np.ndarray:
+    """node_velocity of the nodes of the rings picked by `rings` (R,) bool, in their order."""
+    if rings.all():
+        nodes, start = state.nodes, state.ring_start
+    else:
+        nodes = state.nodes[np.repeat(rings, state.sizes())]
+        start = np.concatenate([[0], np.cumsum(state.sizes()[rings])]).astype(np.int64)
+    u = fld.velocity(nodes)
+    if rings.any():
+        _add_arc_correction(nodes, start, state.delta[rings], (state.gamma * state.strength)[rings], u)
     return u
 
 
@@ -183,28 +197,44 @@ def _due_rings(nodes, ring_start, delta, fixed, merge_below, split_above, due):
 
 
 def _move(state: RingState, params: RingParams, dt: float, domain: Domain, obstacles, fld) -> None:
-    """Free rings' nodes by the midpoint rule through the field rebuilt at the midpoint, then collide."""
+    """Free rings' nodes by the velocity at the midpoint, through the field rebuilt there, then
+    collide; each node's velocity is kept for the next clock's prediction (module docstring)."""
     free_node = ~np.repeat(state.fixed, state.sizes())
     if not free_node.any():
         return
-    if fld is None:
-        fld = build_field(state, params)
     x0 = state.nodes
-    u0 = node_velocity(state, fld)
     mid = state.copy()
-    mid.nodes = np.where(free_node[:, None], x0 + 0.5 * dt * u0, x0)
+    mid.nodes = np.where(free_node[:, None], x0 + 0.5 * dt * _predicting_velocity(state, params, fld), x0)
     v = node_velocity(mid, build_field(mid, params))
     x_old = np.ascontiguousarray(x0[free_node])
     x_new = x_old + dt * v[free_node]
     v_free = np.ascontiguousarray(v[free_node])
     left, _ = collide(domain, obstacles, x_old, x_new, v_free, params.skin, 1.0)  # elastic
     state.nodes[free_node] = x_new
+    v[free_node] = v_free  # as reflected: the velocity it leaves with
+    state.velocity = v
     if left.any():
         out = np.zeros(state.node_count, dtype=np.bool_)
         out[np.flatnonzero(free_node)[left]] = True
         gone = np.add.reduceat(out.astype(np.int64), state.ring_start[:-1]) * 2 > state.sizes()
         if gone.any():
             _drop(state, gone)
+
+
+def _predicting_velocity(state: RingState, params: RingParams, fld) -> np.ndarray:
+    """(M, 3): the velocity that predicts each node's midpoint: its last velocity (extrapolated),
+    else its velocity now in the clock's field `fld` (midpoint, or a ring with no last velocity)."""
+    last = state.velocity if params.integrator == "extrapolated" else None
+    fresh = np.ones(state.count, dtype=np.bool_) if last is None else np.isnan(last[state.ring_start[:-1], 0])
+    fresh &= ~state.fixed  # born or resampled since (a fixed ring's nodes never move)
+    if last is not None and not fresh.any():
+        return last
+    fld = build_field(state, params) if fld is None else fld
+    if last is None:
+        return node_velocity(state, fld)
+    u = last.copy()
+    u[np.repeat(fresh, state.sizes())] = _velocity_of_rings(state, fld, fresh)
+    return u
 
 
 def _resample(state: RingState, params: RingParams) -> None:
@@ -217,7 +247,7 @@ def _resample(state: RingState, params: RingParams) -> None:
     if not due.any():
         return
     rings = []
-    changed = False
+    changed = np.zeros(state.count, dtype=np.bool_)
     budget = params.max_nodes - state.node_count
     for r in range(state.count):
         nodes = state.nodes[state.ring_start[r]:state.ring_start[r + 1]]
@@ -225,12 +255,17 @@ def _resample(state: RingState, params: RingParams) -> None:
             new, refused = _resampled(nodes, state.delta[r], params, budget)
             budget -= len(new) - len(nodes)
             state.split_refused += refused
-            changed = changed or len(new) != len(nodes)
+            changed[r] = len(new) != len(nodes)
             nodes = new
         rings.append(nodes)
-    if changed:
+    if changed.any():
+        sizes = np.array([len(n) for n in rings], dtype=np.int64)
+        if state.velocity is not None:  # a resampled ring's nodes have no last velocity
+            kept = state.velocity[np.repeat(~changed, state.sizes())]
+            state.velocity = np.full((int(sizes.sum()), 3), np.nan)
+            state.velocity[np.repeat(~changed, sizes)] = kept
         state.nodes = np.concatenate(rings)
-        state.ring_start = np.concatenate([[0], np.cumsum([len(n) for n in rings])]).astype(np.int64)
+        state.ring_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
 
 
 def _resampled(nodes: np.ndarray, delta: float, params: RingParams, budget: int) -> tuple[np.ndarray, int]:
@@ -289,6 +324,8 @@ def _drop(state: RingState, gone: np.ndarray) -> None:
     keep_node = ~np.repeat(gone, state.sizes())
     sizes = state.sizes()[~gone]
     state.nodes = state.nodes[keep_node]
+    if state.velocity is not None:
+        state.velocity = state.velocity[keep_node]
     state.ring_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     for name in RingState.ROWS:
         setattr(state, name, getattr(state, name)[~gone])
@@ -298,6 +335,8 @@ def _append(state: RingState, rings: list[np.ndarray], gamma, delta, radius, age
     """Add rings (a list of (m, 3) node arrays) with their rows; ids in order of birth."""
     n = len(rings)
     state.nodes = np.concatenate([state.nodes] + [np.asarray(r, dtype=np.float64) for r in rings])
+    if state.velocity is not None:  # a ring just born has no last velocity
+        state.velocity = np.concatenate([state.velocity, np.full((len(state.nodes) - len(state.velocity), 3), np.nan)])
     state.ring_start = np.concatenate([state.ring_start, state.ring_start[-1] + np.cumsum([len(r) for r in rings])])
     state.ring_start = state.ring_start.astype(np.int64)
     rows = dict(gamma=gamma, delta=delta, radius=radius, age=age, strength=np.ones(n), fixed=fixed,

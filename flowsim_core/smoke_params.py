@@ -9,10 +9,9 @@ from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
 from .eddy_params import EddyParams, eddies_from_table, with_eddy_clock
+from .params import INTEGRATORS as INTEGRATORS
 from .params import MAX_AMOUNT, MAX_COORDINATE, MIN_DT, ParamError, Spec, check_box, split_structured
 from .ring_params import RingParams
-
-INTEGRATORS = ("extrapolated", "midpoint")
 
 SMOKE_SPECS = {
     "reference_dt": Spec("float", "s", "the paper's clock dt0: dissipation is per this clock",

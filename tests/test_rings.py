@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from flowsim_core.domain import Domain
-from flowsim_core.params import ParamError
+from flowsim_core.params import INTEGRATORS, ParamError
 from flowsim_core.ring_field import ring_nodes, thin_ring_speed
 from flowsim_core.ring_params import MIN_NODES, GivenRing, RingParams, RingState, SpawnBox3
 from flowsim_core.rings import (
     _birth,
+    _drop,
     _resampled,
     build_field,
     init_rings,
@@ -42,13 +43,15 @@ def travel(params: RingParams, seconds: float, dt: float = 1.0 / 60.0, domain: D
     return start, state, steps * dt
 
 
+@pytest.mark.parametrize("integrator", INTEGRATORS)
 @pytest.mark.parametrize("r_over_delta, nodes", [(10, 32), (20, 64)])
-def test_a_thin_ring_travels_at_the_formulas_speed(r_over_delta, nodes):
+def test_a_thin_ring_travels_at_the_formulas_speed(r_over_delta, nodes, integrator):
     # U = Gamma/(4 pi R) (ln(8R/delta) - 1) for a Rosenhead-Moore core; direct quadrature puts the
     # formula within 0.17 % of the exact integral at R/delta = 10 (0.04 % at 20). The polygon's nodes
     # (spacing 2 delta here) with their curvature term measure +1.25 % and +0.6 %: 2 % is the
-    # tolerance the model promises from R/delta = 10 at this spacing.
-    start, end, elapsed = travel(lone_ring(core=1.0 / r_over_delta, nodes=nodes), 1.0)
+    # tolerance the model promises from R/delta = 10 at this spacing. A ring travelling uniformly is
+    # followed exactly by either step (its velocity is the same at every clock).
+    start, end, elapsed = travel(lone_ring(core=1.0 / r_over_delta, nodes=nodes, integrator=integrator), 1.0)
     measured, formula = isolated_ring_speed(start, end, elapsed)
     assert formula == pytest.approx(thin_ring_speed(0.05, 0.1, 0.1 / r_over_delta))
     assert measured == pytest.approx(formula, rel=0.02)
@@ -90,6 +93,67 @@ def test_two_coaxial_rings_leapfrog():
     assert leader[0] == 1  # the front ring leads at first
     assert len(passing_radii) >= 2  # the rear one passes, then the other passes back
     assert all(passing_radii)
+
+
+def leapfrog_nodes(integrator: str, dt: float, seconds: float = 1.0) -> np.ndarray:
+    """The nodes of two leapfrogging rings (test_two_coaxial_rings_leapfrog's) after `seconds`,
+    their node count held (no resampling), so that runs at every dt compare node by node."""
+    rings = tuple(GivenRing((0.0, y, 0.0), (0.0, 1.0, 0.0), 0.1, 0.05, 0.1, 32, True) for y in (0.0, 0.06))
+    params = RingParams(fixed=rings, decay=1.0, growth_time=0.0, split_above=1000.0, merge_below=0.0,
+                        integrator=integrator)
+    rng = np.random.default_rng(0)
+    state = init_rings(params, BOX, rng)
+    for _ in range(int(round(seconds / dt))):
+        step_rings(state, params, dt, rng, BOX)
+    return state.nodes
+
+
+@pytest.mark.parametrize("integrator", INTEGRATORS)
+def test_both_ring_steps_are_second_order_where_rings_deform_one_another(integrator):
+    # Two leapfrogging rings shrink, widen and pass through each other: their nodes' paths curve,
+    # unlike a lone ring's. Against a run at dt/8 by the midpoint rule, a second-order step's error
+    # falls by 2^2 = 4 when dt halves; measured 4.5 (midpoint) and 5.0 (extrapolated) at these dt
+    # (the next order's terms), so at least 3 is asked. At the scenes' clock of 1/60 s both stay
+    # within 1 % of R after the second.
+    reference = leapfrog_nodes("midpoint", 1.0 / 480.0)
+    errors = [np.abs(leapfrog_nodes(integrator, dt) - reference).max() for dt in (1.0 / 30.0, 1.0 / 60.0)]
+    assert errors[0] / errors[1] > 3.0
+    assert errors[1] < 0.01 * 0.1
+
+
+def test_the_extrapolated_step_predicts_a_ring_with_no_last_velocity_by_its_velocity_now():
+    rings = tuple(GivenRing((0.0, y, 0.0), (0.0, 1.0, 0.0), 0.1, 0.05, 0.1, 32, True) for y in (0.0, 0.06))
+    params = {k: RingParams(fixed=rings, decay=1.0, growth_time=0.0, integrator=k) for k in INTEGRATORS}
+    dt = 1.0 / 60.0
+    # no ring has a last velocity before the first clock: that clock is the midpoint rule's, to the bit
+    first = {}
+    for name, p in params.items():
+        rng = np.random.default_rng(0)
+        first[name] = init_rings(p, BOX, rng)
+        step_rings(first[name], p, dt, rng, BOX)
+    assert np.array_equal(first["extrapolated"].nodes, first["midpoint"].nodes)
+    state = first["extrapolated"]
+    assert state.velocity.shape == state.nodes.shape and np.isfinite(state.velocity).all()
+    # a ring born since has none: its nodes are predicted by their velocity now, the others' by their last
+    p = params["extrapolated"]
+    _birth(state, p, BOX, np.random.default_rng(1), None, 1, age=0.0)
+    born = np.arange(state.node_count) >= state.ring_start[2]
+    assert np.isnan(state.velocity[born]).all() and np.isfinite(state.velocity[~born]).all()
+    given = state.copy()
+    given.velocity[born] = node_velocity(state, build_field(state, p))[born]
+    for s in (state, given):
+        step_rings(s, p, dt, np.random.default_rng(2), BOX)
+    assert np.array_equal(state.nodes, given.nodes)
+    # a ring removed takes its nodes' velocities with it
+    _drop(state, np.array([False, True, False]))
+    assert np.array_equal(state.velocity, given.velocity[np.repeat([True, False, True], given.sizes())])
+    assert len(state.velocity) == state.node_count
+    # so has a ring resampled since: a 12-gon at 5.2 delta spacing is split as it ends its first clock
+    coarse = lone_ring(nodes=12, integrator="extrapolated")
+    rng = np.random.default_rng(0)
+    state = init_rings(coarse, BOX, rng)
+    step_rings(state, coarse, dt, rng, BOX)
+    assert state.node_count == 24 and state.velocity.shape == (24, 3) and np.isnan(state.velocity).all()
 
 
 def test_resampling_splits_long_segments_on_the_curve_and_merges_short_ones():

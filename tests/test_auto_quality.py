@@ -144,6 +144,18 @@ def test_dam_break_3d_ladder_is_a_front_and_its_costs_scale_as_h_to_the_minus_fo
     assert 0.068 < moved.error < 0.167
 
 
+def test_a_fire_draft_that_releases_half_the_particles_is_predicted_to_cost_half():
+    # flame-3d's draft releases 750 fire particles a second against balanced's 1500 (measured in one
+    # process, balanced costs 1.86x): not charted, its rungs are ordered and predicted by the fire's
+    # rate over dt; accurate is a quarter of the clock, four times the work
+    draft, balanced, accurate = build_ladder("flame-3d")
+    assert balanced.work / draft.work == pytest.approx(2.0)
+    assert accurate.work / balanced.work == pytest.approx(4.0, rel=1e-4)
+    # so auto does not climb from a draft at 1.2x real time to a balanced level it predicts at 0.6x
+    controller = AutoQuality([draft, balanced, accurate], index=0)
+    assert run(controller, lambda t, k: 1.2 if k == 0 else 0.6, 60.0) == []
+
+
 class _Session:
     def __init__(self, scene_name, rung):
         scene, self.auto_quality = aq.scene_for(scene_name, (), aq.AUTO, rung)

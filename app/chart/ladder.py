@@ -15,7 +15,8 @@ The ladder (`build_ladder`), per scene, is built from measured points, never pic
            (validation.refined_overrides: alpha, R, the reach and the budget with h), at the
            share of the bound interpolated (log share against log h) between the method's anchors
            round it, cut to the safe bound; the anchors are rungs too.
-  cost     N / dt (particle-steps per simulated second, N ~ h^-D: so h^-(D+1) under CFL) times the
+  cost     N / dt (particle-steps per simulated second, N ~ h^-D: so h^-(D+1) under CFL; without
+           water, N is the fire's particles released a second, or 1: `_particles`) times the
            method's measured cost per particle-step (interpolated in log against log h between its
            charted anchors, the nearest one's outside them); a method with no charted cost has
            none, and where no method has one the ladder is ordered by N / dt alone;
@@ -104,8 +105,9 @@ class Rung:
 
     def label(self) -> str:
         method = "PBF" if self.method == "pbf" else self.method
-        if self.spacing is None:
-            return f"{method}, dt = {1e3 * self.dt:.3g} ms"
+        if self.spacing is None:  # smoke and fire: the level names what its rungs differ by
+            level = f"{self.basis}: " if self.basis in QUALITY_LEVELS else ""
+            return f"{level}{method}, dt = {1e3 * self.dt:.3g} ms"
         return f"{method}, h = {100 * self.spacing:.3g} cm, dt = {1e3 * self.dt:.3g} ms"
 
 
@@ -139,8 +141,15 @@ def _share(scene) -> float:
 
 
 def _particles(scene) -> float:
-    water = scene.water
-    return float(sum(lattice_count(b, water.spacing) for b in water.blocks) or 1) if water is not None else 1.0
+    """The particles a level's work scales with, where no chart row measured them: the water's
+    lattice; a fire's particles released a second (its own, and the smoke each leaves as it goes
+    out: flame-3d's balanced level, at twice its draft's rate, cost 1.86 times as much, measured in
+    one process); else 1. (Half the smoke particles of a 3D smoke scene's draft cost 0.99-1.61 times
+    less: its rings' own step is much of its cost, so its particle count predicts nothing.)"""
+    water, fire = scene.water, scene.models_params.get("fire")
+    if water is not None:
+        return float(sum(lattice_count(b, water.spacing) for b in water.blocks) or 1)
+    return fire.rate if fire is not None else 1.0
 
 
 def _anchor(name: str, user: tuple[str, ...], label: str, overrides: tuple[str, ...], row: dict | None) -> Anchor:

@@ -6,12 +6,15 @@
 - where rings make a flame flicker (`--flame N`): flame-3d's draft with both sets of rings by each
   step, over N seeds, measured as the chart measures a flame (validation.flame: the height and the
   colours' shares over 3-8 s). flame-3d has no fine-dt reference (at dt/8 its first particles go out
-  alone and the flame never catches), so each step is held against the spread over seeds.
+  alone and the flame never catches), so each step is held against the spread over seeds;
+- what it saves (`--flame-speed`): flame-3d's draft by each step, two simulations in one process
+  stepped in turn (30 clocks each) from 8 to 20 simulated s, with all the cores: the median ms a clock.
 
-One numba thread (as the chart's workers).
+One numba thread (as the chart's workers) but for `--flame-speed`.
 
     python -m tools.ring_steps [--seconds 6]      # about ten seconds
     python -m tools.ring_steps --flame 4          # about two minutes
+    python -m tools.ring_steps --flame-speed      # about half a minute
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from dataclasses import replace
 import numba
 import numpy as np
 
-from flowsim_core import INTEGRATORS, load_scene
+from flowsim_core import INTEGRATORS, Simulation, load_scene
 from flowsim_core.rings import init_rings, step_rings
 from flowsim_core.validation.fire import flame
 
@@ -64,11 +67,34 @@ def flame_by_seed(seeds: int) -> None:
           f"one seed to the next moves it by {100 * mid.std(ddof=1) / mid.mean():.2f} % (sd, midpoint)")
 
 
+def flame_speed() -> None:
+    draft = [o for o in load_scene("flame-3d").quality["draft"] if "eddies.integrator" not in o]
+    sims = {k: Simulation(load_scene("flame-3d", draft + [f"{m}.eddies.integrator={k}" for m in ("fire", "smoke")]),
+                          seed=1) for k in INTEGRATORS}
+    for sim in sims.values():
+        while sim.time < 8.0:
+            sim.step()
+    ms: dict[str, list[float]] = {k: [] for k in sims}
+    while min(sim.time for sim in sims.values()) < 20.0:
+        for k, sim in sims.items():
+            t0 = time.perf_counter()
+            for _ in range(30):
+                sim.step()
+            ms[k].append(1e3 * (time.perf_counter() - t0) / 30)
+    mid, ext = (float(np.median(ms[k])) for k in ("midpoint", "extrapolated"))
+    print(f"flame-3d's draft, 8-20 s, ms a clock (median): midpoint {mid:.2f}, extrapolated {ext:.2f}: "
+          f"{ext / mid:.3f} of the time")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--flame", type=int, default=0, metavar="N", help="flame-3d's draft over N seeds instead")
+    ap.add_argument("--flame-speed", action="store_true", help="flame-3d's draft's ms a clock by each step instead")
     args = ap.parse_args()
+    if args.flame_speed:
+        flame_speed()
+        return
     numba.set_num_threads(1)
     if args.flame:
         flame_by_seed(args.flame)

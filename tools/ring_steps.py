@@ -49,16 +49,19 @@ def leapfrog(integrator: str, dt: float, seconds: float) -> tuple[np.ndarray, fl
     return state.nodes, cpu / max(steps - 1, 1)
 
 
+def flame_draft(integrator: str) -> list[str]:
+    """flame-3d's draft level's overrides with both sets of rings by `integrator`."""
+    draft = [o for o in load_scene("flame-3d").quality["draft"] if "eddies.integrator" not in o]
+    return draft + [f"{m}.eddies.integrator={integrator}" for m in ("fire", "smoke")]
+
+
 def flame_by_seed(seeds: int) -> None:
-    draft = list(load_scene("flame-3d").quality["draft"])
-    on = {k: [f"{m}.eddies.integrator={k}" for m in ("fire", "smoke")] for k in INTEGRATORS}
     print("flame-3d's draft, both sets of rings by each step: the flame's height (m), white / yellow / red, CPU s "
           "per simulated s")
     heights: dict[str, list[float]] = {k: [] for k in INTEGRATORS}
     for seed in range(seeds):
         for integrator in INTEGRATORS:
-            r = flame("flame-3d", [o for o in draft if "eddies.integrator" not in o] + on[integrator], seed=seed,
-                      **FLAME_RUN)
+            r = flame("flame-3d", flame_draft(integrator), seed=seed, **FLAME_RUN)
             heights[integrator].append(r["height"])
             print(f"  seed {seed} {integrator:>12}: {r['height']:.4f}, {r['white']:.3f} / {r['yellow']:.3f} / "
                   f"{r['red']:.3f}, {r['cost']:.3f}")
@@ -68,9 +71,7 @@ def flame_by_seed(seeds: int) -> None:
 
 
 def flame_speed() -> None:
-    draft = [o for o in load_scene("flame-3d").quality["draft"] if "eddies.integrator" not in o]
-    sims = {k: Simulation(load_scene("flame-3d", draft + [f"{m}.eddies.integrator={k}" for m in ("fire", "smoke")]),
-                          seed=1) for k in INTEGRATORS}
+    sims = {k: Simulation(load_scene("flame-3d", flame_draft(k)), seed=1) for k in INTEGRATORS}
     for sim in sims.values():
         while sim.time < 8.0:
             sim.step()

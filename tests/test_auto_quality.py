@@ -145,9 +145,9 @@ def test_dam_break_3d_ladder_is_a_front_and_its_costs_scale_as_h_to_the_minus_fo
 
 
 def test_a_fire_draft_that_releases_half_the_particles_is_predicted_to_cost_half():
-    # flame-3d's draft releases 750 fire particles a second against balanced's 1500 (measured in one
-    # process, balanced costs 1.86x): not charted, its rungs are ordered and predicted by the fire's
-    # rate over dt; accurate is a quarter of the clock, four times the work
+    # flame-3d's draft releases 750 fire particles a second against balanced's 1500 (balanced costs
+    # 2.08x, `python -m tools.level_cost flame-3d`): not charted, its rungs are ordered and predicted
+    # by the fire's rate over dt; accurate is a quarter of the clock, four times the work
     draft, balanced, accurate = build_ladder("flame-3d")
     assert balanced.work / draft.work == pytest.approx(2.0)
     assert accurate.work / balanced.work == pytest.approx(4.0, rel=1e-4)

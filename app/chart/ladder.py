@@ -141,9 +141,11 @@ def _share(scene) -> float:
 
 
 def _particles(scene) -> float:
-    # flame-3d's draft releases 750 fire particles a second against balanced's 1500 (balanced costs
-    # 2.08x, `python -m tools.level_cost flame-3d`): not charted, its rungs are ordered and predicted
-    # by the fire's rate over dt; accurate is a quarter of the clock, four times the work
+    """The particles a level's work scales with, where no chart row measured them: the water's
+    lattice; a fire's particles released a second (its own, and the smoke each leaves as it goes
+    out: flame-3d's balanced level, at twice its draft's rate, costs 2.08 times as much, `python -m
+    tools.level_cost flame-3d`); else 1. (A 3D smoke scene's draft, with half the smoke particles,
+    costs 1.11-1.69 times less: its rings' own step is much of its cost, so its count predicts little.)"""
     water, fire = scene.water, scene.models_params.get("fire")
     if water is not None:
         return float(sum(lattice_count(b, water.spacing) for b in water.blocks) or 1)

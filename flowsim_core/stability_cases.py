@@ -329,10 +329,11 @@ def _ring_domain(half: float):
 
 
 def ring_stability(spacing: float, dt: float, seed: int = 0, duration: float = RING_DURATION,
-                   radius: float = RING_RADIUS, circulation: float = RING_CIRCULATION, core: float = RING_CORE) -> dict:
+                   radius: float = RING_RADIUS, circulation: float = RING_CIRCULATION, core: float = RING_CORE,
+                   integrator: str = "midpoint") -> dict:
     """One free ring (vortex-ring's by default) whose nodes lie `spacing` core radii apart (the chord
-    of M = round(2 pi R / (spacing delta)) nodes), stepped by rings.step_rings at dt for `duration`
-    s with resampling OFF (split_above 1000 delta, merge_below 0: the raw polygon, not the code's
+    of M = round(2 pi R / (spacing delta)) nodes), stepped by rings.step_rings (its nodes by
+    `integrator`, eddies.integrator) at dt for `duration` s with resampling OFF (split_above 1000 delta, merge_below 0: the raw polygon, not the code's
     remedy) and no decay. Class: stable while every node stays within RING_BAND of the starting
     radius from the ring's centre; drifted past it; blown up past RING_BLOWN, on a non-finite node
     or a step that raised. Also the ring's speed against the thin-ring formula over the run."""
@@ -343,7 +344,7 @@ def ring_stability(spacing: float, dt: float, seed: int = 0, duration: float = R
     m = max(MIN_NODES, int(round(2.0 * math.pi * radius / (spacing * delta))))
     ring = GivenRing((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), radius, circulation, core, m, free=True)
     params = RingParams(growth_time=0.0, decay=1.0, remove_below=0.0, split_above=1000.0, merge_below=0.0,
-                        max_rings=1, max_nodes=max(m, MIN_NODES), fixed=(ring,)).checked()
+                        max_rings=1, max_nodes=max(m, MIN_NODES), fixed=(ring,), integrator=integrator).checked()
     domain = _ring_domain(RING_BOX)
     rng = np.random.default_rng(seed)
     state = init_rings(params, domain, rng)

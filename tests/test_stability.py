@@ -374,7 +374,7 @@ def test_flowsim_stability_runs_the_ring_maps(tmp_path, monkeypatch):
     from flowsim_app.stability.maps import ring_maps
 
     maps = {m.name: m for m in ring_maps(quick=True)}
-    assert set(maps) == {"rings-spacing", "rings-core-extrapolated", "rings-core-midpoint"}
+    assert set(maps) == {"rings-spacing", "rings-spacing-extrapolated", "rings-core-extrapolated", "rings-core-midpoint"}
     assert maps["rings-core-midpoint"].marks  # vortex-ring's ring is the maps' ring, and its smoke steps by midpoint
     spacing = replace(maps["rings-spacing"], x=replace(maps["rings-spacing"].x, values=(1 / 60, 1 / 15)),
                       y=replace(maps["rings-spacing"].y, values=(0.4, 2.0)))

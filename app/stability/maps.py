@@ -214,9 +214,10 @@ def obstacle_maps(quick: bool) -> list[MapSpec]:
         x_top=("step length v dt / h", dt / h), never=(cases.PENETRATED,))]
 
 
-def ring_scenes() -> dict[str, tuple[float, float, str]]:
+def ring_scenes() -> dict[str, tuple[float, float, str, float, str]]:
     """Shipped 3D smoke scenes whose free rings are stability_cases' ring (its radius and core):
-    name -> (dt, the rings' node spacing / delta, the smoke's integrator), and their circulation."""
+    name -> (dt, the rings' node spacing / delta, the smoke's integrator, their circulation, their
+    nodes' own step)."""
     out = {}
     for name in scene_names():
         scene = load_scene(name)
@@ -227,7 +228,7 @@ def ring_scenes() -> dict[str, tuple[float, float, str]]:
                  and np.isclose(r.core, cases.RING_CORE)]
         if rings:
             spacing = 2.0 * np.sin(np.pi / rings[0].nodes) / rings[0].core
-            out[name] = (scene.dt, float(spacing), smoke.integrator, rings[0].circulation)
+            out[name] = (scene.dt, float(spacing), smoke.integrator, rings[0].circulation, smoke.eddies.integrator)
     return out
 
 
@@ -246,13 +247,17 @@ def ring_maps(quick: bool) -> list[MapSpec]:
         return {f"the ring travels {CFL} spacings a step": CFL * spacing * delta / speed}
 
     spacings = (0.25, 0.4, 0.6, 1.0, 2.0, 3.0) if quick else geometric(0.2, 4.0, n_y)
-    maps = [MapSpec(
-        "rings-spacing", f"A free vortex ring (R = {cases.RING_RADIUS:g} m, R/delta = {1 / cases.RING_CORE:g}), "
-        f"resampling off: dt against node spacing (numbers: largest |r / R - 1|, stable within {cases.RING_BAND:.0%})",
-        f"{CASES}:ring_stability", Axis("dt", "dt (s)", geometric(1e-3, 0.1, n_dt)),
-        Axis("spacing", "node spacing / delta", tuple(float(v) for v in spacings)), ring_bounds,
-        failure="deformation past the band", guides=ring_guides, annotate="deviation",
-        marks=_by_point({name: (dt, spacing) for name, (dt, spacing, _, _) in scenes.items()}))]
+    maps = []
+    for step in ("midpoint", "extrapolated"):  # the nodes' own step (eddies.integrator); the default's map first
+        maps.append(MapSpec(
+            "rings-spacing" if step == "midpoint" else f"rings-spacing-{step}",
+            f"A free vortex ring (R = {cases.RING_RADIUS:g} m, R/delta = {1 / cases.RING_CORE:g}), its nodes by the "
+            f"{step} step, resampling off:\ndt against node spacing (numbers: largest |r / R - 1|, stable within "
+            f"{cases.RING_BAND:.0%})",
+            f"{CASES}:ring_stability", Axis("dt", "dt (s)", geometric(1e-3, 0.1, n_dt)),
+            Axis("spacing", "node spacing / delta", tuple(float(v) for v in spacings)), ring_bounds,
+            fixed={"integrator": step}, failure="deformation past the band", guides=ring_guides, annotate="deviation",
+            marks=_by_point({name: (dt, spacing) for name, (dt, spacing, _, _, used) in scenes.items() if used == step})))
     for integrator in INTEGRATORS:
         def bounds(circulation: float, integrator=integrator) -> dict[str, float]:
             omega = cases.ring_core_omega(circulation)
@@ -264,7 +269,7 @@ def ring_maps(quick: bool) -> list[MapSpec]:
             Axis("dt", "dt (s)", geometric(2e-4, 0.05, n_dt + 2)),
             Axis("circulation", "circulation (m^2/s)", geometric(0.01, 0.2, n_y)), bounds,
             fixed={"integrator": integrator}, failure="drift past the tolerance",
-            marks=_by_point({name: (dt, gamma) for name, (dt, _, used, gamma) in scenes.items() if used == integrator})))
+            marks=_by_point({name: (dt, gamma) for name, (dt, _, used, gamma, _) in scenes.items() if used == integrator})))
     return maps
 
 

@@ -333,10 +333,11 @@ def ring_stability(spacing: float, dt: float, seed: int = 0, duration: float = R
                    integrator: str = "midpoint") -> dict:
     """One free ring (vortex-ring's by default) whose nodes lie `spacing` core radii apart (the chord
     of M = round(2 pi R / (spacing delta)) nodes), stepped by rings.step_rings (its nodes by
-    `integrator`, eddies.integrator) at dt for `duration` s with resampling OFF (split_above 1000 delta, merge_below 0: the raw polygon, not the code's
-    remedy) and no decay. Class: stable while every node stays within RING_BAND of the starting
-    radius from the ring's centre; drifted past it; blown up past RING_BLOWN, on a non-finite node
-    or a step that raised. Also the ring's speed against the thin-ring formula over the run."""
+    `integrator`, eddies.integrator) at dt for `duration` s with resampling OFF (split_above 1000
+    delta, merge_below 0: the raw polygon, not the code's remedy) and no decay. Class: stable while
+    every node stays within RING_BAND of the starting radius from the ring's centre; drifted past
+    it; blown up past RING_BLOWN, on a non-finite node or a step that raised. Also the ring's speed
+    against the thin-ring formula over the run."""
     from .ring_params import MIN_NODES, GivenRing, RingParams
     from .rings import init_rings, ring_axes, ring_centres, step_rings, thin_ring_speed
 

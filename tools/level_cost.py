@@ -22,6 +22,22 @@ def particles(sim: Simulation) -> int:
     return sum(len(s.positions) for s in (sim.water, sim.smoke, sim.fire) if s is not None)
 
 
+def stepped_in_turn(sims: dict[str, Simulation], start: float, end: float, clocks: int = 20) -> dict[str, float]:
+    """Each simulation run to `start` s, then all stepped in turn, `clocks` clocks each, until every
+    one has reached `end` s: the median wall seconds per simulated second of each."""
+    for sim in sims.values():
+        while sim.time < start:
+            sim.step()
+    cost: dict[str, list[float]] = {k: [] for k in sims}
+    while min(sim.time for sim in sims.values()) < end:
+        for k, sim in sims.items():
+            t0, s0 = time.perf_counter(), sim.time
+            for _ in range(clocks):
+                sim.step()
+            cost[k].append((time.perf_counter() - t0) / (sim.time - s0))
+    return {k: float(np.median(c)) for k, c in cost.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scene")
@@ -29,17 +45,7 @@ def main() -> None:
     ap.add_argument("--end", type=float, default=16.0)
     args = ap.parse_args()
     sims = {q: Simulation(load_scene(args.scene, quality=q), seed=1) for q in LEVELS}
-    for sim in sims.values():
-        while sim.time < args.start:
-            sim.step()
-    cost: dict[str, list[float]] = {q: [] for q in sims}
-    while min(sim.time for sim in sims.values()) < args.end:
-        for q, sim in sims.items():
-            t0, s0 = time.perf_counter(), sim.time
-            for _ in range(20):
-                sim.step()
-            cost[q].append((time.perf_counter() - t0) / (sim.time - s0))
-    med = {q: float(np.median(c)) for q, c in cost.items()}
+    med = stepped_in_turn(sims, args.start, args.end)
     print(f"{args.scene}, {args.start:g}-{args.end:g} s: " + ", ".join(
         f"{q} {med[q]:.3f} wall s per simulated s ({particles(sims[q])} particles)" for q in LEVELS)
         + f"; balanced / draft {med['balanced'] / med['draft']:.2f}")

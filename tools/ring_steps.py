@@ -29,6 +29,7 @@ import numpy as np
 from flowsim_core import INTEGRATORS, Simulation, load_scene
 from flowsim_core.rings import init_rings, step_rings
 from flowsim_core.validation.fire import flame
+from tools.level_cost import stepped_in_turn
 
 FLAME_RUN = dict(duration=8.0, start=3.0)  # s: the chart's FireRun
 
@@ -72,17 +73,8 @@ def flame_by_seed(seeds: int) -> None:
 
 def flame_speed() -> None:
     sims = {k: Simulation(load_scene("flame-3d", flame_draft(k)), seed=1) for k in INTEGRATORS}
-    for sim in sims.values():
-        while sim.time < 8.0:
-            sim.step()
-    ms: dict[str, list[float]] = {k: [] for k in sims}
-    while min(sim.time for sim in sims.values()) < 20.0:
-        for k, sim in sims.items():
-            t0 = time.perf_counter()
-            for _ in range(30):
-                sim.step()
-            ms[k].append(1e3 * (time.perf_counter() - t0) / 30)
-    mid, ext = (float(np.median(ms[k])) for k in ("midpoint", "extrapolated"))
+    cost = stepped_in_turn(sims, 8.0, 20.0, clocks=30)
+    mid, ext = (1e3 * cost[k] * sims[k].dt for k in ("midpoint", "extrapolated"))
     print(f"flame-3d's draft, 8-20 s, ms a clock (median): midpoint {mid:.2f}, extrapolated {ext:.2f}: "
           f"{ext / mid:.3f} of the time")
 

@@ -16,15 +16,16 @@ Water, smoke, fire and the free eddies' centres all collide the same way, after 
              of every obstacle, as the last step left it), keeping its reflected velocity. Where no
              particle strays, nothing changes: the extra cost is one check of the rows the
              obstacles moved
+
+With obstacles, each particle meets all three in turn within one parallel pass (obstacles/field.py,
+collide_kernel): no serial pass over the walls, and none over the strays' gathered rows.
 """
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from .domain import Domain, collide_walls
-from .jit import JIT
 
 STRAY_PASSES = 4  # walls-then-obstacles passes for a stray; a corner's bounces settle in one or two
 
@@ -32,7 +33,8 @@ STRAY_PASSES = 4  # walls-then-obstacles passes for a stray; a corner's bounces 
 def collide(domain: Domain, obstacles, x_old: np.ndarray, x_new: np.ndarray, v: np.ndarray, skin: float,
             restitution: float, clearance: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Walls, then obstacles, then the strays (module docstring), in place on x_new and v ((N, D)
-    float64, m and m/s).
+    float64, m and m/s): one pass over the particles (ObstacleSet.collide_flags, each particle's
+    walls, obstacles and strays in turn).
 
     x_old: (N, D) the positions before the move (the start of each path). skin: m kept between a
     particle and any surface. clearance: None, or the obstacles' per-particle bound carried from
@@ -41,16 +43,12 @@ def collide(domain: Domain, obstacles, x_old: np.ndarray, x_new: np.ndarray, v: 
     """
     lower, upper, open_mask = domain.arrays()
     left = np.zeros(len(x_new), dtype=np.bool_)
-    collide_walls(x_new, v, lower, upper, open_mask, restitution, skin, left)
-    hits = 0
-    if obstacles is not None and len(obstacles):
-        moved = np.flatnonzero(obstacles.collide_flags(x_old, x_new, v, skin, restitution, clearance))
-        hits = len(moved)
-        if hits:  # only an obstacle's bounce can leave a particle beyond a wall the walls put it inside
-            settled = _settle_strays(obstacles, x_old, x_new, v, skin, restitution, lower, upper, open_mask, left, moved)
-            if clearance is not None:
-                clearance[settled] = 0.0  # moved again after the bound was taken: only d >= skin is known
-    return left, hits
+    if obstacles is None or not len(obstacles):
+        collide_walls(x_new, v, lower, upper, open_mask, restitution, skin, left)
+        return left, 0
+    hit = obstacles.collide_flags(x_old, x_new, v, skin, restitution, clearance,
+                                  walls=(lower, upper, open_mask, skin, STRAY_PASSES, left))
+    return left, int(np.count_nonzero(hit))
 
 
 def carried_clearance(state, obstacles, skin: float) -> np.ndarray | None:
@@ -65,52 +63,3 @@ def carried_clearance(state, obstacles, skin: float) -> np.ndarray | None:
         state.clearance = np.full(state.count, -1.0)
         state.clearance_for = key
     return state.clearance
-
-
-def strays(x: np.ndarray, lower: np.ndarray, upper: np.ndarray, open_mask: np.ndarray, skin: float,
-           left: np.ndarray) -> np.ndarray:
-    """Indices of the particles not `left` that collide_walls would move: nearer than `skin` to a
-    wall face, or beyond it (a particle beyond an open face has left instead, and is flagged)."""
-    out = np.empty(len(x), dtype=np.int64)
-    return out[:_strays(x, lower, upper, open_mask, skin, left, out)]
-
-
-@numba.njit(**JIT)
-def _strays(x, lower, upper, open_mask, skin, left, out):
-    """strays' one pass (it runs after every step with an obstacle hit): flags in `left`, the
-    indices into out[:k]; returns k."""
-    k = 0
-    for i in range(x.shape[0]):
-        near = False
-        for d in range(x.shape[1]):
-            if (x[i, d] < lower[d] and open_mask[d, 0]) or (x[i, d] > upper[d] and open_mask[d, 1]):
-                left[i] = True
-            if (x[i, d] < lower[d] + skin and not open_mask[d, 0]) or (x[i, d] > upper[d] - skin and not open_mask[d, 1]):
-                near = True
-        if near and not left[i]:
-            out[k] = i
-            k += 1
-    return k
-
-
-def _settle_strays(obstacles, x_old, x_new, v, skin, restitution, lower, upper, open_mask, left, moved) -> np.ndarray:
-    """The strays' walls-then-obstacles passes, on gathered copies of their rows (they are few).
-    `moved`: the rows the obstacles moved, the only ones the walls' pass may have left to do.
-    Returns the rows it moved."""
-    flags = left[moved]
-    idx = moved[strays(x_new[moved], lower, upper, open_mask, skin, flags)]
-    left[moved] |= flags
-    settled = idx
-    for _ in range(STRAY_PASSES):
-        if not len(idx):
-            return settled
-        xo, xn, vs = x_old[idx].copy(), x_new[idx].copy(), v[idx].copy()
-        gone = np.zeros(len(idx), dtype=np.bool_)
-        collide_walls(xn, vs, lower, upper, open_mask, restitution, skin, gone)
-        obstacles.collide(xo, xn, vs, skin, restitution)  # a few rows: on the calling thread
-        x_new[idx], v[idx] = xn, vs
-        still = strays(xn, lower, upper, open_mask, skin, gone)  # flags in `gone` those an obstacle sent out
-        left[idx] |= gone
-        idx = idx[still]
-    x_new[idx] = x_old[idx]  # still beyond a wall: back to where the step began, clear of everything
-    return settled

@@ -59,23 +59,45 @@ def collide_walls(x, v, lower, upper, open_mask, restitution, skin, left):
     A particle is kept at least `skin` inside each wall. The mirror image of the overshoot is exact
     reflection for a plane; a step long enough to cross the box twice is clamped to the skin.
     """
-    n, dim = x.shape
-    for i in range(n):
-        for d in range(dim):
-            lo = lower[d] + skin
-            hi = upper[d] - skin
-            if x[i, d] < lower[d] and open_mask[d, 0]:
-                left[i] = True
-            elif x[i, d] > upper[d] and open_mask[d, 1]:
-                left[i] = True
-            elif x[i, d] < lo and not open_mask[d, 0]:
-                x[i, d] = min(lo + restitution * (lo - x[i, d]), hi)
-                if v[i, d] < 0.0:
-                    v[i, d] = -restitution * v[i, d]
-            elif x[i, d] > hi and not open_mask[d, 1]:
-                x[i, d] = max(hi - restitution * (x[i, d] - hi), lo)
-                if v[i, d] > 0.0:
-                    v[i, d] = -restitution * v[i, d]
+    for i in range(x.shape[0]):
+        if wall_row(x, v, i, lower, upper, open_mask, restitution, skin):
+            left[i] = True
+
+
+@numba.njit(inline="always", cache=True, nogil=True)
+def wall_row(x, v, i, lower, upper, open_mask, restitution, skin):
+    """collide_walls for row i, in place; returns whether it lies beyond an open face."""
+    gone = False
+    for d in range(x.shape[1]):
+        lo = lower[d] + skin
+        hi = upper[d] - skin
+        if x[i, d] < lower[d] and open_mask[d, 0]:
+            gone = True
+        elif x[i, d] > upper[d] and open_mask[d, 1]:
+            gone = True
+        elif x[i, d] < lo and not open_mask[d, 0]:
+            x[i, d] = min(lo + restitution * (lo - x[i, d]), hi)
+            if v[i, d] < 0.0:
+                v[i, d] = -restitution * v[i, d]
+        elif x[i, d] > hi and not open_mask[d, 1]:
+            x[i, d] = max(hi - restitution * (x[i, d] - hi), lo)
+            if v[i, d] > 0.0:
+                v[i, d] = -restitution * v[i, d]
+    return gone
+
+
+@numba.njit(inline="always", cache=True, nogil=True)
+def wall_stray(x, i, lower, upper, open_mask, skin):
+    """(beyond an open face, within `skin` of a wall face or beyond it) for row i: whether
+    collide_walls would flag it, and whether it would move it."""
+    gone = False
+    near = False
+    for d in range(x.shape[1]):
+        if (x[i, d] < lower[d] and open_mask[d, 0]) or (x[i, d] > upper[d] and open_mask[d, 1]):
+            gone = True
+        if (x[i, d] < lower[d] + skin and not open_mask[d, 0]) or (x[i, d] > upper[d] - skin and not open_mask[d, 1]):
+            near = True
+    return gone, near
 
 
 @numba.njit(inline="always", cache=True, nogil=True)

@@ -74,10 +74,10 @@ def test_a_particle_bounced_off_an_obstacle_towards_a_wall_ends_inside_the_box_a
 
 
 def test_strays_are_the_particles_the_walls_would_move():
-    from flowsim_core.boundaries import strays
+    from flowsim_core.domain import wall_stray
 
     lower, upper, open_mask = BOX.arrays()
     x = np.array([[0.5, 0.5], [0.0005, 0.5], [0.5, 1.2], [1.3, 0.5], [0.5, -0.1]])
-    left = np.zeros(len(x), dtype=bool)
-    np.testing.assert_array_equal(strays(x, lower, upper, open_mask, 1e-3, left), [1, 2, 4])  # x+ is open
-    np.testing.assert_array_equal(left, [False, False, False, True, False])
+    found = [wall_stray(x, i, lower, upper, open_mask, 1e-3) for i in range(len(x))]
+    # within the skin of a wall, or beyond one, is a stray; beyond x+, which is open, it has left
+    assert found == [(False, False), (False, True), (False, True), (True, False), (False, True)]

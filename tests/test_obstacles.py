@@ -560,19 +560,29 @@ def test_the_calling_threads_collision_kernel_is_the_parallel_one():
     # the same per-particle work as collide_kernel, so the same bits
     from flowsim_core.obstacles.field import collide_kernel, collide_kernel_serial
 
+    # and so with the box's walls in the same pass (boundaries.collide): a closed box round the
+    # rocks, open at x+, whose floor cuts through them, so that some bounce off a rock into a wall
     s, skin = three_rocks(), 0.02
     rng = np.random.default_rng(5)
     x0 = rng.uniform(-1.0, 1.0, (3000, 3))
     x0 = x0[s.signed_distance(x0) >= skin]
     v = rng.normal(size=x0.shape) * 0.3
-    runs = []
-    for kernel in (collide_kernel, collide_kernel_serial):
-        x1, vk, hit, clearance = x0 + v, v.copy(), np.zeros(len(x0), np.int8), np.full(len(x0), -1.0)
-        kernel(*s.kernel_args(), x0, x1, vk, skin, 0.5, skin / 8, 3, hit, clearance, s.lipschitz)
-        runs.append((x1, vk, hit, clearance))
-    for a, b in zip(*runs):
-        np.testing.assert_array_equal(a, b)
-    assert np.count_nonzero(runs[0][2]) > 50  # paths that hit
+    lower, upper = np.array([-1.0, -0.2, -1.0]), np.array([1.0, 1.0, 1.0])
+    open_mask = np.array([[False, True], [False, False], [False, False]])
+    x0 = x0[(x0 > lower + skin).all(axis=1)]
+    v = v[: len(x0)]
+    for walls in (False, True):
+        runs = []
+        for kernel in (collide_kernel, collide_kernel_serial):
+            x1, vk, hit, clearance = x0 + v, v.copy(), np.zeros(len(x0), np.int8), np.full(len(x0), -1.0)
+            left, lost = np.zeros(len(x0), np.bool_), np.zeros(len(x0), np.int32)
+            kernel(*s.kernel_args(), x0, x1, vk, skin, 0.5, skin / 8, 3, hit, clearance, s.lipschitz,
+                   walls, lower, upper, open_mask, skin, 4, left, lost)
+            runs.append((x1, vk, hit, clearance, left, lost))
+        for a, b in zip(*runs):
+            np.testing.assert_array_equal(a, b)
+        assert np.count_nonzero(runs[0][2]) > 50  # paths that hit
+        assert runs[0][4].any() == walls  # beyond x+ (only where the walls are met)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -600,7 +610,8 @@ x_new = x_old + [[0.0, 0.6, 0.0]]
 v = np.array([[0.0, 0.6, 0.0]])
 hit = np.zeros(1, np.int8)
 collide_kernel(*s.kernel_args(), x_old, x_new, v, s.min_skin if s.min_skin > skin else skin, 1.0, 0.0, 3, hit,
-               np.full(1, -1.0), s.lipschitz)
+               np.full(1, -1.0), s.lipschitz, False, np.zeros(3), np.zeros(3), np.zeros((3, 2), np.bool_), 0.0, 0,
+               np.zeros(1, np.bool_), np.zeros(1, np.int32))
 assert hit[0] == TRACE_LOST and (x_new == x_old).all() and (v == 0).all(), (hit, x_new, v)
 print("ok")
 """

@@ -29,6 +29,7 @@ import math
 import numba
 import numpy as np
 
+from ..domain import wall_row, wall_stray
 from ..jit import JIT
 
 MAX_BOUNCES = 3
@@ -413,8 +414,57 @@ def _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step
     hit[i] = h
 
 
+@numba.njit(inline="always", **JIT)
+def _walls_then_obstacles_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance,
+                              lip, walls, lower, upper, open_mask, wall_skin, stray_passes, left, stray_lost):
+    """collide_kernel's work for particle i: the walls (where `walls`), the obstacles, then the
+    strays' passes (boundaries' module docstring)."""
+    if walls and wall_row(x_new, v, i, lower, upper, open_mask, restitution, wall_skin):
+        left[i] = True
+    _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip)
+    if walls and hit[i] != 0:
+        _settle_stray(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip,
+                      lower, upper, open_mask, wall_skin, stray_passes, left, stray_lost)
+
+
+# a call, as _sdf_min is: its second copy of _collide_one inlined into both collision kernels would
+# double their compile, for the few particles that stray
+@numba.njit(**JIT)
+def _settle_stray(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip,
+                  lower, upper, open_mask, wall_skin, stray_passes, left, stray_lost):
+    """Particle i, which an obstacle has just moved: if that left it beyond a wall, or within the
+    wall's skin, walls then obstacles again, its path traced afresh from x_old (its clearance
+    unknown), at most `stray_passes` times; one still beyond a wall then goes back to x_old. Its
+    clearance is then 0 (moved after the bound was taken: only d >= skin is known). hit[i] keeps
+    the first pass's outcome; a path lost in these passes counts in stray_lost[i]."""
+    gone, near = wall_stray(x_new, i, lower, upper, open_mask, wall_skin)
+    if gone:
+        left[i] = True
+    if left[i] or not near:
+        return
+    first = hit[i]
+    clearance[i] = 0.0
+    for _ in range(stray_passes):
+        if wall_row(x_new, v, i, lower, upper, open_mask, restitution, wall_skin):
+            left[i] = True
+        clearance[i] = -1.0
+        _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip)
+        clearance[i] = 0.0
+        if hit[i] == TRACE_LOST:
+            stray_lost[i] += 1
+        hit[i] = first
+        gone, near = wall_stray(x_new, i, lower, upper, open_mask, wall_skin)
+        if gone:
+            left[i] = True
+        if left[i] or not near:
+            return
+    for d in range(x_new.shape[1]):  # still beyond a wall: back to where its step began, clear of everything
+        x_new[i, d] = x_old[i, d]
+
+
 @numba.njit(parallel=True, **JIT)
-def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip):
+def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip,
+                   walls, lower, upper, open_mask, wall_skin, stray_passes, left, stray_lost):
     """Rule (d), reflection at obstacles, in place on x_new and v (N, D); hit[i] = 1 if i hit,
     TRACE_LOST if its path could not be traced (it is then put back at x_old, at rest).
 
@@ -424,13 +474,20 @@ def collide_kernel(values, ip, fp, x_old, x_new, v, skin, restitution, min_step,
     clear without reading a grid or a pose: repeated calls on small moves (PBF's iterations, the
     next step's) touch only the particles near a surface. Far from the grid boxes the clearance is
     the box distance less the skin (the field is at least the box distance, which is 1-Lipschitz);
-    near a surface, (d - skin) / lip (lip: a Lipschitz bound of the field, DistanceGrid.lipschitz)."""
+    near a surface, (d - skin) / lip (lip: a Lipschitz bound of the field, DistanceGrid.lipschitz).
+
+    With `walls`, each particle first meets the box's walls (domain.collide_walls, `wall_skin`;
+    left[i] set beyond an open face) and after the obstacles the strays' passes (_settle_stray),
+    so that rule (d) is one pass over the particles; without, left and stray_lost are not read."""
     for i in numba.prange(x_old.shape[0]):
-        _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip)
+        _walls_then_obstacles_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance,
+                                  lip, walls, lower, upper, open_mask, wall_skin, stray_passes, left, stray_lost)
 
 
 @numba.njit(**JIT)
-def collide_kernel_serial(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip):
+def collide_kernel_serial(values, ip, fp, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip,
+                          walls, lower, upper, open_mask, wall_skin, stray_passes, left, stray_lost):
     """collide_kernel on the calling thread, for a few particles (jit.SERIAL_BELOW)."""
     for i in range(x_old.shape[0]):
-        _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip)
+        _walls_then_obstacles_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance,
+                                  lip, walls, lower, upper, open_mask, wall_skin, stray_passes, left, stray_lost)

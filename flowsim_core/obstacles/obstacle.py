@@ -30,6 +30,7 @@ import math
 import numpy as np
 import trimesh
 
+from ..domain import collide_walls
 from ..jit import SERIAL_BELOW
 from .field import (
     GRID_COLUMNS,
@@ -351,15 +352,24 @@ class ObstacleSet:
         return int(np.count_nonzero(self.collide_flags(x_old, x_new, v, skin, restitution)))
 
     def collide_flags(self, x_old, x_new, v, skin: float, restitution: float = 1.0,
-                      clearance: np.ndarray | None = None) -> np.ndarray:
+                      clearance: np.ndarray | None = None, walls: tuple | None = None) -> np.ndarray:
         """`collide`, returning per particle (N,) int8: 0 its path was clear, 1 it hit or was
         pushed out, TRACE_LOST its path could not be traced (it is back at x_old).
 
         clearance: None, or (N,) float64 carried from one call to the next while the obstacles do
         not move and each call's x_old is the last call's x_new: how far each particle may move and
         stay clear of the skin (field.collide_kernel), which lets a small move skip the field.
-        Fill it with -1 (not known) before the first call."""
-        if not self._obstacles or len(x_new) == 0:
+        Fill it with -1 (not known) before the first call.
+
+        walls: None, or (lower, upper, open_mask, skin, stray_passes, left) (Domain.arrays, the
+        walls' skin, boundaries.STRAY_PASSES, (N,) bool set where a particle lies beyond an open
+        face): the walls first and the strays after, in the same pass (boundaries.collide)."""
+        if len(x_new) == 0:
+            return np.zeros(0, np.int8)
+        if not self._obstacles:
+            if walls is not None:
+                lower, upper, open_mask, wall_skin, _, left = walls
+                collide_walls(x_new, v, lower, upper, open_mask, float(restitution), float(wall_skin), left)
             return np.zeros(len(x_new), np.int8)
         for name, a in (("x_old", x_old), ("x_new", x_new), ("v", v)):
             if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 2
@@ -379,8 +389,15 @@ class ObstacleSet:
                   and clearance.shape == (len(x_new),)):
             raise ValueError(f"clearance must be a float64 array of shape ({len(x_new)},)")
         hit = np.zeros(len(x_new), np.int8)
+        if walls is None:
+            lower = upper = np.zeros(self.dimension)
+            open_mask, wall_skin, passes = np.zeros((self.dimension, 2), np.bool_), 0.0, 0
+            left, stray_lost = np.zeros(1, np.bool_), np.zeros(1, np.int32)  # not read
+        else:
+            lower, upper, open_mask, wall_skin, passes, left = walls
+            stray_lost = np.zeros(len(x_new), np.int32)
         kernel = collide_kernel if len(x_new) >= SERIAL_BELOW else collide_kernel_serial  # a few: no thread to wake
         kernel(*self.kernel_args(), x_old, x_new, v, skin, float(restitution), 0.125 * skin, MAX_BOUNCES, hit, clearance,
-               self.lipschitz)
-        self.lost += int(np.count_nonzero(hit == TRACE_LOST))
+               self.lipschitz, walls is not None, lower, upper, open_mask, float(wall_skin), int(passes), left, stray_lost)
+        self.lost += int(np.count_nonzero(hit == TRACE_LOST)) + (int(stray_lost.sum()) if walls is not None else 0)
         return hit

@@ -286,7 +286,24 @@ def _trace(values, ip, fp, p0x, p0y, p0z, p1x, p1y, p1z, d0, skin, min_step, lip
 
 @numba.njit(inline="always", **JIT)
 def _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip):
-    """collide_kernel's work for particle i."""
+    """collide_kernel's work for particle i: here, inlined, only the test that its clearance
+    covers its move, which most particles pass; the rest in _collide_traced."""
+    ex = x_new[i, 0] - x_old[i, 0]
+    ey = x_new[i, 1] - x_old[i, 1]
+    ez = x_new[i, 2] - x_old[i, 2] if x_old.shape[1] == 3 else 0.0
+    length = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if clearance[i] >= length:
+        clearance[i] -= length
+        return
+    _collide_traced(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip)
+
+
+# A call, as _sdf_min is: the collision kernels and the strays' passes (_settle_stray) each inline
+# only _collide_one's test, so that this body is compiled once, not in each of them (inlined in the
+# three, a cold compile of the collision kernels took 47 s)
+@numba.njit(**JIT)
+def _collide_traced(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip):
+    """_collide_one for a particle whose clearance does not cover its move."""
     dim = x_old.shape[1]
     ax = x_old[i, 0]
     ay = x_old[i, 1]
@@ -301,9 +318,6 @@ def _collide_one(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step
     ey = by - ay
     ez = bz - az
     length = math.sqrt(ex * ex + ey * ey + ez * ez)
-    if clearance[i] >= length:
-        clearance[i] -= length
-        return
     box = _box_distance_min(ip, fp, ax, ay, az)
     if box - skin >= length:
         # far from every grid box: the field is at least the box distance, which is 1-Lipschitz,
@@ -427,9 +441,7 @@ def _walls_then_obstacles_one(values, ip, fp, i, x_old, x_new, v, skin, restitut
                       lower, upper, open_mask, wall_skin, stray_passes, left, stray_lost)
 
 
-# a call, as _sdf_min is: its second copy of _collide_one inlined into both collision kernels would
-# double their compile, for the few particles that stray
-@numba.njit(**JIT)
+@numba.njit(**JIT)  # a call: only the few particles that an obstacle moved come here
 def _settle_stray(values, ip, fp, i, x_old, x_new, v, skin, restitution, min_step, max_bounces, hit, clearance, lip,
                   lower, upper, open_mask, wall_skin, stray_passes, left, stray_lost):
     """Particle i, which an obstacle has just moved: if that left it beyond a wall, or within the

@@ -106,7 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--quality", default="balanced", choices=QUALITY_LEVELS, help="scenes: the quality level to run")
 
     stability = sub.add_parser("stability", help="maps of where each method fails, with the derived bounds over them")
-    stability.add_argument("--out", required=True, help="output folder: stability.csv, <map>.png, summary.txt")
+    stability.add_argument("--out", help="output folder: stability.csv, <map>.png, summary.txt")
+    stability.add_argument("--replot", metavar="CSV",
+                           help="draw the maps of a stability.csv again, beside it, without running them")
     stability.add_argument("--quick", action="store_true", help="coarse maps (about 5 minutes on 2 cores)")
     stability.add_argument("--map", dest="maps", action="append", default=None, help="only this map (repeatable)")
     stability.add_argument("--workers", type=whole, default=None,
@@ -190,7 +192,12 @@ def check_flags(args) -> None:
                              f"got {brief(args.sizes)}")
     if args.command in ("stability", "chart"):
         within("--workers", args.workers, 0, 4 * (os.cpu_count() or 1))
-        check_out_folder("--out", args.out)
+        if args.command == "stability" and args.replot:
+            check_out_folder("--replot", str(Path(args.replot).parent))  # the pictures go beside the CSV
+        elif args.out is None:  # chart's argparse requires it; stability's only without --replot
+            raise ParamError("stability: --out DIR is needed (or --replot CSV)")
+        else:
+            check_out_folder("--out", args.out)
 
 
 def check_out_folder(flag: str, out: str) -> None:

@@ -318,6 +318,21 @@ def test_flowsim_stability_writes_the_csv_a_png_and_the_captions(tmp_path, capsy
     assert summary.startswith("smoke-midpoint: ") and "Against drift 1% per turn" in summary
     assert "smoke-midpoint: " in capsys.readouterr().out
     assert len(list((out / "cache").glob("*.json"))) == 8  # a re-run computes nothing new
+    # --replot draws the map again from the CSV alone, with the same caption
+    (out / "smoke-midpoint.png").unlink()
+    monkeypatch.setattr(command, "all_maps", lambda quick: [spec])  # the map's own axes: the CSV's are taken
+    assert main(["stability", "--quick", "--replot", str(out / "stability.csv")]) == 0
+    assert (out / "smoke-midpoint.png").stat().st_size > 10_000
+    assert capsys.readouterr().out.strip() == summary.strip()
+
+
+def test_flowsim_stability_replot_refuses_a_file_of_no_maps_runs_and_wants_out_otherwise(tmp_path, capsys):
+    other = tmp_path / "other.csv"
+    other.write_text("scene,error\nstream-3d,0.1\n")
+    assert main(["stability", "--replot", str(other)]) == 2
+    assert f"--replot: {other} holds no run of these maps" in capsys.readouterr().err
+    assert main(["stability"]) == 2
+    assert "--out DIR is needed (or --replot CSV)" in capsys.readouterr().err
 
 
 def test_flowsim_stability_refuses_an_unknown_map(tmp_path, capsys):

@@ -1,19 +1,22 @@
 """`flowsim stability [--quick] --out DIR`: run every map through the sweep runner, then write
 DIR/stability.csv (one row per run), DIR/<map>.png and DIR/summary.txt (each map's caption: the
-measured boundary against the derived one)."""
+measured boundary against the derived one). `flowsim stability [--quick] --replot CSV` draws the
+maps of a CSV it wrote again, beside it, without running them."""
 
 from __future__ import annotations
 
+import csv
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from flowsim_core import ParamError
 
 from ..sweep import Point, executor_for, run_points
 from .maps import MapSpec, all_maps
-from .report import caption, plot, row_class, write_csv
+from .report import caption, plot, read_csv, row_class, write_csv
 
 
 def points_of(spec: MapSpec) -> list[Point]:
@@ -37,6 +40,28 @@ def run_maps(maps: list[MapSpec], out: Path, executor, progress=None) -> dict[st
     return captions
 
 
+def replot(maps: list[MapSpec], path: Path) -> dict[str, str]:
+    """Draw again, beside the CSV at `path`, each of `maps` that it holds runs of, on the axis
+    values its runs were made at (a map's values may have changed since); returns their captions
+    by name."""
+    try:
+        rows = read_csv(path)
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ParamError(f"--replot: cannot read {path}: {exc}") from exc
+    captions = {}
+    for spec in maps:
+        mine = [r for r in rows if r.get("map") == spec.name]
+        xs, ys = ({r.get(axis.arg) for r in mine} for axis in (spec.x, spec.y))
+        if not mine or not all(isinstance(v, (int, float)) for v in xs | ys):
+            continue
+        made = replace(spec, x=replace(spec.x, values=tuple(sorted(xs))), y=replace(spec.y, values=tuple(sorted(ys))))
+        captions[spec.name] = caption(made, mine)
+        plot(made, mine, captions[spec.name], path.parent / f"{spec.name}.png")
+    if not captions:
+        raise ParamError(f"--replot: {path} holds no run of these maps")
+    return captions
+
+
 def cmd_stability(args) -> int:
     workers = args.workers if args.workers is not None else os.cpu_count() or 1
     if workers < 0:
@@ -48,6 +73,10 @@ def cmd_stability(args) -> int:
         if unknown:
             raise ParamError(f"--map: unknown map {', '.join(unknown)} (known: {', '.join(sorted(known))})")
         maps = [m for m in maps if m.name in args.maps]
+    if args.replot:
+        for name, text in replot(maps, Path(args.replot)).items():
+            print(f"{name}: {text}\n")
+        return 0
     start = time.perf_counter()
     total = sum(len(m.x.values) * len(m.y.values) for m in maps)
     print(f"flowsim stability: {len(maps)} maps, {total} runs", file=sys.stderr)

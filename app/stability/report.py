@@ -104,6 +104,22 @@ def write_csv(path: Path, rows: list[dict]) -> None:
             writer.writerow({**row, "class": row_class(row)})
 
 
+def read_csv(path: Path) -> list[dict]:
+    """write_csv's rows back: numbers as numbers (each written exactly, so they compare equal to
+    the maps' axis values), empty cells left out."""
+    def value(text: str):
+        for kind in (int, float):
+            try:
+                return kind(text)
+            except ValueError:
+                pass
+        return text
+
+    with open(path, newline="") as f:  # a row longer than the header: its extra cells are left out
+        return [{k: value(v) for k, v in row.items() if isinstance(k, str) and isinstance(v, str) and v != ""}
+                for row in csv.DictReader(f)]
+
+
 def _edges(values: tuple[float, ...], log: bool) -> np.ndarray:
     v = np.log(values) if log else np.asarray(values, dtype=float)
     if len(v) == 1:
@@ -184,5 +200,5 @@ def plot(spec: MapSpec, rows: list[dict], text: str, path: Path) -> None:
         top.set_xlabel(label, fontsize=8)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
     fig.text(0.02, 0.012, "\n".join(lines), fontsize=8, va="bottom")
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight", pad_inches=0.15)  # the axis label and the legend whole
     plt.close(fig)

@@ -561,7 +561,8 @@ def test_the_calling_threads_collision_kernel_is_the_parallel_one():
     from flowsim_core.obstacles.field import collide_kernel, collide_kernel_serial
 
     # and so with the box's walls in the same pass (boundaries.collide): a closed box round the
-    # rocks, open at x+, whose floor cuts through them, so that some bounce off a rock into a wall
+    # rocks, open at x+, whose floor cuts through the sphere, so that some (5) bounce off a rock into a
+    # wall and take the strays' passes
     s, skin = three_rocks(), 0.02
     rng = np.random.default_rng(5)
     x0 = rng.uniform(-1.0, 1.0, (3000, 3))

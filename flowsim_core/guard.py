@@ -132,6 +132,21 @@ def check_state(sim, speed_limit: float, lost_before: int | None = None,
     return _overheated(sim, energy_factor)
 
 
+_last_bound: list = [None, None, 0.0]  # [scene, the obstacles' key, its bound]: the guard asks every step
+
+
+def energy_bound(sim) -> float:
+    """stability.specific_energy_bound of the simulation's scene, with its obstacles as they stand:
+    computed again only when the scene (frozen: a change is a new object) or the obstacles change."""
+    obstacles = getattr(sim, "obstacles", None)
+    key = None if obstacles is None else obstacles.key()
+    scene, last_key, bound = _last_bound
+    if scene is not sim.scene or last_key != key:
+        bound = specific_energy_bound(sim.scene, obstacles)
+        _last_bound[:] = [sim.scene, key, bound]
+    return bound
+
+
 def energy_ratio(sim) -> float:
     """The water's mean kinetic energy per unit mass, sum |v|^2 / (2 N), over the most its scene can
     free (stability.specific_energy_bound, with the obstacles as they stand); 0 without water, inf
@@ -139,7 +154,7 @@ def energy_ratio(sim) -> float:
     velocity (its inflow's energy is in the bound), and PBF, which reads velocity off the move,
     shows the wall's push on a fresh layer within the skin as a one-step kick (9 m/s for a 1 m/s
     inflow at dt = 2 ms in inflow-both-sides) that is no energy of the flow's."""
-    water, bound = sim.water, specific_energy_bound(sim.scene, getattr(sim, "obstacles", None))
+    water, bound = sim.water, energy_bound(sim)
     if water is None or not len(water.velocities) or not bound > 0:
         return 0.0
     emitters = sim.scene.water.emitters
@@ -205,7 +220,7 @@ def _overheated(sim, energy_factor: float) -> tuple[str, str] | None:
         return None
     ratio = energy_ratio(sim)
     if ratio > energy_factor:
-        bound = specific_energy_bound(sim.scene, getattr(sim, "obstacles", None))
+        bound = energy_bound(sim)
         return "runaway", (f"water's mean kinetic energy {ratio * bound:.3g} J/kg is {ratio:.3g}x the most the scene "
                            f"can free ({bound:.3g} J/kg), over the limit of {energy_factor:g}x")
     return None

@@ -266,3 +266,17 @@ def test_shipped_scenes_never_trip_the_energy_check(name, quality, method, steps
     assert 0.0 < peak < st.ENERGY_FACTOR
     if closed:  # energy conservation (viscosity only removes energy): no factor needed
         assert peak < 1.0
+
+
+def test_the_energy_bound_the_guard_keeps_is_the_scenes_as_it_stands():
+    # the guard keeps the bound between steps (guard.energy_bound); it must be the one the scene
+    # and its obstacles give now: after a live edit (a new scene) and after an obstacle moves into
+    # the inflow's way (a narrower section: a faster inflow, stability.inflow_speed)
+    sim = Simulation(load_scene("channel-circle", quality="draft"))
+    first = gd.energy_bound(sim)
+    assert first == st.specific_energy_bound(sim.scene, sim.obstacles)
+    sim.set_param("water.emitter.0.velocity", [2.0, 0.0])
+    assert gd.energy_bound(sim) == st.specific_energy_bound(sim.scene, sim.obstacles) > first
+    edited = gd.energy_bound(sim)
+    sim.obstacles[0].set_pose(scale=3.0)
+    assert gd.energy_bound(sim) == st.specific_energy_bound(sim.scene, sim.obstacles) > edited

@@ -31,7 +31,7 @@ import numpy as np
 import trimesh
 
 from ..domain import collide_walls
-from ..jit import SERIAL_BELOW
+from ..jit import SERIAL_BELOW, serial_if_small
 from .field import (
     GRID_COLUMNS,
     GRID_OFFSET,
@@ -324,7 +324,8 @@ class ObstacleSet:
         pts = self._pts(points)
         out = np.full(len(pts), np.inf)
         if self._obstacles:
-            signed_distance_kernel(*self.kernel_args(), pts, out)
+            with serial_if_small(len(pts)):  # an emitter's layer, a few points: no thread to wake
+                signed_distance_kernel(*self.kernel_args(), pts, out)
         return out
 
     def deepest_penetration(self, points) -> float:

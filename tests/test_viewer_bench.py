@@ -14,6 +14,12 @@ def test_bench_stream_receives_frames_on_every_client_and_reports_the_real_time_
     assert result["steps_per_s"] > 0 and result["particles"] > 100
     assert result["quality"] == "draft" and result["real_time_factor_median"] > 0
     assert 0 < result["launch_to_first_frame_s"] < 120
+    # the window's factor is the panel's simulated time over wall time: at the draft's fixed dt, the
+    # steps' rate times dt (the panel prints its time to the ms: 1 % of the 1.5 s window's advance)
+    from flowsim_core.scenes import load_scene
+
+    dt = load_scene("channel-circle", quality="draft").water.dt
+    assert result["real_time_factor_window"] == pytest.approx(result["steps_per_s"] * dt, rel=0.01)
 
 
 def test_a_smoke_scene_reports_its_smoke_particles_from_the_live_panel():

@@ -149,7 +149,9 @@ def _rate(times: list[float], start: float, end: float) -> float:
     return n / (end - start) if end > start else 0.0
 
 
-def _steps_rate(steps: list[tuple[float, int]], start: float, end: float) -> float:
+def _steps_rate(steps: list[tuple[float, float]], start: float, end: float) -> float:
+    """How fast the second of (wall time, count) pairs grew between the first and the last pair
+    within [start, end]: steps per second, or simulated seconds per second."""
     inside = [(t, s) for t, s in steps if start <= t <= end]
     if len(inside) < 2 or inside[-1][0] <= inside[0][0]:
         return 0.0
@@ -248,6 +250,9 @@ def bench_stream(scene: str = "stream-3d", seconds: float = 10.0, clients: int =
             "frames_per_s": rates,
             "steps_per_s": steps,
             "real_time_factor_median": statistics.median(rtf) if rtf else 0.0,
+            # the simulated time the panel showed over the wall time between its first and last
+            # readings in the window: the same factor to more digits than the panel's two
+            "real_time_factor_window": _steps_rate(counts[0].sim_times, start, end),
             "megabytes_per_s": sum(c.bytes for c in counts) / (seconds + warmup) / 1e6,
             "particles": counts[0].particles,
             "particles_timed_mean": round(statistics.mean(held)) if held else counts[0].particles,
@@ -277,7 +282,8 @@ def bench_against_headless(scene: str = "stream-3d", seconds: float = 10.0, clie
         if window is None or window[1] <= window[0]:
             raise RuntimeError(f"the viewer did not advance {scene} while timed: {shown['errors']}")
         alone = headless_stretch(scene, window[0], window[1], overrides=overrides, quality=quality)
-        rows.append({"viewer": shown["real_time_factor_median"], "headless": alone["real_time_factor"],
+        rows.append({"viewer": shown["real_time_factor_median"], "viewer_window": shown["real_time_factor_window"],
+                     "headless": alone["real_time_factor"],
                      "particles": shown["particles_timed_mean"], "headless_particles": alone["particles"],
                      "frames_per_s_min": shown["frames_per_s_min"], "sim_time_window": window})
     viewer_rtf = statistics.median(r["viewer"] for r in rows)
@@ -286,6 +292,7 @@ def bench_against_headless(scene: str = "stream-3d", seconds: float = 10.0, clie
         "scene": scene, "quality": quality, "water_display": water_display or "the viewer's default",
         "clients": clients, "seconds": seconds, "repeats": repeats,
         "real_time_factor_median": viewer_rtf,
+        "real_time_factor_window": statistics.median(r["viewer_window"] for r in rows),
         "headless_real_time_factor": headless_rtf,
         "ratio": viewer_rtf / headless_rtf if headless_rtf > 0 else 0.0,
         "ratio_per_repeat": [r["viewer"] / r["headless"] if r["headless"] > 0 else 0.0 for r in rows],

@@ -81,3 +81,13 @@ def test_strays_are_the_particles_the_walls_would_move():
     found = [wall_stray(x, i, lower, upper, open_mask, 1e-3) for i in range(len(x))]
     # within the skin of a wall, or beyond one, is a stray; beyond x+, which is open, it has left
     assert found == [(False, False), (False, True), (False, True), (True, False), (False, True)]
+
+
+def test_the_walls_are_met_in_the_obstacles_pass_only_where_there_are_obstacles():
+    # boundaries.collide runs the walls alone without obstacles; asked to meet them in an empty
+    # set's pass, which has no kernel to run, the set refuses rather than skip the walls
+    lower, upper, open_mask = BOX.arrays()
+    x = np.array([[-0.2, 0.5]])
+    with pytest.raises(ValueError, match="with no obstacles, use domain.collide_walls"):
+        ObstacleSet([], dimension=2).collide_flags(x, x.copy(), np.zeros_like(x), 0.01,
+                                                   walls=(lower, upper, open_mask, 0.01, 4, np.zeros(1, bool)))

@@ -30,7 +30,6 @@ import math
 import numpy as np
 import trimesh
 
-from ..domain import collide_walls
 from ..jit import SERIAL_BELOW, serial_if_small
 from .field import (
     GRID_COLUMNS,
@@ -364,13 +363,11 @@ class ObstacleSet:
 
         walls: None, or (lower, upper, open_mask, skin, stray_passes, left) (Domain.arrays, the
         walls' skin, boundaries.STRAY_PASSES, (N,) bool set where a particle lies beyond an open
-        face): the walls first and the strays after, in the same pass (boundaries.collide)."""
-        if len(x_new) == 0:
-            return np.zeros(0, np.int8)
-        if not self._obstacles:
-            if walls is not None:
-                lower, upper, open_mask, wall_skin, _, left = walls
-                collide_walls(x_new, v, lower, upper, open_mask, float(restitution), float(wall_skin), left)
+        face): the walls first and the strays after, in the same pass (boundaries.collide, which
+        runs the walls alone where there are no obstacles)."""
+        if walls is not None and not self._obstacles:
+            raise ValueError("walls are met in the obstacles' pass: with no obstacles, use domain.collide_walls")
+        if not self._obstacles or len(x_new) == 0:
             return np.zeros(len(x_new), np.int8)
         for name, a in (("x_old", x_old), ("x_new", x_new), ("v", v)):
             if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 2
@@ -391,8 +388,8 @@ class ObstacleSet:
             raise ValueError(f"clearance must be a float64 array of shape ({len(x_new)},)")
         hit = np.zeros(len(x_new), np.int8)
         if walls is None:
-            lower = upper = np.zeros(self.dimension)
-            open_mask, wall_skin, passes = np.zeros((self.dimension, 2), np.bool_), 0.0, 0
+            lower = upper = np.zeros(x_new.shape[1])
+            open_mask, wall_skin, passes = np.zeros((x_new.shape[1], 2), np.bool_), 0.0, 0
             left, stray_lost = np.zeros(1, np.bool_), np.zeros(1, np.int32)  # not read
         else:
             lower, upper, open_mask, wall_skin, passes, left = walls

@@ -32,6 +32,7 @@ free ones (`free = true`: vortex-ring's, leapfrog's) start at full strength and 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numba
 import numpy as np
@@ -203,7 +204,7 @@ def _move(state: RingState, params: RingParams, dt: float, domain: Domain, obsta
     if not free_node.any():
         return
     x0 = state.nodes
-    mid = state.copy()
+    mid = replace(state, velocity=None).copy()  # the midpoint's nodes: their last velocity is not read
     mid.nodes = np.where(free_node[:, None], x0 + 0.5 * dt * _predicting_velocity(state, params, fld), x0)
     v = node_velocity(mid, build_field(mid, params))
     x_old = np.ascontiguousarray(x0[free_node])
